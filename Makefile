@@ -1,0 +1,72 @@
+# magcarrier: two commands on a fresh machine, `make figures` and `make test`.
+# Each creates what it needs (.venv, Jupyter kernel, firmware toolchain) first.
+
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+KERNEL ?= magcarrier
+FIGURES ?= figures
+STAMP  := $(VENV)/.magcarrier-installed
+SHELL  := /bin/bash
+.SHELLFLAGS := -o pipefail -ec
+# pip on this workplace prints a warning per package about absent local indexes; keep errors only
+PIPQUIET := 2>&1 | { grep -v -e 'is ignored: it is neither' -e '^  ' -e '^$$' || true; }
+APT_PACKAGES := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config make gcc
+
+.PHONY: all venv figures test lint pytest notebooks-quick lab bench tune firmware harness apt-deps clean
+
+all: figures
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip $(PIPQUIET)
+	$(PY) -m pip install --quiet -e '.[test,bench]' $(PIPQUIET)
+	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (magcarrier)" >/dev/null
+	touch $@
+
+venv: $(STAMP)
+
+# Debian packages for the firmware toolchain and the AVR simulator (installed when missing).
+apt-deps:
+	@if command -v avr-gcc >/dev/null && command -v simavr >/dev/null && test -f /usr/include/simavr/sim_avr.h -o -f /usr/include/simavr/simavr/sim_avr.h; then :; \
+	elif [ "$$(id -u)" = 0 ]; then \
+	  echo "installing Debian packages: $(APT_PACKAGES)"; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(APT_PACKAGES)) >/dev/null; \
+	elif command -v sudo >/dev/null; then \
+	  sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(APT_PACKAGES); \
+	else echo "need root or sudo to install: $(APT_PACKAGES)"; exit 1; fi
+
+firmware: apt-deps
+	$(MAKE) -C rig/firmware
+
+harness: apt-deps
+	$(MAKE) -C rig/simavr
+
+figures: $(STAMP)
+	$(PY) -m magcarrier.pipeline --kernel $(KERNEL) --out $(FIGURES)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check magcarrier tests
+	$(VENV)/bin/ruff format --check magcarrier tests
+
+pytest: $(STAMP) firmware harness
+	$(PY) -m pytest -q
+
+notebooks-quick: $(STAMP)
+	$(PY) -m magcarrier.pipeline --kernel $(KERNEL) --quick --out build/test-figures
+
+test: lint pytest notebooks-quick
+
+lab: $(STAMP)
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
+
+bench: $(STAMP) firmware harness
+	$(PY) -m tests.bench --out $(FIGURES)/bench
+
+tune: $(STAMP)
+	$(PY) -m magcarrier.tuning --out data/gains
+
+clean:
+	rm -rf build .pytest_cache .ruff_cache
+	-$(MAKE) -C rig/firmware clean
+	-$(MAKE) -C rig/simavr clean

@@ -1,0 +1,1 @@
+"""Sub-commands of ``magcarrier``: one module each, each with ``register(subparsers)``."""

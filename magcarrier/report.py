@@ -1,0 +1,196 @@
+"""The reproduction report: the paper's numbers beside ours.
+
+Each notebook writes one *section* (``report.json`` in its output folder) with
+:func:`write_section`; :func:`build_report` collates every section under
+``figures/`` into ``figures/REPORT.md``, ordered by section key (``fig03`` …).
+A row holds the paper's value, ours, their ratio and a note; values are given
+in the unit the row names (the report is an edge, so mm, µm and mT are fine).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+__all__ = ["Row", "Section", "build_report", "load_sections", "write_section"]
+
+SECTION_FILE = "report.json"
+
+
+@dataclass(frozen=True)
+class Row:
+    """One compared quantity.
+
+    Parameters
+    ----------
+    item : str
+        Paper figure, equation or table the number comes from (e.g. ``"Fig 8D"``).
+    quantity : str
+        What is compared (e.g. ``"ISE x, test 1"``).
+    paper : float or str or None
+        The paper's value, in ``unit``; a string where the paper gives no number.
+    ours : float or str or None
+        Our value, in ``unit``.
+    unit : str
+        Unit of both values (e.g. ``"mm²·s"``).
+    note : str
+        Why they differ, what was chosen, what is left open.
+    """
+
+    item: str
+    quantity: str
+    paper: float | str | None
+    ours: float | str | None
+    unit: str = ""
+    note: str = ""
+
+    @property
+    def ratio(self) -> float | None:
+        """``ours / paper`` when both are non-zero numbers, else ``None``."""
+        if isinstance(self.paper, int | float) and isinstance(self.ours, int | float):
+            if self.paper != 0 and math.isfinite(self.paper) and math.isfinite(self.ours):
+                return float(self.ours) / float(self.paper)
+        return None
+
+
+@dataclass(frozen=True)
+class Section:
+    """A report section: the rows of one notebook, its figures and notes."""
+
+    key: str
+    title: str
+    rows: tuple[Row, ...]
+    notes: str = ""
+    figures: tuple[str, ...] = ()
+
+
+def write_section(
+    out_dir: str | Path,
+    key: str,
+    title: str,
+    rows: Iterable[Row],
+    notes: str = "",
+    figures: Sequence[str | Path] = (),
+) -> Path:
+    """Write one section as ``out_dir/report.json``.
+
+    Parameters
+    ----------
+    out_dir : path
+        The notebook's output folder (``figures/<notebook>``).
+    key : str
+        Sort key of the section in the report (e.g. ``"fig03"``).
+    title : str
+        Heading of the section.
+    rows : iterable of Row
+        The compared numbers.
+    notes : str
+        Markdown shown under the table.
+    figures : sequence of path
+        Figure files inside ``out_dir`` to embed (only the file name is kept).
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figs = [Path(f).name for f in figures]
+    payload = {
+        "key": key,
+        "title": title,
+        "notes": notes,
+        "figures": figs,
+        "rows": [asdict(r) for r in rows],
+    }
+    path = out / SECTION_FILE
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(payload, indent=2, ensure_ascii=False, default=_jsonable))
+    tmp.replace(path)
+    return path
+
+
+def _jsonable(x: object) -> object:
+    try:
+        return float(x)  # numpy scalars
+    except (TypeError, ValueError):
+        return str(x)
+
+
+def load_sections(figures_dir: str | Path) -> list[tuple[Path, Section]]:
+    """Read every ``*/report.json`` under ``figures_dir``, sorted by key."""
+    found = []
+    for path in sorted(Path(figures_dir).glob(f"*/{SECTION_FILE}")):
+        d = json.loads(path.read_text())
+        rows = tuple(Row(**r) for r in d.get("rows", []))
+        sec = Section(d["key"], d["title"], rows, d.get("notes", ""), tuple(d.get("figures", [])))
+        found.append((path.parent, sec))
+    found.sort(key=lambda t: (t[1].key, t[0].name))
+    return found
+
+
+def _fmt(v: float | str | None) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, str):
+        return v
+    if v == 0:
+        return "0"
+    a = abs(v)
+    if a >= 1e5 or a < 1e-3:
+        return f"{v:.3g}"
+    return f"{v:.4g}"
+
+
+def build_report(
+    figures_dir: str | Path, out: str | Path | None = None, preamble: str = ""
+) -> Path:
+    """Collate every section under ``figures_dir`` into a Markdown report.
+
+    Parameters
+    ----------
+    figures_dir : path
+        Folder holding one sub-folder per notebook.
+    out : path, optional
+        Output file; default ``figures_dir/REPORT.md``.
+    preamble : str
+        Markdown placed before the sections.
+
+    Returns
+    -------
+    Path
+        The written report.
+    """
+    figures_dir = Path(figures_dir)
+    out = Path(out) if out is not None else figures_dir / "REPORT.md"
+    lines = ["# magcarrier reproduction report", ""]
+    if preamble:
+        lines += [preamble.strip(), ""]
+    sections = load_sections(figures_dir)
+    for folder, sec in sections:
+        rel = folder.relative_to(figures_dir)
+        lines += [f"## {sec.title}", ""]
+        if sec.rows:
+            lines += [
+                "| item | quantity | paper | ours | unit | ours/paper | note |",
+                "|---|---|---|---|---|---|---|",
+            ]
+            for r in sec.rows:
+                ratio = r.ratio
+                lines.append(
+                    f"| {r.item} | {r.quantity} | {_fmt(r.paper)} | {_fmt(r.ours)} | {r.unit} | "
+                    f"{'—' if ratio is None else f'{ratio:.3g}'} | {r.note} |"
+                )
+            lines.append("")
+        if sec.notes:
+            lines += [sec.notes.strip(), ""]
+        for fig in sec.figures:
+            lines += [f"![{sec.key} {fig}]({rel.as_posix()}/{fig})", ""]
+    if not sections:
+        lines += ["No sections found: run `make figures`.", ""]
+    out.write_text("\n".join(lines))
+    return out

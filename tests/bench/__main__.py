@@ -1,0 +1,84 @@
+"""Run every benchmark module and write ``results.json`` and ``BENCH.md``.
+
+``python -m tests.bench --out figures/bench [--only field planner] [--quick]``.
+Each ``bench_<name>.py`` exposes ``run(quick: bool) -> dict``; the dict should
+hold a ``"summary"`` list of ``{"metric", "value", "unit", "target", "ok", "note"}``
+rows (and may hold anything else JSON-able, kept in results.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import pkgutil
+import platform
+import time
+import traceback
+from pathlib import Path
+
+import tests.bench as pkg
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tests.bench")
+    ap.add_argument("--out", type=Path, default=Path("figures/bench"))
+    ap.add_argument("--only", nargs="*")
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    names = sorted(
+        m.name for m in pkgutil.iter_modules(pkg.__path__) if m.name.startswith("bench_")
+    )
+    if args.only:
+        names = [n for n in names if n.removeprefix("bench_") in args.only or n in args.only]
+    results: dict = {
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+        },
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "benchmarks": {},
+    }
+    failed = []
+    for name in names:
+        print(f"[bench] {name}", flush=True)
+        t0 = time.perf_counter()
+        try:
+            res = importlib.import_module(f"tests.bench.{name}").run(quick=args.quick)
+        except Exception:  # a failing benchmark is reported, the rest still run
+            traceback.print_exc()
+            failed.append(name)
+            res = {"error": traceback.format_exc()}
+        res["wall_s"] = time.perf_counter() - t0
+        results["benchmarks"][name.removeprefix("bench_")] = res
+    (args.out / "results.json").write_text(json.dumps(results, indent=2, default=float))
+    lines = [
+        "# magcarrier benchmarks",
+        "",
+        f"Run {results['started']} on {results['machine']}.",
+        "",
+    ]
+    for key, res in results["benchmarks"].items():
+        lines += [f"## {key}", ""]
+        if "error" in res:
+            lines += ["**failed**:", "", "```", res["error"], "```", ""]
+            continue
+        lines += ["| metric | value | unit | target | met | note |", "|---|---|---|---|---|---|"]
+        for r in res.get("summary", []):
+            v = r.get("value")
+            vs = f"{v:.4g}" if isinstance(v, int | float) else str(v)
+            ok = {True: "yes", False: "**no**", None: "—"}[r.get("ok")]
+            lines.append(
+                f"| {r['metric']} | {vs} | {r.get('unit', '')} | {r.get('target', '')} | {ok} | {r.get('note', '')} |"
+            )
+        lines.append("")
+    (args.out / "BENCH.md").write_text("\n".join(lines))
+    print(f"[bench] wrote {args.out / 'results.json'} and {args.out / 'BENCH.md'}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
