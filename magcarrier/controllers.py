@@ -1,0 +1,487 @@
+"""Discrete-time per-axis controllers: PID, NPID (Eq 23–24) and A-NPID (Eq 25–34).
+
+All three share one interface. A controller is a frozen parameter dataclass whose
+fields may be scalars or arrays broadcastable to a *batch shape* (one gain set per
+run, e.g. for tuning). It owns no mutable state: ``init_state(batch_shape)``
+returns an explicit state (a ``NamedTuple`` of arrays, gains included so they can
+be logged) and ``step(state, reference, measurement, dt) -> (state, output)``
+advances it by one sample. ``reference``/``measurement`` have shape
+``batch_shape`` and the unit of the controlled quantity (m for position);
+``output`` has the unit the gains map to (A in the paper's reading, N when the
+command is a force).
+
+Choices the paper leaves open (documented and tested in ``tests/test_controllers.py``):
+
+* **Integral** acts on the tracking error ``e = r - y``; the state is ``z = ∫e dt``
+  (rectangle rule, ``z += e·dt`` after the output) and the control law multiplies
+  it by the *current* gain, ``(k_i + τ_n2(e))·z``, exactly as Eq 23 is written.
+  Anti-windup is conditional integration (clamping): ``z`` is frozen while the
+  output is saturated and the error would drive it further into saturation.
+* **Derivative** acts on the measurement by default (``derivative_on="measurement"``,
+  ``D = -(k_d+τ_n3)·dy_f/dt``: no kick when the reference jumps), or on the error
+  (``"error"``, as Eq 23 is written, which adds the reference's velocity). The signal
+  is first passed through a first-order low-pass ``1/(T_f s + 1)`` discretised
+  exactly for a held input, ``s_f ← s_f + (1 - e^{-dt/T_f})(s - s_f)``, and
+  differentiated by a backward difference; ``T_f = 0`` is the raw backward difference.
+* **Non-linear terms** (Eq 24) are ``τ_ni = v_i·cosh(w_i·e)`` added to the gains; ``w_i``
+  has the inverse unit of the error (1/m). Eq 24 literally is ``v_i = 1``, which makes
+  ``τ_ni ≥ 1`` *in whatever units the gains have*: with ``w_i = 0`` an NPID equals a PID
+  whose gains are one unit larger. In SI (A per m of error) a derivative gain of
+  1 A·s/m already destabilises the paper's plant at 30 fps, so the scale ``v_i`` (unit of
+  the matching gain) is a parameter: ``v_i = 1`` reproduces Eq 24, smaller values keep
+  the idea (a gain growing with ``|e|`` as ``v_i·w_i²e²/2``) at our units.
+* **Adaptation** (A-NPID, MIT rule Eq 26): the reference model ``y_m = K_m/(T_m s+1) r``
+  and the sensitivity filter ``σ_p = K²/(T_m s+1) e`` (Eq 31) are first-order lags
+  discretised exactly for a held input (:func:`first_order_lag_step`);
+  ``σ_i = (1/s) σ_p`` is integrated exactly over the step (Eq 33) and
+  ``σ_d = s σ_p = (K² e - σ_p)/T_m`` is the filter's exact derivative (Eq 34), so no
+  numerical differentiation is needed. The gains follow forward Euler,
+  ``k ← k - γ·dt·e_m·σ`` (:func:`mit_rule_step`), with ``e_m = y - y_m`` (Eq 30), and are
+  projected on ``[gain_min, gain_max]``. At each sample the output uses the gains
+  *before* that sample's update. The model and filters start at the first
+  measurement (no initial model error).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from magcarrier.validation import ParameterError, require, require_finite_array
+
+__all__ = [
+    "ANPID",
+    "NPID",
+    "PID",
+    "ANPIDState",
+    "Controller",
+    "PIDState",
+    "first_order_lag_step",
+    "mit_rule_step",
+]
+
+Array = NDArray[np.float64]
+
+
+def _gain(name: str, value: ArrayLike, *, positive: bool = False) -> Array:
+    arr = require_finite_array(name, value)
+    ok = np.all(arr > 0) if positive else np.all(arr >= 0)
+    require(bool(ok), name, arr, "> 0" if positive else ">= 0")
+    return arr
+
+
+def _bshape(batch_shape: int | tuple[int, ...]) -> tuple[int, ...]:
+    return (batch_shape,) if isinstance(batch_shape, int | np.integer) else tuple(batch_shape)
+
+
+def _dt(dt: float) -> float:
+    x = float(dt)
+    if not np.isfinite(x) or x <= 0:
+        raise ParameterError("dt", dt, "> 0 (controller sample period, s)")
+    return x
+
+
+def first_order_lag_step(
+    x: ArrayLike, u: ArrayLike, dt: float, time_constant: ArrayLike, gain: ArrayLike = 1.0
+) -> Array:
+    """Advance ``x' = (gain·u - x)/T`` by ``dt`` exactly for an input held over the step.
+
+    Parameters
+    ----------
+    x : array_like, shape (...)
+        Filter output at the start of the step.
+    u : array_like, shape (...)
+        Input, held constant over the step (zero-order hold).
+    dt : float
+        Step, s.
+    time_constant : array_like
+        ``T`` (s, > 0), broadcastable to ``x``.
+    gain : array_like
+        DC gain ``K`` of ``K/(T s + 1)``.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Output at the end of the step.
+    """
+    a = np.exp(-dt / np.asarray(time_constant, dtype=float))
+    target = np.asarray(gain, dtype=float) * np.asarray(u, dtype=float)
+    return target + (np.asarray(x, dtype=float) - target) * a
+
+
+def mit_rule_step(
+    theta: ArrayLike, gamma: ArrayLike, model_error: ArrayLike, sensitivity: ArrayLike, dt: float
+) -> Array:
+    """One forward-Euler step of the MIT rule ``dθ/dt = -γ·e_m·∂e_m/∂θ`` (Eq 26).
+
+    Parameters
+    ----------
+    theta : array_like, shape (...)
+        Parameter before the step.
+    gamma : array_like
+        Adaptation rate γ (unit: that of θ per (e_m·σ·s)).
+    model_error : array_like, shape (...)
+        ``e_m = y - y_m``.
+    sensitivity : array_like, shape (...)
+        ``∂e_m/∂θ`` (a filtered signal, Eq 31–34).
+    dt : float
+        Step, s.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Parameter after the step.
+    """
+    return np.asarray(theta, dtype=float) - np.asarray(gamma, dtype=float) * dt * np.asarray(
+        model_error, dtype=float
+    ) * np.asarray(sensitivity, dtype=float)
+
+
+class PIDState(NamedTuple):
+    """State of :class:`PID` and :class:`NPID`, every field of shape ``batch_shape``.
+
+    ``integral`` is ``∫e dt`` (error unit·s); ``filtered`` the low-passed derivative
+    signal; ``started`` is False until the first sample; ``kp, ki, kd`` the linear gains
+    and ``kp_eff, ki_eff, kd_eff`` the gains actually applied at the last sample
+    (linear + τ_ni); ``output`` the last (saturated) output.
+    """
+
+    integral: Array
+    filtered: Array
+    started: NDArray[np.bool_]
+    kp: Array
+    ki: Array
+    kd: Array
+    kp_eff: Array
+    ki_eff: Array
+    kd_eff: Array
+    output: Array
+
+
+class ANPIDState(NamedTuple):
+    """State of :class:`ANPID`: the :class:`PIDState` fields plus the adaptation states.
+
+    ``model`` is ``y_m`` (reference-model output), ``sens_p`` the filter state
+    ``σ_p``, ``sens_i`` its integral ``σ_i``, ``model_error`` the last ``e_m``.
+    """
+
+    integral: Array
+    filtered: Array
+    started: NDArray[np.bool_]
+    kp: Array
+    ki: Array
+    kd: Array
+    kp_eff: Array
+    ki_eff: Array
+    kd_eff: Array
+    output: Array
+    model: Array
+    sens_p: Array
+    sens_i: Array
+    model_error: Array
+
+
+@dataclass(frozen=True, eq=False)
+class PID:
+    """PID with output limits, clamping anti-windup and a filtered derivative.
+
+    Parameters
+    ----------
+    kp, ki, kd : float or array_like
+        Gains (>= 0), in output unit per error unit (·1/s for ``ki``, ·s for ``kd``);
+        arrays broadcast to the batch shape (one gain set per run).
+    tf : float
+        Time constant of the derivative's first-order filter, s (>= 0; 0 = none).
+    u_min, u_max : float
+        Output limits (``u_min < u_max``; ±inf for none).
+    derivative_on : {"measurement", "error"}
+        Signal the derivative acts on (see the module docstring).
+    """
+
+    kp: ArrayLike = 1.0
+    ki: ArrayLike = 0.0
+    kd: ArrayLike = 0.0
+    tf: float = 0.0
+    u_min: float = -np.inf
+    u_max: float = np.inf
+    derivative_on: Literal["measurement", "error"] = "measurement"
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            _gain(name, getattr(self, name))
+        tf = float(self.tf)
+        require(np.isfinite(tf) and tf >= 0, "tf", self.tf, ">= 0 (s)")
+        require(not np.isnan(self.u_min), "u_min", self.u_min, "a number")
+        require(
+            not np.isnan(self.u_max) and self.u_max > self.u_min,
+            "u_max",
+            self.u_max,
+            f"> u_min ({self.u_min})",
+        )
+        require(
+            self.derivative_on in ("measurement", "error"),
+            "derivative_on",
+            self.derivative_on,
+            "'measurement' or 'error'",
+        )
+
+    # -- non-linear part (zero for the plain PID) -------------------------------------------
+    def _tau(self, e: Array) -> tuple[Array | float, Array | float, Array | float]:
+        return 0.0, 0.0, 0.0
+
+    def init_state(self, batch_shape: int | tuple[int, ...] = ()) -> PIDState:
+        """Return the initial state for ``batch_shape`` runs (zero integral, not started)."""
+        shape = _bshape(batch_shape)
+        z = np.zeros(shape)
+        kp, ki, kd = (np.broadcast_to(np.asarray(g, float), shape).copy() for g in self._gains())
+        return PIDState(
+            z,
+            z.copy(),
+            np.zeros(shape, bool),
+            kp,
+            ki,
+            kd,
+            kp.copy(),
+            ki.copy(),
+            kd.copy(),
+            z.copy(),
+        )
+
+    def _gains(self) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
+        return self.kp, self.ki, self.kd
+
+    def _law(
+        self, state: PIDState, reference: ArrayLike, measurement: ArrayLike, dt: float
+    ) -> tuple[dict, Array, Array]:
+        r = np.asarray(reference, dtype=float)
+        y = np.asarray(measurement, dtype=float)
+        e = r - y
+        sig = y if self.derivative_on == "measurement" else e
+        sign = -1.0 if self.derivative_on == "measurement" else 1.0
+        started = state.started
+        prev_f = np.where(started, state.filtered, sig)
+        alpha = 1.0 if self.tf == 0 else -np.expm1(-dt / self.tf)
+        filt = prev_f + alpha * (sig - prev_f)
+        deriv = sign * (filt - prev_f) / dt
+        t1, t2, t3 = self._tau(e)
+        kp = state.kp + t1
+        ki = state.ki + t2
+        kd = state.kd + t3
+        base = kp * e + kd * deriv
+        z_new = state.integral + e * dt
+        u_try = base + ki * z_new
+        wind = ((u_try > self.u_max) & (e > 0)) | ((u_try < self.u_min) & (e < 0))
+        z = np.where(wind, state.integral, z_new)
+        # output from the integral *before* this sample (rectangle rule, causal)
+        u = np.clip(base + ki * state.integral, self.u_min, self.u_max)
+        fields = dict(
+            integral=z,
+            filtered=filt,
+            started=np.ones_like(started, dtype=bool) | started,
+            kp_eff=np.broadcast_to(kp, e.shape).astype(float),
+            ki_eff=np.broadcast_to(ki, e.shape).astype(float),
+            kd_eff=np.broadcast_to(kd, e.shape).astype(float),
+            output=u,
+        )
+        return fields, e, u
+
+    def step(
+        self, state: PIDState, reference: ArrayLike, measurement: ArrayLike, dt: float
+    ) -> tuple[PIDState, Array]:
+        """Advance one sample.
+
+        Parameters
+        ----------
+        state : PIDState
+            From :meth:`init_state` or a previous step.
+        reference, measurement : array_like, shape batch_shape
+            Set point ``r`` and measured ``y`` (same unit, e.g. m).
+        dt : float
+            Sample period, s (> 0).
+
+        Returns
+        -------
+        state : PIDState
+            The advanced state.
+        output : ndarray, shape batch_shape
+            Saturated controller output ``u``.
+        """
+        dt = _dt(dt)
+        fields, _, u = self._law(state, reference, measurement, dt)
+        return state._replace(**fields), u
+
+    def bumpless(
+        self, state: PIDState, reference: ArrayLike, measurement: ArrayLike, output: ArrayLike
+    ) -> PIDState:
+        """Reset ``state`` so the next output continues from ``output`` without a bump.
+
+        The derivative filter restarts at the current signal (no derivative kick) and the
+        integral is set so that ``(k_p+τ_1)·e + (k_i+τ_2)·z = output`` (where
+        ``k_i + τ_2 = 0`` the integral is zeroed). Use it after a gain change, a
+        switch from manual, or a reset.
+
+        Parameters
+        ----------
+        state : PIDState
+            Current state (its gains are kept).
+        reference, measurement : array_like, shape batch_shape
+            Current set point and measurement.
+        output : array_like, shape batch_shape
+            Output to continue from (e.g. the last applied command).
+
+        Returns
+        -------
+        PIDState
+            The reset state.
+        """
+        r = np.asarray(reference, dtype=float)
+        y = np.asarray(measurement, dtype=float)
+        e = r - y
+        t1, t2, _ = self._tau(e)
+        kp = state.kp + t1
+        ki = state.ki + t2
+        u0 = np.clip(np.asarray(output, dtype=float), self.u_min, self.u_max)
+        safe = np.where(ki > 0, ki, 1.0)
+        z = np.where(ki > 0, (u0 - kp * e) / safe, 0.0)
+        sig = y if self.derivative_on == "measurement" else e
+        z = np.broadcast_to(z, e.shape).astype(float)
+        return state._replace(
+            integral=z,
+            filtered=np.broadcast_to(sig, e.shape).astype(float),
+            started=np.ones(e.shape, bool),
+            output=np.broadcast_to(u0, e.shape).astype(float),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class NPID(PID):
+    """Non-linear PID of Eq 23–24: gains ``k + τ_ni(e)``, ``τ_ni = cosh(w_i·e)``.
+
+    Parameters
+    ----------
+    kp, ki, kd, tf, u_min, u_max, derivative_on
+        As for :class:`PID`.
+    w1, w2, w3 : float or array_like
+        Fixed weights of the non-linear terms (>= 0), 1/error unit (1/m).
+    v1, v2, v3 : float or array_like
+        Scales of the non-linear terms (>= 0), in the unit of ``kp``, ``ki``, ``kd``;
+        1 is Eq 24 as printed (see the module docstring).
+    """
+
+    w1: ArrayLike = 0.0
+    w2: ArrayLike = 0.0
+    w3: ArrayLike = 0.0
+    v1: ArrayLike = 1.0
+    v2: ArrayLike = 1.0
+    v3: ArrayLike = 1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("w1", "w2", "w3", "v1", "v2", "v3"):
+            _gain(name, getattr(self, name))
+
+    def _tau(self, e: Array) -> tuple[Array, Array, Array]:
+        out = []
+        for w, v in ((self.w1, self.v1), (self.w2, self.v2), (self.w3, self.v3)):
+            out.append(np.asarray(v, float) * np.cosh(np.asarray(w, float) * e))
+        return out[0], out[1], out[2]
+
+
+@dataclass(frozen=True, eq=False)
+class ANPID(NPID):
+    """Adaptive NPID: ``k_p, k_i, k_d`` adapt by the MIT rule (Eq 25–34).
+
+    Parameters
+    ----------
+    kp, ki, kd : float or array_like
+        *Initial* linear gains (>= 0).
+    tf, u_min, u_max, derivative_on, w1, w2, w3, v1, v2, v3
+        As for :class:`NPID`.
+    gamma1, gamma2, gamma3 : float or array_like
+        Adaptation rates of ``k_p, k_i, k_d`` (>= 0).
+    km : float
+        DC gain ``K_m`` of the reference model (> 0; 1 for position tracking).
+    tm : float
+        Time constant ``T_m`` of the reference model, s (> 0).
+    plant_gain : float
+        ``K`` in Eq 31 (> 0); only rescales the γ_i.
+    gain_min, gain_max : float
+        Projection bounds of the adapted gains (``0 <= gain_min < gain_max``).
+    """
+
+    gamma1: ArrayLike = 0.0
+    gamma2: ArrayLike = 0.0
+    gamma3: ArrayLike = 0.0
+    km: float = 1.0
+    tm: float = 0.5
+    plant_gain: float = 1.0
+    gain_min: float = 0.0
+    gain_max: float = np.inf
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("gamma1", "gamma2", "gamma3"):
+            _gain(name, getattr(self, name))
+        _gain("km", self.km, positive=True)
+        _gain("tm", self.tm, positive=True)
+        _gain("plant_gain", self.plant_gain, positive=True)
+        _gain("gain_min", self.gain_min)
+        require(
+            not np.isnan(self.gain_max) and self.gain_max > self.gain_min,
+            "gain_max",
+            self.gain_max,
+            f"> gain_min ({self.gain_min})",
+        )
+
+    def init_state(self, batch_shape: int | tuple[int, ...] = ()) -> ANPIDState:
+        """Return the initial state for ``batch_shape`` runs (gains at their initial values)."""
+        base = super().init_state(batch_shape)
+        z = np.zeros(base.integral.shape)
+        return ANPIDState(*base, z.copy(), z.copy(), z.copy(), z.copy())
+
+    def step(
+        self, state: ANPIDState, reference: ArrayLike, measurement: ArrayLike, dt: float
+    ) -> tuple[ANPIDState, Array]:
+        """Advance one sample: NPID output with the current gains, then adapt them.
+
+        Parameters and returns as for :meth:`PID.step`; the returned state also holds
+        ``model`` (``y_m``), ``model_error`` (``e_m``) and the adapted ``kp, ki, kd``.
+        """
+        dt = _dt(dt)
+        fields, e, u = self._law(state, reference, measurement, dt)
+        r = np.asarray(reference, dtype=float)
+        y = np.asarray(measurement, dtype=float)
+        started = state.started
+        ym = np.where(started, state.model, y)
+        sp = np.where(started, state.sens_p, 0.0)
+        si = np.where(started, state.sens_i, 0.0)
+        em = y - ym
+        k2 = self.plant_gain**2
+        sd = (k2 * e - sp) / self.tm
+        kp = np.clip(mit_rule_step(state.kp, self.gamma1, em, sp, dt), self.gain_min, self.gain_max)
+        ki = np.clip(mit_rule_step(state.ki, self.gamma2, em, si, dt), self.gain_min, self.gain_max)
+        kd = np.clip(mit_rule_step(state.kd, self.gamma3, em, sd, dt), self.gain_min, self.gain_max)
+        # exact ZOH updates of the model, σ_p and its integral σ_i
+        a = np.exp(-dt / self.tm)
+        target = k2 * e
+        si_new = si + target * dt + (sp - target) * self.tm * (1.0 - a)
+        sp_new = first_order_lag_step(sp, e, dt, self.tm, k2)
+        ym_new = first_order_lag_step(ym, r, dt, self.tm, self.km)
+        new = state._replace(
+            **fields,
+            kp=kp,
+            ki=ki,
+            kd=kd,
+            model=np.broadcast_to(ym_new, e.shape).astype(float),
+            sens_p=np.broadcast_to(sp_new, e.shape).astype(float),
+            sens_i=np.broadcast_to(si_new, e.shape).astype(float),
+            model_error=np.broadcast_to(em, e.shape).astype(float),
+        )
+        return new, u
+
+
+Controller = PID | NPID | ANPID
+"""Any of the three controllers (they share ``init_state``/``step``/``bumpless``)."""

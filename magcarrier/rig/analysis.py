@@ -1,0 +1,90 @@
+"""Metrics of a recorded run: ISE per axis, steady-state error, deviation, timing.
+
+Uses :mod:`magcarrier.metrics` (the simulator's definitions) on the dataset's
+frames. Positions are the tracker's estimates (what a real rig knows); on the
+simulated rig the same metrics of the true positions are given beside them
+(keys ending in ``_truth``). The ISE is the rectangle rule on the frame ticks
+(``metrics.ise``): dropped frames are rare and are simply missing from the sum.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from magcarrier.rig.dataset import RigDataset
+
+__all__ = ["dataset_scene", "run_metrics"]
+
+
+def dataset_scene(ds: RigDataset) -> Any:
+    """The scene recorded in the run's metadata (``None`` if absent or unreadable)."""
+    from magcarrier.scene import Scene
+
+    d = ds.meta.get("scene")
+    if not isinstance(d, dict):
+        return None
+    try:
+        return Scene.from_dict(d)
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def run_metrics(ds: RigDataset, scene: Any = None, *, window: float = 1.0) -> dict[str, Any]:
+    """Metrics of one run in edge units (mm²·s, µm, ms).
+
+    Parameters
+    ----------
+    ds : RigDataset
+        The run (:func:`magcarrier.rig.dataset.load`).
+    scene : magcarrier.scene.Scene, optional
+        For the collision check; default the one in the metadata.
+    window : float
+        Steady-state window at the end of the run, s.
+
+    Returns
+    -------
+    dict
+        ``ise_x_mm2s``, ``ise_y_mm2s``, ``sse_um``, ``max_dev_um``,
+        ``duration_s``, ``collided`` (None without a scene), the same with
+        ``_truth`` from the true positions when recorded, and the timing
+        ``latency_p50_ms``, ``latency_p99_ms``, ``dropped_frames``, ``frames``.
+    """
+    from magcarrier.metrics import (
+        M2_TO_MM2,
+        M_TO_UM,
+        collisions,
+        ise,
+        max_deviation,
+        steady_state_error,
+    )
+
+    if ds.n_rows < 2:
+        raise ValueError(f"dataset {ds.path.name} has {ds.n_rows} rows: too few for metrics")
+    scene = scene if scene is not None else dataset_scene(ds)
+    t = ds["t_s"]
+    ref = ds.xy("ref")
+    goal = ref[-1:]
+    out: dict[str, Any] = {"frames": ds.n_rows, "duration_s": float(t[-1] - t[0])}
+    series = {"": ds.xy("est")}
+    if np.all(np.isfinite(ds["truth_x_m"])):
+        series["_truth"] = ds.xy("truth")
+    for suffix, pos in series.items():
+        ok = np.all(np.isfinite(pos), axis=1)
+        tt, rr, pp = t[ok], ref[ok][:, None], pos[ok][:, None]
+        e = ise(tt, rr, pp)[0] * M2_TO_MM2
+        out[f"ise_x_mm2s{suffix}"] = float(e[0])
+        out[f"ise_y_mm2s{suffix}"] = float(e[1])
+        out[f"sse_um{suffix}"] = float(
+            steady_state_error(tt, pp, goal, np.array([tt[-1]]), window)[0] * M_TO_UM
+        )
+        out[f"max_dev_um{suffix}"] = float(max_deviation(tt, rr, pp)[0] * M_TO_UM)
+        out[f"collided{suffix}"] = None if scene is None else bool(collisions(scene, pp)[0])
+    lat = ds["latency_s"][np.isfinite(ds["latency_s"])]
+    if lat.size:
+        p50, p99 = np.percentile(lat, [50, 99])
+        out.update(latency_p50_ms=float(p50 * 1e3), latency_p99_ms=float(p99 * 1e3))
+    out["dropped_frames"] = int(np.nanmax(ds["dropped_frames"])) if ds.n_rows else 0
+    out["outcome"] = ds.outcome
+    return out

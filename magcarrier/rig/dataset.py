@@ -1,0 +1,521 @@
+"""Run datasets: a recorder that loses nothing, and the loader.
+
+One folder per run, ``<root>/<UTC time>-<name>/`` (e.g.
+``data/rig/20260114T101502Z-paper-58um/``), holding
+
+``data.csv``
+    One row per camera frame, a header line naming every column (names carry
+    their unit: ``t_s``, ``est_x_m``, ``i_px_A``); empty cells are missing values.
+``columns.json``
+    The data dictionary: every column's name, unit and description.
+``meta.json``
+    Run metadata (scene, controller and its parameters, calibrations, camera,
+    board and firmware version, package version, git commit, start, end,
+    outcome). Written atomically (temporary file + :func:`os.replace`) at the
+    start with ``"outcome": "running"`` and rewritten the same way at the end,
+    so it is always a complete JSON document; a run that never reached its end
+    (killed) still says ``"running"``, an aborted one says ``"aborted"``.
+``frames/`` (optional)
+    The camera frames as PNG, ``<frame index>.png``.
+
+Flush policy: every row is written with one ``write`` call and the file object
+is flushed (``flush()``) right after, so the row is in the kernel's page cache
+as soon as :meth:`Recorder.write` returns and a SIGKILL of the process loses at
+most the row being written. ``os.fsync`` (which protects against a power cut or
+kernel crash, not against a killed process) runs at most every
+``fsync_period_s`` (default 0.5 s, ``0`` = every row) and at close, to keep the
+disk's latency out of the control loop. :func:`load` drops a trailing partial
+line, so a file cut in the middle of a row still reads.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import re
+import subprocess
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from magcarrier import __version__
+
+__all__ = [
+    "RUN_COLUMNS",
+    "Column",
+    "DatasetError",
+    "Recorder",
+    "RigDataset",
+    "git_commit",
+    "load",
+    "write_json_atomic",
+]
+
+DATA_FILE = "data.csv"
+META_FILE = "meta.json"
+DICTIONARY_FILE = "columns.json"
+FRAMES_DIR = "frames"
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+
+
+class DatasetError(ValueError):
+    """A dataset folder is missing, unreadable or inconsistent."""
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column of a run table.
+
+    Parameters
+    ----------
+    name : str
+        Column name, ending with its unit where it has one (``"est_x_m"``).
+    unit : str
+        Unit (``"m"``, ``"s"``, ``"A"``, ``"px"``, ``"1"`` for dimensionless).
+    description : str
+        What the column holds.
+    """
+
+    name: str
+    unit: str
+    description: str
+
+
+def _c(name: str, unit: str, description: str) -> Column:
+    return Column(name, unit, description)
+
+
+_COILS = (("px", "+x"), ("mx", "-x"), ("py", "+y"), ("my", "-y"))
+
+#: The columns of a rig run, in table order (the control loop writes these).
+RUN_COLUMNS: tuple[Column, ...] = (
+    _c("t_s", "s", "time of the frame since the run's first frame, on the camera clock"),
+    _c("frame_index", "1", "camera frame sequence number (gaps are dropped frames)"),
+    _c("dropped_frames", "1", "frames dropped by the camera so far in the run (cumulative)"),
+    _c("found", "1", "1 when the detector found the particle in this frame, else 0"),
+    _c("det_x_px", "px", "detected particle centre, image column (empty when not found)"),
+    _c("det_y_px", "px", "detected particle centre, image row (empty when not found)"),
+    _c("det_radius_px", "px", "detected particle radius (empty when not found)"),
+    _c("det_quality", "1", "detector quality score (empty when not found)"),
+    _c("det_x_m", "m", "detected centre in the reservoir frame, x (empty when not found)"),
+    _c("det_y_m", "m", "detected centre in the reservoir frame, y (empty when not found)"),
+    _c("est_x_m", "m", "tracker (Kalman) position estimate, x"),
+    _c("est_y_m", "m", "tracker (Kalman) position estimate, y"),
+    _c("est_vx_m_s", "m/s", "tracker velocity estimate, x"),
+    _c("est_vy_m_s", "m/s", "tracker velocity estimate, y"),
+    _c("lost", "1", "1 while the tracker has lost the particle, else 0"),
+    _c("ref_x_m", "m", "reference trajectory position at t_s, x"),
+    _c("ref_y_m", "m", "reference trajectory position at t_s, y"),
+    _c("err_x_m", "m", "tracking error ref_x_m - est_x_m"),
+    _c("err_y_m", "m", "tracking error ref_y_m - est_y_m"),
+    _c(
+        "u_x",
+        "controller unit",
+        "controller output, x axis (unit in meta.json: controller.output_unit)",
+    ),
+    _c(
+        "u_y",
+        "controller unit",
+        "controller output, y axis (unit in meta.json: controller.output_unit)",
+    ),
+    *(_c(f"i_{k}_A", "A", f"current commanded to the {s} coil") for k, s in _COILS),
+    *(
+        _c(f"duty_{k}", "1", f"PWM duty sent to the {s} coil's driver, in [0, 1]")
+        for k, s in _COILS
+    ),
+    _c("kp_x", "controller unit/m", "proportional gain in use, x axis"),
+    _c("ki_x", "controller unit/(m·s)", "integral gain in use, x axis"),
+    _c("kd_x", "controller unit·s/m", "derivative gain in use, x axis"),
+    _c("kp_y", "controller unit/m", "proportional gain in use, y axis"),
+    _c("ki_y", "controller unit/(m·s)", "integral gain in use, y axis"),
+    _c("kd_y", "controller unit·s/m", "derivative gain in use, y axis"),
+    _c(
+        "compute_s",
+        "s",
+        "frame arrival on the host to the SET command handed to the link (detection, "
+        "tracking, control, allocation)",
+    ),
+    _c(
+        "latency_s",
+        "s",
+        "loop latency: frame arrival on the host to the SET command written and acknowledged",
+    ),
+    _c("period_s", "s", "host time between this frame's arrival and the previous one's"),
+    _c("truth_x_m", "m", "true particle position, x (simulated rig only; empty on hardware)"),
+    _c("truth_y_m", "m", "true particle position, y (simulated rig only; empty on hardware)"),
+)
+
+
+def git_commit(cwd: str | Path | None = None) -> str | None:
+    """Return the git commit of the source tree (``HEAD``), or ``None`` outside git."""
+    where = Path(cwd) if cwd is not None else Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=where,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, Path):
+        return str(x)
+    if hasattr(x, "__dataclass_fields__"):
+        from dataclasses import asdict
+
+        return asdict(x)
+    return str(x)
+
+
+def write_json_atomic(path: str | Path, payload: Mapping[str, Any]) -> Path:
+    """Write ``payload`` as JSON to ``path`` atomically (tmp file, fsync, ``os.replace``).
+
+    Non-finite floats are written as ``null``; numpy arrays and scalars, paths
+    and dataclasses are converted.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    text = json.dumps(_finite(payload), indent=2, ensure_ascii=False, default=_jsonable)
+    with tmp.open("w", encoding="utf-8") as fh:
+        fh.write(text + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def _finite(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, Mapping):
+        return {str(k): _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    return x
+
+
+def _utc_now() -> datetime:
+    return datetime.now(UTC)
+
+
+def _iso(t: datetime) -> str:
+    return t.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+class Recorder:
+    """Write one run's folder: table rows as they come, metadata at start and end.
+
+    Parameters
+    ----------
+    root : path
+        Folder under which the run folder is created (``data/rig``).
+    name : str
+        Run name: letters, digits, ``.``, ``_``, ``-``; at most 64 characters.
+    meta : mapping
+        Metadata known at the start (scene, controller, calibration …).
+    columns : sequence of Column
+        Table columns (default :data:`RUN_COLUMNS`).
+    fsync_period_s : float
+        Longest time between ``os.fsync`` calls, s (``0`` = after every row).
+    save_frames : bool
+        Keep the frames given to :meth:`write` as PNG under ``frames/``.
+
+    Notes
+    -----
+    Use as a context manager: leaving the block normally closes the run with
+    outcome ``"completed"`` unless :meth:`close` was called with another;
+    leaving it with an exception records ``"aborted"`` and the error.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        name: str,
+        meta: Mapping[str, Any] | None = None,
+        *,
+        columns: Iterable[Column] = RUN_COLUMNS,
+        fsync_period_s: float = 0.5,
+        save_frames: bool = False,
+    ) -> None:
+        if not isinstance(name, str) or not _NAME_RE.match(name):
+            raise DatasetError(
+                f"run name {name!r} is not valid: use 1-64 letters, digits, '.', '_' or '-'"
+            )
+        if not (math.isfinite(fsync_period_s) and fsync_period_s >= 0):
+            raise DatasetError(f"fsync_period_s = {fsync_period_s!r} must be >= 0")
+        self.columns: tuple[Column, ...] = tuple(columns)
+        names = [c.name for c in self.columns]
+        if len(set(names)) != len(names) or not names:
+            raise DatasetError("column names must be unique and at least one")
+        self._names = names
+        self._index = {n: i for i, n in enumerate(names)}
+        self.fsync_period_s = float(fsync_period_s)
+        self.save_frames = bool(save_frames)
+        self.started = _utc_now()
+        root = Path(root)
+        root.mkdir(parents=True, exist_ok=True)
+        stem = f"{self.started.strftime('%Y%m%dT%H%M%SZ')}-{name}"
+        folder = root / stem
+        k = 1
+        while True:
+            try:
+                folder.mkdir()
+                break
+            except FileExistsError:
+                k += 1
+                folder = root / f"{stem}-{k}"
+        self.path: Path = folder
+        self.rows = 0
+        self.closed = False
+        self.meta: dict[str, Any] = {
+            "name": name,
+            "format": "magcarrier-rig-run/1",
+            "package_version": __version__,
+            "git_commit": git_commit(),
+            "start_utc": _iso(self.started),
+            "end_utc": None,
+            "outcome": "running",
+            **dict(meta or {}),
+        }
+        write_json_atomic(
+            folder / DICTIONARY_FILE,
+            {
+                "table": DATA_FILE,
+                "columns": [
+                    {"name": c.name, "unit": c.unit, "description": c.description}
+                    for c in self.columns
+                ],
+            },
+        )
+        write_json_atomic(folder / META_FILE, self.meta)
+        if self.save_frames:
+            (folder / FRAMES_DIR).mkdir()
+        self._fh = (folder / DATA_FILE).open("w", encoding="utf-8", newline="")
+        self._fh.write(",".join(names) + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self._last_sync = time.monotonic()
+
+    @property
+    def column_names(self) -> list[str]:
+        """The table's column names, in order."""
+        return list(self._names)
+
+    def update_meta(self, **items: Any) -> None:
+        """Add or replace metadata items and rewrite ``meta.json`` atomically."""
+        self.meta.update(items)
+        write_json_atomic(self.path / META_FILE, self.meta)
+
+    def write(self, row: Mapping[str, Any], frame: NDArray[np.uint8] | None = None) -> None:
+        """Append one row (and, with ``save_frames``, its frame) and flush it.
+
+        Parameters
+        ----------
+        row : mapping of str to number or None
+            Values by column name; absent columns and ``None``/NaN are written
+            as empty cells. Unknown names raise :class:`DatasetError`.
+        frame : ndarray, optional
+            Image to save as ``frames/<frame_index>.png``.
+        """
+        if self.closed:
+            raise DatasetError(f"recorder for {self.path} is closed")
+        unknown = set(row) - self._index.keys()
+        if unknown:
+            raise DatasetError(f"unknown column(s) {sorted(unknown)} for {self.path.name}")
+        cells = [""] * len(self._names)
+        for k, v in row.items():
+            cells[self._index[k]] = _cell(v)
+        self._fh.write(",".join(cells) + "\n")
+        self._fh.flush()
+        self.rows += 1
+        now = time.monotonic()
+        if now - self._last_sync >= self.fsync_period_s:
+            os.fsync(self._fh.fileno())
+            self._last_sync = now
+        if frame is not None and self.save_frames:
+            import cv2
+
+            idx = int(row.get("frame_index", self.rows - 1))
+            cv2.imwrite(str(self.path / FRAMES_DIR / f"{idx:06d}.png"), frame)
+
+    def close(self, outcome: str = "completed", **extra: Any) -> Path:
+        """Close the table and complete ``meta.json`` with end time, outcome and ``extra``.
+
+        Returns the run folder. Closing twice is a no-op.
+        """
+        if self.closed:
+            return self.path
+        self.closed = True
+        try:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+        finally:
+            self._fh.close()
+        self.meta.update(extra)
+        self.meta.update(end_utc=_iso(_utc_now()), outcome=str(outcome), rows=self.rows)
+        write_json_atomic(self.path / META_FILE, self.meta)
+        return self.path
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: BaseException | None, tb: Any) -> None:
+        if exc is None:
+            self.close("completed")
+        else:
+            self.close("aborted", error=f"{type(exc).__name__}: {exc}")
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool | np.bool_):
+        return "1" if v else "0"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    x = float(v)
+    if not math.isfinite(x):
+        return ""
+    return f"{x:.9g}"
+
+
+@dataclass(frozen=True)
+class RigDataset:
+    """A recorded run, as arrays with its metadata.
+
+    Attributes
+    ----------
+    path : Path
+        The run folder.
+    columns : dict of str to ndarray, each of shape (n,)
+        The table, float64, NaN where a cell is empty.
+    meta : dict
+        ``meta.json``.
+    dictionary : dict of str to dict
+        Column name → ``{"unit", "description"}`` from ``columns.json``.
+    truncated : bool
+        True when a partial last line was dropped (the recorder was killed
+        while writing it).
+    """
+
+    path: Path
+    columns: dict[str, NDArray[np.float64]]
+    meta: dict[str, Any]
+    dictionary: dict[str, dict[str, str]] = field(default_factory=dict)
+    truncated: bool = False
+
+    def __getitem__(self, name: str) -> NDArray[np.float64]:
+        try:
+            return self.columns[name]
+        except KeyError:
+            raise KeyError(f"no column {name!r} in {self.path.name}") from None
+
+    def __len__(self) -> int:
+        return self.n_rows
+
+    @property
+    def n_rows(self) -> int:
+        """Number of rows (frames) in the table."""
+        return len(next(iter(self.columns.values()))) if self.columns else 0
+
+    @property
+    def outcome(self) -> str:
+        """The run's outcome (``"running"`` if it never closed)."""
+        return str(self.meta.get("outcome", "unknown"))
+
+    @property
+    def complete(self) -> bool:
+        """True when the recorder closed the run (whatever the outcome)."""
+        return self.outcome != "running" and self.meta.get("end_utc") is not None
+
+    def xy(self, prefix: str) -> NDArray[np.float64]:
+        """Stack ``<prefix>_x_m`` and ``<prefix>_y_m`` into shape (n, 2), m."""
+        return np.column_stack([self[f"{prefix}_x_m"], self[f"{prefix}_y_m"]])
+
+    def frame_path(self, index: int) -> Path:
+        """Path of a saved frame (it exists only if the run kept frames)."""
+        return self.path / FRAMES_DIR / f"{int(index):06d}.png"
+
+
+def load(path: str | Path) -> RigDataset:
+    """Read a run folder written by :class:`Recorder`.
+
+    Parameters
+    ----------
+    path : path
+        The run folder, or its ``data.csv`` / ``meta.json``.
+
+    Returns
+    -------
+    RigDataset
+
+    Raises
+    ------
+    DatasetError
+        When the folder, the table or the metadata is missing or malformed.
+    """
+    folder = Path(path)
+    if folder.is_file():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise DatasetError(f"no dataset at {path}: not a folder")
+    meta_path, data_path = folder / META_FILE, folder / DATA_FILE
+    for p in (meta_path, data_path):
+        if not p.is_file():
+            raise DatasetError(f"no dataset at {folder}: {p.name} is missing")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as err:
+        raise DatasetError(f"unreadable {meta_path}: {err}") from None
+    dictionary: dict[str, dict[str, str]] = {}
+    dict_path = folder / DICTIONARY_FILE
+    if dict_path.is_file():
+        try:
+            for c in json.loads(dict_path.read_text(encoding="utf-8"))["columns"]:
+                dictionary[c["name"]] = {"unit": c["unit"], "description": c["description"]}
+        except (OSError, json.JSONDecodeError, KeyError, TypeError) as err:
+            raise DatasetError(f"unreadable {dict_path}: {err}") from None
+    text = data_path.read_text(encoding="utf-8")
+    truncated = bool(text) and not text.endswith("\n")
+    if truncated:
+        text = text[: text.rfind("\n") + 1]
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows:
+        raise DatasetError(f"{data_path} has no header line")
+    header = rows[0]
+    body = rows[1:]
+    bad = [i for i, r in enumerate(body) if len(r) != len(header)]
+    if bad:
+        raise DatasetError(
+            f"{data_path}: row {bad[0] + 2} has {len(body[bad[0]])} cells, header has {len(header)}"
+        )
+    if body:
+        cells = np.array(body, dtype=object)
+        cells[cells == ""] = "nan"
+        try:
+            table = cells.astype(np.float64)
+        except ValueError as err:
+            raise DatasetError(f"{data_path}: non-numeric cell ({err})") from None
+    else:
+        table = np.empty((0, len(header)))
+    columns = {name: table[:, j].copy() for j, name in enumerate(header)}
+    return RigDataset(folder, columns, meta, dictionary, truncated)

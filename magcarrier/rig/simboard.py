@@ -1,0 +1,335 @@
+"""The rig firmware on a simulated ATmega328P: a stand-in for the real Uno.
+
+:class:`SimBoard` builds (if needed) and starts the simavr harness ``rig/simavr`` on the firmware
+``.elf``; the harness bridges the simulated UART to a pseudo-terminal (:attr:`SimBoard.port`,
+open it with pyserial or :meth:`SimBoard.open_link`) and reports every change of the coil driver
+outputs with its simulated timestamp. The simulation is paced to wall-clock time, so a host
+talking at real time sees the firmware's real timing (host-silence watchdog included).
+
+Times are simulated seconds since the simulated power-up; duties are fractions in [0, 1].
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from magcarrier.protocol import SPEC
+from magcarrier.validation import require_positive
+
+__all__ = ["PinState", "SimBoard", "SimBoardError"]
+
+ROOT = Path(__file__).resolve().parents[2]
+HARNESS = ROOT / "rig" / "simavr" / "build" / "magcarrier-simavr"
+FIRMWARE = ROOT / "rig" / "firmware" / "build" / "magcarrier_rig.elf"
+_PWM_FULL = SPEC.limits["pwm_full_scale"]
+_CHANNELS = SPEC.limits["channels"]
+
+
+class SimBoardError(RuntimeError):
+    """The simulated board could not be built, started, or stopped unexpectedly."""
+
+
+@dataclass(frozen=True)
+class PinState:
+    """The coil driver outputs at one instant.
+
+    Attributes
+    ----------
+    t : float
+        Simulated time, s.
+    pwm : tuple[int, ...]
+        Effective PWM count (0..255) on each coil's enable pin, order (+x, -x, +y, -y).
+    in_bits : int
+        IN pin levels: bit 2k = in_a of coil k, bit 2k+1 = in_b.
+    """
+
+    t: float
+    pwm: tuple[int, ...]
+    in_bits: int
+
+    @property
+    def duties(self) -> NDArray[np.float64]:
+        """Duty per coil in [0, 1], shape (4,)."""
+        return np.asarray(self.pwm, dtype=float) / _PWM_FULL
+
+    @property
+    def directions(self) -> tuple[str, ...]:
+        """Per coil ``"forward"`` (in_a high, in_b low), ``"reverse"`` or ``"brake"``."""
+        names = {1: "forward", 2: "reverse", 0: "brake", 3: "brake"}
+        return tuple(names[(self.in_bits >> (2 * k)) & 3] for k in range(_CHANNELS))
+
+    @property
+    def any_on(self) -> bool:
+        """Whether any coil has a non-zero duty."""
+        return any(self.pwm)
+
+
+def _have_toolchain() -> bool:
+    tools = ("make", "avr-gcc", "cc")
+    headers = Path("/usr/include/simavr/sim_avr.h").exists()
+    return all(shutil.which(t) for t in tools) and headers
+
+
+class SimBoard:
+    """Context manager running the firmware in the simavr harness.
+
+    Parameters
+    ----------
+    speed : float
+        Pace of the simulation relative to wall-clock time (1 = real time).
+    build : bool
+        Run ``make`` for the firmware and the harness first (a no-op when up to date).
+    start_timeout : float
+        Longest wait for the harness to come up, s.
+    harness, firmware : path, optional
+        Override the built harness binary and firmware ``.elf``.
+
+    Examples
+    --------
+    >>> with SimBoard() as board, board.open_link() as link:   # doctest: +SKIP
+    ...     link.set_duties([0.5, 0, 0, 0])
+    ...     board.pins().duties
+    """
+
+    def __init__(
+        self,
+        speed: float = 1.0,
+        *,
+        build: bool = True,
+        start_timeout: float = 10.0,
+        harness: Path | str | None = None,
+        firmware: Path | str | None = None,
+    ) -> None:
+        self.speed = require_positive("speed", speed)
+        self.start_timeout = require_positive("start_timeout", start_timeout)
+        self.harness = Path(harness) if harness else HARNESS
+        self.firmware = Path(firmware) if firmware else FIRMWARE
+        self._build = build
+        self._proc: subprocess.Popen[str] | None = None
+        self._thread: threading.Thread | None = None
+        self._cond = threading.Condition()
+        self._log: list[PinState] = []
+        self._rx: list[float] = []
+        self._tx: list[float] = []
+        self._resets: list[float] = []
+        self._other: list[str] = []
+        self._sim_t = 0.0
+        self._wall_t = 0.0
+        self._slip = 0.0
+        self._port: str | None = None
+        self._ready = False
+        self._exit: str | None = None
+
+    # -- availability and build ----------------------------------------------------------
+    @staticmethod
+    def available() -> bool:
+        """Whether the simulated board can run here (toolchain present, or already built)."""
+        return _have_toolchain() or (HARNESS.exists() and FIRMWARE.exists())
+
+    @staticmethod
+    def build_all() -> None:
+        """Build the firmware and the harness (``make -C rig/simavr``).
+
+        Raises
+        ------
+        SimBoardError
+            The toolchain is missing or the build failed (its output is in the message).
+        """
+        if not _have_toolchain():
+            raise SimBoardError(
+                "simavr toolchain missing: need make, cc, avr-gcc and libsimavr-dev "
+                "(apt-get install gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev "
+                "libsimavrparts1 libelf-dev)"
+            )
+        res = subprocess.run(
+            ["make", "-s", "-C", str(ROOT / "rig" / "simavr")],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        if res.returncode != 0:
+            raise SimBoardError(f"build failed:\n{res.stdout}\n{res.stderr}")
+
+    # -- lifecycle -----------------------------------------------------------------------
+    def start(self) -> SimBoard:
+        """Start the harness and wait until its pty is ready; returns ``self``."""
+        if self._proc is not None:
+            raise SimBoardError("already started")
+        if self._build and _have_toolchain():
+            self.build_all()
+        for p in (self.harness, self.firmware):
+            if not p.exists():
+                raise SimBoardError(f"{p} is missing; build with `make harness`")
+        self._proc = subprocess.Popen(
+            [str(self.harness), "--speed", repr(self.speed), str(self.firmware)],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            bufsize=1,
+            env={**os.environ, "SIMAVR_UART_XTERM": "0", "SIMAVR_UART_TAP": "0"},
+        )
+        self._thread = threading.Thread(target=self._reader, name="simboard-reader", daemon=True)
+        self._thread.start()
+        with self._cond:
+            ok = self._cond.wait_for(
+                lambda: (self._ready and self._port) or self._exit is not None,
+                timeout=self.start_timeout,
+            )
+        if not ok or self._exit is not None or self._port is None:
+            self.close()
+            raise SimBoardError(f"harness did not start (exit: {self._exit})")
+        return self
+
+    def _reader(self) -> None:
+        assert self._proc is not None and self._proc.stdout is not None
+        for line in self._proc.stdout:
+            parts = line.split()
+            if not parts:
+                continue
+            tag = parts[0]
+            with self._cond:
+                if tag == "@PINS":
+                    t = int(parts[1]) * 1e-9
+                    st = PinState(t, tuple(int(v) for v in parts[2:6]), int(parts[6], 16))
+                    self._log.append(st)
+                    self._sim_t = max(self._sim_t, t)
+                elif tag == "@RX":
+                    self._rx.append(int(parts[1]) * 1e-9)
+                elif tag == "@TX":
+                    self._tx.append(int(parts[1]) * 1e-9)
+                elif tag == "@T":
+                    self._sim_t = int(parts[1]) * 1e-9
+                    self._wall_t = int(parts[2]) * 1e-9
+                    self._slip = int(parts[3]) * 1e-9 if len(parts) > 3 else 0.0
+                elif tag == "@PTY":
+                    self._port = parts[1]
+                elif tag == "@READY":
+                    self._ready = True
+                elif tag == "@RESET":
+                    self._resets.append(int(parts[1]) * 1e-9)
+                elif tag == "@EXIT":
+                    self._exit = " ".join(parts[1:])
+                else:
+                    self._other.append(line.rstrip())
+                self._cond.notify_all()
+        with self._cond:
+            if self._exit is None:
+                self._exit = "harness output closed"
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        """Stop the harness (SIGTERM, then SIGKILL after 2 s) and its reader thread."""
+        proc, self._proc = self._proc, None
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=2.0)
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        if proc is not None and proc.stdout is not None:
+            proc.stdout.close()
+
+    def __enter__(self) -> SimBoard:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- observation ---------------------------------------------------------------------
+    @property
+    def port(self) -> str:
+        """Path of the pseudo-terminal bridged to the simulated UART0."""
+        if self._port is None:
+            raise SimBoardError("not started")
+        return self._port
+
+    @property
+    def running(self) -> bool:
+        """Whether the harness process is alive."""
+        return self._proc is not None and self._proc.poll() is None and self._exit is None
+
+    def pins(self) -> PinState:
+        """The latest output state."""
+        with self._cond:
+            if not self._log:
+                return PinState(0.0, (0,) * _CHANNELS, 0)
+            return self._log[-1]
+
+    def pin_log(self) -> list[PinState]:
+        """Every output change since start, in simulated-time order."""
+        with self._cond:
+            return list(self._log)
+
+    def rx_times(self) -> NDArray[np.float64]:
+        """Simulated times (s) at which a frame delimiter from the host entered the UART."""
+        with self._cond:
+            return np.asarray(self._rx, dtype=float)
+
+    def tx_times(self) -> NDArray[np.float64]:
+        """Simulated times (s) at which the firmware sent a frame delimiter."""
+        with self._cond:
+            return np.asarray(self._tx, dtype=float)
+
+    def resets(self) -> list[float]:
+        """Simulated times (s) of MCU resets seen by the harness."""
+        with self._cond:
+            return list(self._resets)
+
+    def sim_time(self) -> float:
+        """Latest simulated time reported by the harness, s (10 ms heartbeat resolution)."""
+        with self._cond:
+            return self._sim_t
+
+    def slip(self) -> float:
+        """Wall-clock time (s) the simulation fell behind real time and did not make up.
+
+        Non-zero when the machine starved the harness of CPU; the simulation then runs slower
+        than real time for a while but never faster.
+        """
+        with self._cond:
+            return self._slip
+
+    def wait_for(
+        self, predicate: Callable[[PinState], bool], timeout: float = 1.0
+    ) -> PinState | None:
+        """Wait (wall-clock ``timeout`` s) until the latest :class:`PinState` satisfies
+        ``predicate``; return it, or ``None`` on timeout."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                st = self._log[-1] if self._log else PinState(0.0, (0,) * _CHANNELS, 0)
+                if predicate(st):
+                    return st
+                left = deadline - time.monotonic()
+                if left <= 0 or self._exit is not None:
+                    return None
+                self._cond.wait(timeout=left)
+
+    def wait_sim_time(self, t: float, timeout: float = 5.0) -> bool:
+        """Wait until the simulated clock reaches ``t`` s; False on (wall-clock) timeout."""
+        with self._cond:
+            return self._cond.wait_for(
+                lambda: self._sim_t >= t or self._exit is not None, timeout=timeout
+            ) and (self._sim_t >= t)
+
+    def open_link(self, **kwargs: Any):  # -> FirmwareLink
+        """Open a :class:`~magcarrier.rig.link.FirmwareLink` on :attr:`port`."""
+        from magcarrier.rig.link import FirmwareLink
+
+        return FirmwareLink.open(self.port, **kwargs)

@@ -1,0 +1,455 @@
+"""The simulated rig: simulated plant, simulated camera, and a board speaking the real protocol.
+
+``magcarrier rig run --sim`` runs the unchanged host loop
+(:class:`magcarrier.rig.loop.ControlLoop`, the real
+:class:`magcarrier.rig.link.FirmwareLink` over a pseudo-terminal) against
+
+* a **board**: the real firmware ``.elf`` running in the AVR simulator
+  (:class:`magcarrier.rig.simboard.SimBoard`) when simavr and the built
+  firmware are available, otherwise the pure-Python stand-in
+  (:class:`magcarrier.rig.standin.StandInBoard`) that speaks the same
+  protocol. :func:`open_board` chooses; the run's metadata says which ran
+  (``board.kind``). With ``CI=true`` in the environment the stand-in is refused
+  (CI must exercise the real firmware);
+* a **plant**: :class:`SimPlant`, the particle under the four coils
+  (:class:`magcarrier.simulate.System`: the full actuation-map force or the
+  paper's linear model, the wall meniscus, Brownian motion), integrated with
+  :func:`magcarrier.plant.exact_step` on sub-steps of the frame period. The
+  coil currents are what the *board applies*: the duties read back from the
+  board (the firmware's outputs, after its clamp and its watchdog), turned
+  into currents by the coil calibration. A cut link therefore leaves the
+  plant under the firmware's watchdog, as on the real rig;
+* a **camera**: :class:`magcarrier.rig.camera.SimulatedCamera` rendering the
+  plant's true position with :class:`magcarrier.vision.render.Renderer`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any, Literal, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from magcarrier.rig.calibration import CoilCalibration
+from magcarrier.validation import ParameterError, require, require_int, require_points
+
+__all__ = [
+    "Board",
+    "BoardUnavailable",
+    "SimPlant",
+    "SimRig",
+    "SimavrBoard",
+    "make_renderer",
+    "open_board",
+    "sim_coils",
+    "simavr_available",
+]
+
+
+class BoardUnavailable(RuntimeError):
+    """The requested simulated board cannot be started here."""
+
+
+class Board(Protocol):
+    """A simulated board: a serial port and the outputs it applies."""
+
+    kind: str
+    port: str
+
+    def applied_duties(self) -> NDArray[np.float64]:
+        """Duties the board drives right now, (4,) in [0, 1]."""
+        ...
+
+    def close(self) -> None:
+        """Stop the board."""
+        ...
+
+
+class SimPlant:
+    """The particle under the coils, advanced frame by frame with what the board applies.
+
+    Parameters
+    ----------
+    system : magcarrier.simulate.System
+        True plant (``system.plant.force(xy, currents)``, ``mass``, ``drag``) and
+        particle (for the meniscus' apparent weight).
+    start : array_like, shape (2,)
+        Initial position, m.
+    duties : callable
+        ``duties() -> (4,)``: the board's applied duties, read at each frame.
+    coils : CoilCalibration
+        Duties → currents.
+    disturbances : magcarrier.disturbances.Disturbances, optional
+        Meniscus and Brownian motion (``noise_std`` is not used here: the
+        measurement noise comes from the rendered frames and the detector).
+    substeps : int
+        Plant steps per :meth:`advance` call.
+    seed : int
+        Seed of the Brownian motion.
+    half_width : float
+        Half the reservoir's side, m: the particle's centre stays a radius
+        inside the walls (it stops there, velocity zeroed), so a runaway
+        command cannot send it out of the model's domain.
+    """
+
+    def __init__(
+        self,
+        system: Any,
+        start: ArrayLike,
+        duties: Callable[[], ArrayLike],
+        coils: CoilCalibration,
+        *,
+        disturbances: Any = None,
+        substeps: int = 4,
+        seed: int = 0,
+        half_width: float = 5e-3,
+    ) -> None:
+        from magcarrier.disturbances import Disturbances, apparent_weight
+
+        p = require_points("start", start, dim=2)
+        require(p.shape == (2,), "start", p, "an array of shape (2,)")
+        self.system = system
+        self.coils = coils
+        self.duties = duties
+        self.substeps = require_int("substeps", substeps, minimum=1, maximum=10_000)
+        self.disturbances = disturbances if disturbances is not None else Disturbances()
+        self._weight = (
+            apparent_weight(system.particle) if self.disturbances.meniscus is not None else 0.0
+        )
+        self._diffusion = self.disturbances.diffusion(system.plant.drag)
+        self._rng = np.random.default_rng(seed)
+        self._limit = float(half_width) - float(system.particle.radius)
+        require(self._limit > 0, "half_width", half_width, "> the particle radius")
+        self._pos = p.copy()
+        self._vel = np.zeros(2)
+        self.t = 0.0
+        self.last_currents = np.zeros(4)
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """True position, (2,) m."""
+        return self._pos.copy()
+
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        """True velocity, (2,) m/s."""
+        return self._vel.copy()
+
+    def advance(self, dt: float) -> None:
+        """Integrate over ``dt`` s with the currents of the board's present duties."""
+        from magcarrier.plant import exact_step
+
+        if not (np.isfinite(dt) and dt > 0):
+            raise ParameterError("dt", dt, "> 0 (s)")
+        cur = self.coils.currents(np.clip(np.asarray(self.duties(), dtype=float), 0.0, 1.0))
+        self.last_currents = cur
+        h = dt / self.substeps
+        plant = self.system.plant
+        men = self.disturbances.meniscus
+        for _ in range(self.substeps):
+            f = plant.force(self._pos, cur)
+            if men is not None:
+                f = f + men.force(self._pos, self._weight)
+            self._pos, self._vel = exact_step(self._pos, self._vel, f, h, plant.mass, plant.drag)
+            if self._diffusion > 0:
+                self._pos = self._pos + np.sqrt(
+                    2 * self._diffusion * h
+                ) * self._rng.standard_normal(2)
+        self.t += dt
+
+
+def make_renderer(
+    config: Any = None, seed: int = 0
+) -> Callable[[NDArray[np.float64] | None, int], NDArray[np.uint8]]:
+    """A ``renderer(position or None, frame index) -> BGR image`` for the simulated camera.
+
+    Parameters
+    ----------
+    config : magcarrier.vision.render.RenderConfig, optional
+        Appearance and camera calibration (default ``RenderConfig()``).
+    seed : int
+        Seed of the static scene and the sensor noise.
+    """
+    from magcarrier.vision.render import Renderer
+
+    renderer = Renderer(config, seed)
+
+    def render(position: NDArray[np.float64] | None, index: int) -> NDArray[np.uint8]:
+        return renderer.render(position, int(index))[0]
+
+    render.config = renderer.config  # type: ignore[attr-defined]
+    return render
+
+
+BoardKind = Literal["auto", "simavr", "standin"]
+
+
+def open_board(kind: BoardKind = "auto", **kwargs: Any) -> Board:
+    """Start a simulated board speaking the rig protocol on a pseudo-terminal.
+
+    Parameters
+    ----------
+    kind : {"auto", "simavr", "standin"}
+        ``"simavr"``: the real firmware in the AVR simulator; ``"standin"``: the
+        pure-Python stand-in; ``"auto"``: simavr when available, else the
+        stand-in, except under ``CI=true`` where simavr is required.
+    **kwargs
+        Passed to the board's constructor.
+
+    Returns
+    -------
+    Board
+        Its ``kind`` is ``"simavr"`` or ``"standin"``.
+
+    Raises
+    ------
+    BoardUnavailable
+        When the requested board cannot run here.
+    """
+    if kind not in ("auto", "simavr", "standin"):
+        raise ParameterError("board", kind, "'auto', 'simavr' or 'standin'")
+    in_ci = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+    if kind in ("auto", "simavr"):
+        if simavr_available():
+            return SimavrBoard(**kwargs)
+        if kind == "simavr" or in_ci:
+            raise BoardUnavailable(
+                "the AVR simulator or the firmware is not available: install simavr "
+                "(make apt-deps) and build with make firmware harness"
+            )
+    from magcarrier.rig.standin import StandInBoard
+
+    return StandInBoard(**kwargs)
+
+
+class SimavrBoard:
+    """The real firmware in the AVR simulator (:class:`magcarrier.rig.simboard.SimBoard`).
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to ``SimBoard`` (``speed``, ``build`` …).
+
+    Attributes
+    ----------
+    kind : str
+        ``"simavr"``.
+    port : str
+        The harness' pseudo-terminal.
+    """
+
+    kind = "simavr"
+
+    def __init__(self, **kwargs: Any) -> None:
+        from magcarrier.rig.simboard import SimBoard, SimBoardError
+
+        try:
+            self.board = SimBoard(**kwargs).start()
+        except SimBoardError as err:
+            raise BoardUnavailable(str(err)) from None
+        self.port = self.board.port
+
+    def applied_duties(self) -> NDArray[np.float64]:
+        """Duties on the simulated enable pins (the firmware's 8-bit PWM), (4,)."""
+        return self.board.pins().duties
+
+    def pins(self) -> Any:
+        """Latest :class:`~magcarrier.rig.simboard.PinState`."""
+        return self.board.pins()
+
+    def info(self) -> dict[str, Any]:
+        """Description for a dataset's metadata."""
+        return {
+            "kind": self.kind,
+            "port": self.port,
+            "firmware": str(self.board.firmware),
+            "harness": str(self.board.harness),
+        }
+
+    def close(self) -> None:
+        """Stop the harness."""
+        self.board.close()
+
+
+def simavr_available() -> bool:
+    """Whether the AVR simulator and the firmware can run here."""
+    from magcarrier.rig.simboard import SimBoard
+
+    return SimBoard.available()
+
+
+SIM_SUPPLY_VOLTAGE = 5.0
+"""Coil supply of the simulated rig, V (see :func:`sim_coils`)."""
+
+
+def sim_coils() -> CoilCalibration:
+    """The simulated rig's coil calibration: the spec's coils on a 5 V supply.
+
+    Our field model makes the particle very responsive (about 1 m/s per A² at
+    the reservoir centre), so the few-mA currents of the paper's speeds sit on
+    the first steps of the firmware's 8-bit PWM: on the spec's 15 V supply one
+    PWM step is ≈ 9.5 mA and the particle would dither by tens of µm per frame.
+    5 V (about the lowest an L298N takes) makes the steps 3 mA; the maximum
+    current, 0.6 A at the firmware's duty cap, is still far above what the runs
+    need (a few tens of mA). A real rig sets its own supply here and in
+    ``rig/protocol/protocol.toml``.
+    """
+    return CoilCalibration.from_spec(supply_voltage=SIM_SUPPLY_VOLTAGE)
+
+
+class SimRig:
+    """Board, link, plant and camera of one simulated-rig run (a context manager).
+
+    Parameters
+    ----------
+    trajectory : magcarrier.trajectory.Trajectory
+        Reference; the particle starts at its start unless ``start`` is given.
+    board : {"auto", "simavr", "standin"}
+        Which board runs the protocol (see :func:`open_board`).
+    fps : float
+        Camera frame rate, frames/s.
+    realtime : bool
+        Pace the camera in wall time (like the real rig) or run lockstep.
+    seed : int
+        Seed of the rendered scene, the sensor noise and the Brownian motion.
+    model : {"full", "paper"}
+        True plant (:meth:`magcarrier.simulate.System.build`).
+    mode : {"paper", "force"}
+        Allocation mode (controller output = current or force).
+    meniscus : bool
+        Wall meniscus force on (:class:`magcarrier.disturbances.Meniscus`).
+    brownian : bool
+        Brownian motion on.
+    start : array_like, shape (2,), optional
+        Initial true position, m.
+    drop, hide : callable, optional
+        Camera faults (see :class:`~magcarrier.rig.camera.SimulatedCamera`).
+    duration_s : float, optional
+        Camera stream length, s.
+    coils : CoilCalibration, optional
+        Default :func:`sim_coils`.
+    render_config : magcarrier.vision.render.RenderConfig, optional
+        Appearance and camera calibration of the frames.
+    """
+
+    def __init__(
+        self,
+        trajectory: Any,
+        *,
+        board: BoardKind = "auto",
+        fps: float = 30.0,
+        realtime: bool = False,
+        seed: int = 0,
+        model: Literal["full", "paper"] = "full",
+        mode: Literal["paper", "force"] = "paper",
+        meniscus: bool = True,
+        brownian: bool = False,
+        start: ArrayLike | None = None,
+        drop: Callable[[int], bool] | None = None,
+        hide: Callable[[int], bool] | None = None,
+        duration_s: float | None = None,
+        coils: CoilCalibration | None = None,
+        render_config: Any = None,
+        link_timeout_s: float = 0.05,
+    ) -> None:
+        from magcarrier.disturbances import Disturbances, Meniscus
+        from magcarrier.rig.camera import SimulatedCamera
+        from magcarrier.rig.link import FirmwareLink
+        from magcarrier.simulate import System
+        from magcarrier.vision.render import RenderConfig
+
+        self.settings = {
+            "fps": fps,
+            "realtime": realtime,
+            "seed": seed,
+            "model": model,
+            "mode": mode,
+            "meniscus": meniscus,
+            "brownian": brownian,
+        }
+        self.mode = mode
+        self.coils = coils if coils is not None else sim_coils()
+        self.system = System.build(model, mode)
+        self.render_config = render_config if render_config is not None else RenderConfig()
+        self.calibration = self.render_config.calibration
+        self.board: Any = open_board(board)
+        self.link: Any = None
+        self.camera: Any = None
+        try:
+            self.link = FirmwareLink.open(self.board.port, timeout=link_timeout_s)
+            self.status = self.link.status()
+            self.disturbances = Disturbances(
+                meniscus=Meniscus() if meniscus else None, brownian=brownian
+            )
+            start_xy = trajectory.pos[0] if start is None else start
+            self.plant = SimPlant(
+                self.system,
+                start_xy,
+                self.board.applied_duties,
+                self.coils,
+                disturbances=self.disturbances,
+                seed=seed,
+            )
+            self.renderer = make_renderer(self.render_config, seed)
+            self.camera = SimulatedCamera(
+                self.plant,
+                self.renderer,
+                fps=fps,
+                realtime=realtime,
+                drop=drop,
+                hide=hide,
+                duration_s=duration_s,
+            )
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def kind(self) -> str:
+        """Which board ran: ``"simavr"`` or ``"standin"``."""
+        return self.board.kind
+
+    def meta(self) -> dict[str, Any]:
+        """Metadata of the simulated rig for the dataset."""
+        from dataclasses import asdict
+
+        st = self.status
+        return {
+            "rig": "simulated",
+            "board": {**self.board.info(), "firmware_version": list(st.version)},
+            "firmware_version": f"{st.version[0]}.{st.version[1]}",
+            "firmware_status": {
+                "uptime_s": st.uptime_s,
+                "watchdog_timeout_s": st.watchdog_timeout_s,
+                "max_duty": st.max_duty,
+                "bad_frames": st.bad_frames,
+                "watchdog_trips": st.watchdog_trips,
+            },
+            "simulation": {
+                **self.settings,
+                "substeps": self.plant.substeps,
+                "true_particle": asdict(self.system.particle),
+            },
+            "camera": self.camera.info(),
+            "calibration": asdict(self.calibration),
+            "coils": self.coils.to_dict(),
+        }
+
+    def close(self) -> None:
+        """Stop the camera, close the link (the firmware's watchdog is left to act) and the board."""
+        if self.camera is not None:
+            self.camera.close()
+        if self.link is not None:
+            try:
+                self.link.close()
+            except Exception:
+                pass
+        self.board.close()
+
+    def __enter__(self) -> SimRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

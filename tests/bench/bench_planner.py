@@ -1,0 +1,124 @@
+"""Planner benchmark: paper-scene planning time; success and time over random scenes.
+
+* Planning time on the paper scene (median of repeated runs; target <= 5 ms).
+* 200 seeded random solvable scenes (:func:`magcarrier.scene.random_scene`: a
+  channel with 1–5 clots): success rate and p50/p95 planning time for plain APF
+  (``escape="none"``) and with escapes (default, target >= 99 % reached); the same
+  with a wide influence radius (Q* = 200 µm), where plain APF stalls more often.
+* Path quality against a reference: the shortest collision-free path on a 10 µm
+  grid (``scipy.sparse.csgraph.dijkstra``, 8-connected, cells with clearance below
+  the particle radius removed) — ratio of our path length to it, and of times.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import replace
+
+import numpy as np
+
+from magcarrier.planner import APFParams, PlannerWarning, plan
+from magcarrier.scene import Scene, random_scene, scene_path
+
+
+def _grid_shortest(scene: Scene, h: float = 10e-6) -> tuple[float, float]:
+    """Length (m) of the grid shortest path start→goal and its computing time (s)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    t0 = time.perf_counter()
+    g = np.arange(-1.5e-3, 1.5e-3 + h / 2, h)
+    x, y = np.meshgrid(g, g, indexing="ij")
+    pts = np.stack([x, y], axis=-1)
+    free = (scene.clearance(pts) >= scene.particle_radius) & scene.inside_channel(pts)
+    n = g.size
+    idx = np.arange(n * n).reshape(n, n)
+    rows, cols, w = [], [], []
+    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        a = idx[: n - di, max(0, -dj) : n - max(0, dj)]
+        b = idx[di:, max(0, dj) : n + min(0, dj)]
+        ok = free.ravel()[a.ravel()] & free.ravel()[b.ravel()]
+        rows.append(a.ravel()[ok])
+        cols.append(b.ravel()[ok])
+        w.append(np.full(ok.sum(), h * np.hypot(di, dj)))
+    m = coo_matrix(
+        (np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(n * n, n * n)
+    )
+    near = lambda p: idx[np.argmin(np.abs(g - p[0])), np.argmin(np.abs(g - p[1]))]  # noqa: E731
+    d = dijkstra(m.tocsr(), directed=False, indices=near(scene.start))
+    return float(d[near(scene.goal)]), time.perf_counter() - t0
+
+
+def _random_set(n: int, params: APFParams) -> dict:
+    reached, times = 0, []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlannerWarning)
+        for seed in range(n):
+            r = plan(random_scene(seed), params)
+            reached += r.reached
+            times.append(r.wall_time_s)
+    t = np.array(times)
+    return {
+        "rate": reached / n,
+        "p50_ms": float(np.percentile(t, 50) * 1e3),
+        "p95_ms": float(np.percentile(t, 95) * 1e3),
+    }
+
+
+def run(quick: bool) -> dict:
+    """Run the planner benchmark; return the summary rows and raw numbers."""
+    paper = Scene.load(scene_path("paper"))
+    params = APFParams()
+    plan(paper, params)  # warm-up
+    reps = 10 if quick else 50
+    times = [plan(paper, params).wall_time_s for _ in range(reps)]
+    res = plan(paper, params)
+    t_paper = float(np.median(times))
+    n = 30 if quick else 200
+    sets = {}
+    for label, base in (("default", params), ("wide Q*", replace(params, q_star=200e-6, eta=1e-9))):
+        sets[label] = {
+            "plain": _random_set(n, replace(base, escape="none")),
+            "escapes": _random_set(n, base),
+        }
+    ref_len, ref_time = _grid_shortest(paper)
+    summary = [
+        {
+            "metric": "paper scene planning time (median)",
+            "value": t_paper * 1e3,
+            "unit": "ms",
+            "target": "<= 5",
+            "ok": t_paper <= 5e-3,
+            "note": f"{reps} runs, {res.iterations} iterations, status {res.status}",
+        },
+        {
+            "metric": "paper scene path length / grid shortest path",
+            "value": res.length / ref_len,
+            "unit": "",
+            "target": "",
+            "ok": None,
+            "note": f"reference: scipy dijkstra on a 10 µm grid, {ref_len * 1e3:.3f} mm "
+            f"in {ref_time * 1e3:.0f} ms (time ratio ours/ref {t_paper / ref_time:.3g})",
+        },
+    ]
+    for label, d in sets.items():
+        for kind in ("plain", "escapes"):
+            s = d[kind]
+            ok = s["rate"] >= 0.99 if kind == "escapes" else None
+            summary.append(
+                {
+                    "metric": f"random scenes ({label}), {kind} APF: reached",
+                    "value": 100 * s["rate"],
+                    "unit": "%",
+                    "target": ">= 99" if kind == "escapes" else "reported",
+                    "ok": ok,
+                    "note": f"{n} seeded scenes; p50 {s['p50_ms']:.2f} ms, p95 {s['p95_ms']:.2f} ms",
+                }
+            )
+    return {
+        "summary": summary,
+        "paper_times_s": times,
+        "random": sets,
+        "grid_reference": {"length_m": ref_len, "time_s": ref_time},
+    }

@@ -1,0 +1,81 @@
+"""``magcarrier simulate``: JSON keys, exit codes, one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from magcarrier.cli import main
+from magcarrier.scene import scene_path
+
+KEYS = {"ise_x_mm2s", "ise_y_mm2s", "sse_um", "max_dev_um", "reached", "collided", "duration_s"}
+
+
+def _run(capsys, *argv):
+    code = main(["simulate", *argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_json_output_has_the_documented_keys(capsys):
+    code, out, _ = _run(
+        capsys,
+        "--scene", str(scene_path("paper")), "--controller", "anpid", "--speed", "1e-3",
+        "--settle", "1", "--json",
+    )  # fmt: skip
+    d = json.loads(out)
+    assert set(d) == KEYS
+    assert code == 0 and d["reached"] and not d["collided"]
+    assert d["duration_s"] > 3 and d["ise_x_mm2s"] > 0
+
+
+def test_text_output_and_model_switches(capsys):
+    code, out, _ = _run(
+        capsys,
+        "--scene", str(scene_path("wall_goal")), "--controller", "pid", "--speed", "2e-4",
+        "--model", "full", "--no-meniscus", "--seed", "3", "--settle", "1",
+    )  # fmt: skip
+    assert "sse_um" in out and "full model" in out
+    assert code in (0, 1)
+
+
+def test_gains_from_another_kind_are_accepted(capsys, tmp_path):
+    from magcarrier.tuning import GAINS_DIR
+
+    code, out, _ = _run(
+        capsys,
+        "--scene", str(scene_path("paper")), "--controller", "pid", "--speed", "5e-4",
+        "--gains", str(GAINS_DIR / "anpid_hand.json"), "--settle", "1", "--json",
+    )  # fmt: skip
+    assert set(json.loads(out)) == KEYS
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--speed", "-1"], "--speed"),
+        (["--speed", "0"], "--speed"),
+        (["--speed", "1e-3", "--noise-um", "-2"], "--noise-um"),
+        (["--speed", "1e-3", "--gains", "missing.json"], "gain file not found"),
+    ],
+)
+def test_invalid_arguments_give_one_line_errors(capsys, argv, message):
+    code, _, err = _run(capsys, "--scene", str(scene_path("paper")), *argv)
+    assert code == 2 and message in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_missing_scene_and_scene_without_path(capsys, tmp_path):
+    code, _, err = _run(capsys, "--scene", str(tmp_path / "none.toml"), "--speed", "1e-3")
+    assert code == 2 and "scene file not found" in err
+    # a goal enclosed by obstacles: the planner cannot reach it
+    walled = tmp_path / "walled.toml"
+    obstacles = "".join(
+        f"[[obstacle]]\ncenter = [{1e-3 + 0.4e-3 * c:.6e}, {0.4e-3 * s:.6e}]\nradius = 0.2e-3\n"
+        for c, s in [(1, 0), (-1, 0), (0, 1), (0, -1), (0.75, 0.75), (-0.75, 0.75),
+                     (0.75, -0.75), (-0.75, -0.75)]
+    )  # fmt: skip
+    walled.write_text(f'name = "walled"\nstart = [-2e-3, 0.0]\ngoal = [1e-3, 0.0]\n{obstacles}')
+    code, _, err = _run(capsys, "--scene", str(walled), "--speed", "1e-3")
+    assert code in (1, 2) and "error" in err

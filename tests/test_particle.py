@@ -1,0 +1,81 @@
+"""Particle constants (Eq 2–4, 11–14, 27–28) against closed forms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from magcarrier.loops import MU0
+from magcarrier.paper import REYNOLDS_BOUND, SPEED_BOUND, b_constant
+from magcarrier.particle import PLA_M_DENSITY, Particle
+from magcarrier.validation import ParameterError
+
+P = Particle()
+
+
+def test_paper_defaults_and_closed_forms():
+    r = 50e-6
+    assert P.radius == r
+    assert P.volume == pytest.approx(4 / 3 * np.pi * r**3, rel=1e-15)
+    assert P.mass == pytest.approx(PLA_M_DENSITY * 4 / 3 * np.pi * r**3)
+    a = 4 / 3 * np.pi * r**3 * 0.17 / (4e-7 * np.pi * 1.17)
+    assert P.magnetic_coefficient == pytest.approx(a, rel=1e-14)
+    assert P.drag_coefficient == pytest.approx(6 * np.pi * 1e-3 * r)
+    assert P.time_constant == pytest.approx(P.mass / (6 * np.pi * 1e-3 * r))
+    # T = 2 ρ_p r² / (9 η) for a sphere
+    assert P.time_constant == pytest.approx(2 * PLA_M_DENSITY * r**2 / (9 * 1e-3))
+
+
+def test_reynolds_at_the_papers_speed_bound_is_below_its_bound():
+    re = P.reynolds(SPEED_BOUND)
+    assert re == pytest.approx(2 * 998.2 * 1e-3 * 50e-6 / 1e-3)
+    assert re < REYNOLDS_BOUND  # Stokes drag (Eq 12) holds
+
+
+def test_moment_force_drag_and_terminal_velocity():
+    b = np.array([0.1, -0.2, 0.05])
+    m = P.moment(b)
+    np.testing.assert_allclose(m, P.volume * 0.17 / (MU0 * 1.17) * b)
+    g = np.array([[3.0, -4.0]])
+    f = P.force(g)
+    v = P.terminal_velocity(f)
+    np.testing.assert_allclose(P.drag(v) + f, 0.0, atol=1e-25)
+    np.testing.assert_allclose(P.acceleration(f, v), 0.0, atol=1e-12)
+    np.testing.assert_allclose(P.acceleration(f, 0 * v), f / P.mass)
+
+
+def test_plant_gain_is_terminal_speed_per_ampere_squared():
+    b = b_constant("si")
+    k = P.plant_gain(b)
+    assert k == pytest.approx(float(P.terminal_velocity(P.force(b))))
+
+
+@given(st.floats(1e-6, 1e-3), st.floats(1e-3, 1.0), st.floats(0.1, 10.0))
+def test_force_scales_with_volume_and_speed_with_r_squared(d, chi, g):
+    p = Particle(diameter=d, susceptibility=chi)
+    q = Particle(diameter=2 * d, susceptibility=chi)
+    assert float(q.force(g)) == pytest.approx(8 * float(p.force(g)), rel=1e-12)
+    assert q.plant_gain(g) == pytest.approx(4 * p.plant_gain(g), rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "name", ["diameter", "susceptibility", "density", "viscosity", "fluid_density"]
+)
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan")])
+def test_bad_parameters_raise(name, value):
+    with pytest.raises(ParameterError) as err:
+        Particle(**{name: value})
+    assert err.value.name == name
+
+
+def test_bad_arrays_raise():
+    with pytest.raises(ParameterError, match="grad_b2"):
+        P.force([np.nan])
+    with pytest.raises(ParameterError, match="speed"):
+        P.reynolds(np.inf)
+    with pytest.raises(ParameterError, match="b"):
+        P.plant_gain(-1.0)
+    with pytest.raises(ParameterError, match="velocity"):
+        P.drag([np.nan])

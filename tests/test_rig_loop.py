@@ -1,0 +1,327 @@
+"""The control loop with fake devices, and the coil calibration."""
+
+from __future__ import annotations
+
+import os
+import signal
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from magcarrier.controllers import PID
+from magcarrier.rig.calibration import CoilCalibration
+from magcarrier.rig.camera import SimulatedCamera
+from magcarrier.rig.dataset import RUN_COLUMNS, Recorder, load
+from magcarrier.rig.loop import ControlLoop, Estimate, LoopConfig, latency_summary
+from magcarrier.validation import ParameterError
+
+# -- coil calibration --------------------------------------------------------------------
+
+
+def test_calibration_closed_form_at_a_known_point():
+    cal = CoilCalibration(
+        supply_voltage=12.0, coil_resistance=6.0, driver_drop_v=1.0, driver_drop_ohm=0.5
+    )
+    # I = 1 A: drop 1.5 V, headroom 10.5 V, duty = 6/10.5
+    np.testing.assert_allclose(cal.duties([1.0, 0, 0, 0])[0], 6.0 / 10.5)
+    np.testing.assert_allclose(cal.currents([1.0] * 4), (12 - 1) / 6.5)
+    np.testing.assert_allclose(cal.max_current, (12 - 1) / 6.5)
+
+
+@given(
+    st.lists(st.floats(0, 2.0), min_size=4, max_size=4),
+    st.floats(12, 30),
+    st.floats(4, 8),
+)
+def test_calibration_round_trip(currents, supply, r):
+    cal = CoilCalibration(supply_voltage=supply, coil_resistance=r)
+    i = np.asarray(currents)
+    reach = i <= cal.max_current
+    back = cal.currents(cal.duties(i))
+    np.testing.assert_allclose(back[reach], i[reach], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(back[~reach], cal.max_current[~reach])
+
+
+def test_calibration_per_coil_resistance_and_clip():
+    cal = CoilCalibration(coil_resistance=(5.0, 6.0, 7.0, 8.0), max_duty=0.8)
+    d = cal.duties(np.full((3, 4), 1.0))
+    assert d.shape == (3, 4) and np.all(np.diff(d[0]) > 0)  # larger R needs more duty
+    assert np.all(cal.duties(np.full(4, 50.0)) == 0.8)
+    with pytest.raises(ParameterError, match="max_current"):
+        cal.duties(np.full(4, 50.0), clip=False)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"supply_voltage": 0}, "supply_voltage"),
+        ({"coil_resistance": -6}, "coil_resistance"),
+        ({"coil_resistance": (6, 6, 6)}, "coil_resistance"),
+        ({"driver_drop_v": 20}, "driver_drop_v"),
+        ({"driver_drop_ohm": -1}, "driver_drop_ohm"),
+        ({"max_duty": 1.5}, "max_duty"),
+    ],
+)
+def test_calibration_rejects_bad_parameters(kwargs, name):
+    with pytest.raises(ParameterError, match=name):
+        CoilCalibration(**kwargs)
+
+
+def test_calibration_rejects_bad_inputs():
+    cal = CoilCalibration()
+    with pytest.raises(ParameterError, match="only pull"):
+        cal.duties([-0.1, 0, 0, 0])
+    with pytest.raises(ParameterError, match=r"\(\.\.\., 4\)"):
+        cal.duties([0.1, 0.2])
+    with pytest.raises(ParameterError, match=r"in \[0, 1\]"):
+        cal.currents([1.2, 0, 0, 0])
+
+
+# -- the loop with fake devices ----------------------------------------------------------
+
+
+class FakeLink:
+    """Records what the loop sends; can fail after a number of SETs."""
+
+    def __init__(self, fail_after: int | None = None) -> None:
+        self.duties = np.zeros(4)
+        self.sets = 0
+        self.stops = 0
+        self.fail_after = fail_after
+        self.dead = False
+
+    def set_duties(self, duties):
+        if self.dead or (self.fail_after is not None and self.sets >= self.fail_after):
+            self.dead = True
+            raise OSError("link cut")
+        self.duties = np.asarray(duties, float).copy()
+        self.sets += 1
+
+    def stop(self):
+        if self.dead:
+            raise OSError("link cut")
+        self.duties = np.zeros(4)
+        self.stops += 1
+
+
+COILS = CoilCalibration()
+GAIN = 1e-3  # plant: velocity = GAIN * signed axis current, m/s per A
+
+
+class IntegratorPlant:
+    """dx/dt = GAIN * (I(+x) - I(-x), I(+y) - I(-y)), currents read back from the link's duties."""
+
+    def __init__(self, link: FakeLink, start=(0.0, 0.0)) -> None:
+        self.link = link
+        self.pos = np.asarray(start, float)
+
+    @property
+    def position(self):
+        return self.pos.copy()
+
+    def advance(self, dt):
+        i = COILS.currents(self.link.duties)
+        self.pos = self.pos + GAIN * dt * np.array([i[0] - i[1], i[2] - i[3]])
+
+
+def _allocator(u, xy):
+    """Command = signed axis current, A: the coil on the command's side pulls."""
+    i = np.clip(np.abs(u), 0, 2.0)
+    return np.array([i[0] * (u[0] > 0), i[0] * (u[0] < 0), i[1] * (u[1] > 0), i[1] * (u[1] < 0)])
+
+
+def _render(pos, index):
+    return np.full((2, 2, 3), 0 if pos is None else 255, np.uint8)
+
+
+def _build(
+    tmp_path,
+    *,
+    link=None,
+    goal=(2e-4, -1e-4),
+    duration=1.0,
+    config=None,
+    camera_kw=None,
+    on_status=None,
+):
+    link = link or FakeLink()
+    plant = IntegratorPlant(link)
+    cam = SimulatedCamera(plant, _render, fps=50, **(camera_kw or {}))
+    goal = np.asarray(goal)
+
+    def detector(image, prediction):
+        if image[0, 0, 0] == 0:
+            return None
+        # pixels = metres * 1e6 (1 µm/px), row axis pointing -y
+        p = plant.position
+        return SimpleNamespace(x=p[0] * 1e6, y=-p[1] * 1e6, radius=8.0, quality=1.0)
+
+    last = {"p": np.zeros(2)}
+
+    def tracker(t, xy):
+        if xy is not None:
+            last["p"] = np.asarray(xy)
+        return Estimate(last["p"].copy(), np.zeros(2), lost=xy is None)
+
+    def reference(t):
+        s = min(max(t / duration, 0.0), 1.0)
+        return goal * s, goal / duration * (0 < t < duration)
+
+    rec = Recorder(tmp_path, "loop", {"test": True})
+    loop = ControlLoop(
+        camera=cam,
+        link=link,
+        detector=detector,
+        to_world=lambda px: np.array([px[0], -px[1]]) * 1e-6,
+        to_pixels=lambda xy: np.array([xy[0], -xy[1]]) * 1e6,
+        tracker=tracker,
+        reference=reference,
+        reference_duration=duration,
+        goal=goal,
+        controller=PID(kp=2e4, ki=2e4, u_min=-2, u_max=2),
+        allocator=_allocator,
+        coils=COILS,
+        config=config or LoopConfig(goal_tolerance=5e-6, settle_s=0.2, timeout_after_end_s=3.0),
+        recorder=rec,
+        on_status=on_status,
+    )
+    return loop, link, plant, cam
+
+
+def test_loop_reaches_the_goal_and_records_every_column(tmp_path):
+    loop, link, plant, _ = _build(tmp_path)
+    res = loop.run()
+    assert res.outcome == "reached", res
+    assert np.hypot(*(plant.position - loop.goal)) <= 5e-6
+    assert link.stops >= 1 and np.all(link.duties == 0)  # coils off at the end
+    ds = load(res.path)
+    assert ds.outcome == "reached" and ds.n_rows == res.frames == link.sets
+    assert set(ds.columns) == {c.name for c in RUN_COLUMNS}
+    assert ds.meta["coils_off"] == "host"
+    np.testing.assert_allclose(ds["err_x_m"], ds["ref_x_m"] - ds["est_x_m"], atol=1e-12)
+    # the recorded currents and duties agree with the calibration, and only pulling coils
+    i = np.column_stack([ds[f"i_{k}_A"] for k in ("px", "mx", "py", "my")])
+    d = np.column_stack([ds[f"duty_{k}"] for k in ("px", "mx", "py", "my")])
+    np.testing.assert_allclose(COILS.duties(i), d, rtol=1e-7, atol=1e-9)
+    assert not np.any((i[:, 0] > 0) & (i[:, 1] > 0)) and not np.any((i[:, 2] > 0) & (i[:, 3] > 0))
+    np.testing.assert_allclose(ds["t_s"], ds["frame_index"] / 50, atol=1e-9)
+    assert np.isnan(ds["period_s"][0]) and np.all(ds["latency_s"] > 0)
+    np.testing.assert_allclose(
+        ds.meta["summary"]["latency_p99_s"], np.percentile(ds["latency_s"], 99), rtol=1e-6
+    )
+
+
+def test_link_cut_mid_run_aborts_keeping_rows(tmp_path):
+    loop, link, _, _ = _build(tmp_path, link=FakeLink(fail_after=20))
+    res = loop.run()
+    assert res.outcome == "aborted" and "link cut" in res.error
+    assert isinstance(res.exception, OSError)
+    ds = load(res.path)
+    assert ds.outcome == "aborted" and ds.n_rows == 20
+    assert ds.meta["coils_off"] == "firmware watchdog"
+    with pytest.raises(OSError, match="link cut"):
+        _build(tmp_path, link=FakeLink(fail_after=3))[0].run(raise_errors=True)
+
+
+def test_dropped_frames_are_counted_and_coasted(tmp_path):
+    loop, link, plant, cam = _build(tmp_path, camera_kw={"drop": lambda i: 10 <= i < 15})
+    res = loop.run()
+    assert res.outcome == "reached"
+    ds = load(res.path)
+    gaps = np.diff(ds["frame_index"])
+    assert gaps.max() == 6 and ds["dropped_frames"][-1] == 5 == res.summary["dropped_frames"]
+
+
+def test_particle_lost_too_long_switches_coils_off(tmp_path):
+    cfg = LoopConfig(lost_limit_s=0.3, goal_tolerance=5e-6)
+    loop, link, _, _ = _build(tmp_path, config=cfg, camera_kw={"hide": lambda i: i >= 10})
+    res = loop.run()
+    assert res.outcome == "lost"
+    ds = load(res.path)
+    assert np.all(ds["found"][:10] == 1) and np.all(ds["found"][10:] == 0)
+    # coasted (coils on) for up to 0.3 s, then off
+    t_lost = ds["t_s"][9]
+    assert ds["t_s"][-1] - t_lost == pytest.approx(0.3 + 0.02, abs=0.021)
+    assert ds["duty_px"][-1] == 0 and np.all(link.duties == 0)
+
+
+def test_short_hide_is_coasted_through(tmp_path):
+    loop, *_ = _build(tmp_path, camera_kw={"hide": lambda i: 10 <= i < 20})
+    res = loop.run()
+    ds = load(res.path)
+    assert res.outcome == "reached" and ds["lost"][12] == 1 and ds["found"][12] == 0
+
+
+def test_timeout_when_the_goal_cannot_be_held(tmp_path):
+    cfg = LoopConfig(goal_tolerance=1e-12, settle_s=0.1, timeout_after_end_s=0.5)
+    loop, link, *_ = _build(tmp_path, config=cfg)
+    res = loop.run()
+    assert res.outcome == "timeout" and link.stops >= 1
+    cfg = LoopConfig(max_duration_s=0.2)
+    res = _build(tmp_path, config=cfg)[0].run()
+    assert res.outcome == "timeout" and res.frames == 11
+
+
+def test_camera_end(tmp_path):
+    loop, link, *_ = _build(tmp_path, camera_kw={"duration_s": 0.1})
+    res = loop.run()
+    assert res.outcome == "camera_ended" and res.frames == 6 and np.all(link.duties == 0)
+
+
+def test_ctrl_c_and_sigterm_switch_coils_off(tmp_path):
+    def interrupt(row):
+        if row["frame_index"] == 5:
+            raise KeyboardInterrupt
+
+    loop, link, *_ = _build(tmp_path, on_status=interrupt)
+    res = loop.run()
+    assert res.outcome == "interrupted" and res.frames == 6 and np.all(link.duties == 0)
+    assert load(res.path).outcome == "interrupted"
+
+    def terminate(row):
+        if row["frame_index"] == 5:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    before = signal.getsignal(signal.SIGTERM)
+    loop, link, *_ = _build(tmp_path, on_status=terminate)
+    res = loop.run()
+    assert res.outcome == "terminated" and np.all(link.duties == 0) and link.stops == 1
+    assert signal.getsignal(signal.SIGTERM) is before  # handler restored
+
+
+def test_exception_in_the_detector_aborts_with_coils_off(tmp_path):
+    loop, link, *_ = _build(tmp_path)
+
+    def broken(image, prediction):
+        raise ValueError("bad frame")
+
+    loop.detector = broken
+    res = loop.run()
+    assert res.outcome == "aborted" and "bad frame" in res.error and link.stops == 1
+
+
+def test_latency_summary_matches_numpy():
+    rng = np.random.default_rng(1)
+    lat = rng.exponential(1e-3, 500)
+    per = np.r_[np.nan, rng.normal(1 / 30, 1e-3, 499)]
+    s = latency_summary(lat, per)
+    assert s["latency_p50_s"] == pytest.approx(np.median(lat))
+    assert s["latency_p99_s"] == pytest.approx(np.percentile(lat, 99))
+    assert s["jitter_s"] == pytest.approx(np.std(per[1:]))
+    assert latency_summary(np.array([]), np.array([]))["latency_p50_s"] is None
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"lost_limit_s": 0}, "lost_limit_s"),
+        ({"goal_tolerance": -1}, "goal_tolerance"),
+        ({"max_duration_s": 0}, "max_duration_s"),
+    ],
+)
+def test_loop_config_rejects_bad_values(kwargs, name):
+    with pytest.raises(ParameterError, match=name):
+        LoopConfig(**kwargs)

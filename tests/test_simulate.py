@@ -1,0 +1,165 @@
+"""Batch closed-loop simulator and metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from magcarrier.controllers import ANPID, PID
+from magcarrier.disturbances import Disturbances, Meniscus, Mismatch, Sampling
+from magcarrier.metrics import ise, steady_state_error, time_to_reach
+from magcarrier.particle import Particle
+from magcarrier.simulate import System, simulate
+from magcarrier.trajectory import Trajectory
+from magcarrier.validation import ParameterError
+
+PATH = np.array([[-1e-3, -0.5e-3], [0.0, 0.2e-3], [1.2e-3, 0.4e-3]])
+TRAJ = Trajectory.from_path(PATH, speed=1e-3)
+PAPER = System.build("paper")
+PID_PAPER = PID(kp=3.0, ki=2.0, kd=0.05, tf=0.05, u_min=-2.0, u_max=2.0)
+NOISY = Disturbances(meniscus=Meniscus(), noise_std=2e-6, brownian=True)
+
+
+def test_batch_equals_single_runs():
+    kps = np.array([2.0, 3.0, 5.0])
+    seeds = [3, 4, 5]
+    trajs = [TRAJ, Trajectory.from_path(PATH, speed=0.5e-3), TRAJ]
+    batch = simulate(
+        trajs,
+        PID(kp=kps, ki=2.0, u_min=-2, u_max=2),
+        PAPER,
+        disturbances=NOISY,
+        seed=seeds,
+        settle_time=0.5,
+    )
+    assert batch.batch == 3
+    for j in range(3):
+        one = simulate(
+            trajs[j],
+            PID(kp=kps[j], ki=2.0, u_min=-2, u_max=2),
+            PAPER,
+            disturbances=NOISY,
+            seed=seeds[j],
+            settle_time=0.5,
+        )
+        n = one.t.size
+        np.testing.assert_allclose(batch.pos[:n, j], one.pos[:, 0], rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(batch.currents[:n, j], one.currents[:, 0])
+        mb, mo = batch.metrics(), one.metrics()
+        np.testing.assert_allclose(mb.ise[j], mo.ise[0], rtol=1e-9)
+        assert mb.sse[j] == pytest.approx(mo.sse[0], rel=1e-9)
+
+
+def test_deterministic_for_a_seed_and_different_across_seeds():
+    a = simulate(TRAJ, PID_PAPER, PAPER, disturbances=NOISY, seed=7, settle_time=0.2)
+    b = simulate(TRAJ, PID_PAPER, PAPER, disturbances=NOISY, seed=7, settle_time=0.2)
+    c = simulate(TRAJ, PID_PAPER, PAPER, disturbances=NOISY, seed=8, settle_time=0.2)
+    np.testing.assert_array_equal(a.pos, b.pos)
+    assert not np.array_equal(a.pos, c.pos)
+
+
+def test_pid_integral_rejects_the_meniscus_at_the_goal():
+    goal_near_wall = Trajectory.hold([4.2e-3, 0.0])
+    dist = Disturbances(meniscus=Meniscus())
+    with_i = simulate(goal_near_wall, PID_PAPER, PAPER, disturbances=dist, settle_time=8.0)
+    no_i = simulate(
+        goal_near_wall, PID(kp=3.0, u_min=-2, u_max=2), PAPER, disturbances=dist, settle_time=8.0
+    )
+    sse_i = with_i.metrics().sse[0]
+    sse_p = no_i.metrics().sse[0]
+    # P only: offset F/(a·b·kp) toward the centre (meniscus pushes away from the wall)
+    f = Meniscus().force(np.array([4.2e-3, 0.0]), _weight())[0]
+    offset = abs(f / (PAPER.plant.magnetic_coefficient * PAPER.plant.b * 3.0))
+    assert sse_p == pytest.approx(offset, rel=0.1)
+    assert no_i.pos[-1, 0, 0] < 4.2e-3
+    assert sse_i < 0.01 * sse_p
+
+
+def _weight():
+    from magcarrier.disturbances import apparent_weight
+
+    return apparent_weight(Particle())
+
+
+def test_meniscus_pushes_away_from_the_wall_and_grows_toward_it():
+    m = Meniscus()
+    w = _weight()
+    xs = np.array([[2e-3, 0], [3e-3, 0], [4e-3, 0], [4.9e-3, 0]])
+    f = m.force(xs, w)
+    assert np.all(f[:, 0] < 0) and np.all(np.diff(np.abs(f[:, 0])) > 0)
+    np.testing.assert_allclose(m.force(-xs, w), -f)  # mirror symmetry
+    assert abs(m.force(np.zeros(2), w)).max() < 1e-25
+    # slope = gradient of the height profile (finite difference)
+    p = np.array([3.7e-3, -2.1e-3])
+    eps = 1e-7
+    fd = [(m.height(p + d) - m.height(p - d)) / (2 * eps) for d in np.eye(2) * eps]
+    np.testing.assert_allclose(m.slope(p), fd, rtol=1e-6)
+
+
+def test_anpid_in_closed_loop_reduces_model_error():
+    ctrl = ANPID(kp=0.5, gamma1=1e7, tm=0.3, u_min=-2, u_max=2, v1=0, v2=0, v3=0)
+    # a slow back-and-forth reference, repeated so the adaptation has time
+    path = np.array([[0, 0], [1e-3, 0], [0, 0], [1e-3, 0], [0, 0], [1e-3, 0], [0, 0.0]])
+    traj = Trajectory.from_path(path, speed=0.5e-3, smooth=False)
+    res = simulate(traj, ctrl, PAPER, settle_time=0.0)
+    em = np.abs(res.model_error[:, 0, 0])
+    n = em.size // 3
+    assert em[-n:].mean() < 0.5 * em[:n].mean()
+    assert res.gains["kp"][-1, 0, 0] > 0.5  # k_p was raised and is in the log
+
+
+def test_full_model_tracks_and_logs_currents():
+    sys = System.build("full")
+    c = sys.particle.drag_coefficient
+    ctrl = PID(kp=8 * c, ki=8 * c, u_max=1e-6, u_min=-1e-6)
+    res = simulate(TRAJ, ctrl, sys, settle_time=3.0)
+    m = res.metrics()
+    assert m.reached[0] and m.max_dev[0] < 150e-6 and m.sse[0] < 20e-6
+    assert np.all(res.currents >= 0) and np.all(res.currents <= 2.0)
+
+
+def test_mismatch_changes_the_truth_not_the_model():
+    sys = System.build("paper", mismatch=Mismatch(core_factor=0.1, diameter=-0.2))
+    assert sys.plant.force_scale == pytest.approx(1.21)
+    assert sys.particle.diameter == pytest.approx(80e-6)
+    assert sys.model_particle.diameter == pytest.approx(100e-6)
+
+
+def test_latency_delays_the_measurement_by_whole_frames():
+    res = simulate(TRAJ, PID_PAPER, PAPER, sampling=Sampling(latency_frames=2), settle_time=0)
+    np.testing.assert_array_equal(res.meas[2:, 0], res.pos[:-2, 0])
+    np.testing.assert_array_equal(res.meas[:2, 0], res.pos[[0, 0], 0])
+
+
+def test_metrics_against_closed_forms():
+    t = np.arange(101) * 0.01
+    ref = np.zeros((101, 1, 2))
+    pos = np.zeros((101, 1, 2))
+    pos[..., 0] = 2e-3  # constant error 2 mm on x over 1.01 s
+    np.testing.assert_allclose(ise(t, ref, pos), [[4e-6 * 1.01, 0.0]])
+    goal = np.zeros((1, 2))
+    assert steady_state_error(t, pos, goal, [1.0], window=0.5)[0] == pytest.approx(2e-3)
+    d = np.where(t < 0.3, 1e-3, 1e-6)
+    pos2 = np.stack([d, 0 * d], axis=-1)[:, None, :]
+    reached, when = time_to_reach(t, pos2, goal, [1.0], tol=1e-5)
+    assert reached[0] and when[0] == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize(
+    ("call", "name"),
+    [
+        (lambda: simulate(TRAJ, PID(kp=np.ones(3)), PAPER, seed=[1, 2]), "batch"),
+        (lambda: simulate([], PID(), PAPER), "trajectory"),
+        (lambda: simulate(TRAJ, PID(), PAPER, settle_time=-1.0), "settle_time"),
+        (lambda: System.build("exact"), "model"),
+        (lambda: Sampling(fps=0.5), "fps"),
+        (lambda: Sampling(substeps=0), "substeps"),
+        (lambda: Disturbances(noise_std=-1e-6), "noise_std"),
+        (lambda: Meniscus(contact_angle=2.0), "contact_angle"),
+        (lambda: Mismatch(diameter=-1.0), "diameter"),
+        (lambda: Trajectory.from_path(PATH, speed=-1.0), "speed"),
+    ],
+)
+def test_invalid_simulation_inputs(call, name):
+    with pytest.raises(ParameterError, match=name):
+        call()
