@@ -156,18 +156,24 @@ def _refine(
         return ip[..., None] ** 2 * fp + iq[..., None] ** 2 * fq + (ip * iq)[..., None] * g - u
 
     ip, iq = mag[..., 0].copy(), mag[..., 1].copy()
-    r0 = np.linalg.norm(resid(ip, iq), axis=-1)
+    r = resid(ip, iq)
+    r0 = np.linalg.norm(r, axis=-1)
+    tol = 1e-10 * np.linalg.norm(u, axis=-1)
     for _ in range(iterations):
-        r = resid(ip, iq)
         c1 = 2 * ip[..., None] * fp + iq[..., None] * g  # dF/dIp
         c2 = 2 * iq[..., None] * fq + ip[..., None] * g  # dF/dIq
         det = c1[..., 0] * c2[..., 1] - c2[..., 0] * c1[..., 1]
-        ok = np.abs(det) > 1e-300
+        ok = (np.abs(det) > 1e-300) & both
         sd = np.where(ok, det, 1.0)
-        d_ip = (c2[..., 1] * r[..., 0] - c2[..., 0] * r[..., 1]) / sd
-        d_iq = (-c1[..., 1] * r[..., 0] + c1[..., 0] * r[..., 1]) / sd
-        ip = np.where(ok & both, np.maximum(ip - d_ip, 0.0), ip)
-        iq = np.where(ok & both, np.maximum(iq - d_iq, 0.0), iq)
+        ip = np.where(
+            ok, np.maximum(ip - (c2[..., 1] * r[..., 0] - c2[..., 0] * r[..., 1]) / sd, 0), ip
+        )
+        iq = np.where(
+            ok, np.maximum(iq - (c1[..., 0] * r[..., 1] - c1[..., 1] * r[..., 0]) / sd, 0), iq
+        )
+        r = resid(ip, iq)
+        if np.all(np.linalg.norm(r, axis=-1)[both] <= tol[both]):
+            break
     r1 = np.linalg.norm(resid(ip, iq), axis=-1)
     better = both & np.isfinite(r1) & (r1 < r0)
     out = mag.copy()

@@ -23,7 +23,14 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from magcarrier.loops import MU0, CylField, cyl_to_cartesian, grad_b2_from, loop_sum
+from magcarrier.loops import (
+    MU0,
+    CylField,
+    cyl_to_cartesian,
+    grad_b2_from,
+    loop_sum,
+    thin_solenoid_field_cyl,
+)
 from magcarrier.validation import (
     ParameterError,
     require,
@@ -203,6 +210,44 @@ class Coil:
             ``B`` (T).
         """
         return self.field_and_jacobian(points, current)[0]
+
+    def field_sheets(self, points: ArrayLike, current: float) -> NDArray[np.float64]:
+        """Continuous winding-pack option: each radial layer as a current sheet.
+
+        Layer ``j`` (radius ``r_i + j·d_w``) becomes a thin solenoid of surface current
+        ``I/d_w`` spanning the ``n_axial`` turns' extent, ``−(l_w + d_w/2) … −d_w/2``
+        (each turn of Eq 8 standing for ``d_w`` of length), closed form of
+        :func:`magcarrier.loops.thin_solenoid_field_cyl`, times ``core_factor``. It
+        differs from the discrete loops of :meth:`field` by ~1e-4 over the reservoir.
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 3)
+            Points in the coil frame (m), outside the winding.
+        current : float
+            Coil current (A).
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            ``B`` (T).
+        """
+        p = require_points("points", points)
+        current = require_finite("current", current)
+        rho = np.hypot(p[..., 0], p[..., 1])
+        self._check_outside(rho, p[..., 2])
+        d = self.wire_diameter
+        length = self.n_axial * d
+        centre = -(self.loop_depths[0] + self.loop_depths[-1]) / 2.0
+        b_rho = np.zeros(rho.shape)
+        b_z = np.zeros(rho.shape)
+        for radius in self.loop_radii:
+            br, bz = thin_solenoid_field_cyl(radius, length, rho, p[..., 2] - centre)
+            b_rho += br
+            b_z += bz
+        k = self.core_factor * current / d
+        safe = np.where(rho == 0.0, 1.0, rho)
+        return np.stack([k * b_rho * p[..., 0] / safe, k * b_rho * p[..., 1] / safe, k * b_z], -1)
 
     def grad_b2(self, points: ArrayLike, current: float) -> NDArray[np.float64]:
         """Gradient of ``|B|²``, ``2 Jᵀ B`` from the analytic Jacobian (coil frame).

@@ -29,15 +29,21 @@ With the paper's coil this gives about 5× at 15 mm instead of 100×.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import quad
-from scipy.special import ellipe, ellipkm1
+from scipy.special import ellipe, ellipkm1, roots_legendre
 
 from magcarrier.coil import Coil
 from magcarrier.loops import MU0, CylField, loop_sum
-from magcarrier.validation import require_finite_array, require_int, require_positive
+from magcarrier.validation import (
+    require_finite,
+    require_finite_array,
+    require_int,
+    require_positive,
+)
 
 __all__ = [
     "CoreModel",
@@ -127,7 +133,7 @@ class CoreModel:
         """The winding with ``core_factor = 1``."""
         return replace(self.coil, core_factor=1.0)
 
-    @property
+    @cached_property
     def demagnetising_factor(self) -> float:
         """``N`` of the rod (length ``core_length``, diameter ``2 inner_radius``)."""
         return demagnetising_factor(self.coil.core_length, 2.0 * self.coil.inner_radius)
@@ -145,8 +151,12 @@ class CoreModel:
 
     def mean_applied_field(self, current: float = 1.0) -> float:
         """Air-core ``H_a`` averaged along the rod's axis (A/m) at ``current`` (A)."""
+        return self._mean_applied_field_per_amp * require_finite("current", current)
+
+    @cached_property
+    def _mean_applied_field_per_amp(self) -> float:
         z = np.linspace(-self.coil.core_length, 0.0, self.axial_samples)
-        bz = self.air_coil.field_cyl(np.zeros_like(z), z, current).b_z
+        bz = self.air_coil.field_cyl(np.zeros_like(z), z, 1.0).b_z
         return float(np.trapezoid(bz, z) / self.coil.core_length / MU0)
 
     def magnetisation(self, current: float = 1.0) -> float:
@@ -170,11 +180,15 @@ class CoreModel:
         """
         rho = require_finite_array("rho", rho)
         z = require_finite_array("z", z)
-        nodes, w = np.polynomial.legendre.leggauss(self.rings)
+        pos, w = self._rings
+        return loop_sum([self.coil.inner_radius], pos, rho, z, self.magnetisation(current) * w)
+
+    @cached_property
+    def _rings(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Gauss–Legendre ring positions in ``[−l_c, 0]`` (m) and lengths (m)."""
+        nodes, w = roots_legendre(self.rings)
         lc = self.coil.core_length
-        pos = -lc / 2.0 * (1.0 - nodes)  # in [−l_c, 0]
-        weights = self.magnetisation(current) * w * lc / 2.0  # A per ring
-        return loop_sum([self.coil.inner_radius], pos, rho, z, weights)
+        return -lc / 2.0 * (1.0 - nodes), w * lc / 2.0
 
     def field_cyl(self, rho: ArrayLike, z: ArrayLike, current: float = 1.0) -> CylField:
         """Winding (air core) plus magnetised rod, coil frame (T, T/m), shape (...,)."""

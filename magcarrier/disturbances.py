@@ -6,7 +6,8 @@
   set fractions (core factor, χm, diameter).
 * :class:`Sampling` — camera rate (25–30 frames/s), plant sub-steps per frame, and
   camera latency in frames.
-* :class:`Disturbances` — the meniscus, measurement noise and Brownian motion
+* :class:`Disturbances` — the meniscus, measurement noise, Brownian motion and the
+  current quantisation of the PWM drivers
   (mismatch and sampling are given to :meth:`magcarrier.simulate.System.build` and
   :func:`magcarrier.simulate.simulate`).
 
@@ -218,15 +219,20 @@ class Disturbances:
         Add Brownian displacements (overdamped, ``D = kT/c``) at every plant sub-step.
     temperature : float
         Water temperature for the Brownian motion, K (> 0).
+    current_levels : int
+        Quantise the coil currents to ``i_max/current_levels`` steps (255: the rig's 8-bit
+        PWM duty); 0 = continuous.
     """
 
     meniscus: Meniscus | None = None
     noise_std: float = 0.0
     brownian: bool = False
     temperature: float = 293.15
+    current_levels: int = 0
 
     def __post_init__(self) -> None:
         require_positive("noise_std", self.noise_std, allow_zero=True)
+        require_int("current_levels", self.current_levels, minimum=0, maximum=1_000_000)
         require_positive("temperature", self.temperature)
         require(
             self.meniscus is None or isinstance(self.meniscus, Meniscus),

@@ -19,7 +19,9 @@ cancellation; both agree to ~1e-10 at the switch.
 :func:`loop_sum` sums many coaxial loops (every radius at every axial position) at
 many points, evaluating each distinct ``(ρ, ζ)`` pair once: on a regular grid whose
 spacing divides the loop pitch this removes most of the work (see
-:func:`loop_sum`). Everything is SI: metres, amperes, tesla.
+:func:`loop_sum`). :func:`thin_solenoid_field_cyl` is the closed form of a
+continuous current sheet (a winding layer without discrete turns). Everything is
+SI: metres, amperes, tesla.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import ellipe, ellipk
+from scipy.special import ellipe, ellipk, elliprf, elliprj
 
 __all__ = [
     "MU0",
@@ -38,6 +40,7 @@ __all__ = [
     "loop_axial_field",
     "loop_field_cyl",
     "loop_sum",
+    "thin_solenoid_field_cyl",
 ]
 
 MU0 = 4e-7 * np.pi
@@ -207,28 +210,24 @@ def loop_sum(
     zz = zz.ravel()
     if r.size == 0:
         return CylField(*np.zeros((5, *shape)))
-    # distinct points first, then distinct (ρ, ζ) pairs over all loop positions;
-    # ρ enters the keys by its rank among the distinct ρ values (keeps keys small)
-    _, kr = np.unique(np.rint(r / _QUANTUM).astype(np.int64), return_inverse=True)
-    kr = kr.ravel().astype(np.int64)
+    # distinct points (ρ, z), then distinct (ρ, ζ = z − position) pairs; both found
+    # through ranks of the quantised coordinates, so that the (points × positions)
+    # pairs are deduplicated by table look-ups instead of a sort
+    ir = _rank(np.rint(r / _QUANTUM).astype(np.int64))
     kz = np.rint(zz / _QUANTUM).astype(np.int64)
-    p_key, _ = _pack(kr, kz)
-    if p_key is None:
-        p_first = p_inv = np.arange(r.size)
-    else:
-        _, p_first, p_inv = np.unique(p_key, return_index=True, return_inverse=True)
-        p_inv = p_inv.ravel()
+    iz = _rank(kz)
+    p_first, p_inv = _dedupe(ir, iz, int(ir.max()) + 1, int(iz.max()) + 1)
     rp, zp = r[p_first], zz[p_first]
-    kzeta = kz[p_first][:, None] - np.rint(pos / _QUANTUM).astype(np.int64)[None, :]
-    pair_r = np.broadcast_to(rp[:, None], kzeta.shape).ravel()
-    pair_z = (zp[:, None] - pos[None, :]).ravel()
-    key, _ = _pack(np.broadcast_to(kr[p_first][:, None], kzeta.shape).ravel(), kzeta.ravel())
-    if key is None:  # too wide to pack into one key: no sharing
-        inv = np.arange(kzeta.size).reshape(kzeta.shape)
-    else:
-        _, first, inv = np.unique(key, return_index=True, return_inverse=True)
-        inv = inv.reshape(kzeta.shape)
-        pair_r, pair_z = pair_r[first], pair_z[first]
+    uz_first = np.zeros(int(iz.max()) + 1, dtype=np.intp)
+    uz_first[iz] = np.arange(iz.size)
+    kpos = np.rint(pos / _QUANTUM).astype(np.int64)
+    zeta_table = _rank((kz[uz_first][:, None] - kpos[None, :]).ravel()).reshape(-1, len(pos))
+    izeta = zeta_table[iz[p_first]]  # (n_pts, n_p) ranks of ζ
+    iradial = np.broadcast_to(ir[p_first][:, None], izeta.shape).ravel()
+    first, inv = _dedupe(iradial, izeta.ravel(), int(ir.max()) + 1, int(zeta_table.max()) + 1)
+    inv = inv.reshape(izeta.shape)
+    pair_r = rp[first // len(pos)]
+    pair_z = zp[first // len(pos)] - pos[first % len(pos)]
     vals = _sum_radii(radii, pair_r, pair_z)  # (5, n_pairs)
     per_pt = np.empty((5, len(p_first)))
     step = max(1, _CHUNK // max(1, len(pos)))
@@ -239,13 +238,32 @@ def loop_sum(
     return CylField(*full)
 
 
-def _pack(a: NDArray[np.int64], b: NDArray[np.int64]) -> tuple[NDArray[np.int64] | None, int]:
-    """One int64 key per ``(a, b)`` pair (``None`` if it would overflow)."""
-    a0, b0 = int(a.min()), int(b.min())
-    span = int(b.max()) - b0 + 1
-    if (int(a.max()) - a0 + 1) * span >= 2**62:
-        return None, span
-    return (a - a0) * span + (b - b0), span
+def _rank(a: NDArray[np.int64]) -> NDArray[np.intp]:
+    """Rank of each element among the distinct values of ``a`` (same shape)."""
+    return np.unique(a, return_inverse=True)[1].reshape(a.shape)
+
+
+def _dedupe(
+    a: NDArray[np.intp], b: NDArray[np.intp], na: int, nb: int
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Distinct ``(a, b)`` rank pairs: an original index of each, and each element's pair.
+
+    Uses a dense ``na × nb`` occupancy table when it is small enough, else a sort.
+    """
+    code = a.astype(np.int64) * nb + b
+    if na * nb <= max(4 * code.size, 1 << 20):
+        present = np.zeros(na * nb, dtype=bool)
+        present[code] = True
+        slot = np.cumsum(present) - 1
+        inv = slot[code]
+        n_u = int(slot[-1]) + 1
+    else:
+        _, inv = np.unique(code, return_inverse=True)
+        inv = inv.ravel()
+        n_u = int(inv.max()) + 1
+    first = np.empty(n_u, dtype=np.intp)
+    first[inv] = np.arange(code.size)
+    return first, inv
 
 
 def _sum_radii(radii, rho, zeta):
@@ -301,3 +319,50 @@ def cyl_to_cartesian(
 def grad_b2_from(b: NDArray[np.float64], jac: NDArray[np.float64]) -> NDArray[np.float64]:
     """``∇|B|² = 2 Jᵀ B`` from a field (..., 3) (T) and its Jacobian (..., 3, 3) (T/m); T²/m."""
     return 2.0 * (b[..., None, :] @ jac)[..., 0, :]
+
+
+def _cel(kc: NDArray[np.float64], p: NDArray[np.float64], a: float, b: ArrayLike):
+    """Bulirsch's complete elliptic integral ``cel(kc, p, a, b)`` via Carlson's RF, RJ (p > 0)."""
+    zero = np.zeros_like(kc)
+    one = np.ones_like(kc)
+    k2 = kc * kc
+    return a * elliprf(zero, k2, one) + (np.asarray(b) - p * a) / 3.0 * elliprj(zero, k2, one, p)
+
+
+def thin_solenoid_field_cyl(
+    radius: float, length: float, rho: ArrayLike, zeta: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Field of a thin finite solenoid (current sheet), per ampere-turn per metre.
+
+    Closed form of Derby & Olbert, Am. J. Phys. 78, 229 (2010), with Bulirsch's
+    ``cel`` written through Carlson's integrals (:func:`scipy.special.elliprf`,
+    :func:`scipy.special.elliprj`). The sheet has radius ``radius`` and spans
+    ``−length/2 <= ζ <= length/2``; its surface current is 1 A/m (multiply by ``n I``).
+
+    Parameters
+    ----------
+    radius, length : float
+        Sheet radius and length (m).
+    rho, zeta : array_like, shape (...,)
+        Cylindrical coordinates relative to the sheet's centre (m); not on the sheet.
+
+    Returns
+    -------
+    b_rho, b_z : ndarray, shape (...,)
+        Field components (T per A/m).
+    """
+    rho, zeta = np.broadcast_arrays(np.asarray(rho, dtype=float), np.asarray(zeta, dtype=float))
+    a = float(radius)
+    half = float(length) / 2.0
+    b0 = MU0 / np.pi
+    gamma = (a - rho) / (a + rho)
+    b_rho = np.zeros(rho.shape)
+    b_z = np.zeros(rho.shape)
+    for sign, zz in ((1.0, zeta + half), (-1.0, zeta - half)):
+        den = np.sqrt(zz * zz + (a + rho) ** 2)
+        alpha = a / den
+        beta = zz / den
+        kc = np.sqrt(zz * zz + (a - rho) ** 2) / den
+        b_rho += sign * b0 * alpha * _cel(kc, np.ones_like(kc), 1.0, -1.0)
+        b_z += sign * b0 * a / (a + rho) * beta * _cel(kc, gamma * gamma, 1.0, gamma)
+    return b_rho, b_z

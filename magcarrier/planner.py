@@ -18,7 +18,9 @@ Choices the paper leaves open (documented here, parameters in :class:`APFParams`
   obstacles are inflated by the particle so that ``D > 0`` means no contact).
 * Units: U is dimensionless, ξ in 1/m², η in m², Q* in m, α in m².
 * Step-length bound: each step is clipped (direction kept) to at most
-  ``max_step`` and at most half the current clearance ``D_min``. Because a
+  ``max_step`` and at most half the current clearance ``D_min``; the cap is
+  halved whenever a step reverses the previous one (zig-zag damping along a clot
+  or wall) and grows back by 25 % per step otherwise. Because a
   distance function is 1-Lipschitz, every point of every segment then keeps
   ``D >= D_min / 2 > 0``: no step can jump through a thin clot or across an edge,
   and the whole path is collision-free by construction (it is still checked).
@@ -396,15 +398,22 @@ class _Run:
     rng: np.random.Generator | None = None
     stop: str = ""
 
+    def __post_init__(self) -> None:
+        self._goal = tuple(self.scene.goal.tolist())
+
     @property
     def p(self) -> NDArray[np.float64]:
         return self.pts[-1]
 
     def at_goal(self, p: NDArray[np.float64]) -> bool:
-        g, thr = self.scene.goal, self.params.threshold
-        return abs(float(p[0]) - float(g[0])) <= thr and abs(float(p[1]) - float(g[1])) <= thr
+        (x, y), (gx, gy) = p.tolist(), self._goal
+        return abs(x - gx) <= self.params.threshold and abs(y - gy) <= self.params.threshold
 
     def budget_left(self) -> bool:
+        if self.iterations < self.params.max_iterations and (
+            time.perf_counter() - self.t0 <= self.params.max_wall_time_s
+        ):
+            return True
         if self.iterations >= self.params.max_iterations:
             self.stop = f"iteration budget ({self.params.max_iterations}) exhausted"
             return False
@@ -413,9 +422,11 @@ class _Run:
             return False
         return True
 
-    def bounded(self, step: NDArray[np.float64], d_min: float) -> NDArray[np.float64]:
-        n = math.hypot(step[0], step[1])
-        lim = min(self.params.max_step, 0.5 * d_min)
+    def bounded(
+        self, step: NDArray[np.float64], d_min: float, cap: float | None = None
+    ) -> NDArray[np.float64]:
+        n = math.hypot(*step.tolist())
+        lim = min(self.params.max_step if cap is None else cap, 0.5 * d_min)
         return step * (lim / n) if n > lim else step
 
     def push(self, step: NDArray[np.float64]) -> None:
@@ -428,14 +439,19 @@ class _Run:
         w = prm.window
         limit = prm.stall_fraction * w * prm.max_step
         start = len(self.pts)
+        cap, prev = prm.max_step, None
         while self.budget_left():
             g, d_min = potential_gradient(self.scene, self.p, prm)
-            self.push(self.bounded(-prm.alpha * g, float(d_min)))
+            step = -prm.alpha * g
+            if prev is not None:  # zig-zag damping: halve the cap when the step reverses
+                turn = step[0] * prev[0] + step[1] * prev[1] < 0.0
+                cap = 0.5 * cap if turn else min(prm.max_step, 1.25 * cap)
+            prev = self.bounded(step, float(d_min), cap)
+            self.push(prev)
             if self.at_goal(self.p):
                 return None
-            k = len(self.pts)
-            if k - start > w:
-                net = math.dist(self.pts[-1], self.pts[-1 - w])
+            if len(self.pts) - start > w:
+                net = math.dist(self.pts[-1].tolist(), self.pts[-1 - w].tolist())
                 if net < limit:
                     seg = np.diff(np.asarray(self.pts[-1 - w :]), axis=0)
                     walked = float(np.hypot(seg[:, 0], seg[:, 1]).sum())
@@ -474,7 +490,7 @@ class _Run:
         dist = math.dist(p, goal)
         if dist > self.params.shortcut_radius:
             return False
-        if self.scene.path_clearance(np.array([p, goal])) < self.scene.particle_radius:
+        if self.scene.collides(np.array([p, goal])):
             return False
         n = max(math.ceil(dist / self.params.max_step), 1)
         for u in np.linspace(0.0, 1.0, n + 1)[1:]:
@@ -571,10 +587,13 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
     path = np.asarray(run.pts)
     if status == "reached" and np.any(path[-1] != scene.goal):
         closed = np.vstack([path, scene.goal])
-        if not scene.collides(closed[-2:]):
+        # clear if the last point's clearance D exceeds the segment length (1-Lipschitz);
+        # otherwise check the segment exactly
+        _, d_last = potential_gradient(scene, path[-1], params)
+        if d_last >= math.dist(path[-1], scene.goal) or not scene.collides(closed[-2:]):
             path = closed
     clearance = scene.path_clearance(path)
-    if status == "reached" and clearance < scene.particle_radius:
+    if status == "reached" and (clearance < scene.particle_radius or scene.leaves_channel(path)):
         # impossible by construction (steps <= D/2); never report such a path as reached
         raise RuntimeError("planner produced a colliding path; please report this bug")
     wall = time.perf_counter() - t0

@@ -22,6 +22,10 @@ and goal that keep the particle radius clear of every obstacle and edge and, whe
 there are exactly two edges, lie inside the channel between them (the polygon
 closed by joining the edges' ends). :meth:`Scene.load` reports every problem as a
 ``ValueError`` naming the file, the entry and the problem.
+
+The channel's two closing segments (its open **ends**) are not walls: they carry
+no repulsive potential (the paper's Eq 21 sums obstacles and edges only), but a
+path that crosses one has left the channel, and :meth:`Scene.collides` says so.
 """
 
 from __future__ import annotations
@@ -180,7 +184,12 @@ class Scene:
                 a, b = edges[i], edges[j]
                 gap = segment_segment_distance(a[:-1], a[1:], b[:-1], b[1:]).min()
                 require(gap > 0, f"edge[{i}]/edge[{j}]", gap, "edges that do not cross or touch")
-        # cached flat geometry for the planner
+        # cached flat geometry for the planner. Every item is a segment: an obstacle
+        # is a degenerate segment (its centre) with its radius subtracted.
+        centers = np.array([o.center for o in self.obstacles]).reshape(-1, 2)
+        radii = np.array([o.radius for o in self.obstacles], dtype=np.float64)
+        set_(self, "_centers", centers)
+        set_(self, "_radii", radii)
         if edges:
             a = np.concatenate([e[:-1] for e in edges])
             b = np.concatenate([e[1:] for e in edges])
@@ -191,17 +200,6 @@ class Scene:
         set_(self, "_seg_a", a)
         set_(self, "_seg_b", b)
         set_(self, "_seg_owner", owner)
-        k_max = max((len(e) - 1 for e in edges), default=0)
-        pad = np.full((len(edges), k_max), a.shape[0], dtype=int)  # index a.shape[0] = +inf slot
-        first = 0
-        for i, e in enumerate(edges):
-            pad[i, : len(e) - 1] = np.arange(first, first + len(e) - 1)
-            first += len(e) - 1
-        set_(self, "_edge_pad", pad)
-        bounds = np.cumsum([0] + [len(e) - 1 for e in edges])
-        set_(
-            self, "_edge_slices", tuple(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
-        )
         poly = self.channel_polygon()
         if poly is None:
             ends_a = ends_b = np.zeros((0, 2))
@@ -211,10 +209,19 @@ class Scene:
             ends_b = np.array([poly[n0], poly[0]])
         set_(self, "_ends_a", ends_a)
         set_(self, "_ends_b", ends_b)
-        set_(self, "_all_a", np.concatenate([a, ends_a]))
-        set_(self, "_all_b", np.concatenate([b, ends_b]))
-        set_(self, "_centers", np.array([o.center for o in self.obstacles]).reshape(-1, 2))
-        set_(self, "_radii", np.array([o.radius for o in self.obstacles], dtype=np.float64))
+        n_o = len(radii)
+        set_(self, "_all_a", np.concatenate([centers, a, ends_a]))
+        set_(self, "_all_b", np.concatenate([centers, b, ends_b]))
+        set_(self, "_all_r", np.concatenate([radii, np.zeros(len(a) + len(ends_a))]))
+        bounds = n_o + np.cumsum([0] + [len(e) - 1 for e in edges])
+        slices = tuple(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
+        set_(self, "_edge_slices", slices)
+        k_max = max((len(e) - 1 for e in edges), default=0)
+        inf_slot = n_o + len(a) + len(ends_a)  # index of an appended +inf column
+        pad = np.full((len(edges), k_max), inf_slot, dtype=int)
+        for i, (s0, s1) in enumerate(slices):
+            pad[i, : s1 - s0] = np.arange(s0, s1)
+        set_(self, "_edge_pad", pad)
         for key in ("start", "goal"):
             p = getattr(self, key)
             c = float(self.clearance(p))
@@ -303,20 +310,21 @@ class Scene:
             Gradient of each distance (unit vectors; zero where undefined).
         """
         p = np.asarray(points, dtype=np.float64)
-        dc, gc = point_circle_distance(p, self._centers, self._radii)
         ds, gs = point_segment_distance(p, self._all_a, self._all_b)
-        if not self.edges:
-            return dc, gc
-        n_o, n_e, n_seg = dc.shape[-1], len(self.edges), self._seg_a.shape[0]
+        ds = ds - self._all_r
+        n_o, n_e = self._radii.shape[0], len(self.edges)
+        if not n_e:
+            return ds[..., :n_o], gs[..., :n_o, :]
+        n_items = n_o + self._seg_a.shape[0]
         if ds.ndim == 1:  # one point (the planner's hot loop): slices are much cheaper
-            m = n_o + n_e + (ds.shape[0] - n_seg if ends else 0)
+            m = n_o + n_e + (ds.shape[0] - n_items if ends else 0)
             d, g = np.empty(m), np.empty((m, 2))
-            d[:n_o], g[:n_o] = dc, gc
+            d[:n_o], g[:n_o] = ds[:n_o], gs[:n_o]
             for i, (s0, s1) in enumerate(self._edge_slices):
                 k = s0 + int(np.argmin(ds[s0:s1]))
                 d[n_o + i], g[n_o + i] = ds[k], gs[k]
             if ends:
-                d[n_o + n_e :], g[n_o + n_e :] = ds[n_seg:], gs[n_seg:]
+                d[n_o + n_e :], g[n_o + n_e :] = ds[n_items:], gs[n_items:]
             return d, g
         # nearest segment of each edge: gather into (..., n_edges, k_max), pad with +inf
         pad = self._edge_pad
@@ -325,10 +333,10 @@ class Scene:
         idx = pad[np.arange(pad.shape[0]), k]
         de = np.take_along_axis(ds, idx, axis=-1)
         ge = np.take_along_axis(gs, idx[..., None], axis=-2)
-        parts_d, parts_g = [dc, de], [gc, ge]
+        parts_d, parts_g = [ds[..., :n_o], de], [gs[..., :n_o, :], ge]
         if ends:
-            parts_d.append(ds[..., n_seg:])
-            parts_g.append(gs[..., n_seg:, :])
+            parts_d.append(ds[..., n_items:])
+            parts_g.append(gs[..., n_items:, :])
         return np.concatenate(parts_d, axis=-1), np.concatenate(parts_g, axis=-2)
 
     def clearance(self, points: ArrayLike) -> NDArray[np.float64]:

@@ -46,18 +46,36 @@ if TYPE_CHECKING:  # pragma: no cover
     from magcarrier.scene import Scene
     from magcarrier.trajectory import Trajectory
 
-__all__ = ["SimResult", "System", "default_actuation", "simulate"]
+__all__ = ["SimResult", "System", "default_actuation", "physical_core_factor", "simulate"]
 
 Array = NDArray[np.float64]
 
 
-@functools.lru_cache(maxsize=4)
-def default_actuation(n: int = 51) -> ActuationMap:
-    """The paper's coil array mapped over the 10 × 10 mm reservoir (cached per ``n``)."""
+@functools.lru_cache(maxsize=8)
+def default_actuation(n: int = 51, core_factor: float | None = None) -> ActuationMap:
+    """The paper's coil array mapped over the 10 × 10 mm reservoir (cached).
+
+    Parameters
+    ----------
+    n : int
+        Samples per axis of the map.
+    core_factor : float, optional
+        Core factor of the coils (default: :class:`magcarrier.coil.Coil`'s, the paper's 100).
+    """
     from magcarrier.actuation import ActuationMap
     from magcarrier.array import CoilArray
+    from magcarrier.coil import Coil
 
-    return ActuationMap.build(CoilArray(), half_width=5e-3, n=n)
+    coil = Coil() if core_factor is None else Coil(core_factor=core_factor)
+    return ActuationMap.build(CoilArray(coil=coil), half_width=5e-3, n=n)
+
+
+def physical_core_factor() -> float:
+    """Core factor estimated from the rod's demagnetisation (:class:`magcarrier.core.CoreModel`),
+    ≈ 5.7 at 15 mm instead of the paper's 100."""
+    from magcarrier.core import CoreModel
+
+    return CoreModel().equivalent_core_factor()
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,6 +162,7 @@ class System:
         b: float | None = None,
         actuation: ActuationMap | None = None,
         i_max: float = I_MAX,
+        core_factor: float | None = None,
     ) -> System:
         """A system at one of the two model levels.
 
@@ -166,6 +185,10 @@ class System:
             Map for the full model and for ``"force"`` allocation.
         i_max : float
             Current limit, A.
+        core_factor : float, optional
+            Coil core factor of the truth *and* the model (default the paper's 100); e.g.
+            :func:`physical_core_factor` (≈ 5.7). The paper model's ``b`` scales with its
+            square (``b ∝ B² ∝ μr²``).
         """
         from magcarrier.particle import Particle
 
@@ -177,11 +200,17 @@ class System:
                 from magcarrier.paper import b_constant
 
                 b = b_constant("paper")
+            if core_factor is not None:
+                from magcarrier.coil import Coil
+
+                b = b * (require_positive("core_factor", core_factor) / Coil().core_factor) ** 2
             plant: Plant = PaperPlant.from_particle(true, b, force_scale=mm.force_scale)
             mode = mode or "paper"
             act = actuation
         elif model == "full":
-            act = actuation or default_actuation()
+            if core_factor is not None:
+                require_positive("core_factor", core_factor)
+            act = actuation or default_actuation(core_factor=core_factor)
             plant = FullPlant(act, true, force_scale=mm.force_scale)
             mode = mode or "force"
         else:
@@ -443,6 +472,9 @@ def simulate(
             system.i_max,
             b=system.b,
         )
+        if dist.current_levels:
+            q = system.i_max / dist.current_levels
+            cur = np.round(cur / q) * q
         log_meas[k] = y
         log_cmd[k] = u
         log_cur[k] = cur

@@ -7,7 +7,8 @@ error. Each frame carries its own timestamp, so ``dt`` varies. On a frame
 without detection the filter only predicts (coasts). A measurement is first
 tested against the prediction with the squared Mahalanobis distance
 ``yᵀ S⁻¹ y`` (before any update) and rejected above the χ²(2) quantile of
-``gate_probability``. After more than ``max_misses`` consecutive frames without
+``gate_probability`` (except for the first three measurements of a new track,
+whose velocity is not known yet). After more than ``max_misses`` consecutive frames without
 an accepted measurement the track is *lost*; the next measurement starts a new
 track segment (re-acquisition). :func:`smooth` runs the same filter over a
 recorded dataset and then the Rauch–Tung–Striebel smoother
@@ -38,6 +39,7 @@ from magcarrier.validation import (
 
 __all__ = ["SmoothedTrack", "TrackEstimate", "Tracker", "TrackerParams", "smooth"]
 
+_UNGATED_UPDATES = 3  # accepted measurements of a new track before the gate applies
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 
 
@@ -74,6 +76,24 @@ class TrackerParams:
         )
         require_int("max_misses", self.max_misses, minimum=0)
         require_positive("init_velocity_std", self.init_velocity_std)
+
+    @classmethod
+    def from_detector(cls, rms_px: float, pixel_size: float, **kwargs: object) -> TrackerParams:
+        """Settings with ``R`` from the detector's measured error.
+
+        Parameters
+        ----------
+        rms_px : float
+            Detector's RMS centre error (both axes together), px, e.g.
+            ``magcarrier.vision.evaluation.detection_errors(...).rms_px``.
+        pixel_size : float
+            m/px.
+        **kwargs
+            Other fields.
+        """
+        rms = require_positive("rms_px", rms_px)
+        px = require_positive("pixel_size", pixel_size)
+        return cls(measurement_std=rms / np.sqrt(2.0) * px, **kwargs)  # type: ignore[arg-type]
 
     @property
     def gate(self) -> float:
@@ -146,6 +166,7 @@ class Tracker:
         self._t: float | None = None
         self._status = "idle"
         self._misses = 0
+        self._updates = 0
         self._segment = -1
         self.history: list[tuple[float, NDArray, NDArray, NDArray, NDArray, int, bool]] = []
 
@@ -219,12 +240,14 @@ class Tracker:
             y = z - _H @ kf.x[:, 0]
             s = _H @ kf.P @ _H.T + kf.R
             d2 = float(y @ np.linalg.solve(s, y))  # gate before the update
-            accepted = d2 <= self._gate
+            # the first updates of a track are not gated: its velocity is still unknown
+            accepted = d2 <= self._gate or self._updates < _UNGATED_UPDATES
             if accepted:
                 kf.update(z)
         self._t = t
         if accepted:
             self._misses, self._status = 0, "tracking"
+            self._updates += 1
         else:
             self._misses += 1
             self._status = "lost" if self._misses > self.params.max_misses else "coasting"
@@ -235,7 +258,7 @@ class Tracker:
         p = self.params
         self.kf.x = np.array([[z[0]], [0.0], [z[1]], [0.0]])
         self.kf.P = np.diag([p.measurement_std**2, p.init_velocity_std**2] * 2)
-        self._t, self._status, self._misses = t, "tracking", 0
+        self._t, self._status, self._misses, self._updates = t, "tracking", 0, 1
         self._segment += 1
 
     def _record(self, t: float, f: NDArray, q: NDArray, accepted: bool) -> None:

@@ -28,7 +28,7 @@ class FakeCapture:
         self.limit = frames
         self.released = False
 
-    def isOpened(self):  # noqa: N802 - OpenCV's name
+    def isOpened(self):
         return self.opened
 
     def set(self, prop, value):

@@ -49,6 +49,7 @@ def test_gains_from_another_kind_are_accepted(capsys, tmp_path):
         "--gains", str(GAINS_DIR / "anpid_hand.json"), "--settle", "1", "--json",
     )  # fmt: skip
     assert set(json.loads(out)) == KEYS
+    assert code in (0, 1)
 
 
 @pytest.mark.parametrize(
@@ -78,4 +79,4 @@ def test_missing_scene_and_scene_without_path(capsys, tmp_path):
     )  # fmt: skip
     walled.write_text(f'name = "walled"\nstart = [-2e-3, 0.0]\ngoal = [1e-3, 0.0]\n{obstacles}')
     code, _, err = _run(capsys, "--scene", str(walled), "--speed", "1e-3")
-    assert code in (1, 2) and "error" in err
+    assert code == 1 and "has no path" in err

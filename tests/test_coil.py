@@ -228,3 +228,36 @@ def test_bad_points_raise():
         COIL.axial_field(-1e-3, 1.0)
     with pytest.raises(ParameterError, match="z"):
         COIL.axial_field([np.nan], 1.0)
+
+
+def test_thin_solenoid_closed_form_matches_magpylib_cylinder():
+    """A current sheet K equals a uniformly magnetised cylinder of polarisation μ0 K."""
+    from magcarrier.loops import thin_solenoid_field_cyl
+
+    rng = np.random.default_rng(7)
+    a, length = 0.01, 0.05
+    pts = rng.uniform(-0.04, 0.04, (100, 3))
+    rho = np.hypot(pts[:, 0], pts[:, 1])
+    br, bz = thin_solenoid_field_cyl(a, length, rho, pts[:, 2])
+    ref = magpylib.func.cylinder_field(
+        "B", pts, np.tile([2 * a, length], (100, 1)), np.tile([0.0, 0.0, MU0], (100, 1))
+    )
+    ref_rho = (ref[:, 0] * pts[:, 0] + ref[:, 1] * pts[:, 1]) / rho
+    scale = np.linalg.norm(ref, axis=1)
+    assert np.max(np.abs(bz - ref[:, 2]) / scale) < 1e-9
+    assert np.max(np.abs(br - ref_rho) / scale) < 1e-9
+    # long sheet: μ0 K inside
+    assert thin_solenoid_field_cyl(a, 100.0, 0.003, 0.0)[1] == pytest.approx(MU0, rel=1e-6)
+
+
+def test_sheet_option_is_close_to_the_loop_model_outside_the_winding():
+    pts = _outside_points(COIL, 100, seed=8)
+    pts = pts[pts[:, 2] > 2e-3]  # in front of the face, where the particle lives
+    b_loops = COIL.field(pts, 1.0)
+    b_sheets = COIL.field_sheets(pts, 1.0)
+    err = np.linalg.norm(b_sheets - b_loops, axis=1) / np.linalg.norm(b_loops, axis=1)
+    assert 1e-7 < err.max() < 2e-3  # different models, same coil
+    on_axis = COIL.field_sheets(np.array([0.0, 0.0, 0.015]), 1.0)
+    assert on_axis[0] == 0.0 and on_axis[1] == 0.0
+    with pytest.raises(ParameterError, match="outside the winding"):
+        COIL.field_sheets([[15e-3, 0.0, -10e-3]], 1.0)

@@ -46,9 +46,7 @@ def _reference_ex52(t_end: float) -> np.ndarray:
     out = []
     while t0 < t_end - 1e-12:
         t1 = min(t0 + PERIOD / 2, t_end)
-        sol = solve_ivp(
-            rhs, (t0, t1), s, args=(_uc(t0),), method="DOP853", rtol=1e-11, atol=1e-12
-        )
+        sol = solve_ivp(rhs, (t0, t1), s, args=(_uc(t0),), method="DOP853", rtol=1e-11, atol=1e-12)
         s = sol.y[:, -1]
         out.append(s.copy())
         t0 = t1
@@ -263,9 +261,7 @@ def test_anpid_sensitivities_follow_eq_31_to_34():
     t = 50 * dt
     k2 = 4.0
     assert float(s.sens_p) == pytest.approx(k2 * e * (1 - np.exp(-t / 0.2)), rel=1e-12)
-    assert float(s.sens_i) == pytest.approx(
-        k2 * e * (t - 0.2 * (1 - np.exp(-t / 0.2))), rel=1e-12
-    )
+    assert float(s.sens_i) == pytest.approx(k2 * e * (t - 0.2 * (1 - np.exp(-t / 0.2))), rel=1e-12)
 
 
 @pytest.mark.parametrize(

@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 from scipy.integrate import quad
+from scipy.special import roots_legendre
 
 from magcarrier.coil import Coil
 from magcarrier.core import CoreModel, coaxial_mutual_inductance, demagnetising_factor
@@ -25,7 +26,7 @@ def test_mutual_inductance_is_the_flux_of_one_loop_through_the_other(a, b, s):
 def test_demagnetising_factor_matches_a_direct_volume_average():
     """Mean B_z of a uniformly magnetised cylinder (ring stack), midpoint rule."""
     a, length = 0.5, 1.0
-    nodes, w = np.polynomial.legendre.leggauss(1500)
+    nodes, w = roots_legendre(1500)
     pos = length / 2 * (nodes + 1)
     nr, nz = 40, 40
     r = (np.arange(nr) + 0.5) / nr * a

@@ -21,6 +21,7 @@ from magcarrier.rig.dataset import (
     Column,
     DatasetError,
     Recorder,
+    archive,
     load,
     write_json_atomic,
 )
@@ -133,7 +134,7 @@ def test_write_errors(tmp_path):
 def test_load_errors(tmp_path):
     with pytest.raises(DatasetError, match="not a folder"):
         load(tmp_path / "absent")
-    with pytest.raises(DatasetError, match="meta.json is missing"):
+    with pytest.raises(DatasetError, match=r"meta\.json is missing"):
         load(tmp_path)
     rec = Recorder(tmp_path, "bad", columns=COLS)
     rec.write({"t_s": 1.0})
@@ -165,7 +166,7 @@ def test_partial_last_line_is_dropped(tmp_path):
 
 def test_frames_saved_when_asked(tmp_path):
     with Recorder(
-        tmp_path, "fr", columns=COLS + (Column("frame_index", "1", "frame"),), save_frames=True
+        tmp_path, "fr", columns=(*COLS, Column("frame_index", "1", "frame")), save_frames=True
     ) as rec:
         img = np.full((8, 10, 3), 77, np.uint8)
         rec.write({"frame_index": 5}, frame=img)
@@ -212,3 +213,23 @@ def test_sigkill_loses_at_most_the_row_in_flight(tmp_path):
     assert ds.n_rows >= acknowledged + 1
     np.testing.assert_array_equal(ds["frame_index"], np.arange(ds.n_rows))
     np.testing.assert_allclose(ds["est_x_m"], 1e-6 * np.arange(ds.n_rows))
+
+
+def test_archive_round_trip_and_refuses_open_runs(tmp_path):
+    rec = Recorder(tmp_path, "arch", columns=COLS)
+    for k in range(50):
+        rec.write({"t_s": k / 30, "x_m": 1e-6 * k, "n": k})
+    with pytest.raises(DatasetError, match="still running"):
+        archive(rec.path)
+    rec.close()
+    before = load(rec.path)
+    gz = archive(rec.path)
+    assert gz.name == "data.csv.gz" and not (rec.path / "data.csv").exists()
+    after = load(rec.path)
+    for k in before.columns:
+        np.testing.assert_array_equal(before[k], after[k])
+    with pytest.raises(DatasetError, match=r"no data\.csv"):
+        archive(rec.path)
+    gz.write_bytes(b"not gzip")
+    with pytest.raises(DatasetError, match="unreadable"):
+        load(rec.path)

@@ -105,7 +105,7 @@ def _two_particles():
 def test_prediction_selects_the_nearest_candidate():
     img, ca, cb = _two_particles()
     for target in (ca, cb):
-        d = detect(img, prediction=[*target, 6.0, -4.0])
+        d = detect(img, prediction=target + np.array([6.0, -4.0]))
         assert np.linalg.norm(d.xy - target) < 0.2
 
 
@@ -118,7 +118,7 @@ def test_prediction_far_away_reacquires_on_the_whole_frame():
 def test_prediction_window_gives_the_full_frame_answer():
     img, truth = Renderer(RenderConfig(), 1).render([1e-4, -2e-4], 3)
     full = detect(img)
-    near = detect(img, prediction=[*truth.center_px, 10.0, 10.0])
+    near = detect(img, prediction=truth.center_px + np.array([10.0, 10.0]))
     np.testing.assert_allclose(near.xy, full.xy, atol=0.02)
 
 
@@ -227,3 +227,16 @@ def test_blank_frame_gives_none():
 def test_config_variants_are_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         DetectorParams().k_mad = 3.0  # type: ignore[misc]
+
+
+def test_detection_errors_over_seeded_positions():
+    from magcarrier.vision.evaluation import detection_errors
+
+    res = detection_errors(RenderConfig(), n=8, seed=3)
+    assert res.errors_px.shape == (8, 2) and res.found.all()
+    assert res.rms_px <= 0.1 and np.all(np.abs(res.positions) <= 1.5e-3)
+    assert np.all(res.times_s > 0)
+    with pytest.raises(ParameterError, match="n"):
+        detection_errors(n=0)
+    with pytest.raises(ParameterError, match="half_width"):
+        detection_errors(n=1, half_width=0.0)

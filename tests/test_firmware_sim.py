@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from magcarrier.protocol import SPEC, Frame, FrameDecoder, ProtocolError, crc16, encode
-from magcarrier.rig.link import FirmwareLink, NakError, Status
+from magcarrier.rig.link import NakError, Status
 from magcarrier.rig.simboard import PinState, SimBoard, SimBoardError
 
 pytestmark = pytest.mark.simavr
@@ -215,7 +215,7 @@ def test_shared_vectors_on_the_firmware(link):
             continue
         port.write(bytes.fromhex(vec["wire"]))
         got = _read_replies(
-            port, dec, lambda g: any(isinstance(x, Frame) and x.seq == vec["seq"] for x in g)
+            port, dec, lambda g, s=vec["seq"]: any(isinstance(x, Frame) and x.seq == s for x in g)
         )
         reply = next(x for x in got if isinstance(x, Frame) and x.seq == vec["seq"])
         assert reply.name == msg.reply
@@ -372,9 +372,3 @@ def test_fuzz_bad_frames_never_change_outputs(board, link):
     assert bad_total >= 10_000
     assert board.resets() == []
     assert n_valid > 1000
-
-
-def test_link_errors_on_a_dead_port(board, tmp_path):
-    with pytest.raises(Exception) as exc:
-        FirmwareLink.open(str(tmp_path / "no-such-port"), boot_timeout=0.2)
-    assert "cannot open" in str(exc.value)

@@ -261,3 +261,22 @@ def test_start_at_goal_is_reached_at_once():
 def test_params_validation(field, value):
     with pytest.raises(ParameterError, match=field):
         APFParams(**{field: value})
+
+
+def test_a_colliding_reached_path_is_never_reported(monkeypatch):
+    s = Scene.load(scene_path("straight"))
+    monkeypatch.setattr(Scene, "path_clearance", lambda self, path: 0.0)
+    with pytest.raises(RuntimeError, match="colliding path"):
+        plan(s)
+
+
+def test_oscillation_is_detected_and_escaped():
+    # found by search: with a wide Q* plain APF cycles between clot 2 and the upper wall
+    s = random_scene(32)
+    wide = replace(P, q_star=200e-6, eta=1e-9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlannerWarning)
+        plain = plan(s, replace(wide, escape="none"))
+        r = plan(s, wide)
+    assert plain.status == "oscillation"
+    assert r.reached and r.escapes[0].kind == "oscillation"

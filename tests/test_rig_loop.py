@@ -215,7 +215,7 @@ def test_loop_reaches_the_goal_and_records_every_column(tmp_path):
 
 
 def test_link_cut_mid_run_aborts_keeping_rows(tmp_path):
-    loop, link, _, _ = _build(tmp_path, link=FakeLink(fail_after=20))
+    loop, _link, _, _ = _build(tmp_path, link=FakeLink(fail_after=20))
     res = loop.run()
     assert res.outcome == "aborted" and "link cut" in res.error
     assert isinstance(res.exception, OSError)
@@ -227,7 +227,7 @@ def test_link_cut_mid_run_aborts_keeping_rows(tmp_path):
 
 
 def test_dropped_frames_are_counted_and_coasted(tmp_path):
-    loop, link, plant, cam = _build(tmp_path, camera_kw={"drop": lambda i: 10 <= i < 15})
+    loop, _link, _plant, _cam = _build(tmp_path, camera_kw={"drop": lambda i: 10 <= i < 15})
     res = loop.run()
     assert res.outcome == "reached"
     ds = load(res.path)

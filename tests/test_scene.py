@@ -238,3 +238,37 @@ def test_errors_in_code():
         Obstacle([0.0, 0.0, 0.0], 1e-4)
     with pytest.raises(ParameterError, match="repeated"):
         straight(edges=(np.array([[0.0, 0.0], [0.0, 0.0], [1e-3, 0.0]]),))
+
+
+@pytest.mark.parametrize(
+    ("text", "entry", "problem"),
+    [
+        ("edge = 5\n", "edge", "array of tables"),
+        ("obstacle = 5\n", "obstacle", "array of tables"),
+        ("edge = [1, 2]\n", "edge[0]", "a table"),
+    ],
+)
+def test_malformed_tables(tmp_path, text, entry, problem):
+    head = 'name = "t"\nstart = [0.0, 0.0]\ngoal = [1e-3, 0.0]\n'
+    with pytest.raises(ValueError) as exc:
+        Scene.load(_write(tmp_path, head + text))
+    assert entry in str(exc.value) and problem in str(exc.value)
+
+
+def test_collides_radius_and_random_scene_errors():
+    s = straight()
+    with pytest.raises(ParameterError, match="radius"):
+        s.collides(np.zeros((2, 2)), radius=-1.0)
+    with pytest.raises(ParameterError, match="min_gap"):
+        random_scene(0, min_gap=50e-6)
+    with pytest.raises(ParameterError, match="n_obstacles"):
+        random_scene(0, n_obstacles=6)
+
+
+def test_path_clearance_single_point_and_empty_scene():
+    s = straight()
+    assert s.path_clearance(np.array([[0.0, 0.1e-3]])) == pytest.approx(0.3e-3)
+    empty = Scene("e", [0.0, 0.0], [1e-3, 0.0], particle_radius=5e-5)
+    assert empty.path_clearance(np.array([[0.0, 0.0], [1e-3, 0.0]])) == np.inf
+    assert not empty.leaves_channel(np.array([[0.0, 0.0], [1e-3, 0.0]]))
+    assert empty.channel_polygon() is None and empty.inside_channel([0.0, 5.0])

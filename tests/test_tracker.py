@@ -189,3 +189,32 @@ def test_bad_inputs():
         smooth([0.0, 1.0], [[0.0, 0.0], [np.inf, 0.0]])
     with pytest.raises(ValueError, match="t"):
         smooth([], np.zeros((0, 2)))
+
+
+def test_simulated_run_through_detector_and_tracker():
+    from magcarrier.vision.evaluation import simulated_track
+
+    run = simulated_track(duration=3.0, seed=1, drop_probability=0.1)
+    n = run.t.size
+    assert n == 90 and np.all(np.diff(run.t) > 0)
+    assert run.measured.shape == run.filtered.shape == (n, 2)
+    assert np.isnan(run.measured[:, 0]).sum() >= 3  # dropped frames
+    assert np.all(np.isfinite(run.filtered[1:]))  # coasted through the drops
+    assert run.rms("filtered") < 3e-6 and run.rms("smoothed") < 3e-6
+    with pytest.raises(ParameterError, match="duration"):
+        simulated_track(duration=0.0)
+    with pytest.raises(ParameterError, match="period"):
+        simulated_track(period=-1.0)
+    with pytest.raises(ParameterError, match="fps"):
+        simulated_track(fps=0.0)
+    with pytest.raises(ParameterError, match="drop_probability"):
+        simulated_track(drop_probability=1.0)
+
+
+def test_measurement_noise_from_the_detector():
+    p = TrackerParams.from_detector(rms_px=0.1, pixel_size=7e-6, max_misses=4)
+    assert p.measurement_std == pytest.approx(0.1 / np.sqrt(2) * 7e-6)
+    assert p.max_misses == 4
+    np.testing.assert_allclose(Tracker(p).kf.R, np.eye(2) * p.measurement_std**2)
+    with pytest.raises(ParameterError, match="rms_px"):
+        TrackerParams.from_detector(0.0, 7e-6)

@@ -167,3 +167,14 @@ def test_path_errors():
 def test_trajectory_validation(t, pos, vel, match):
     with pytest.raises(ParameterError, match=match):
         Trajectory(np.asarray(t, dtype=float), pos, vel)
+
+
+def test_helper_errors():
+    with pytest.raises(ParameterError, match="n"):
+        resample_path(L_PATH, 1)
+    with pytest.raises(ParameterError, match="path"):
+        arc_length(np.zeros((0, 2)))
+    with pytest.raises(ParameterError, match="duration"):
+        speed_profile([0.0], 0.0, 1e-3, smooth=True)
+    with pytest.raises(ParameterError, match="length"):
+        speed_profile([0.0], 1.0, -1e-3, smooth=True)

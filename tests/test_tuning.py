@@ -105,13 +105,13 @@ def test_bad_gain_files_and_parameters(tmp_path):
     bad.write_text(json.dumps({"controller": "lqr", "gains": {}}))
     with pytest.raises(ValueError, match="lqr"):
         load_gains(bad)
-    with pytest.raises(ParameterError, match="gains.kq"):
+    with pytest.raises(ParameterError, match=r"gains\.kq"):
         controller_from_gains("pid", {"kq": 1.0}, SYSTEM)
     with pytest.raises(ParameterError, match="controller"):
         controller_from_gains("mpc", {}, SYSTEM)
     with pytest.raises(ParameterError, match="kp"):
         controller_from_gains("pid", {"kp": -1.0}, SYSTEM)
-    with pytest.raises(ParameterError, match="space.kp"):
+    with pytest.raises(ParameterError, match=r"space\.kp"):
         Problem("pid", [TRAJ], SYSTEM, space={"kp": (1.0, 0.0)})
     with pytest.raises(ParameterError, match="kind"):
         Problem("lqr", [TRAJ], SYSTEM)

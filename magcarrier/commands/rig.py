@@ -113,9 +113,40 @@ def _devices(args: argparse.Namespace) -> None:
         )
 
 
+def _probe_port(port: str) -> None:
+    """Fail early, in words, on a missing, forbidden or busy serial port."""
+    import errno
+    import fcntl
+    import os
+
+    if "://" in port:  # a pyserial URL: nothing to probe
+        return
+    if not os.path.exists(port):
+        raise CommandError(f"serial port {port}: no such device (is the Arduino plugged in?)")
+    try:
+        fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except PermissionError:
+        raise CommandError(
+            f"serial port {port}: permission denied (add yourself to the dialout group)"
+        ) from None
+    except OSError as err:
+        raise CommandError(f"serial port {port}: {err.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            raise CommandError(
+                f"serial port {port}: busy (another program holds it: close the serial "
+                "monitor or the other magcarrier)"
+            ) from None
+    finally:
+        os.close(fd)  # releases the probe's lock
+
+
 def _open_link(port: str) -> Any:
     from magcarrier.rig.link import FirmwareLink, LinkError
 
+    _probe_port(port)
     try:
         return FirmwareLink.open(port)
     except LinkError as err:
@@ -322,7 +353,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _run_sim(args, scene, trajectory, controller, config, name, meta, status_line):
     from magcarrier.rig.dataset import Recorder
-    from magcarrier.rig.session import TrackerAdapter, build_loop
+    from magcarrier.rig.session import TrackerAdapter
     from magcarrier.rig.simrig import BoardUnavailable, SimRig
 
     try:
@@ -335,19 +366,13 @@ def _run_sim(args, scene, trajectory, controller, config, name, meta, status_lin
         _check_version(rig.status)
         tracker = TrackerAdapter()
         rec = Recorder(args.out, name, {**meta, **rig.meta(), "tracker": tracker.info()})
-        loop = build_loop(
-            camera=rig.camera,
-            link=rig.link,
-            trajectory=trajectory,
-            controller=controller,
-            calibration=rig.calibration,
-            system=rig.system,
-            coils=rig.coils,
-            config=config,
+        loop = rig.build_loop(
+            trajectory,
+            controller,
             recorder=rec,
-            tracker=tracker,
-            mode=rig.mode,
+            config=config,
             on_status=status_line,
+            tracker=tracker,
         )
         return loop.run()
     finally:

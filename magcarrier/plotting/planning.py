@@ -100,9 +100,16 @@ def plot_scene(
 def plot_repulsive_surface(
     ax: Axes, scene: Scene, params: APFParams, half_width: float = 1.5e-3, n: int = 121
 ) -> None:
-    """Fig 6A: the repulsive potential as a 3-D surface (``ax`` must be a 3-D axes)."""
+    """Fig 6A: the repulsive potential as a 3-D surface (``ax`` must be a 3-D axes).
+
+    Points outside the channel (when the scene has two edges) are not drawn.
+    """
     x, y, u = potential_grid(scene, params, half_width, n)
-    ax.plot_surface(x * MM, y * MM, u, cmap="viridis", linewidth=0, antialiased=True)
+    u = np.where(scene.inside_channel(np.stack([x, y], axis=-1)), u, np.nan)
+    ax.plot_surface(
+        x * MM, y * MM, u, cmap="viridis", linewidth=0, antialiased=False, rstride=1, cstride=1
+    )
+    ax.view_init(elev=55, azim=-65)
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("U_rep (clipped)")

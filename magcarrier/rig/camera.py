@@ -356,7 +356,9 @@ class SimulatedCamera(Camera):
         ``False`` (default): lockstep, each :meth:`read` produces the next frame
         at once, so a run takes as long as its computation (tests, datasets).
         ``True``: a producer thread makes frames at ``fps`` in wall time and the
-        loop gets the newest one, like a live camera (benchmark).
+        loop gets the newest one, like a live camera (benchmark). Each frame is
+        rendered half a period before it is due, so the rendering does not
+        compete with the loop's processing of the previous frame.
     drop : callable, optional
         ``drop(index) -> bool``: frames the camera loses (never delivered).
     hide : callable, optional
@@ -415,8 +417,14 @@ class SimulatedCamera(Camera):
     def _produce(self) -> None:
         assert self._box is not None
         start = time.perf_counter()
+        period = 1.0 / self.fps
         try:
             while not self._stop.is_set():
+                # render half a period before the frame is due, not while the loop is
+                # busy with the previous one (a real camera exposes without the host's CPU)
+                early = start + self._index * period - 0.5 * period - time.perf_counter()
+                if early > 0:
+                    self._stop.wait(early)
                 frame = self._make()
                 if frame is None:
                     self._box.end()

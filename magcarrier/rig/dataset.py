@@ -18,6 +18,9 @@ One folder per run, ``<root>/<UTC time>-<name>/`` (e.g.
 ``frames/`` (optional)
     The camera frames as PNG, ``<frame index>.png``.
 
+A finished run can be compressed for shipping with :func:`archive`
+(``data.csv`` → ``data.csv.gz``, about 5× smaller); :func:`load` reads both.
+
 Flush policy: every row is written with one ``write`` call and the file object
 is flushed (``flush()``) right after, so the row is in the kernel's page cache
 as soon as :meth:`Recorder.write` returns and a SIGKILL of the process loses at
@@ -31,6 +34,7 @@ line, so a file cut in the middle of a row still reads.
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 import json
 import math
@@ -55,12 +59,14 @@ __all__ = [
     "DatasetError",
     "Recorder",
     "RigDataset",
+    "archive",
     "git_commit",
     "load",
     "write_json_atomic",
 ]
 
 DATA_FILE = "data.csv"
+ARCHIVE_FILE = "data.csv.gz"
 META_FILE = "meta.json"
 DICTIONARY_FILE = "columns.json"
 FRAMES_DIR = "frames"
@@ -456,13 +462,36 @@ class RigDataset:
         return self.path / FRAMES_DIR / f"{int(index):06d}.png"
 
 
+def archive(path: str | Path) -> Path:
+    """Compress a closed run's table: ``data.csv`` → ``data.csv.gz`` (atomic; returns it).
+
+    Raises
+    ------
+    DatasetError
+        When the run is still open (``meta.json`` says ``"running"``) or has no table.
+    """
+    folder = Path(path)
+    src = folder / DATA_FILE
+    if not src.is_file():
+        raise DatasetError(f"no {DATA_FILE} in {folder}")
+    meta = json.loads((folder / META_FILE).read_text(encoding="utf-8"))
+    if meta.get("outcome") == "running":
+        raise DatasetError(f"{folder.name} is still running (or was killed): not archived")
+    dst = folder / ARCHIVE_FILE
+    tmp = folder / f".{ARCHIVE_FILE}.tmp"
+    tmp.write_bytes(gzip.compress(src.read_bytes(), compresslevel=9, mtime=0))
+    os.replace(tmp, dst)
+    src.unlink()
+    return dst
+
+
 def load(path: str | Path) -> RigDataset:
     """Read a run folder written by :class:`Recorder`.
 
     Parameters
     ----------
     path : path
-        The run folder, or its ``data.csv`` / ``meta.json``.
+        The run folder, or its ``data.csv`` (``data.csv.gz``) / ``meta.json``.
 
     Returns
     -------
@@ -479,6 +508,8 @@ def load(path: str | Path) -> RigDataset:
     if not folder.is_dir():
         raise DatasetError(f"no dataset at {path}: not a folder")
     meta_path, data_path = folder / META_FILE, folder / DATA_FILE
+    if not data_path.is_file() and (folder / ARCHIVE_FILE).is_file():
+        data_path = folder / ARCHIVE_FILE
     for p in (meta_path, data_path):
         if not p.is_file():
             raise DatasetError(f"no dataset at {folder}: {p.name} is missing")
@@ -494,7 +525,13 @@ def load(path: str | Path) -> RigDataset:
                 dictionary[c["name"]] = {"unit": c["unit"], "description": c["description"]}
         except (OSError, json.JSONDecodeError, KeyError, TypeError) as err:
             raise DatasetError(f"unreadable {dict_path}: {err}") from None
-    text = data_path.read_text(encoding="utf-8")
+    if data_path.suffix == ".gz":
+        try:
+            text = gzip.decompress(data_path.read_bytes()).decode("utf-8")
+        except (OSError, EOFError) as err:
+            raise DatasetError(f"unreadable {data_path}: {err}") from None
+    else:
+        text = data_path.read_text(encoding="utf-8")
     truncated = bool(text) and not text.endswith("\n")
     if truncated:
         text = text[: text.rfind("\n") + 1]

@@ -357,8 +357,8 @@ class FirmwareLink:
                 watchdog_timeout_s = st.watchdog_timeout_s
             if max_duty is None:
                 max_duty = st.max_duty
-        t_ms = int(round(float(watchdog_timeout_s) * 1000.0))
-        m = int(round(float(max_duty) * _FULL))
+        t_ms = round(float(watchdog_timeout_s) * 1000.0)
+        m = round(float(max_duty) * _FULL)
         if not (0 <= t_ms <= 0xFFFF and 0 <= m <= 0xFFFF):
             raise ParameterError(
                 "config", (watchdog_timeout_s, max_duty), "timeout <= 65.535 s, duty in [0, 1]"

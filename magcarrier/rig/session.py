@@ -47,8 +47,11 @@ CONTROLLERS = ("pid", "npid", "anpid")
 #: firmware, one frame of latency) for the paper's speeds (35-58 µm/s): the
 #: current that moves the particle at those speeds is a few mA, so the
 #: proportional gain is a few hundred A/m; the integral removes the dead band
-#: of the PWM's 8-mA steps. A-NPID adapts k_p, k_i, k_d by the MIT rule
-#: against a 0.3 s reference model; NPID/A-NPID's cosh terms add about 1 A/m.
+#: of the PWM's current steps. A-NPID adapts k_p and k_i by the MIT rule
+#: against a 0.3 s reference model (γ = 1e10: the gains drift by a few percent
+#: over a run; in the batch simulator γ up to 3e10 lowers the ISE by a few
+#: percent, 1e11 starts to hurt one axis); NPID/A-NPID's cosh terms add about
+#: 1 A/m to the gains (Eq 24 taken literally, see magcarrier.controllers).
 RIG_GAINS: dict[str, dict[str, float]] = {
     "pid": {"kp": 400.0, "ki": 600.0, "kd": 0.0, "tf": 0.05},
     "npid": {"kp": 400.0, "ki": 600.0, "kd": 0.0, "tf": 0.05, "w1": 2e3, "w2": 2e3, "w3": 0.0},
@@ -60,8 +63,8 @@ RIG_GAINS: dict[str, dict[str, float]] = {
         "w1": 2e3,
         "w2": 2e3,
         "w3": 0.0,
-        "gamma1": 2e6,
-        "gamma2": 2e6,
+        "gamma1": 1e10,
+        "gamma2": 1e10,
         "gamma3": 0.0,
         "tm": 0.3,
         "gain_max": 5e3,
@@ -72,16 +75,19 @@ RIG_GAINS: dict[str, dict[str, float]] = {
 def rig_tracker_params() -> Any:
     """Tracker settings for the rig's particle.
 
-    The particle is overdamped (``m/c`` < 1 ms) and its velocity follows the
-    coil force within a frame, so it can change by a few hundred µm/s from one
-    frame to the next (a PWM step of the firmware, the meniscus): the
-    white-acceleration level is set to 0.05 m/s² (≈1.7 mm/s per frame, 1σ)
-    so such changes are not gated out as outliers; the measurement noise is the
-    detector's (≈0.3 µm RMS on the rendered frames) with margin, 1 µm.
+    The measurement noise is the detector's (≈0.3 µm RMS on the rendered
+    frames) with margin, 1 µm. The white-acceleration level sets the
+    filter's tracking index ``λ = σ_a·T²/σ_z``: 5e-3 m/s² gives λ ≈ 5.6 at
+    30 frames/s, a filter that follows the particle's quick velocity changes
+    (PWM steps, the meniscus) without the undamped velocity see-saw of a
+    much larger ``σ_a`` (the α-β limit α → 1, β → 2), whose coasting
+    prediction would be off by the see-saw's amplitude. The gate is widened to
+    a 1 - 1e-9 χ² probability (6.4σ): real motion between frames is not
+    rejected, a detection tens of µm off still is.
     """
     from magcarrier.tracker import TrackerParams
 
-    return TrackerParams(accel_std=0.3, measurement_std=1e-6)
+    return TrackerParams(accel_std=5e-3, measurement_std=1e-6, gate_probability=1 - 1e-9)
 
 
 def rig_controller(
@@ -182,23 +188,43 @@ def plan_reference(scene: Any, speed: float) -> tuple[Any, Any]:
 class TrackerAdapter:
     """Calls :class:`magcarrier.tracker.Tracker` with the loop's ``(t, xy | None) -> Estimate``.
 
+    The tracker's constant-velocity model cannot follow the rig's overdamped
+    particle when the coil force changes abruptly: its velocity then jumps
+    within a frame and the statistical gate rejects true detections, so the
+    track coasts away from the particle. The adapter adds a physical gate: a
+    detection the tracker rejected but that lies within ``max_jump`` of its
+    prediction is taken as real motion and the track restarts there
+    (:meth:`Tracker.reset`, counted in :attr:`restarts`); farther detections
+    stay rejected (debris, a false detection).
+
     Parameters
     ----------
     tracker : object, optional
         A tracker with ``update(t_s, xy_m | None)`` returning an estimate with
-        ``position`` (2,) m, ``velocity`` (2,) m/s and ``lost``; default a new
-        ``magcarrier.tracker.Tracker()``.
+        ``position`` (2,) m, ``velocity`` (2,) m/s, ``lost`` and ``accepted``;
+        default ``magcarrier.tracker.Tracker(rig_tracker_params())``.
+    max_jump : float
+        Largest plausible distance between a detection and the prediction, m
+        (default 100 µm, the particle's diameter).
     """
 
-    def __init__(self, tracker: Any = None) -> None:
+    def __init__(self, tracker: Any = None, max_jump: float = 100e-6) -> None:
         if tracker is None:
             from magcarrier.tracker import Tracker
 
             tracker = Tracker(rig_tracker_params())
         self.tracker = tracker
+        self.max_jump = require_positive("max_jump", max_jump)
+        self.restarts = 0
 
     def __call__(self, t: float, xy: NDArray[np.float64] | None) -> Estimate:
         est = self.tracker.update(t, xy)
+        if xy is not None and not getattr(est, "accepted", True) and hasattr(self.tracker, "reset"):
+            jump = float(np.hypot(*(np.asarray(xy, dtype=float) - np.asarray(est.position))))
+            if jump <= self.max_jump:
+                self.tracker.reset()
+                self.restarts += 1
+                est = self.tracker.update(t, xy)
         lost = bool(getattr(est, "lost", getattr(self.tracker, "lost", False)))
         return Estimate(
             np.asarray(est.position, dtype=float).reshape(2),
@@ -212,6 +238,7 @@ class TrackerAdapter:
         return {
             "kind": type(self.tracker).__name__,
             "params": asdict(p) if is_dataclass(p) else None,
+            "max_jump_m": self.max_jump,
         }
 
 

@@ -437,6 +437,38 @@ class SimRig:
             "coils": self.coils.to_dict(),
         }
 
+    def build_loop(
+        self,
+        trajectory: Any,
+        controller: Any,
+        *,
+        recorder: Any = None,
+        config: Any = None,
+        on_status: Callable[[Any], None] | None = None,
+        tracker: Any = None,
+        link: Any = None,
+    ) -> Any:
+        """The host control loop on this rig's camera and link (:func:`~magcarrier.rig.session.build_loop`).
+
+        ``link`` replaces the rig's link (fault-injection tests wrap it).
+        """
+        from magcarrier.rig.session import build_loop
+
+        return build_loop(
+            camera=self.camera,
+            link=link if link is not None else self.link,
+            trajectory=trajectory,
+            controller=controller,
+            calibration=self.calibration,
+            system=self.system,
+            coils=self.coils,
+            config=config,
+            recorder=recorder,
+            tracker=tracker,
+            mode=self.mode,
+            on_status=on_status,
+        )
+
     def close(self) -> None:
         """Stop the camera, close the link (the firmware's watchdog is left to act) and the board."""
         if self.camera is not None:

@@ -38,6 +38,8 @@ class StandInBoard:
     ----------
     watchdog_timeout_s : float, optional
         Initial host-silence timeout, s (default: the spec's).
+    version : tuple of int, optional
+        Firmware version it reports (default: the spec's; tests use others).
 
     Attributes
     ----------
@@ -49,13 +51,15 @@ class StandInBoard:
 
     kind = "standin"
 
-    def __init__(self, watchdog_timeout_s: float | None = None) -> None:
+    def __init__(
+        self, watchdog_timeout_s: float | None = None, version: tuple[int, int] | None = None
+    ) -> None:
         lim = SPEC.limits
         self._n = int(lim["channels"])
         self._full = int(lim["duty_full_scale"])
         self._pwm = int(lim["pwm_full_scale"])
         self._hard_max = int(SPEC.hard_max_duty)
-        self.version = tuple(SPEC.protocol["version"])
+        self.version = tuple(version if version is not None else SPEC.protocol["version"])
         self._lock = threading.Lock()
         self._duty = [0] * self._n
         self._reverse = 0

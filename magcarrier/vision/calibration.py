@@ -6,13 +6,16 @@ looks down (−z) on the water plane, so with no rotation the column axis is the
 reservoir's +x and the row axis is its −y (a reflection, since the image is
 left-handed when seen from above).
 
-Default choice (documented for the rig): **6.5 µm per pixel** on a 640×480
-sensor, i.e. a 4.16 mm × 3.12 mm field of view centred on the reservoir centre.
-The whole 3 mm × 3 mm region of interest of the paper is in view (with 0.58 mm
-of margin left and right and 60 µm top and bottom, enough for a 100 µm particle
-on the ROI boundary), and the 100 µm particle spans 15.4 px. A real 1,000×
-USB microscope at full zoom would give a smaller field; we keep the whole ROI in
-view so the simulated rig never loses the particle at the ROI edge.
+Default choice (documented for the rig): **7.0 µm per pixel** on a 640×480
+sensor, i.e. a 4.48 mm × 3.36 mm field of view centred on the reservoir centre.
+The whole 3 mm × 3 mm region of interest of the paper is in view, with 0.74 mm
+of margin left and right and 0.18 mm top and bottom (a particle centred on the
+ROI boundary is 18 px clear of the image border), and the 100 µm particle spans
+14.3 px. A real 1,000× USB microscope at full zoom gives a smaller field (and a
+larger particle image); we keep the whole ROI in view so the simulated rig never
+loses the particle at the ROI edge, at the price of a particle slightly smaller
+than the 17–33 px of a higher zoom. Sub-pixel accuracy does not suffer (≈ 0.03–0.06
+px RMS on the rendered frames, see the vision notebook).
 """
 
 from __future__ import annotations

@@ -32,13 +32,13 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import leastsq
-from scipy.special import erfc
+from scipy.special import ndtr
 
 from magcarrier.validation import ParameterError, require, require_in_range, require_int
 
 __all__ = ["Detection", "DetectorParams", "Stages", "detect", "detect_stages", "validate_frame"]
 
-_SQRT2 = np.sqrt(2.0)
+_INV_SQRT_2PI = 1.0 / np.sqrt(2.0 * np.pi)
 _RIM_CHI2 = 3.0  # reduced chi² above which the radial profile is also fitted with a rim
 _BIN = 0.25  # radial-profile bin, px
 _MAX_TRIES = 3  # candidates refined before giving up
@@ -167,7 +167,7 @@ class Stages:
     ``residual`` (uint8, 128 = background), ``binary`` (thresholded mask) and
     ``cleaned`` (only the kept particle contour, filled) at the segmentation's half
     resolution; ``offset`` = (column, row) of the region's top-left pixel.
-    """"""
+    """
 
     colour: NDArray
     grey: NDArray[np.uint8]
@@ -306,8 +306,8 @@ def _candidates(
 def _edge(r: NDArray[np.float64], radius: float, s: float) -> tuple[NDArray, NDArray, NDArray]:
     """Blurred straight edge at ``radius`` (σ ``s``): value and derivatives in radius, s."""
     z = (r - radius) / s
-    e = 0.5 * erfc(z / _SQRT2)
-    g = np.exp(-0.5 * z * z) / (np.sqrt(2.0 * np.pi) * s)
+    e = ndtr(-z)  # = erfc(z / √2) / 2
+    g = np.exp(-0.5 * z * z) * (_INV_SQRT_2PI / s)
     return e, g, g * z
 
 
@@ -321,9 +321,9 @@ def _fit_disk(
 
     def jac(q: NDArray) -> NDArray:
         e, g, gz = _edge(r, q[1], abs(q[2]) + 0.1)
-        return np.column_stack([e, q[0] * g, q[0] * gz * np.sign(q[2])]) * wt[:, None]
+        return np.array([e, q[0] * g, q[0] * gz * np.sign(q[2])]) * wt
 
-    q, ier = leastsq(res, q0, Dfun=jac, maxfev=200)
+    q, _, _, _, ier = leastsq(res, q0, Dfun=jac, col_deriv=True, maxfev=100, full_output=True)
     return q if ier in (1, 2, 3, 4) else None
 
 
@@ -344,9 +344,9 @@ def _fit_rim(
         (e1, g1, z1), (e2, g2, z2) = parts(q)
         sw, ss = np.sign(q[3]), np.sign(q[4])
         cols = [e1, e2, q[0] * g1 + q[1] * g2, -q[1] * g2 * sw, (q[0] * z1 + q[1] * z2) * ss]
-        return np.column_stack(cols) * wt[:, None]
+        return np.array(cols) * wt
 
-    q, ier = leastsq(res, q0, Dfun=jac, maxfev=400)
+    q, _, _, _, ier = leastsq(res, q0, Dfun=jac, col_deriv=True, maxfev=100, full_output=True)
     return q if ier in (1, 2, 3, 4) else None
 
 
@@ -363,14 +363,16 @@ def _refine(
     u0, u1 = max(0, int(x) - half), min(w, int(x) + half + 2)
     v0, v1 = max(0, int(y) - half), min(h, int(y) + half + 2)
     patch = grey[v0:v1, u0:u1].astype(np.float64) * scale
-    vv, uu = np.mgrid[v0:v1, u0:u1].astype(np.float64)
-    d = np.hypot(uu - x, vv - y)
+    uu = np.arange(u0, u1, dtype=np.float64)[None, :]  # broadcast (1, w) and (h, 1)
+    vv = np.arange(v0, v1, dtype=np.float64)[:, None]
+    du, dv = np.broadcast_arrays(uu - x, vv - y)
+    d = np.hypot(du, dv)
     ring = (d >= r0 + 2.5) & (d < r0 + 6.5)
     if np.count_nonzero(ring) < 12:
         return None
-    a = np.column_stack([np.ones(np.count_nonzero(ring)), uu[ring] - x, vv[ring] - y])
-    coef = np.linalg.lstsq(a, patch[ring], rcond=None)[0]
-    res = patch - (coef[0] + coef[1] * (uu - x) + coef[2] * (vv - y))
+    a = np.stack([np.ones(np.count_nonzero(ring)), du[ring], dv[ring]])
+    coef = np.linalg.solve(a @ a.T, a @ patch[ring])  # plane fitted to the annulus
+    res = patch - (coef[0] + coef[1] * du + coef[2] * dv)
     mag = np.abs(res) - 2.0 * sigma
     np.maximum(mag, 0.0, out=mag)
     cx, cy = x, y

@@ -16,10 +16,10 @@ response), sampled at pixel centres. Edges use the erf profile of a blurred
 straight edge (bias ≈ σ²/2R ≈ 0.04 px at the defaults). The truth returned with
 each frame is the particle's geometric centre and edge radius ``R``.
 
-The meniscus at the reservoir wall (±5 mm) lies outside the default 4.16 mm ×
-3.12 mm field of view; its shadow is drawn where the paper's Fig 11 shows
+The meniscus at the reservoir wall (±5 mm) lies outside the default 4.48 mm ×
+3.36 mm field of view; its shadow is drawn where the paper's Fig 11 shows
 shadows, along the image borders — the left and right ones, which lie outside
-the 3 mm ROI (the top and bottom borders are only 60 µm from the ROI).
+the 3 mm ROI (the top and bottom borders are only 0.18 mm from the ROI).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class RenderConfig:
     Parameters
     ----------
     calibration : Calibration
-        Pixel size, image size and pose of the camera (default 6.5 µm/px, 640×480).
+        Pixel size, image size and pose of the camera (default 7.0 µm/px, 640×480).
     particle_diameter : float
         Particle diameter, m.
     polarity : {"dark", "bright"}

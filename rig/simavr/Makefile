@@ -1,11 +1,11 @@
-# Simulator harness: the rig firmware on a simulated ATmega328P (simavr + uart_pty).
+# Simulator harness: the rig firmware on a simulated ATmega328P (simavr; pty bridge modelled on its uart_pty part).
 # `make` -> build/magcarrier-simavr (also builds the firmware it runs).
 ROOT    := $(abspath ../..)
 B       := build
 FW      := $(ROOT)/rig/firmware
 PKGCONF ?= pkg-config
-SIMAVR_CFLAGS := $(shell $(PKGCONF) --cflags simavr simavrparts 2>/dev/null || echo -I/usr/include/simavr -I/usr/include/simavr/parts)
-SIMAVR_LIBS   := -lsimavrparts -lsimavr -lelf -lpthread -lutil
+SIMAVR_CFLAGS := $(shell $(PKGCONF) --cflags simavr 2>/dev/null || echo -I/usr/include/simavr)
+SIMAVR_LIBS   := -lsimavr -lelf -lutil
 CFLAGS  ?= -O2 -g -Wall -Wextra -Wno-unused-parameter
 CFLAGS  += -std=gnu11 $(SIMAVR_CFLAGS) -I$(FW)/build
 

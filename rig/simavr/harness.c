@@ -1,6 +1,12 @@
 /* magcarrier-simavr: runs the rig firmware on a simulated ATmega328P (simavr), bridges its UART0
- * to a pseudo-terminal with simavr's uart_pty part and reports the coil driver outputs with
- * simulated timestamps.
+ * to a pseudo-terminal and reports the coil driver outputs with simulated timestamps.
+ *
+ * The pty bridge follows simavr's uart_pty part (openpty, raw mode, the UART's XON/XOFF IRQs of
+ * avr_uart.h) but runs in the simulation thread instead of uart_pty's own thread: in simavr 1.6
+ * that thread stops forever once its 512-byte FIFO fills while no byte goes out (its select()
+ * then has no fd and `continue`s before moving the bytes it already read), it adds up to 0.5 ms
+ * of latency per direction (select timeout), and it shares its FIFOs with the simulation thread
+ * without locks. One thread, non-blocking fds, no such races.
  *
  * Usage: magcarrier-simavr [--speed S] [--heartbeat-ms N] firmware.elf
  *   --speed S        pace the simulation at S x wall-clock time (default 1 = real time; 0 = as
@@ -19,7 +25,9 @@
  *   @T <t_ns> <wall_ns> <slip_ns>  heartbeat: simulated and wall-clock time since start, and the
  *                                  wall-clock time the simulation fell behind (CPU starvation)
  *   @RESET <t_ns>                  the MCU reset (e.g. the AVR hardware watchdog fired)
- *   @EXIT <t_ns> <state>           the simulation ended (state: done, crashed, signal)
+ *   @EXIT <t_ns> <state> tx_dropped=<n>
+ *                                  the simulation ended (state: done, crashed, signal), with the
+ *                                  count of firmware bytes dropped because the host did not read
  * t_ns is simulated time (cycles / 16 MHz) in nanoseconds.
  *
  * Pacing: every 100 simulated microseconds the harness compares simulated time with
@@ -30,6 +38,8 @@
  */
 #define _GNU_SOURCE
 #include <errno.h>
+#include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -45,12 +55,11 @@
 #include <sim_avr.h>
 #include <sim_elf.h>
 #include <sim_time.h>
-#include <uart_pty.h>
+#include <pty.h>
+#include <termios.h>
 
 #include "protocol.h"
 
-/* Exported by simavr's uart_pty.c (1.6) but not declared in its header. */
-avr_cycle_count_t uart_pty_flush_timer(avr_t *avr, avr_cycle_count_t when, void *param);
 
 #define MCU "atmega328p"
 #define FREQUENCY 16000000UL
@@ -87,7 +96,12 @@ static pwm_t uno_pwm(int n) {
 }
 
 static avr_t *avr;
-static uart_pty_t pty;
+static int pty_master = -1, pty_slave = -1;
+static char pty_name[128];
+static int xon;                          /* the UART accepts bytes (XON seen, no XOFF since) */
+static avr_irq_t *uart_in;               /* UART_IRQ_INPUT: bytes into the simulated UART */
+static uint8_t rxq[512];                 /* bytes read from the pty, not yet in the UART */
+static size_t rxq_len, rxq_pos;
 static volatile sig_atomic_t stop_signal;
 static pin_t en_pin[LIMIT_CHANNELS], in_a[LIMIT_CHANNELS], in_b[LIMIT_CHANNELS];
 static pwm_t en_pwm[LIMIT_CHANNELS];
@@ -138,14 +152,77 @@ static void on_uart_input(struct avr_irq_t *irq, uint32_t value, void *param) {
     if ((value & 0xFF) == 0) printf("@RX %llu\n", (unsigned long long)sim_ns());
 }
 
-static void on_uart_output(struct avr_irq_t *irq, uint32_t value, void *param) {
-    (void)irq; (void)param;
-    if ((value & 0xFF) == 0) printf("@TX %llu\n", (unsigned long long)sim_ns());
+/* Bytes from the firmware go to the (non-blocking) pty master. If the host does not read and the
+ * pty is full, bytes are dropped, like on a real UART with nobody listening. */
+static uint8_t txq[4096];
+static size_t txq_len;
+static unsigned long long tx_dropped;
+
+static void flush_tx(void) {
+    if (!txq_len) return;
+    ssize_t w = write(pty_master, txq, txq_len);
+    if (w <= 0) return;
+    memmove(txq, txq + w, txq_len - (size_t)w);
+    txq_len -= (size_t)w;
 }
 
-static avr_cycle_count_t flush_host_bytes(avr_t *a, avr_cycle_count_t when, void *param) {
-    uart_pty_flush_timer(a, when, param);
+static void on_uart_output(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)param;
+    if (txq_len < sizeof txq) txq[txq_len++] = (uint8_t)value;
+    else tx_dropped++;
+    if ((value & 0xFF) == 0) {
+        printf("@TX %llu\n", (unsigned long long)sim_ns());
+        flush_tx();
+    }
+}
+
+/* simavr 1.6's UART only signals XON (room again after an XOFF) when the firmware reads UCSR0A
+ * while its receive FIFO is empty; Arduino's RX interrupt reads UCSR0A *before* UDR0, so after
+ * the last buffered byte nobody may read it again. Reading the register through the UART's own
+ * handler has no side effect on the firmware (a status read clears no flag) and raises XON once
+ * the FIFO has drained. */
+enum { UCSR0A_ = 0xC0 };
+
+static void on_xon(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)value; (void)param;
+    xon = 1;
+}
+
+static void on_xoff(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)value; (void)param;
+    xon = 0;
+}
+
+/* Host -> UART, every FLUSH_CYCLES: read what the host wrote, feed the UART while it has room. */
+static avr_cycle_count_t pump_input(avr_t *a, avr_cycle_count_t when, void *param) {
+    (void)param;
+    if (rxq_pos == rxq_len) {
+        ssize_t n = read(pty_master, rxq, sizeof rxq);
+        rxq_pos = 0;
+        rxq_len = n > 0 ? (size_t)n : 0;
+    }
+    if (rxq_pos < rxq_len && !xon) {
+        int io = AVR_DATA_TO_IO(UCSR0A_);
+        if (a->io[io].r.c) a->io[io].r.c(a, UCSR0A_, a->io[io].r.param);
+    }
+    while (xon && rxq_pos < rxq_len) /* an XOFF raised inside avr_raise_irq ends the loop */
+        avr_raise_irq(uart_in, rxq[rxq_pos++]);
     return when + FLUSH_CYCLES;
+}
+
+static int open_pty(void) {
+    if (openpty(&pty_master, &pty_slave, pty_name, NULL, NULL) < 0) return -1;
+    struct termios tio;
+    for (int i = 0; i < 2; i++) {
+        int fd = i ? pty_slave : pty_master;
+        tcgetattr(fd, &tio);
+        cfmakeraw(&tio);
+        tcsetattr(fd, TCSANOW, &tio);
+    }
+    /* The slave stays open here: the master never sees a hang-up (EIO) when the host closes
+     * and reopens the port. The master is non-blocking: a full pty never stalls the simulation
+     * (the host may be blocked writing while the simulation would wait for it to read). */
+    return fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
 }
 
 static void no_sleep(avr_t *a, avr_cycle_count_t how_long) { (void)a; (void)how_long; }
@@ -170,6 +247,7 @@ int main(int argc, char **argv) {
     if (!elf || speed < 0) usage(argv[0]);
     setvbuf(stdout, NULL, _IOLBF, 0);
     prctl(PR_SET_PDEATHSIG, SIGTERM);
+    prctl(PR_SET_TIMERSLACK, 1000UL); /* 1 us: pacing sleeps are short */
     signal(SIGTERM, on_signal);
     signal(SIGINT, on_signal);
 
@@ -205,14 +283,24 @@ int main(int argc, char **argv) {
         in_b[k] = uno_pin(ib[k]);
     }
 
-    uart_pty_init(avr, &pty);
-    uart_pty_connect(&pty, '0');
-    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT),
-                            on_uart_input, NULL);
-    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
-                            on_uart_output, NULL);
-    avr_cycle_timer_register(avr, FLUSH_CYCLES, flush_host_bytes, &pty);
-    printf("@PTY %s\n", pty.pty.slavename);
+    if (open_pty() < 0) {
+        perror("openpty");
+        return 2;
+    }
+    uint32_t uart_flags = 0; /* binary data: no stdio echo; no usleep() on status polling */
+    avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &uart_flags);
+    uart_flags &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
+    avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &uart_flags);
+    uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    avr_irq_t *uart_out = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
+                            on_xon, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
+                            on_xoff, NULL);
+    avr_irq_register_notify(uart_in, on_uart_input, NULL);
+    avr_irq_register_notify(uart_out, on_uart_output, NULL);
+    avr_cycle_timer_register(avr, FLUSH_CYCLES, pump_input, NULL);
+    printf("@PTY %s\n", pty_name);
     printf("@READY %s %lu\n", MCU, FREQUENCY);
 
     const uint64_t wall0 = now_ns();
@@ -233,11 +321,15 @@ int main(int argc, char **argv) {
         check_outputs();
         if (avr->cycle >= next_pace) {
             next_pace = avr->cycle + PACE_CYCLES;
+            flush_tx();
             if (speed > 0) {
                 double ahead = (double)sim_ns() / speed - (double)(now_ns() - wall0 - slip);
                 if (ahead > 200000.0) {
+                    /* Sleep until wall-clock catches up, but wake at once when the host writes
+                     * (the simulation then runs at most this far ahead of real time). */
                     struct timespec ts = {(time_t)(ahead / 1e9), (long)((uint64_t)ahead % 1000000000ULL)};
-                    nanosleep(&ts, NULL);
+                    struct pollfd pfd = {.fd = pty_master, .events = POLLIN};
+                    ppoll(&pfd, rxq_pos == rxq_len ? 1 : 0, &ts, NULL);
                 } else if (ahead < -(double)MAX_LAG_NS) {
                     /* Starved of CPU: never catch up by running faster than real time (that
                      * would stretch the host's wall-clock gaps in simulated time); slip. */
@@ -251,7 +343,7 @@ int main(int argc, char **argv) {
             }
         }
     }
-    printf("@EXIT %llu %s\n", (unsigned long long)sim_ns(), why);
+    printf("@EXIT %llu %s tx_dropped=%llu\n", (unsigned long long)sim_ns(), why, tx_dropped);
     fflush(stdout);
-    _exit(0); /* uart_pty's thread blocks in select; no orderly join needed */
+    return 0;
 }

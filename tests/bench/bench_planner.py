@@ -72,7 +72,11 @@ def run(quick: bool) -> dict:
     params = APFParams()
     plan(paper, params)  # warm-up
     reps = 10 if quick else 50
-    times = [plan(paper, params).wall_time_s for _ in range(reps)]
+    times, cpu = [], []
+    for _ in range(reps):
+        c0 = time.process_time()
+        times.append(plan(paper, params).wall_time_s)
+        cpu.append(time.process_time() - c0)
     res = plan(paper, params)
     t_paper = float(np.median(times))
     n = 30 if quick else 200
@@ -90,7 +94,16 @@ def run(quick: bool) -> dict:
             "unit": "ms",
             "target": "<= 5",
             "ok": t_paper <= 5e-3,
-            "note": f"{reps} runs, {res.iterations} iterations, status {res.status}",
+            "note": f"{reps} runs, {res.iterations} iterations, status {res.status}; "
+            f"fastest {min(times) * 1e3:.2f} ms (shared 2-core machine: wall time includes waiting)",
+        },
+        {
+            "metric": "paper scene planning CPU time (median)",
+            "value": float(np.median(cpu)) * 1e3,
+            "unit": "ms",
+            "target": "<= 5",
+            "ok": float(np.median(cpu)) <= 5e-3,
+            "note": "process CPU time per plan (less sensitive to other jobs on the machine)",
         },
         {
             "metric": "paper scene path length / grid shortest path",
@@ -98,7 +111,8 @@ def run(quick: bool) -> dict:
             "unit": "",
             "target": "",
             "ok": None,
-            "note": f"reference: scipy dijkstra on a 10 µm grid, {ref_len * 1e3:.3f} mm "
+            "note": "reference: scipy dijkstra on a 10 µm 8-connected grid (its paths are up to 8 % "
+            f"longer than the true shortest path, so < 1 is possible), {ref_len * 1e3:.3f} mm "
             f"in {ref_time * 1e3:.0f} ms (time ratio ours/ref {t_paper / ref_time:.3g})",
         },
     ]
@@ -119,6 +133,7 @@ def run(quick: bool) -> dict:
     return {
         "summary": summary,
         "paper_times_s": times,
+        "paper_cpu_s": cpu,
         "random": sets,
         "grid_reference": {"length_m": ref_len, "time_s": ref_time},
     }

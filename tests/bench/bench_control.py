@@ -1,0 +1,217 @@
+"""Control benchmark: our closed loop vs python-control; DE tuning time and throughput.
+
+1. One 30 s closed-loop run, full model (four-coil actuation map), meniscus on, PID at
+   30 fps with one frame latency and 4 plant sub-steps per frame, against *the same loop
+   built with python-control*: a discrete-time ``nlsys`` plant (exact step at the
+   sub-step, same force functions) and a discrete-time ``nlsys`` camera + controller
+   (sample-and-hold at the frame rate, same PID and allocation), joined with
+   ``interconnect`` and run by ``input_output_response``. Both use our force, PID and
+   allocation code, so the comparison measures the simulation machinery; trajectories
+   must agree to 1 nm. Target: ours >= 20x faster.
+2. The same for a batch of 32 runs (32 gain sets): python-control runs them one by one.
+3. A-NPID tuning of 9 parameters by differential evolution (Fig 8C problem, paper
+   model): wall time (target <= 120 s on 2 cores) and closed-loop seconds simulated per
+   wall second.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from magcarrier.allocation import allocate
+from magcarrier.controllers import PID
+from magcarrier.disturbances import Disturbances, Meniscus, Sampling, apparent_weight
+from magcarrier.plant import exact_step
+from magcarrier.simulate import System, simulate
+from magcarrier.trajectory import Trajectory
+
+
+def _loop_setup(duration: float):
+    system = System.build("full")
+    c = system.particle.drag_coefficient
+    ctrl = PID(kp=8 * c, ki=4 * c, kd=0.01 * c, tf=0.03, u_min=-1e-6, u_max=1e-6)
+    # a square-ish loop around the centre, repeated to fill the duration
+    path = np.array([[0, 0], [1e-3, 0], [1e-3, 1e-3], [0, 1e-3], [0, 0.0]]) + 1.5e-3
+    traj = Trajectory.from_path(path, speed=4e-3 / (duration - 3.0))
+    return system, ctrl, traj
+
+
+def _python_control_run(system, ctrl, traj, sampling, meniscus, duration):
+    import control as ct
+
+    h = sampling.dt / sampling.substeps
+    nsub = sampling.substeps
+    plant = system.plant
+    weight = apparent_weight(system.particle)
+    m, cdrag = plant.mass, plant.drag
+
+    def plant_update(t, x, u, params):
+        pos, vel = x[:2][None], x[2:][None]
+        f = plant.force(pos, u[None]) + meniscus.force(pos, weight)
+        pos, vel = exact_step(pos, vel, f, h, m, cdrag)
+        return np.concatenate([pos[0], vel[0]])
+
+    plant_sys = ct.nlsys(
+        plant_update,
+        lambda t, x, u, params: x[:2],
+        inputs=[f"i{k}" for k in range(4)],
+        outputs=["px", "py"],
+        states=["x", "y", "vx", "vy"],
+        dt=h,
+        name="plant",
+    )
+    template = ctrl.init_state((1, 2))
+
+    # controller state: [step counter, integral(2), filtered(2), started, frame(2), currents(4)]
+    def tick(x, u):
+        frame_prev = x[6:8]
+        started = x[5] > 0
+        y = frame_prev if started else u[:2]
+        st = template._replace(
+            integral=x[1:3][None],
+            filtered=x[3:5][None],
+            started=np.full((1, 2), started),
+        )
+        st, cmd = ctrl.step(st, u[2:4][None], y[None], sampling.dt)
+        cur = allocate(cmd, y[None], system.actuation, system.model_particle, system.mode)
+        return st, cur[0]
+
+    def ctrl_update(t, x, u, params):
+        x = np.array(x, dtype=float)
+        if round(x[0]) % nsub == 0:
+            st, cur = tick(x, u)
+            x[1:3], x[3:5] = st.integral[0], st.filtered[0]
+            x[5] = 1.0
+            x[6:8] = u[:2]  # this frame is used at the next tick (one frame latency)
+            x[8:12] = cur
+        x[0] += 1
+        return x
+
+    def ctrl_output(t, x, u, params):
+        if round(x[0]) % nsub == 0:
+            return tick(np.asarray(x, float), u)[1]
+        return x[8:12]
+
+    ctrl_sys = ct.nlsys(
+        ctrl_update,
+        ctrl_output,
+        inputs=["px", "py", "rx", "ry"],
+        outputs=[f"i{k}" for k in range(4)],
+        states=12,
+        dt=h,
+        name="ctrl",
+    )
+    loop = ct.interconnect(
+        [plant_sys, ctrl_sys],
+        connections=[
+            ["plant.i0", "ctrl.i0"],
+            ["plant.i1", "ctrl.i1"],
+            ["plant.i2", "ctrl.i2"],
+            ["plant.i3", "ctrl.i3"],
+            ["ctrl.px", "plant.px"],
+            ["ctrl.py", "plant.py"],
+        ],
+        inplist=["ctrl.rx", "ctrl.ry"],
+        outlist=["plant.px", "plant.py"],
+        dt=h,
+    )
+    n = round(duration / h)
+    t = np.arange(n + 1) * h
+    # the reference is sampled at the frames and held (as our simulator does)
+    ref = traj.at(np.floor(t / sampling.dt + 1e-9) * sampling.dt)[0].T
+    x0 = np.zeros(loop.nstates)
+    x0[:2] = traj.pos[0]
+    resp = ct.input_output_response(loop, t, ref, x0)
+    return t, np.asarray(resp.outputs)
+
+
+def run(quick: bool) -> dict:
+    """Run the benchmark; return the summary rows and raw numbers."""
+    duration = 8.0 if quick else 30.0
+    sampling = Sampling(fps=30.0, substeps=4, latency_frames=1)
+    meniscus = Meniscus()
+    system, ctrl, traj = _loop_setup(duration)
+    dist = Disturbances(meniscus=meniscus)
+    settle = duration - traj.t[-1]
+    simulate(traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle)
+    t0 = time.perf_counter()
+    ours = simulate(traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle)
+    t_ours = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _, out_pc = _python_control_run(system, ctrl, traj, sampling, meniscus, duration)
+    t_ref = time.perf_counter() - t0
+    # compare at the frames
+    idx = np.arange(ours.t.size) * sampling.substeps
+    idx = idx[idx < out_pc.shape[1]]
+    diff = np.abs(out_pc[:, idx].T - ours.pos[: idx.size, 0]).max()
+
+    # batch: 32 gain sets at once vs 32 python-control runs (extrapolated from one)
+    b = 32
+    c = system.particle.drag_coefficient
+    kps = np.linspace(4, 12, b) * c
+    ctrl_b = PID(kp=kps, ki=4 * c, kd=0.01 * c, tf=0.03, u_min=-1e-6, u_max=1e-6)
+    t0 = time.perf_counter()
+    simulate(traj, ctrl_b, system, sampling=sampling, disturbances=dist, settle_time=settle)
+    t_batch = time.perf_counter() - t0
+
+    # DE tuning of the A-NPID (9 parameters), paper model, Fig 8C problem
+    from magcarrier.tuning import fig8_problem, tune
+
+    prob = fig8_problem("anpid")
+    res = tune(prob, maxiter=8 if quick else 40, popsize=6, seed=0, progress=False)
+
+    speed = t_ref / t_ours
+    summary = [
+        {
+            "metric": "30 s closed loop (full model, meniscus): python-control / ours",
+            "value": speed,
+            "unit": "x",
+            "target": ">= 20",
+            "ok": speed >= 20,
+            "note": f"ours {t_ours:.3f} s, python-control {t_ref:.2f} s for {duration:g} s "
+            "simulated; same force/PID/allocation code in both",
+        },
+        {
+            "metric": "trajectory agreement (max |Δpos|)",
+            "value": diff * 1e9,
+            "unit": "nm",
+            "target": "<= 1",
+            "ok": diff <= 1e-9,
+            "note": "at every frame",
+        },
+        {
+            "metric": f"batch of {b} runs: python-control (one by one, extrapolated) / ours",
+            "value": b * t_ref / t_batch,
+            "unit": "x",
+            "target": "",
+            "ok": None,
+            "note": f"ours {t_batch:.2f} s for {b} x {duration:g} s",
+        },
+        {
+            "metric": "A-NPID DE tuning, 9 parameters (Fig 8C, paper model)",
+            "value": res.wall_time_s,
+            "unit": "s",
+            "target": "<= 120",
+            "ok": res.wall_time_s <= 120,
+            "note": f"{res.nfev} runs, {res.nit} generations, cost {res.cost:.3g} mm²·s",
+        },
+        {
+            "metric": "closed-loop seconds simulated per wall second (tuning)",
+            "value": res.sim_rate,
+            "unit": "s/s",
+            "target": "",
+            "ok": None,
+            "note": "batch of one DE generation per call",
+        },
+    ]
+    return {
+        "summary": summary,
+        "ours_s": t_ours,
+        "python_control_s": t_ref,
+        "max_diff_m": float(diff),
+        "batch_s": t_batch,
+        "tune_wall_s": res.wall_time_s,
+        "tune_nfev": res.nfev,
+    }

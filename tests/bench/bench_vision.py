@@ -1,0 +1,189 @@
+"""Benchmark: particle detection and tracking per 640×480 frame vs ``trackpy.locate``.
+
+* render: :meth:`Renderer.render` (the simulated rig's camera), per frame;
+* ours, whole frame: :func:`magcarrier.vision.detect` without prediction;
+* ours, with a prediction: the search window around the tracker's prediction
+  (what the rig loop does every frame), and detection + tracker update;
+* trackpy: ``trackpy.locate`` on the same grey frames (``invert=True`` for the dark
+  particle, ``diameter`` the odd integer above the particle diameter, ``topn=1``:
+  the feature of largest mass), accuracy and time.
+
+Frames: default :class:`RenderConfig` (moderate noise σ = 3 grey levels, 25 debris,
+meniscus shadows, uneven illumination), particle at seeded positions in the 3 mm ROI
+(accuracy set), and along a smooth curve at 30 fps (tracking set).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import cv2
+import numpy as np
+import trackpy
+
+from magcarrier.tracker import Tracker
+from magcarrier.vision import detect
+from magcarrier.vision.render import RenderConfig, Renderer
+
+ROI = 1.5e-3
+
+
+def _median_ms(fn, items) -> tuple[float, list]:
+    out, ts = [], []
+    for it in items:
+        t0 = time.perf_counter()
+        out.append(fn(it))
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts) * 1e3), out
+
+
+def _rms(err: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+
+
+def run(quick: bool = False) -> dict:
+    n = 40 if quick else 300
+    cfg = RenderConfig()
+    rend = Renderer(cfg, 0)
+    rng = np.random.default_rng(0)
+    positions = rng.uniform(-ROI, ROI, (n, 2))
+    render_ms, rendered = _median_ms(lambda k: rend.render(positions[k], k), range(n))
+    frames = [f for f, _ in rendered]
+    truth = np.array([t.center_px for _, t in rendered])
+    radius = rendered[0][1].radius_px
+    detect(frames[0])  # warm-up
+
+    full_ms, dets = _median_ms(detect, frames)
+    found = np.array([d is not None for d in dets])
+    xy = np.array([d.xy if d is not None else [np.nan, np.nan] for d in dets])
+    rad = np.array([d.radius if d is not None else np.nan for d in dets])
+    err = xy[found] - truth[found]
+    rad_err = np.abs(rad[found] / radius - 1.0)
+    offsets = rng.normal(0, 3.0, (n, 2))
+    pred_ms, _ = _median_ms(lambda k: detect(frames[k], prediction=truth[k] + offsets[k]), range(n))
+
+    # trackpy on the same grey frames
+    greys = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]
+    diam = int(2 * np.ceil(radius)) + 1
+
+    def tp(g):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return trackpy.locate(g, diam, invert=True, topn=1, characterize=False)
+
+    tp(greys[0])
+    tp_ms, tp_out = _median_ms(tp, greys)
+    tp_xy = np.array(
+        [[f["x"].iloc[0], f["y"].iloc[0]] if len(f) else [np.nan, np.nan] for f in tp_out]
+    )
+    tp_found = np.all(np.isfinite(tp_xy), axis=1)
+    tp_err = tp_xy[tp_found] - truth[tp_found]
+    tp_hit = np.linalg.norm(tp_err, axis=1) < 3.0
+    tp_rms = _rms(tp_err[tp_hit]) if tp_hit.any() else float("nan")
+
+    # tracking: a smooth curve at 30 fps, detection in the predicted window + tracker update
+    m = 60 if quick else 600
+    t = np.arange(m) / 30.0
+    curve = np.column_stack([1.2e-3 * np.sin(0.5 * t), 1.2e-3 * np.cos(0.37 * t)])
+    seq = [rend.render(p, n + k) for k, p in enumerate(curve)]
+    cal = cfg.calibration
+    trk = Tracker()
+    ts_det, ts_all, est_err = [], [], []
+    for k, (img, tr) in enumerate(seq):
+        t0 = time.perf_counter()
+        pp = trk.predict_position(t[k])
+        d = detect(img, prediction=None if pp is None else cal.to_pixels(pp))
+        t1 = time.perf_counter()
+        est = trk.update(t[k], None if d is None else cal.to_world(d.xy))
+        t2 = time.perf_counter()
+        ts_det.append(t1 - t0)
+        ts_all.append(t2 - t0)
+        est_err.append(est.position - tr.position)
+    track_det_ms = float(np.median(ts_det) * 1e3)
+    track_ms = float(np.median(ts_all) * 1e3)
+    est_rms_um = _rms(np.array(est_err)[5:]) * 1e6
+
+    rms_px = _rms(err)
+    summary = [
+        {
+            "metric": "render per frame (median)",
+            "value": render_ms,
+            "unit": "ms",
+            "target": "a few ms",
+            "ok": render_ms <= 3.0,
+            "note": "simulated rig camera",
+        },
+        {
+            "metric": "detect, whole 640x480 frame (median)",
+            "value": full_ms,
+            "unit": "ms",
+            "target": "<= 1",
+            "ok": full_ms <= 1.0,
+            "note": f"{n} frames",
+        },
+        {
+            "metric": "detect, window around prediction (median)",
+            "value": pred_ms,
+            "unit": "ms",
+            "target": "<= 1",
+            "ok": pred_ms <= 1.0,
+            "note": "prediction = truth + N(0, 3 px)",
+        },
+        {
+            "metric": "detect + tracker update, 30 fps run (median)",
+            "value": track_ms,
+            "unit": "ms",
+            "target": "<= 1.5",
+            "ok": track_ms <= 1.5,
+            "note": f"detect alone {track_det_ms:.3f} ms; {m} frames",
+        },
+        {
+            "metric": "centre RMS error (ours)",
+            "value": rms_px,
+            "unit": "px",
+            "target": "<= 0.1",
+            "ok": rms_px <= 0.1,
+            "note": f"found {found.sum()}/{n}; max {np.max(np.linalg.norm(err, axis=1)):.3f} px",
+        },
+        {
+            "metric": "radius within 2 % (ours)",
+            "value": float(np.mean(rad_err <= 0.02)) * 100,
+            "unit": "% of frames",
+            "target": ">= 95",
+            "ok": float(np.mean(rad_err <= 0.02)) >= 0.95,
+            "note": f"median |error| {np.median(rad_err) * 100:.2f} %",
+        },
+        {
+            "metric": "trackpy.locate per frame (median)",
+            "value": tp_ms,
+            "unit": "ms",
+            "target": "reference",
+            "ok": None,
+            "note": f"ours is {tp_ms / full_ms:.1f}x faster (whole frame)",
+        },
+        {
+            "metric": "trackpy centre RMS error",
+            "value": tp_rms,
+            "unit": "px",
+            "target": "reference",
+            "ok": None,
+            "note": f"largest-mass feature on the particle in {tp_hit.sum()}/{n} frames "
+            f"(RMS over those); diameter={diam}",
+        },
+        {
+            "metric": "tracker position RMS error, 30 fps run",
+            "value": est_rms_um,
+            "unit": "µm",
+            "target": "—",
+            "ok": None,
+            "note": "after 5 frames of warm-up",
+        },
+    ]
+    return {
+        "summary": summary,
+        "frames": n,
+        "ratio_trackpy_over_ours": tp_ms / full_ms,
+        "trackpy_version": trackpy.__version__,
+        "opencv_version": cv2.__version__,
+    }

@@ -1,0 +1,232 @@
+"""FirmwareLink against a scripted fake port: replies, sequence checks, retries, every error."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import serial
+
+from magcarrier.protocol import SPEC, FrameDecoder, encode
+from magcarrier.rig.link import FirmwareLink, LinkError, NakError, Status, duty_to_wire
+from magcarrier.validation import ParameterError
+
+FULL = SPEC.limits["duty_full_scale"]
+
+
+class FakeBoard:
+    """A pyserial-like port whose replies come from a Python model of the firmware.
+
+    ``script`` is a list of behaviours used one per received command (the last one repeats):
+    ``"ok"``, ``"silent"``, ``"stale"`` (a wrong-seq reply first), ``"nak_crc"``, ``"nak_range"``,
+    ``"garbage"`` (bytes that are no frame, then the reply).
+    """
+
+    def __init__(self, script=("ok",)) -> None:
+        self.port = "fake"
+        self.timeout = 0.01
+        self.script = list(script)
+        self.received = []
+        self._out = bytearray()
+        self._dec = FrameDecoder("host")
+        self.closed = False
+        self.status_fields = {
+            f.name: (0,) * f.count if f.count > 1 else 0
+            for f in SPEC.messages["STATUS_REPLY"].fields
+        } | {"version_major": 1, "watchdog_timeout_ms": 200, "max_duty": 40000}
+
+    def write(self, data: bytes) -> int:
+        for fr in self._dec.feed(data):
+            self.received.append(fr)
+            mode = self.script.pop(0) if len(self.script) > 1 else self.script[0]
+            code = SPEC.messages[fr.name].code
+            if mode == "silent":
+                continue
+            if mode == "garbage":
+                self._out += b"\x01\x02\x03\x00\x00"
+            if mode == "stale":
+                self._out += encode("ACK", (fr.seq + 7) % 256, command=code)
+            if mode == "nak_crc":
+                self._out += encode("NAK", fr.seq, command=code, error=SPEC.errors["crc"])
+            elif mode == "nak_range":
+                self._out += encode("NAK", fr.seq, command=code, error=SPEC.errors["range"])
+            elif fr.name == "STATUS":
+                self._out += encode("STATUS_REPLY", fr.seq, **self.status_fields)
+            else:
+                self._out += encode("ACK", fr.seq, command=code)
+        return len(data)
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self._out)
+
+    def read(self, n: int = 1) -> bytes:
+        if not self._out:
+            time.sleep(min(self.timeout, 0.005))
+            return b""
+        data, self._out = bytes(self._out[:n]), self._out[n:]
+        return data
+
+    def reset_input_buffer(self) -> None:
+        self._out.clear()
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def _link(script=("ok",), retries=2) -> tuple[FirmwareLink, FakeBoard]:
+    fake = FakeBoard(script)
+    return FirmwareLink(fake, timeout=0.03, retries=retries), fake
+
+
+def test_commands_and_sequence_numbers():
+    link, fake = _link()
+    link.ping()
+    link.set_duties([0.0, 0.5, 1.0, 0.25])
+    link.stop()
+    link.set_directions([True, False, False, True])
+    link.set_directions(0)
+    st = link.status()
+    assert isinstance(st, Status) and st.version == (1, 0)
+    assert st.max_duty == pytest.approx(40000 / FULL)
+    names = [f.name for f in fake.received]
+    assert names == ["PING", "SET", "STOP", "SET_DIRECTIONS", "SET_DIRECTIONS", "STATUS"]
+    seqs = [f.seq for f in fake.received]
+    assert len(set(seqs)) == len(seqs) and 0 not in seqs
+    assert fake.received[1].fields["duty"] == (0, round(0.5 * FULL), FULL, round(0.25 * FULL))
+    assert fake.received[3].fields["reverse_mask"] == 0b1001
+    assert link.stats.commands == 6 and link.stats.retries == 0
+
+
+def test_sequence_wraps_and_skips_zero():
+    link, fake = _link()
+    for _ in range(300):
+        link.ping()
+    assert 0 not in {f.seq for f in fake.received}
+    assert {f.seq for f in fake.received} == set(range(1, 256))
+
+
+def test_config_fills_missing_values_from_status():
+    link, fake = _link()
+    link.config(max_duty=0.5)
+    cfg = fake.received[-1]
+    assert [f.name for f in fake.received] == ["STATUS", "CONFIG"]
+    assert cfg.fields == {"watchdog_timeout_ms": 200, "max_duty": round(0.5 * FULL)}
+    link.config(watchdog_timeout_s=0.05, max_duty=0.1)
+    assert fake.received[-1].fields["watchdog_timeout_ms"] == 50
+
+
+def test_timeout_after_bounded_retries():
+    link, fake = _link(["silent"], retries=2)
+    with pytest.raises(LinkError, match="after 3 attempt"):
+        link.ping()
+    assert len(fake.received) == 3
+    assert link.stats.timeouts == 3 and link.stats.retries == 2
+
+
+def test_stale_replies_are_dropped():
+    link, _ = _link(["stale", "ok"])
+    link.ping()
+    assert link.stats.stale_replies == 1
+
+
+def test_garbage_is_counted_not_fatal():
+    link, _ = _link(["garbage", "ok"])
+    link.ping()
+    assert link.stats.bad_replies >= 1
+
+
+def test_corrupted_frame_nak_is_retried():
+    link, fake = _link(["nak_crc", "ok"])
+    link.set_duties([0.1, 0.1, 0.1, 0.1])
+    assert link.stats.retries == 1 and len(fake.received) == 2
+
+
+def test_range_nak_raises_without_retry():
+    link, fake = _link(["nak_range"])
+    with pytest.raises(NakError) as exc:
+        link.config(watchdog_timeout_s=1.0, max_duty=0.5)
+    assert exc.value.error == "range" and exc.value.command == "CONFIG"
+    assert isinstance(exc.value, LinkError)
+    assert len(fake.received) == 1
+
+
+@pytest.mark.parametrize(
+    "duties",
+    [[0.1, 0.2, 0.3], [0.1, 0.2, 0.3, 1.1], [0.1, -0.01, 0, 0], [np.nan, 0, 0, 0], [[0] * 4]],
+)
+def test_bad_duties_are_rejected_before_sending(duties):
+    link, fake = _link()
+    with pytest.raises(ParameterError, match="duties"):
+        link.set_duties(duties)
+    assert fake.received == []
+
+
+def test_duty_to_wire_rounds():
+    assert duty_to_wire([0, 1, 0.5, 1e-6]) == (0, FULL, round(0.5 * FULL), 0)
+
+
+@pytest.mark.parametrize("reverse", [[True, False], 256, -1])
+def test_bad_directions(reverse):
+    link, _ = _link()
+    with pytest.raises(ParameterError, match="reverse"):
+        link.set_directions(reverse)
+
+
+def test_bad_config_values():
+    link, _ = _link()
+    with pytest.raises(ParameterError, match="config"):
+        link.config(watchdog_timeout_s=100.0, max_duty=0.5)
+    with pytest.raises(ParameterError, match="config"):
+        link.config(watchdog_timeout_s=0.1, max_duty=1.5)
+
+
+def test_bad_link_parameters():
+    with pytest.raises(ParameterError, match="timeout"):
+        FirmwareLink(FakeBoard(), timeout=0)
+    with pytest.raises(ParameterError, match="retries"):
+        FirmwareLink(FakeBoard(), retries=-1)
+
+
+class _Broken(FakeBoard):
+    def __init__(self, where: str) -> None:
+        super().__init__()
+        self.where = where
+
+    def write(self, data: bytes) -> int:
+        if self.where == "write":
+            raise serial.SerialTimeoutException("Write timeout")
+        return super().write(data)
+
+    def read(self, n: int = 1) -> bytes:
+        if self.where == "read":
+            raise serial.SerialException("device reports readiness to read but returned no data")
+        return super().read(n)
+
+
+@pytest.mark.parametrize("where", ["write", "read"])
+def test_io_errors_become_link_errors(where):
+    link = FirmwareLink(_Broken(where), timeout=0.03)
+    with pytest.raises(LinkError, match=f"{where} failed"):
+        link.ping()
+
+
+def test_open_missing_port(tmp_path):
+    with pytest.raises(LinkError, match="cannot open"):
+        FirmwareLink.open(str(tmp_path / "no-such-port"), boot_timeout=0.1)
+
+
+def test_open_without_a_board_times_out():
+    # loop:// echoes our own frames: commands, never replies -> no board
+    t0 = time.monotonic()
+    with pytest.raises(LinkError, match="no answer"):
+        FirmwareLink.open("loop://", timeout=0.02, boot_timeout=0.1)
+    assert time.monotonic() - t0 < 2.0
+
+
+def test_context_manager_closes():
+    fake = FakeBoard()
+    with FirmwareLink(fake) as link:
+        link.ping()
+    assert fake.closed
