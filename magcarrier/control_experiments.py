@@ -113,25 +113,71 @@ def fig8(*, quick: bool = False, model: str = "paper") -> tuple[Any, np.ndarray,
 
 
 @dataclass(frozen=True)
+class Fig15Scenario:
+    """A plant/actuator variant of the Fig 15 experiment.
+
+    Parameters
+    ----------
+    label : str
+        Name used in keys, plots and report rows.
+    model : {"paper", "full"}
+        Plant model level.
+    core_factor : float or None
+        Coil core factor (None: the paper's 100).
+    current_levels : int
+        Current quantisation (255: 8-bit PWM; 0: continuous).
+    meniscus : tuple of bool
+        Run with the meniscus on and/or off.
+    """
+
+    label: str
+    model: str = "paper"
+    core_factor: float | None = None
+    current_levels: int = 0
+    meniscus: tuple[bool, ...] = (True, False)
+
+
+def default_scenarios(quick: bool = False) -> tuple[Fig15Scenario, ...]:
+    """The Fig 15 variants: paper and full model; paper model with 8-bit PWM currents at
+    the paper's μr = 100 and at the physically estimated core factor."""
+    from magcarrier.simulate import physical_core_factor
+
+    if quick:
+        return (Fig15Scenario("paper model", meniscus=(True,)),)
+    cf = physical_core_factor()
+    return (
+        Fig15Scenario("paper model"),
+        Fig15Scenario("full model", model="full"),
+        Fig15Scenario("paper model, 8-bit PWM", current_levels=255, meniscus=(True,)),
+        Fig15Scenario(
+            f"paper model, core {cf:.1f}x, 8-bit PWM",
+            core_factor=cf,
+            current_levels=255,
+            meniscus=(True,),
+        ),
+    )
+
+
+@dataclass(frozen=True)
 class Fig15Row:
     """Steady-state error of one configuration at each speed (µm)."""
 
+    scenario: str
     gains: str
     controller: str
     meniscus: bool
-    model: str
     speeds: tuple[float, ...]
     sse_um: tuple[float, ...]
     ise_mm2s: tuple[float, ...]
     reached: tuple[bool, ...]
+    diverged: tuple[bool, ...]
 
 
 def fig15(
     *,
     speeds: Sequence[float] = FIG15_SPEEDS,
     gain_sets: Sequence[str] = ("tuned", "hand"),
-    models: Sequence[str] = ("paper",),
-    meniscus: Sequence[bool] = (True, False),
+    scenarios: Sequence[Fig15Scenario] | None = None,
     noise_std: float = 1e-6,
     settle_time: float = 3.0,
     seed: int = 0,
@@ -142,36 +188,40 @@ def fig15(
     -------
     scene, path, rows, runs
         The wall scene, its path, one :class:`Fig15Row` per configuration, and the runs
-        keyed ``"<gains>/<controller>/<model>/<meniscus on|off>"``.
+        keyed ``"<scenario>/<gains>/<controller>/<meniscus on|off>"``.
     """
     from magcarrier.trajectory import Trajectory
 
     scene, path = planned("wall_goal")
     trajs = [Trajectory.from_path(path, speed=v) for v in speeds]
     rows, runs = [], {}
-    for model in models:
-        system = System.build(model)
+    for sc in scenarios if scenarios is not None else default_scenarios():
+        system = System.build(sc.model, core_factor=sc.core_factor)
         for gains in gain_sets:
-            for men in meniscus:
-                dist = Disturbances(meniscus=Meniscus() if men else None, noise_std=noise_std)
+            for men in sc.meniscus:
+                dist = Disturbances(
+                    meniscus=Meniscus() if men else None,
+                    noise_std=noise_std,
+                    current_levels=sc.current_levels,
+                )
                 for kind in ("pid", "anpid"):
                     ctrl = controller_from_gains(kind, gain_set(gains, kind), system)
                     res = simulate(
                         trajs, ctrl, system, disturbances=dist, seed=seed, settle_time=settle_time
                     )
                     m = res.metrics(scene)
-                    key = f"{gains}/{kind}/{model}/{'on' if men else 'off'}"
-                    runs[key] = res
+                    runs[f"{sc.label}/{gains}/{kind}/{'on' if men else 'off'}"] = res
                     rows.append(
                         Fig15Row(
+                            sc.label,
                             gains,
                             kind,
                             men,
-                            model,
                             tuple(float(v) for v in speeds),
                             tuple(float(v) for v in m.sse * 1e6),
                             tuple(float(v) for v in m.ise.sum(axis=1) * 1e6),
                             tuple(bool(v) for v in m.reached),
+                            tuple(bool(v) for v in res.info["diverged"]),
                         )
                     )
     return scene, path, rows, runs

@@ -385,8 +385,9 @@ class NPID(PID):
 
     def _tau(self, e: Array) -> tuple[Array, Array, Array]:
         out = []
-        for w, v in ((self.w1, self.v1), (self.w2, self.v2), (self.w3, self.v3)):
-            out.append(np.asarray(v, float) * np.cosh(np.asarray(w, float) * e))
+        with np.errstate(over="ignore"):  # a diverging loop gives inf gains, not a warning
+            for w, v in ((self.w1, self.v1), (self.w2, self.v2), (self.w3, self.v3)):
+                out.append(np.asarray(v, float) * np.cosh(np.asarray(w, float) * e))
         return out[0], out[1], out[2]
 
 

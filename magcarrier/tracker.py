@@ -8,15 +8,15 @@ without detection the filter only predicts (coasts). A measurement is first
 tested against the prediction with the squared Mahalanobis distance
 ``yᵀ S⁻¹ y`` (before any update) and rejected above the χ²(2) quantile of
 ``gate_probability`` (except for the first three measurements of a new track,
-whose velocity is not known yet). After more than ``max_misses`` consecutive frames without
-an accepted measurement the track is *lost*; the next measurement starts a new
-track segment (re-acquisition). :func:`smooth` runs the same filter over a
+whose velocity is not known yet). After more than ``max_misses`` consecutive
+frames without an accepted measurement the track is *lost*; the next measurement
+starts a new track segment (re-acquisition). :func:`smooth` runs the same filter over a
 recorded dataset and then the Rauch–Tung–Striebel smoother
 (:meth:`filterpy.kalman.KalmanFilter.rts_smoother`) on each segment.
 
-Not done: driving the prediction with the commanded force (the contract's
-"optional" input); the constant-velocity model with a small process noise is
-used for every run.
+Optionally the commanded magnetic force drives the prediction (an overdamped
+particle moves at ``F / c``); :func:`smooth` does not take forces (filterpy's
+RTS smoother has no control input), so offline smoothing is undriven.
 """
 
 from __future__ import annotations
@@ -60,6 +60,10 @@ class TrackerParams:
         Consecutive frames without an accepted measurement before the track is lost.
     init_velocity_std : float
         Standard deviation of the velocity when a track starts, m/s (> 0).
+    drag_coefficient : float, optional
+        Stokes drag ``c = 6πηr`` of the particle, N·s/m (e.g.
+        ``Particle().drag_coefficient``); needed to drive the prediction with the
+        commanded force.
     """
 
     accel_std: float = 1e-3
@@ -67,6 +71,7 @@ class TrackerParams:
     gate_probability: float = 0.9999
     max_misses: int = 15
     init_velocity_std: float = 5e-4
+    drag_coefficient: float | None = None
 
     def __post_init__(self) -> None:
         require_positive("accel_std", self.accel_std)
@@ -76,6 +81,8 @@ class TrackerParams:
         )
         require_int("max_misses", self.max_misses, minimum=0)
         require_positive("init_velocity_std", self.init_velocity_std)
+        if self.drag_coefficient is not None:
+            require_positive("drag_coefficient", self.drag_coefficient)
 
     @classmethod
     def from_detector(cls, rms_px: float, pixel_size: float, **kwargs: object) -> TrackerParams:
@@ -112,7 +119,8 @@ class TrackEstimate:
     position : ndarray of shape (2,)
         Estimated position, m (NaN before the first measurement).
     velocity : ndarray of shape (2,)
-        Estimated velocity, m/s (NaN before the first measurement).
+        Estimated velocity, m/s (NaN before the first measurement); with a force
+        drive, the commanded velocity ``F / c`` plus the estimated drift.
     covariance : ndarray of shape (4, 4)
         State covariance, order ``[x, vx, y, vy]`` (SI).
     status : {"idle", "tracking", "coasting", "lost"}
@@ -167,6 +175,7 @@ class Tracker:
         self._status = "idle"
         self._misses = 0
         self._updates = 0
+        self._u = np.zeros(2)
         self._segment = -1
         self.history: list[tuple[float, NDArray, NDArray, NDArray, NDArray, int, bool]] = []
 
@@ -196,9 +205,11 @@ class Tracker:
             return None
         dt = require_finite("t", t) - self._t
         x = self.transition(dt) @ self.kf.x[:, 0]
-        return x[[0, 2]]
+        return x[[0, 2]] + self._u * dt  # the last commanded velocity is held
 
-    def update(self, t: float, measurement: ArrayLike | None) -> TrackEstimate:
+    def update(
+        self, t: float, measurement: ArrayLike | None, force: ArrayLike | None = None
+    ) -> TrackEstimate:
         """Advance to time ``t`` and fuse a measurement.
 
         Parameters
@@ -207,6 +218,12 @@ class Tracker:
             Frame timestamp, s (strictly increasing).
         measurement : array_like of shape (2,) or None
             Detected position, m; ``None`` for a frame without detection.
+        force : array_like of shape (2,), optional
+            Magnetic force commanded over the interval since the previous frame, N
+            (needs ``params.drag_coefficient``). The overdamped particle's commanded
+            velocity ``F / c`` then drives the position (``B·u``, zero-order hold);
+            the velocity state holds the drift the command does not explain, and
+            the reported velocity is their sum.
 
         Returns
         -------
@@ -225,6 +242,13 @@ class Tracker:
                 z,
                 "2 finite metres or None",
             )
+        u = np.zeros(2)
+        if force is not None:
+            c = self.params.drag_coefficient
+            require(c is not None, "drag_coefficient", c, "set to drive the tracker by a force")
+            fv = np.asarray(force, dtype=float)
+            require(fv.shape == (2,) and bool(np.all(np.isfinite(fv))), "force", fv, "2 finite N")
+            u = fv / c
         kf, d2, accepted = self.kf, float("nan"), False
         if self.lost:
             if z is None:
@@ -235,7 +259,9 @@ class Tracker:
             return self._estimate(t, True, d2)
         dt = t - self._t
         f, q = self.transition(dt), self.process_noise(dt)
-        kf.predict(F=f, Q=q)
+        b = np.kron(np.eye(2), np.array([[dt], [0.0]]))  # (4, 2): position += u·dt
+        kf.predict(u=u.reshape(2, 1), B=b, F=f, Q=q)
+        self._u = u
         if z is not None:
             y = z - _H @ kf.x[:, 0]
             s = _H @ kf.P @ _H.T + kf.R
@@ -259,6 +285,7 @@ class Tracker:
         self.kf.x = np.array([[z[0]], [0.0], [z[1]], [0.0]])
         self.kf.P = np.diag([p.measurement_std**2, p.init_velocity_std**2] * 2)
         self._t, self._status, self._misses, self._updates = t, "tracking", 0, 1
+        self._u = np.zeros(2)
         self._segment += 1
 
     def _record(self, t: float, f: NDArray, q: NDArray, accepted: bool) -> None:
@@ -278,7 +305,7 @@ class Tracker:
         return TrackEstimate(
             t,
             x[[0, 2]].copy(),
-            x[[1, 3]].copy(),
+            x[[1, 3]] + self._u,
             self.kf.P.copy(),
             self._status,
             accepted,

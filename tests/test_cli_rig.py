@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import time
 
 import cv2
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 
 from magcarrier.cli import main
 from magcarrier.rig.dataset import load
+from magcarrier.rig.simrig import open_board
 from magcarrier.rig.standin import StandInBoard
 
 
@@ -29,7 +31,8 @@ def _one_line_error(err):
 
 @pytest.fixture
 def board():
-    b = StandInBoard()
+    """The "Arduino" of the hardware path: the firmware in simavr where available."""
+    b = open_board("auto")
     yield b
     b.close()
 
@@ -121,7 +124,17 @@ def _coils_on(board):
     with FirmwareLink.open(board.port) as link:
         link.config(watchdog_timeout_s=5.0)
         link.set_duties([0.3, 0, 0, 0])
-    assert board.applied_duties()[0] > 0
+    assert _eventually(lambda: board.applied_duties()[0] > 0)
+
+
+def _eventually(cond, timeout=1.0):
+    """Poll ``cond`` (the simulator reports its pins asynchronously); far below the 5 s watchdog."""
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.005)
+    return True
 
 
 def test_no_camera_coils_off(board, capsys):
@@ -130,14 +143,14 @@ def test_no_camera_coils_off(board, capsys):
         ["rig", "check", "--port", board.port, "--camera", "/dev/video-absent-9"], capsys
     )
     assert code != 0 and "no camera" in _one_line_error(err)
-    assert not np.any(board.applied_duties())
+    assert _eventually(lambda: not np.any(board.applied_duties()), 0.5)
 
 
 def test_no_particle_in_view(board, blank, capsys):
     _coils_on(board)
     code, _, err = _run(["rig", "check", "--port", board.port, "--camera", str(blank)], capsys)
     assert code != 0 and "no particle in view" in _one_line_error(err)
-    assert not np.any(board.applied_duties())
+    assert _eventually(lambda: not np.any(board.applied_duties()), 0.5)
 
 
 def test_firmware_version_mismatch(frames, capsys):

@@ -5,6 +5,8 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from magcarrier.validation import ParameterError
 from magcarrier.vision import Detection, DetectorParams, detect, detect_stages
@@ -79,6 +81,9 @@ def test_missing_particle_gives_none(dirty):
 def test_for_particle_bounds():
     p = DetectorParams.for_particle(10.0, tolerance=0.2)
     assert (p.min_radius_px, p.max_radius_px) == pytest.approx((8.0, 12.0))
+    big = DetectorParams.for_particle(20.0)
+    assert big.background_scale * 5 >= 6 * 20.0 and big.search_radius_px >= 100.0
+    assert DetectorParams.for_particle(7.0, background_scale=16).background_scale == 16
     with pytest.raises(ParameterError, match="tolerance"):
         DetectorParams.for_particle(10.0, tolerance=1.0)
 
@@ -240,3 +245,14 @@ def test_detection_errors_over_seeded_positions():
         detection_errors(n=0)
     with pytest.raises(ParameterError, match="half_width"):
         detection_errors(n=1, half_width=0.0)
+
+
+@settings(max_examples=20)
+@given(dx=st.integers(0, 40), dy=st.integers(0, 40), seed=st.integers(0, 3))
+def test_translation_equivariance(dx, dy, seed):
+    """Cropping the frame by (dx, dy) shifts the detection by exactly that."""
+    img, _ = Renderer(RenderConfig(), seed).render([2e-4, -1e-4], 0)
+    ref = detect(img)
+    d = detect(img[dy:, dx:])
+    np.testing.assert_allclose(d.xy, ref.xy - [dx, dy], atol=0.05)
+    assert d.radius == pytest.approx(ref.radius, rel=0.01)

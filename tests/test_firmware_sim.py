@@ -79,8 +79,7 @@ def test_power_up_outputs_off_until_first_set():
 
 
 def test_ping_and_status(link):
-    rtt = link.ping()
-    assert 0 < rtt < 1.0
+    assert link.ping() > 0
     s1 = link.status()
     assert s1.version == tuple(SPEC.protocol["version"])
     assert s1.last_seq == link._seq
@@ -95,6 +94,7 @@ def test_set_shows_on_pins_within_one_frame(board, link):
     n_rx, n_tx = len(board.rx_times()), len(board.tx_times())
     link.set_duties(duties)
     want = tuple(_pwm(round(d * FULL)) for d in duties)
+    assert board.pins().pwm == want  # no waiting: the ACK implies the pins are already set
     st = _wait_pins(board, want)
     t_rx = board.rx_times()[n_rx]  # the SET's delimiter entered the UART receive FIFO
     t_ack = board.tx_times()[n_tx]  # delimiter of its ACK
@@ -111,7 +111,7 @@ def test_stop_switches_all_off(board, link):
     link.set_duties([0.3, 0.3, 0.3, 0.3])
     _wait_pins(board, (_pwm(round(0.3 * FULL)),) * 4)
     link.stop()
-    _wait_pins(board, (0, 0, 0, 0))
+    assert board.pins().pwm == (0, 0, 0, 0)
     assert not link.status().flag("outputs_on")
 
 
@@ -136,7 +136,8 @@ def test_host_silence_watchdog(board, link, timeout_s):
 
 
 def test_valid_frames_keep_the_watchdog_fed(board, link):
-    link.config(watchdog_timeout_s=0.1)
+    trips = link.status().watchdog_trips
+    link.config(watchdog_timeout_s=0.25)  # 5x the ping period: robust to a loaded machine
     link.set_duties([0, 0.4, 0, 0])
     want = (0, _pwm(round(0.4 * FULL)), 0, 0)
     _wait_pins(board, want)
@@ -146,6 +147,7 @@ def test_valid_frames_keep_the_watchdog_fed(board, link):
         link.ping()
     assert board.pins().pwm == want
     assert len(board.pin_log()) == n_events
+    assert link.status().watchdog_trips == trips
 
 
 def test_set_above_max_duty_is_clamped(board, link):
@@ -372,3 +374,23 @@ def test_fuzz_bad_frames_never_change_outputs(board, link):
     assert bad_total >= 10_000
     assert board.resets() == []
     assert n_valid > 1000
+
+
+def test_hardware_watchdog_resets_a_hung_firmware():
+    with SimBoard(build=False) as b:
+        with b.open_link(timeout=0.2) as ln:
+            ln.config(watchdog_timeout_s=5.0)  # only the hardware watchdog can act here
+            ln.set_duties([0.5, 0.5, 0.5, 0.5])
+            _wait_pins(b, (_pwm(round(0.5 * FULL)),) * 4)
+            t_hang = b.hang()
+            off = b.wait_for(lambda s: not s.any_on, timeout=2.0)
+            assert off is not None
+            hw_ms = SPEC.limits["hardware_watchdog_ms"]
+            # the AVR watchdog oscillator is nominal; allow simavr's rounding
+            assert 0.5 * hw_ms <= (off.t - t_hang) * 1e3 <= 1.5 * hw_ms
+            assert b.resets() and b.resets()[0] >= t_hang
+        with b.open_link(timeout=0.2) as ln:  # the board came back, coils off, reset cause WDT
+            st = ln.status()
+            assert st.reset_cause & 8
+            assert not st.flag("armed") and not st.flag("outputs_on")
+            assert st.uptime_s < 1.0

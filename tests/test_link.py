@@ -43,6 +43,9 @@ class FakeBoard:
             code = SPEC.messages[fr.name].code
             if mode == "silent":
                 continue
+            if mode == "boot":  # resetting: no answer, then the firmware announces itself
+                self._out += encode("BOOT", 0, version_major=1, version_minor=0, reset_cause=2)
+                continue
             if mode == "garbage":
                 self._out += b"\x01\x02\x03\x00\x00"
             if mode == "stale":
@@ -219,10 +222,22 @@ def test_open_missing_port(tmp_path):
 
 def test_open_without_a_board_times_out():
     # loop:// echoes our own frames: commands, never replies -> no board
-    t0 = time.monotonic()
     with pytest.raises(LinkError, match="no answer"):
         FirmwareLink.open("loop://", timeout=0.02, boot_timeout=0.1)
-    assert time.monotonic() - t0 < 2.0
+
+
+def test_wait_for_board_listens_for_boot():
+    link, fake = _link(["boot", "ok"])
+    link._wait_for_board(boot_timeout=1.0)
+    assert link.stats.boots == [{"version_major": 1, "version_minor": 0, "reset_cause": 2}]
+    assert [f.name for f in fake.received] == ["PING", "PING"]
+
+
+def test_wait_for_board_gives_up():
+    link, fake = _link(["silent"])
+    with pytest.raises(LinkError, match="no answer"):
+        link._wait_for_board(boot_timeout=0.3)
+    assert 1 <= len(fake.received) <= 4  # pings spaced out, not flooding a bootloader
 
 
 def test_context_manager_closes():

@@ -62,7 +62,7 @@ def test_board_choice_follows_the_environment():
 
 
 def test_paper_scene_reaches_the_goal_without_collision(tmp_path):
-    scene, traj = _paper()
+    scene, _ = _paper()
     res, ds, _ = _run(tmp_path, "e2e")
     assert res.outcome == "reached", (res.error, res.summary)
     assert set(ds.columns) == {c.name for c in RUN_COLUMNS}
@@ -140,14 +140,14 @@ def test_standin_pty_closed_mid_run(tmp_path):
         def stop(self):
             return self.inner.stop()
 
-    res, ds, trips = _run(
+    _res, ds, trips = _run(
         tmp_path,
         "ptycut",
         rig_kw={"board": "standin"},
         link=Cut,
         after=lambda rig, res: (_wait_off(rig), rig.board.watchdog_trips)[1],
     )
-    assert res.outcome == "aborted" and ds.n_rows == 29
+    assert ds.outcome == "aborted" and ds.n_rows == 29 and trips >= 1
     assert ds.meta["board"]["kind"] == "standin"
 
 
@@ -217,3 +217,49 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_dataset(tmp_path):
     assert ds.n_rows >= rows >= 60
     assert set(ds.columns) == {c.name for c in RUN_COLUMNS}
     np.testing.assert_array_equal(ds["frame_index"], np.arange(ds.n_rows))
+
+
+def _protocol_script(board):
+    """The same command sequence against a board; what it answered."""
+    from magcarrier.rig.link import FirmwareLink, NakError
+
+    out = {}
+    with FirmwareLink.open(board.port) as link:
+        s0 = link.status()
+        out["version"] = s0.version
+        link.set_duties([1.0, 0.5, 0.0, 0.25])  # above the cap on channel 0
+        s1 = link.status()
+        out["clamped"] = tuple(np.round(s1.duties, 4))
+        out["max_duty"] = round(s1.max_duty, 4)
+        try:
+            link.config(watchdog_timeout_s=0.001)
+            out["config"] = "accepted"
+        except NakError as err:
+            out["config"] = err.error
+        link.port.write(b"\x01\x02garbage\x00")
+        time.sleep(0.05)
+        link.ping()
+        out["bad_frames"] = link.status().bad_frames - s1.bad_frames
+        link.stop()
+        out["after_stop"] = tuple(link.status().duties)
+        link.set_duties([0.3, 0, 0, 0])
+        time.sleep(0.5)  # host silent longer than the 200 ms watchdog
+        s2 = link.status()
+        out["watchdog"] = (tuple(s2.duties), s2.watchdog_trips, s2.flag("watchdog_tripped"))
+    return out
+
+
+def test_standin_answers_like_the_firmware():
+    from magcarrier.rig.standin import StandInBoard
+
+    with StandInBoard() as stand_in:
+        got = _protocol_script(stand_in)
+    assert got["clamped"] == (0.8, 0.5, 0.0, 0.25) and got["config"] == "range"
+    assert got["bad_frames"] == 1 and got["after_stop"] == (0.0,) * 4
+    assert got["watchdog"] == ((0.0,) * 4, 1, True)
+    if simavr_available():
+        board = open_board("simavr")
+        try:
+            assert _protocol_script(board) == got
+        finally:
+            board.close()

@@ -325,3 +325,93 @@ def test_latency_summary_matches_numpy():
 def test_loop_config_rejects_bad_values(kwargs, name):
     with pytest.raises(ParameterError, match=name):
         LoopConfig(**kwargs)
+
+
+# -- metrics of a recorded run -------------------------------------------------------------
+
+
+def test_run_metrics_closed_form(tmp_path):
+    from magcarrier.rig.analysis import run_metrics
+    from magcarrier.scene import Scene
+
+    scene = Scene.load("data/scenes/paper.toml")
+    n, d = 90, 10e-6
+    rec = Recorder(tmp_path, "m", {"scene": scene.to_dict()})
+    for k in range(n):
+        g = scene.goal
+        rec.write(
+            {"t_s": k / 30, "frame_index": k, "dropped_frames": 0, "latency_s": 1e-3 * (1 + k % 3),
+             "ref_x_m": g[0], "ref_y_m": g[1], "est_x_m": g[0] + d, "est_y_m": g[1],
+             "truth_x_m": g[0] + 2 * d, "truth_y_m": g[1]}
+        )  # fmt: skip
+    rec.close("reached")
+    m = run_metrics(load(rec.path))
+    assert m["ise_x_mm2s"] == pytest.approx(d**2 * n / 30 * 1e6)
+    assert m["ise_y_mm2s"] == 0
+    assert m["ise_x_mm2s_truth"] == pytest.approx(4 * d**2 * n / 30 * 1e6)
+    assert m["sse_um"] == pytest.approx(10.0) and m["max_dev_um"] == pytest.approx(10.0)
+    assert m["collided"] is False and m["latency_p50_ms"] == pytest.approx(2.0)
+    assert m["outcome"] == "reached" and m["frames"] == n
+    # a path through an obstacle collides
+    rec = Recorder(tmp_path, "c", {"scene": scene.to_dict()})
+    c = scene.obstacles[0].center
+    for k in range(3):
+        rec.write(
+            {"t_s": k / 30, "ref_x_m": c[0], "ref_y_m": c[1], "est_x_m": c[0], "est_y_m": c[1]}
+        )
+    rec.close()
+    assert run_metrics(load(rec.path))["collided"] is True
+    rec = Recorder(tmp_path, "short")
+    rec.write({"t_s": 0.0})
+    rec.close()
+    with pytest.raises(ValueError, match="too few"):
+        run_metrics(load(rec.path))
+
+
+# -- the simulated plant --------------------------------------------------------------------
+
+
+def test_sim_plant_drift_matches_stokes_and_stops_at_the_wall():
+    from magcarrier.disturbances import Disturbances, Meniscus, apparent_weight
+    from magcarrier.rig.simrig import SimPlant, sim_coils
+    from magcarrier.simulate import System
+
+    system = System.build("full", "paper")
+    coils = sim_coils()
+    duties = np.zeros(4)
+    start = np.array([-1.3e-3, -0.9e-3])
+    men = Meniscus()
+    plant = SimPlant(
+        system, start, lambda: duties, coils, disturbances=Disturbances(meniscus=men), substeps=8
+    )
+    plant.advance(1e-3)  # 1 ms: the meniscus force barely changes over the displacement
+    f = men.force(start, apparent_weight(system.particle))
+    v = f / system.plant.drag  # terminal velocity; from rest: x(t) = v (t - T (1 - e^{-t/T}))
+    tau = system.plant.mass / system.plant.drag
+    expected = v * (1e-3 - tau * (1 - np.exp(-1e-3 / tau)))
+    np.testing.assert_allclose(plant.position - start, expected, rtol=1e-3)
+    assert np.all(np.sign(plant.position - start) == np.sign(f))
+    # no force at all: the particle stays
+    still = SimPlant(system, np.zeros(2), lambda: duties, coils)
+    still.advance(0.1)
+    np.testing.assert_allclose(still.position, 0.0, atol=1e-15)
+    # full current on the +x coil: pulled to the wall, stopped a radius inside it
+    duties_on = np.array([0.8, 0, 0, 0])
+    run = SimPlant(system, np.zeros(2), lambda: duties_on, coils)
+    for _ in range(30):
+        run.advance(1 / 30)
+    assert run.position[0] == pytest.approx(5e-3 - system.particle.radius)
+    assert run.velocity[0] == 0.0
+    with pytest.raises(ParameterError, match="dt"):
+        run.advance(0.0)
+
+
+def test_divergence_switches_coils_off(tmp_path):
+    loop, link, _, _ = _build(tmp_path, duration=5.0)
+    loop.allocator = lambda u, xy: _allocator(-np.asarray(u), xy)  # a wired-backwards coil pair
+    res = loop.run()
+    assert res.outcome == "diverged" and np.all(link.duties == 0)
+    ds = load(res.path)
+    err = np.hypot(ds["err_x_m"], ds["err_y_m"])
+    assert err[-1] > 500e-6 and np.all(err[:-1] <= 500e-6)
+    assert ds["duty_px"][-1] == ds["duty_mx"][-1] == 0

@@ -125,6 +125,20 @@ def test_mismatch_changes_the_truth_not_the_model():
     assert sys.model_particle.diameter == pytest.approx(100e-6)
 
 
+def test_current_quantisation_and_core_factor():
+    dist = Disturbances(current_levels=255)
+    res = simulate(TRAJ, PID_PAPER, PAPER, disturbances=dist, settle_time=0.2)
+    steps = res.currents / (2.0 / 255)
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
+    weak = System.build("paper", core_factor=5.0)
+    assert weak.plant.b == pytest.approx(PAPER.plant.b * (5.0 / 100.0) ** 2)
+    assert weak.output_scale == pytest.approx(PAPER.output_scale * 400.0)
+    with pytest.raises(ParameterError, match="current_levels"):
+        Disturbances(current_levels=-1)
+    with pytest.raises(ParameterError, match="core_factor"):
+        System.build("paper", core_factor=0.0)
+
+
 def test_latency_delays_the_measurement_by_whole_frames():
     res = simulate(TRAJ, PID_PAPER, PAPER, sampling=Sampling(latency_frames=2), settle_time=0)
     np.testing.assert_array_equal(res.meas[2:, 0], res.pos[:-2, 0])

@@ -218,3 +218,34 @@ def test_measurement_noise_from_the_detector():
     np.testing.assert_allclose(Tracker(p).kf.R, np.eye(2) * p.measurement_std**2)
     with pytest.raises(ParameterError, match="rms_px"):
         TrackerParams.from_detector(0.0, 7e-6)
+
+
+def test_force_drive_predicts_an_overdamped_particle():
+    """With v = F / c exactly, the driven prediction has no lag after a force step."""
+    c = 6 * np.pi * 1e-3 * 50e-6
+    dt = 1 / 30
+    forces = np.repeat([[1e-11, 0.0], [-2e-11, 1e-11], [0.0, -1e-11]], 20, axis=0)
+    pos = np.vstack([[0.0, 0.0], np.cumsum(forces / c * dt, axis=0)])
+    t = np.arange(pos.shape[0]) * dt
+    params = TrackerParams(measurement_std=1e-7, accel_std=1e-4, drag_coefficient=c)
+    driven, free = Tracker(params), Tracker(params)
+    driven.update(t[0], pos[0])
+    free.update(t[0], pos[0])
+    err_d, err_f = [], []
+    for k in range(1, t.size):
+        pd = driven.predict_position(t[k])
+        est = driven.update(t[k], pos[k], force=forces[k - 1])
+        err_d.append(np.linalg.norm(pd - pos[k]))
+        pf = free.predict_position(t[k])
+        free.update(t[k], pos[k])
+        err_f.append(np.linalg.norm(pf - pos[k]))
+    # the driven prediction holds the last command: exact except at the force steps
+    assert max(err_d[1:20] + err_d[21:40]) < 1e-9
+    assert max(err_f) > 100 * max(err_d[1:20])
+    np.testing.assert_allclose(est.velocity, forces[-1] / c, atol=1e-9)
+    with pytest.raises(ParameterError, match="drag_coefficient"):
+        Tracker().update(0.0, [0.0, 0.0], force=[1e-11, 0.0])
+    with pytest.raises(ParameterError, match="force"):
+        driven.update(t[-1] + dt, None, force=[np.nan, 0.0])
+    with pytest.raises(ParameterError, match="drag_coefficient"):
+        TrackerParams(drag_coefficient=0.0)

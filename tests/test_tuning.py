@@ -117,3 +117,12 @@ def test_bad_gain_files_and_parameters(tmp_path):
         Problem("lqr", [TRAJ], SYSTEM)
     with pytest.raises(ParameterError, match="maxiter"):
         tune(_problem(), maxiter=0, progress=False)
+
+
+def test_make_tune_entry_point_writes_gain_files(tmp_path, capsys):
+    from magcarrier.tuning import main
+
+    assert main(["--out", str(tmp_path), "--quick", "--kinds", "pid"]) == 0
+    kind, gains = load_gains(tmp_path / "pid_tuned.json")
+    assert kind == "pid" and {"kp", "ki", "kd"} <= set(gains)
+    assert "pid_tuned.json" in capsys.readouterr().out

@@ -101,13 +101,17 @@ def figure_gains(result: SimResult, scale: float, j: int = 0, title: str = "") -
 
 
 def figure_fig15(rows: Sequence[Fig15Row], paper_sse_um: dict[str, float]) -> Figure:
-    """Fig 15: steady-state error (µm, log) vs speed; one panel per model level.
+    """Fig 15: steady-state error (µm, log) vs speed; one panel per scenario.
 
-    Colour: controller and gain set; solid: meniscus on, dotted: off.
+    Colour: controller and gain set; solid: meniscus on, dotted: off; ×: the run diverged.
     """
-    models = list(dict.fromkeys(r.model for r in rows))
-    fig, axes = plt.subplots(1, len(models), figsize=(5.2 * len(models), 4.3), sharey=True)
-    axes = np.atleast_1d(axes)
+    models = list(dict.fromkeys(r.scenario for r in rows))
+    ncol = min(len(models), 2)
+    nrow = int(np.ceil(len(models) / ncol))
+    fig, axes = plt.subplots(
+        nrow, ncol, figsize=(5.2 * ncol, 3.8 * nrow), sharey=True, squeeze=False
+    )
+    axes = axes.ravel()
     colors = {
         ("pid", "tuned"): "tab:blue",
         ("anpid", "tuned"): "tab:orange",
@@ -115,11 +119,20 @@ def figure_fig15(rows: Sequence[Fig15Row], paper_sse_um: dict[str, float]) -> Fi
         ("anpid", "hand"): "tab:red",
     }
     markers = {"pid": "s", "anpid": "o"}
-    for ax, model in zip(axes, models, strict=True):
-        for r in (r for r in rows if r.model == model):
+    for ax, model in zip(axes, models, strict=False):
+        for r in (r for r in rows if r.scenario == model):
+            div = np.array(r.diverged)
+            if div.any():
+                ax.plot(
+                    np.array(r.speeds)[div] * 1e6,
+                    np.minimum(np.array(r.sse_um)[div], 1e4),
+                    "x",
+                    color=colors.get((r.controller, r.gains), "k"),
+                    ms=9,
+                )
             ax.plot(
                 np.array(r.speeds) * 1e6,
-                np.maximum(r.sse_um, 1e-2),
+                np.clip(r.sse_um, 1e-2, 1e4),
                 "-" if r.meniscus else ":",
                 marker=markers[r.controller],
                 color=colors.get((r.controller, r.gains), "k"),
@@ -137,8 +150,11 @@ def figure_fig15(rows: Sequence[Fig15Row], paper_sse_um: dict[str, float]) -> Fi
             )
         ax.set_yscale("log")
         ax.set_xlabel("average speed (µm/s)")
-        ax.set_title(f"{model} model", fontsize=9)
-    axes[0].set_ylabel("steady-state error (µm)")
-    axes[-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+        ax.set_title(model, fontsize=9)
+    for ax in axes[len(models) :]:
+        ax.set_visible(False)
+    for ax in axes[::ncol]:
+        ax.set_ylabel("steady-state error (µm)")
+    axes[ncol - 1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     fig.tight_layout()
     return fig

@@ -85,6 +85,7 @@ def run_metrics(ds: RigDataset, scene: Any = None, *, window: float = 1.0) -> di
     if lat.size:
         p50, p99 = np.percentile(lat, [50, 99])
         out.update(latency_p50_ms=float(p50 * 1e3), latency_p99_ms=float(p99 * 1e3))
-    out["dropped_frames"] = int(np.nanmax(ds["dropped_frames"])) if ds.n_rows else 0
+    drops = ds["dropped_frames"][np.isfinite(ds["dropped_frames"])]
+    out["dropped_frames"] = int(drops.max()) if drops.size else 0
     out["outcome"] = ds.outcome
     return out

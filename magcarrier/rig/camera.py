@@ -356,7 +356,9 @@ class SimulatedCamera(Camera):
         ``False`` (default): lockstep, each :meth:`read` produces the next frame
         at once, so a run takes as long as its computation (tests, datasets).
         ``True``: a producer thread makes frames at ``fps`` in wall time and the
-        loop gets the newest one, like a live camera (benchmark). Each frame is
+        loop gets the newest one, like a live camera (benchmark); the stream
+        starts with the first :meth:`read`, so the plant does not drift
+        uncontrolled while the run is being set up. Each frame is
         rendered half a period before it is due, so the rendering does not
         compete with the loop's processing of the previous frame.
     drop : callable, optional
@@ -393,10 +395,9 @@ class SimulatedCamera(Camera):
         self._box: _Latest | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        if self.realtime:
+        if self.realtime:  # the producer starts with the first read (the loop's start)
             self._box = _Latest()
             self._thread = threading.Thread(target=self._produce, name="sim-camera", daemon=True)
-            self._thread.start()
 
     def _make(self) -> Frame | None:
         """Advance one period and render; ``None`` at the end or for a dropped frame."""
@@ -443,6 +444,8 @@ class SimulatedCamera(Camera):
     def read(self, timeout_s: float = 1.0) -> Frame | None:
         """Return the next delivered frame (lockstep) or the newest one (realtime)."""
         if self._box is not None:
+            if self._thread is not None and not self._thread.is_alive() and not self._box.ended:
+                self._thread.start()
             frame = self._box.get(timeout_s)
             return None if frame is None else self._count(frame)
         while True:

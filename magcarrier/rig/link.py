@@ -181,8 +181,10 @@ class FirmwareLink:
         """Open ``port`` and wait until the board answers.
 
         The Uno resets when its port opens (DTR), and its bootloader waits before starting the
-        firmware; this pings every ``timeout`` s until the board answers or ``boot_timeout``
-        s have passed.
+        firmware. This sends one PING; if the board does not answer, it listens for the
+        firmware's BOOT frame (pinging again every 0.25 s, not flooding the bootloader) until
+        the board answers or ``boot_timeout`` s have passed. A board that does not reset on
+        open (the simulated one) answers the first PING at once.
 
         Parameters
         ----------
@@ -222,7 +224,7 @@ class FirmwareLink:
     def _wait_for_board(self, boot_timeout: float) -> None:
         deadline = time.monotonic() + boot_timeout
         self.port.reset_input_buffer()
-        self.port.write(b"\x00")  # end whatever partial frame the board may hold
+        self._write(b"\x00")  # end whatever partial frame the board may hold
         while True:
             try:
                 self._transact("PING", {}, retries=0)
@@ -234,6 +236,12 @@ class FirmwareLink:
                     raise LinkError(
                         f"no answer from the board on {self.port.port} within {boot_timeout} s"
                     ) from None
+            # Not answering yet: most likely resetting (bootloader). Listen for its BOOT frame
+            # for a while instead of flooding the bootloader with pings.
+            boots = len(self.stats.boots)
+            listen_until = min(deadline, time.monotonic() + 0.25)
+            while len(self.stats.boots) == boots and time.monotonic() < listen_until:
+                self._read_frames(listen_until)
 
     # -- transport -----------------------------------------------------------------------
     def _next_seq(self) -> int:

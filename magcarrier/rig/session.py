@@ -52,17 +52,17 @@ CONTROLLERS = ("pid", "npid", "anpid")
 #: over a run; in the batch simulator γ up to 3e10 lowers the ISE by a few
 #: percent, 1e11 starts to hurt one axis); NPID/A-NPID's cosh terms add about
 #: 1 A/m to the gains (Eq 24 taken literally, see magcarrier.controllers).
+#: The output is limited to ±100 mA (about 10 mm/s at the centre, far above
+#: the paper's speeds), which keeps a large initial error from launching the
+#: particle and keeps the anti-windup effective.
+_PID_BASE = {"kp": 400.0, "ki": 600.0, "kd": 0.0, "tf": 0.05, "u_min": -0.1, "u_max": 0.1}
+_NPID_WEIGHTS = {"w1": 2e3, "w2": 2e3, "w3": 0.0}
 RIG_GAINS: dict[str, dict[str, float]] = {
-    "pid": {"kp": 400.0, "ki": 600.0, "kd": 0.0, "tf": 0.05},
-    "npid": {"kp": 400.0, "ki": 600.0, "kd": 0.0, "tf": 0.05, "w1": 2e3, "w2": 2e3, "w3": 0.0},
+    "pid": dict(_PID_BASE),
+    "npid": {**_PID_BASE, **_NPID_WEIGHTS},
     "anpid": {
-        "kp": 400.0,
-        "ki": 600.0,
-        "kd": 0.0,
-        "tf": 0.05,
-        "w1": 2e3,
-        "w2": 2e3,
-        "w3": 0.0,
+        **_PID_BASE,
+        **_NPID_WEIGHTS,
         "gamma1": 1e10,
         "gamma2": 1e10,
         "gamma3": 0.0,
@@ -91,7 +91,7 @@ def rig_tracker_params() -> Any:
 
 
 def rig_controller(
-    kind: str, gains: str | Path | Mapping[str, Any] | None = None, *, i_max: float = 2.0
+    kind: str, gains: str | Path | Mapping[str, Any] | None = None, *, i_max: float | None = None
 ) -> Any:
     """The controller parameters for the rig.
 
@@ -102,8 +102,8 @@ def rig_controller(
     gains : path or mapping, optional
         Parameters overriding :data:`RIG_GAINS` (a JSON object, or a file
         holding one, optionally under a ``"params"`` or ``kind`` key).
-    i_max : float
-        Output limit ±i_max, A.
+    i_max : float, optional
+        Output limit ±i_max, A (default: :data:`RIG_GAINS`' ±0.1 A).
 
     Raises
     ------
@@ -135,8 +135,8 @@ def rig_controller(
         raise ParameterError(
             "gains", sorted(unknown), f"parameters of {cls.__name__}: {sorted(names)}"
         )
-    params.setdefault("u_min", -i_max)
-    params.setdefault("u_max", i_max)
+    if i_max is not None:
+        params.update(u_min=-require_positive("i_max", i_max), u_max=i_max)
     return cls(**params)
 
 
@@ -205,10 +205,11 @@ class TrackerAdapter:
         default ``magcarrier.tracker.Tracker(rig_tracker_params())``.
     max_jump : float
         Largest plausible distance between a detection and the prediction, m
-        (default 100 µm, the particle's diameter).
+        (default 500 µm: 15 mm/s at 30 frames/s, beyond what the rig's current
+        limit lets the particle reach).
     """
 
-    def __init__(self, tracker: Any = None, max_jump: float = 100e-6) -> None:
+    def __init__(self, tracker: Any = None, max_jump: float = 500e-6) -> None:
         if tracker is None:
             from magcarrier.tracker import Tracker
 

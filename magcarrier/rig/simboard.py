@@ -7,12 +7,19 @@ outputs with its simulated timestamp. The simulation is paced to wall-clock time
 talking at real time sees the firmware's real timing (host-silence watchdog included).
 
 Times are simulated seconds since the simulated power-up; duties are fractions in [0, 1].
+
+Ordering guarantee: the firmware changes its outputs before it answers a command, and the harness
+reports the change before the answer reaches the pty; every observer here first reads what the
+harness has printed. So once a command's ACK has arrived, :meth:`SimBoard.pins` already shows its
+effect (no waiting needed).
 """
 
 from __future__ import annotations
 
 import os
+import select
 import shutil
+import signal
 import subprocess
 import threading
 import time
@@ -25,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magcarrier.protocol import SPEC
+from magcarrier.rig.link import FirmwareLink
 from magcarrier.validation import require_positive
 
 __all__ = ["PinState", "SimBoard", "SimBoardError"]
@@ -87,7 +95,9 @@ class SimBoard:
     Parameters
     ----------
     speed : float
-        Pace of the simulation relative to wall-clock time (1 = real time).
+        Pace of the simulation relative to wall-clock time (1 = real time; 0 = as fast as the
+        machine allows, which breaks the host-silence watchdog's meaning for a host that talks
+        at wall-clock pace).
     build : bool
         Run ``make`` for the firmware and the harness first (a no-op when up to date).
     start_timeout : float
@@ -111,7 +121,7 @@ class SimBoard:
         harness: Path | str | None = None,
         firmware: Path | str | None = None,
     ) -> None:
-        self.speed = require_positive("speed", speed)
+        self.speed = require_positive("speed", speed, allow_zero=True)
         self.start_timeout = require_positive("start_timeout", start_timeout)
         self.harness = Path(harness) if harness else HARNESS
         self.firmware = Path(firmware) if firmware else FIRMWARE
@@ -123,6 +133,7 @@ class SimBoard:
         self._rx: list[float] = []
         self._tx: list[float] = []
         self._resets: list[float] = []
+        self._hangs: list[float] = []
         self._other: list[str] = []
         self._sim_t = 0.0
         self._wall_t = 0.0
@@ -130,6 +141,8 @@ class SimBoard:
         self._port: str | None = None
         self._ready = False
         self._exit: str | None = None
+        self._fd: int | None = None
+        self._partial = b""
 
     # -- availability and build ----------------------------------------------------------
     @staticmethod
@@ -176,10 +189,12 @@ class SimBoard:
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
-            text=True,
-            bufsize=1,
+            bufsize=0,
             env={**os.environ, "SIMAVR_UART_XTERM": "0", "SIMAVR_UART_TAP": "0"},
         )
+        assert self._proc.stdout is not None
+        self._fd = self._proc.stdout.fileno()
+        os.set_blocking(self._fd, False)
         self._thread = threading.Thread(target=self._reader, name="simboard-reader", daemon=True)
         self._thread.start()
         with self._cond:
@@ -192,42 +207,73 @@ class SimBoard:
             raise SimBoardError(f"harness did not start (exit: {self._exit})")
         return self
 
-    def _reader(self) -> None:
-        assert self._proc is not None and self._proc.stdout is not None
-        for line in self._proc.stdout:
-            parts = line.split()
-            if not parts:
-                continue
-            tag = parts[0]
-            with self._cond:
-                if tag == "@PINS":
-                    t = int(parts[1]) * 1e-9
-                    st = PinState(t, tuple(int(v) for v in parts[2:6]), int(parts[6], 16))
-                    self._log.append(st)
-                    self._sim_t = max(self._sim_t, t)
-                elif tag == "@RX":
-                    self._rx.append(int(parts[1]) * 1e-9)
-                elif tag == "@TX":
-                    self._tx.append(int(parts[1]) * 1e-9)
-                elif tag == "@T":
-                    self._sim_t = int(parts[1]) * 1e-9
-                    self._wall_t = int(parts[2]) * 1e-9
-                    self._slip = int(parts[3]) * 1e-9 if len(parts) > 3 else 0.0
-                elif tag == "@PTY":
-                    self._port = parts[1]
-                elif tag == "@READY":
-                    self._ready = True
-                elif tag == "@RESET":
-                    self._resets.append(int(parts[1]) * 1e-9)
-                elif tag == "@EXIT":
-                    self._exit = " ".join(parts[1:])
-                else:
-                    self._other.append(line.rstrip())
+    # The harness prints an output change before the firmware's reply bytes reach the pty.
+    # Every observer below first drains the pipe itself (under the lock the reader thread also
+    # takes), so a reply seen by the host always comes with the pin changes that preceded it.
+    def _drain(self) -> bool:
+        """Parse everything now in the harness' stdout pipe; False once it is closed."""
+        if self._fd is None:
+            return False
+        while True:
+            try:
+                data = os.read(self._fd, 1 << 16)
+            except BlockingIOError:
+                return True
+            except OSError:
+                data = b""
+            if not data:
+                self._fd = None
+                if self._exit is None:
+                    self._exit = "harness output closed"
                 self._cond.notify_all()
-        with self._cond:
-            if self._exit is None:
-                self._exit = "harness output closed"
+                return False
+            *lines, self._partial = (self._partial + data).split(b"\n")
+            for line in lines:
+                self._parse(line.decode(errors="replace"))
             self._cond.notify_all()
+
+    def _parse(self, line: str) -> None:
+        parts = line.split()
+        if not parts:
+            return
+        tag = parts[0]
+        if tag == "@PINS":
+            t = int(parts[1]) * 1e-9
+            self._log.append(PinState(t, tuple(int(v) for v in parts[2:6]), int(parts[6], 16)))
+            self._sim_t = max(self._sim_t, t)
+        elif tag == "@RX":
+            self._rx.append(int(parts[1]) * 1e-9)
+        elif tag == "@TX":
+            self._tx.append(int(parts[1]) * 1e-9)
+        elif tag == "@T":
+            self._sim_t = int(parts[1]) * 1e-9
+            self._wall_t = int(parts[2]) * 1e-9
+            self._slip = int(parts[3]) * 1e-9 if len(parts) > 3 else 0.0
+        elif tag == "@PTY":
+            self._port = parts[1]
+        elif tag == "@READY":
+            self._ready = True
+        elif tag == "@RESET":
+            self._resets.append(int(parts[1]) * 1e-9)
+        elif tag == "@HANG":
+            self._hangs.append(int(parts[1]) * 1e-9)
+        elif tag == "@EXIT":
+            self._exit = " ".join(parts[1:])
+        else:
+            self._other.append(line.rstrip())
+
+    def _reader(self) -> None:
+        while True:
+            fd = self._fd
+            if fd is None:
+                return
+            try:
+                select.select([fd], [], [], 0.1)
+            except (OSError, ValueError):
+                return
+            with self._cond:
+                if not self._drain():
+                    return
 
     def close(self) -> None:
         """Stop the harness (SIGTERM, then SIGKILL after 2 s) and its reader thread."""
@@ -267,6 +313,7 @@ class SimBoard:
     def pins(self) -> PinState:
         """The latest output state."""
         with self._cond:
+            self._drain()
             if not self._log:
                 return PinState(0.0, (0,) * _CHANNELS, 0)
             return self._log[-1]
@@ -274,26 +321,50 @@ class SimBoard:
     def pin_log(self) -> list[PinState]:
         """Every output change since start, in simulated-time order."""
         with self._cond:
+            self._drain()
             return list(self._log)
 
     def rx_times(self) -> NDArray[np.float64]:
         """Simulated times (s) at which a frame delimiter from the host entered the UART."""
         with self._cond:
+            self._drain()
             return np.asarray(self._rx, dtype=float)
 
     def tx_times(self) -> NDArray[np.float64]:
         """Simulated times (s) at which the firmware sent a frame delimiter."""
         with self._cond:
+            self._drain()
             return np.asarray(self._tx, dtype=float)
+
+    def hang(self, timeout: float = 2.0) -> float:
+        """Make the firmware hang (the CPU spins in place, interrupts still run).
+
+        For tests of the AVR hardware watchdog, which must then reset the board.
+
+        Returns
+        -------
+        float
+            Simulated time of the hang, s.
+        """
+        if self._proc is None:
+            raise SimBoardError("not started")
+        n = len(self._hangs)
+        self._proc.send_signal(signal.SIGUSR1)
+        with self._cond:
+            if not self._cond.wait_for(lambda: len(self._hangs) > n, timeout=timeout):
+                raise SimBoardError("the harness did not report the hang")
+            return self._hangs[-1]
 
     def resets(self) -> list[float]:
         """Simulated times (s) of MCU resets seen by the harness."""
         with self._cond:
+            self._drain()
             return list(self._resets)
 
     def sim_time(self) -> float:
         """Latest simulated time reported by the harness, s (10 ms heartbeat resolution)."""
         with self._cond:
+            self._drain()
             return self._sim_t
 
     def slip(self) -> float:
@@ -303,6 +374,7 @@ class SimBoard:
         than real time for a while but never faster.
         """
         with self._cond:
+            self._drain()
             return self._slip
 
     def wait_for(
@@ -313,6 +385,7 @@ class SimBoard:
         deadline = time.monotonic() + timeout
         with self._cond:
             while True:
+                self._drain()
                 st = self._log[-1] if self._log else PinState(0.0, (0,) * _CHANNELS, 0)
                 if predicate(st):
                     return st
@@ -328,8 +401,9 @@ class SimBoard:
                 lambda: self._sim_t >= t or self._exit is not None, timeout=timeout
             ) and (self._sim_t >= t)
 
-    def open_link(self, **kwargs: Any):  # -> FirmwareLink
-        """Open a :class:`~magcarrier.rig.link.FirmwareLink` on :attr:`port`."""
-        from magcarrier.rig.link import FirmwareLink
+    def open_link(self, **kwargs: Any) -> FirmwareLink:
+        """Open a :class:`~magcarrier.rig.link.FirmwareLink` on :attr:`port`.
 
+        Keyword arguments go to :meth:`FirmwareLink.open` (``timeout``, ``retries`` ...).
+        """
         return FirmwareLink.open(self.port, **kwargs)

@@ -154,9 +154,12 @@ class SimPlant:
                 f = f + men.force(self._pos, self._weight)
             self._pos, self._vel = exact_step(self._pos, self._vel, f, h, plant.mass, plant.drag)
             if self._diffusion > 0:
-                self._pos = self._pos + np.sqrt(
-                    2 * self._diffusion * h
-                ) * self._rng.standard_normal(2)
+                kick = np.sqrt(2 * self._diffusion * h) * self._rng.standard_normal(2)
+                self._pos = self._pos + kick
+            wall = np.abs(self._pos) > self._limit
+            if np.any(wall):  # at the reservoir wall: stopped there
+                self._pos = np.clip(self._pos, -self._limit, self._limit)
+                self._vel = np.where(wall, 0.0, self._vel)
         self.t += dt
 
 
@@ -332,6 +335,11 @@ class SimRig:
         Default :func:`sim_coils`.
     render_config : magcarrier.vision.render.RenderConfig, optional
         Appearance and camera calibration of the frames.
+    link_timeout_s : float
+        Reply timeout of the serial link per attempt, s (0.1 s, twice the
+        link's default: the AVR simulator, paced to wall time, stalls for tens
+        of ms on a loaded machine; the firmware's 200 ms watchdog still bounds
+        how long the coils stay on without the host).
     """
 
     def __init__(
@@ -352,7 +360,7 @@ class SimRig:
         duration_s: float | None = None,
         coils: CoilCalibration | None = None,
         render_config: Any = None,
-        link_timeout_s: float = 0.05,
+        link_timeout_s: float = 0.1,
     ) -> None:
         from magcarrier.disturbances import Disturbances, Meniscus
         from magcarrier.rig.camera import SimulatedCamera

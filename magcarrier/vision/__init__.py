@@ -3,7 +3,12 @@
 ``detect(frame, ...) -> Detection | None`` finds the particle (column ``x``, row
 ``y`` and ``radius`` in px); :mod:`magcarrier.vision.render` renders frames with
 ground truth (also the simulated rig's camera); :mod:`magcarrier.vision.calibration`
-maps pixels to metres in the reservoir frame.
+maps pixels to metres in the reservoir frame; :mod:`magcarrier.vision.evaluation`
+measures detector and tracker errors against the rendered ground truth.
+
+Note: the package attribute ``magcarrier.vision.detect`` is the function (the
+contract's spelling); import the module's other names with
+``from magcarrier.vision.detect import DetectorParams, ...``.
 """
 
 from magcarrier.vision.detect import Detection, DetectorParams, detect, detect_stages

@@ -1,27 +1,35 @@
 """Particle detector: the paper's pipeline (§3.2, Fig 11) with OpenCV, sub-pixel.
 
 Stages (all on an optional region of interest, or on a window around a
-prediction):
+prediction; stages 2–5 at half resolution, which halves the noise and quarters
+the work):
 
 1. **greyscale** (``cv2.cvtColor``; uint16 frames are scaled to the 8-bit range);
 2. **background normalisation**: the background is the median of a coarse
    (``background_scale``×) downsampled image, upsampled again; the residual is
-   ``grey - background`` (it removes uneven illumination and makes one threshold
-   valid everywhere);
+   ``grey - background`` (it removes uneven illumination and most of the
+   meniscus shadows, and makes one threshold valid everywhere);
 3. **threshold**: fixed, or automatic ``median ± k·σ`` of the residual, with
    ``σ = 1.4826·MAD`` from the residual's histogram (robust: one small particle
    on a large background does not move it, where Otsu would split the
    background itself); dark, bright, or both polarities (then a 3×3 closing joins
    a rim to the body);
 4. **cleaning**: external contours (``cv2.findContours``, holes filled); objects
-   smaller than ``min_radius_px``, larger than ``max_radius_px``, not round
-   enough, or touching the image border (the meniscus shadows) are removed;
-5. **circle**: ``cv2.minEnclosingCircle`` of the kept contour nearest the
-   prediction (or the largest one);
+   smaller than ``min_radius_px`` (debris), larger than ``max_radius_px``, not
+   round enough (``min_fill``), or touching the image border (the remains of the
+   meniscus shadows) are removed;
+5. **circle**: the equivalent-area circle at the contour's centroid
+   (``cv2.moments``); with several candidates the one nearest the prediction,
+   else the largest;
 6. **sub-pixel**: the local background (a plane fitted on an annulus) is
    subtracted, the centre is the |residual|-weighted centroid (iterated), and
    the radius comes from a least-squares fit (``scipy.optimize.leastsq``) of
-   the radial profile with a blurred disk-with-rim model.
+   the radial profile with a blurred disk, or with a blurred disk-with-rim when
+   the plain disk leaves a reduced χ² above 3. A candidate whose refined
+   radius or contrast (``min_snr``) is out of range is skipped for the next one.
+
+Speed (``tests/bench/bench_vision.py``): ≈ 1 ms per 640×480 frame, less with a
+prediction (the rig loop's case).
 """
 
 from __future__ import annotations
@@ -91,6 +99,9 @@ class DetectorParams:
     ) -> DetectorParams:
         """Settings that accept only radii within ``±tolerance`` of the expected one.
 
+        The background window (``5·background_scale`` px) and the search window
+        grow with the particle: at least six radii and five radii.
+
         Parameters
         ----------
         radius_px : float
@@ -103,6 +114,8 @@ class DetectorParams:
         """
         r = require_in_range("radius_px", radius_px, 1.0, 1e4)
         tol = require_in_range("tolerance", tolerance, 0.0, 0.9, lo_open=True, hi_open=True)
+        kwargs.setdefault("background_scale", max(8, min(64, int(np.ceil(1.2 * r)))))
+        kwargs.setdefault("search_radius_px", max(40.0, 5.0 * r))
         return cls(min_radius_px=max(r * (1 - tol), 1.0), max_radius_px=r * (1 + tol), **kwargs)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
@@ -401,6 +414,20 @@ def _refine(
     r_out = float(rr[strong[-1]]) if strong.size else r0  # outer edge, rim included
     full = rr, prof, wt
     r0 = min(r0, r_half + 1.5)
+    # A monotone profile (no rim) from the body level to 0: for a blurred edge the
+    # radius is exactly r_a + ∫_{r_a}^∞ p(r) / p_body dr (the edge's derivative is a
+    # Gaussian centred on R). Linear in the data: no fit needed.
+    norm = prof / body
+    zone = rr < r_half + 3.0
+    tol = 4.0 / (wt * abs(body)) + 0.05  # 4 σ of a bin, in body units, plus 5 %
+    if not np.any(zone & ((norm > 1.0 + tol) | (norm < -tol))):
+        r_a = max(0.3 * r_half, r_half - 2.5)  # on the plateau, > 3 blur σ inside
+        part = (rr >= r_a) & (rr < r_half + 3.0)
+        if np.count_nonzero(part) >= 4:
+            x, f = rr[part], norm[part]
+            radius = r_a + (x[0] - r_a) * f[0] + float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(x)))
+            if 0.5 * r0 <= radius <= 1.5 * r0 + 1:
+                return cx, cy, float(radius), body
     within = rr < r0 + 4.5
     rr, prof, wt = rr[within], prof[within], wt[within]
     radius = r0
@@ -409,7 +436,6 @@ def _refine(
     if q is not None:
         radius = q[1]
         chi2 = float(np.mean(((q[0] * _edge(rr, q[1], abs(q[2]) + 0.1)[0] - prof) * wt) ** 2))
-        chi2 * rr.size
     if chi2 > _RIM_CHI2:  # the plain disk does not explain the profile: a rim?
         rr, prof, wt = (a[full[0] < r_out + 3.5] for a in full)
         band = (rr > r_out - 2.0) & (rr < r_out - 1.0)

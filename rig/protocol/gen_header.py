@@ -9,7 +9,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("_protocol_spec", ROOT / "magcarrier" / "protocol_spec.py")
+_spec = importlib.util.spec_from_file_location(
+    "_protocol_spec", ROOT / "magcarrier" / "protocol_spec.py"
+)
 mod = importlib.util.module_from_spec(_spec)
 sys.modules["_protocol_spec"] = mod
 _spec.loader.exec_module(mod)

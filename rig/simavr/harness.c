@@ -25,6 +25,7 @@
  *   @T <t_ns> <wall_ns> <slip_ns>  heartbeat: simulated and wall-clock time since start, and the
  *                                  wall-clock time the simulation fell behind (CPU starvation)
  *   @RESET <t_ns>                  the MCU reset (e.g. the AVR hardware watchdog fired)
+ *   @HANG <t_ns>                   SIGUSR1 received: the CPU now spins in place (watchdog test)
  *   @EXIT <t_ns> <state> tx_dropped=<n>
  *                                  the simulation ended (state: done, crashed, signal), with the
  *                                  count of firmware bytes dropped because the host did not read
@@ -107,7 +108,7 @@ static pin_t en_pin[LIMIT_CHANNELS], in_a[LIMIT_CHANNELS], in_b[LIMIT_CHANNELS];
 static pwm_t en_pwm[LIMIT_CHANNELS];
 static uint8_t last_out[LIMIT_CHANNELS + 1];
 static int have_last;
-static avr_cycle_count_t last_cycle_seen;
+static avr_flashaddr_t last_pc;
 
 static uint64_t now_ns(void) {
     struct timespec ts;
@@ -229,6 +230,19 @@ static void no_sleep(avr_t *a, avr_cycle_count_t how_long) { (void)a; (void)how_
 
 static void on_signal(int sig) { stop_signal = sig; }
 
+/* SIGUSR1: simulate a firmware hang (tests of the AVR hardware watchdog): the CPU is sent to a
+ * `rjmp .` placed in the last flash word; interrupts still run, the main loop never again. */
+static volatile sig_atomic_t hang_request;
+static void on_hang(int sig) { (void)sig; hang_request = 1; }
+
+static void hang_now(void) {
+    uint32_t at = (avr->flashend + 1) - 2;
+    avr->flash[at] = 0xFF; /* rjmp .-2 (0xCFFF), little-endian */
+    avr->flash[at + 1] = 0xCF;
+    avr->pc = at;
+    printf("@HANG %llu\n", (unsigned long long)sim_ns());
+}
+
 static void usage(const char *argv0) {
     fprintf(stderr, "usage: %s [--speed S] [--heartbeat-ms N] firmware.elf\n", argv0);
     exit(2);
@@ -250,6 +264,7 @@ int main(int argc, char **argv) {
     prctl(PR_SET_TIMERSLACK, 1000UL); /* 1 us: pacing sleeps are short */
     signal(SIGTERM, on_signal);
     signal(SIGINT, on_signal);
+    signal(SIGUSR1, on_hang);
 
     static union { elf_firmware_t fw; char pad[1 << 16]; } f; /* pad: layout-size safety */
     memset(&f, 0, sizeof f);
@@ -314,10 +329,17 @@ int main(int argc, char **argv) {
             why = state == cpu_Done ? "done" : "crashed";
             break;
         }
-        if (avr->cycle < last_cycle_seen) { /* reset rewinds nothing, but be safe */
+        if (avr->pc == 0 && last_pc != 0) { /* the firmware never jumps to the reset vector */
             printf("@RESET %llu\n", (unsigned long long)sim_ns());
+            /* avr_reset() dropped every cycle timer, ours included */
+            avr_cycle_timer_cancel(avr, pump_input, NULL);
+            avr_cycle_timer_register(avr, FLUSH_CYCLES, pump_input, NULL);
         }
-        last_cycle_seen = avr->cycle;
+        last_pc = avr->pc;
+        if (hang_request) {
+            hang_request = 0;
+            hang_now();
+        }
         check_outputs();
         if (avr->cycle >= next_pace) {
             next_pace = avr->cycle + PACE_CYCLES;

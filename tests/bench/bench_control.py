@@ -10,8 +10,8 @@
    must agree to 1 nm. Target: ours >= 20x faster.
 2. The same for a batch of 32 runs (32 gain sets): python-control runs them one by one.
 3. A-NPID tuning of 9 parameters by differential evolution (Fig 8C problem, paper
-   model): wall time (target <= 120 s on 2 cores) and closed-loop seconds simulated per
-   wall second.
+   model; and a shorter run on the full model): wall time (target <= 120 s on 2 cores)
+   and closed-loop seconds simulated per wall second.
 """
 
 from __future__ import annotations
@@ -161,6 +161,8 @@ def run(quick: bool) -> dict:
 
     prob = fig8_problem("anpid")
     res = tune(prob, maxiter=8 if quick else 40, popsize=6, seed=0, progress=False)
+    prob_full = fig8_problem("anpid", model="full")
+    res_full = tune(prob_full, maxiter=2 if quick else 15, popsize=6, seed=0, progress=False)
 
     speed = t_ref / t_ours
     summary = [
@@ -205,6 +207,15 @@ def run(quick: bool) -> dict:
             "ok": None,
             "note": "batch of one DE generation per call",
         },
+        {
+            "metric": "A-NPID DE tuning, 9 parameters, full model (four-coil map)",
+            "value": res_full.wall_time_s,
+            "unit": "s",
+            "target": "<= 120",
+            "ok": res_full.wall_time_s <= 120,
+            "note": f"{res_full.nfev} runs, {res_full.nit} generations, "
+            f"{res_full.sim_rate:.0f} simulated s per wall s, cost {res_full.cost:.3g} mm²·s",
+        },
     ]
     return {
         "summary": summary,
@@ -214,4 +225,5 @@ def run(quick: bool) -> dict:
         "batch_s": t_batch,
         "tune_wall_s": res.wall_time_s,
         "tune_nfev": res.nfev,
+        "tune_full_wall_s": res_full.wall_time_s,
     }

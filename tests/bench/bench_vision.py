@@ -48,7 +48,10 @@ def run(quick: bool = False) -> dict:
     rend = Renderer(cfg, 0)
     rng = np.random.default_rng(0)
     positions = rng.uniform(-ROI, ROI, (n, 2))
-    render_ms, rendered = _median_ms(lambda k: rend.render(positions[k], k), range(n))
+    # timed without keeping the frames (as the simulated camera does: keeping hundreds of
+    # 0.9 MB frames times the page faults of fresh memory, not the renderer)
+    render_ms, _ = _median_ms(lambda k: rend.render(positions[k], k)[1], range(n))
+    rendered = [rend.render(positions[k], k) for k in range(n)]
     frames = [f for f, _ in rendered]
     truth = np.array([t.center_px for _, t in rendered])
     radius = rendered[0][1].radius_px
