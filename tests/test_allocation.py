@@ -72,6 +72,7 @@ def test_saturation_and_paper_reading():
         ({"i_max": 0.0}, "i_max"),
         ({"particle": None, "mode": "force"}, "particle"),
         ({"command": np.zeros(3)}, "command"),
+        ({"mode": "force", "b": -1.0}, "b"),
     ],
 )
 def test_invalid_allocation_inputs(kwargs, name):

@@ -101,3 +101,8 @@ def test_invalid_plant_parameters(kwargs, name):
     base.update(kwargs)
     with pytest.raises(ParameterError, match=name):
         PaperPlant(**base)
+
+
+def test_full_plant_rejects_a_bad_force_scale():
+    with pytest.raises(ParameterError, match="force_scale"):
+        FullPlant(default_actuation(), Particle(), force_scale=0.0)

@@ -352,6 +352,11 @@ def test_run_metrics_closed_form(tmp_path):
     assert m["sse_um"] == pytest.approx(10.0) and m["max_dev_um"] == pytest.approx(10.0)
     assert m["collided"] is False and m["latency_p50_ms"] == pytest.approx(2.0)
     assert m["outcome"] == "reached" and m["frames"] == n
+    assert m["ise_start_share"] == pytest.approx(1.0)  # 90 frames < 3 s: all in the start window
+    assert np.isnan(m["rms_error_um_after_start"])
+    m1 = run_metrics(load(rec.path), start_s=1.0)
+    assert m1["ise_start_share"] == pytest.approx(30 / 90)
+    assert m1["rms_error_um_after_start"] == pytest.approx(10.0)
     # a path through an obstacle collides
     rec = Recorder(tmp_path, "c", {"scene": scene.to_dict()})
     c = scene.obstacles[0].center

@@ -172,6 +172,24 @@ def test_metrics_against_closed_forms():
         (lambda: Meniscus(contact_angle=2.0), "contact_angle"),
         (lambda: Mismatch(diameter=-1.0), "diameter"),
         (lambda: Trajectory.from_path(PATH, speed=-1.0), "speed"),
+        (lambda: Sampling(latency_frames=11), "latency_frames"),
+        (lambda: Meniscus(capillary_length=0.0), "capillary_length"),
+        (lambda: Meniscus(half_width=-1e-3), "half_width"),
+        (lambda: Meniscus(strength=float("nan")), "strength"),
+        (lambda: Disturbances(temperature=0.0), "temperature"),
+        (lambda: Disturbances(meniscus="yes"), "meniscus"),
+        (lambda: System.build("paper", i_max=0.0), "i_max"),
+        (lambda: System(PAPER.plant, Particle(), Particle(), mode="push"), "mode"),
+        (
+            lambda: steady_state_error(
+                np.zeros(2), np.zeros((2, 1, 2)), np.zeros((1, 2)), [1.0], 0
+            ),
+            "window",
+        ),
+        (
+            lambda: time_to_reach(np.zeros(2), np.zeros((2, 1, 2)), np.zeros((1, 2)), [1.0], -1.0),
+            "reach_tol",
+        ),
     ],
 )
 def test_invalid_simulation_inputs(call, name):

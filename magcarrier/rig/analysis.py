@@ -31,7 +31,9 @@ def dataset_scene(ds: RigDataset) -> Any:
         return None
 
 
-def run_metrics(ds: RigDataset, scene: Any = None, *, window: float = 1.0) -> dict[str, Any]:
+def run_metrics(
+    ds: RigDataset, scene: Any = None, *, window: float = 1.0, start_s: float = 3.0
+) -> dict[str, Any]:
     """Metrics of one run in edge units (mm²·s, µm, ms).
 
     Parameters
@@ -42,6 +44,10 @@ def run_metrics(ds: RigDataset, scene: Any = None, *, window: float = 1.0) -> di
         For the collision check; default the one in the metadata.
     window : float
         Steady-state window at the end of the run, s.
+    start_s : float
+        Length of the start transient, s: ``ise_start_share`` is the part of
+        the ISE (both axes) accumulated before it, ``rms_error_um_after_start``
+        the RMS tracking error after it.
 
     Returns
     -------
@@ -81,6 +87,13 @@ def run_metrics(ds: RigDataset, scene: Any = None, *, window: float = 1.0) -> di
         )
         out[f"max_dev_um{suffix}"] = float(max_deviation(tt, rr, pp)[0] * M_TO_UM)
         out[f"collided{suffix}"] = None if scene is None else bool(collisions(scene, pp)[0])
+        e2 = np.sum((rr[:, 0] - pp[:, 0]) ** 2, axis=-1)
+        late = tt - tt[0] >= start_s
+        total = float(np.sum(e2))
+        out[f"ise_start_share{suffix}"] = float(np.sum(e2[~late]) / total) if total > 0 else 0.0
+        out[f"rms_error_um_after_start{suffix}"] = (
+            float(np.sqrt(np.mean(e2[late])) * M_TO_UM) if np.any(late) else float("nan")
+        )
     lat = ds["latency_s"][np.isfinite(ds["latency_s"])]
     if lat.size:
         p50, p99 = np.percentile(lat, [50, 99])
