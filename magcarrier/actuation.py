@@ -2,9 +2,16 @@
 
 :meth:`ActuationMap.build` samples the exact four-coil model
 (:meth:`magcarrier.array.CoilArray.unit_fields`) on an ``n × n`` grid of the water
-plane ``z = 0`` and fits one bicubic spline (:class:`scipy.interpolate.RectBivariateSpline`)
-per channel: the in-plane field ``(B_x, B_y)`` of each coil at 1 A and its in-plane
-derivatives ``∂B_{x,y}/∂{x,y}``. In that plane ``B_z`` and its in-plane derivatives
+plane ``z = 0`` and fits one interpolating bicubic spline
+(:class:`scipy.interpolate.RectBivariateSpline`, ``s = 0``, C² across cells) per channel:
+the in-plane field ``(B_x, B_y)`` of each coil at 1 A and its in-plane derivatives
+``∂B_{x,y}/∂{x,y}`` (24 channels). The splines are then converted, exactly, to one
+bicubic polynomial per grid cell in the local coordinates ``u, v ∈ [-½, ½]`` of the
+cell (Taylor coefficients at the cell centre), stacked over the channels, so that
+:meth:`ActuationMap.unit_fields` evaluates every channel at every point with a handful
+of numpy operations (find the cell, gather its ``4 × 4 × 24`` coefficients, contract
+with ``(1, u, u², u³)`` and ``(1, v, v², v³)``) instead of one spline call per channel.
+In that plane ``B_z`` and its in-plane derivatives
 vanish by the mirror symmetry ``z → −z`` of the array (the coil axes lie in it), so
 the in-plane force needs nothing else. The force is the exact bilinear form
 
@@ -29,6 +36,8 @@ from magcarrier.validation import require, require_finite_array, require_int, re
 
 __all__ = ["ActuationMap", "paper_model_force"]
 
+_POWERS = np.arange(4.0)
+
 
 @dataclass(frozen=True, eq=False)
 class ActuationMap:
@@ -48,6 +57,12 @@ class ActuationMap:
         Sampled in-plane unit fields ``(B_x, B_y)`` (T/A), index ``[k, ix, iy, c]``.
     jac : ndarray, shape (4, n, n, 2, 2)
         Sampled ``∂B_c/∂x_j`` (T/(m·A)), index ``[k, ix, iy, c, j]``.
+    coeffs : ndarray, shape (n - 1, n - 1, 4, 4, 24)
+        Bicubic coefficients of each cell, index ``[ix, iy, a, b, ch]``: in cell
+        ``(ix, iy)`` channel ``ch`` is ``Σ_ab coeffs[ix, iy, a, b, ch]·u^a·v^b`` with
+        ``u = (x - x_c)/Δ``, ``v = (y - y_c)/Δ`` around the cell centre ``(x_c, y_c)``;
+        channels ``ch = 6k + c`` are ``B_x, B_y, ∂B_x/∂x, ∂B_x/∂y, ∂B_y/∂x, ∂B_y/∂y``
+        of coil ``k`` (units as ``b`` and ``jac``).
     """
 
     array: CoilArray
@@ -55,7 +70,7 @@ class ActuationMap:
     grid: NDArray[np.float64] = field(repr=False)
     b: NDArray[np.float64] = field(repr=False)
     jac: NDArray[np.float64] = field(repr=False)
-    _splines: tuple[RectBivariateSpline, ...] = field(repr=False)
+    coeffs: NDArray[np.float64] = field(repr=False)
 
     @classmethod
     def build(
@@ -93,12 +108,21 @@ class ActuationMap:
         b = np.ascontiguousarray(b3[..., :2])
         jac = np.ascontiguousarray(j3[..., :2, :2])
         chans = np.concatenate([b.reshape(4, n, n, 2), jac.reshape(4, n, n, 4)], axis=-1)
-        splines = tuple(
-            RectBivariateSpline(g, g, chans[k, :, :, c], kx=3, ky=3, s=0)
-            for k in range(4)
-            for c in range(6)
-        )
-        return cls(array, float(half_width), g, b, jac, splines)
+        # Each channel's spline is one bicubic polynomial per cell: sample it at 4 × 4
+        # points strictly inside every cell and solve the (well-conditioned) Vandermonde
+        # systems for its coefficients in the cell's centred coordinates.
+        nodes = np.array([-0.375, -0.125, 0.125, 0.375])
+        inv_v = np.linalg.inv(nodes[:, None] ** np.arange(4))  # (4 coeffs, 4 nodes)
+        step = g[1] - g[0]
+        at = (0.5 * (g[:-1] + g[1:])[:, None] + step * nodes).ravel()  # (4(n-1),)
+        coeffs = np.empty((n - 1, n - 1, 4, 4, 24))
+        for k in range(4):
+            for c in range(6):
+                spl = RectBivariateSpline(g, g, chans[k, :, :, c], kx=3, ky=3, s=0)
+                vals = spl(at, at).reshape(n - 1, 4, n - 1, 4)  # [ix, node_x, iy, node_y]
+                coeffs[..., 6 * k + c] = np.einsum("ar,xrys,bs->xyab", inv_v, vals, inv_v)
+        coeffs.setflags(write=False)
+        return cls(array, float(half_width), g, b, jac, coeffs)
 
     def contains(self, xy: ArrayLike) -> NDArray[np.bool_]:
         """Whether points (m), shape (..., 2), lie inside the mapped square; shape (...,)."""
@@ -123,10 +147,26 @@ class ActuationMap:
         p = require_finite_array("xy", xy)
         require(p.ndim >= 1 and p.shape[-1] == 2, "xy", p, "an array of shape (..., 2)")
         shape = p.shape[:-1]
-        q = np.clip(p.reshape(-1, 2), -self.half_width, self.half_width)
-        vals = np.stack([s.ev(q[:, 0], q[:, 1]) for s in self._splines], axis=-1)
-        vals = vals.reshape(*shape, 4, 6)
+        vals = self._channels(p.reshape(-1, 2)).reshape(*shape, 4, 6)
         return vals[..., :2], vals[..., 2:].reshape(*shape, 4, 2, 2)
+
+    def _channels(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """All 24 channels at finite points ``q`` (P, 2) m, clamped to the map; (P, 24)."""
+        g, hw = self.grid, self.half_width
+        s = (np.minimum(np.maximum(q, -hw), hw) + hw) * ((g.size - 1) / (2.0 * hw))
+        cell = np.minimum(s.astype(np.intp), g.size - 2)  # s >= 0: truncation is floor
+        pw = (s - cell - 0.5)[..., None] ** _POWERS  # (P, 2, 4): 1, u, u², u³, u ∈ [-½, ½]
+        c = self.coeffs[cell[:, 0], cell[:, 1]].reshape(-1, 4, 96)  # (P, a, b·ch)
+        cy = (pw[:, 0, None, :] @ c).reshape(-1, 4, 24)  # Σ_a u^a c_ab: (P, b, ch)
+        return (pw[:, 1, None, :] @ cy)[:, 0]
+
+    def _grad_b2(self, p: NDArray[np.float64], i: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`grad_b2` for validated ``p`` (..., 2) m and ``i`` (..., 4) A; T²/m."""
+        vals = self._channels(p.reshape(-1, 2)).reshape(*p.shape[:-1], 4, 6)
+        # the superposed field and Jacobian first, Σ_k I_k (B_k, J_k): (..., 6)
+        m = (i[..., None, :] @ vals)[..., 0, :]
+        # ∇_j |B|² = 2 Σ_c B_c ∂B_c/∂x_j, channels (B_x, B_y, ∂_xB_x, ∂_yB_x, ∂_xB_y, ∂_yB_y)
+        return 2.0 * (m[..., 0:1] * m[..., 2:4] + m[..., 1:2] * m[..., 4:6])
 
     def grad_b2(self, xy: ArrayLike, currents: ArrayLike) -> NDArray[np.float64]:
         """In-plane ``∇|Σ_k I_k B_k|²`` (T²/m), shape (..., 2).
@@ -140,10 +180,9 @@ class ActuationMap:
         """
         i = require_finite_array("currents", currents)
         require(i.ndim >= 1 and i.shape[-1] == 4, "currents", i, "an array of shape (..., 4)")
-        b, jac = self.unit_fields(xy)
-        bt = np.einsum("...k,...kc->...c", i, b)
-        jt = np.einsum("...k,...kcj->...cj", i, jac)
-        return 2.0 * np.einsum("...cj,...c->...j", jt, bt)
+        p = require_finite_array("xy", xy)
+        require(p.ndim >= 1 and p.shape[-1] == 2, "xy", p, "an array of shape (..., 2)")
+        return self._grad_b2(p, i)
 
     def force(
         self, xy: ArrayLike, currents: ArrayLike, particle: Particle | None = None

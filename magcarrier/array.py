@@ -109,8 +109,10 @@ class CoilArray:
         jac_g = np.swapaxes(rt, -1, -2) @ jac @ rt  # Rᵀ J R
         return b_g, jac_g
 
-    def field(self, points: ArrayLike, currents: ArrayLike) -> NDArray[np.float64]:
-        """Superposed field of the four coils.
+    def field_and_jacobian(
+        self, points: ArrayLike, currents: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Superposed field of the four coils and its Jacobian.
 
         Parameters
         ----------
@@ -121,35 +123,30 @@ class CoilArray:
 
         Returns
         -------
-        ndarray, shape (..., 3)
+        b : ndarray, shape (..., 3)
             ``B`` (T).
+        jac : ndarray, shape (..., 3, 3)
+            ``jac[..., i, j] = ∂B_i/∂x_j`` (T/m).
+        """
+        i = _currents(currents)
+        b, jac = self.unit_fields(points)
+        return np.tensordot(i, b, axes=(0, 0)), np.tensordot(i, jac, axes=(0, 0))
+
+    def field(self, points: ArrayLike, currents: ArrayLike) -> NDArray[np.float64]:
+        """Superposed field ``B`` (T), shape (..., 3), of the four coils.
+
+        ``points`` (m, shape (..., 3), reservoir frame) and ``currents`` (A, shape
+        (4,), order ``(+x, −x, +y, −y)``) as in :meth:`field_and_jacobian`.
         """
         i = _currents(currents)
         b, _ = self.unit_fields(points)
         return np.tensordot(i, b, axes=(0, 0))
 
-    def field_and_jacobian(
-        self, points: ArrayLike, currents: ArrayLike
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Superposed field (T), shape (..., 3), and Jacobian (T/m), shape (..., 3, 3)."""
-        i = _currents(currents)
-        b, jac = self.unit_fields(points)
-        return np.tensordot(i, b, axes=(0, 0)), np.tensordot(i, jac, axes=(0, 0))
-
     def grad_b2(self, points: ArrayLike, currents: ArrayLike) -> NDArray[np.float64]:
-        """Gradient of ``|B|²`` of the superposed field, ``2 Jᵀ B``.
+        """Gradient of ``|B|²`` (T²/m), shape (..., 3), of the superposed field: ``2 Jᵀ B``.
 
-        Parameters
-        ----------
-        points : array_like, shape (..., 3)
-            Points in the reservoir frame (m).
-        currents : array_like, shape (4,)
-            Coil currents (A), order ``(+x, −x, +y, −y)``.
-
-        Returns
-        -------
-        ndarray, shape (..., 3)
-            ``∇|B|²`` (T²/m).
+        ``points`` (m, shape (..., 3), reservoir frame) and ``currents`` (A, shape
+        (4,), order ``(+x, −x, +y, −y)``) as in :meth:`field_and_jacobian`.
         """
         b, jac = self.field_and_jacobian(points, currents)
         return grad_b2_from(b, jac)

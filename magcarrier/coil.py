@@ -167,6 +167,12 @@ class Coil:
         z = require_finite_array("z", z)
         current = require_finite("current", current)
         self._check_outside(rho, z)
+        return self._loop_field(rho, z, current)
+
+    def _loop_field(
+        self, rho: NDArray[np.float64], z: NDArray[np.float64], current: float
+    ) -> CylField:
+        """:meth:`field_cyl` on already validated input."""
         f = loop_sum(self.loop_radii, -self.loop_depths, rho, z)
         k = self.core_factor * current
         return CylField(f.b_rho * k, f.b_z * k, f.g * k, f.dbz_dz * k, f.dbz_drho * k)
@@ -190,24 +196,15 @@ class Coil:
         jac : ndarray, shape (..., 3, 3)
             ``jac[..., i, j] = ∂B_i/∂x_j`` (T/m).
         """
-        p = require_points("points", points)
-        f = self.field_cyl(np.hypot(p[..., 0], p[..., 1]), p[..., 2], current)
+        p, rho = self._outside_points(points)
+        f = self._loop_field(rho, p[..., 2], require_finite("current", current))
         return cyl_to_cartesian(f, p[..., 0], p[..., 1])
 
     def field(self, points: ArrayLike, current: float) -> NDArray[np.float64]:
-        """Exact field of the 1,400 loops times ``core_factor`` (coil frame).
+        """Exact field ``B`` (T), shape (..., 3), of the 1,400 loops times ``core_factor``.
 
-        Parameters
-        ----------
-        points : array_like, shape (..., 3)
-            Points (m), outside the winding.
-        current : float
-            Coil current (A).
-
-        Returns
-        -------
-        ndarray, shape (..., 3)
-            ``B`` (T).
+        ``points`` (m, shape (..., 3), coil frame, outside the winding) and
+        ``current`` (A) as in :meth:`field_and_jacobian`, of which this is the field.
         """
         return self.field_and_jacobian(points, current)[0]
 
@@ -220,22 +217,12 @@ class Coil:
         :func:`magcarrier.loops.thin_solenoid_field_cyl`, times ``core_factor``. It
         differs from the discrete loops of :meth:`field` by ~1e-4 over the reservoir.
 
-        Parameters
-        ----------
-        points : array_like, shape (..., 3)
-            Points in the coil frame (m), outside the winding.
-        current : float
-            Coil current (A).
-
-        Returns
-        -------
-        ndarray, shape (..., 3)
-            ``B`` (T).
+        ``points`` (m, shape (..., 3), coil frame, outside the winding) and
+        ``current`` (A) as in :meth:`field_and_jacobian`; returns ``B`` (T), shape
+        (..., 3).
         """
-        p = require_points("points", points)
+        p, rho = self._outside_points(points)
         current = require_finite("current", current)
-        rho = np.hypot(p[..., 0], p[..., 1])
-        self._check_outside(rho, p[..., 2])
         d = self.wire_diameter
         length = self.n_axial * d
         centre = -(self.loop_depths[0] + self.loop_depths[-1]) / 2.0
@@ -246,26 +233,24 @@ class Coil:
             b_rho += br
             b_z += bz
         k = self.core_factor * current / d
-        safe = np.where(rho == 0.0, 1.0, rho)
-        return np.stack([k * b_rho * p[..., 0] / safe, k * b_rho * p[..., 1] / safe, k * b_z], -1)
+        g = np.divide(b_rho, rho, out=np.zeros_like(rho), where=rho > 0)  # B_ρ/ρ, 0 on the axis
+        return np.stack([k * g * p[..., 0], k * g * p[..., 1], k * b_z], -1)
 
     def grad_b2(self, points: ArrayLike, current: float) -> NDArray[np.float64]:
-        """Gradient of ``|B|²``, ``2 Jᵀ B`` from the analytic Jacobian (coil frame).
+        """Gradient of ``|B|²`` (T²/m), shape (..., 3): ``2 Jᵀ B`` from the analytic Jacobian.
 
-        Parameters
-        ----------
-        points : array_like, shape (..., 3)
-            Points (m), outside the winding.
-        current : float
-            Coil current (A).
-
-        Returns
-        -------
-        ndarray, shape (..., 3)
-            ``∇|B|²`` (T²/m).
+        ``points`` (m, shape (..., 3), coil frame, outside the winding) and
+        ``current`` (A) as in :meth:`field_and_jacobian`.
         """
         b, jac = self.field_and_jacobian(points, current)
         return grad_b2_from(b, jac)
+
+    def _outside_points(self, points: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Validated points (..., 3) (m) outside the winding, and their ``ρ`` (...,) (m)."""
+        p = require_points("points", points)
+        rho = np.hypot(p[..., 0], p[..., 1])
+        self._check_outside(rho, p[..., 2])
+        return p, rho
 
     def _check_outside(self, rho: NDArray[np.float64], z: NDArray[np.float64]) -> None:
         inside = (

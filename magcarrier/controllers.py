@@ -40,6 +40,18 @@ Choices the paper leaves open (documented and tested in ``tests/test_controllers
   projected on ``[gain_min, gain_max]``. At each sample the output uses the gains
   *before* that sample's update. The model and filters start at the first
   measurement (no initial model error).
+* **Normalised MIT rule** (``adaptation="normalized"``; not in the paper). The plain
+  rule's adaptation speed grows with the square of the signal level (Åström &
+  Wittenmark 1995, §5.3): with a large, slowly varying ``σ_i`` (e.g. the integral that
+  holds the particle against the wall meniscus) a fixed ``γ_2`` becomes unstable. The
+  normalised rule (A&W §5.4) divides by the sensitivity's power,
+  ``k ← k - γ·dt·e_m·σ/(α_σ + σ²)``, which makes the update invariant to the signal
+  amplitude once ``σ² ≫ α_σ``. Each gain is normalised by its *own* sensitivity
+  (``σ_p, σ_i, σ_d`` have the units m, m·s and m/s, so the vector form ``φᵀφ`` would add
+  unlike units); the single regulariser ``alpha`` (unit of ``σ_p²``) is carried to the
+  others with ``T_m``: ``α_p = α``, ``α_i = α·T_m²``, ``α_d = α/T_m²``. ``γ_i`` then
+  has the unit of its gain per second (for ``|σ| ≫ sqrt(α_σ)`` a gain moves at most
+  ``γ_i·|e_m/σ|`` per second).
 """
 
 from __future__ import annotations
@@ -113,9 +125,17 @@ def first_order_lag_step(
 
 
 def mit_rule_step(
-    theta: ArrayLike, gamma: ArrayLike, model_error: ArrayLike, sensitivity: ArrayLike, dt: float
+    theta: ArrayLike,
+    gamma: ArrayLike,
+    model_error: ArrayLike,
+    sensitivity: ArrayLike,
+    dt: float,
+    alpha: ArrayLike | None = None,
 ) -> Array:
     """One forward-Euler step of the MIT rule ``dθ/dt = -γ·e_m·∂e_m/∂θ`` (Eq 26).
+
+    With ``alpha`` given, the normalised MIT rule of Åström & Wittenmark (§5.4),
+    ``dθ/dt = -γ·e_m·σ/(α + σ²)`` with ``σ = ∂e_m/∂θ``.
 
     Parameters
     ----------
@@ -129,15 +149,39 @@ def mit_rule_step(
         ``∂e_m/∂θ`` (a filtered signal, Eq 31–34).
     dt : float
         Step, s.
+    alpha : array_like, optional
+        Regulariser of the normalisation (> 0, unit of ``σ²``); None: the plain rule.
 
     Returns
     -------
     ndarray, shape (...)
         Parameter after the step.
+
+    Raises
+    ------
+    ParameterError
+        If ``alpha`` is not finite and > 0.
     """
-    return np.asarray(theta, dtype=float) - np.asarray(gamma, dtype=float) * dt * np.asarray(
-        model_error, dtype=float
-    ) * np.asarray(sensitivity, dtype=float)
+    if alpha is not None:
+        alpha = require_finite_array("alpha", alpha)
+        require(bool(np.all(alpha > 0)), "alpha", alpha, "> 0 (unit of the sensitivity squared)")
+    return _mit(theta, gamma, model_error, sensitivity, dt, alpha)
+
+
+def _mit(
+    theta: ArrayLike,
+    gamma: ArrayLike,
+    model_error: ArrayLike,
+    sensitivity: ArrayLike,
+    dt: float,
+    alpha: ArrayLike | None,
+) -> Array:
+    """:func:`mit_rule_step` without validation (inner loop)."""
+    sig = np.asarray(sensitivity, dtype=float)
+    grad = np.asarray(model_error, dtype=float) * sig
+    if alpha is not None:
+        grad = grad / (alpha + sig * sig)
+    return np.asarray(theta, dtype=float) - np.asarray(gamma, dtype=float) * dt * grad
 
 
 class PIDState(NamedTuple):
@@ -161,27 +205,17 @@ class PIDState(NamedTuple):
     output: Array
 
 
-class ANPIDState(NamedTuple):
-    """State of :class:`ANPID`: the :class:`PIDState` fields plus the adaptation states.
+_ADAPTATION_FIELDS = ("model", "sens_p", "sens_i", "model_error")
 
-    ``model`` is ``y_m`` (reference-model output), ``sens_p`` the filter state
-    ``σ_p``, ``sens_i`` its integral ``σ_i``, ``model_error`` the last ``e_m``.
-    """
+ANPIDState = NamedTuple(  # type: ignore[misc]  # PIDState's fields + the adaptation states
+    "ANPIDState",
+    [*PIDState.__annotations__.items(), *((name, Array) for name in _ADAPTATION_FIELDS)],
+)
+ANPIDState.__doc__ = """State of :class:`ANPID`: the :class:`PIDState` fields plus the adaptation states.
 
-    integral: Array
-    filtered: Array
-    started: NDArray[np.bool_]
-    kp: Array
-    ki: Array
-    kd: Array
-    kp_eff: Array
-    ki_eff: Array
-    kd_eff: Array
-    output: Array
-    model: Array
-    sens_p: Array
-    sens_i: Array
-    model_error: Array
+``model`` is ``y_m`` (reference-model output), ``sens_p`` the filter state
+``σ_p``, ``sens_i`` its integral ``σ_i``, ``model_error`` the last ``e_m``.
+"""
 
 
 @dataclass(frozen=True, eq=False)
@@ -411,6 +445,13 @@ class ANPID(NPID):
         ``K`` in Eq 31 (> 0); only rescales the γ_i.
     gain_min, gain_max : float
         Projection bounds of the adapted gains (``0 <= gain_min < gain_max``).
+    adaptation : {"mit", "normalized"}
+        ``"mit"``: the paper's MIT rule (Eq 32–34); ``"normalized"``: the normalised MIT
+        rule (see the module docstring), stable for any signal amplitude.
+    alpha : float
+        Regulariser ``α`` of the normalised rule, unit of ``σ_p²`` (m² for ``K = 1``),
+        > 0; ignored by ``"mit"``. Below ``|σ_p| ≈ sqrt(α)`` the adaptation fades out
+        (it acts as a soft dead zone against measurement noise).
     """
 
     gamma1: ArrayLike = 0.0
@@ -421,11 +462,20 @@ class ANPID(NPID):
     plant_gain: float = 1.0
     gain_min: float = 0.0
     gain_max: float = np.inf
+    adaptation: Literal["mit", "normalized"] = "mit"
+    alpha: float = 1e-12
 
     def __post_init__(self) -> None:
         super().__post_init__()
         for name in ("gamma1", "gamma2", "gamma3"):
             _gain(name, getattr(self, name))
+        require(
+            self.adaptation in ("mit", "normalized"),
+            "adaptation",
+            self.adaptation,
+            "'mit' or 'normalized'",
+        )
+        _gain("alpha", self.alpha, positive=True)
         _gain("km", self.km, positive=True)
         _gain("tm", self.tm, positive=True)
         _gain("plant_gain", self.plant_gain, positive=True)
@@ -462,9 +512,15 @@ class ANPID(NPID):
         em = y - ym
         k2 = self.plant_gain**2
         sd = (k2 * e - sp) / self.tm
-        kp = np.clip(mit_rule_step(state.kp, self.gamma1, em, sp, dt), self.gain_min, self.gain_max)
-        ki = np.clip(mit_rule_step(state.ki, self.gamma2, em, si, dt), self.gain_min, self.gain_max)
-        kd = np.clip(mit_rule_step(state.kd, self.gamma3, em, sd, dt), self.gain_min, self.gain_max)
+        if self.adaptation == "normalized":
+            al = float(self.alpha)
+            a_p, a_i, a_d = al, al * self.tm**2, al / self.tm**2
+        else:
+            a_p = a_i = a_d = None
+        lo, hi = self.gain_min, self.gain_max
+        kp = np.clip(_mit(state.kp, self.gamma1, em, sp, dt, a_p), lo, hi)
+        ki = np.clip(_mit(state.ki, self.gamma2, em, si, dt, a_i), lo, hi)
+        kd = np.clip(_mit(state.kd, self.gamma3, em, sd, dt, a_d), lo, hi)
         # exact ZOH updates of the model, σ_p and its integral σ_i
         a = np.exp(-dt / self.tm)
         target = k2 * e

@@ -131,6 +131,38 @@ class Meniscus:
         w = np.asarray(weight, dtype=float)[..., None]
         return -self.strength * w * g / norm
 
+    def curvature(self, xy: ArrayLike) -> NDArray[np.float64]:
+        """Diagonal of the Hessian of ``h``, ``∂²h/∂x², ∂²h/∂y²`` (1/m), shape (..., 2).
+
+        The profile is a sum of one-axis terms, so the mixed derivatives are 0.
+        """
+        p = np.asarray(xy, dtype=float)
+        lc, w = self.capillary_length, self.half_width
+        return (self.wall_height / lc**2) * (np.exp(-(w - p) / lc) + np.exp(-(w + p) / lc))
+
+    def stiffness(self, xy: ArrayLike, weight: float | ArrayLike) -> NDArray[np.float64]:
+        """Stiffness matrix ``K = -∂F/∂xy`` of :meth:`force`, N/m, shape (..., 2, 2).
+
+        The meniscus acts on a closed loop like a position-dependent spring: ``K`` adds
+        to the loop's proportional stiffness (``k_p`` in force units), so a fixed-gain
+        loop sees a plant that changes as the particle approaches the wall.
+        ``K_ij = strength·W·(δ_ij·h_jj/n - g_i·g_j·h_jj/n³)``, ``n = sqrt(1+|∇h|²)``.
+
+        Parameters
+        ----------
+        xy : array_like, shape (..., 2)
+            Particle position, m.
+        weight : float or array_like
+            Apparent weight ``W``, N.
+        """
+        g = self.slope(xy)
+        c = self.curvature(xy)
+        n = np.sqrt(1.0 + np.sum(g * g, axis=-1))[..., None, None]
+        eye = np.eye(2)
+        k = eye * c[..., None, :] / n - g[..., :, None] * g[..., None, :] * c[..., None, :] / n**3
+        w = np.asarray(weight, dtype=float)[..., None, None]
+        return self.strength * w * k
+
 
 @dataclass(frozen=True)
 class Mismatch:

@@ -89,6 +89,25 @@ class Particle:
         """Magnetic force Eq 4, ``F = a ∇(B²)`` (N), for ``∇B²`` (T²/m) of any shape."""
         return self.magnetic_coefficient * require_finite_array("grad_b2", grad_b2)
 
+    def axial_force(self, db2_dx: ArrayLike, current: ArrayLike) -> NDArray[np.float64]:
+        """Eq 7/10: one coil on its axis, ``F = a (∂B̃²/∂x) I²`` (N).
+
+        Parameters
+        ----------
+        db2_dx : array_like
+            ``∂B̃²/∂x`` per ampere squared (T²/(m·A²)), e.g. Eq 9's ``f̃(x)``
+            (:func:`magcarrier.paper.eq9_paper`) or :func:`magcarrier.fit.axial_db2_dx`.
+        current : array_like
+            Coil current ``I`` (A); broadcast with ``db2_dx``.
+
+        Returns
+        -------
+        ndarray
+            Force along the coil axis (N), the broadcast shape.
+        """
+        i = require_finite_array("current", current)
+        return self.magnetic_coefficient * require_finite_array("db2_dx", db2_dx) * i * i
+
     def drag(self, velocity: ArrayLike) -> NDArray[np.float64]:
         """Stokes drag Eq 12 as a vector, ``−c v`` (N), for ``v`` (m/s) of any shape."""
         return -self.drag_coefficient * require_finite_array("velocity", velocity)
@@ -97,6 +116,26 @@ class Particle:
         """Reynolds number Eq 11, ``Re = 2 ρ v r_p / η``, for speed (m/s) of any shape."""
         v = np.abs(require_finite_array("speed", speed))
         return 2.0 * self.fluid_density * v * self.radius / self.viscosity
+
+    def stokes_holds(self, speed: ArrayLike, re_max: float = 1.0) -> NDArray[np.bool_]:
+        """Whether Stokes drag (Eq 12) is valid at ``speed`` (m/s): ``Re <= re_max``.
+
+        The first inertial correction (Oseen) multiplies the drag by ``1 + 3 Re/16``,
+        so at the default ``re_max = 1`` Eq 12 is within ~19 %; at the paper's 1 mm/s
+        (Re ≈ 0.1) within 2 %.
+
+        Parameters
+        ----------
+        speed : array_like
+            Speed (m/s), any shape.
+        re_max : float
+            Largest Reynolds number (Eq 11) accepted, > 0.
+
+        Returns
+        -------
+        ndarray of bool, same shape as ``speed``.
+        """
+        return self.reynolds(speed) <= require_positive("re_max", re_max)
 
     def terminal_velocity(self, force: ArrayLike) -> NDArray[np.float64]:
         """Steady velocity of Eq 13 with ``a_p = 0``, ``v = F/c`` (m/s), any shape."""

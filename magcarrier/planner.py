@@ -249,12 +249,16 @@ class PlanResult:
         return self.status == "reached"
 
     def to_dict(self) -> dict:
-        """JSON-ready summary (SI), path as a list of [x, y]."""
+        """JSON-ready summary (SI), path as a list of [x, y] (m).
+
+        ``min_clearance_m`` is None when nothing bounds it (a scene without obstacles
+        and edges), so that the output stays strict JSON (no ``Infinity``).
+        """
         return {
             "status": self.status,
             "points": int(self.path.shape[0]),
             "length_m": self.length,
-            "min_clearance_m": self.min_clearance,
+            "min_clearance_m": self.min_clearance if math.isfinite(self.min_clearance) else None,
             "iterations": self.iterations,
             "wall_time_s": self.wall_time_s,
             "escapes": len(self.escapes),

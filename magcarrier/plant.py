@@ -25,7 +25,8 @@ and the attributes ``mass`` (kg) and ``drag`` (N·s/m):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -37,9 +38,35 @@ if TYPE_CHECKING:  # pragma: no cover
     from magcarrier.actuation import ActuationMap
     from magcarrier.particle import Particle
 
-__all__ = ["FullPlant", "PaperPlant", "Plant", "exact_step"]
+__all__ = ["ExactStep", "FullPlant", "PaperPlant", "Plant", "exact_step"]
 
 Array = NDArray[np.float64]
+
+
+def _step_coefficients(
+    dt: float, mass: ArrayLike, drag: ArrayLike
+) -> tuple[Array, Array, Array]:
+    """``(c, T·(1 - e^{-dt/T}), e^{-dt/T})`` with a trailing axis, ``T = m/c`` (0 → 0)."""
+    m = np.asarray(mass, dtype=float)[..., None]
+    c = np.asarray(drag, dtype=float)[..., None]
+    tau = m / c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        decay = np.where(tau > 0, np.exp(-dt / np.where(tau > 0, tau, 1.0)), 0.0)
+    return c, tau * (1.0 - decay), decay
+
+
+def _advance(
+    pos: ArrayLike,
+    vel: ArrayLike,
+    force: ArrayLike,
+    dt: float,
+    coefficients: tuple[Array, Array, Array],
+) -> tuple[Array, Array]:
+    """The exact step with the coefficients of :func:`_step_coefficients`."""
+    c, lag, decay = coefficients
+    v_inf = np.asarray(force, dtype=float) / c
+    dv = np.asarray(vel, dtype=float) - v_inf
+    return np.asarray(pos, dtype=float) + v_inf * dt + dv * lag, v_inf + dv * decay
 
 
 def exact_step(
@@ -51,6 +78,8 @@ def exact_step(
     drag: ArrayLike,
 ) -> tuple[Array, Array]:
     """Advance ``m·v' = F - c·v, x' = v`` by ``dt`` exactly, ``F`` held over the step.
+
+    For many steps of the same ``dt``, :class:`ExactStep` computes the exponentials once.
 
     Parameters
     ----------
@@ -70,15 +99,47 @@ def exact_step(
     pos, vel : ndarray, shape (..., 2)
         State at the end of the step.
     """
-    m = np.asarray(mass, dtype=float)[..., None]
-    c = np.asarray(drag, dtype=float)[..., None]
-    v_inf = np.asarray(force, dtype=float) / c
-    tau = m / c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        decay = np.where(tau > 0, np.exp(-dt / np.where(tau > 0, tau, 1.0)), 0.0)
-    dv = np.asarray(vel, dtype=float) - v_inf
-    new_pos = np.asarray(pos, dtype=float) + v_inf * dt + dv * tau * (1.0 - decay)
-    return new_pos, v_inf + dv * decay
+    return _advance(pos, vel, force, dt, _step_coefficients(dt, mass, drag))
+
+
+@dataclass(frozen=True, eq=False)
+class ExactStep:
+    """:func:`exact_step` with ``dt``, mass and drag fixed: the exponentials computed once.
+
+    Parameters
+    ----------
+    dt : float
+        Step, s (> 0).
+    mass : float or array_like
+        Mass, kg (>= 0; 0 is the overdamped limit), broadcastable to ``pos[..., 0]``.
+    drag : float or array_like
+        Stokes drag coefficient ``c``, N·s/m (> 0), broadcastable like ``mass``.
+
+    Examples
+    --------
+    >>> step = ExactStep(1e-3, mass=0.0, drag=1e-6)
+    >>> pos, vel = step(np.zeros(2), np.zeros(2), np.array([1e-9, 0.0]))
+    >>> pos.tolist()
+    [1e-06, 0.0]
+    """
+
+    dt: float
+    mass: ArrayLike
+    drag: ArrayLike
+    _coefficients: tuple[Array, Array, Array] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        require_positive("dt", self.dt)
+        m = require_finite_array("mass", self.mass)
+        require(bool(np.all(m >= 0)), "mass", m, ">= 0")
+        c = require_finite_array("drag", self.drag)
+        require(bool(np.all(c > 0)), "drag", c, "> 0")
+        object.__setattr__(self, "_coefficients", _step_coefficients(self.dt, m, c))
+
+    def __call__(self, pos: ArrayLike, vel: ArrayLike, force: ArrayLike) -> tuple[Array, Array]:
+        """Advance position (m) and velocity (m/s), shape (..., 2), under ``force`` (N) held
+        over the step; returns the new ``(pos, vel)``."""
+        return _advance(pos, vel, force, self.dt, self._coefficients)
 
 
 @dataclass(frozen=True)
@@ -176,10 +237,23 @@ class FullPlant:
         """Stokes drag coefficient ``c``, N·s/m."""
         return self.particle.drag_coefficient
 
+    @cached_property
+    def _gain(self) -> Array:
+        """``force_scale · a`` with a trailing axis, N·m/T²."""
+        fs = np.asarray(self.force_scale, dtype=float)[..., None]
+        return fs * self.particle.magnetic_coefficient
+
     def force(self, xy: ArrayLike, currents: ArrayLike) -> Array:
-        """Magnetic force at ``xy`` (..., 2) m for ``currents`` (..., 4) A, N, shape (..., 2)."""
-        f = self.actuation.force(xy, currents, self.particle)
-        return np.asarray(self.force_scale, dtype=float)[..., None] * f
+        """Magnetic force at ``xy`` (..., 2) m for ``currents`` (..., 4) A, N, shape (..., 2).
+
+        ``force_scale · a ∇|B|²`` (:meth:`ActuationMap.grad_b2 <magcarrier.actuation.ActuationMap.grad_b2>`).
+        """
+        return self._gain * self.actuation.grad_b2(xy, currents)
+
+    def _force(self, xy: Array, currents: Array) -> Array:
+        """:meth:`force` for arrays already checked (finite, shapes (..., 2) and (..., 4)),
+        as the simulator's own state and allocated currents are."""
+        return self._gain * self.actuation._grad_b2(xy, currents)
 
 
 Plant = PaperPlant | FullPlant

@@ -16,6 +16,11 @@ particle radius. Scenes are stored one per TOML file in ``data/scenes/``::
     center = [x, y]
     radius = r
 
+:func:`scene_path` finds a scene by name: first in the folders listed in
+``$MAGCARRIER_SCENES`` (``os.pathsep``-separated), then in ``data/scenes/`` of the
+source checkout. An installed wheel does not carry ``data/``: point the variable at
+a copy of ``data/scenes`` (or pass file paths, as ``Scene.load`` and the CLI accept).
+
 A scene validates itself at construction: finite numbers, edges of at least two
 points that neither cross themselves nor each other, positive radii, and a start
 and goal that keep the particle radius clear of every obstacle and edge and, when
@@ -30,6 +35,7 @@ path that crosses one has left the channel, and :meth:`Scene.collides` says so.
 
 from __future__ import annotations
 
+import os
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -41,6 +47,7 @@ import tomli_w
 from numpy.typing import ArrayLike, NDArray
 
 from magcarrier.geometry import (
+    SegmentSet,
     point_circle_distance,
     point_segment_distance,
     segment_circle_clearance,
@@ -51,15 +58,22 @@ from magcarrier.validation import ParameterError, require, require_points, requi
 
 __all__ = [
     "SCENES_DIR",
+    "SCENES_ENV",
     "Obstacle",
     "Scene",
     "default_particle_radius",
     "random_scene",
+    "scene_dirs",
     "scene_path",
 ]
 
-#: Folder of the shipped scenes.
+#: Folder of the shipped scenes in a source checkout (``data/scenes/``).
 SCENES_DIR = Path(__file__).resolve().parent.parent / "data" / "scenes"
+
+#: Environment variable naming extra scene folders (``os.pathsep``-separated),
+#: searched before :data:`SCENES_DIR`; set it where the package is installed
+#: without the source tree, e.g. ``MAGCARRIER_SCENES=/path/to/magcarrier/data/scenes``.
+SCENES_ENV = "MAGCARRIER_SCENES"
 
 
 def default_particle_radius() -> float:
@@ -69,9 +83,40 @@ def default_particle_radius() -> float:
     return float(Particle().radius)
 
 
+def scene_dirs() -> list[Path]:
+    """Folders searched for named scenes: those in ``$MAGCARRIER_SCENES``, then :data:`SCENES_DIR`."""
+    extra = [Path(d) for d in os.environ.get(SCENES_ENV, "").split(os.pathsep) if d]
+    return [*extra, SCENES_DIR]
+
+
 def scene_path(name: str) -> Path:
-    """Path of a shipped scene, e.g. ``scene_path("paper")`` → ``data/scenes/paper.toml``."""
-    return SCENES_DIR / f"{name}.toml"
+    """Path of a named scene, e.g. ``scene_path("paper")`` → ``data/scenes/paper.toml``.
+
+    Parameters
+    ----------
+    name : str
+        File stem of the scene (``"paper"``, ``"straight"``, ``"blocked"`` …).
+
+    Returns
+    -------
+    Path
+        ``<folder>/<name>.toml`` in the first folder of :func:`scene_dirs` that has it.
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming the folders searched, when none has the scene (an installed package
+        without the source tree needs ``$MAGCARRIER_SCENES``, see :data:`SCENES_ENV`).
+    """
+    dirs = scene_dirs()
+    for d in dirs:
+        f = d / f"{name}.toml"
+        if f.is_file():
+            return f
+    raise FileNotFoundError(
+        f"scene {name!r} not found in {', '.join(map(str, dirs))} "
+        f"(set {SCENES_ENV} to a folder of scene TOML files)"
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -213,6 +258,7 @@ class Scene:
         set_(self, "_all_a", np.concatenate([centers, a, ends_a]))
         set_(self, "_all_b", np.concatenate([centers, b, ends_b]))
         set_(self, "_all_r", np.concatenate([radii, np.zeros(len(a) + len(ends_a))]))
+        set_(self, "_all_segments", SegmentSet(self._all_a, self._all_b))
         bounds = n_o + np.cumsum([0] + [len(e) - 1 for e in edges])
         slices = tuple(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
         set_(self, "_edge_slices", slices)
@@ -224,14 +270,18 @@ class Scene:
         set_(self, "_edge_pad", pad)
         for key in ("start", "goal"):
             p = getattr(self, key)
-            c = float(self.clearance(p))
-            require(
-                c >= self.particle_radius,
-                key,
-                p,
-                f"at least particle_radius ({self.particle_radius:g} m) from every obstacle and "
-                f"edge (its clearance is {c:g} m; inside an obstacle if negative)",
-            )
+            d, _ = self.item_distances(p)
+            c = float(np.min(d, initial=np.inf))
+            if c < self.particle_radius:
+                k = int(np.argmin(d))
+                item = f"obstacle[{k}]" if k < n_o else f"edge[{k - n_o}]"
+                where = "inside" if c < 0 else "too close to"
+                raise ParameterError(
+                    key,
+                    p,
+                    f"at least particle_radius ({self.particle_radius:g} m) from every obstacle "
+                    f"and edge ({where} {item}: clearance {c:g} m)",
+                )
             if len(edges) == 2:
                 require(
                     bool(self.inside_channel(p)),
@@ -310,7 +360,7 @@ class Scene:
             Gradient of each distance (unit vectors; zero where undefined).
         """
         p = np.asarray(points, dtype=np.float64)
-        ds, gs = point_segment_distance(p, self._all_a, self._all_b)
+        ds, gs = self._all_segments.distance(p)
         ds = ds - self._all_r
         n_o, n_e = self._radii.shape[0], len(self.edges)
         if not n_e:

@@ -11,7 +11,7 @@ batch of one. Every tick of the camera (``Sampling.fps``):
 2. the per-axis controller (x and y are two more batch entries, state shape ``(B, 2)``)
    outputs a command, :func:`magcarrier.allocation.allocate` turns it into currents
    held over the frame;
-3. the plant is advanced ``Sampling.substeps`` times with :func:`magcarrier.plant.exact_step`,
+3. the plant is advanced ``Sampling.substeps`` times with :class:`magcarrier.plant.ExactStep`,
    the coil force (and the meniscus force) re-evaluated at the particle's position at
    each sub-step; Brownian displacements ``sqrt(2Dh)·ξ`` are added (overdamped
    approximation, valid as ``m/c`` ≪ ``h``).
@@ -37,7 +37,7 @@ from magcarrier.allocation import I_MAX, allocate
 from magcarrier.controllers import ANPID, Controller
 from magcarrier.disturbances import Disturbances, Mismatch, Sampling, apparent_weight
 from magcarrier.metrics import Metrics, evaluate
-from magcarrier.plant import FullPlant, PaperPlant, Plant, exact_step
+from magcarrier.plant import ExactStep, FullPlant, PaperPlant, Plant
 from magcarrier.validation import ParameterError, require, require_positive
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -441,26 +441,28 @@ def simulate(
     frames = np.empty((n, bsz, 2))
     lat = sampling.latency_frames
     diverged = np.zeros(bsz, dtype=bool)
+    # everything constant over the run is looked up or computed once, out of the loop
+    # the state and the allocated currents are finite arrays of the right shapes
     plant = system.plant
-    mass, drag = plant.mass, plant.drag
+    force = plant._force if isinstance(plant, FullPlant) else plant.force
+    meniscus = dist.meniscus
+    step = ExactStep(h, plant.mass, plant.drag)
+    quantum = system.i_max / dist.current_levels if dist.current_levels else None
+    log_kp, log_ki, log_kd = log_gains["kp"], log_gains["ki"], log_gains["kd"]
+    log_kp_eff, log_ki_eff, log_kd_eff = (log_gains[g] for g in gain_names[3:])
+    substeps = range(sampling.substeps)
     for k in range(n):
         log_pos[k] = pos
         log_vel[k] = vel
-        frames[k] = pos + noise[k]
+        np.add(pos, noise[k], out=frames[k])
         y = frames[max(k - lat, 0)]
-        log_gains["kp"][k], log_gains["ki"][k], log_gains["kd"][k] = (
-            state.kp,
-            state.ki,
-            state.kd,
-        )
+        log_kp[k], log_ki[k], log_kd[k] = state.kp, state.ki, state.kd
         state, u = ctrl.step(state, ref[k], y, dt)
         bad = ~np.isfinite(u)
         if bad.any():  # a diverging controller (e.g. runaway adaptation) commands nothing
             diverged |= bad.any(axis=-1)
             u = np.where(bad, 0.0, u)
-        log_gains["kp_eff"][k] = state.kp_eff
-        log_gains["ki_eff"][k] = state.ki_eff
-        log_gains["kd_eff"][k] = state.kd_eff
+        log_kp_eff[k], log_ki_eff[k], log_kd_eff[k] = state.kp_eff, state.ki_eff, state.kd_eff
         if log_em is not None:
             log_em[k] = state.model_error
         cur = allocate(
@@ -472,19 +474,18 @@ def simulate(
             system.i_max,
             b=system.b,
         )
-        if dist.current_levels:
-            q = system.i_max / dist.current_levels
-            cur = np.round(cur / q) * q
+        if quantum is not None:
+            cur = np.round(cur / quantum) * quantum
         log_meas[k] = y
         log_cmd[k] = u
         log_cur[k] = cur
-        for s in range(sampling.substeps):
-            f = plant.force(pos, cur)
-            if dist.meniscus is not None:
-                f = f + dist.meniscus.force(pos, weight)
-            pos, vel = exact_step(pos, vel, f, h, mass, drag)
+        for s in substeps:
+            f = force(pos, cur)
+            if meniscus is not None:
+                f += meniscus.force(pos, weight)
+            pos, vel = step(pos, vel, f)
             if kicks is not None:
-                pos = pos + kicks[k, s]
+                pos += kicks[k, s]
     return SimResult(
         t,
         log_pos,

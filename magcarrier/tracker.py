@@ -36,6 +36,7 @@ from magcarrier.validation import (
     require_int,
     require_positive,
 )
+from magcarrier.vision.calibration import require_point
 
 __all__ = ["SmoothedTrack", "TrackEstimate", "Tracker", "TrackerParams", "smooth"]
 
@@ -235,20 +236,12 @@ class Tracker:
             require(t > self._t, "t", t, f"> the previous frame time {self._t}")
         z = None
         if measurement is not None:
-            z = np.asarray(measurement, dtype=float)
-            require(
-                z.shape == (2,) and bool(np.all(np.isfinite(z))),
-                "measurement",
-                z,
-                "2 finite metres or None",
-            )
+            z = require_point("measurement", measurement, "metres or None")
         u = np.zeros(2)
         if force is not None:
             c = self.params.drag_coefficient
             require(c is not None, "drag_coefficient", c, "set to drive the tracker by a force")
-            fv = np.asarray(force, dtype=float)
-            require(fv.shape == (2,) and bool(np.all(np.isfinite(fv))), "force", fv, "2 finite N")
-            u = fv / c
+            u = require_point("force", force, "N") / c
         kf, d2, accepted = self.kf, float("nan"), False
         if self.lost:
             if z is None:

@@ -190,3 +190,20 @@ def test_plane_grid():
         plane_grid(0.0, 5)
     with pytest.raises(ParameterError, match="n"):
         plane_grid(1e-3, 1)
+
+
+def test_superposed_field_is_divergence_and_curl_free_in_the_reservoir():
+    """Finite differences of the field itself (not the analytic Jacobian), 3-D points."""
+    rng = np.random.default_rng(11)
+    p = rng.uniform([-5e-3, -5e-3, -2e-3], [5e-3, 5e-3, 2e-3], (30, 3))
+    cur = np.array([1.0, -0.3, 0.6, 1.4])
+    h = 1e-7
+    jac = np.stack(
+        [(ARRAY.field(p + h * e, cur) - ARRAY.field(p - h * e, cur)) / (2 * h) for e in np.eye(3)],
+        axis=-1,
+    )
+    scale = np.linalg.norm(jac, axis=(1, 2))
+    assert np.max(np.abs(np.trace(jac, axis1=1, axis2=2)) / scale) < 1e-6
+    assert np.max(np.linalg.norm(jac - np.swapaxes(jac, 1, 2), axis=(1, 2)) / scale) < 1e-6
+    _, analytic = ARRAY.field_and_jacobian(p, cur)
+    np.testing.assert_allclose(analytic, jac, rtol=0, atol=1e-6 * scale.max())

@@ -8,7 +8,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from magcarrier.validation import ParameterError
-from magcarrier.vision.calibration import DEFAULT_PIXEL_SIZE, PARTICLE_DIAMETER, Calibration
+from magcarrier.vision.calibration import (
+    DEFAULT_PIXEL_SIZE,
+    PARTICLE_DIAMETER,
+    Calibration,
+    require_point,
+)
 
 cals = st.builds(
     Calibration,
@@ -105,3 +110,12 @@ def test_bad_inputs():
         Calibration.from_points([[0.0, 0.0], [1.0, 1.0]], [[0.0, 0.0]])
     with pytest.raises(ValueError, match="distinct"):
         Calibration.from_points([[1.0, 1.0], [1.0, 1.0]], [[0.0, 0.0], [1e-3, 0.0]])
+
+
+def test_require_point():
+    p = require_point("where", (1, 2.5), "px")
+    assert p.dtype == np.float64 and p.shape == (2,)
+    np.testing.assert_array_equal(p, [1.0, 2.5])
+    for bad in ([1.0], [[1.0, 2.0]], [np.inf, 0.0], [0.0, np.nan], 3.0):
+        with pytest.raises(ParameterError, match=r"where.*2 finite px"):
+            require_point("where", bad, "px")

@@ -75,6 +75,7 @@ def test_opencv_camera_hands_the_newest_frame_and_counts_drops():
         with pytest.raises(CameraError, match="no frame within"):
             cam.read(timeout_s=0.05)  # nothing newer
     finally:
+        fake.gate.release(100)  # let the grabber's pending read return
         cam.close()
     assert fake.released
 

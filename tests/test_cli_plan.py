@@ -69,3 +69,21 @@ def test_warnings_go_to_stderr(tmp_path, capsys):
     f = Scene("narrow", s.start, s.goal, s.edges, obst, s.particle_radius).save(tmp_path / "n.toml")
     main(["plan", str(f)])
     assert "warning: Q* =" in capsys.readouterr().err
+
+
+def test_plan_a_scene_by_name(capsys):
+    assert main(["plan", "straight", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["scene"] == "straight" and d["status"] == "reached"
+    assert set(d) >= {"status", "points", "length_m", "min_clearance_m", "path"}
+    assert main(["plan", "no_such_scene"]) == 2
+    err = capsys.readouterr().err
+    assert "'no_such_scene' not found" in err and len(err.strip().splitlines()) == 1
+
+
+def test_json_is_strict_in_an_open_scene(tmp_path, capsys):
+    f = Scene("open", [0.0, 0.0], [1e-3, 0.0], particle_radius=5e-5).save(tmp_path / "o.toml")
+    assert main(["plan", str(f), "--json"]) == 0
+    text = capsys.readouterr().out
+    d = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict JSON: {c}"))
+    assert d["min_clearance_m"] is None and d["length_m"] == pytest.approx(1e-3)

@@ -210,7 +210,10 @@ def test_bad_coil_parameters_raise(kwargs, name):
     with pytest.raises(ParameterError) as err:
         Coil(**kwargs)
     assert err.value.name == name
-    assert name in str(err.value) and "must be" in str(err.value)
+    # the message names the parameter, its value and the valid range
+    value = kwargs.get(name, getattr(Coil(), name))
+    assert str(err.value).startswith(f"{name} = {value!r} is out of range: must be ")
+    assert err.value.valid
 
 
 def test_bad_points_raise():

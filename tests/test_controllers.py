@@ -291,3 +291,122 @@ def test_invalid_sample_period(dt):
     pid = PID()
     with pytest.raises(ParameterError, match="dt"):
         pid.step(pid.init_state(()), 1.0, 0.0, dt)
+
+
+# --- normalised MIT rule (Åström & Wittenmark 1995, §5.3–5.4) -----------------------------------
+# Adaptation of a feedforward gain: plant y = k·G(s)·θ·u_c, model y_m = k0·G(s)·u_c with
+# G(s) = 1/(s² + a1 s + a2), MIT rule dθ/dt = -γ e y_m. For a constant u_c = u0 the linearised
+# loop has the characteristic polynomial s³ + a1 s² + a2 s + γ k k0 u0²/a2 (A&W §5.3), stable
+# iff γ k k0 u0² < a1 a2² (Routh): the plain rule's stability depends on the amplitude. The
+# normalised rule replaces γ by γ/(α + y_m0²) (y_m0 = k0 u0/a2), so the condition becomes
+# γ k k0 u0²/(α + u0²) < a1 a2² (here a2 = k0 = 1), true for every u0 when γ < 1.
+FF_A1, FF_A2, FF_K, FF_K0 = 1.0, 1.0, 1.0, 1.0
+
+
+def _feedforward_mras(u0: float, gamma: float, alpha: float | None, t_end: float = 60.0):
+    """θ(t) of the feedforward-gain MRAS, plant and model discretised exactly (scipy ZOH)."""
+    from scipy.signal import cont2discrete
+
+    dt = 0.01
+    a = np.array([[0.0, 1.0], [-FF_A2, -FF_A1]])
+    b = np.array([[0.0], [1.0]])
+    ad, bd, *_ = cont2discrete((a, b, np.array([[1.0, 0.0]]), np.zeros((1, 1))), dt, "zoh")
+    x = np.zeros(2)
+    xm = np.zeros(2)
+    theta = 0.0
+    out = []
+    for _ in range(round(t_end / dt)):
+        y, ym = x[0], xm[0]
+        theta_new = float(mit_rule_step(theta, gamma, y - ym, ym, dt, alpha=alpha))
+        x = ad @ x + bd[:, 0] * FF_K * theta * u0
+        xm = ad @ xm + bd[:, 0] * FF_K0 * u0
+        theta = theta_new
+        out.append(theta)
+        if not np.isfinite(theta) or abs(theta) > 1e3:
+            break
+    return np.array(out)
+
+
+@pytest.mark.parametrize(("u0", "stable"), [(0.5, True), (0.89, True), (1.12, False), (3.0, False)])
+def test_plain_mit_rule_stability_depends_on_amplitude_as_routh_predicts(u0, stable):
+    # γ = 1: the Routh bound is u0² < a1·a2²/(γ·k·k0) = 1
+    th = _feedforward_mras(u0, 1.0, None, t_end=150.0)
+    if stable:
+        assert abs(th[-1] - FF_K0 / FF_K) < 0.05
+    else:
+        assert len(th) < 15000 or abs(th[-1]) > 50  # grows without bound
+
+
+@pytest.mark.parametrize("u0", [0.5, 3.0, 30.0])
+def test_normalised_mit_rule_is_stable_for_large_amplitudes(u0):
+    # normalised: the loop gain is γ·u0²/(α + u0²) < γ = 0.5 < 1 for every u0
+    th = _feedforward_mras(u0, 0.5, 1e-2, t_end=150.0)
+    assert len(th) == 15000 and np.all(np.isfinite(th))
+    assert abs(th[-1] - FF_K0 / FF_K) < 0.02
+
+
+def test_normalised_mit_rule_is_amplitude_invariant():
+    a = _feedforward_mras(3.0, 0.5, 1e-12)
+    b = _feedforward_mras(300.0, 0.5, 1e-12)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    # the plain rule is not: the same γ/u0² product differs by 10⁴
+    assert len(_feedforward_mras(3.0, 0.01, None)) == 6000
+    assert len(_feedforward_mras(300.0, 0.01, None)) < 6000
+
+
+def test_mit_rule_step_normalised_closed_form():
+    got = mit_rule_step(1.0, 2.0, 0.3, 0.4, 0.01, alpha=0.09)
+    assert float(got) == pytest.approx(1.0 - 2.0 * 0.01 * 0.3 * 0.4 / (0.09 + 0.16), rel=1e-14)
+    # the update is bounded by γ·dt·|e_m|/(2 sqrt(α)) whatever the sensitivity
+    sig = np.logspace(-6, 6, 49)
+    step = np.abs(mit_rule_step(0.0, 1.0, 1.0, sig, 1.0, alpha=1e-4))
+    assert np.all(step <= 1.0 / (2 * np.sqrt(1e-4)) * (1 + 1e-12))
+
+
+def _anpid_step_response(ctrl, amplitude, n=600, dt=1 / 30):
+    """Integrator plant x' = u (exact), reference step of ``amplitude`` at t = 0."""
+    s = ctrl.init_state(())
+    x = 0.0
+    s, _ = ctrl.step(s, 0.0, 0.0, dt)  # start the model and filters at rest
+    kps, kis, xs = [], [], []
+    for _ in range(n):
+        s, u = ctrl.step(s, amplitude, x, dt)
+        x = x + float(u) * dt
+        kps.append(float(s.kp))
+        kis.append(float(s.ki))
+        xs.append(x)
+    return np.array(kps), np.array(kis), np.array(xs)
+
+
+def test_anpid_normalised_adaptation_is_amplitude_invariant_where_the_plain_rule_diverges():
+    kw = dict(kp=1.0, ki=0.5, tm=0.5, gamma1=2.0, gamma2=1.0, v1=0, v2=0, v3=0, gain_max=20.0)
+    norm = ANPID(**kw, adaptation="normalized", alpha=1e-20)
+    small = _anpid_step_response(norm, 1e-4)
+    large = _anpid_step_response(norm, 1e-1)
+    # (α = 1e-20 m² only matters where σ crosses zero)
+    np.testing.assert_allclose(small[0], large[0], rtol=1e-4)
+    np.testing.assert_allclose(small[1], large[1], rtol=1e-4)
+    np.testing.assert_allclose(small[2] / 1e-4, large[2] / 1e-1, rtol=1e-4)
+    assert abs(large[2][-1] / 1e-1 - 1.0) < 0.02  # the loop settles on the step
+    # the plain rule with the γ that are mild at 1e-4 m runs its gains into the bounds at 0.1 m
+    plain = ANPID(**{**kw, "gamma1": 2e6, "gamma2": 1e6})
+    p_small = _anpid_step_response(plain, 1e-4)
+    p_large = _anpid_step_response(plain, 1e-1)
+    assert p_small[0].max() < 5.0 and abs(p_small[2][-1] / 1e-4 - 1.0) < 0.05
+    # its gain path scales with the amplitude squared: k_p swings into a projection bound
+    assert p_large[0].min() == 0.0 or p_large[0].max() == 20.0
+    assert np.max(np.abs(p_large[0] - p_small[0])) > 5.0
+
+
+@pytest.mark.parametrize(
+    ("factory", "name"),
+    [
+        (lambda: ANPID(adaptation="sigma"), "adaptation"),
+        (lambda: ANPID(alpha=0.0), "alpha"),
+        (lambda: ANPID(alpha=float("inf")), "alpha"),
+        (lambda: mit_rule_step(0.0, 1.0, 1.0, 1.0, 0.1, alpha=-1.0), "alpha"),
+    ],
+)
+def test_invalid_normalisation_parameters_name_the_parameter(factory, name):
+    with pytest.raises(ParameterError, match=name):
+        factory()

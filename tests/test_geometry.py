@@ -6,6 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from magcarrier.geometry import (
+    SegmentSet,
     point_circle_distance,
     point_segment_distance,
     segment_circle_clearance,
@@ -13,6 +14,7 @@ from magcarrier.geometry import (
     segments_cross,
     segments_intersect,
 )
+from magcarrier.validation import ParameterError
 
 coord = st.floats(-2e-3, 2e-3, allow_nan=False)
 point = st.tuples(coord, coord).map(np.array)
@@ -49,7 +51,9 @@ def test_segment_gradient_matches_finite_differences(p, a, b):
     d, g = point_segment_distance(p, a[None], b[None])
     if d[0] < 1e-5:  # gradient jumps on the segment
         return
-    h = 1e-9
+    # the Hessian jumps where the nearest point switches from an end to the interior:
+    # a central difference across that line errs by up to h / (4 d), so keep h << d
+    h = 1e-10
     fd = [
         (
             point_segment_distance(p + e, a[None], b[None])[0][0]
@@ -134,3 +138,22 @@ def test_segment_through_circle_has_negative_clearance():
     # both end points outside, the segment passes through the centre
     d = segment_circle_clearance([[-2.0, 0.0]], [[2.0, 0.0]], [[0.0, 0.0]], [1.0])
     assert d[0, 0] == pytest.approx(-1.0)
+
+
+@given(point, point, point, point)
+def test_prepared_segment_set_is_the_brute_force_distance(p, a, b, c):
+    segs = SegmentSet(np.array([a, c]), np.array([b, c]))  # a segment and a point
+    d, g = segs.distance(p)
+    for k, (x, y) in enumerate(((a, b), (c, c))):
+        assert d[k] == pytest.approx(np.hypot(*(_dense(x, y) - p).T).min(), abs=1e-7)
+    np.testing.assert_array_equal(np.linalg.norm(g, axis=-1) > 0, d > 0)
+    assert segs.a.flags.writeable is False and segs._den.flags.writeable is False
+
+
+def test_segment_set_errors():
+    with pytest.raises(ParameterError, match=r"(?s)b = .* must be an array of shape \(2, 2\)"):
+        SegmentSet(np.zeros((2, 2)), np.zeros((3, 2)))
+    with pytest.raises(ParameterError, match="a = "):
+        SegmentSet([[np.nan, 0.0]], [[0.0, 0.0]])
+    with pytest.raises(ParameterError, match="b = "):
+        point_segment_distance([0.0, 0.0], [[0.0, 0.0]], [[0.0, 0.0, 1.0]])

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import select
+import threading
 import time
 
 import numpy as np
@@ -245,3 +248,43 @@ def test_context_manager_closes():
     with FirmwareLink(fake) as link:
         link.ping()
     assert fake.closed
+
+
+def test_real_pty_uses_select_and_reads_whole_replies():
+    """On a port with a file descriptor the link waits in select and reads each reply at once."""
+    master, slave = os.openpty()
+    port = serial.Serial(os.ttyname(slave), SPEC.protocol["baud"], timeout=0.05)
+    model, stop = FakeBoard(), threading.Event()
+
+    def board() -> None:  # the FakeBoard's replies, written back in one piece per command
+        while not stop.is_set():
+            if select.select([master], [], [], 0.01)[0]:
+                model.write(os.read(master, 4096))
+                if model._out:
+                    os.write(master, bytes(model._out))
+                    model._out.clear()
+
+    thread = threading.Thread(target=board, daemon=True)
+    thread.start()
+    try:
+        link = FirmwareLink(port, timeout=0.5, retries=0)
+        assert link._fd == port.fileno()
+        reads: list[int] = []
+        real = port.read
+        port.read = lambda n=1: reads.append(len(b := real(n))) or b  # type: ignore[method-assign]
+        st = link.status()
+        assert st.version == (1, 0) and st.max_duty == pytest.approx(40000 / FULL)
+        # all that is waiting in one read, not byte by byte (the pty normally hands it over at once)
+        assert sum(reads) == len(encode("STATUS_REPLY", 1, **model.status_fields))
+        assert max(reads) > 1 and len(reads) <= 2
+        link.set_duties([0.1, 0.2, 0.3, 0.4])
+        assert [f.name for f in model.received] == ["STATUS", "SET"]
+        assert link.stats.timeouts == link.stats.retries == 0
+    finally:
+        stop.set()
+        thread.join()
+        os.close(master)
+    with pytest.raises(LinkError, match="failed"):  # the other end is gone (hang-up)
+        link.ping()
+    port.close()
+    os.close(slave)

@@ -79,3 +79,29 @@ def test_bad_arrays_raise():
         P.plant_gain(-1.0)
     with pytest.raises(ParameterError, match="velocity"):
         P.drag([np.nan])
+
+
+def test_stokes_check_against_the_reynolds_closed_form():
+    # Re = 2 ρ v r / η = 1 at v = η / (2 ρ r) = 1e-3 / (2 · 998.2 · 50e-6) ≈ 10.02 mm/s
+    v1 = 1e-3 / (2 * 998.2 * 50e-6)
+    ok = P.stokes_holds(np.array([SPEED_BOUND, 0.99 * v1, 1.01 * v1, 1.2]))
+    assert ok.tolist() == [True, True, False, False]
+    assert bool(P.stokes_holds(SPEED_BOUND, re_max=REYNOLDS_BOUND))
+    assert not bool(P.stokes_holds(-2 * SPEED_BOUND, re_max=REYNOLDS_BOUND))  # |v| counts
+    with pytest.raises(ParameterError, match="re_max"):
+        P.stokes_holds(1e-3, re_max=0.0)
+
+
+def test_eq10_force_is_eq4_with_the_axial_profile_times_current_squared():
+    from magcarrier.paper import eq9_paper
+
+    f_tilde = eq9_paper(15e-3)  # T²/(m·A²)
+    r = 50e-6
+    a = 4 / 3 * np.pi * r**3 * 0.17 / (4e-7 * np.pi * 1.17)
+    f = P.axial_force(f_tilde, np.array([0.5, 1.0, -2.0]))
+    np.testing.assert_allclose(f, a * f_tilde * np.array([0.25, 1.0, 4.0]), rtol=1e-14)
+    np.testing.assert_allclose(f[2], P.force(f_tilde * 4.0), rtol=1e-14)
+    with pytest.raises(ParameterError, match="current"):
+        P.axial_force(f_tilde, np.nan)
+    with pytest.raises(ParameterError, match="db2_dx"):
+        P.axial_force([np.inf], 1.0)

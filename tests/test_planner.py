@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from magcarrier.planner import (
@@ -280,3 +280,130 @@ def test_oscillation_is_detected_and_escaped():
         r = plan(s, wide)
     assert plain.status == "oscillation"
     assert r.reached and r.escapes[0].kind == "oscillation"
+
+
+def test_q_star_warning_numbers_match_the_closed_form_gaps():
+    # clot 0.1 mm in radius at y = 0.15 mm in a 0.8 mm channel, particle radius 50 µm:
+    # gap to the upper wall 0.4 - 0.15 - 0.1 = 0.15 mm (free 0.05 mm), to the lower wall
+    # 0.55 - 0.1 = 0.45 mm (free 0.35 mm), between the walls 0.8 mm (free 0.7 mm)
+    s = channel([Obstacle([0.0, 0.15e-3], 0.1e-3)])
+    with pytest.warns(PlannerWarning) as rec:
+        r = plan(s, replace(P, q_star=200e-6, eta=1e-9, max_iterations=10))
+    msgs = sorted(str(w.message) for w in rec)
+    assert msgs == sorted(r.warnings) and len(msgs) == 2
+    assert "between obstacle[0] and edge[0] (350.0 µm free of 450.0 µm, half = 175.0 µm)" in msgs[0]
+    assert "between obstacle[0] and edge[1] (50.0 µm free of 150.0 µm, half = 25.0 µm)" in msgs[1]
+    assert all(m.startswith("Q* = 200.0 µm exceeds half the free width") for m in msgs)
+    # Q* below every half width (25 µm is the smallest): no warning at all
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PlannerWarning)
+        assert plan(s, replace(P, q_star=20e-6, max_iterations=10)).warnings == ()
+
+
+def test_wall_time_budget_is_enforced_on_a_fake_clock(monkeypatch):
+    """Deterministic: a clock that advances 1 ms per reading, no real timing."""
+    import types
+
+    import magcarrier.planner as planner_mod
+
+    ticks = iter(range(10**9))
+    fake = types.SimpleNamespace(perf_counter=lambda: next(ticks) * 1e-3)
+    monkeypatch.setattr(planner_mod, "time", fake)
+    s = Scene.load(scene_path("paper"))  # needs 87 steps: more than the budget allows
+    for escape in ("none", "wall_follow", "random_walk"):
+        r = plan(s, replace(P, escape=escape, max_wall_time_s=0.05, max_iterations=10**6))
+        assert r.status == "max_iterations" and "wall-time budget (0.05 s)" in r.message
+        assert r.iterations <= 50  # at least one clock reading per step
+        assert 0.05 < r.wall_time_s <= 0.06
+
+
+# ------------------------------------------------- hypothesis: arbitrary scenes
+@st.composite
+def scenes(draw):
+    """Arbitrary channels (bent, 0.3–1.2 mm wide) with 0–5 clots anywhere, often unsolvable."""
+    xs = np.linspace(-1.5e-3, 1.5e-3, 4)
+    ys = np.array(draw(st.lists(st.floats(-0.3e-3, 0.3e-3), min_size=4, max_size=4)))
+    w = draw(st.floats(0.3e-3, 1.2e-3))
+    n = draw(st.integers(0, 5))
+    clots = [
+        Obstacle(
+            [draw(st.floats(-1.0e-3, 1.0e-3)), draw(st.floats(-0.8e-3, 0.8e-3))],
+            draw(st.floats(20e-6, 300e-6)),
+        )
+        for _ in range(n)
+    ]
+    y0, y1 = float(np.interp(-1.3e-3, xs, ys)), float(np.interp(1.3e-3, xs, ys))
+    try:
+        s = Scene(
+            name="h",
+            start=[-1.3e-3, y0],
+            goal=[1.3e-3, y1],
+            edges=(np.column_stack([xs, ys - w / 2]), np.column_stack([xs, ys + w / 2])),
+            obstacles=tuple(clots),
+            particle_radius=50e-6,
+        )
+    except ParameterError:
+        assume(False)
+    return s, xs, ys, w
+
+
+def _independent_clearance(s, xs, ys, w, path, step=1e-6):
+    """Smallest clearance of points sampled every ``step`` along the path (brute force)."""
+    seg = np.diff(path, axis=0)
+    k = np.maximum(np.ceil(np.hypot(*seg.T) / step).astype(int), 1)
+    u = np.concatenate([np.arange(m) / m for m in k] + [[1.0]])
+    i = np.concatenate([np.full(m, j) for j, m in enumerate(k)] + [[len(seg) - 1]])
+    q = path[i] + u[:, None] * seg[i]
+    # the walls are y = ys(x) ∓ w/2 between the vertices xs: distance to each segment
+    d = []
+    for off in (-w / 2, w / 2):
+        a = np.column_stack([xs[:-1], ys[:-1] + off])
+        b = np.column_stack([xs[1:], ys[1:] + off])
+        ab, aq = b - a, q[:, None, :] - a
+        t = np.clip((aq * ab).sum(-1) / (ab * ab).sum(-1), 0, 1)
+        d.append(np.linalg.norm(aq - t[..., None] * ab, axis=-1).min(axis=1))
+    for o in s.obstacles:
+        d.append(np.linalg.norm(q - o.center, axis=1) - o.radius)
+    # both walls share the vertices' x, so the channel at x is exactly ys(x) ± w/2
+    yc = np.interp(q[:, 0], xs, ys)
+    inside = np.all(np.abs(q[:, 1] - yc) < w / 2) and np.all(np.abs(q[:, 0]) <= xs[-1])
+    return float(np.min(d)), bool(inside)
+
+
+@settings(max_examples=40, deadline=None)
+@given(scenes(), st.sampled_from(["none", "wall_follow", "random_walk"]), st.integers(0, 99))
+def test_property_reached_means_collision_free_and_at_goal_on_arbitrary_scenes(drawn, escape, seed):
+    s, xs, ys, w = drawn
+    prm = replace(P, escape=escape, seed=seed, max_iterations=4000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlannerWarning)
+        r = plan(s, prm)
+    assert r.status in STATUSES and r.iterations <= prm.max_iterations
+    np.testing.assert_array_equal(r.path[0], s.start)
+    at_goal = bool(np.all(np.abs(r.path[-1] - s.goal) <= prm.threshold))
+    assert at_goal == r.reached  # never a partial path reported as a success
+    if len(r.path) > 1:
+        c, inside = _independent_clearance(s, xs, ys, w, r.path)
+        assert c >= r.min_clearance - 1e-12  # sampled points cannot be closer than the minimum
+        assert c <= r.min_clearance + 1e-6  # ... and come within the sampling step of it
+        if r.reached:
+            assert c >= s.particle_radius and inside
+
+
+def test_steps_never_jump_through_a_thin_clot_even_with_a_huge_alpha():
+    # an unbounded first step would be α ξ |start − goal| = 0.24 m: straight through the
+    # 10 µm clot on the line to the goal; the bound keeps each step <= half the clearance
+    s = channel([Obstacle([0.0, 0.0], 10e-6)])
+    prm = replace(P, alpha=1e-4, max_step=1e-3)
+    r = plan(s, prm)
+    steps = np.hypot(*np.diff(r.path, axis=0).T)
+    walls = 0.4e-3 - np.abs(r.path[:-1, 1])
+    clot = np.hypot(*r.path[:-1].T) - 10e-6
+    free = np.minimum(walls, clot) - s.particle_radius  # clearance D at each step's start
+    descent = steps[: len(free)] <= 0.5 * free * (1 + 1e-9)
+    assert descent[: r.escapes[0].iteration if r.escapes else len(descent)].all()
+    # every point of every segment stays clear of the clot (dense independent sampling)
+    u = np.linspace(0.0, 1.0, 201)[:, None, None]
+    q = r.path[:-1] + u * np.diff(r.path, axis=0)
+    assert np.hypot(q[..., 0], q[..., 1]).min() - 10e-6 >= s.particle_radius
+    assert r.status in STATUSES and (not r.reached or not s.collides(r.path))

@@ -11,6 +11,7 @@ import struct
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -291,3 +292,15 @@ def test_firmware_encoder_reproduces_vectors(libframe, vec):
     n = libframe.frame_encode(msg.code, vec["seq"], payload, len(payload), out)
     assert bytes(out[:n]).hex() == vec["wire"]
     assert libframe.frame_crc(b"123456789", 9) == 0x29B1
+
+
+def test_firmware_pwm_count_is_the_rounded_division(libframe):
+    """All 65536 wire duties: the firmware's division-free PWM count equals (d + 128) // 257."""
+    lib_count = libframe.frame_pwm_count
+    lib_count.restype = ctypes.c_uint8
+    lib_count.argtypes = [ctypes.c_uint16]
+    duty = np.arange(SPEC.limits["duty_full_scale"] + 1)
+    got = np.array([lib_count(int(d)) for d in duty])
+    want = np.rint(duty * SPEC.limits["pwm_full_scale"] / SPEC.limits["duty_full_scale"])
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got, (duty + 128) // 257)

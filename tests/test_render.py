@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 
@@ -118,3 +119,16 @@ def test_bad_render_inputs():
         r.render([0.0, 0.0], -1)
     with pytest.raises(ValueError, match="seed"):
         Renderer(RenderConfig(), -3)
+
+
+def test_debris_are_smaller_than_the_particle():
+    """Each debris speck (the scene with debris over the same scene without) is smaller."""
+    base = {"noise_std": 0.0, "shadow_width_px": 0.0, "blur_px": 0.0}
+    clean, _ = Renderer(RenderConfig(n_debris=0, **base), 3).render(None)
+    dirty, _ = Renderer(RenderConfig(n_debris=80, **base), 3).render(None)
+    ratio = dirty[..., 1].astype(float) / np.maximum(clean[..., 1], 1)
+    n, _, stats, _ = cv2.connectedComponentsWithStats((ratio < 0.97).astype(np.uint8))
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    assert n > 40  # most specks are visible
+    r = RenderConfig().radius_px
+    assert areas.max() < np.pi * r**2 / 2  # the largest speck: under half the particle's area

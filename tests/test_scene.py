@@ -150,6 +150,11 @@ def _write(tmp_path: Path, text: str) -> Path:
             "goal",
             "inside the channel",
         ),
+        (
+            lambda t: t.replace("start = [-1.0e-3, 0.0]", "start = [-1.0e-3, -0.9e-3]"),
+            "start",
+            "inside the channel",
+        ),
         (lambda t: t.replace("start = [-1.0e-3, 0.0]", "start = [nan, 0.0]"), "start", "finite"),
         (lambda t: t.replace("radius = 0.1e-3", "radius = inf"), "obstacle[0].radius", "finite"),
         (lambda t: t.replace("radius = 0.1e-3", "radius = -0.1e-3"), "obstacle[0].radius", "> 0"),
@@ -272,3 +277,31 @@ def test_path_clearance_single_point_and_empty_scene():
     assert empty.path_clearance(np.array([[0.0, 0.0], [1e-3, 0.0]])) == np.inf
     assert not empty.leaves_channel(np.array([[0.0, 0.0], [1e-3, 0.0]]))
     assert empty.channel_polygon() is None and empty.inside_channel([0.0, 5.0])
+
+
+# ---------------------------------------------------------------- finding scenes
+def test_start_or_goal_in_an_obstacle_names_the_item(tmp_path):
+    f = _write(tmp_path, GOOD.replace("start = [-1.0e-3, 0.0]", "start = [0.0, 0.2e-3]"))
+    with pytest.raises(ValueError, match=r"start = .*inside obstacle\[0\]: clearance -0\.0001 m"):
+        Scene.load(f)
+    f = _write(tmp_path, GOOD.replace("goal = [1.0e-3, 0.0]", "goal = [1.0e-3, 0.37e-3]"))
+    with pytest.raises(ValueError, match=r"goal = .*too close to edge\[1\]: clearance 3e-05 m"):
+        Scene.load(f)
+
+
+def test_scene_path_searches_the_environment_folders_first(tmp_path, monkeypatch):
+    from magcarrier import scene as scene_mod
+
+    own = tmp_path / "mine"
+    own.mkdir()
+    Scene.load(scene_path("straight")).save(own / "paper.toml")  # shadows the shipped one
+    (own / "extra.toml").write_text(GOOD)
+    monkeypatch.setenv(scene_mod.SCENES_ENV, f"{tmp_path / 'missing'}{scene_mod.os.pathsep}{own}")
+    assert scene_path("paper") == own / "paper.toml"
+    assert Scene.load(scene_path("extra")).name == "t"
+    assert scene_path("blocked") == scene_mod.SCENES_DIR / "blocked.toml"
+    # an installed package without the source tree: only the environment folders
+    monkeypatch.setattr(scene_mod, "SCENES_DIR", tmp_path / "site-packages" / "data" / "scenes")
+    assert scene_path("extra") == own / "extra.toml"
+    with pytest.raises(FileNotFoundError, match=r"'blocked' not found in .*MAGCARRIER_SCENES"):
+        scene_path("blocked")

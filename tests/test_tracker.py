@@ -249,3 +249,21 @@ def test_force_drive_predicts_an_overdamped_particle():
         driven.update(t[-1] + dt, None, force=[np.nan, 0.0])
     with pytest.raises(ParameterError, match="drag_coefficient"):
         TrackerParams(drag_coefficient=0.0)
+
+
+def test_smoother_without_process_noise_is_the_least_squares_line():
+    """With (almost) no process noise and a vague velocity prior, the RTS smoother of a
+    constant-velocity track is the least-squares straight line through all measurements."""
+    rng = np.random.default_rng(7)
+    t = np.cumsum(rng.uniform(1 / 40, 1 / 20, 50))
+    sigma = 1e-6
+    z = np.array([1e-4, 2e-4]) + np.outer(t, [40e-6, -25e-6]) + rng.normal(0, sigma, (50, 2))
+    params = TrackerParams(measurement_std=sigma, accel_std=1e-12, init_velocity_std=1.0)
+    res = smooth(t, z, params)
+    assert res.accepted.all()
+    for axis in range(2):
+        slope, icpt = np.polyfit(t, z[:, axis], 1)
+        np.testing.assert_allclose(
+            res.position[:, axis], icpt + slope * t, rtol=0, atol=1e-3 * sigma
+        )
+        np.testing.assert_allclose(res.velocity[:, axis], slope, rtol=1e-6)

@@ -3,7 +3,9 @@
 Prints the status, number of points, path length (mm) and minimum clearance (µm);
 with ``--json`` one JSON object instead (SI units: metres, seconds) holding those
 fields and the path as a list of ``[x, y]`` in metres. The exit code is 0 when the
-goal was reached, 1 otherwise, 2 on a bad scene file or argument.
+goal was reached, 1 otherwise, 2 on a bad scene file or argument. ``SCENE`` is a
+file, or the name of a shipped scene (``paper``, ``straight``, ``blocked``) looked up
+by :func:`magcarrier.scene.scene_path` (``$MAGCARRIER_SCENES``, then ``data/scenes``).
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="plan a collision-free path through a scene (APF, paper Eq 15-22)",
         description=__doc__.split("\n\n")[0],
     )
-    ap.add_argument("scene", type=Path, help="scene TOML file (e.g. data/scenes/paper.toml)")
+    ap.add_argument(
+        "scene", type=Path, help="scene TOML file (e.g. data/scenes/paper.toml) or a scene name"
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object (SI units)")
     ap.add_argument("--plot", type=Path, metavar="OUT.png", help="save a plot of the path")
     ap.add_argument(
@@ -44,11 +48,17 @@ def handler(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from magcarrier.planner import APFParams, plan
-    from magcarrier.scene import Scene
+    from magcarrier.scene import Scene, scene_path
 
-    if not args.scene.is_file():
-        raise CommandError(f"scene file not found: {args.scene}", 2)
-    scene = Scene.load(args.scene)  # ValueError -> one-line error, exit 2 (cli.main)
+    file = args.scene
+    if not file.is_file():
+        if file.suffix or len(file.parts) != 1:
+            raise CommandError(f"scene file not found: {file}", 2)
+        try:
+            file = scene_path(str(file))
+        except FileNotFoundError as err:
+            raise CommandError(str(err), 2) from None
+    scene = Scene.load(file)  # ValueError -> one-line error, exit 2 (cli.main)
     params = APFParams()
     if args.escape is not None:
         params = replace(params, escape=args.escape)
@@ -69,7 +79,7 @@ def handler(args: argparse.Namespace) -> int:
         plt.close(fig)
     if args.json:
         out = {"scene": scene.name, **result.to_dict()}
-        print(json.dumps(out))
+        print(json.dumps(out, allow_nan=False))
     else:
         print(f"scene: {scene.name}")
         print(f"status: {result.status}")

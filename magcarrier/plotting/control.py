@@ -103,7 +103,9 @@ def figure_gains(result: SimResult, scale: float, j: int = 0, title: str = "") -
 def figure_fig15(rows: Sequence[Fig15Row], paper_sse_um: dict[str, float]) -> Figure:
     """Fig 15: steady-state error (µm, log) vs speed; one panel per scenario.
 
-    Colour: controller and gain set; solid: meniscus on, dotted: off; ×: the run diverged.
+    Colour: controller and gain set; solid: meniscus on, dotted: off; ×: the run diverged;
+    error bars: standard deviation over the noise seeds. A PID row identical to one
+    already drawn (gain sets sharing their linear part) is drawn once.
     """
     models = list(dict.fromkeys(r.scenario for r in rows))
     ncol = min(len(models), 2)
@@ -117,10 +119,16 @@ def figure_fig15(rows: Sequence[Fig15Row], paper_sse_um: dict[str, float]) -> Fi
         ("anpid", "tuned"): "tab:orange",
         ("pid", "hand"): "tab:green",
         ("anpid", "hand"): "tab:red",
+        ("anpid", "hand_normalized"): "tab:purple",
     }
     markers = {"pid": "s", "anpid": "o"}
     for ax, model in zip(axes, models, strict=False):
+        drawn: set[tuple] = set()
         for r in (r for r in rows if r.scenario == model):
+            key = (r.controller, r.meniscus, r.sse_um)
+            if key in drawn:
+                continue
+            drawn.add(key)
             div = np.array(r.diverged)
             if div.any():
                 ax.plot(
@@ -129,6 +137,16 @@ def figure_fig15(rows: Sequence[Fig15Row], paper_sse_um: dict[str, float]) -> Fi
                     "x",
                     color=colors.get((r.controller, r.gains), "k"),
                     ms=9,
+                )
+            if r.sse_sd_um:
+                ax.errorbar(
+                    np.array(r.speeds) * 1e6,
+                    np.clip(r.sse_um, 1e-2, 1e4),
+                    yerr=r.sse_sd_um,
+                    fmt="none",
+                    ecolor=colors.get((r.controller, r.gains), "k"),
+                    elinewidth=0.8,
+                    capsize=2,
                 )
             ax.plot(
                 np.array(r.speeds) * 1e6,

@@ -151,6 +151,12 @@ RUN_COLUMNS: tuple[Column, ...] = (
         "tracking, control, allocation)",
     ),
     _c(
+        "cpu_s",
+        "s",
+        "CPU time the loop's thread spent on this frame up to the SET handed to the link "
+        "(time.thread_time; insensitive to other processes on the machine)",
+    ),
+    _c(
         "latency_s",
         "s",
         "loop latency: frame arrival on the host to the SET command written and acknowledged",

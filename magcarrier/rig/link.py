@@ -11,6 +11,7 @@ Duties on this API are fractions of full PWM in [0, 1]; time is in seconds.
 
 from __future__ import annotations
 
+import select
 import threading
 import time
 from collections.abc import Sequence
@@ -138,6 +139,15 @@ def duty_to_wire(duties: ArrayLike) -> tuple[int, ...]:
     return tuple(int(v) for v in np.rint(d * _FULL))
 
 
+def _fileno(port: object) -> int | None:
+    """The port's file descriptor if it has one that ``select`` can wait on, else ``None``."""
+    try:
+        fd = port.fileno()  # type: ignore[attr-defined]
+    except (AttributeError, OSError, ValueError, serial.SerialException):
+        return None
+    return fd if isinstance(fd, int) and fd >= 0 else None
+
+
 class FirmwareLink:
     """Command link to the rig firmware over a pyserial port.
 
@@ -166,6 +176,7 @@ class FirmwareLink:
         self._pending: list[Frame] = []
         self._seq = 0
         self._lock = threading.Lock()
+        self._fd = _fileno(port)
 
     @classmethod
     def open(
@@ -254,15 +265,31 @@ class FirmwareLink:
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"write failed: {exc}") from exc
 
+    def _read_some(self, timeout: float) -> bytes:
+        """Bytes that arrive within ``timeout`` s (all that are waiting once one is there).
+
+        On a port with a file descriptor (a real serial device or a pty) this waits in
+        ``select`` and then reads everything waiting in one call: no per-read change of the
+        pyserial timeout (each one is a ``tcsetattr``) and no byte-by-byte first read. Other
+        ports (pyserial URLs, test doubles) use pyserial's own timeout.
+        """
+        if self._fd is not None:
+            ready, _, _ = select.select([self._fd], [], [], timeout)
+            if not ready:
+                return b""
+            # readable with nothing waiting = hang-up: pyserial's read(1) then raises
+            return self.port.read(self.port.in_waiting or 1)
+        self.port.timeout = timeout
+        return self.port.read(max(1, self.port.in_waiting))
+
     def _read_frames(self, deadline: float) -> bool:
         """Read what arrives before ``deadline`` into the pending list; False on timeout."""
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             return False
         try:
-            self.port.timeout = remaining
-            data = self.port.read(max(1, self.port.in_waiting))
-        except (serial.SerialException, OSError) as exc:
+            data = self._read_some(remaining)
+        except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"read failed: {exc}") from exc
         for item in self._decoder.feed(data):
             if isinstance(item, ProtocolError):

@@ -43,7 +43,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -322,10 +322,12 @@ class ControlLoop:
         self.on_status = on_status
         self._latency: list[float] = []
         self._compute: list[float] = []
+        self._cpu: list[float] = []
         self._period: list[float] = []
 
     # -- one frame ---------------------------------------------------------------------
     def _step(self, frame: Frame, ctx: dict[str, Any]) -> dict[str, Any]:
+        cpu0 = time.thread_time()
         if ctx["t0"] is None:
             ctx["t0"] = frame.t
         t = frame.t - ctx["t0"]
@@ -363,6 +365,7 @@ class ControlLoop:
             u, currents = np.zeros(2), np.zeros(4)
         duties = self.coils.duties(currents)
         ready = time.perf_counter()
+        cpu = time.thread_time() - cpu0
         err = float(np.hypot(*(ref - pos)))
         limit = self.config.max_error
         if limit is not None and err > limit:  # NaN (no track yet) compares False
@@ -382,6 +385,7 @@ class ControlLoop:
         ctx["arrival_prev"] = frame.arrival
         self._latency.append(latency)
         self._compute.append(ready - frame.arrival)
+        self._cpu.append(cpu)
         self._period.append(period)
         st = ctx["state"]
         row.update(
@@ -412,6 +416,7 @@ class ControlLoop:
             ki_y=st.ki_eff[1],
             kd_y=st.kd_eff[1],
             compute_s=ready - frame.arrival,
+            cpu_s=cpu,
             latency_s=latency,
             period_s=period,
         )
@@ -502,6 +507,7 @@ class ControlLoop:
         summary = {
             **latency_summary(np.array(self._latency), np.array(self._period)),
             "compute_p99_s": _p99(self._compute),
+            "cpu_p99_s": _p99(self._cpu),
             "dropped_frames": int(self.camera.dropped),
             "frames": frames,
         }
@@ -527,8 +533,3 @@ class ControlLoop:
         except Exception:
             return "firmware watchdog"
         return "host"
-
-
-def config_dict(config: LoopConfig) -> dict[str, Any]:
-    """The loop configuration as a JSON-able dict (for the metadata)."""
-    return asdict(config)

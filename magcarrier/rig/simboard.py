@@ -42,6 +42,7 @@ HARNESS = ROOT / "rig" / "simavr" / "build" / "magcarrier-simavr"
 FIRMWARE = ROOT / "rig" / "firmware" / "build" / "magcarrier_rig.elf"
 _PWM_FULL = SPEC.limits["pwm_full_scale"]
 _CHANNELS = SPEC.limits["channels"]
+_READER_BATCH_S = 0.002  # the reader thread collects the harness' lines for this long
 
 
 class SimBoardError(RuntimeError):
@@ -263,6 +264,10 @@ class SimBoard:
             self._other.append(line.rstrip())
 
     def _reader(self) -> None:
+        # Keeps the pipe drained and wakes wait_for(); observers drain it themselves, so this
+        # thread need not react to every line. It takes what arrived in _READER_BATCH_S at once:
+        # waking (and taking the GIL) on each @RX/@TX line, just when the reply reaches the
+        # host, delayed the link's own read on a loaded machine.
         while True:
             fd = self._fd
             if fd is None:
@@ -274,6 +279,7 @@ class SimBoard:
             with self._cond:
                 if not self._drain():
                     return
+            time.sleep(_READER_BATCH_S)
 
     def close(self) -> None:
         """Stop the harness (SIGTERM, then SIGKILL after 2 s) and its reader thread."""

@@ -34,10 +34,33 @@ from magcarrier.validation import (
     require_positive,
 )
 
-__all__ = ["DEFAULT_PIXEL_SIZE", "PARTICLE_DIAMETER", "Calibration"]
+__all__ = ["DEFAULT_PIXEL_SIZE", "PARTICLE_DIAMETER", "Calibration", "require_point"]
 
 DEFAULT_PIXEL_SIZE = 7.0e-6
 """Default pixel size on the water plane, m/px."""
+
+
+def require_point(name: str, value: ArrayLike, unit: str) -> NDArray[np.float64]:
+    """Return one planar point (or vector) as a float64 array of shape (2,).
+
+    Parameters
+    ----------
+    name : str
+        Parameter name for the error message.
+    value : array_like of shape (2,)
+        The point, in ``unit``.
+    unit : str
+        Unit named in the error message (``"px (column, row)"``, ``"metres"`` ...).
+
+    Raises
+    ------
+    ParameterError
+        (a ``ValueError``) unless ``value`` is two finite numbers.
+    """
+    p = np.asarray(value, dtype=float)
+    require(p.shape == (2,) and bool(np.all(np.isfinite(p))), name, p, f"2 finite {unit}")
+    return p
+
 
 PARTICLE_DIAMETER = 100e-6
 """Nominal particle diameter (Micromod PLA-M, 100 µm), m."""
@@ -78,10 +101,8 @@ class Calibration:
         require_int("height", self.height, minimum=8)
         if self.center_px is None:
             object.__setattr__(self, "center_px", ((self.width - 1) / 2.0, (self.height - 1) / 2.0))
-        c = np.asarray(self.center_px, dtype=float)
-        require(c.shape == (2,) and bool(np.all(np.isfinite(c))), "center_px", c, "2 finite px")
-        o = np.asarray(self.origin, dtype=float)
-        require(o.shape == (2,) and bool(np.all(np.isfinite(o))), "origin", o, "2 finite metres")
+        c = require_point("center_px", self.center_px, "px")
+        o = require_point("origin", self.origin, "metres")
         rot = require_finite("rotation", self.rotation)
         require(-math.pi <= rot <= math.pi, "rotation", rot, "in [-pi, pi]")
         object.__setattr__(self, "center_px", (float(c[0]), float(c[1])))

@@ -43,6 +43,7 @@ from scipy.optimize import leastsq
 from scipy.special import ndtr
 
 from magcarrier.validation import ParameterError, require, require_in_range, require_int
+from magcarrier.vision.calibration import require_point
 
 __all__ = ["Detection", "DetectorParams", "Stages", "detect", "detect_stages", "validate_frame"]
 
@@ -472,13 +473,7 @@ def _run(
     fh, fw = grey8.shape
     pred = None
     if prediction is not None:
-        pred = np.asarray(prediction, dtype=float)
-        require(
-            pred.shape == (2,) and bool(np.all(np.isfinite(pred))),
-            "prediction",
-            pred,
-            "2 finite px (column, row)",
-        )
+        pred = require_point("prediction", prediction, "px (column, row)")
     if roi is not None:
         require(len(roi) == 4, "roi", roi, "(x, y, w, h)")
         x0, y0, rw, rh = (int(v) for v in roi)

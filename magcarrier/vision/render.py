@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import erfc
 
 from magcarrier.validation import require, require_in_range, require_int, require_positive
-from magcarrier.vision.calibration import PARTICLE_DIAMETER, Calibration
+from magcarrier.vision.calibration import PARTICLE_DIAMETER, Calibration, require_point
 
 __all__ = ["FrameTruth", "RenderConfig", "Renderer", "render_frame"]
 
@@ -273,13 +273,7 @@ class Renderer:
         radius = c.radius_px
         if position is None:
             return out, FrameTruth(None, None, radius, False)
-        pos = np.asarray(position, dtype=float)
-        require(
-            pos.shape == (2,) and bool(np.all(np.isfinite(pos))),
-            "position",
-            pos,
-            "2 finite metres or None",
-        )
+        pos = require_point("position", position, "metres or None")
         cu, cv = c.calibration.to_pixels(pos)
         visible = bool(radius <= cu <= w - 1 - radius and radius <= cv <= h - 1 - radius)
         half = int(np.ceil(radius + 4.0 * self._edge_sigma + 1))

@@ -21,6 +21,16 @@ uint16_t frame_crc(const uint8_t *data, uint8_t n) {
     return crc;
 }
 
+/* (d + 128) / 257 for every d in 0..65535: with y = d + 128 < 65536 + 257,
+ * y / 257 = (y - y / 256) / 256 exactly (tests/test_protocol.py checks all 65536 values against
+ * the division). The 32-bit division it replaces took ~600 cycles on the AVR, four per SET. */
+_Static_assert(LIMIT_DUTY_FULL_SCALE == 65535U && LIMIT_PWM_FULL_SCALE == 255U,
+               "frame_pwm_count assumes duty 0..65535 -> pwm 0..255");
+uint8_t frame_pwm_count(uint16_t duty) {
+    uint32_t y = (uint32_t)duty + 128U;
+    return (uint8_t)((y - (y >> 8)) >> 8);
+}
+
 int16_t frame_command_len(uint8_t type) {
     switch (type) {
     case MSG_PING: return MSG_PING_LEN;

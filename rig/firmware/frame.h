@@ -29,6 +29,10 @@ uint16_t frame_crc(const uint8_t *data, uint8_t n);
 /* Payload length expected for a host command type, or -1 if the type is not a command. */
 int16_t frame_command_len(uint8_t type);
 
+/* PWM count (0..LIMIT_PWM_FULL_SCALE) of a wire duty (0..LIMIT_DUTY_FULL_SCALE): the nearest
+ * integer to d * 255 / 65535 = d / 257, computed without a division. */
+uint8_t frame_pwm_count(uint16_t duty);
+
 /* Decode and check one COBS chunk (delimiter excluded, n <= PROTO_MAX_ENCODED).
  * decoded must hold PROTO_MAX_ENCODED bytes. Returns 0 for a valid command frame (out filled),
  * otherwise an ERR_* code (out->type/seq hold what could be read, 0 otherwise). */

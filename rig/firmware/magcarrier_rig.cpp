@@ -92,7 +92,7 @@ static void pwm_write(uint8_t pin, uint8_t v) {
 }
 
 static void apply_channel(uint8_t k) {
-    pwm_write(EN_PIN[k], (uint8_t)(((uint32_t)duty[k] + 128U) / 257U));
+    pwm_write(EN_PIN[k], frame_pwm_count(duty[k]));
 }
 
 static void all_off(void) {

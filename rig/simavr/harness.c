@@ -32,7 +32,9 @@
  * t_ns is simulated time (cycles / 16 MHz) in nanoseconds.
  *
  * Pacing: every 100 simulated microseconds the harness compares simulated time with
- * clock_gettime(CLOCK_MONOTONIC) and sleeps while it is ahead; when it falls more than 2 ms
+ * clock_gettime(CLOCK_MONOTONIC) and sleeps while it is ahead (in ppoll on the pty: bytes the
+ * host writes meanwhile wake it and go into the UART at once, not at the next 100 us input
+ * pump); when it falls more than 2 ms
  * behind it does not catch up (simulated time would run faster than the host's clock), it
  * slips. simavr's own sleep callback
  * (usleep on AVR sleep) is replaced so the two do not add up.
@@ -47,6 +49,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/prctl.h>
+#include <sys/syscall.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -65,7 +68,8 @@
 #define MCU "atmega328p"
 #define FREQUENCY 16000000UL
 #define PACE_CYCLES 1600         /* 100 us */
-#define FLUSH_CYCLES 800         /* move host bytes into the UART every 50 us */
+#define FLUSH_CYCLES 1600        /* move host bytes into the UART every 100 us (and at once when
+                                    * a pacing sleep is woken by the host) */
 #define MAX_LAG_NS 2000000ULL    /* behind wall-clock by more than this: slip, do not catch up */
 
 /* ATmega328P data-space addresses. */
@@ -155,8 +159,11 @@ static void on_uart_input(struct avr_irq_t *irq, uint32_t value, void *param) {
 
 /* Bytes from the firmware go to the (non-blocking) pty master. If the host does not read and the
  * pty is full, bytes are dropped, like on a real UART with nobody listening. */
+/* Bytes are written out per frame (at its delimiter), so the host wakes once per reply instead
+ * of reading it piecewise; what a full pty did not take is retried at the next pacing step. */
 static uint8_t txq[4096];
 static size_t txq_len;
+static int txq_frame;                    /* txq holds a complete frame (a delimiter) */
 static unsigned long long tx_dropped;
 
 static void flush_tx(void) {
@@ -165,6 +172,7 @@ static void flush_tx(void) {
     if (w <= 0) return;
     memmove(txq, txq + w, txq_len - (size_t)w);
     txq_len -= (size_t)w;
+    if (!txq_len) txq_frame = 0;
 }
 
 static void on_uart_output(struct avr_irq_t *irq, uint32_t value, void *param) {
@@ -173,6 +181,7 @@ static void on_uart_output(struct avr_irq_t *irq, uint32_t value, void *param) {
     else tx_dropped++;
     if ((value & 0xFF) == 0) {
         printf("@TX %llu\n", (unsigned long long)sim_ns());
+        txq_frame = 1;
         flush_tx();
     }
 }
@@ -243,6 +252,25 @@ static void hang_now(void) {
     printf("@HANG %llu\n", (unsigned long long)sim_ns());
 }
 
+/* Ask the scheduler (Linux >= 6.12, EEVDF) for a short time slice: the harness runs briefly and
+ * often (a fraction of a core), so an earlier virtual deadline lets it preempt CPU-bound tasks
+ * when it wakes instead of waiting out their slice (several ms) on a loaded machine. A fairness
+ * hint, not a priority: its share of the CPU stays the same. Older kernels refuse it (ignored). */
+struct sched_attr_v1 {
+    uint32_t size, sched_policy;
+    uint64_t sched_flags;
+    int32_t sched_nice;
+    uint32_t sched_priority;
+    uint64_t sched_runtime, sched_deadline, sched_period;
+};
+
+static void request_short_slice(void) {
+    struct sched_attr_v1 attr = {.size = sizeof attr, .sched_policy = 0 /* SCHED_OTHER */,
+                                 .sched_runtime = 100000 /* ns */};
+    if (syscall(SYS_sched_setattr, 0, &attr, 0) != 0 && getenv("MAGCARRIER_SIMAVR_DEBUG"))
+        perror("sched_setattr");
+}
+
 static void usage(const char *argv0) {
     fprintf(stderr, "usage: %s [--speed S] [--heartbeat-ms N] firmware.elf\n", argv0);
     exit(2);
@@ -262,6 +290,7 @@ int main(int argc, char **argv) {
     setvbuf(stdout, NULL, _IOLBF, 0);
     prctl(PR_SET_PDEATHSIG, SIGTERM);
     prctl(PR_SET_TIMERSLACK, 1000UL); /* 1 us: pacing sleeps are short */
+    request_short_slice();
     signal(SIGTERM, on_signal);
     signal(SIGINT, on_signal);
     signal(SIGUSR1, on_hang);
@@ -343,7 +372,7 @@ int main(int argc, char **argv) {
         check_outputs();
         if (avr->cycle >= next_pace) {
             next_pace = avr->cycle + PACE_CYCLES;
-            flush_tx();
+            if (txq_frame || txq_len > sizeof txq / 2) flush_tx(); /* rest of a frame, or no delimiter */
             if (speed > 0) {
                 double ahead = (double)sim_ns() / speed - (double)(now_ns() - wall0 - slip);
                 if (ahead > 200000.0) {
@@ -351,7 +380,9 @@ int main(int argc, char **argv) {
                      * (the simulation then runs at most this far ahead of real time). */
                     struct timespec ts = {(time_t)(ahead / 1e9), (long)((uint64_t)ahead % 1000000000ULL)};
                     struct pollfd pfd = {.fd = pty_master, .events = POLLIN};
-                    ppoll(&pfd, rxq_pos == rxq_len ? 1 : 0, &ts, NULL);
+                    int nfds = rxq_pos == rxq_len ? 1 : 0;
+                    if (ppoll(&pfd, nfds, &ts, NULL) > 0 && (pfd.revents & POLLIN))
+                        pump_input(avr, avr->cycle, NULL); /* host bytes into the UART now */
                 } else if (ahead < -(double)MAX_LAG_NS) {
                     /* Starved of CPU: never catch up by running faster than real time (that
                      * would stretch the host's wall-clock gaps in simulated time); slip. */

@@ -8,6 +8,13 @@
    ``interconnect`` and run by ``input_output_response``. Both use our force, PID and
    allocation code, so the comparison measures the simulation machinery; trajectories
    must agree to 1 nm. Target: ours >= 20x faster.
+
+   python-control evaluates the controller's output function several times per step
+   (the interconnection's algebraic loop), which as first written recomputed the PID and
+   the allocation ~5 times per frame. The headline ratio memoises that output so both
+   loops call the physics equally often (one allocation per frame, one force per
+   sub-step, counted and reported); the ratio of the loop as first written is reported
+   beside it, as is the share of the reference's time spent in the shared physics.
 2. The same for a batch of 32 runs (32 gain sets): python-control runs them one by one.
 3. A-NPID tuning of 9 parameters by differential evolution (Fig 8C problem, paper
    model; and a shorter run on the full model): wall time (target <= 120 s on 2 cores)
@@ -23,7 +30,7 @@ import numpy as np
 from magcarrier.allocation import allocate
 from magcarrier.controllers import PID
 from magcarrier.disturbances import Disturbances, Meniscus, Sampling, apparent_weight
-from magcarrier.plant import exact_step
+from magcarrier.plant import ExactStep
 from magcarrier.simulate import System, simulate
 from magcarrier.trajectory import Trajectory
 
@@ -38,19 +45,29 @@ def _loop_setup(duration: float):
     return system, ctrl, traj
 
 
-def _python_control_run(system, ctrl, traj, sampling, meniscus, duration):
+def _python_control_run(system, ctrl, traj, sampling, meniscus, duration, memo=True):
+    """Run the loop with python-control; return ``(t, outputs, stats)``.
+
+    ``memo``: evaluate the PID and the allocation once per (state, input) instead of at
+    every call of the controller's output function. ``stats`` counts the physics calls
+    and the wall time spent in them.
+    """
     import control as ct
 
     h = sampling.dt / sampling.substeps
     nsub = sampling.substeps
     plant = system.plant
     weight = apparent_weight(system.particle)
-    m, cdrag = plant.mass, plant.drag
+    step = ExactStep(h, plant.mass, plant.drag)
+    stats = {"allocate_calls": 0, "force_calls": 0, "physics_s": 0.0}
 
     def plant_update(t, x, u, params):
+        t0 = time.process_time()
         pos, vel = x[:2][None], x[2:][None]
         f = plant.force(pos, u[None]) + meniscus.force(pos, weight)
-        pos, vel = exact_step(pos, vel, f, h, m, cdrag)
+        pos, vel = step(pos, vel, f)
+        stats["force_calls"] += 1
+        stats["physics_s"] += time.process_time() - t0
         return np.concatenate([pos[0], vel[0]])
 
     plant_sys = ct.nlsys(
@@ -64,8 +81,17 @@ def _python_control_run(system, ctrl, traj, sampling, meniscus, duration):
     )
     template = ctrl.init_state((1, 2))
 
+    cache: dict[bytes, tuple] = {}
+
     # controller state: [step counter, integral(2), filtered(2), started, frame(2), currents(4)]
     def tick(x, u):
+        # what the tick reads: the state, the reference, and the measurement only before
+        # the first frame (python-control also calls the output with unresolved inputs)
+        u = np.asarray(u, dtype=float)
+        key = x.tobytes() + (u[2:4] if x[5] > 0 else u).tobytes()
+        if memo and key in cache:
+            return cache[key]
+        t0 = time.process_time()
         frame_prev = x[6:8]
         started = x[5] > 0
         y = frame_prev if started else u[:2]
@@ -76,6 +102,11 @@ def _python_control_run(system, ctrl, traj, sampling, meniscus, duration):
         )
         st, cmd = ctrl.step(st, u[2:4][None], y[None], sampling.dt)
         cur = allocate(cmd, y[None], system.actuation, system.model_particle, system.mode)
+        stats["allocate_calls"] += 1
+        stats["physics_s"] += time.process_time() - t0
+        if memo:
+            cache.clear()
+            cache[key] = (st, cur[0])
         return st, cur[0]
 
     def ctrl_update(t, x, u, params):
@@ -124,7 +155,18 @@ def _python_control_run(system, ctrl, traj, sampling, meniscus, duration):
     x0 = np.zeros(loop.nstates)
     x0[:2] = traj.pos[0]
     resp = ct.input_output_response(loop, t, ref, x0)
-    return t, np.asarray(resp.outputs)
+    return t, np.asarray(resp.outputs), stats
+
+
+def _timed(fn, repeat: int):
+    """``(result, best wall s, best CPU s)`` of ``repeat`` calls of ``fn()``."""
+    walls, cpus = [], []
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        out = fn()
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return out, min(walls), min(cpus)
 
 
 def run(quick: bool) -> dict:
@@ -136,16 +178,25 @@ def run(quick: bool) -> dict:
     dist = Disturbances(meniscus=meniscus)
     settle = duration - traj.t[-1]
     simulate(traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle)
-    t0 = time.perf_counter()
-    ours = simulate(traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle)
-    t_ours = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    _, out_pc = _python_control_run(system, ctrl, traj, sampling, meniscus, duration)
-    t_ref = time.perf_counter() - t0
+    # best of two for both loops (the machine is shared): wall and CPU seconds
+    ours, t_ours, cpu_ours = _timed(
+        lambda: simulate(
+            traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle
+        ),
+        2,
+    )
+    (_, out_pc, pc_stats), t_ref, cpu_ref = _timed(
+        lambda: _python_control_run(system, ctrl, traj, sampling, meniscus, duration), 2
+    )
+    (_, out_naive, naive_stats), t_naive, _ = _timed(
+        lambda: _python_control_run(system, ctrl, traj, sampling, meniscus, duration, False), 1
+    )
     # compare at the frames
     idx = np.arange(ours.t.size) * sampling.substeps
     idx = idx[idx < out_pc.shape[1]]
     diff = np.abs(out_pc[:, idx].T - ours.pos[: idx.size, 0]).max()
+    diff = max(diff, np.abs(out_naive[:, idx].T - ours.pos[: idx.size, 0]).max())
+    n_frames, n_force = ours.t.size, ours.t.size * sampling.substeps
 
     # batch: 32 gain sets at once vs 32 python-control runs (extrapolated from one)
     b = 32
@@ -173,7 +224,19 @@ def run(quick: bool) -> dict:
             "target": ">= 20",
             "ok": speed >= 20,
             "note": f"ours {t_ours:.3f} s, python-control {t_ref:.2f} s for {duration:g} s "
-            "simulated; same force/PID/allocation code in both",
+            f"simulated (CPU {cpu_ours:.3f} s vs {cpu_ref:.2f} s: {cpu_ref / cpu_ours:.1f}x); same force/PID/allocation code, called equally often: "
+            f"{pc_stats['allocate_calls']} allocations and {pc_stats['force_calls']} force "
+            f"evaluations (ours {n_frames} and {n_force}); "
+            f"{pc_stats['physics_s']:.2f} CPU s of the reference's time is in that shared code",
+        },
+        {
+            "metric": "same, python-control loop as first written (output recomputed)",
+            "value": t_naive / t_ours,
+            "unit": "x",
+            "target": "",
+            "ok": None,
+            "note": f"python-control {t_naive:.2f} s; it calls the allocation "
+            f"{naive_stats['allocate_calls']} times (ours {n_frames})",
         },
         {
             "metric": "trajectory agreement (max |Δpos|)",
@@ -220,7 +283,15 @@ def run(quick: bool) -> dict:
     return {
         "summary": summary,
         "ours_s": t_ours,
+        "ours_cpu_s": cpu_ours,
+        "python_control_cpu_s": cpu_ref,
         "python_control_s": t_ref,
+        "python_control_physics_s": pc_stats["physics_s"],
+        "python_control_calls": {k: v for k, v in pc_stats.items() if k.endswith("_calls")},
+        "python_control_as_first_written_s": t_naive,
+        "python_control_as_first_written_calls": {
+            k: v for k, v in naive_stats.items() if k.endswith("_calls")
+        },
         "max_diff_m": float(diff),
         "batch_s": t_batch,
         "tune_wall_s": res.wall_time_s,

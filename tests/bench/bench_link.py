@@ -7,6 +7,7 @@ protocol's baud rate (10 bits per byte). Target: p99 < 5 ms, so a 30 frames/s lo
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -85,7 +86,10 @@ def run(quick: bool) -> dict:
                 "unit": "",
                 "target": "0",
                 "ok": stats.retries + stats.timeouts == 0,
-                "note": f"{stats.commands} commands; simulation slip {board.slip() * 1e3:.1f} ms",
+                "note": (
+                    f"{stats.commands} commands; simulation slip {board.slip() * 1e3:.1f} ms; "
+                    f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs"
+                ),
             }
         )
     rows.append(

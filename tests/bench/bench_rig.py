@@ -5,8 +5,9 @@ live camera's grabber) and the unchanged host loop tracks the paper scene at
 58 µm/s, then holds the goal, for 2 minutes (``quick``: 15 s). Latency is from
 the frame's arrival on the host to ``set_duties`` returning (SET written *and*
 acknowledged by the firmware, an upper bound of "SET written"); ``compute`` is
-arrival to the SET handed to the link. Targets: latency p99 <= 5 ms (15 % of a
-30 fps frame), no dropped frames.
+arrival to the SET handed to the link; ``cpu`` is the loop thread's CPU time for the frame (what the
+loop costs, whatever else runs on the machine). Targets: latency p99 <= 5 ms
+(15 % of a 30 fps frame), no dropped frames.
 """
 
 from __future__ import annotations
@@ -36,9 +37,11 @@ def run(quick: bool) -> dict:
         kind = rig.kind
     lat = ds["latency_s"] * 1e3
     comp = ds["compute_s"] * 1e3
+    cpu = ds["cpu_s"] * 1e3
     per = ds["period_s"][1:] * 1e3
     p50, p99 = np.percentile(lat, [50, 99])
     c50, c99 = np.percentile(comp, [50, 99])
+    u50, u99 = np.percentile(cpu, [50, 99])
     dropped = int(ds["dropped_frames"][-1])
     expected = round(duration * 30.0) + 1
     note = f"{kind} board, {ds.n_rows} frames in {duration:g} s, outcome {res.outcome}"
@@ -77,6 +80,15 @@ def run(quick: bool) -> dict:
                 "note": "",
             },
             {
+                "metric": "loop CPU time per frame p50 / p99 (thread_time)",
+                "value": float(u99),
+                "unit": "ms",
+                "target": "",
+                "ok": None,
+                "note": f"p50 {u50:.2f} ms; the work itself, without waiting for a core "
+                "(the latency minus this is scheduling and the serial round trip)",
+            },
+            {
                 "metric": "frame period jitter (std)",
                 "value": float(np.std(per)),
                 "unit": "ms",
@@ -93,6 +105,7 @@ def run(quick: bool) -> dict:
                 "note": f"{ds.n_rows} of {expected} frames processed",
             },
         ],
+        "cpu_ms": {"p50": float(u50), "p99": float(u99)},
         "board": kind,
         "outcome": res.outcome,
         "latency_ms": {
