@@ -43,9 +43,7 @@ __all__ = ["ExactStep", "FullPlant", "PaperPlant", "Plant", "exact_step"]
 Array = NDArray[np.float64]
 
 
-def _step_coefficients(
-    dt: float, mass: ArrayLike, drag: ArrayLike
-) -> tuple[Array, Array, Array]:
+def _step_coefficients(dt: float, mass: ArrayLike, drag: ArrayLike) -> tuple[Array, Array, Array]:
     """``(c, T·(1 - e^{-dt/T}), e^{-dt/T})`` with a trailing axis, ``T = m/c`` (0 → 0)."""
     m = np.asarray(mass, dtype=float)[..., None]
     c = np.asarray(drag, dtype=float)[..., None]

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from magcarrier.particle import Particle
-from magcarrier.plant import FullPlant, PaperPlant, exact_step
+from magcarrier.plant import ExactStep, FullPlant, PaperPlant, exact_step
 from magcarrier.simulate import default_actuation
 from magcarrier.validation import ParameterError
 
@@ -106,3 +106,60 @@ def test_invalid_plant_parameters(kwargs, name):
 def test_full_plant_rejects_a_bad_force_scale():
     with pytest.raises(ParameterError, match="force_scale"):
         FullPlant(default_actuation(), Particle(), force_scale=0.0)
+
+
+@given(
+    force=st.floats(-1e-8, 1e-8),
+    v0=st.floats(-1e-2, 1e-2),
+    dt=st.floats(1e-5, 0.1),
+    mass=st.sampled_from([0.0, 7e-10, 3e-9]),
+)
+def test_precomputed_step_equals_exact_step(force, v0, dt, mass):
+    step = ExactStep(dt, mass, 9.4e-7)
+    pos, vel = np.array([[1e-3, -2e-3]]), np.array([[v0, -v0]])
+    f = np.array([[force, 0.5 * force]])
+    for got, want in zip(step(pos, vel, f), exact_step(pos, vel, f, dt, mass, 9.4e-7), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-300)
+
+
+def test_precomputed_step_broadcasts_per_run_mass_and_drag():
+    mass, drag = np.array([0.0, 7e-10]), np.array([1e-6, 2e-6])
+    step = ExactStep(0.01, mass, drag)
+    pos, vel = step(np.zeros((2, 2)), np.zeros((2, 2)), np.full((2, 2), 1e-9))
+    for j in range(2):
+        x1, v1 = exact_step(np.zeros(2), np.zeros(2), np.full(2, 1e-9), 0.01, mass[j], drag[j])
+        np.testing.assert_allclose(pos[j], x1, rtol=1e-14)
+        np.testing.assert_allclose(vel[j], v1, rtol=1e-14)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"dt": 0.0}, "dt"),
+        ({"dt": -1e-3}, "dt"),
+        ({"mass": -1e-9}, "mass"),
+        ({"mass": np.array([1e-9, np.nan])}, "mass"),
+        ({"drag": 0.0}, "drag"),
+        ({"drag": np.array([1e-6, -1e-6])}, "drag"),
+    ],
+)
+def test_precomputed_step_rejects_bad_parameters(kwargs, name):
+    base = {"dt": 1e-3, "mass": 1e-9, "drag": 1e-6}
+    base.update(kwargs)
+    with pytest.raises(ParameterError, match=name):
+        ExactStep(**base)
+
+
+def test_full_plant_force_is_scaled_map_force_and_unchecked_path_agrees():
+    act, part = default_actuation(), Particle()
+    scale = np.array([1.0, 0.5, 2.0])
+    plant = FullPlant(act, part, force_scale=scale)
+    xy = np.array([[0.5e-3, -0.3e-3], [-2e-3, 1e-3], [4e-3, 4e-3]])
+    cur = np.array([[0.5, 0, 0.2, 0], [0, 1.0, 0, 0.3], [0.1, 0, 0, 0.9]])
+    want = scale[:, None] * act.force(xy, cur, part)
+    np.testing.assert_allclose(plant.force(xy, cur), want, rtol=1e-12)
+    np.testing.assert_array_equal(plant._force(xy, cur), plant.force(xy, cur))
+    with pytest.raises(ParameterError, match="xy"):
+        plant.force(np.zeros(3), cur)
+    with pytest.raises(ParameterError, match="currents"):
+        plant.force(xy, np.full((3, 4), np.nan))
