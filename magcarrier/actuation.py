@@ -5,15 +5,17 @@
 plane ``z = 0`` and fits one interpolating bicubic spline
 (:class:`scipy.interpolate.RectBivariateSpline`, ``s = 0``, C² across cells) per channel:
 the in-plane field ``(B_x, B_y)`` of each coil at 1 A and its in-plane derivatives
-``∂B_{x,y}/∂{x,y}`` (24 channels). The splines are then converted, exactly, to one
-bicubic polynomial per grid cell in the local coordinates ``u, v ∈ [-½, ½]`` of the
-cell (Taylor coefficients at the cell centre), stacked over the channels, so that
+``∂B_{x,y}/∂{x,y}`` (24 channels). The splines are then converted, exactly (to
+rounding), to one bicubic polynomial per grid cell in the cell's centred coordinates
+``u, v ∈ [-½, ½]``, stacked over the channels (:attr:`ActuationMap.coeffs`), so that
 :meth:`ActuationMap.unit_fields` evaluates every channel at every point with a handful
 of numpy operations (find the cell, gather its ``4 × 4 × 24`` coefficients, contract
 with ``(1, u, u², u³)`` and ``(1, v, v², v³)``) instead of one spline call per channel.
-In that plane ``B_z`` and its in-plane derivatives
-vanish by the mirror symmetry ``z → −z`` of the array (the coil axes lie in it), so
-the in-plane force needs nothing else. The force is the exact bilinear form
+The Jacobian channels are interpolated from the exact Jacobian, not differentiated
+from the field channels; the two agree to the interpolation error (about 1e-6 of the
+Jacobian's maximum at 0.2 mm spacing). In that plane ``B_z`` and its in-plane
+derivatives vanish by the mirror symmetry ``z → −z`` of the array (the coil axes lie
+in it), so the in-plane force needs nothing else. The force is the exact bilinear form
 
     F = a ∇_xy |Σ_k I_k B_k|² = 2a (Σ_k I_k J_k)ᵀ (Σ_k I_k B_k),
 
@@ -35,8 +37,6 @@ from magcarrier.particle import Particle
 from magcarrier.validation import require, require_finite_array, require_int, require_positive
 
 __all__ = ["ActuationMap", "paper_model_force"]
-
-_POWERS = np.arange(4.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,7 +86,11 @@ class ActuationMap:
             Half side of the mapped square (m); default 5 mm (the 10 × 10 mm reservoir).
             Must leave the coil faces outside: ``< array.face_distance``.
         n : int
-            Samples per axis, >= 4; default 101 (0.1 mm spacing).
+            Samples per axis, >= 4; default 101 (0.1 mm spacing). The cell coefficients
+            take ``3072·(n - 1)²`` bytes (7.7 MB at n = 51, 31 MB at n = 101). Measured
+            max error against the exact field at off-grid points, relative to each
+            channel's maximum: B 8e-8 / 4e-9 / 2e-10 and ∂B/∂x 4e-7 / 2e-8 / 1.5e-9 at
+            n = 26 / 51 / 101 (``tests/test_actuation.py``).
 
         Returns
         -------
@@ -155,7 +159,12 @@ class ActuationMap:
         g, hw = self.grid, self.half_width
         s = (np.minimum(np.maximum(q, -hw), hw) + hw) * ((g.size - 1) / (2.0 * hw))
         cell = np.minimum(s.astype(np.intp), g.size - 2)  # s >= 0: truncation is floor
-        pw = (s - cell - 0.5)[..., None] ** _POWERS  # (P, 2, 4): 1, u, u², u³, u ∈ [-½, ½]
+        u = s - cell - 0.5  # centred cell coordinates in [-1/2, 1/2], (P, 2)
+        pw = np.empty((*u.shape, 4))  # 1, u, u², u³ (products: faster than a power)
+        pw[..., 0] = 1.0
+        pw[..., 1] = u
+        np.multiply(u, u, out=pw[..., 2])
+        np.multiply(pw[..., 2], u, out=pw[..., 3])
         c = self.coeffs[cell[:, 0], cell[:, 1]].reshape(-1, 4, 96)  # (P, a, b·ch)
         cy = (pw[:, 0, None, :] @ c).reshape(-1, 4, 24)  # Σ_a u^a c_ab: (P, b, ch)
         return (pw[:, 1, None, :] @ cy)[:, 0]

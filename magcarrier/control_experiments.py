@@ -96,13 +96,15 @@ def gain_set(name: str, kind: str = "anpid") -> dict[str, Any]:
 
 @dataclass(frozen=True, eq=False)
 class Fig8Test:
-    """One Fig 8 test: its label, speed, gain set, the run and its metrics."""
+    """One Fig 8 test: its label, speed, gain set, the run, its metrics, and the
+    duration of its reference (s; the run adds the settling time)."""
 
     label: str
     speed: float
     gains: str
     result: SimResult
     metrics: Metrics
+    ref_duration: float = float("nan")
 
 
 def fig8(*, quick: bool = False, model: str = "paper") -> tuple[Any, np.ndarray, list[Fig8Test]]:
@@ -130,7 +132,7 @@ def fig8(*, quick: bool = False, model: str = "paper") -> tuple[Any, np.ndarray,
         ctrl = controller_from_gains("anpid", gain_set(gains), system)
         traj = Trajectory.from_path(path, speed=speed)
         res = simulate(traj, ctrl, system, settle_time=settle)
-        out.append(Fig8Test(label, speed, gains, res, res.metrics(scene)))
+        out.append(Fig8Test(label, speed, gains, res, res.metrics(scene), float(traj.t[-1])))
     return scene, path, out
 
 

@@ -9,7 +9,8 @@ Motion (Eq 13–14) per axis: ``m·dv/dt = F - c·v``, ``dx/dt = v`` with Stokes
 
 so the stiff mechanical time constant (``T`` < 1 ms for a 100 µm particle, far below a
 30 fps frame) costs nothing: ``T → 0`` (``mass = 0``) is the overdamped limit
-``x(h) = x0 + F/c·h``. Position-dependent forces are re-evaluated at each plant
+``x(h) = x0 + F/c·h``. :class:`ExactStep` is the same step with ``h``, ``m`` and ``c``
+fixed, its exponentials computed once (the simulator's inner loop). Position-dependent forces are re-evaluated at each plant
 sub-step (see :mod:`magcarrier.simulate`).
 
 Two model levels share the interface ``force(xy (...,2) m, currents (...,4) A) -> (...,2) N``

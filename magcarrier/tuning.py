@@ -61,35 +61,32 @@ GAINS_DIR = Path(__file__).resolve().parent.parent / "data" / "gains"
 KINDS = {"pid": PID, "npid": NPID, "anpid": ANPID}
 """Controller kind → class."""
 
-#: Parameter spaces in loop units: name → (log10 low, log10 high).
+_PID_SPACE = {"kp": (-0.5, 1.6), "ki": (-1.5, 1.8), "kd": (-3.0, -0.5)}
+_W_SPACE = {"w1": (1.0, 4.5), "w2": (1.0, 4.5), "w3": (1.0, 4.5)}
+_GAMMA_SPACE = {"gamma1": (3.0, 9.0), "gamma2": (3.0, 9.0), "gamma3": (1.0, 7.0)}
+
+#: Parameter spaces in loop units: name → (log10 low, log10 high) (A-NPID: the gains, γ_i, w_i).
 SPACES: dict[str, dict[str, tuple[float, float]]] = {
-    "pid": {"kp": (-0.5, 1.6), "ki": (-1.5, 1.8), "kd": (-3.0, -0.5)},
-    "npid": {
-        "kp": (-0.5, 1.6),
-        "ki": (-1.5, 1.8),
-        "kd": (-3.0, -0.5),
-        "w1": (1.0, 4.5),
-        "w2": (1.0, 4.5),
-        "w3": (1.0, 4.5),
-    },
-    "anpid": {
-        "kp": (-0.5, 1.6),
-        "ki": (-1.5, 1.8),
-        "kd": (-3.0, -0.5),
-        "gamma1": (3.0, 9.0),
-        "gamma2": (3.0, 9.0),
-        "gamma3": (1.0, 7.0),
-        "w1": (1.0, 4.5),
-        "w2": (1.0, 4.5),
-        "w3": (1.0, 4.5),
-    },
+    "pid": dict(_PID_SPACE),
+    "npid": {**_PID_SPACE, **_W_SPACE},
+    "anpid": {**_PID_SPACE, **_GAMMA_SPACE, **_W_SPACE},
 }
 
 ANPID_GAIN_MAX = 60.0
 """Default projection bound of the adapted gains, loop units (k_p·dt < 1 at 30 fps)."""
 
 _SCALED = {"kp", "ki", "kd", "v1", "v2", "v3", "gamma1", "gamma2", "gamma3"}
-_SCALARS = {"tf", "tm", "km", "plant_gain", "derivative_on", "gain_min", "gain_max"}
+_SCALARS = {
+    "tf",
+    "tm",
+    "km",
+    "plant_gain",
+    "derivative_on",
+    "gain_min",
+    "gain_max",
+    "adaptation",
+    "alpha",
+}
 
 
 def controller_from_gains(kind: str, gains: Mapping[str, Any], system: System) -> Controller:
@@ -102,7 +99,10 @@ def controller_from_gains(kind: str, gains: Mapping[str, Any], system: System) -
         Loop-unit parameters (scalars or arrays of shape (B,) for a batch); names as in
         :class:`~magcarrier.controllers.ANPID`. ``v1..v3`` default to 0.01 (loop units)
         output limits to ``±system.output_limit`` and A-NPID's ``gain_max`` to
-        :data:`ANPID_GAIN_MAX`.
+        :data:`ANPID_GAIN_MAX`. The gains, ``v_i``, ``γ_i`` and ``gain_max`` are
+        multiplied by the output scale; the others (``tf``, ``tm``, ``adaptation``, and
+        ``alpha``, the normalised MIT rule's regulariser in σ² units, which do not
+        depend on the output) are passed unchanged.
     system : System
         Supplies :attr:`~magcarrier.simulate.System.output_scale`.
 
@@ -142,7 +142,7 @@ def save_gains(path: str | Path, kind: str, gains: Mapping[str, Any], **meta: An
     payload = {
         "controller": kind,
         "units": "loop units (kp 1/s, ki 1/s^2, kd 1; w 1/m; gamma per m^2 s) x output_scale",
-        "gains": {k: (float(v) if not isinstance(v, str) else v) for k, v in gains.items()},
+        "gains": {k: (v if isinstance(v, str | bool) else float(v)) for k, v in gains.items()},
         **meta,
     }
     path.write_text(json.dumps(payload, indent=2, default=float) + "\n")

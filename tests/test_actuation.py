@@ -77,11 +77,11 @@ def test_jacobian_channels_agree_with_the_derivative_of_the_field_channels():
     interpolated Jacobian is curl-free (∂B_x/∂y = ∂B_y/∂x) as the field in free space."""
     h = 1e-7
     xy = _off_grid(1000, 2) * (1 - 4 * h / HW)  # keep xy ± h inside the map
-    b, jac = MAP.unit_fields(xy)
+    jac = MAP.unit_fields(xy)[1]
     fd = np.stack(
         [
-            (MAP.unit_fields(xy + [h, 0])[0] - MAP.unit_fields(xy - [h, 0])[0]) / (2 * h),
-            (MAP.unit_fields(xy + [0, h])[0] - MAP.unit_fields(xy - [0, h])[0]) / (2 * h),
+            (MAP.unit_fields(xy + d)[0] - MAP.unit_fields(xy - d)[0]) / (2 * h)
+            for d in (np.array([h, 0.0]), np.array([0.0, h]))
         ],
         axis=-1,
     )

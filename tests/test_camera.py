@@ -191,9 +191,34 @@ def test_simulated_camera_realtime_delivers_newest_until_the_end():
         cam.close()
 
 
+def test_simulated_camera_latency_shows_the_position_frames_earlier():
+    plant = LinePlant()
+    shown = []
+
+    def render(pos, index):
+        shown.append(np.array(pos))
+        return _render(pos, index)
+
+    cam = SimulatedCamera(plant, render, fps=10, latency_frames=2, duration_s=0.5)
+    frames = []
+    while (f := cam.read()) is not None:
+        frames.append(f)
+    assert [f.index for f in frames] == [0, 1, 2, 3, 4, 5]
+    for f, pos in zip(frames, shown, strict=True):
+        exposed = max(f.index - 2, 0) / 10  # two periods before delivery (the start holds)
+        np.testing.assert_allclose(f.t, f.index / 10)
+        np.testing.assert_allclose(f.truth, plant.v * exposed, atol=1e-15)
+        np.testing.assert_allclose(pos, f.truth, atol=0)
+    assert cam.info()["latency_frames"] == 2
+
+
 def test_simulated_camera_rejects_bad_rate():
     with pytest.raises(ValueError, match="fps"):
         SimulatedCamera(LinePlant(), _render, fps=0)
+    with pytest.raises(ValueError, match="latency_frames"):
+        SimulatedCamera(LinePlant(), _render, latency_frames=-1)
+    with pytest.raises(ValueError, match="latency_frames"):
+        SimulatedCamera(LinePlant(), _render, latency_frames=11)
 
 
 def test_open_camera_dispatch(tmp_path):

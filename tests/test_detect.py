@@ -256,3 +256,19 @@ def test_translation_equivariance(dx, dy, seed):
     d = detect(img[dy:, dx:])
     np.testing.assert_allclose(d.xy, ref.xy - [dx, dy], atol=0.05)
     assert d.radius == pytest.approx(ref.radius, rel=0.01)
+
+
+@pytest.mark.parametrize("where", [[0.0, 0.0], [-1.45e-3, 1.45e-3], [1.5e-3, -1.5e-3]])
+def test_window_conversion_matches_the_whole_frame(where):
+    """Around a prediction only a region of a BGR frame is converted to grey: the same answer
+    (stages included) as a frame converted as a whole beforehand."""
+    img, truth = Renderer(RenderConfig(), 4).render(where, 1)
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    for offset in ([0.0, 0.0], [30.0, -25.0]):  # the particle near the search window's edge
+        pred = truth.center_px + offset
+        (d, s), (g, t) = detect_stages(img, prediction=pred), detect_stages(grey, prediction=pred)
+        np.testing.assert_allclose([d.x, d.y, d.radius], [g.x, g.y, g.radius], rtol=0, atol=1e-9)
+        assert np.linalg.norm(d.xy - truth.center_px) < 0.2
+        np.testing.assert_array_equal(s.grey, t.grey)
+        np.testing.assert_array_equal(s.cleaned, t.cleaned)
+        assert s.offset == t.offset

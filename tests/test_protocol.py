@@ -103,10 +103,11 @@ def test_round_trip_every_message(name, data):
 @given(st.binary(max_size=200))
 def test_random_bytes_raise_only_protocol_error(data):
     for direction in ("host", "board", None):
-        try:
-            decode(data.replace(b"\x00", b""), direction)
-        except ProtocolError:
-            pass
+        for chunk in (data.replace(b"\x00", b""), data):  # also with delimiters inside
+            try:
+                decode(chunk, direction)
+            except ProtocolError:
+                pass
         for item in FrameDecoder(direction).feed(data):
             assert isinstance(item, protocol.Frame | ProtocolError)
 

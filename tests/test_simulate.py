@@ -118,6 +118,60 @@ def test_full_model_tracks_and_logs_currents():
     assert np.all(res.currents >= 0) and np.all(res.currents <= 2.0)
 
 
+def test_full_model_batch_equals_single_runs_and_a_plain_step_by_step_loop():
+    """The full-model loop (map force, meniscus, precomputed exact step, per-run force
+    scale) equals its runs done one by one, and run 0 equals a plain loop written with
+    the public pieces only: plant.force, Meniscus.force, exact_step, allocate."""
+    from magcarrier.allocation import allocate
+    from magcarrier.disturbances import apparent_weight
+    from magcarrier.plant import FullPlant, exact_step
+
+    base = System.build("full")
+    scales = np.array([1.0, 0.8, 1.3])
+    sys = System(
+        FullPlant(base.actuation, base.particle, force_scale=scales),
+        base.particle,
+        base.model_particle,
+        base.actuation,
+        base.mode,
+    )
+    c = sys.particle.drag_coefficient
+    ctrl = PID(kp=8 * c, ki=4 * c, kd=0.01 * c, tf=0.03, u_min=-1e-6, u_max=1e-6)
+    dist = Disturbances(meniscus=Meniscus(), noise_std=1e-6, brownian=True)
+    batch = simulate(TRAJ, ctrl, sys, disturbances=dist, seed=[1, 2, 3], settle_time=0.5)
+    for j in range(3):
+        one_sys = System(
+            FullPlant(base.actuation, base.particle, force_scale=scales[j]),
+            base.particle,
+            base.model_particle,
+            base.actuation,
+            base.mode,
+        )
+        one = simulate(TRAJ, ctrl, one_sys, disturbances=dist, seed=j + 1, settle_time=0.5)
+        # batched products round differently (as before the stacked map: 4e-15 m, and
+        # ~1e-10 of the largest current through the noisy derivative); 1e-13 m ≪ 1 nm
+        np.testing.assert_allclose(batch.pos[:, j], one.pos[:, 0], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(batch.currents[:, j], one.currents[:, 0], rtol=0, atol=1e-9)
+
+    # plain reference loop, no noise: sample, control, allocate, 4 exact sub-steps
+    quiet = Disturbances(meniscus=Meniscus())
+    res = simulate(TRAJ, ctrl, base, disturbances=quiet, settle_time=0.5)
+    smp, weight = Sampling(), apparent_weight(base.particle)
+    h = smp.dt / smp.substeps
+    pos, vel, state = TRAJ.pos[:1].copy(), np.zeros((1, 2)), ctrl.init_state((1, 2))
+    frames = []
+    for k in range(res.t.size):
+        np.testing.assert_allclose(pos, res.pos[k], rtol=0, atol=1e-15)
+        frames.append(pos.copy())
+        y = frames[max(k - smp.latency_frames, 0)]
+        state, u = ctrl.step(state, res.ref[k], y, smp.dt)
+        cur = allocate(u, y, base.actuation, base.model_particle, base.mode)
+        np.testing.assert_allclose(cur, res.currents[k], rtol=1e-12, atol=1e-15)
+        for _ in range(smp.substeps):
+            f = base.plant.force(pos, cur) + quiet.meniscus.force(pos, weight)
+            pos, vel = exact_step(pos, vel, f, h, base.plant.mass, base.plant.drag)
+
+
 def test_mismatch_changes_the_truth_not_the_model():
     sys = System.build("paper", mismatch=Mismatch(core_factor=0.1, diameter=-0.2))
     assert sys.plant.force_scale == pytest.approx(1.21)

@@ -91,10 +91,25 @@ def test_gain_file_roundtrip_and_scaling(tmp_path):
 
 
 def test_shipped_gain_files_load():
-    for name in ("pid_hand", "anpid_hand", "pid_tuned", "anpid_tuned"):
+    for name in ("pid_hand", "anpid_hand", "pid_tuned", "anpid_tuned", "anpid_hand_normalized"):
         kind, gains = load_gains(GAINS_DIR / f"{name}.json")
         ctrl = controller_from_gains(kind, gains, SYSTEM)
         assert isinstance(ctrl, ANPID if kind == "anpid" else PID)
+
+
+def test_normalised_gain_file_keeps_rule_and_scales_only_the_gains(tmp_path):
+    kind, gains = load_gains(GAINS_DIR / "anpid_hand_normalized.json")
+    ctrl = controller_from_gains(kind, gains, SYSTEM)
+    assert ctrl.adaptation == "normalized"
+    assert ctrl.alpha == gains["alpha"]  # σ² units: not scaled
+    assert ctrl.gain_max == pytest.approx(gains["gain_max"] * SYSTEM.output_scale)
+    assert ctrl.gamma1 == pytest.approx(gains["gamma1"] * SYSTEM.output_scale)
+    _, hand = load_gains(GAINS_DIR / "anpid_hand.json")
+    for name in ("kp", "ki", "kd", "tf", "w1", "w2", "w3"):  # same initial gains as Fig 8's
+        assert gains[name] == hand[name]
+    # strings and flags survive a save/load round trip
+    path = save_gains(tmp_path / "n.json", kind, {**gains, "flag": True})
+    assert load_gains(path)[1] == {**gains, "flag": True}
 
 
 def test_bad_gain_files_and_parameters(tmp_path):

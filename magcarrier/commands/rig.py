@@ -88,6 +88,7 @@ def register(subparsers: Any) -> None:
         "--lost-limit", type=_positive("--lost-limit"), default=1.0, help="coils off after s lost"
     )
     run.add_argument("--pixel-size", type=_positive("--pixel-size"), help="camera m/px (hardware)")
+    _imperfections(run)
     run.add_argument("--quiet", action="store_true", help="no live status line")
     run.set_defaults(func=_run)
 
@@ -96,6 +97,49 @@ def register(subparsers: Any) -> None:
     rep.add_argument("--plot", help="write the tracking figure to this PNG")
     rep.add_argument("--scene", help="scene TOML to draw (default: the one in the metadata)")
     rep.set_defaults(func=_replay)
+
+
+def _imperfections(p: argparse.ArgumentParser) -> None:
+    """The simulated rig's imperfections (all on by default, see magcarrier.rig.simrig)."""
+    g = p.add_argument_group("simulated rig (--sim)")
+    g.add_argument(
+        "--core-factor",
+        default="physical",
+        help="coil core factor: 'physical' (≈5.7, default), 'paper' (bare μr = 100) or a number",
+    )
+    g.add_argument("--no-meniscus", action="store_true", help="no wall meniscus force")
+    g.add_argument("--no-brownian", action="store_true", help="no Brownian motion")
+    g.add_argument(
+        "--no-mismatch", action="store_true", help="the true plant equals the controller's model"
+    )
+    g.add_argument(
+        "--latency-frames", type=int, default=1, choices=range(11), metavar="N",
+        help="camera latency in frames, 0-10 (default 1)",
+    )  # fmt: skip
+    g.add_argument("--ideal", action="store_true", help="all of the above off: a sterile rig")
+
+
+def _sim_options(args: argparse.Namespace) -> dict[str, Any]:
+    """SimRig keyword arguments from the imperfection switches."""
+    from magcarrier.coil import Coil
+
+    cf = args.core_factor
+    if cf == "physical":
+        core = None
+    elif cf == "paper":
+        core = Coil().core_factor
+    else:
+        core = _positive("--core-factor")(cf)
+    ideal = args.ideal
+    opts: dict[str, Any] = {
+        "core_factor": core,
+        "meniscus": not (ideal or args.no_meniscus),
+        "brownian": not (ideal or args.no_brownian),
+        "latency_frames": 0 if ideal else args.latency_frames,
+    }
+    if ideal or args.no_mismatch:
+        opts["mismatch"] = None
+    return opts
 
 
 # -- helpers -----------------------------------------------------------------------------
@@ -170,11 +214,14 @@ def _check_version(status: Any) -> None:
 
 
 def _scene(spec: str) -> Any:
-    from magcarrier.scene import Scene
+    from magcarrier.scene import Scene, scene_path
 
     path = Path(spec)
     if not path.exists() and not spec.endswith(".toml"):
-        path = Path("data/scenes") / f"{spec}.toml"
+        try:
+            path = scene_path(spec)
+        except FileNotFoundError as err:
+            raise CommandError(f"no scene file {spec}: {_one_line(err)}") from None
     if not path.is_file():
         raise CommandError(f"no scene file {spec}")
     try:
@@ -351,30 +398,39 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if result.outcome == "reached" else EXIT_RUN_FAILED
 
 
-def _run_sim(args, scene, trajectory, controller, config, name, meta, status_line):
+def _record_and_run(args, name, meta, tracker, make_loop):
+    """Start the dataset (with the tracker's settings) and run the loop ``make_loop(common)``."""
     from magcarrier.rig.dataset import Recorder
-    from magcarrier.rig.session import TrackerAdapter
+
+    rec = Recorder(args.out, name, {**meta, "tracker": tracker.info()})
+    return make_loop({"recorder": rec, "tracker": tracker}).run()
+
+
+def _run_sim(args, scene, trajectory, controller, config, name, meta, status_line):
     from magcarrier.rig.simrig import BoardUnavailable, SimRig
 
     try:
         rig = SimRig(
-            trajectory, board=args.board, fps=args.fps, realtime=not args.lockstep, seed=args.seed
+            trajectory,
+            board=args.board,
+            fps=args.fps,
+            realtime=not args.lockstep,
+            seed=args.seed,
+            **_sim_options(args),
         )
     except BoardUnavailable as err:
         raise CommandError(_one_line(err)) from None
     try:
         _check_version(rig.status)
-        tracker = TrackerAdapter()
-        rec = Recorder(args.out, name, {**meta, **rig.meta(), "tracker": tracker.info()})
-        loop = rig.build_loop(
-            trajectory,
-            controller,
-            recorder=rec,
-            config=config,
-            on_status=status_line,
-            tracker=tracker,
+        return _record_and_run(
+            args,
+            name,
+            {**meta, **rig.meta()},
+            rig.tracker(),
+            lambda common: rig.build_loop(
+                trajectory, controller, config=config, on_status=status_line, **common
+            ),
         )
-        return loop.run()
     finally:
         rig.close()
 
@@ -384,8 +440,7 @@ def _run_hw(args, trajectory, controller, config, name, meta, status_line):
 
     from magcarrier.rig.calibration import CoilCalibration
     from magcarrier.rig.camera import CameraError, open_camera
-    from magcarrier.rig.dataset import Recorder
-    from magcarrier.rig.session import TrackerAdapter, build_loop
+    from magcarrier.rig.session import build_loop, rig_system, rig_tracker
     from magcarrier.vision.calibration import Calibration
     from magcarrier.vision.detect import detect
 
@@ -410,34 +465,27 @@ def _run_hw(args, trajectory, controller, config, name, meta, status_line):
         else:
             cal = Calibration.from_particle(det.radius, width=w, height=h)
         coils = CoilCalibration.from_spec()
-        tracker = TrackerAdapter()
-        rec = Recorder(
-            args.out,
+        system = rig_system()
+        hw_meta = {
+            "rig": "hardware",
+            "board": {"kind": "arduino-uno", "port": args.port},
+            "firmware_version": f"{status.version[0]}.{status.version[1]}",
+            "camera": camera.info(),
+            "calibration": asdict(cal),
+            "coils": coils.to_dict(),
+        }
+        cam = camera
+        return _record_and_run(
+            args,
             name,
-            {
-                **meta,
-                "rig": "hardware",
-                "board": {"kind": "arduino-uno", "port": args.port},
-                "firmware_version": f"{status.version[0]}.{status.version[1]}",
-                "camera": camera.info(),
-                "calibration": asdict(cal),
-                "coils": coils.to_dict(),
-                "tracker": tracker.info(),
-            },
-        )
-        loop = build_loop(
-            camera=camera,
-            link=link,
-            trajectory=trajectory,
-            controller=controller,
-            calibration=cal,
-            coils=coils,
-            config=config,
-            recorder=rec,
-            tracker=tracker,
-            on_status=status_line,
-        )
-        return loop.run()
+            {**meta, **hw_meta},
+            rig_tracker(system, fps=cam.fps, pixel_size=cal.pixel_size),
+            lambda common: build_loop(
+                camera=cam, link=link, trajectory=trajectory, controller=controller,
+                calibration=cal, system=system, coils=coils, config=config,
+                on_status=status_line, **common,
+            ),
+        )  # fmt: skip
     finally:
         _safe_stop(link)
         if camera is not None:

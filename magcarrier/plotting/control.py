@@ -30,6 +30,15 @@ __all__ = [
 ]
 
 MM = 1e3
+RUNAWAY_UM = 5000.0
+"""SSE above which a Fig 15 run counts as a runaway (drawn as × at the top), µm."""
+_GAIN_LABELS = {
+    ("pid", "hand"): "hand (= A-NPID hand's initial gains)",
+    ("pid", "tuned"): "tuned (linear part)",
+    ("anpid", "hand"): "hand, paper's MIT rule",
+    ("anpid", "hand_normalized"): "hand, normalised MIT rule",
+    ("anpid", "tuned"): "tuned, paper's MIT rule",
+}
 
 
 def plot_tracking(ax: Axes, scene: Scene, result: SimResult, j: int = 0, title: str = "") -> None:
@@ -103,7 +112,8 @@ def figure_gains(result: SimResult, scale: float, j: int = 0, title: str = "") -
 def figure_fig15(rows: Sequence[Fig15Row], paper_sse_um: dict[str, float]) -> Figure:
     """Fig 15: steady-state error (µm, log) vs speed; one panel per scenario.
 
-    Colour: controller and gain set; solid: meniscus on, dotted: off; ×: the run diverged;
+    Colour: controller and gain set; solid: meniscus on, dotted: off; × at the top: the run
+    diverged or its SSE exceeds :data:`RUNAWAY_UM`;
     error bars: standard deviation over the noise seeds. A PID row identical to one
     already drawn (gain sets sharing their linear part) is drawn once.
     """
@@ -129,32 +139,30 @@ def figure_fig15(rows: Sequence[Fig15Row], paper_sse_um: dict[str, float]) -> Fi
             if key in drawn:
                 continue
             drawn.add(key)
-            div = np.array(r.diverged)
-            if div.any():
-                ax.plot(
-                    np.array(r.speeds)[div] * 1e6,
-                    np.minimum(np.array(r.sse_um)[div], 1e4),
-                    "x",
-                    color=colors.get((r.controller, r.gains), "k"),
-                    ms=9,
-                )
-            if r.sse_sd_um:
+            color = colors.get((r.controller, r.gains), "k")
+            speeds = np.array(r.speeds) * 1e6
+            sse = np.array(r.sse_um, dtype=float)
+            bad = np.array(r.diverged) | ~np.isfinite(sse) | (sse > RUNAWAY_UM)
+            if bad.any():
+                ax.plot(speeds[bad], np.full(bad.sum(), 1e4), "x", color=color, ms=9)
+            if r.sse_sd_um and (~bad).any():
                 ax.errorbar(
-                    np.array(r.speeds) * 1e6,
-                    np.clip(r.sse_um, 1e-2, 1e4),
-                    yerr=r.sse_sd_um,
+                    speeds[~bad],
+                    np.clip(sse[~bad], 1e-2, 1e4),
+                    yerr=np.array(r.sse_sd_um)[~bad],
                     fmt="none",
-                    ecolor=colors.get((r.controller, r.gains), "k"),
+                    ecolor=color,
                     elinewidth=0.8,
                     capsize=2,
                 )
             ax.plot(
-                np.array(r.speeds) * 1e6,
-                np.clip(r.sse_um, 1e-2, 1e4),
+                speeds,
+                np.where(bad, 1e4, np.clip(sse, 1e-2, 1e4)),
                 "-" if r.meniscus else ":",
                 marker=markers[r.controller],
-                color=colors.get((r.controller, r.gains), "k"),
-                label=f"{'A-NPID' if r.controller == 'anpid' else 'PID'} {r.gains}"
+                color=color,
+                label=f"{'A-NPID' if r.controller == 'anpid' else 'PID'} "
+                f"{_GAIN_LABELS.get((r.controller, r.gains), r.gains)}"
                 f"{'' if r.meniscus else ' (no meniscus)'}",
             )
         for kind, v in paper_sse_um.items():

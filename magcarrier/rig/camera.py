@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +30,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from magcarrier.validation import require_positive
+from magcarrier.validation import require_int, require_positive
 
 __all__ = [
     "Camera",
@@ -341,7 +342,10 @@ class SimulatedCamera(Camera):
     """Renders frames of a simulated plant at a fixed frame rate.
 
     Each frame first advances the plant by one frame period, then renders the
-    particle at its new true position.
+    particle where it was ``latency_frames`` periods earlier (0: at its new true
+    position): the exposure, readout and transfer of a real camera deliver a
+    frame after it was exposed. ``Frame.truth`` is the true position at the
+    exposure, the one the image shows.
 
     Parameters
     ----------
@@ -367,6 +371,8 @@ class SimulatedCamera(Camera):
         ``hide(index) -> bool``: frames rendered without the particle.
     duration_s : float, optional
         End of the stream, s of stream time.
+    latency_frames : int
+        Camera latency, whole frame periods (0-10).
     """
 
     def __init__(
@@ -379,9 +385,12 @@ class SimulatedCamera(Camera):
         drop: Callable[[int], bool] | None = None,
         hide: Callable[[int], bool] | None = None,
         duration_s: float | None = None,
+        latency_frames: int = 0,
     ) -> None:
         super().__init__()
         self.fps = require_positive("fps", fps)
+        self.latency_frames = require_int("latency_frames", latency_frames, minimum=0, maximum=10)
+        self._exposed: deque[NDArray[np.float64]] = deque(maxlen=self.latency_frames + 1)
         if duration_s is not None:
             require_positive("duration_s", duration_s)
         self.plant = plant
@@ -409,7 +418,8 @@ class SimulatedCamera(Camera):
             if i > 0:
                 self.plant.advance(1.0 / self.fps)
             self._index += 1
-            truth = np.array(self.plant.position, dtype=float)
+            self._exposed.append(np.array(self.plant.position, dtype=float))
+            truth = self._exposed[0].copy()  # exposed latency_frames periods ago
             if self._drop(i):
                 return Frame(np.empty((0, 0, 3), np.uint8), i, t, time.perf_counter(), truth)
             image = self.renderer(None if self._hide(i) else truth, i)
@@ -462,7 +472,12 @@ class SimulatedCamera(Camera):
 
     def info(self) -> dict[str, Any]:
         """Frame rate and mode, for the metadata."""
-        return {"kind": "simulated", "fps": self.fps, "realtime": self.realtime}
+        return {
+            "kind": "simulated",
+            "fps": self.fps,
+            "realtime": self.realtime,
+            "latency_frames": self.latency_frames,
+        }
 
     def close(self) -> None:
         """Stop the producer thread (realtime mode)."""

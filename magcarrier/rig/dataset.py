@@ -100,7 +100,17 @@ def _c(name: str, unit: str, description: str) -> Column:
     return Column(name, unit, description)
 
 
+def _xy(name: str, unit: str, description: str) -> tuple[Column, Column]:
+    """The x and y columns of one quantity: ``{a}`` in the name and description is the axis."""
+    return tuple(_c(name.format(a=a), unit, description.format(a=a)) for a in "xy")  # type: ignore[return-value]
+
+
 _COILS = (("px", "+x"), ("mx", "-x"), ("py", "+y"), ("my", "-y"))
+_GAINS = (
+    ("kp", "controller unit/m", "proportional"),
+    ("ki", "controller unit/(m·s)", "integral"),
+    ("kd", "controller unit·s/m", "derivative"),
+)
 
 #: The columns of a rig run, in table order (the control loop writes these).
 RUN_COLUMNS: tuple[Column, ...] = (
@@ -112,38 +122,27 @@ RUN_COLUMNS: tuple[Column, ...] = (
     _c("det_y_px", "px", "detected particle centre, image row (empty when not found)"),
     _c("det_radius_px", "px", "detected particle radius (empty when not found)"),
     _c("det_quality", "1", "detector quality score (empty when not found)"),
-    _c("det_x_m", "m", "detected centre in the reservoir frame, x (empty when not found)"),
-    _c("det_y_m", "m", "detected centre in the reservoir frame, y (empty when not found)"),
-    _c("est_x_m", "m", "tracker (Kalman) position estimate, x"),
-    _c("est_y_m", "m", "tracker (Kalman) position estimate, y"),
-    _c("est_vx_m_s", "m/s", "tracker velocity estimate, x"),
-    _c("est_vy_m_s", "m/s", "tracker velocity estimate, y"),
+    *_xy("det_{a}_m", "m", "detected centre in the reservoir frame, {a} (empty when not found)"),
+    *_xy("est_{a}_m", "m", "tracker (Kalman) position estimate, {a}"),
+    *_xy("est_v{a}_m_s", "m/s", "tracker velocity estimate, {a}"),
     _c("lost", "1", "1 while the tracker has lost the particle, else 0"),
-    _c("ref_x_m", "m", "reference trajectory position at t_s, x"),
-    _c("ref_y_m", "m", "reference trajectory position at t_s, y"),
-    _c("err_x_m", "m", "tracking error ref_x_m - est_x_m"),
-    _c("err_y_m", "m", "tracking error ref_y_m - est_y_m"),
-    _c(
-        "u_x",
+    *_xy("ref_{a}_m", "m", "reference trajectory position at t_s, {a}"),
+    *_xy("err_{a}_m", "m", "tracking error ref_{a}_m - est_{a}_m"),
+    *_xy(
+        "u_{a}",
         "controller unit",
-        "controller output, x axis (unit in meta.json: controller.output_unit)",
-    ),
-    _c(
-        "u_y",
-        "controller unit",
-        "controller output, y axis (unit in meta.json: controller.output_unit)",
+        "controller output, {a} axis (unit in meta.json: controller.output_unit)",
     ),
     *(_c(f"i_{k}_A", "A", f"current commanded to the {s} coil") for k, s in _COILS),
     *(
         _c(f"duty_{k}", "1", f"PWM duty sent to the {s} coil's driver, in [0, 1]")
         for k, s in _COILS
     ),
-    _c("kp_x", "controller unit/m", "proportional gain in use, x axis"),
-    _c("ki_x", "controller unit/(m·s)", "integral gain in use, x axis"),
-    _c("kd_x", "controller unit·s/m", "derivative gain in use, x axis"),
-    _c("kp_y", "controller unit/m", "proportional gain in use, y axis"),
-    _c("ki_y", "controller unit/(m·s)", "integral gain in use, y axis"),
-    _c("kd_y", "controller unit·s/m", "derivative gain in use, y axis"),
+    *(
+        _c(f"{g}_{a}", unit, f"{what} gain in use, {a} axis")
+        for a in "xy"
+        for g, unit, what in _GAINS
+    ),
     _c(
         "compute_s",
         "s",
@@ -162,8 +161,12 @@ RUN_COLUMNS: tuple[Column, ...] = (
         "loop latency: frame arrival on the host to the SET command written and acknowledged",
     ),
     _c("period_s", "s", "host time between this frame's arrival and the previous one's"),
-    _c("truth_x_m", "m", "true particle position, x (simulated rig only; empty on hardware)"),
-    _c("truth_y_m", "m", "true particle position, y (simulated rig only; empty on hardware)"),
+    *_xy(
+        "truth_{a}_m",
+        "m",
+        "true particle position at the frame's exposure, {a} (simulated rig only; empty on "
+        "hardware)",
+    ),
 )
 
 

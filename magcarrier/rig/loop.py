@@ -239,7 +239,11 @@ Detector = Callable[[NDArray[np.uint8], NDArray[np.float64] | None], Any]
 """``detector(image, prediction_px (2,) or None) -> Detection | None`` (``.x``, ``.y``, ``.radius``, ``.quality``)."""
 
 Tracker = Callable[[float, NDArray[np.float64] | None], Estimate]
-"""``tracker(t_s, measured xy (2,) m or None) -> Estimate``."""
+"""``tracker(t_s, measured xy (2,) m or None) -> Estimate``. A tracker that also has
+``commanded(currents (4,) A, xy (2,) m)`` is told, after each SET, the currents the
+loop sent (zeros after a STOP) and the estimate they were computed at, so that it
+can drive its next prediction with the commanded force
+(:class:`magcarrier.rig.session.TrackerAdapter`)."""
 
 Allocator = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 """``allocator(command (2,), position (2,) m) -> currents (4,) A``."""
@@ -378,6 +382,9 @@ class ControlLoop:
         else:
             self.link.set_duties(duties)
         done = time.perf_counter()
+        notify = getattr(self.tracker, "commanded", None)
+        if notify is not None:  # after the SET: the force-driven tracker's next prediction
+            notify(self.coils.currents(duties), pos)
         latency = done - frame.arrival
         period = (
             frame.arrival - ctx["arrival_prev"] if ctx["arrival_prev"] is not None else math.nan

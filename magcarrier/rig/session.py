@@ -27,35 +27,46 @@ from magcarrier.rig.calibration import CoilCalibration
 from magcarrier.rig.camera import Camera
 from magcarrier.rig.dataset import Recorder
 from magcarrier.rig.loop import ControlLoop, Estimate, Link, LoopConfig
-from magcarrier.validation import ParameterError, require_positive
+from magcarrier.validation import ParameterError, require_int, require_positive
 
 __all__ = [
     "CONTROLLERS",
+    "DETECTOR_RMS_PX",
     "RIG_GAINS",
+    "ForceModel",
     "TrackerAdapter",
     "build_loop",
     "controller_meta",
+    "model_force",
     "plan_reference",
     "rig_controller",
+    "rig_system",
+    "rig_tracker",
     "rig_tracker_params",
 ]
 
 CONTROLLERS = ("pid", "npid", "anpid")
 
 #: The rig's default gains, output = signed axis current (A), error in m.
-#: Chosen on the simulated rig (full actuation-map plant, 8-bit PWM of the
-#: firmware, one frame of latency) for the paper's speeds (35-58 µm/s): the
-#: current that moves the particle at those speeds is a few mA, so the
-#: proportional gain is a few hundred A/m; the integral removes the dead band
-#: of the PWM's current steps. A-NPID adapts k_p and k_i by the MIT rule
-#: against a 0.3 s reference model (γ = 1e10: the gains drift by a few percent
-#: over a run; in the batch simulator γ up to 3e10 lowers the ISE by a few
-#: percent, 1e11 starts to hurt one axis); NPID/A-NPID's cosh terms add about
-#: 1 A/m to the gains (Eq 24 taken literally, see magcarrier.controllers).
-#: The output is limited to ±100 mA (about 10 mm/s at the centre, far above
-#: the paper's speeds), which keeps a large initial error from launching the
-#: particle and keeps the anti-windup effective.
-_PID_BASE = {"kp": 400.0, "ki": 600.0, "kd": 0.0, "tf": 0.05, "u_min": -0.1, "u_max": 0.1}
+#: Chosen for the simulated rig as it stands for the physical one: the coils'
+#: physically consistent core factor (:func:`magcarrier.simulate.physical_core_factor`,
+#: ≈ 5.7: ≈ 3.9 mm/s per A² at the centre), the spec's 15 V supply and the
+#: firmware's 8-bit PWM (9.5 mA steps), one frame of camera latency at 30
+#: frames/s, the wall meniscus, Brownian motion and a true coil force 26 % below
+#: the controller's model (:data:`magcarrier.rig.simrig.RIG_MISMATCH`). Holding
+#: the particle against the meniscus takes about 0.2 A, so the current moves the
+#: particle at the paper's speeds near ``dv/dI ≈ 2·3.9e-3·0.2 ≈ 1.6 mm/s per A``.
+#: Batch-simulator sweep (:func:`magcarrier.simulate.simulate`, the same system,
+#: 255-level currents, paper scene at 58 and 35 µm/s, γ = 1e10 and 1e11):
+#: ``k_p`` 1e3 → 8e3 A/m lowers the ISE from ~0.05 to ~0.0005 mm²·s and the start
+#: deviation from 200 to 45 µm; ``k_p`` = 1.6e4 A/m starts a PWM limit cycle
+#: (steady-state error 8 µm instead of 0.4 µm) and 3.2e4 collides. We take
+#: ``k_p`` = 8e3 A/m (half the limit-cycle onset) and ``k_i`` = 2e4 A/(m·s)
+#: (4e4 is a little better, 8e4 starts to raise the steady-state error). A-NPID
+#: adapts ``k_p``, ``k_i`` by the MIT rule against a 0.3 s reference model
+#: (γ = 1e11; 1e10 gives the same ISE to 2 digits). The output is limited to
+#: ±0.6 A (≈ 1.4 mm/s at the centre, three times the meniscus hold).
+_PID_BASE = {"kp": 8e3, "ki": 2e4, "kd": 0.0, "tf": 0.05, "u_min": -0.6, "u_max": 0.6}
 _NPID_WEIGHTS = {"w1": 2e3, "w2": 2e3, "w3": 0.0}
 RIG_GAINS: dict[str, dict[str, float]] = {
     "pid": dict(_PID_BASE),
@@ -63,31 +74,78 @@ RIG_GAINS: dict[str, dict[str, float]] = {
     "anpid": {
         **_PID_BASE,
         **_NPID_WEIGHTS,
-        "gamma1": 1e10,
-        "gamma2": 1e10,
+        "gamma1": 1e11,
+        "gamma2": 1e11,
         "gamma3": 0.0,
         "tm": 0.3,
-        "gain_max": 5e3,
+        "gain_max": 1e5,
     },
 }
 
+#: Detector's RMS centre error on the simulated rig's frames, px: measured
+#: 0.03-0.06 px with :func:`magcarrier.vision.evaluation.detection_errors` on the
+#: default rendering (``tests/test_rig_loop.py`` checks it), taken with margin.
+DETECTOR_RMS_PX = 0.1
 
-def rig_tracker_params() -> Any:
-    """Tracker settings for the rig's particle.
+#: Relative uncertainty of the tracker's force model (the controller's model of
+#: the coils and the particle against the truth: core factor and χm are each
+#: known to about 10-20 %), used for the process noise.
+FORCE_MODEL_UNCERTAINTY = 0.3
 
-    The measurement noise is the detector's (≈0.3 µm RMS on the rendered
-    frames) with margin, 1 µm. The white-acceleration level sets the
-    filter's tracking index ``λ = σ_a·T²/σ_z``: 5e-3 m/s² gives λ ≈ 5.6 at
-    30 frames/s, a filter that follows the particle's quick velocity changes
-    (PWM steps, the meniscus) without the undamped velocity see-saw of a
-    much larger ``σ_a`` (the α-β limit α → 1, β → 2), whose coasting
-    prediction would be off by the see-saw's amplitude. The gate is widened to
-    a 1 - 1e-9 χ² probability (6.4σ): real motion between frames is not
-    rejected, a detection tens of µm off still is.
+#: Largest particle speed the rig's runs command, m/s (the meniscus hold near
+#: the start, about 0.2 mm/s, dominates the paper's 35-58 µm/s).
+RIG_SPEED_SCALE = 2e-4
+
+
+def rig_tracker_params(
+    *,
+    drag_coefficient: float | None = None,
+    pixel_size: float = 7e-6,
+    rms_px: float = DETECTOR_RMS_PX,
+    fps: float = 30.0,
+) -> Any:
+    """Tracker settings for the rig's particle, from the physics and the detector's noise.
+
+    The tracker's prediction is driven by the commanded magnetic force
+    (:class:`TrackerAdapter`): the overdamped particle (``m/c`` < 1 ms) moves
+    at ``F/c`` within a fraction of a frame, so what is left to the
+    white-acceleration model is what the force model does not explain: its
+    error, :data:`FORCE_MODEL_UNCERTAINTY` of the commanded velocity, whose
+    scale :data:`RIG_SPEED_SCALE` can change within a frame, plus the slowly
+    varying meniscus drift. Hence ``σ_a = 0.3 · 2e-4 m/s · fps`` (1.8e-3 m/s²
+    at 30 frames/s). Brownian motion (``√(2DT)`` ≈ 0.02 µm per frame for the
+    100 µm particle) is negligible beside it. ``R`` is the detector's measured
+    error (:meth:`TrackerParams.from_detector`, ``rms_px`` × ``pixel_size``).
+    The χ² gate stays at its default 0.9999 probability: a detection several
+    µm off the force-driven prediction is an outlier.
+
+    Parameters
+    ----------
+    drag_coefficient : float, optional
+        Stokes drag of the particle, N·s/m (default the paper particle's
+        ``Particle().drag_coefficient``).
+    pixel_size : float
+        Camera scale, m/px (default the simulated camera's 7 µm).
+    rms_px : float
+        Detector's RMS centre error, px.
+    fps : float
+        Camera frame rate, frames/s.
+
+    Returns
+    -------
+    magcarrier.tracker.TrackerParams
     """
+    from magcarrier.particle import Particle
     from magcarrier.tracker import TrackerParams
 
-    return TrackerParams(accel_std=5e-3, measurement_std=1e-6, gate_probability=1 - 1e-9)
+    fps = require_positive("fps", fps)
+    c = Particle().drag_coefficient if drag_coefficient is None else drag_coefficient
+    return TrackerParams.from_detector(
+        rms_px,
+        pixel_size,
+        accel_std=FORCE_MODEL_UNCERTAINTY * RIG_SPEED_SCALE * fps,
+        drag_coefficient=c,
+    )
 
 
 def rig_controller(
@@ -103,7 +161,7 @@ def rig_controller(
         Parameters overriding :data:`RIG_GAINS` (a JSON object, or a file
         holding one, optionally under a ``"params"`` or ``kind`` key).
     i_max : float, optional
-        Output limit ±i_max, A (default: :data:`RIG_GAINS`' ±0.1 A).
+        Output limit ±i_max, A (default: :data:`RIG_GAINS`' ±0.6 A).
 
     Raises
     ------
@@ -185,47 +243,119 @@ def plan_reference(scene: Any, speed: float) -> tuple[Any, Any]:
     return result, Trajectory.from_path(result.path, speed=speed)
 
 
+ForceModel = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
+"""``force(currents (4,) A, position (2,) m) -> (2,) N``: the modelled magnetic force."""
+
+
+def model_force(system: Any) -> ForceModel:
+    """The controller's model of the magnetic force, for the tracker's prediction.
+
+    Parameters
+    ----------
+    system : magcarrier.simulate.System
+        Its *model* (not the truth): ``system.actuation`` (the four-coil map,
+        :meth:`magcarrier.actuation.ActuationMap.force`) with
+        ``system.model_particle``, or without a map the paper's linear law
+        ``F = a·b·(I₊ - I₋)`` per axis (:class:`magcarrier.plant.PaperPlant`
+        of the model particle).
+
+    Returns
+    -------
+    callable
+        See :data:`ForceModel`.
+    """
+    if system.actuation is not None:
+        act, particle = system.actuation, system.model_particle
+
+        def force(currents: NDArray[np.float64], xy: NDArray[np.float64]) -> NDArray[np.float64]:
+            return act.force(xy, currents, particle)
+
+        return force
+    from magcarrier.paper import b_constant
+    from magcarrier.plant import PaperPlant
+
+    b = system.b if system.b is not None else b_constant("paper")
+    return PaperPlant.from_particle(system.model_particle, b).force
+
+
 class TrackerAdapter:
     """Calls :class:`magcarrier.tracker.Tracker` with the loop's ``(t, xy | None) -> Estimate``.
 
-    The tracker's constant-velocity model cannot follow the rig's overdamped
-    particle when the coil force changes abruptly: its velocity then jumps
-    within a frame and the statistical gate rejects true detections, so the
-    track coasts away from the particle. The adapter adds a physical gate: a
-    detection the tracker rejected but that lies within ``max_jump`` of its
-    prediction is taken as real motion and the track restarts there
-    (:meth:`Tracker.reset`, counted in :attr:`restarts`); farther detections
-    stay rejected (debris, a false detection).
+    The rig's particle is overdamped (``m/c`` < 1 ms): its velocity follows the
+    coil force within a fraction of a frame, so a constant-velocity model
+    alone sees every change of the command as a velocity jump. The adapter
+    therefore drives the tracker's prediction with the force the loop
+    commanded (``Tracker.update(t, xy, force=F)``: the particle moves at
+    ``F/c``), computed by ``force`` from the currents the loop sent
+    (:meth:`commanded`, called by :class:`~magcarrier.rig.loop.ControlLoop`
+    after each SET). The tracker's velocity state then only holds the drift
+    the model does not explain (its force error, the meniscus), its χ² gate
+    rejects real outliers (debris, a false detection), and a track is
+    re-acquired only after a real loss (``max_misses`` frames without an
+    accepted detection).
 
     Parameters
     ----------
     tracker : object, optional
-        A tracker with ``update(t_s, xy_m | None)`` returning an estimate with
-        ``position`` (2,) m, ``velocity`` (2,) m/s, ``lost`` and ``accepted``;
-        default ``magcarrier.tracker.Tracker(rig_tracker_params())``.
-    max_jump : float
-        Largest plausible distance between a detection and the prediction, m
-        (default 500 µm: 15 mm/s at 30 frames/s, beyond what the rig's current
-        limit lets the particle reach).
+        A tracker with ``update(t_s, xy_m | None, force=None)`` returning an
+        estimate with ``position`` (2,) m, ``velocity`` (2,) m/s and ``lost``;
+        default ``Tracker(rig_tracker_params(), keep_history=False)``. The
+        force drive needs its ``params.drag_coefficient``.
+    force : callable, optional
+        See :data:`ForceModel` (e.g. :func:`model_force`); ``None``: an
+        undriven constant-velocity tracker.
+    delay_frames : int
+        Camera latency in frames: the frame at ``t_k`` shows the motion under
+        the command sent ``1 + delay_frames`` frames earlier (0: the frame
+        is exposed when it arrives).
+
+    Attributes
+    ----------
+    rejected : int
+        Detections the tracker's gate rejected so far.
     """
 
-    def __init__(self, tracker: Any = None, max_jump: float = 500e-6) -> None:
+    def __init__(
+        self, tracker: Any = None, force: ForceModel | None = None, delay_frames: int = 0
+    ) -> None:
+        from collections import deque
+
         if tracker is None:
             from magcarrier.tracker import Tracker
 
-            tracker = Tracker(rig_tracker_params())
+            tracker = Tracker(rig_tracker_params(), keep_history=False)
         self.tracker = tracker
-        self.max_jump = require_positive("max_jump", max_jump)
-        self.restarts = 0
+        self.force = force
+        self.delay_frames = require_int("delay_frames", delay_frames, minimum=0, maximum=10)
+        self._forces: deque[NDArray[np.float64]] = deque(maxlen=self.delay_frames + 1)
+        params = getattr(tracker, "params", None)
+        self.driven = force is not None and getattr(params, "drag_coefficient", None) is not None
+        self.rejected = 0
+
+    def commanded(self, currents: NDArray[np.float64], xy: NDArray[np.float64]) -> None:
+        """Record the coil currents (4,) A the loop sent at the estimate ``xy`` (2,) m."""
+        if not self.driven:
+            return
+        p = np.asarray(xy, dtype=float).reshape(2)
+        i = np.asarray(currents, dtype=float).reshape(4)
+        f = np.zeros(2)
+        if np.all(np.isfinite(p)) and np.any(i != 0):
+            f = np.asarray(self.force(i, p), dtype=float).reshape(2)  # type: ignore[misc]
+        self._forces.append(f)
+
+    def pending_force(self) -> NDArray[np.float64]:
+        """The force that moved the particle into the next frame, (2,) N (0 before any command)."""
+        if len(self._forces) < self.delay_frames + 1:
+            return np.zeros(2)
+        return self._forces[0].copy()
 
     def __call__(self, t: float, xy: NDArray[np.float64] | None) -> Estimate:
-        est = self.tracker.update(t, xy)
-        if xy is not None and not getattr(est, "accepted", True) and hasattr(self.tracker, "reset"):
-            jump = float(np.hypot(*(np.asarray(xy, dtype=float) - np.asarray(est.position))))
-            if jump <= self.max_jump:
-                self.tracker.reset()
-                self.restarts += 1
-                est = self.tracker.update(t, xy)
+        if self.driven:
+            est = self.tracker.update(t, xy, force=self.pending_force())
+        else:
+            est = self.tracker.update(t, xy)
+        if xy is not None and not getattr(est, "accepted", True):
+            self.rejected += 1
         lost = bool(getattr(est, "lost", getattr(self.tracker, "lost", False)))
         return Estimate(
             np.asarray(est.position, dtype=float).reshape(2),
@@ -239,8 +369,52 @@ class TrackerAdapter:
         return {
             "kind": type(self.tracker).__name__,
             "params": asdict(p) if is_dataclass(p) else None,
-            "max_jump_m": self.max_jump,
+            "force_driven": self.driven,
+            "delay_frames": self.delay_frames,
         }
+
+
+def rig_system(mode: Literal["force", "paper"] = "paper", core_factor: float | None = None) -> Any:
+    """The controller's model of the rig: the full four-coil model at the physical core factor.
+
+    Parameters
+    ----------
+    mode : {"paper", "force"}
+        Allocation mode.
+    core_factor : float, optional
+        Coil core factor (default :func:`magcarrier.simulate.physical_core_factor`,
+        ≈ 5.7; the paper's bare μr is 100).
+    """
+    from magcarrier.simulate import System, physical_core_factor
+
+    cf = physical_core_factor() if core_factor is None else core_factor
+    return System.build("full", mode, core_factor=cf)
+
+
+def rig_tracker(
+    system: Any, *, delay_frames: int = 0, fps: float = 30.0, pixel_size: float = 7e-6
+) -> TrackerAdapter:
+    """The rig's tracker: :func:`rig_tracker_params` driven by ``system``'s force model.
+
+    Parameters
+    ----------
+    system : magcarrier.simulate.System
+        The controller's model (:func:`model_force`; its model particle's drag).
+    delay_frames : int
+        Camera latency, frames (:class:`TrackerAdapter`).
+    fps : float
+        Camera frame rate, frames/s.
+    pixel_size : float
+        Camera scale, m/px.
+    """
+    from magcarrier.tracker import Tracker
+
+    params = rig_tracker_params(
+        drag_coefficient=system.model_particle.drag_coefficient, pixel_size=pixel_size, fps=fps
+    )
+    return TrackerAdapter(
+        Tracker(params, keep_history=False), model_force(system), delay_frames=delay_frames
+    )
 
 
 def build_loop(
@@ -275,7 +449,7 @@ def build_loop(
         Pixels ↔ reservoir frame.
     system : magcarrier.simulate.System, optional
         The controller's model (actuation map and particle for ``"force"``
-        allocation); default ``System.build("full", mode)``.
+        allocation and the tracker's force drive); default :func:`rig_system`.
     coils : CoilCalibration, optional
         Currents → duties; default :meth:`CoilCalibration.from_spec`.
     config : LoopConfig, optional
@@ -283,7 +457,7 @@ def build_loop(
     recorder : Recorder, optional
         Dataset recorder.
     tracker : callable, optional
-        ``(t, xy | None) -> Estimate``; default :class:`TrackerAdapter`.
+        ``(t, xy | None) -> Estimate``; default :func:`rig_tracker` on ``system``.
     detector_params : magcarrier.vision.detect.DetectorParams, optional
         Detector settings.
     mode : {"force", "paper"}
@@ -292,11 +466,10 @@ def build_loop(
         Called with each recorded row.
     """
     from magcarrier.allocation import allocate
-    from magcarrier.simulate import System
     from magcarrier.vision.detect import detect
 
     if system is None:
-        system = System.build("full", mode)
+        system = rig_system(mode)
     coils = coils if coils is not None else CoilCalibration.from_spec()
     i_max = float(min(system.i_max, np.min(coils.max_current)))
 
@@ -315,7 +488,7 @@ def build_loop(
         detector=detector,
         to_world=calibration.to_world,
         to_pixels=calibration.to_pixels,
-        tracker=tracker if tracker is not None else TrackerAdapter(),
+        tracker=tracker if tracker is not None else rig_tracker(system, fps=camera.fps),
         reference=reference,
         reference_duration=float(trajectory.t[-1]),
         goal=np.asarray(trajectory.pos[-1], dtype=float),

@@ -21,12 +21,22 @@
   plant under the firmware's watchdog, as on the real rig;
 * a **camera**: :class:`magcarrier.rig.camera.SimulatedCamera` rendering the
   plant's true position with :class:`magcarrier.vision.render.Renderer`.
+
+*Rig-like by default.* The simulated rig stands for the physical one, so by
+default it has the lab's imperfections, each switchable and recorded in the
+run's ``meta.json`` (``simulation``): coils with the physically consistent core
+factor (:func:`magcarrier.simulate.physical_core_factor`, ≈ 5.7 instead of the
+paper's bare μr = 100, which stays selectable) on the spec's supply
+(``rig/protocol/protocol.toml``: 15 V), the wall meniscus, Brownian motion, a
+true plant that differs from the controller's model (:data:`RIG_MISMATCH`),
+one frame of camera latency, and the real detector on rendered frames.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from dataclasses import asdict
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -36,6 +46,7 @@ from magcarrier.rig.calibration import CoilCalibration
 from magcarrier.validation import ParameterError, require, require_int, require_points
 
 __all__ = [
+    "RIG_MISMATCH",
     "Board",
     "BoardUnavailable",
     "SimPlant",
@@ -283,23 +294,30 @@ def simavr_available() -> bool:
     return SimBoard.available()
 
 
-SIM_SUPPLY_VOLTAGE = 5.0
-"""Coil supply of the simulated rig, V (see :func:`sim_coils`)."""
-
-
 def sim_coils() -> CoilCalibration:
-    """The simulated rig's coil calibration: the spec's coils on a 5 V supply.
+    """The simulated rig's coil calibration: the spec's coils and supply (:meth:`CoilCalibration.from_spec`).
 
-    Our field model makes the particle very responsive (about 1 m/s per A² at
-    the reservoir centre), so the few-mA currents of the paper's speeds sit on
-    the first steps of the firmware's 8-bit PWM: on the spec's 15 V supply one
-    PWM step is ≈ 9.5 mA and the particle would dither by tens of µm per frame.
-    5 V (about the lowest an L298N takes) makes the steps 3 mA; the maximum
-    current, 0.6 A at the firmware's duty cap, is still far above what the runs
-    need (a few tens of mA). A real rig sets its own supply here and in
+    With the physically consistent core factor the particle moves at about
+    3.9 mm/s per A² at the centre, so the paper's speeds take 0.1-0.2 A; one
+    step of the firmware's 8-bit PWM on the 15 V supply (≈ 9.5 mA) changes
+    that speed by a few µm/s only. A real rig sets its own supply in
     ``rig/protocol/protocol.toml``.
     """
-    return CoilCalibration.from_spec(supply_voltage=SIM_SUPPLY_VOLTAGE)
+    return CoilCalibration.from_spec()
+
+
+def _rig_mismatch() -> Any:
+    from magcarrier.disturbances import Mismatch
+
+    return Mismatch(core_factor=-0.1, susceptibility=-0.1)
+
+
+RIG_MISMATCH = _rig_mismatch()
+"""Default model mismatch of the simulated rig: the true core factor and χm are
+each 10 % below the controller's model, so the true coil force is 26 % weaker
+(``0.9²`` from the field, about ``0.9`` from χm): the core-factor estimate rests
+on a demagnetisation model of the rod (:class:`magcarrier.core.CoreModel`), and
+χm of a commercial particle is known to tens of percent."""
 
 
 class SimRig:
@@ -318,13 +336,22 @@ class SimRig:
     seed : int
         Seed of the rendered scene, the sensor noise and the Brownian motion.
     model : {"full", "paper"}
-        True plant (:meth:`magcarrier.simulate.System.build`).
+        Plant model level (:meth:`magcarrier.simulate.System.build`).
     mode : {"paper", "force"}
         Allocation mode (controller output = current or force).
     meniscus : bool
         Wall meniscus force on (:class:`magcarrier.disturbances.Meniscus`).
     brownian : bool
         Brownian motion on.
+    core_factor : float, optional
+        Coil core factor of the model and (before the mismatch) of the truth;
+        default :func:`magcarrier.simulate.physical_core_factor` (≈ 5.7), the
+        paper's bare μr is ``magcarrier.coil.Coil().core_factor`` (100).
+    mismatch : magcarrier.disturbances.Mismatch or None
+        How the true plant differs from the controller's model (default
+        :data:`RIG_MISMATCH`; ``None``: none).
+    latency_frames : int
+        Camera latency, frames (default 1).
     start : array_like, shape (2,), optional
         Initial true position, m.
     drop, hide : callable, optional
@@ -353,7 +380,10 @@ class SimRig:
         model: Literal["full", "paper"] = "full",
         mode: Literal["paper", "force"] = "paper",
         meniscus: bool = True,
-        brownian: bool = False,
+        brownian: bool = True,
+        core_factor: float | None = None,
+        mismatch: Any = RIG_MISMATCH,
+        latency_frames: int = 1,
         start: ArrayLike | None = None,
         drop: Callable[[int], bool] | None = None,
         hide: Callable[[int], bool] | None = None,
@@ -365,9 +395,10 @@ class SimRig:
         from magcarrier.disturbances import Disturbances, Meniscus
         from magcarrier.rig.camera import SimulatedCamera
         from magcarrier.rig.link import FirmwareLink
-        from magcarrier.simulate import System
+        from magcarrier.simulate import System, physical_core_factor
         from magcarrier.vision.render import RenderConfig
 
+        cf = physical_core_factor() if core_factor is None else float(core_factor)
         self.settings = {
             "fps": fps,
             "realtime": realtime,
@@ -376,10 +407,14 @@ class SimRig:
             "mode": mode,
             "meniscus": meniscus,
             "brownian": brownian,
+            "core_factor": cf,
+            "mismatch": None if mismatch is None else asdict(mismatch),
+            "latency_frames": latency_frames,
+            "detector": "magcarrier.vision.detect on rendered frames",
         }
         self.mode = mode
         self.coils = coils if coils is not None else sim_coils()
-        self.system = System.build(model, mode)
+        self.system = System.build(model, mode, core_factor=cf, mismatch=mismatch)
         self.render_config = render_config if render_config is not None else RenderConfig()
         self.calibration = self.render_config.calibration
         self.board: Any = open_board(board)
@@ -409,6 +444,7 @@ class SimRig:
                 drop=drop,
                 hide=hide,
                 duration_s=duration_s,
+                latency_frames=latency_frames,
             )
         except BaseException:
             self.close()
@@ -421,8 +457,6 @@ class SimRig:
 
     def meta(self) -> dict[str, Any]:
         """Metadata of the simulated rig for the dataset."""
-        from dataclasses import asdict
-
         st = self.status
         return {
             "rig": "simulated",
@@ -439,11 +473,25 @@ class SimRig:
                 **self.settings,
                 "substeps": self.plant.substeps,
                 "true_particle": asdict(self.system.particle),
+                "model_particle": asdict(self.system.model_particle),
+                "true_force_scale": float(getattr(self.system.plant, "force_scale", 1.0)),
+                "supply_voltage_v": self.coils.supply_voltage,
             },
             "camera": self.camera.info(),
             "calibration": asdict(self.calibration),
             "coils": self.coils.to_dict(),
         }
+
+    def tracker(self) -> Any:
+        """The rig's force-driven tracker on the controller's model (:func:`~magcarrier.rig.session.rig_tracker`)."""
+        from magcarrier.rig.session import rig_tracker
+
+        return rig_tracker(
+            self.system,
+            delay_frames=self.camera.latency_frames,
+            fps=self.camera.fps,
+            pixel_size=self.calibration.pixel_size,
+        )
 
     def build_loop(
         self,
@@ -472,7 +520,7 @@ class SimRig:
             coils=self.coils,
             config=config,
             recorder=recorder,
-            tracker=tracker,
+            tracker=tracker if tracker is not None else self.tracker(),
             mode=self.mode,
             on_status=on_status,
         )

@@ -28,8 +28,9 @@ the work):
    the plain disk leaves a reduced χ² above 3. A candidate whose refined
    radius or contrast (``min_snr``) is out of range is skipped for the next one.
 
-Speed (``tests/bench/bench_vision.py``): ≈ 1 ms per 640×480 frame, less with a
-prediction (the rig loop's case).
+Speed (``tests/bench/bench_vision.py``): ≈ 0.9 ms per 640×480 frame, ≈ 0.4 ms with a
+prediction (the rig loop's case: only the search window and the margin of the sub-pixel patch
+are converted to grey and segmented).
 """
 
 from __future__ import annotations
@@ -459,8 +460,42 @@ class _Outcome:
     detection: Detection | None
     seg: _Segmentation
     window: tuple[int, int, int, int]
-    grey8: NDArray[np.uint8]
+    grey8: NDArray[np.uint8]  # of the region at ``offset`` that holds the window
     contour: object
+    offset: tuple[int, int] = (0, 0)
+
+
+class _Grey:
+    """The frame's grey versions, converted only where needed.
+
+    A BGR uint8 frame searched in a window around a prediction (the tracking loop's case) is
+    converted in that window plus the margin the sub-pixel patch needs, not as a whole: the
+    same pixel values (the conversion is per pixel), a fraction of the work. Other frames
+    (grey: nothing to convert; uint16: the 8-bit scale comes from the whole frame's peak) and
+    whole-frame searches use the whole frame.
+    """
+
+    def __init__(self, frame: NDArray, margin: int) -> None:
+        self.frame = frame
+        self.margin = margin
+        self.shape = frame.shape[:2]
+        self._full: tuple[NDArray, NDArray[np.uint8], float] | None = None
+        self._partial = frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+
+    def region(
+        self, window: tuple[int, int, int, int]
+    ) -> tuple[NDArray, NDArray[np.uint8], float, tuple[int, int]]:
+        """``(grey, grey8, scale, (x, y))``: grey images of a region holding ``window``
+        with its margin, and the region's top-left pixel."""
+        fh, fw = self.shape
+        m = self.margin
+        x0, y0 = max(window[0] - m, 0), max(window[1] - m, 0)
+        x1, y1 = min(window[2] + m, fw), min(window[3] + m, fh)
+        if self._full is None and self._partial and (x1 - x0) * (y1 - y0) < fh * fw // 2:
+            return (*_to_grey(self.frame[y0:y1, x0:x1]), (x0, y0))
+        if self._full is None:
+            self._full = _to_grey(self.frame)
+        return (*self._full, (0, 0))
 
 
 def _run(
@@ -469,8 +504,9 @@ def _run(
     prediction: ArrayLike | None,
     roi: tuple[int, int, int, int] | None,
 ) -> _Outcome:
-    grey, grey8, scale = _to_grey(frame)
-    fh, fw = grey8.shape
+    fh, fw = frame.shape[:2]
+    # the sub-pixel patch reaches ceil(r + 7) + 2 px beyond a candidate's centre (_refine)
+    grey_of = _Grey(frame, margin=int(np.ceil(p.max_radius_px)) + 10)
     pred = None
     if prediction is not None:
         pred = require_point("prediction", prediction, "px (column, row)")
@@ -495,12 +531,13 @@ def _run(
             windows.insert(0, win)
     for i, window in enumerate(windows):
         x0, y0, x1, y1 = window
-        seg = _segment(grey8[y0:y1, x0:x1], p)
+        grey, grey8, scale, (ox, oy) = grey_of.region(window)
+        seg = _segment(grey8[y0 - oy : y1 - oy, x0 - ox : x1 - ox], p)
         cands = _candidates(seg, p, (x0, y0), (fh, fw))
         last = i == len(windows) - 1
         if not cands:
             if last:
-                return _Outcome(None, seg, window, grey8, None)
+                return _Outcome(None, seg, window, grey8, None, (ox, oy))
             continue
         if pred is not None:
             cands.sort(key=lambda c: (c[0] - pred[0]) ** 2 + (c[1] - pred[1]) ** 2)
@@ -516,19 +553,19 @@ def _run(
             ix = min(max(int(cx - x0) // 2, 0), seg.residual.shape[1] - 1)
             body = float(seg.residual[iy, ix]) - seg.median
             break
-        ref = _refine(grey, scale, cx, cy, r, seg.sigma)
+        ref = _refine(grey, scale, cx - ox, cy - oy, r, seg.sigma)
         if (
             ref is not None
             and p.min_radius_px <= ref[2] <= p.max_radius_px
             and abs(ref[3]) >= p.min_snr * seg.sigma
         ):
-            cx, cy, r, body = ref
+            cx, cy, r, body = ref[0] + ox, ref[1] + oy, ref[2], ref[3]
             break
     else:
-        return _Outcome(None, seg, window, grey8, None)
+        return _Outcome(None, seg, window, grey8, None, (ox, oy))
     quality = fill * min(1.0, abs(body) / (20.0 * seg.sigma))
     det = Detection(float(cx), float(cy), float(r), float(quality), float(body), seg.sigma)
-    return _Outcome(det, seg, window, grey8, contour)
+    return _Outcome(det, seg, window, grey8, contour, (ox, oy))
 
 
 def detect(
@@ -589,7 +626,9 @@ def detect_stages(
         cv2.drawContours(cleaned, [out.contour], -1, 255, thickness=cv2.FILLED)
     stages = Stages(
         colour=f[y0:y1, x0:x1],
-        grey=out.grey8[y0:y1, x0:x1],
+        grey=out.grey8[
+            y0 - out.offset[1] : y1 - out.offset[1], x0 - out.offset[0] : x1 - out.offset[0]
+        ],
         residual=out.seg.residual,
         binary=out.seg.binary,
         cleaned=cleaned,

@@ -157,10 +157,10 @@ static void on_uart_input(struct avr_irq_t *irq, uint32_t value, void *param) {
     if ((value & 0xFF) == 0) printf("@RX %llu\n", (unsigned long long)sim_ns());
 }
 
-/* Bytes from the firmware go to the (non-blocking) pty master. If the host does not read and the
- * pty is full, bytes are dropped, like on a real UART with nobody listening. */
-/* Bytes are written out per frame (at its delimiter), so the host wakes once per reply instead
- * of reading it piecewise; what a full pty did not take is retried at the next pacing step. */
+/* Bytes from the firmware go to the (non-blocking) pty master, one frame per write (at its
+ * delimiter), so the host wakes once per reply instead of reading it piecewise; what a full pty
+ * did not take is retried at the next pacing step. If the host does not read and the pty stays
+ * full, bytes are dropped, like on a real UART with nobody listening. */
 static uint8_t txq[4096];
 static size_t txq_len;
 static int txq_frame;                    /* txq holds a complete frame (a delimiter) */

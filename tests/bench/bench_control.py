@@ -15,6 +15,8 @@
    loops call the physics equally often (one allocation per frame, one force per
    sub-step, counted and reported); the ratio of the loop as first written is reported
    beside it, as is the share of the reference's time spent in the shared physics.
+   Times are the best of two runs (wall; CPU in the note), python-control imported
+   before timing.
 2. The same for a batch of 32 runs (32 gain sets): python-control runs them one by one.
 3. A-NPID tuning of 9 parameters by differential evolution (Fig 8C problem, paper
    model; and a shorter run on the full model): wall time (target <= 120 s on 2 cores)
@@ -23,6 +25,7 @@
 
 from __future__ import annotations
 
+import importlib
 import time
 
 import numpy as np
@@ -50,7 +53,7 @@ def _python_control_run(system, ctrl, traj, sampling, meniscus, duration, memo=T
 
     ``memo``: evaluate the PID and the allocation once per (state, input) instead of at
     every call of the controller's output function. ``stats`` counts the physics calls
-    and the wall time spent in them.
+    and the CPU time spent in them (``physics_s``).
     """
     import control as ct
 
@@ -178,6 +181,7 @@ def run(quick: bool) -> dict:
     dist = Disturbances(meniscus=meniscus)
     settle = duration - traj.t[-1]
     simulate(traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle)
+    importlib.import_module("control")  # its ~1 s import is not the loop's cost
     # best of two for both loops (the machine is shared): wall and CPU seconds
     ours, t_ours, cpu_ours = _timed(
         lambda: simulate(
@@ -203,9 +207,12 @@ def run(quick: bool) -> dict:
     c = system.particle.drag_coefficient
     kps = np.linspace(4, 12, b) * c
     ctrl_b = PID(kp=kps, ki=4 * c, kd=0.01 * c, tf=0.03, u_min=-1e-6, u_max=1e-6)
-    t0 = time.perf_counter()
-    simulate(traj, ctrl_b, system, sampling=sampling, disturbances=dist, settle_time=settle)
-    t_batch = time.perf_counter() - t0
+    _, t_batch, cpu_batch = _timed(
+        lambda: simulate(
+            traj, ctrl_b, system, sampling=sampling, disturbances=dist, settle_time=settle
+        ),
+        2,
+    )
 
     # DE tuning of the A-NPID (9 parameters), paper model, Fig 8C problem
     from magcarrier.tuning import fig8_problem, tune
@@ -218,7 +225,7 @@ def run(quick: bool) -> dict:
     speed = t_ref / t_ours
     summary = [
         {
-            "metric": "30 s closed loop (full model, meniscus): python-control / ours",
+            "metric": f"{duration:g} s closed loop (full model, meniscus): python-control / ours",
             "value": speed,
             "unit": "x",
             "target": ">= 20",
@@ -252,7 +259,7 @@ def run(quick: bool) -> dict:
             "unit": "x",
             "target": "",
             "ok": None,
-            "note": f"ours {t_batch:.2f} s for {b} x {duration:g} s",
+            "note": f"ours {t_batch:.2f} s (CPU {cpu_batch:.2f} s) for {b} x {duration:g} s",
         },
         {
             "metric": "A-NPID DE tuning, 9 parameters (Fig 8C, paper model)",
