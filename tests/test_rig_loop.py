@@ -420,3 +420,138 @@ def test_divergence_switches_coils_off(tmp_path):
     err = np.hypot(ds["err_x_m"], ds["err_y_m"])
     assert err[-1] > 500e-6 and np.all(err[:-1] <= 500e-6)
     assert ds["duty_px"][-1] == ds["duty_mx"][-1] == 0
+
+
+# -- the force-driven tracker ----------------------------------------------------------------
+
+
+def _rig_like_system():
+    from magcarrier.rig.simrig import RIG_MISMATCH
+    from magcarrier.simulate import System, physical_core_factor
+
+    return System.build("full", "paper", core_factor=physical_core_factor(), mismatch=RIG_MISMATCH)
+
+
+def _track_steps(adapter, system, *, outlier_at=None, offset=30e-6, frames=120, seed=0):
+    """Feed ``adapter`` noisy detections of a SimPlant whose coil currents jump every 20 frames.
+
+    The currents switch between coils (0.2-0.4 A: the particle's speed jumps by up to
+    ~0.4 mm/s within a frame, its time constant m/c being < 1 ms); the loop's part is
+    played here: after each frame the adapter is told the currents sent.
+    """
+    from magcarrier.rig.simrig import SimPlant, sim_coils
+
+    coils = sim_coils()
+    pattern = np.array(
+        [[0.3, 0, 0, 0], [0, 0, 0.4, 0], [0, 0.2, 0, 0], [0, 0, 0, 0.35], [0, 0, 0, 0], [0.4, 0, 0.3, 0]]
+    )  # fmt: skip
+    rng = np.random.default_rng(seed)
+    currents = np.zeros(4)
+    plant = SimPlant(system, np.zeros(2), lambda: coils.duties(currents), coils)
+    err, accepted = [], []
+    for k in range(frames):
+        if k:
+            plant.advance(1 / 30)
+        z = plant.position + rng.normal(0, 0.3e-6, 2)
+        if k == outlier_at:
+            z = z + np.array([offset, 0.0])
+        before = adapter.rejected
+        est = adapter(k / 30, z)
+        accepted.append(adapter.rejected == before)
+        err.append(np.hypot(*(est.position - plant.position)))
+        currents = pattern[(k // 20) % len(pattern)]
+        adapter.commanded(coils.currents(coils.duties(currents)), est.position)
+    return np.array(err), np.array(accepted)
+
+
+def test_force_driven_tracker_follows_the_real_motion_and_rejects_an_outlier():
+    from magcarrier.rig.session import TrackerAdapter, rig_tracker, rig_tracker_params
+    from magcarrier.tracker import Tracker
+
+    system = _rig_like_system()
+    err, ok = _track_steps(rig_tracker(system), system)
+    assert ok.all()  # every real detection accepted, through every current jump
+    assert np.max(err[3:]) < 3e-6  # the track stays on the particle (µm)
+    # the same filter without the force drive gates the real velocity jumps out
+    undriven = TrackerAdapter(Tracker(rig_tracker_params(), keep_history=False))
+    assert not undriven.driven
+    _, ok_cv = _track_steps(undriven, system)
+    assert not ok_cv.all()
+    # a detection 30 µm off (debris, a false detection) is still rejected, the track holds
+    err, ok = _track_steps(rig_tracker(system), system, outlier_at=50)
+    assert not ok[50] and ok[:50].all() and ok[51:].all()
+    assert err[50] < 5e-6 and np.max(err[3:]) < 3e-6
+
+
+def test_tracker_adapter_delays_the_commanded_force():
+    from magcarrier.rig.session import TrackerAdapter, model_force, rig_tracker_params
+    from magcarrier.tracker import Tracker
+
+    system = _rig_like_system()
+    adapter = TrackerAdapter(Tracker(rig_tracker_params()), model_force(system), delay_frames=1)
+    assert adapter.driven and np.all(adapter.pending_force() == 0)
+    i1, i2, xy = np.array([0.3, 0, 0, 0]), np.array([0, 0, 0.3, 0]), np.array([1e-4, -2e-4])
+    adapter.commanded(i1, xy)
+    assert np.all(adapter.pending_force() == 0)  # one frame of latency: not seen yet
+    adapter.commanded(i2, xy)
+    np.testing.assert_allclose(adapter.pending_force(), model_force(system)(i1, xy))
+    adapter.commanded(i2, np.full(2, np.nan))  # no estimate yet: nothing commanded
+    adapter.commanded(np.zeros(4), xy)
+    assert np.all(adapter.pending_force() == 0)
+    info = adapter.info()
+    assert info["force_driven"] and info["delay_frames"] == 1
+    assert info["params"]["drag_coefficient"] == pytest.approx(system.particle.drag_coefficient)
+    with pytest.raises(ParameterError, match="delay_frames"):
+        TrackerAdapter(delay_frames=-1)
+
+
+def test_model_force_is_the_controllers_model():
+    from magcarrier.paper import b_constant
+    from magcarrier.rig.session import model_force
+    from magcarrier.simulate import System
+
+    xy = np.array([[3e-4, -1e-3]])
+    cur = np.array([0.2, 0.0, 0.0, 0.5])
+    full = _rig_like_system()
+    f = model_force(full)(cur, xy[0])
+    np.testing.assert_allclose(f, full.actuation.force(xy, cur, full.model_particle)[0])
+    # the truth differs by the mismatch: 0.9² from the core factor times the χm factor
+    true = full.plant.force(xy, cur)[0]
+    a0, a1 = full.model_particle.magnetic_coefficient, full.particle.magnetic_coefficient
+    np.testing.assert_allclose(true, f * 0.9**2 * a1 / a0, rtol=1e-9)
+    paper = System.build("paper")
+    a, b = paper.model_particle.magnetic_coefficient, b_constant("paper")
+    expect = a * b * np.array([0.2 - 0.0, 0.0 - 0.5])  # Eq 27: a·b·(I₊ - I₋) per axis
+    np.testing.assert_allclose(model_force(paper)(cur, xy[0]), expect)
+
+
+def test_rig_tracker_params_from_physics_and_the_detectors_noise():
+    from magcarrier.particle import Particle
+    from magcarrier.rig.session import DETECTOR_RMS_PX, rig_tracker_params
+    from magcarrier.vision.evaluation import detection_errors
+
+    p = rig_tracker_params(fps=25.0, pixel_size=5e-6)
+    assert p.accel_std == pytest.approx(0.3 * 2e-4 * 25.0)
+    assert p.measurement_std == pytest.approx(DETECTOR_RMS_PX / np.sqrt(2) * 5e-6)
+    assert p.drag_coefficient == pytest.approx(6 * np.pi * 1.0e-3 * Particle().radius, rel=0.02)
+    # the constant covers the detector's measured error on the simulated rig's frames
+    assert detection_errors(n=40, seed=5).rms_px <= DETECTOR_RMS_PX
+    with pytest.raises(ParameterError, match="fps"):
+        rig_tracker_params(fps=0)
+
+
+def test_simulated_rig_defaults_are_the_physical_rig():
+    import tomllib
+
+    from magcarrier.rig.simrig import sim_coils
+    from magcarrier.simulate import physical_core_factor
+
+    with open("rig/protocol/protocol.toml", "rb") as f:
+        spec = tomllib.load(f)
+    volts = [
+        t["supply_voltage_v"]
+        for t in spec.values()
+        if isinstance(t, dict) and "supply_voltage_v" in t
+    ]
+    assert volts == [15.0] and sim_coils().supply_voltage == volts[0]
+    assert 5.0 < physical_core_factor() < 6.5

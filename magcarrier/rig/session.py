@@ -275,7 +275,12 @@ def model_force(system: Any) -> ForceModel:
     from magcarrier.plant import PaperPlant
 
     b = system.b if system.b is not None else b_constant("paper")
-    return PaperPlant.from_particle(system.model_particle, b).force
+    paper = PaperPlant.from_particle(system.model_particle, b)
+
+    def linear(currents: NDArray[np.float64], xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        return paper.force(xy, currents)
+
+    return linear
 
 
 class TrackerAdapter:
