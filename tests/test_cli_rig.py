@@ -197,7 +197,64 @@ def test_run_sim_then_replay(tmp_path, capsys):
     assert ds.outcome == "timeout" and ds.meta["controller"]["kind"] == "PID"
     assert "frame" in err and "outcome timeout" in err
     png = tmp_path / "fig.png"
+    sim = ds.meta["simulation"]  # rig-like by default, each imperfection recorded
+    assert sim["meniscus"] and sim["brownian"] and sim["latency_frames"] == 1
+    assert sim["mismatch"] == {"core_factor": -0.1, "susceptibility": -0.1, "diameter": 0.0}
+    assert 5.0 < sim["core_factor"] < 6.5 and sim["supply_voltage_v"] == 15.0
+    assert ds.meta["tracker"]["force_driven"] and ds.meta["tracker"]["delay_frames"] == 1
     code, out, _ = _run(["rig", "replay", path, "--plot", str(png)], capsys)
     assert code == 0 and "ISE x" in out and png.stat().st_size > 10_000
     code, _, err = _run(["rig", "replay", str(tmp_path / "nothing")], capsys)
     assert code != 0 and "no dataset" in _one_line_error(err)
+
+
+def _parsed(argv):
+    import argparse
+
+    from magcarrier.commands.rig import register
+
+    ap = argparse.ArgumentParser()
+    register(ap.add_subparsers(dest="command"))
+    return ap.parse_args(["rig", "run", "--sim", "--scene", "paper", "--speed", "5e-5", *argv])
+
+
+def test_imperfection_switches_map_to_the_simulated_rig():
+    from magcarrier.coil import Coil
+    from magcarrier.commands.rig import _sim_options
+
+    default = _sim_options(_parsed([]))
+    assert default == {"core_factor": None, "meniscus": True, "brownian": True, "latency_frames": 1}
+    ideal = _sim_options(_parsed(["--ideal", "--core-factor", "paper"]))
+    assert ideal == {
+        "core_factor": Coil().core_factor,
+        "meniscus": False,
+        "brownian": False,
+        "latency_frames": 0,
+        "mismatch": None,
+    }
+    some = _sim_options(_parsed(["--no-brownian", "--latency-frames", "2", "--core-factor", "7"]))
+    assert some["core_factor"] == 7.0 and not some["brownian"] and some["meniscus"]
+    assert some["latency_frames"] == 2 and "mismatch" not in some
+    assert _sim_options(_parsed(["--no-mismatch"]))["mismatch"] is None
+    with pytest.raises(SystemExit):
+        _parsed(["--latency-frames", "11"])
+
+
+def test_bad_core_factor_is_one_line(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["rig", "run", "--sim", "--scene", "paper", "--speed", "5e-5", "--core-factor", "-3"])
+    assert exit_info.value.code != 0
+    err = capsys.readouterr().err
+    assert "--core-factor must be > 0" in err and "Traceback" not in err
+
+
+def test_named_scenes_are_found_with_scene_path(tmp_path, monkeypatch, capsys):
+    from magcarrier.commands.rig import _scene
+    from magcarrier.scene import SCENES_ENV, scene_path
+
+    (tmp_path / "elsewhere.toml").write_text(scene_path("paper").read_text())
+    monkeypatch.setenv(SCENES_ENV, str(tmp_path))
+    assert _scene("elsewhere").name == _scene("paper").name
+    code, _, err = _run(["rig", "run", "--sim", "--scene", "nowhere", "--speed", "5e-5"], capsys)
+    assert code != 0 and "no scene file nowhere" in _one_line_error(err)
+    assert str(tmp_path) in err  # the folders searched are named

@@ -78,6 +78,11 @@ def test_paper_scene_reaches_the_goal_without_collision(tmp_path):
     assert ds.meta["firmware_version"] == "1.0"
     assert ds.meta["coils_off"] == "host"
     assert ds["dropped_frames"][-1] == 0  # lockstep camera: nothing dropped
+    # rig-like by default; the force-driven tracker takes every real detection
+    sim = ds.meta["simulation"]
+    assert sim["meniscus"] and sim["brownian"] and sim["latency_frames"] == 1
+    assert sim["true_force_scale"] == pytest.approx(0.81) and 5.0 < sim["core_factor"] < 6.5
+    assert ds.meta["summary"]["tracker_rejected"] == 0
 
 
 def _cutter(after_sets):
@@ -165,7 +170,7 @@ def test_hidden_particle_is_coasted_then_reacquired(tmp_path):
     hidden = (ds["frame_index"] >= 60) & (ds["frame_index"] < 70)
     assert np.all(ds["found"][hidden] == 0) and np.all(ds["found"][~hidden][:100] == 1)
     err = np.hypot(*(ds.xy("est") - ds.xy("truth")).T)
-    assert np.all(err[hidden] < 80e-6)  # the prediction stays near the particle
+    assert np.all(err[hidden] < 10e-6)  # the force-driven prediction stays on the particle
     assert np.all(np.isfinite(ds["est_x_m"][hidden]))
 
 

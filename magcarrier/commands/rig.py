@@ -105,6 +105,7 @@ def _imperfections(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--core-factor",
         default="physical",
+        type=_core_factor,
         help="coil core factor: 'physical' (≈5.7, default), 'paper' (bare μr = 100) or a number",
     )
     g.add_argument("--no-meniscus", action="store_true", help="no wall meniscus force")
@@ -119,17 +120,17 @@ def _imperfections(p: argparse.ArgumentParser) -> None:
     g.add_argument("--ideal", action="store_true", help="all of the above off: a sterile rig")
 
 
+def _core_factor(text: str) -> str | float:
+    """``--core-factor``: ``"physical"``, ``"paper"`` or a positive number."""
+    return text if text in ("physical", "paper") else _positive("--core-factor")(text)
+
+
 def _sim_options(args: argparse.Namespace) -> dict[str, Any]:
     """SimRig keyword arguments from the imperfection switches."""
     from magcarrier.coil import Coil
 
     cf = args.core_factor
-    if cf == "physical":
-        core = None
-    elif cf == "paper":
-        core = Coil().core_factor
-    else:
-        core = _positive("--core-factor")(cf)
+    core = {"physical": None, "paper": Coil().core_factor}.get(cf, cf)  # type: ignore[call-overload]
     ideal = args.ideal
     opts: dict[str, Any] = {
         "core_factor": core,
@@ -342,7 +343,12 @@ class _StatusLine:
 def _run(args: argparse.Namespace) -> int:
     _devices(args)
     from magcarrier.rig.loop import LoopConfig
-    from magcarrier.rig.session import controller_meta, plan_reference, rig_controller
+    from magcarrier.rig.session import (
+        RIG_GAINS_NOTE,
+        controller_meta,
+        plan_reference,
+        rig_controller,
+    )
     from magcarrier.validation import ParameterError
 
     scene = _scene(args.scene)
@@ -368,7 +374,11 @@ def _run(args: argparse.Namespace) -> int:
             "duration_s": trajectory.duration,
             "length_m": trajectory.length,
         },
-        "controller": controller_meta(controller, "paper"),
+        "controller": {
+            **controller_meta(controller, "paper"),
+            "gains_from": args.gains or "magcarrier.rig.session.RIG_GAINS",
+            "gains_choice": None if args.gains else RIG_GAINS_NOTE,
+        },
         "loop": {
             "lost_limit_s": config.lost_limit_s,
             "goal_tolerance_m": config.goal_tolerance,

@@ -518,6 +518,9 @@ class ControlLoop:
             "dropped_frames": int(self.camera.dropped),
             "frames": frames,
         }
+        rejected = getattr(self.tracker, "rejected", None)
+        if rejected is not None:  # detections the tracker's gate rejected
+            summary["tracker_rejected"] = int(rejected)
         if ctx["estimate"] is not None:
             summary["final_error_m"] = float(
                 np.hypot(*(np.asarray(ctx["estimate"].position) - self.goal))

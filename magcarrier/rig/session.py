@@ -33,6 +33,7 @@ __all__ = [
     "CONTROLLERS",
     "DETECTOR_RMS_PX",
     "RIG_GAINS",
+    "RIG_GAINS_NOTE",
     "ForceModel",
     "TrackerAdapter",
     "build_loop",
@@ -81,6 +82,15 @@ RIG_GAINS: dict[str, dict[str, float]] = {
         "gain_max": 1e5,
     },
 }
+
+#: One-line account of how :data:`RIG_GAINS` were chosen, for the dataset metadata.
+RIG_GAINS_NOTE = (
+    "batch-simulator sweep (magcarrier.simulate) on the simulated rig's system: full four-coil "
+    "model at the physical core factor (~5.7), true force 26 % below the model, meniscus, "
+    "Brownian motion, 255-level currents, 30 fps with one frame of latency, paper scene at "
+    "58 and 35 um/s; kp 1e3-6.4e4 A/m x ki 1e3-8e4 A/(m s): kp = 1.6e4 starts a PWM limit "
+    "cycle, kp = 8e3, ki = 2e4 taken (half the onset)"
+)
 
 #: Detector's RMS centre error on the simulated rig's frames, px: measured
 #: 0.03-0.06 px with :func:`magcarrier.vision.evaluation.detection_errors` on the
