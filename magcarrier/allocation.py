@@ -159,11 +159,16 @@ def _refine(
     r = resid(ip, iq)
     r0 = np.linalg.norm(r, axis=-1)
     tol = 1e-10 * np.linalg.norm(u, axis=-1)
+    # Each run iterates until its own residual is within tolerance and is then frozen, so a
+    # run's currents do not depend on the other runs of the batch (batch == single runs).
+    active = both & (r0 > tol)
     for _ in range(iterations):
+        if not np.any(active):
+            break
         c1 = 2 * ip[..., None] * fp + iq[..., None] * g  # dF/dIp
         c2 = 2 * iq[..., None] * fq + ip[..., None] * g  # dF/dIq
         det = c1[..., 0] * c2[..., 1] - c2[..., 0] * c1[..., 1]
-        ok = (np.abs(det) > 1e-300) & both
+        ok = (np.abs(det) > 1e-300) & active
         sd = np.where(ok, det, 1.0)
         ip = np.where(
             ok, np.maximum(ip - (c2[..., 1] * r[..., 0] - c2[..., 0] * r[..., 1]) / sd, 0), ip
@@ -172,8 +177,7 @@ def _refine(
             ok, np.maximum(iq - (c1[..., 0] * r[..., 1] - c1[..., 1] * r[..., 0]) / sd, 0), iq
         )
         r = resid(ip, iq)
-        if np.all(np.linalg.norm(r, axis=-1)[both] <= tol[both]):
-            break
+        active = ok & (np.linalg.norm(r, axis=-1) > tol)
     r1 = np.linalg.norm(resid(ip, iq), axis=-1)
     better = both & np.isfinite(r1) & (r1 < r0)
     out = mag.copy()

@@ -148,10 +148,10 @@ def test_full_model_batch_equals_single_runs_and_a_plain_step_by_step_loop():
             base.mode,
         )
         one = simulate(TRAJ, ctrl, one_sys, disturbances=dist, seed=j + 1, settle_time=0.5)
-        # batched products round differently (as before the stacked map: 4e-15 m, and
-        # ~1e-10 of the largest current through the noisy derivative); 1e-13 m ≪ 1 nm
-        np.testing.assert_allclose(batch.pos[:, j], one.pos[:, 0], rtol=0, atol=1e-13)
-        np.testing.assert_allclose(batch.currents[:, j], one.currents[:, 0], rtol=0, atol=1e-9)
+        # bit-identical: every run's Newton allocation stops on its own residual, so no
+        # run depends on the others (closed loops near instability amplify any rounding)
+        np.testing.assert_array_equal(batch.pos[:, j], one.pos[:, 0])
+        np.testing.assert_array_equal(batch.currents[:, j], one.currents[:, 0])
 
     # plain reference loop, no noise: sample, control, allocate, 4 exact sub-steps
     quiet = Disturbances(meniscus=Meniscus())
