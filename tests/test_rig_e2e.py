@@ -18,6 +18,7 @@ from functools import cache
 import numpy as np
 import pytest
 
+from magcarrier.particle import Particle
 from magcarrier.rig.dataset import RUN_COLUMNS, Recorder, load
 from magcarrier.rig.loop import LoopConfig
 from magcarrier.rig.session import plan_reference, rig_controller
@@ -81,7 +82,9 @@ def test_paper_scene_reaches_the_goal_without_collision(tmp_path):
     # rig-like by default; the force-driven tracker takes every real detection
     sim = ds.meta["simulation"]
     assert sim["meniscus"] and sim["brownian"] and sim["latency_frames"] == 1
-    assert sim["true_force_scale"] == pytest.approx(0.81) and 5.0 < sim["core_factor"] < 6.5
+    assert 5.0 < sim["core_factor"] < 6.5
+    a0, a1 = (Particle(**sim[k]).magnetic_coefficient for k in ("model_particle", "true_particle"))
+    assert sim["true_to_model_force"] == pytest.approx(0.9**2 * a1 / a0, rel=1e-9)
     assert ds.meta["summary"]["tracker_rejected"] == 0
 
 

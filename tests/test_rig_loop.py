@@ -55,19 +55,22 @@ def test_calibration_per_coil_resistance_and_clip():
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "name"),
+    ("cls", "kwargs", "name"),
     [
-        ({"supply_voltage": 0}, "supply_voltage"),
-        ({"coil_resistance": -6}, "coil_resistance"),
-        ({"coil_resistance": (6, 6, 6)}, "coil_resistance"),
-        ({"driver_drop_v": 20}, "driver_drop_v"),
-        ({"driver_drop_ohm": -1}, "driver_drop_ohm"),
-        ({"max_duty": 1.5}, "max_duty"),
+        (CoilCalibration, {"supply_voltage": 0}, "supply_voltage"),
+        (CoilCalibration, {"coil_resistance": -6}, "coil_resistance"),
+        (CoilCalibration, {"coil_resistance": (6, 6, 6)}, "coil_resistance"),
+        (CoilCalibration, {"driver_drop_v": 20}, "driver_drop_v"),
+        (CoilCalibration, {"driver_drop_ohm": -1}, "driver_drop_ohm"),
+        (CoilCalibration, {"max_duty": 1.5}, "max_duty"),
+        (LoopConfig, {"lost_limit_s": 0}, "lost_limit_s"),
+        (LoopConfig, {"goal_tolerance": -1}, "goal_tolerance"),
+        (LoopConfig, {"max_duration_s": 0}, "max_duration_s"),
     ],
 )
-def test_calibration_rejects_bad_parameters(kwargs, name):
+def test_calibration_and_loop_config_reject_bad_parameters(cls, kwargs, name):
     with pytest.raises(ParameterError, match=name):
-        CoilCalibration(**kwargs)
+        cls(**kwargs)
 
 
 def test_calibration_rejects_bad_inputs():
@@ -312,19 +315,6 @@ def test_latency_summary_matches_numpy():
     assert s["latency_p99_s"] == pytest.approx(np.percentile(lat, 99))
     assert s["jitter_s"] == pytest.approx(np.std(per[1:]))
     assert latency_summary(np.array([]), np.array([]))["latency_p50_s"] is None
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "name"),
-    [
-        ({"lost_limit_s": 0}, "lost_limit_s"),
-        ({"goal_tolerance": -1}, "goal_tolerance"),
-        ({"max_duration_s": 0}, "max_duration_s"),
-    ],
-)
-def test_loop_config_rejects_bad_values(kwargs, name):
-    with pytest.raises(ParameterError, match=name):
-        LoopConfig(**kwargs)
 
 
 # -- metrics of a recorded run -------------------------------------------------------------

@@ -4,7 +4,10 @@
   status, one frame, and whether the particle is in view.
 * ``rig run --scene SCENE --controller anpid --speed M_PER_S (--port PORT --camera CAM | --sim)
   [--name NAME]``: one closed-loop run with a live status line on stderr; prints
-  the dataset folder at the end.
+  the dataset folder at the end. The simulated rig is rig-like by default
+  (:mod:`magcarrier.rig.simrig`); ``--core-factor``, ``--no-meniscus``,
+  ``--no-brownian``, ``--no-mismatch``, ``--latency-frames`` and ``--ideal``
+  switch its imperfections, and ``meta.json`` records them.
 * ``rig replay DATASET [--plot out.png]``: ISE per axis, steady-state error
   and the tracking figure of a recorded run.
 
@@ -67,7 +70,11 @@ def register(subparsers: Any) -> None:
 
     run = sub.add_parser("run", help="one closed-loop run, recorded as a dataset")
     devices(run)
-    run.add_argument("--scene", required=True, help="scene TOML file (or a name in data/scenes)")
+    run.add_argument(
+        "--scene",
+        required=True,
+        help="scene TOML file, or a scene name (magcarrier.scene.scene_path)",
+    )
     run.add_argument("--controller", choices=("pid", "npid", "anpid"), default="anpid")
     run.add_argument(
         "--speed", type=_positive("--speed"), required=True, help="average reference speed, m/s"
@@ -106,7 +113,9 @@ def _imperfections(p: argparse.ArgumentParser) -> None:
         "--core-factor",
         default="physical",
         type=_core_factor,
-        help="coil core factor: 'physical' (≈5.7, default), 'paper' (bare μr = 100) or a number",
+        help="coil core factor: 'physical' (≈5.7, default), 'paper' (bare μr = 100) or a number; "
+        "the default gains are for 'physical' (the particle is ~300x more responsive at μr = 100: "
+        "give --gains)",
     )
     g.add_argument("--no-meniscus", action="store_true", help="no wall meniscus force")
     g.add_argument("--no-brownian", action="store_true", help="no Brownian motion")
@@ -117,7 +126,12 @@ def _imperfections(p: argparse.ArgumentParser) -> None:
         "--latency-frames", type=int, default=1, choices=range(11), metavar="N",
         help="camera latency in frames, 0-10 (default 1)",
     )  # fmt: skip
-    g.add_argument("--ideal", action="store_true", help="all of the above off: a sterile rig")
+    g.add_argument(
+        "--ideal",
+        action="store_true",
+        help="meniscus, Brownian motion, mismatch and latency off: a sterile rig "
+        "(the core factor stays as given)",
+    )
 
 
 def _core_factor(text: str) -> str | float:

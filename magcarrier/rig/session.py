@@ -8,6 +8,10 @@ Shared by the real rig (serial port + camera) and the simulated one
 * :func:`rig_controller` gives the rig's PID / NPID / A-NPID parameters (or
   reads them from a JSON file), in the paper's reading: the controller output
   is the signed axis current in A (allocation ``mode="paper"``).
+* :func:`rig_system` is the controller's model of the rig (full four-coil
+  model at the physically consistent core factor); :func:`rig_tracker` the
+  Kalman tracker whose prediction the commanded force drives
+  (:class:`TrackerAdapter`, :func:`model_force`, :func:`rig_tracker_params`).
 * :func:`build_loop` wires detector, tracker, calibration, controller,
   allocation and coil calibration into a :class:`magcarrier.rig.loop.ControlLoop`.
 """

@@ -474,13 +474,26 @@ class SimRig:
                 "substeps": self.plant.substeps,
                 "true_particle": asdict(self.system.particle),
                 "model_particle": asdict(self.system.model_particle),
-                "true_force_scale": float(getattr(self.system.plant, "force_scale", 1.0)),
+                "true_to_model_force": self.true_to_model_force(),
                 "supply_voltage_v": self.coils.supply_voltage,
             },
             "camera": self.camera.info(),
             "calibration": asdict(self.calibration),
             "coils": self.coils.to_dict(),
         }
+
+    def true_to_model_force(self) -> float:
+        """Ratio of the true coil force to the controller's model of it (the mismatch), 1.
+
+        Evaluated with the +x coil at 1 A at the centre (the ratio is the same
+        everywhere: the core factor scales the field, χm the particle's
+        magnetic coefficient).
+        """
+        from magcarrier.rig.session import model_force
+
+        xy, i = np.zeros(2), np.array([1.0, 0.0, 0.0, 0.0])
+        true = self.system.plant.force(xy, i)
+        return float(true[0] / model_force(self.system)(i, xy)[0])
 
     def tracker(self) -> Any:
         """The rig's force-driven tracker on the controller's model (:func:`~magcarrier.rig.session.rig_tracker`)."""
