@@ -27,6 +27,7 @@ from typing import Any
 from cobs import cobs
 
 from magcarrier.protocol_spec import Message, Spec, load_spec
+from magcarrier.validation import require
 
 __all__ = [
     "SPEC",
@@ -153,13 +154,18 @@ def encode(name: str, seq: int, **fields: Any) -> bytes:
     return cobs.encode(body + struct.pack("<H", crc16(body))) + b"\x00"
 
 
+#: Known type codes by decode direction ("host": commands, "board": replies, None: any).
+_KNOWN: dict[str | None, dict[int, Message]] = {
+    d: {m.code: m for m in SPEC.messages.values() if d is None or m.direction == d}
+    for d in ("host", "board", None)
+}
+
+
 def _known(direction: str | None) -> dict[int, Message]:
-    return {
-        m.code: m for m in SPEC.messages.values() if direction is None or m.direction == direction
-    }
-
-
-_KNOWN = {d: _known(d) for d in ("host", "board", None)}
+    """The messages known in ``direction``; ``ParameterError`` for an unknown direction."""
+    known = _KNOWN.get(direction) if isinstance(direction, str | None) else None
+    require(known is not None, "direction", direction, "'host', 'board' or None")
+    return known  # type: ignore[return-value]
 
 
 def decode(chunk: bytes, direction: str | None = None) -> Frame:
@@ -182,7 +188,10 @@ def decode(chunk: bytes, direction: str | None = None) -> Frame:
     ProtocolError
         ``framing`` (oversized, not COBS, too short), ``crc``, ``unknown_command`` or
         ``length``, checked in this order, exactly as the firmware does.
+    magcarrier.validation.ParameterError
+        (a ``ValueError``) for a ``direction`` other than ``"host"``, ``"board"`` or ``None``.
     """
+    known = _known(direction)
     chunk = bytes(chunk)
     if chunk.endswith(b"\x00"):
         chunk = chunk[:-1]
@@ -199,7 +208,7 @@ def decode(chunk: bytes, direction: str | None = None) -> Frame:
     type_code, seq = body[0], body[1]
     if crc16(body) != crc:
         raise ProtocolError("crc", "CRC mismatch", type_code, seq)
-    msg = _KNOWN[direction].get(type_code)
+    msg = known.get(type_code)
     if msg is None:
         raise ProtocolError("unknown_command", f"type 0x{type_code:02x}", type_code, seq)
     payload = body[hdr:]
@@ -228,6 +237,7 @@ class FrameDecoder:
     """
 
     def __init__(self, direction: str | None = None) -> None:
+        _known(direction)
         self.direction = direction
         self._buf = bytearray()
         self._overflow = False

@@ -12,7 +12,7 @@ import re
 import struct
 import tomllib
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 from pathlib import Path
 from typing import Any
 
@@ -96,7 +96,12 @@ class Message:
     @property
     def struct_format(self) -> str:
         """:mod:`struct` format of the payload (little-endian, no padding)."""
-        return "<" + "".join(f"{f.count}{_TYPES[f.ctype][0]}" for f in self.fields)
+        return self._struct.format
+
+    @cached_property
+    def _struct(self) -> struct.Struct:
+        """The payload's compiled :class:`struct.Struct`, built once (every frame uses it)."""
+        return struct.Struct("<" + "".join(f"{f.count}{_TYPES[f.ctype][0]}" for f in self.fields))
 
     def pack(self, values: dict[str, Any]) -> bytes:
         """Pack field values (ints, tuples for arrays) into the payload bytes."""
@@ -107,11 +112,11 @@ class Message:
                 flat.append(int(v))
             else:
                 flat.extend(int(x) for x in v)
-        return struct.pack(self.struct_format, *flat)
+        return self._struct.pack(*flat)
 
     def unpack(self, payload: bytes) -> dict[str, Any]:
         """Unpack payload bytes into ``{field: int | tuple[int, ...]}``."""
-        flat = struct.unpack(self.struct_format, payload)
+        flat = self._struct.unpack(payload)
         out: dict[str, Any] = {}
         i = 0
         for f in self.fields:

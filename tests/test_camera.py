@@ -85,6 +85,8 @@ def test_opencv_camera_errors():
         OpenCVCamera(3, capture_factory=lambda src: FakeCapture(opened=False))
     with pytest.raises(CameraError, match="gave no frame"):
         OpenCVCamera(3, capture_factory=lambda src: FakeCapture(frames=0))
+    with pytest.raises(ValueError, match="first_frame_timeout_s"):
+        OpenCVCamera(3, capture_factory=lambda src: FakeCapture(), first_frame_timeout_s=0)
 
 
 def test_opencv_camera_end_of_stream_returns_none():

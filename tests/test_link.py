@@ -23,7 +23,8 @@ class FakeBoard:
 
     ``script`` is a list of behaviours used one per received command (the last one repeats):
     ``"ok"``, ``"silent"``, ``"stale"`` (a wrong-seq reply first), ``"nak_crc"``, ``"nak_range"``,
-    ``"garbage"`` (bytes that are no frame, then the reply).
+    ``"garbage"`` (bytes that are no frame, then the reply), ``"wrong_command"`` (first an ACK
+    with the right seq for another command).
     """
 
     def __init__(self, script=("ok",)) -> None:
@@ -53,6 +54,8 @@ class FakeBoard:
                 self._out += b"\x01\x02\x03\x00\x00"
             if mode == "stale":
                 self._out += encode("ACK", (fr.seq + 7) % 256, command=code)
+            if mode == "wrong_command":
+                self._out += encode("ACK", fr.seq, command=(code + 1) % 256)
             if mode == "nak_crc":
                 self._out += encode("NAK", fr.seq, command=code, error=SPEC.errors["crc"])
             elif mode == "nak_range":
@@ -137,6 +140,14 @@ def test_stale_replies_are_dropped():
     assert link.stats.stale_replies == 1
 
 
+@pytest.mark.parametrize("command", ["PING", "STATUS"])
+def test_a_reply_for_another_command_is_stale(command):
+    link, _ = _link(["wrong_command", "ok"])
+    reply = link.request(command)
+    assert reply.name == SPEC.messages[command].reply
+    assert link.stats.stale_replies == 1 and link.stats.retries == 0
+
+
 def test_garbage_is_counted_not_fatal():
     link, _ = _link(["garbage", "ok"])
     link.ping()
@@ -182,10 +193,14 @@ def test_bad_directions(reverse):
 
 def test_bad_config_values():
     link, _ = _link()
-    with pytest.raises(ParameterError, match="config"):
+    with pytest.raises(ParameterError, match="watchdog_timeout_s"):
         link.config(watchdog_timeout_s=100.0, max_duty=0.5)
-    with pytest.raises(ParameterError, match="config"):
+    with pytest.raises(ParameterError, match="watchdog_timeout_s"):
+        link.config(watchdog_timeout_s=float("nan"), max_duty=0.5)
+    with pytest.raises(ParameterError, match="max_duty"):
         link.config(watchdog_timeout_s=0.1, max_duty=1.5)
+    with pytest.raises(ParameterError, match="max_duty"):
+        link.config(watchdog_timeout_s=0.1, max_duty=-0.1)
 
 
 def test_bad_link_parameters():

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from magcarrier import protocol
 from magcarrier.protocol import SPEC, FrameDecoder, ProtocolError, crc16, decode, encode
 from magcarrier.protocol_spec import c_header, load_spec
+from magcarrier.validation import ParameterError
 
 ROOT = Path(__file__).resolve().parents[1]
 VECTORS = json.loads((ROOT / "rig" / "protocol" / "vectors.json").read_text())
@@ -305,3 +306,12 @@ def test_firmware_pwm_count_is_the_rounded_division(libframe):
     want = np.rint(duty * SPEC.limits["pwm_full_scale"] / SPEC.limits["duty_full_scale"])
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got, (duty + 128) // 257)
+
+
+@pytest.mark.parametrize("direction", ["both", "HOST", 1])
+def test_decode_and_decoder_reject_an_unknown_direction(direction):
+    wire = encode("STOP", 1)
+    with pytest.raises(ParameterError, match="direction"):
+        decode(wire[:-1], direction=direction)
+    with pytest.raises(ParameterError, match="direction"):
+        FrameDecoder(direction=direction)

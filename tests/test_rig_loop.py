@@ -399,6 +399,28 @@ def test_sim_plant_drift_matches_stokes_and_stops_at_the_wall():
     assert run.velocity[0] == 0.0
     with pytest.raises(ParameterError, match="dt"):
         run.advance(0.0)
+    for kwargs, name in (
+        ({"start": (0.0, 0.0, 0.0)}, "start"),
+        ({"start": (np.nan, 0.0)}, "start"),
+        ({"half_width": system.particle.radius}, "half_width"),
+        ({"substeps": 0}, "substeps"),
+    ):
+        args = {"start": np.zeros(2)} | kwargs
+        with pytest.raises(ParameterError, match=name):
+            SimPlant(system, args.pop("start"), lambda: duties, coils, **args)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"goal": (np.nan, 0.0)}, "goal"),
+        ({"goal": (1e-4, 0.0, 0.0)}, "goal"),
+        ({"duration": -1.0}, "reference_duration"),
+    ],
+)
+def test_loop_rejects_a_bad_goal_or_reference_duration(tmp_path, kwargs, name):
+    with pytest.raises(ParameterError, match=name):
+        _build(tmp_path, **kwargs)
 
 
 def test_divergence_switches_coils_off(tmp_path):

@@ -201,6 +201,8 @@ def test_simulated_run_through_detector_and_tracker():
     assert np.isnan(run.measured[:, 0]).sum() >= 3  # dropped frames
     assert np.all(np.isfinite(run.filtered[1:]))  # coasted through the drops
     assert run.rms("filtered") < 3e-6 and run.rms("smoothed") < 3e-6
+    with pytest.raises(ParameterError, match="which"):
+        run.rms("truth")
     with pytest.raises(ParameterError, match="duration"):
         simulated_track(duration=0.0)
     with pytest.raises(ParameterError, match="period"):

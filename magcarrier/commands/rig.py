@@ -19,6 +19,7 @@ non-zero exit code, no traceback, and the coils switched off.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import time
@@ -246,10 +247,8 @@ def _scene(spec: str) -> Any:
 
 
 def _safe_stop(link: Any) -> None:
-    try:
+    with contextlib.suppress(Exception):  # coils off if the board still listens
         link.stop()
-    except Exception:
-        pass
 
 
 # -- check -------------------------------------------------------------------------------
@@ -401,7 +400,7 @@ def _run(args: argparse.Namespace) -> int:
         "command": " ".join(sys.argv),
     }
     if args.sim:
-        result = _run_sim(args, scene, trajectory, controller, config, name, meta, status_line)
+        result = _run_sim(args, trajectory, controller, config, name, meta, status_line)
     else:
         result = _run_hw(args, trajectory, controller, config, name, meta, status_line)
     if status_line is not None:
@@ -430,7 +429,7 @@ def _record_and_run(args, name, meta, tracker, make_loop):
     return make_loop({"recorder": rec, "tracker": tracker}).run()
 
 
-def _run_sim(args, scene, trajectory, controller, config, name, meta, status_line):
+def _run_sim(args, trajectory, controller, config, name, meta, status_line):
     from magcarrier.rig.simrig import BoardUnavailable, SimRig
 
     try:

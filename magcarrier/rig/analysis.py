@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from magcarrier.rig.dataset import RigDataset
+from magcarrier.rig.loop import latency_summary
 
 __all__ = ["dataset_scene", "run_metrics"]
 
@@ -94,10 +95,12 @@ def run_metrics(
         out[f"rms_error_um_after_start{suffix}"] = (
             float(np.sqrt(np.mean(e2[late])) * M_TO_UM) if np.any(late) else float("nan")
         )
-    lat = ds["latency_s"][np.isfinite(ds["latency_s"])]
-    if lat.size:
-        p50, p99 = np.percentile(lat, [50, 99])
-        out.update(latency_p50_ms=float(p50 * 1e3), latency_p99_ms=float(p99 * 1e3))
+    timing = latency_summary(ds["latency_s"], ds["period_s"])
+    if timing["latency_p50_s"] is not None:
+        out.update(
+            latency_p50_ms=timing["latency_p50_s"] * 1e3,
+            latency_p99_ms=timing["latency_p99_s"] * 1e3,
+        )
     drops = ds["dropped_frames"][np.isfinite(ds["dropped_frames"])]
     out["dropped_frames"] = int(drops.max()) if drops.size else 0
     out["outcome"] = ds.outcome

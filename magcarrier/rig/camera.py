@@ -137,6 +137,12 @@ class _Latest:
             self.error = error
             self._cond.notify_all()
 
+    def wait_first(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` s for a first frame (or the end); whether one came."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._frame is not None or self.ended, timeout_s)
+            return self._frame is not None
+
     def get(self, timeout_s: float) -> Frame | None:
         deadline = time.perf_counter() + timeout_s
         with self._cond:
@@ -166,6 +172,8 @@ class OpenCVCamera(Camera):
         Requested frame rate, frames/s (the device may ignore it).
     capture_factory : callable, optional
         Replaces ``cv2.VideoCapture`` (tests use a fake device).
+    first_frame_timeout_s : float
+        Longest wait for the device's first frame, s (> 0).
 
     Raises
     ------
@@ -186,6 +194,7 @@ class OpenCVCamera(Camera):
         super().__init__()
         import cv2
 
+        require_positive("first_frame_timeout_s", first_frame_timeout_s)
         self.source = source
         factory = capture_factory or cv2.VideoCapture
         cap = factory(source)
@@ -205,11 +214,7 @@ class OpenCVCamera(Camera):
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._grab, name="camera-grabber", daemon=True)
         self._thread.start()
-        with self._box._cond:
-            self._box._cond.wait_for(
-                lambda: self._box._frame is not None or self._box.ended, first_frame_timeout_s
-            )
-        if self._box._frame is None:
+        if not self._box.wait_first(first_frame_timeout_s):
             self.close()
             raise CameraError(f"camera {source!r} opened but gave no frame")
 

@@ -207,11 +207,15 @@ def write_json_atomic(path: str | Path, payload: Mapping[str, Any]) -> Path:
     Non-finite floats are written as ``null``; numpy arrays and scalars, paths
     and dataclasses are converted.
     """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
     text = json.dumps(_finite(payload), indent=2, ensure_ascii=False, default=_jsonable)
-    with tmp.open("w", encoding="utf-8") as fh:
-        fh.write(text + "\n")
+    return _write_atomic(Path(path), (text + "\n").encode("utf-8"))
+
+
+def _write_atomic(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``.<name>.tmp`` beside ``path``, fsync it, then ``os.replace``."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("wb") as fh:
+        fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
@@ -486,11 +490,10 @@ def archive(path: str | Path) -> Path:
     meta = json.loads((folder / META_FILE).read_text(encoding="utf-8"))
     if meta.get("outcome") == "running":
         raise DatasetError(f"{folder.name} is still running (or was killed): not archived")
-    dst = folder / ARCHIVE_FILE
-    tmp = folder / f".{ARCHIVE_FILE}.tmp"
-    tmp.write_bytes(gzip.compress(src.read_bytes(), compresslevel=9, mtime=0))
-    os.replace(tmp, dst)
-    src.unlink()
+    dst = _write_atomic(
+        folder / ARCHIVE_FILE, gzip.compress(src.read_bytes(), compresslevel=9, mtime=0)
+    )
+    src.unlink()  # only once the archive is safely on disk
     return dst
 
 

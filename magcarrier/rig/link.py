@@ -23,7 +23,7 @@ import serial
 from numpy.typing import ArrayLike, NDArray
 
 from magcarrier.protocol import SPEC, Frame, FrameDecoder, ProtocolError, encode, error_name
-from magcarrier.validation import ParameterError, require_int, require_positive
+from magcarrier.validation import ParameterError, require_in_range, require_int, require_positive
 
 __all__ = ["FirmwareLink", "LinkError", "LinkStats", "NakError", "Status"]
 
@@ -308,11 +308,8 @@ class FirmwareLink:
             if fr.seq != seq:
                 self.stats.stale_replies += 1
                 continue
-            if fr.name == "NAK" and fr.fields["command"] == msg.code:
-                return fr
-            if fr.name == "ACK" and msg.reply == "ACK" and fr.fields["command"] == msg.code:
-                return fr
-            if fr.name == msg.reply and fr.name != "ACK":
+            # ACK and NAK name the command they answer; the other replies answer one command
+            if fr.name in ("NAK", msg.reply) and fr.fields.get("command", msg.code) == msg.code:
                 return fr
             self.stats.stale_replies += 1
         return None
@@ -385,6 +382,20 @@ class FirmwareLink:
         Values not given keep the board's current ones. The board refuses values outside its
         ranges (timeout 10 ms .. 5 s, cap <= the hardware cap) with :class:`NakError`
         (error ``"range"``).
+
+        Parameters
+        ----------
+        watchdog_timeout_s : float, optional
+            Host-silence timeout, s, in [0, 65.535] (what the wire field holds).
+        max_duty : float, optional
+            Duty cap, fraction of full PWM, in [0, 1].
+
+        Raises
+        ------
+        magcarrier.validation.ParameterError
+            A value outside the range above, or not finite.
+        NakError
+            The board refused a value outside its own range.
         """
         if watchdog_timeout_s is None or max_duty is None:
             st = self.status()
@@ -392,13 +403,12 @@ class FirmwareLink:
                 watchdog_timeout_s = st.watchdog_timeout_s
             if max_duty is None:
                 max_duty = st.max_duty
-        t_ms = round(float(watchdog_timeout_s) * 1000.0)
-        m = round(float(max_duty) * _FULL)
-        if not (0 <= t_ms <= 0xFFFF and 0 <= m <= 0xFFFF):
-            raise ParameterError(
-                "config", (watchdog_timeout_s, max_duty), "timeout <= 65.535 s, duty in [0, 1]"
-            )
-        self.request("CONFIG", watchdog_timeout_ms=t_ms, max_duty=m)
+        # what the u16 wire fields hold; the board checks its own, narrower ranges
+        t_s = require_in_range("watchdog_timeout_s", watchdog_timeout_s, 0.0, 0xFFFF / 1000.0)
+        duty = require_in_range("max_duty", max_duty, 0.0, 1.0)
+        self.request(
+            "CONFIG", watchdog_timeout_ms=round(t_s * 1000.0), max_duty=round(duty * _FULL)
+        )
 
     def set_directions(self, reverse: Sequence[bool] | int) -> None:
         """Set each coil's current direction.

@@ -53,7 +53,8 @@ from numpy.typing import NDArray
 from magcarrier.rig.calibration import CoilCalibration
 from magcarrier.rig.camera import Camera, Frame
 from magcarrier.rig.dataset import Recorder
-from magcarrier.validation import require, require_positive
+from magcarrier.validation import require_positive
+from magcarrier.vision.calibration import require_point
 
 __all__ = [
     "OUTCOMES",
@@ -315,9 +316,7 @@ class ControlLoop:
         self.reference_duration = require_positive(
             "reference_duration", reference_duration, allow_zero=True
         )
-        g = np.asarray(goal, dtype=float)
-        require(g.shape == (2,) and bool(np.all(np.isfinite(g))), "goal", g, "a finite (2,) m")
-        self.goal = g
+        self.goal = require_point("goal", goal, "m")
         self.controller = controller
         self.allocator = allocator
         self.coils = coils if coils is not None else CoilCalibration()

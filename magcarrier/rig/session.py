@@ -32,6 +32,7 @@ from magcarrier.rig.camera import Camera
 from magcarrier.rig.dataset import Recorder
 from magcarrier.rig.loop import ControlLoop, Estimate, Link, LoopConfig
 from magcarrier.validation import ParameterError, require_int, require_positive
+from magcarrier.vision.calibration import DEFAULT_PIXEL_SIZE
 
 __all__ = [
     "CONTROLLERS",
@@ -114,7 +115,7 @@ RIG_SPEED_SCALE = 2e-4
 def rig_tracker_params(
     *,
     drag_coefficient: float | None = None,
-    pixel_size: float = 7e-6,
+    pixel_size: float = DEFAULT_PIXEL_SIZE,
     rms_px: float = DETECTOR_RMS_PX,
     fps: float = 30.0,
 ) -> Any:
@@ -411,7 +412,7 @@ def rig_system(mode: Literal["force", "paper"] = "paper", core_factor: float | N
 
 
 def rig_tracker(
-    system: Any, *, delay_frames: int = 0, fps: float = 30.0, pixel_size: float = 7e-6
+    system: Any, *, delay_frames: int = 0, fps: float = 30.0, pixel_size: float = DEFAULT_PIXEL_SIZE
 ) -> TrackerAdapter:
     """The rig's tracker: :func:`rig_tracker_params` driven by ``system``'s force model.
 

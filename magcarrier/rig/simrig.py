@@ -34,6 +34,7 @@ one frame of camera latency, and the real detector on rendered frames.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Callable
 from dataclasses import asdict
@@ -43,7 +44,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magcarrier.rig.calibration import CoilCalibration
-from magcarrier.validation import ParameterError, require, require_int, require_points
+from magcarrier.validation import ParameterError, require, require_int
+from magcarrier.vision.calibration import require_point
 
 __all__ = [
     "RIG_MISMATCH",
@@ -119,8 +121,7 @@ class SimPlant:
     ) -> None:
         from magcarrier.disturbances import Disturbances, apparent_weight
 
-        p = require_points("start", start, dim=2)
-        require(p.shape == (2,), "start", p, "an array of shape (2,)")
+        p = require_point("start", start, "m")
         self.system = system
         self.coils = coils
         self.duties = duties
@@ -543,10 +544,8 @@ class SimRig:
         if self.camera is not None:
             self.camera.close()
         if self.link is not None:
-            try:
+            with contextlib.suppress(Exception):
                 self.link.close()
-            except Exception:
-                pass
         self.board.close()
 
     def __enter__(self) -> SimRig:

@@ -16,6 +16,7 @@ immediate), the AVR hardware watchdog and reset, and Uno timer details.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import threading
@@ -98,7 +99,7 @@ class StandInBoard:
     def applied_duties(self) -> NDArray[np.float64]:
         """Duties on the enable pins now (8-bit PWM), (4,) in [0, 1]."""
         with self._lock:
-            return np.array([self._pwm_level(d) / self._pwm for d in self._duty])
+            return np.array(self._applied())
 
     def pins(self) -> list[tuple[float, tuple[float, ...]]]:
         """Log of applied-duty changes: ``(time since start s, duties (4,))``."""
@@ -114,10 +115,8 @@ class StandInBoard:
         """Close the pseudo-terminal (the cable pulled); the board keeps running."""
         self._cut = True
         for fd in (self._master, self._slave):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
 
     def close(self) -> None:
         """Stop the board and close the pseudo-terminal."""
@@ -138,27 +137,22 @@ class StandInBoard:
         return {"kind": self.kind, "port": self.port, "firmware": "python stand-in"}
 
     # -- the firmware ------------------------------------------------------------------
-    def _pwm_level(self, duty: int) -> int:
-        return (duty + 128) // 257
+    def _applied(self) -> tuple[float, ...]:
+        # the Uno's 8-bit PWM: the nearest of pwm_full_scale levels (half up, as the firmware)
+        step = self._full // self._pwm  # 257 wire units per PWM level
+        return tuple((d + step // 2) // step / self._pwm for d in self._duty)
 
     def _ms(self) -> int:
         return int((time.monotonic() - self._t0) * 1e3)
 
-    def _set(self, k: int, d: int) -> None:
-        self._duty[k] = d
-
     def _logged(self) -> None:
-        self._log.append(
-            (time.monotonic() - self._t0, tuple(self._pwm_level(d) / self._pwm for d in self._duty))
-        )
+        self._log.append((time.monotonic() - self._t0, self._applied()))
 
     def _write(self, data: bytes) -> None:
         if self._cut:
             return
-        try:
+        with contextlib.suppress(OSError):
             os.write(self._master, data)
-        except OSError:
-            pass
 
     def _serve(self) -> None:
         while not self._stop.is_set():
@@ -194,9 +188,7 @@ class StandInBoard:
         if isinstance(item, ProtocolError):
             with self._lock:
                 self._bad += 1
-            self._write(
-                encode("NAK", item.seq, command=item.type_code, error=SPEC.errors[item.error])
-            )
+            self._write(encode("NAK", item.seq, command=item.type_code, error=item.code))
             return
         f = item
         with self._lock:
@@ -208,8 +200,7 @@ class StandInBoard:
     def _command(self, f: Frame) -> bytes:
         code = SPEC.messages[f.name].code
         if f.name == "SET":
-            for k, d in enumerate(f.fields["duty"]):
-                self._set(k, min(int(d), self._max_duty))
+            self._duty = [min(int(d), self._max_duty) for d in f.fields["duty"]]
             self._flags = (self._flags | (1 << SPEC.flags["armed"])) & ~(
                 1 << SPEC.flags["watchdog_tripped"]
             )

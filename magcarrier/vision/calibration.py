@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -134,13 +135,21 @@ class Calibration:
             ``(x, y)`` in m.
         """
         p = require_points("px", px, dim=2)
-        return (p - np.asarray(self.center_px)) @ self.matrix.T + np.asarray(self.origin)
+        m_t, _, center, origin = self._maps
+        return (p - center) @ m_t + origin
 
     def to_pixels(self, xy: ArrayLike) -> NDArray[np.float64]:
         """Map reservoir-frame points (m, shape (..., 2)) to ``(column, row)`` px."""
         w = require_points("xy", xy, dim=2)
-        inv = np.linalg.inv(self.matrix)
-        return (w - np.asarray(self.origin)) @ inv.T + np.asarray(self.center_px)
+        _, inv_t, center, origin = self._maps
+        return (w - origin) @ inv_t + center
+
+    @cached_property
+    def _maps(self) -> tuple[NDArray[np.float64], ...]:
+        """``(matrix.T, inv(matrix).T, center_px, origin)`` as arrays, built once (per-frame
+        callers: the rig loop, the renderer)."""
+        m = self.matrix
+        return m.T, np.linalg.inv(m).T, np.asarray(self.center_px), np.asarray(self.origin)
 
     def length_to_pixels(self, length: float) -> float:
         """Convert a length on the water plane (m) to pixels."""

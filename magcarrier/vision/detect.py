@@ -35,7 +35,7 @@ are converted to grey and segmented).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -640,7 +640,5 @@ def detect_stages(
 def _params(params: DetectorParams | None, polarity: str | None) -> DetectorParams:
     p = params if params is not None else DetectorParams()
     if polarity is not None and polarity != p.polarity:
-        from dataclasses import replace
-
         p = replace(p, polarity=polarity)
     return p

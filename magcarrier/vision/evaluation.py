@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magcarrier.tracker import SmoothedTrack, Tracker, TrackerParams, smooth
-from magcarrier.validation import require_in_range, require_int, require_positive
+from magcarrier.validation import require, require_in_range, require_int, require_positive
 from magcarrier.vision.detect import DetectorParams, detect
 from magcarrier.vision.render import RenderConfig, Renderer
 
@@ -127,6 +127,12 @@ class TrackRun:
 
     def rms(self, which: str) -> float:
         """RMS position error (m) of ``"measured"``, ``"filtered"`` or ``"smoothed"``."""
+        require(
+            which in ("measured", "filtered", "smoothed"),
+            "which",
+            which,
+            "'measured', 'filtered' or 'smoothed'",
+        )
         a = self.smoothed.position if which == "smoothed" else getattr(self, which)
         e = np.linalg.norm(a - self.truth, axis=1)
         return float(np.sqrt(np.nanmean(e**2)))
