@@ -22,7 +22,22 @@ DPI = 130
 
 
 def save_figure(fig: Figure, out_dir: str | Path, name: str) -> Path:
-    """Save ``fig`` as ``out_dir/name.png`` and return the path."""
+    """Save ``fig`` as ``out_dir/name.png`` at :data:`DPI` and return the path.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    out_dir : path
+        Output folder (created).
+    name : str
+        File stem.
+
+    Returns
+    -------
+    Path
+        The written PNG.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{name}.png"
@@ -41,6 +56,16 @@ def save_table(out_dir: str | Path, name: str, columns: Mapping[str, ArrayLike])
         File stem.
     columns : mapping of str to array_like, each of shape (n,)
         Column name (with its unit, e.g. ``"z_mm"``) to values.
+
+    Returns
+    -------
+    Path
+        The written CSV.
+
+    Raises
+    ------
+    ValueError
+        When the columns are not all 1-D of one length.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

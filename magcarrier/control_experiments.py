@@ -28,17 +28,22 @@ from __future__ import annotations
 import functools
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from magcarrier.disturbances import Disturbances, Meniscus, Mismatch, Sampling, apparent_weight
-from magcarrier.metrics import Metrics
+from magcarrier.metrics import M2_TO_MM2, M_TO_UM, Metrics
 from magcarrier.simulate import SimResult, System, simulate
 from magcarrier.tuning import GAINS_DIR, controller_from_gains, load_gains
-from magcarrier.validation import require, require_finite_array, require_int, require_positive
+from magcarrier.validation import (
+    require,
+    require_int,
+    require_positive,
+    require_positive_array,
+)
 
 __all__ = [
     "FIG8_PAPER_ISE",
@@ -243,28 +248,6 @@ _BATCHABLE = frozenset(
 )
 
 
-def _take(res: SimResult, sl: slice) -> SimResult:
-    """Runs ``sl`` of a batch as a batch of their own."""
-
-    def cut(v: np.ndarray | None) -> np.ndarray | None:
-        return None if v is None else v[:, sl]
-
-    return replace(
-        res,
-        pos=cut(res.pos),
-        vel=cut(res.vel),
-        meas=cut(res.meas),
-        ref=cut(res.ref),
-        command=cut(res.command),
-        currents=cut(res.currents),
-        gains={k: cut(v) for k, v in res.gains.items()},
-        model_error=cut(res.model_error),
-        goal=res.goal[sl],
-        t_end=res.t_end[sl],
-        info={**res.info, "diverged": res.info["diverged"][sl]},
-    )
-
-
 def _run_configs(
     configs: dict[tuple[str, str], dict[str, Any]],
     trajs: list[Any],
@@ -315,7 +298,7 @@ def _run_configs(
             settle_time=settle_time,
         )
         for i, nm in enumerate(names):
-            out[nm] = _take(res, slice(i * n, (i + 1) * n)) if len(names) > 1 else res
+            out[nm] = res.take(slice(i * n, (i + 1) * n)) if len(names) > 1 else res
     return {name: out[alias[name]] for name in configs}
 
 
@@ -406,7 +389,7 @@ def fig15(
             for (gains, kind), res in results.items():
                 m = res.metrics(scene)
                 runs[f"{sc.label}/{gains}/{kind}/{'on' if men else 'off'}"] = res
-                sse = (m.sse * 1e6).reshape(shape)
+                sse = (m.sse * M_TO_UM).reshape(shape)
                 rows.append(
                     Fig15Row(
                         sc.label,
@@ -415,7 +398,9 @@ def fig15(
                         men,
                         tuple(float(v) for v in speeds),
                         tuple(float(v) for v in sse.mean(axis=1)),
-                        tuple(float(v) for v in (m.ise.sum(axis=1) * 1e6).reshape(shape).mean(1)),
+                        tuple(
+                            float(v) for v in (m.ise.sum(axis=1) * M2_TO_MM2).reshape(shape).mean(1)
+                        ),
                         tuple(bool(v) for v in m.reached.reshape(shape).all(axis=1)),
                         tuple(bool(v) for v in res.info["diverged"].reshape(shape).any(axis=1)),
                         tuple(float(v) for v in sse.std(axis=1)),
@@ -474,8 +459,7 @@ class WallMeniscus:
         ki : array_like
             Integral gain, loop units (1/s²), > 0.
         """
-        ki = require_finite_array("ki", ki)
-        require(bool(np.all(ki > 0)), "ki", ki, "> 0 (1/s², loop units)")
+        ki = require_positive_array("ki", ki, unit="1/s², loop units")
         v = np.asarray(speed, dtype=float)
         return v * self.force_gradient_along_path / self.drag / ki
 
@@ -553,7 +537,7 @@ def normalized_sensitivity(
     for g in gamma_scales:
         for a in alphas:
             m = res[f"{g:g}/{a:g}", "anpid"].metrics(scene)
-            out.append((float(g), float(a), tuple(float(v) for v in m.sse * 1e6)))
+            out.append((float(g), float(a), tuple(float(v) for v in m.sse * M_TO_UM)))
     return out
 
 
@@ -593,7 +577,7 @@ def gap_conditions(
         res = _run_configs(configs, trajs, system, None, dist, [seed] * len(trajs), settle_time)
         for ki in kis:
             sse = [
-                tuple(float(v) for v in res[f"{ki:g}", kind].metrics(scene).sse * 1e6)
+                tuple(float(v) for v in res[f"{ki:g}", kind].metrics(scene).sse * M_TO_UM)
                 for kind in ("pid", "anpid")
             ]
             out.append((float(strength), float(ki), sse[0], sse[1]))

@@ -62,7 +62,11 @@ from typing import Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from magcarrier.validation import ParameterError, require, require_finite_array
+from magcarrier.validation import (
+    require,
+    require_positive,
+    require_positive_array,
+)
 
 __all__ = [
     "ANPID",
@@ -78,22 +82,8 @@ __all__ = [
 Array = NDArray[np.float64]
 
 
-def _gain(name: str, value: ArrayLike, *, positive: bool = False) -> Array:
-    arr = require_finite_array(name, value)
-    ok = np.all(arr > 0) if positive else np.all(arr >= 0)
-    require(bool(ok), name, arr, "> 0" if positive else ">= 0")
-    return arr
-
-
 def _bshape(batch_shape: int | tuple[int, ...]) -> tuple[int, ...]:
     return (batch_shape,) if isinstance(batch_shape, int | np.integer) else tuple(batch_shape)
-
-
-def _dt(dt: float) -> float:
-    x = float(dt)
-    if not np.isfinite(x) or x <= 0:
-        raise ParameterError("dt", dt, "> 0 (controller sample period, s)")
-    return x
 
 
 def first_order_lag_step(
@@ -163,8 +153,7 @@ def mit_rule_step(
         If ``alpha`` is not finite and > 0.
     """
     if alpha is not None:
-        alpha = require_finite_array("alpha", alpha)
-        require(bool(np.all(alpha > 0)), "alpha", alpha, "> 0 (unit of the sensitivity squared)")
+        alpha = require_positive_array("alpha", alpha, unit="unit of the sensitivity squared")
     return _mit(theta, gamma, model_error, sensitivity, dt, alpha)
 
 
@@ -245,7 +234,7 @@ class PID:
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
-            _gain(name, getattr(self, name))
+            require_positive_array(name, getattr(self, name), allow_zero=True)
         tf = float(self.tf)
         require(np.isfinite(tf) and tf >= 0, "tf", self.tf, ">= 0 (s)")
         require(not np.isnan(self.u_min), "u_min", self.u_min, "a number")
@@ -343,7 +332,7 @@ class PID:
         output : ndarray, shape batch_shape
             Saturated controller output ``u``.
         """
-        dt = _dt(dt)
+        dt = require_positive("dt", dt)
         fields, _, u = self._law(state, reference, measurement, dt)
         return state._replace(**fields), u
 
@@ -415,7 +404,7 @@ class NPID(PID):
     def __post_init__(self) -> None:
         super().__post_init__()
         for name in ("w1", "w2", "w3", "v1", "v2", "v3"):
-            _gain(name, getattr(self, name))
+            require_positive_array(name, getattr(self, name), allow_zero=True)
 
     def _tau(self, e: Array) -> tuple[Array, Array, Array]:
         out = []
@@ -468,18 +457,18 @@ class ANPID(NPID):
     def __post_init__(self) -> None:
         super().__post_init__()
         for name in ("gamma1", "gamma2", "gamma3"):
-            _gain(name, getattr(self, name))
+            require_positive_array(name, getattr(self, name), allow_zero=True)
         require(
             self.adaptation in ("mit", "normalized"),
             "adaptation",
             self.adaptation,
             "'mit' or 'normalized'",
         )
-        _gain("alpha", self.alpha, positive=True)
-        _gain("km", self.km, positive=True)
-        _gain("tm", self.tm, positive=True)
-        _gain("plant_gain", self.plant_gain, positive=True)
-        _gain("gain_min", self.gain_min)
+        require_positive_array("alpha", self.alpha)
+        require_positive_array("km", self.km)
+        require_positive_array("tm", self.tm)
+        require_positive_array("plant_gain", self.plant_gain)
+        require_positive_array("gain_min", self.gain_min, allow_zero=True)
         require(
             not np.isnan(self.gain_max) and self.gain_max > self.gain_min,
             "gain_max",
@@ -501,7 +490,7 @@ class ANPID(NPID):
         Parameters and returns as for :meth:`PID.step`; the returned state also holds
         ``model`` (``y_m``), ``model_error`` (``e_m``) and the adapted ``kp, ki, kd``.
         """
-        dt = _dt(dt)
+        dt = require_positive("dt", dt)
         fields, e, u = self._law(state, reference, measurement, dt)
         r = np.asarray(reference, dtype=float)
         y = np.asarray(measurement, dtype=float)

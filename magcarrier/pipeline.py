@@ -35,6 +35,28 @@ def run_notebook(
 ) -> float:
     """Execute one notebook with papermill; return its wall time in seconds.
 
+    Parameters
+    ----------
+    notebook : Path
+        The stored notebook (without outputs, with a ``parameters`` cell).
+    out_dir : Path
+        Its output folder, passed as the ``out_dir`` parameter (created).
+    kernel : str
+        Jupyter kernel name.
+    quick : bool
+        Passed as the ``quick`` parameter (small sizes, for tests).
+    executed_dir : Path
+        Folder receiving the executed copy (created).
+    timeout_s : int
+        Per-cell timeout, s.
+    extra : dict, optional
+        Further notebook parameters.
+
+    Returns
+    -------
+    float
+        Wall time of the execution, s.
+
     Raises
     ------
     papermill.PapermillExecutionError
@@ -68,7 +90,34 @@ def run_all(
     notebooks_dir: Path = ROOT / "notebooks",
     timeout_s: int = DEFAULT_TIMEOUT_S,
 ) -> dict[str, float]:
-    """Execute every notebook (or those whose stem is in ``only``); build the report."""
+    """Execute every notebook (or those whose stem is in ``only``); build the report.
+
+    Parameters
+    ----------
+    out : Path
+        Output root: notebook ``<stem>`` writes into ``out/<stem>``; the report goes to
+        ``out/REPORT.md``.
+    kernel : str
+        Jupyter kernel name.
+    quick : bool
+        Small parameters (executed copies go to ``build/notebooks-quick``).
+    only : list of str, optional
+        Notebook stems or stem prefixes to run (default: all).
+    notebooks_dir : Path
+        Folder of the stored notebooks (``_*.ipynb`` are skipped).
+    timeout_s : int
+        Per-cell timeout, s.
+
+    Returns
+    -------
+    dict of str to float
+        Wall time per executed notebook stem, s.
+
+    Raises
+    ------
+    SystemExit
+        With code 1 when a cell raises (the notebook and the cell are printed).
+    """
     import papermill as pm
 
     books = sorted(p for p in notebooks_dir.glob("*.ipynb") if not p.name.startswith("_"))

@@ -414,10 +414,7 @@ class _Run:
         return abs(x - gx) <= self.params.threshold and abs(y - gy) <= self.params.threshold
 
     def budget_left(self) -> bool:
-        if self.iterations < self.params.max_iterations and (
-            time.perf_counter() - self.t0 <= self.params.max_wall_time_s
-        ):
-            return True
+        """Whether another step fits the iteration and wall-time budgets; if not, say why."""
         if self.iterations >= self.params.max_iterations:
             self.stop = f"iteration budget ({self.params.max_iterations}) exhausted"
             return False

@@ -33,7 +33,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from magcarrier.validation import require, require_finite_array, require_positive
+from magcarrier.validation import (
+    require_positive,
+    require_positive_array,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from magcarrier.actuation import ActuationMap
@@ -129,10 +132,8 @@ class ExactStep:
 
     def __post_init__(self) -> None:
         require_positive("dt", self.dt)
-        m = require_finite_array("mass", self.mass)
-        require(bool(np.all(m >= 0)), "mass", m, ">= 0")
-        c = require_finite_array("drag", self.drag)
-        require(bool(np.all(c > 0)), "drag", c, "> 0")
+        m = require_positive_array("mass", self.mass, allow_zero=True)
+        c = require_positive_array("drag", self.drag)
         object.__setattr__(self, "_coefficients", _step_coefficients(self.dt, m, c))
 
     def __call__(self, pos: ArrayLike, vel: ArrayLike, force: ArrayLike) -> tuple[Array, Array]:
@@ -171,8 +172,7 @@ class PaperPlant:
         require_positive("b", self.b)
         require_positive("drag", self.drag)
         require_positive("mass", self.mass, allow_zero=True)
-        fs = require_finite_array("force_scale", self.force_scale)
-        require(bool(np.all(fs > 0)), "force_scale", fs, "> 0")
+        require_positive_array("force_scale", self.force_scale)
 
     @classmethod
     def from_particle(cls, particle: Particle, b: float | None = None, **kw: Any) -> PaperPlant:
@@ -223,8 +223,7 @@ class FullPlant:
     force_scale: ArrayLike = 1.0
 
     def __post_init__(self) -> None:
-        fs = require_finite_array("force_scale", self.force_scale)
-        require(bool(np.all(fs > 0)), "force_scale", fs, "> 0")
+        require_positive_array("force_scale", self.force_scale)
 
     @property
     def mass(self) -> float:

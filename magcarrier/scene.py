@@ -62,6 +62,7 @@ __all__ = [
     "Obstacle",
     "Scene",
     "default_particle_radius",
+    "find_scene",
     "random_scene",
     "scene_dirs",
     "scene_path",
@@ -117,6 +118,34 @@ def scene_path(name: str) -> Path:
         f"scene {name!r} not found in {', '.join(map(str, dirs))} "
         f"(set {SCENES_ENV} to a folder of scene TOML files)"
     )
+
+
+def find_scene(scene: str | Path) -> Path:
+    """A scene file, or the file of a named scene (:func:`scene_path`).
+
+    Parameters
+    ----------
+    scene : str or Path
+        Path of a scene TOML file, or a bare name without suffix or folder
+        (``"paper"``) looked up with :func:`scene_path`.
+
+    Returns
+    -------
+    Path
+        An existing file.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``"scene file not found: …"`` for a path that is not a file; the message of
+        :func:`scene_path` for an unknown name.
+    """
+    file = Path(scene)
+    if file.is_file():
+        return file
+    if file.suffix or len(file.parts) != 1:
+        raise FileNotFoundError(f"scene file not found: {file}")
+    return scene_path(str(file))
 
 
 @dataclass(frozen=True, eq=False)

@@ -127,12 +127,17 @@ class System:
         c = self.model_particle.drag_coefficient
         if self.mode == "force":
             return c
-        b = self.plant.b if isinstance(self.plant, PaperPlant) else self.b
-        if b is None:
-            from magcarrier.paper import b_constant
-
-            b = b_constant("paper")
+        b = self.plant.b if isinstance(self.plant, PaperPlant) else self._model_b
         return c / (self.model_particle.magnetic_coefficient * b)
+
+    @property
+    def _model_b(self) -> float:
+        """The model's ``b`` (T²/m): :attr:`b`, default :func:`magcarrier.paper.b_constant` ``("paper")``."""
+        if self.b is not None:
+            return self.b
+        from magcarrier.paper import b_constant
+
+        return b_constant("paper")
 
     @property
     def output_limit(self) -> float:
@@ -142,12 +147,7 @@ class System:
             return self.i_max
         a = self.model_particle.magnetic_coefficient
         if self.actuation is None:
-            b = self.b
-            if b is None:
-                from magcarrier.paper import b_constant
-
-                b = b_constant("paper")
-            return a * b * self.i_max**2
+            return a * self._model_b * self.i_max**2
         f = self.actuation.unit_force(np.zeros(2), self.model_particle)
         return float(f[0, 0]) * self.i_max**2
 
@@ -288,24 +288,41 @@ class SimResult:
             reach_tol=reach_tol,
         )
 
+    def take(self, runs: slice) -> SimResult:
+        """The runs ``runs`` of the batch as a batch of their own.
+
+        Parameters
+        ----------
+        runs : slice
+            Runs to keep (along the batch axis ``B``).
+
+        Returns
+        -------
+        SimResult
+            Views of this result's arrays; ``t`` and ``i_max`` shared.
+        """
+
+        def cut(v: Array | None) -> Array | None:
+            return None if v is None else v[:, runs]
+
+        return replace(
+            self,
+            pos=cut(self.pos),
+            vel=cut(self.vel),
+            meas=cut(self.meas),
+            ref=cut(self.ref),
+            command=cut(self.command),
+            currents=cut(self.currents),
+            gains={k: cut(v) for k, v in self.gains.items()},
+            model_error=cut(self.model_error),
+            goal=self.goal[runs],
+            t_end=self.t_end[runs],
+            info={**self.info, "diverged": self.info["diverged"][runs]},
+        )
+
     def run(self, j: int) -> SimResult:
         """Run ``j`` as a batch of one."""
-        sl = slice(j, j + 1)
-        return SimResult(
-            self.t,
-            self.pos[:, sl],
-            self.vel[:, sl],
-            self.meas[:, sl],
-            self.ref[:, sl],
-            self.command[:, sl],
-            self.currents[:, sl],
-            {k: v[:, sl] for k, v in self.gains.items()},
-            None if self.model_error is None else self.model_error[:, sl],
-            self.goal[sl],
-            self.t_end[sl],
-            self.i_max,
-            {**self.info, "diverged": self.info["diverged"][sl]},
-        )
+        return self.take(slice(j, j + 1))
 
 
 def _batch_size(controller: Controller, trajs: Sequence[Any], seeds: Any, *others: Any) -> int:
@@ -442,7 +459,6 @@ def simulate(
     lat = sampling.latency_frames
     diverged = np.zeros(bsz, dtype=bool)
     # everything constant over the run is looked up or computed once, out of the loop
-    # the state and the allocated currents are finite arrays of the right shapes
     plant = system.plant
     force = plant._force if isinstance(plant, FullPlant) else plant.force
     meniscus = dist.meniscus

@@ -178,7 +178,9 @@ def dask_map(client: Any) -> Callable[[Callable, Iterable], list]:
     return _map
 
 
-def sweep(func: Callable[[Any], Any], items: Iterable[Any], executor: Callable | None = None):
+def sweep(
+    func: Callable[[Any], Any], items: Iterable[Any], executor: Callable | None = None
+) -> list[Any]:
     """Evaluate ``func`` over ``items`` with a map-like ``executor`` (default: built-in map).
 
     Returns

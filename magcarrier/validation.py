@@ -22,6 +22,7 @@ __all__ = [
     "require_int",
     "require_points",
     "require_positive",
+    "require_positive_array",
 ]
 
 
@@ -118,6 +119,38 @@ def require_finite_array(name: str, value: ArrayLike) -> NDArray[np.float64]:
     arr = np.asarray(value, dtype=np.float64)
     if not np.all(np.isfinite(arr)):
         raise ParameterError(name, arr, "finite (no NaN or inf)")
+    return arr
+
+
+def require_positive_array(
+    name: str, value: ArrayLike, *, allow_zero: bool = False, unit: str = ""
+) -> NDArray[np.float64]:
+    """Return ``value`` as a float64 array; raise unless every element is finite and > 0.
+
+    Parameters
+    ----------
+    name : str
+        Name of the parameter, as the caller spells it.
+    value : array_like, any shape
+        The values to check.
+    allow_zero : bool
+        Accept 0 (check ``>= 0`` instead of ``> 0``).
+    unit : str
+        Unit shown in the message after the bound (e.g. ``"s"``); empty for none.
+
+    Returns
+    -------
+    ndarray of float64, shape of ``value``
+
+    Raises
+    ------
+    ParameterError
+        When an element is NaN, infinite or out of range.
+    """
+    arr = require_finite_array(name, value)
+    ok = np.all(arr >= 0) if allow_zero else np.all(arr > 0)
+    bound = ">= 0" if allow_zero else "> 0"
+    require(bool(ok), name, arr, f"{bound} ({unit})" if unit else bound)
     return arr
 
 

@@ -70,6 +70,8 @@ def test_invalid_arguments_give_one_line_errors(capsys, argv, message):
 def test_missing_scene_and_scene_without_path(capsys, tmp_path):
     code, _, err = _run(capsys, "--scene", str(tmp_path / "none.toml"), "--speed", "1e-3")
     assert code == 2 and "scene file not found" in err
+    code, _, err = _run(capsys, "--scene", "no_such_scene", "--speed", "1e-3")
+    assert code == 2 and "'no_such_scene' not found" in err
     # a goal enclosed by obstacles: the planner cannot reach it
     walled = tmp_path / "walled.toml"
     obstacles = "".join(

@@ -231,6 +231,8 @@ def test_bad_points_raise():
         COIL.axial_field(-1e-3, 1.0)
     with pytest.raises(ParameterError, match="z"):
         COIL.axial_field([np.nan], 1.0)
+    with pytest.raises(ParameterError, match="rho"):
+        COIL.field_cyl([np.nan], [0.01], 1.0)
 
 
 def test_thin_solenoid_closed_form_matches_magpylib_cylinder():

@@ -279,6 +279,11 @@ def test_anpid_sensitivities_follow_eq_31_to_34():
         (lambda: ANPID(tm=0.0), "tm"),
         (lambda: ANPID(km=-1.0), "km"),
         (lambda: ANPID(gain_min=1.0, gain_max=0.5), "gain_max"),
+        (lambda: ANPID(gain_min=-1.0), "gain_min"),
+        (lambda: ANPID(plant_gain=0.0), "plant_gain"),
+        (lambda: PID(u_min=float("nan")), "u_min"),
+        (lambda: PID(u_min=1.0, u_max=1.0), "u_max"),
+        (lambda: PID(kp=[1.0, float("nan")]), "kp"),
     ],
 )
 def test_invalid_parameters_name_the_parameter(factory, name):

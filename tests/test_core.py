@@ -104,3 +104,10 @@ def test_equivalent_core_factor_reproduces_the_force_at_its_distance():
     assert k > float(model.factor(x)[0])  # the rod's field falls faster: its gradient counts more
     with pytest.raises(ParameterError, match="distance"):
         model.equivalent_core_factor(-1.0)
+
+
+def test_rod_field_rejects_non_finite_points():
+    core = CoreModel()
+    for rho, z, name in (([np.nan], [0.02], "rho"), ([0.0], [np.inf], "z")):
+        with pytest.raises(ParameterError, match=name):
+            core.rod_field(rho, z)

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from magcarrier.particle import Particle
-from magcarrier.scene import Obstacle, Scene, random_scene, scene_path
+from magcarrier.scene import Obstacle, Scene, find_scene, random_scene, scene_path
 from magcarrier.validation import ParameterError
 
 GOOD = """\
@@ -305,3 +305,15 @@ def test_scene_path_searches_the_environment_folders_first(tmp_path, monkeypatch
     assert scene_path("extra") == own / "extra.toml"
     with pytest.raises(FileNotFoundError, match=r"'blocked' not found in .*MAGCARRIER_SCENES"):
         scene_path("blocked")
+
+
+def test_find_scene_takes_a_file_or_a_name(tmp_path):
+    assert find_scene("paper") == scene_path("paper")
+    f = Scene.load(scene_path("straight")).save(tmp_path / "mine.toml")
+    assert find_scene(f) == f and find_scene(str(f)) == f
+    with pytest.raises(FileNotFoundError, match="scene file not found"):
+        find_scene(tmp_path / "none.toml")
+    with pytest.raises(FileNotFoundError, match="scene file not found"):
+        find_scene("paper.toml")  # a suffix makes it a path, not a name
+    with pytest.raises(FileNotFoundError, match="'no_such_scene' not found"):
+        find_scene("no_such_scene")

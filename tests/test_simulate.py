@@ -50,6 +50,27 @@ def test_batch_equals_single_runs():
         assert mb.sse[j] == pytest.approx(mo.sse[0], rel=1e-9)
 
 
+def test_take_and_run_slice_every_logged_array_along_the_batch():
+    res = simulate(
+        TRAJ,
+        ANPID(kp=np.array([2.0, 3.0, 5.0]), ki=2.0, u_min=-2, u_max=2),
+        PAPER,
+        seed=[1, 2, 3],
+        settle_time=0.2,
+    )
+    part = res.take(slice(1, 3))
+    assert part.batch == 2 and part.t is res.t and part.i_max == res.i_max
+    np.testing.assert_array_equal(part.pos, res.pos[:, 1:3])
+    np.testing.assert_array_equal(part.model_error, res.model_error[:, 1:3])
+    np.testing.assert_array_equal(part.gains["kp"], res.gains["kp"][:, 1:3])
+    np.testing.assert_array_equal(part.goal, res.goal[1:3])
+    assert part.info["diverged"].shape == (2,) and part.info["fps"] == res.info["fps"]
+    one = res.run(2)
+    assert one.batch == 1
+    np.testing.assert_array_equal(one.currents[:, 0], res.currents[:, 2])
+    assert one.metrics().sse[0] == pytest.approx(res.metrics().sse[2], rel=1e-12)
+
+
 def test_deterministic_for_a_seed_and_different_across_seeds():
     a = simulate(TRAJ, PID_PAPER, PAPER, disturbances=NOISY, seed=7, settle_time=0.2)
     b = simulate(TRAJ, PID_PAPER, PAPER, disturbances=NOISY, seed=7, settle_time=0.2)

@@ -178,3 +178,5 @@ def test_helper_errors():
         speed_profile([0.0], 0.0, 1e-3, smooth=True)
     with pytest.raises(ParameterError, match="length"):
         speed_profile([0.0], 1.0, -1e-3, smooth=True)
+    with pytest.raises(ParameterError, match="t0"):
+        Trajectory.from_path(L_PATH, speed=1e-3, t0=float("nan"))

@@ -132,6 +132,10 @@ def test_bad_gain_files_and_parameters(tmp_path):
         Problem("lqr", [TRAJ], SYSTEM)
     with pytest.raises(ParameterError, match="maxiter"):
         tune(_problem(), maxiter=0, progress=False)
+    with pytest.raises(ParameterError, match="popsize"):
+        tune(_problem(), popsize=1, progress=False)
+    with pytest.raises(ParameterError, match="trajectories"):
+        Problem("pid", [], SYSTEM)
 
 
 def test_make_tune_entry_point_writes_gain_files(tmp_path, capsys):

@@ -12,6 +12,7 @@ from magcarrier.validation import (
     require_int,
     require_points,
     require_positive,
+    require_positive_array,
 )
 
 
@@ -69,3 +70,15 @@ def test_require():
     require(True, "x", 1, "ok")
     with pytest.raises(ParameterError):
         require(False, "x", 1, "ok")
+
+
+def test_require_positive_array():
+    out = require_positive_array("g", [[1, 2], [3, 4]])
+    assert out.dtype == np.float64 and out.shape == (2, 2)
+    assert np.array_equal(require_positive_array("g", [0.0, 1.0], allow_zero=True), [0.0, 1.0])
+    with pytest.raises(ParameterError, match=r"g = .*> 0 \(s\)"):
+        require_positive_array("g", [1.0, 0.0], unit="s")
+    with pytest.raises(ParameterError, match=">= 0"):
+        require_positive_array("g", [-1e-9], allow_zero=True)
+    with pytest.raises(ParameterError, match="finite"):
+        require_positive_array("g", [1.0, np.inf])

@@ -48,16 +48,12 @@ def handler(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from magcarrier.planner import APFParams, plan
-    from magcarrier.scene import Scene, scene_path
+    from magcarrier.scene import Scene, find_scene
 
-    file = args.scene
-    if not file.is_file():
-        if file.suffix or len(file.parts) != 1:
-            raise CommandError(f"scene file not found: {file}", 2)
-        try:
-            file = scene_path(str(file))
-        except FileNotFoundError as err:
-            raise CommandError(str(err), 2) from None
+    try:
+        file = find_scene(args.scene)
+    except FileNotFoundError as err:
+        raise CommandError(str(err), 2) from None
     scene = Scene.load(file)  # ValueError -> one-line error, exit 2 (cli.main)
     params = APFParams()
     if args.escape is not None:
@@ -70,12 +66,13 @@ def handler(args: argparse.Namespace) -> int:
     if args.plot is not None:
         import matplotlib.pyplot as plt
 
+        from magcarrier.artifacts import DPI
         from magcarrier.plotting.planning import plot_scene
 
         fig, ax = plt.subplots(figsize=(5, 5))
         plot_scene(ax, scene, result.path)
         args.plot.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.plot, dpi=130, bbox_inches="tight")
+        fig.savefig(args.plot, dpi=DPI, bbox_inches="tight")
         plt.close(fig)
     if args.json:
         out = {"scene": scene.name, **result.to_dict()}

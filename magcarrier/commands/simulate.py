@@ -11,6 +11,7 @@ A-NPID file's non-adaptive part). A file for another controller kind contributes
 parameters the chosen controller has. With ``--json`` one JSON object is printed with
 ``ise_x_mm2s, ise_y_mm2s, sse_um, max_dev_um, reached, collided, duration_s``.
 Exit code 0 when the goal is reached without collision, 1 otherwise, 2 on bad input.
+``SCENE`` is a file or the name of a shipped scene (:func:`magcarrier.scene.find_scene`).
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="closed-loop simulation of a planned path (PID / NPID / A-NPID)",
         description=__doc__.split("\n\n")[0],
     )
-    ap.add_argument("--scene", type=Path, required=True, help="scene TOML file")
+    ap.add_argument(
+        "--scene", type=Path, required=True, help="scene TOML file or a shipped scene's name"
+    )
     ap.add_argument("--controller", choices=("pid", "npid", "anpid"), default="anpid")
     ap.add_argument(
         "--speed", type=float, required=True, metavar="M_PER_S", help="average speed, m/s"
@@ -69,7 +72,7 @@ def handler(args: argparse.Namespace) -> int:
     """Run the ``simulate`` sub-command; return the exit code."""
     from magcarrier.disturbances import Disturbances, Meniscus
     from magcarrier.planner import plan
-    from magcarrier.scene import Scene
+    from magcarrier.scene import Scene, find_scene
     from magcarrier.simulate import System, simulate
     from magcarrier.trajectory import Trajectory
     from magcarrier.tuning import controller_from_gains
@@ -78,9 +81,11 @@ def handler(args: argparse.Namespace) -> int:
         raise CommandError(f"--speed = {args.speed!r} m/s: must be in (0, 0.1)", 2)
     if not args.noise_um >= 0:
         raise CommandError(f"--noise-um = {args.noise_um!r}: must be >= 0", 2)
-    if not args.scene.is_file():
-        raise CommandError(f"scene file not found: {args.scene}", 2)
-    scene = Scene.load(args.scene)
+    try:
+        file = find_scene(args.scene)
+    except FileNotFoundError as err:
+        raise CommandError(str(err), 2) from None
+    scene = Scene.load(file)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         planned = plan(scene)
