@@ -6,9 +6,13 @@ CSV with a header line naming each column and its unit (e.g. ``z_mm``).
 
 from __future__ import annotations
 
+import json
+import math
+import os
 from collections.abc import Mapping
+from dataclasses import asdict, is_dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -16,7 +20,7 @@ from numpy.typing import ArrayLike
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["DPI", "save_figure", "save_table"]
+__all__ = ["DPI", "save_figure", "save_table", "write_bytes_atomic", "write_json_atomic"]
 
 DPI = 130
 
@@ -88,3 +92,76 @@ def _cell(v: object) -> str:
     if isinstance(v, float | np.floating):
         return f"{float(v):.9g}"
     return str(v)
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically and durably.
+
+    The bytes go to ``.<name>.tmp`` beside ``path``, are fsynced, then renamed over
+    ``path`` with ``os.replace``: a reader sees the old file or the new one, never a
+    partial one, even if the process is killed.
+
+    Parameters
+    ----------
+    path : path
+        Destination file.
+    data : bytes
+        Content.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def write_json_atomic(path: str | Path, payload: Mapping[str, Any]) -> Path:
+    """Write ``payload`` as indented UTF-8 JSON to ``path`` atomically.
+
+    Non-finite floats are written as ``null`` (strict JSON); numpy arrays and
+    scalars, paths and dataclasses are converted.
+
+    Parameters
+    ----------
+    path : path
+        Destination file.
+    payload : mapping
+        JSON-able content.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    text = json.dumps(_finite(payload), indent=2, ensure_ascii=False, default=_jsonable)
+    return write_bytes_atomic(path, (text + "\n").encode("utf-8"))
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return _finite(x.tolist())
+    if isinstance(x, np.generic):
+        return _finite(x.item())
+    if isinstance(x, Path):
+        return str(x)
+    if is_dataclass(x) and not isinstance(x, type):
+        return _finite(asdict(x))
+    return str(x)
+
+
+def _finite(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, Mapping):
+        return {str(k): _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    return x

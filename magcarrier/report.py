@@ -15,6 +15,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from magcarrier.artifacts import write_json_atomic
+
 __all__ = ["Row", "Section", "build_report", "load_sections", "write_section"]
 
 SECTION_FILE = "report.json"
@@ -107,18 +109,7 @@ def write_section(
         "figures": figs,
         "rows": [asdict(r) for r in rows],
     }
-    path = out / SECTION_FILE
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(payload, indent=2, ensure_ascii=False, default=_jsonable))
-    tmp.replace(path)
-    return path
-
-
-def _jsonable(x: object) -> object:
-    try:
-        return float(x)  # numpy scalars
-    except (TypeError, ValueError):
-        return str(x)
+    return write_json_atomic(out / SECTION_FILE, payload)
 
 
 def load_sections(figures_dir: str | Path) -> list[tuple[Path, Section]]:

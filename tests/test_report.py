@@ -36,3 +36,22 @@ def test_save_table(tmp_path):
     assert p.read_text().splitlines() == ["z_mm,n", "1,1", "2,2"]
     with pytest.raises(ValueError, match="shapes"):
         save_table(tmp_path, "t", {"a": [1, 2], "b": [1]})
+
+
+def test_write_json_atomic_is_strict_json_and_leaves_no_temporary(tmp_path):
+    from dataclasses import dataclass
+
+    from magcarrier.artifacts import write_json_atomic
+
+    @dataclass
+    class P:
+        a: float
+
+    p = write_json_atomic(
+        tmp_path / "x.json",
+        {"nan": float("nan"), "arr": np.array([1.0, np.inf]), "s": np.float32(2.5), "d": P(1.0)},
+    )
+    text = p.read_text()
+    assert text.endswith("\n") and "NaN" not in text and "Infinity" not in text
+    assert json.loads(text) == {"nan": None, "arr": [1.0, None], "s": 2.5, "d": {"a": 1.0}}
+    assert [q.name for q in tmp_path.iterdir()] == ["x.json"]

@@ -52,6 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magcarrier import __version__
+from magcarrier.artifacts import write_bytes_atomic, write_json_atomic
 
 __all__ = [
     "RUN_COLUMNS",
@@ -185,51 +186,6 @@ def git_commit(cwd: str | Path | None = None) -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() or None
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, Path):
-        return str(x)
-    if hasattr(x, "__dataclass_fields__"):
-        from dataclasses import asdict
-
-        return asdict(x)
-    return str(x)
-
-
-def write_json_atomic(path: str | Path, payload: Mapping[str, Any]) -> Path:
-    """Write ``payload`` as JSON to ``path`` atomically (tmp file, fsync, ``os.replace``).
-
-    Non-finite floats are written as ``null``; numpy arrays and scalars, paths
-    and dataclasses are converted.
-    """
-    text = json.dumps(_finite(payload), indent=2, ensure_ascii=False, default=_jsonable)
-    return _write_atomic(Path(path), (text + "\n").encode("utf-8"))
-
-
-def _write_atomic(path: Path, data: bytes) -> Path:
-    """Write ``data`` to ``.<name>.tmp`` beside ``path``, fsync it, then ``os.replace``."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    return path
-
-
-def _finite(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, Mapping):
-        return {str(k): _finite(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
-    return x
 
 
 def _utc_now() -> datetime:
@@ -490,7 +446,7 @@ def archive(path: str | Path) -> Path:
     meta = json.loads((folder / META_FILE).read_text(encoding="utf-8"))
     if meta.get("outcome") == "running":
         raise DatasetError(f"{folder.name} is still running (or was killed): not archived")
-    dst = _write_atomic(
+    dst = write_bytes_atomic(
         folder / ARCHIVE_FILE, gzip.compress(src.read_bytes(), compresslevel=9, mtime=0)
     )
     src.unlink()  # only once the archive is safely on disk
