@@ -60,7 +60,12 @@ def potential_grid(
 
 
 def plot_scene(
-    ax: Axes, scene: Scene, path: ArrayLike | None = None, *, label: bool = True
+    ax: Axes,
+    scene: Scene,
+    path: ArrayLike | None = None,
+    *,
+    label: bool = True,
+    margin: bool = False,
 ) -> None:
     """Draw the channel edges, clots, start, goal and optionally a path (axes in mm).
 
@@ -72,6 +77,9 @@ def plot_scene(
         Path to draw, m.
     label : bool
         Add a legend.
+    margin : bool
+        Also draw each clot inflated by the particle radius (dotted): the centre of a
+        particle that touches the clot lies on that circle.
     """
     for i, e in enumerate(scene.edges):
         ax.plot(e[:, 0] * MM, e[:, 1] * MM, "k-", lw=2, label="edges" if i == 0 else None)
@@ -85,6 +93,16 @@ def plot_scene(
                 label="clots" if i == 0 else None,
             )
         )
+        if margin:
+            ax.add_patch(
+                Circle(
+                    o.center * MM,
+                    (o.radius + scene.particle_radius) * MM,
+                    fill=False,
+                    ls=":",
+                    color="firebrick",
+                )
+            )
     if path is not None:
         p = np.asarray(path)
         ax.plot(p[:, 0] * MM, p[:, 1] * MM, "-", color="tab:blue", lw=1.5, label="APF path")

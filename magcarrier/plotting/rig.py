@@ -10,36 +10,21 @@ from collections.abc import Sequence
 from typing import Any
 
 import matplotlib.pyplot as plt
-import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle
 
+from magcarrier.plotting.planning import plot_scene
 from magcarrier.rig.dataset import RigDataset
 
-__all__ = ["draw_scene", "fig13", "plot_axes", "plot_path", "plot_run"]
+__all__ = ["fig13", "plot_axes", "plot_path", "plot_run"]
 
 MM = 1e3
-
-
-def draw_scene(ax: Axes, scene: Any) -> None:
-    """Draw a scene's edges, obstacles (with the particle-radius margin), start and goal, in mm."""
-    for e in scene.edges:
-        ax.plot(e[:, 0] * MM, e[:, 1] * MM, color="0.25", lw=1.5)
-    for o in scene.obstacles:
-        c = np.asarray(o.center) * MM
-        ax.add_patch(Circle(c, o.radius * MM, color="0.55", alpha=0.8, lw=0))
-        ax.add_patch(
-            Circle(c, (o.radius + scene.particle_radius) * MM, fill=False, ls=":", color="0.55")
-        )
-    ax.plot(*(scene.start * MM), "o", color="tab:green", ms=6, label="start")
-    ax.plot(*(scene.goal * MM), "*", color="tab:red", ms=10, label="goal")
 
 
 def plot_path(ax: Axes, ds: RigDataset, scene: Any = None, title: str | None = None) -> None:
     """Reference and measured path of one run in the water plane (mm)."""
     if scene is not None:
-        draw_scene(ax, scene)
+        plot_scene(ax, scene, label=False, margin=True)
     ref, est = ds.xy("ref") * MM, ds.xy("est") * MM
     ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:blue", lw=1.2, label="reference")
     ax.plot(est[:, 0], est[:, 1], "-", color="tab:orange", lw=1.0, label="particle (measured)")
