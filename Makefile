@@ -43,7 +43,7 @@ harness: apt-deps
 	$(MAKE) -C rig/simavr
 
 figures: $(STAMP)
-	$(PY) -m magcarrier.pipeline --kernel $(KERNEL) --out $(FIGURES)
+	$(PY) -m magcarrier.reporting.pipeline --kernel $(KERNEL) --out $(FIGURES)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check magcarrier tests
@@ -53,7 +53,7 @@ pytest: $(STAMP) firmware harness
 	$(PY) -m pytest -q
 
 notebooks-quick: $(STAMP)
-	$(PY) -m magcarrier.pipeline --kernel $(KERNEL) --quick --out build/test-figures
+	$(PY) -m magcarrier.reporting.pipeline --kernel $(KERNEL) --quick --out build/test-figures
 
 test: lint pytest notebooks-quick
 
@@ -64,7 +64,7 @@ bench: $(STAMP) firmware harness
 	$(PY) -m tests.bench --out $(FIGURES)/bench
 
 tune: $(STAMP)
-	$(PY) -m magcarrier.tuning --out data/gains
+	$(PY) -m magcarrier.control.tuning --out data/gains
 
 clean:
 	rm -rf build .pytest_cache .ruff_cache

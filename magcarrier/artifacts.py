@@ -20,7 +20,14 @@ from numpy.typing import ArrayLike
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["DPI", "save_figure", "save_table", "write_bytes_atomic", "write_json_atomic"]
+__all__ = [
+    "DPI",
+    "save_figure",
+    "save_table",
+    "save_tables",
+    "write_bytes_atomic",
+    "write_json_atomic",
+]
 
 DPI = 130
 
@@ -165,3 +172,21 @@ def _finite(x: Any) -> Any:
     if isinstance(x, list | tuple):
         return [_finite(v) for v in x]
     return x
+
+
+def save_tables(out_dir: str | Path, tables: Mapping[str, Mapping[str, ArrayLike]]) -> list[Path]:
+    """Save every table of ``tables`` as ``out_dir/<name>.csv``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Output folder.
+    tables : mapping of str to mapping of str to array_like
+        Table name → columns (equal-length 1-D columns, units in the column names).
+
+    Returns
+    -------
+    list of Path
+        The written files, in the order of ``tables``.
+    """
+    return [save_table(out_dir, name, cols) for name, cols in tables.items()]

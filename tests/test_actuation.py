@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.interpolate import RectBivariateSpline
 
-from magcarrier.actuation import ActuationMap
-from magcarrier.array import CoilArray
+from magcarrier.physics.actuation import ActuationMap
+from magcarrier.physics.coil_array import CoilArray
 from magcarrier.validation import ParameterError
 
 ARRAY = CoilArray()

@@ -8,9 +8,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from magcarrier.allocation import allocate, axis_currents
-from magcarrier.particle import Particle
-from magcarrier.simulate import default_actuation
+from magcarrier.control.allocation import allocate, axis_currents
+from magcarrier.control.simulator import default_actuation
+from magcarrier.physics.particle import Particle
 from magcarrier.validation import ParameterError
 
 P = Particle()

@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from magcarrier.actuation import ActuationMap
-from magcarrier.array import CoilArray
-from magcarrier.coil import Coil
-from magcarrier.particle import Particle
+from magcarrier.physics.actuation import ActuationMap
+from magcarrier.physics.coil import Coil
+from magcarrier.physics.coil_array import CoilArray
+from magcarrier.physics.particle import Particle
 from magcarrier.validation import ParameterError
 
 ARRAY = CoilArray()
@@ -160,8 +160,8 @@ def test_bad_input_raises(amap):
 
 def test_paper_model_equals_exact_force_on_the_axis_of_a_single_coil(amap):
     """On the +x axis with only the +x coil on, Eq 10 with Eq 8's profile is exact."""
-    from magcarrier.actuation import paper_model_force
-    from magcarrier.fit import axial_db2_dx
+    from magcarrier.physics.actuation import paper_model_force
+    from magcarrier.physics.eq9_fit import axial_db2_dx
 
     coil = ARRAY.coil
     xy = np.array([[-4e-3, 0.0], [0.0, 0.0], [3e-3, 0.0]])
@@ -181,7 +181,7 @@ def test_paper_model_equals_exact_force_on_the_axis_of_a_single_coil(amap):
 
 
 def test_plane_grid():
-    from magcarrier.array import plane_grid
+    from magcarrier.physics.coil_array import plane_grid
 
     g, pts = plane_grid(2e-3, 5)
     np.testing.assert_allclose(g, [-2e-3, -1e-3, 0, 1e-3, 2e-3])

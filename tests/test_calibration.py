@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from magcarrier.validation import ParameterError
-from magcarrier.vision.calibration import (
+from magcarrier.vision.pixel_calibration import (
     DEFAULT_PIXEL_SIZE,
     PARTICLE_DIAMETER,
     Calibration,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magcarrier.cli import main
-from magcarrier.scene import Scene, scene_path
+from magcarrier.planning.scene import Scene, scene_path
 
 
 def test_plan_paper_prints_summary(capsys):
@@ -63,7 +63,7 @@ def test_bad_scene_is_a_one_line_error(tmp_path, capsys):
 def test_warnings_go_to_stderr(tmp_path, capsys):
     s = Scene.load(scene_path("paper"))
     # a narrow gap: shift the free clot toward the upper wall
-    from magcarrier.scene import Obstacle
+    from magcarrier.planning.scene import Obstacle
 
     obst = (*s.obstacles[:2], Obstacle([0.85e-3, 0.6e-3], 0.1e-3))
     f = Scene("narrow", s.start, s.goal, s.edges, obst, s.particle_radius).save(tmp_path / "n.toml")

@@ -12,7 +12,7 @@ import pytest
 
 from magcarrier.cli import main
 from magcarrier.rig.dataset import load
-from magcarrier.rig.simrig import open_board
+from magcarrier.rig.simulated_rig import open_board
 from magcarrier.rig.standin import StandInBoard
 
 
@@ -172,7 +172,7 @@ def test_check_sim(capsys):
 
 
 def test_sim_board_unavailable(monkeypatch, capsys):
-    import magcarrier.rig.simrig as simrig
+    import magcarrier.rig.simulated_rig as simrig
 
     monkeypatch.setattr(simrig, "simavr_available", lambda: False)
     code, _, err = _run(["rig", "check", "--sim", "--board", "simavr"], capsys)
@@ -211,7 +211,7 @@ def test_run_sim_then_replay(tmp_path, capsys):
 def _parsed(argv):
     import argparse
 
-    from magcarrier.commands.rig import register
+    from magcarrier.cli.rig import register
 
     ap = argparse.ArgumentParser()
     register(ap.add_subparsers(dest="command"))
@@ -219,8 +219,8 @@ def _parsed(argv):
 
 
 def test_imperfection_switches_map_to_the_simulated_rig():
-    from magcarrier.coil import Coil
-    from magcarrier.commands.rig import _sim_options
+    from magcarrier.cli.rig import _sim_options
+    from magcarrier.physics.coil import Coil
 
     default = _sim_options(_parsed([]))
     assert default == {"core_factor": None, "meniscus": True, "brownian": True, "latency_frames": 1}
@@ -249,8 +249,8 @@ def test_bad_core_factor_is_one_line(capsys):
 
 
 def test_named_scenes_are_found_with_scene_path(tmp_path, monkeypatch, capsys):
-    from magcarrier.commands.rig import _scene
-    from magcarrier.scene import SCENES_ENV, scene_path
+    from magcarrier.cli.rig import _scene
+    from magcarrier.planning.scene import SCENES_ENV, scene_path
 
     (tmp_path / "elsewhere.toml").write_text(scene_path("paper").read_text())
     monkeypatch.setenv(SCENES_ENV, str(tmp_path))

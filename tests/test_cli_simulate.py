@@ -7,7 +7,7 @@ import json
 import pytest
 
 from magcarrier.cli import main
-from magcarrier.scene import scene_path
+from magcarrier.planning.scene import scene_path
 
 KEYS = {"ise_x_mm2s", "ise_y_mm2s", "sse_um", "max_dev_um", "reached", "collided", "duration_s"}
 
@@ -41,7 +41,7 @@ def test_text_output_and_model_switches(capsys):
 
 
 def test_gains_from_another_kind_are_accepted(capsys, tmp_path):
-    from magcarrier.tuning import GAINS_DIR
+    from magcarrier.control.tuning import GAINS_DIR
 
     code, out, _ = _run(
         capsys,

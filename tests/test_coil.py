@@ -8,8 +8,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from magcarrier.coil import Coil
-from magcarrier.loops import MU0, cyl_to_cartesian, loop_axial_field, loop_field_cyl, loop_sum
+from magcarrier.physics.coil import Coil
+from magcarrier.physics.loops import (
+    MU0,
+    cyl_to_cartesian,
+    loop_axial_field,
+    loop_field_cyl,
+    loop_sum,
+)
 from magcarrier.validation import ParameterError
 
 COIL = Coil()
@@ -237,7 +243,7 @@ def test_bad_points_raise():
 
 def test_thin_solenoid_closed_form_matches_magpylib_cylinder():
     """A current sheet K equals a uniformly magnetised cylinder of polarisation μ0 K."""
-    from magcarrier.loops import thin_solenoid_field_cyl
+    from magcarrier.physics.loops import thin_solenoid_field_cyl
 
     rng = np.random.default_rng(7)
     a, length = 0.01, 0.05

@@ -5,18 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from magcarrier.control_experiments import (
+from magcarrier.control.controllers import PID
+from magcarrier.control.disturbances import Disturbances, Meniscus, apparent_weight
+from magcarrier.control.simulator import System, simulate
+from magcarrier.experiments.control_runs import (
     Fig15Scenario,
     _run_configs,
     fig15,
     gain_set,
     wall_meniscus,
 )
-from magcarrier.controllers import PID
-from magcarrier.disturbances import Disturbances, Meniscus, apparent_weight
-from magcarrier.particle import Particle
-from magcarrier.simulate import System, simulate
-from magcarrier.trajectory import Trajectory
+from magcarrier.physics.particle import Particle
+from magcarrier.planning.trajectory import Trajectory
 from magcarrier.validation import ParameterError
 
 W = apparent_weight(Particle())
@@ -83,7 +83,7 @@ def test_run_configs_batch_equals_separate_runs_and_shares_identical_ones():
     }
     out = _run_configs(configs, trajs, system, None, dist, [0, 1], 0.5)
     assert out["hand", "pid"] is out["again", "pid"]
-    from magcarrier.tuning import controller_from_gains
+    from magcarrier.control.tuning import controller_from_gains
 
     one = simulate(
         trajs,
@@ -99,7 +99,7 @@ def test_run_configs_batch_equals_separate_runs_and_shares_identical_ones():
 
 
 def fig15_path():
-    from magcarrier.control_experiments import planned
+    from magcarrier.experiments.control_runs import planned
 
     return planned("wall_goal")
 

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from magcarrier.controllers import (
+from magcarrier.control.controllers import (
     ANPID,
     NPID,
     PID,

@@ -9,9 +9,9 @@ import pytest
 from scipy.integrate import quad
 from scipy.special import roots_legendre
 
-from magcarrier.coil import Coil
-from magcarrier.core import CoreModel, coaxial_mutual_inductance, demagnetising_factor
-from magcarrier.loops import MU0, loop_field_cyl, loop_sum
+from magcarrier.physics.coil import Coil
+from magcarrier.physics.iron_core import CoreModel, coaxial_mutual_inductance, demagnetising_factor
+from magcarrier.physics.loops import MU0, loop_field_cyl, loop_sum
 from magcarrier.validation import ParameterError
 
 
@@ -98,7 +98,7 @@ def test_equivalent_core_factor_reproduces_the_force_at_its_distance():
     model = CoreModel()
     k = model.equivalent_core_factor(15e-3)
     x = np.array([15e-3])
-    from magcarrier.fit import axial_db2_dx
+    from magcarrier.physics.eq9_fit import axial_db2_dx
 
     assert axial_db2_dx(Coil(core_factor=k), x)[0] == pytest.approx(model.axial_db2_dx(x)[0])
     assert k > float(model.factor(x)[0])  # the rod's field falls faster: its gradient counts more

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from magcarrier.protocol import SPEC, Frame, FrameDecoder, ProtocolError, crc16, encode
 from magcarrier.rig.link import NakError, Status
+from magcarrier.rig.protocol import SPEC, Frame, FrameDecoder, ProtocolError, crc16, encode
 from magcarrier.rig.simboard import PinState, SimBoard, SimBoardError
 
 pytestmark = pytest.mark.simavr

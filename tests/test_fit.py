@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from magcarrier import paper
-from magcarrier.coil import Coil
-from magcarrier.fit import FitRange, axial_db2_dx, fit_cubic, fit_eq9
+from magcarrier.physics.coil import Coil
+from magcarrier.physics.eq9_fit import FitRange, axial_db2_dx, fit_cubic, fit_eq9
 from magcarrier.validation import ParameterError
 
 

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from magcarrier.geometry import (
+from magcarrier.planning.geometry import (
     SegmentSet,
     point_circle_distance,
     point_segment_distance,

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from magcarrier.loops import MU0
 from magcarrier.paper import REYNOLDS_BOUND, SPEED_BOUND, b_constant
-from magcarrier.particle import PLA_M_DENSITY, Particle
+from magcarrier.physics.loops import MU0
+from magcarrier.physics.particle import PLA_M_DENSITY, Particle
 from magcarrier.validation import ParameterError
 
 P = Particle()

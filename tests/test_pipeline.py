@@ -3,7 +3,7 @@
 import nbformat
 import pytest
 
-from magcarrier.pipeline import run_all
+from magcarrier.reporting.pipeline import run_all
 
 
 def _notebook(path, body):
@@ -25,7 +25,7 @@ def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
     books.mkdir()
     _notebook(
         books / "01_ok.ipynb",
-        "from magcarrier.report import write_section\n"
+        "from magcarrier.reporting.report import write_section\n"
         "write_section(out_dir, 'k01', 'ok', [])\nassert quick is True",
     )
     _notebook(books / "02_bad.ipynb", "raise RuntimeError('boom in cell')")

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from magcarrier.planner import (
+from magcarrier.planning.apf import (
     STATUSES,
     APFParams,
     PlannerWarning,
@@ -21,7 +21,7 @@ from magcarrier.planner import (
     repulsive_potential,
     total_potential,
 )
-from magcarrier.scene import Obstacle, Scene, random_scene, scene_path
+from magcarrier.planning.scene import Obstacle, Scene, random_scene, scene_path
 from magcarrier.validation import ParameterError
 
 P = APFParams()
@@ -304,7 +304,7 @@ def test_wall_time_budget_is_enforced_on_a_fake_clock(monkeypatch):
     """Deterministic: a clock that advances 1 ms per reading, no real timing."""
     import types
 
-    import magcarrier.planner as planner_mod
+    import magcarrier.planning.apf as planner_mod
 
     ticks = iter(range(10**9))
     fake = types.SimpleNamespace(perf_counter=lambda: next(ticks) * 1e-3)

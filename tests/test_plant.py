@@ -8,9 +8,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from magcarrier.particle import Particle
-from magcarrier.plant import ExactStep, FullPlant, PaperPlant, exact_step
-from magcarrier.simulate import default_actuation
+from magcarrier.control.plant import ExactStep, FullPlant, PaperPlant, exact_step
+from magcarrier.control.simulator import default_actuation
+from magcarrier.physics.particle import Particle
 from magcarrier.validation import ParameterError
 
 

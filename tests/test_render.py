@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from magcarrier.validation import ParameterError
-from magcarrier.vision.calibration import Calibration
+from magcarrier.vision.pixel_calibration import Calibration
 from magcarrier.vision.render import RenderConfig, Renderer, render_frame
 
 CLEAN = RenderConfig(noise_std=0.0, n_debris=0, vignetting=0.0, gradient=0.0, shadow_width_px=0.0)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from magcarrier.artifacts import save_table
-from magcarrier.report import Row, build_report, load_sections, write_section
+from magcarrier.reporting.report import Row, build_report, load_sections, write_section
 
 
 def test_ratio():

@@ -1,4 +1,4 @@
-"""The notebooks' report modules (``magcarrier.reports``): rows carry the paper's values,
+"""The notebooks' report modules (``magcarrier.experiments``): rows carry the paper's values,
 units and ratios are right, notes quote the key numbers, bad input is rejected."""
 
 from __future__ import annotations
@@ -9,8 +9,18 @@ import numpy as np
 import pytest
 
 from magcarrier import paper
-from magcarrier.coil import Coil
-from magcarrier.control_experiments import (
+from magcarrier.artifacts import save_tables
+from magcarrier.control.simulator import System
+from magcarrier.experiments import (
+    coil_field,
+    curve_fit,
+    force_maps,
+    planning,
+    steady_state,
+    tracking_sim,
+    vision,
+)
+from magcarrier.experiments.control_runs import (
     FIG8_PAPER_ISE,
     FIG15_PAPER_SSE_UM,
     FIG15_SPEEDS,
@@ -18,22 +28,12 @@ from magcarrier.control_experiments import (
     fig8,
     gain_set,
 )
-from magcarrier.fit import FitRange, axial_db2_dx, fit_eq9
-from magcarrier.particle import Particle
-from magcarrier.report import Row
-from magcarrier.reports import (
-    coil_field,
-    curve_fit,
-    force_maps,
-    planning,
-    save_tables,
-    steady_state,
-    tracking_sim,
-    vision,
-)
-from magcarrier.scene import Scene, scene_path
-from magcarrier.simulate import System
-from magcarrier.trajectory import PAPER_SPEEDS
+from magcarrier.physics.coil import Coil
+from magcarrier.physics.eq9_fit import FitRange, axial_db2_dx, fit_eq9
+from magcarrier.physics.particle import Particle
+from magcarrier.planning.scene import Scene, scene_path
+from magcarrier.planning.trajectory import PAPER_SPEEDS
+from magcarrier.reporting.report import Row
 from magcarrier.validation import ParameterError
 
 

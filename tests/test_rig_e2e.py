@@ -1,7 +1,7 @@
 """The simulated rig end to end: the host loop, the firmware (simavr, or the stand-in), plant, camera.
 
 In CI (``CI=true``) the board is the real firmware in the AVR simulator; the
-stand-in is refused there (see :func:`magcarrier.rig.simrig.open_board`).
+stand-in is refused there (see :func:`magcarrier.rig.simulated_rig.open_board`).
 Runs use a faster reference (300 µm/s instead of the paper's 35-58) to keep
 the suite short; the paper's speeds are the shipped datasets.
 """
@@ -18,12 +18,12 @@ from functools import cache
 import numpy as np
 import pytest
 
-from magcarrier.particle import Particle
+from magcarrier.physics.particle import Particle
+from magcarrier.planning.scene import Scene
 from magcarrier.rig.dataset import RUN_COLUMNS, Recorder, load
 from magcarrier.rig.loop import LoopConfig
 from magcarrier.rig.session import plan_reference, rig_controller
-from magcarrier.rig.simrig import SimRig, open_board, simavr_available
-from magcarrier.scene import Scene
+from magcarrier.rig.simulated_rig import SimRig, open_board, simavr_available
 
 SPEED = 300e-6  # m/s
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from magcarrier.controllers import PID
-from magcarrier.rig.calibration import CoilCalibration
-from magcarrier.rig.camera import SimulatedCamera
+from magcarrier.control.controllers import PID
+from magcarrier.rig.cameras import SimulatedCamera
+from magcarrier.rig.coil_calibration import CoilCalibration
 from magcarrier.rig.dataset import RUN_COLUMNS, Recorder, load
 from magcarrier.rig.loop import ControlLoop, Estimate, LoopConfig, latency_summary
 from magcarrier.validation import ParameterError
@@ -321,8 +321,8 @@ def test_latency_summary_matches_numpy():
 
 
 def test_run_metrics_closed_form(tmp_path):
-    from magcarrier.rig.analysis import run_metrics
-    from magcarrier.scene import Scene
+    from magcarrier.experiments.rig_tracking import run_metrics
+    from magcarrier.planning.scene import Scene
 
     scene = Scene.load("data/scenes/paper.toml")
     n, d = 90, 10e-6
@@ -367,9 +367,9 @@ def test_run_metrics_closed_form(tmp_path):
 
 
 def test_sim_plant_drift_matches_stokes_and_stops_at_the_wall():
-    from magcarrier.disturbances import Disturbances, Meniscus, apparent_weight
-    from magcarrier.rig.simrig import SimPlant, sim_coils
-    from magcarrier.simulate import System
+    from magcarrier.control.disturbances import Disturbances, Meniscus, apparent_weight
+    from magcarrier.control.simulator import System
+    from magcarrier.rig.simulated_rig import SimPlant, sim_coils
 
     system = System.build("full", "paper")
     coils = sim_coils()
@@ -438,8 +438,8 @@ def test_divergence_switches_coils_off(tmp_path):
 
 
 def _rig_like_system():
-    from magcarrier.rig.simrig import RIG_MISMATCH
-    from magcarrier.simulate import System, physical_core_factor
+    from magcarrier.control.simulator import System, physical_core_factor
+    from magcarrier.rig.simulated_rig import RIG_MISMATCH
 
     return System.build("full", "paper", core_factor=physical_core_factor(), mismatch=RIG_MISMATCH)
 
@@ -451,7 +451,7 @@ def _track_steps(adapter, system, *, outlier_at=None, offset=30e-6, frames=120, 
     ~0.4 mm/s within a frame, its time constant m/c being < 1 ms); the loop's part is
     played here: after each frame the adapter is told the currents sent.
     """
-    from magcarrier.rig.simrig import SimPlant, sim_coils
+    from magcarrier.rig.simulated_rig import SimPlant, sim_coils
 
     coils = sim_coils()
     pattern = np.array(
@@ -478,7 +478,7 @@ def _track_steps(adapter, system, *, outlier_at=None, offset=30e-6, frames=120, 
 
 def test_force_driven_tracker_follows_the_real_motion_and_rejects_an_outlier():
     from magcarrier.rig.session import TrackerAdapter, rig_tracker, rig_tracker_params
-    from magcarrier.tracker import Tracker
+    from magcarrier.vision.tracker import Tracker
 
     system = _rig_like_system()
     err, ok = _track_steps(rig_tracker(system), system)
@@ -497,7 +497,7 @@ def test_force_driven_tracker_follows_the_real_motion_and_rejects_an_outlier():
 
 def test_tracker_adapter_delays_the_commanded_force():
     from magcarrier.rig.session import TrackerAdapter, model_force, rig_tracker_params
-    from magcarrier.tracker import Tracker
+    from magcarrier.vision.tracker import Tracker
 
     system = _rig_like_system()
     adapter = TrackerAdapter(Tracker(rig_tracker_params()), model_force(system), delay_frames=1)
@@ -518,9 +518,9 @@ def test_tracker_adapter_delays_the_commanded_force():
 
 
 def test_model_force_is_the_controllers_model():
+    from magcarrier.control.simulator import System
     from magcarrier.paper import b_constant
     from magcarrier.rig.session import model_force
-    from magcarrier.simulate import System
 
     xy = np.array([[3e-4, -1e-3]])
     cur = np.array([0.2, 0.0, 0.0, 0.5])
@@ -538,9 +538,9 @@ def test_model_force_is_the_controllers_model():
 
 
 def test_rig_tracker_params_from_physics_and_the_detectors_noise():
-    from magcarrier.particle import Particle
+    from magcarrier.experiments.vision_eval import detection_errors
+    from magcarrier.physics.particle import Particle
     from magcarrier.rig.session import DETECTOR_RMS_PX, rig_tracker_params
-    from magcarrier.vision.evaluation import detection_errors
 
     p = rig_tracker_params(fps=25.0, pixel_size=5e-6)
     assert p.accel_std == pytest.approx(0.3 * 2e-4 * 25.0)
@@ -555,8 +555,8 @@ def test_rig_tracker_params_from_physics_and_the_detectors_noise():
 def test_simulated_rig_defaults_are_the_physical_rig():
     import tomllib
 
-    from magcarrier.rig.simrig import sim_coils
-    from magcarrier.simulate import physical_core_factor
+    from magcarrier.control.simulator import physical_core_factor
+    from magcarrier.rig.simulated_rig import sim_coils
 
     with open("rig/protocol/protocol.toml", "rb") as f:
         spec = tomllib.load(f)

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from magcarrier.particle import Particle
-from magcarrier.scene import Obstacle, Scene, find_scene, random_scene, scene_path
+from magcarrier.physics.particle import Particle
+from magcarrier.planning.scene import Obstacle, Scene, find_scene, random_scene, scene_path
 from magcarrier.validation import ParameterError
 
 GOOD = """\
@@ -290,7 +290,7 @@ def test_start_or_goal_in_an_obstacle_names_the_item(tmp_path):
 
 
 def test_scene_path_searches_the_environment_folders_first(tmp_path, monkeypatch):
-    from magcarrier import scene as scene_mod
+    from magcarrier.planning import scene as scene_mod
 
     own = tmp_path / "mine"
     own.mkdir()

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from magcarrier.controllers import ANPID, PID
-from magcarrier.disturbances import Disturbances, Meniscus, Mismatch, Sampling
-from magcarrier.metrics import ise, steady_state_error, time_to_reach
-from magcarrier.particle import Particle
-from magcarrier.simulate import System, simulate
-from magcarrier.trajectory import Trajectory
+from magcarrier.control.controllers import ANPID, PID
+from magcarrier.control.disturbances import Disturbances, Meniscus, Mismatch, Sampling
+from magcarrier.control.metrics import ise, steady_state_error, time_to_reach
+from magcarrier.control.simulator import System, simulate
+from magcarrier.physics.particle import Particle
+from magcarrier.planning.trajectory import Trajectory
 from magcarrier.validation import ParameterError
 
 PATH = np.array([[-1e-3, -0.5e-3], [0.0, 0.2e-3], [1.2e-3, 0.4e-3]])
@@ -97,7 +97,7 @@ def test_pid_integral_rejects_the_meniscus_at_the_goal():
 
 
 def _weight():
-    from magcarrier.disturbances import apparent_weight
+    from magcarrier.control.disturbances import apparent_weight
 
     return apparent_weight(Particle())
 
@@ -143,9 +143,9 @@ def test_full_model_batch_equals_single_runs_and_a_plain_step_by_step_loop():
     """The full-model loop (map force, meniscus, precomputed exact step, per-run force
     scale) equals its runs done one by one, and run 0 equals a plain loop written with
     the public pieces only: plant.force, Meniscus.force, exact_step, allocate."""
-    from magcarrier.allocation import allocate
-    from magcarrier.disturbances import apparent_weight
-    from magcarrier.plant import FullPlant, exact_step
+    from magcarrier.control.allocation import allocate
+    from magcarrier.control.disturbances import apparent_weight
+    from magcarrier.control.plant import FullPlant, exact_step
 
     base = System.build("full")
     scales = np.array([1.0, 0.8, 1.3])

@@ -5,8 +5,8 @@ import pytest
 from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
-from magcarrier.tracker import Tracker, TrackerParams, smooth
 from magcarrier.validation import ParameterError
+from magcarrier.vision.tracker import Tracker, TrackerParams, smooth
 
 
 def _line(n=60, dt=1 / 30, v=(40e-6, -25e-6), p0=(1e-4, 2e-4)):
@@ -192,7 +192,7 @@ def test_bad_inputs():
 
 
 def test_simulated_run_through_detector_and_tracker():
-    from magcarrier.vision.evaluation import simulated_track
+    from magcarrier.experiments.vision_eval import simulated_track
 
     run = simulated_track(duration=3.0, seed=1, drop_probability=0.1)
     n = run.t.size

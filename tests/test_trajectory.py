@@ -6,7 +6,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
-from magcarrier.trajectory import PAPER_SPEEDS, Trajectory, arc_length, resample_path, speed_profile
+from magcarrier.planning.trajectory import (
+    PAPER_SPEEDS,
+    Trajectory,
+    arc_length,
+    resample_path,
+    speed_profile,
+)
 from magcarrier.validation import ParameterError
 
 L_PATH = np.array([[0.0, 0.0], [1e-3, 0.0], [1e-3, 1e-3]])  # length 2 mm, one corner

@@ -8,10 +8,9 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from magcarrier.controllers import ANPID, PID
-from magcarrier.simulate import System
-from magcarrier.trajectory import Trajectory
-from magcarrier.tuning import (
+from magcarrier.control.controllers import ANPID, PID
+from magcarrier.control.simulator import System
+from magcarrier.control.tuning import (
     GAINS_DIR,
     Problem,
     controller_from_gains,
@@ -21,6 +20,7 @@ from magcarrier.tuning import (
     sweep,
     tune,
 )
+from magcarrier.planning.trajectory import Trajectory
 from magcarrier.validation import ParameterError
 
 PATH = np.array([[-0.5e-3, -0.2e-3], [0.3e-3, 0.1e-3]])
@@ -139,7 +139,7 @@ def test_bad_gain_files_and_parameters(tmp_path):
 
 
 def test_make_tune_entry_point_writes_gain_files(tmp_path, capsys):
-    from magcarrier.tuning import main
+    from magcarrier.control.tuning import main
 
     assert main(["--out", str(tmp_path), "--quick", "--kinds", "pid"]) == 0
     kind, gains = load_gains(tmp_path / "pid_tuned.json")

@@ -11,15 +11,15 @@ from typing import TYPE_CHECKING
 import matplotlib.pyplot as plt
 import numpy as np
 
-from magcarrier.plotting.planning import plot_scene
+from magcarrier.plotting.scene import draw_scene
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from magcarrier.control_experiments import Fig8Test, Fig15Row
-    from magcarrier.scene import Scene
-    from magcarrier.simulate import SimResult
+    from magcarrier.control.simulator import SimResult
+    from magcarrier.experiments.control_runs import Fig8Test, Fig15Row
+    from magcarrier.planning.scene import Scene
 
 __all__ = [
     "figure_fig08",
@@ -43,7 +43,7 @@ _GAIN_LABELS = {
 
 def plot_tracking(ax: Axes, scene: Scene, result: SimResult, j: int = 0, title: str = "") -> None:
     """Scene, reference path and the particle's actual path of run ``j`` (axes in mm)."""
-    plot_scene(ax, scene, None, label=False)
+    draw_scene(ax, scene, None, label=False)
     ref = result.ref[:, j]
     pos = result.pos[:, j]
     ax.plot(ref[:, 0] * MM, ref[:, 1] * MM, "--", color="tab:blue", lw=1.2, label="reference")

@@ -12,7 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike
 
-from magcarrier.fit import CubicFit
+from magcarrier.physics.eq9_fit import CubicFit
 
 __all__ = [
     "plot_core_factor",

@@ -8,17 +8,17 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.patches import Circle
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from magcarrier.planner import APFParams, PlanResult, repulsive_potential
-from magcarrier.scene import Scene
+from magcarrier.planning.apf import APFParams, PlanResult, repulsive_potential
+from magcarrier.planning.scene import Scene
+from magcarrier.plotting.scene import draw_scene
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["figure_fig06", "plot_repulsive_surface", "plot_scene", "potential_grid"]
+__all__ = ["figure_fig06", "plot_repulsive_surface", "potential_grid"]
 
 MM = 1e3
 
@@ -57,62 +57,6 @@ def potential_grid(
     if cap is None:
         cap = 0.5 * params.eta * (3.0 / params.q_star) ** 2
     return x, y, np.minimum(u, cap)
-
-
-def plot_scene(
-    ax: Axes,
-    scene: Scene,
-    path: ArrayLike | None = None,
-    *,
-    label: bool = True,
-    margin: bool = False,
-) -> None:
-    """Draw the channel edges, clots, start, goal and optionally a path (axes in mm).
-
-    Parameters
-    ----------
-    ax : matplotlib Axes
-    scene : Scene
-    path : array_like, shape (n, 2), optional
-        Path to draw, m.
-    label : bool
-        Add a legend.
-    margin : bool
-        Also draw each clot inflated by the particle radius (dotted): the centre of a
-        particle that touches the clot lies on that circle.
-    """
-    for i, e in enumerate(scene.edges):
-        ax.plot(e[:, 0] * MM, e[:, 1] * MM, "k-", lw=2, label="edges" if i == 0 else None)
-    for i, o in enumerate(scene.obstacles):
-        ax.add_patch(
-            Circle(
-                o.center * MM,
-                o.radius * MM,
-                color="firebrick",
-                alpha=0.8,
-                label="clots" if i == 0 else None,
-            )
-        )
-        if margin:
-            ax.add_patch(
-                Circle(
-                    o.center * MM,
-                    (o.radius + scene.particle_radius) * MM,
-                    fill=False,
-                    ls=":",
-                    color="firebrick",
-                )
-            )
-    if path is not None:
-        p = np.asarray(path)
-        ax.plot(p[:, 0] * MM, p[:, 1] * MM, "-", color="tab:blue", lw=1.5, label="APF path")
-    ax.plot(*(scene.start * MM), "o", color="tab:green", ms=7, label="start")
-    ax.plot(*(scene.goal * MM), "*", color="gold", mec="k", ms=12, label="goal")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    if label:
-        ax.legend(loc="upper left", fontsize=7)
 
 
 def plot_repulsive_surface(
@@ -161,10 +105,10 @@ def figure_fig06(
     plot_repulsive_surface(ax_a, scene, params, half_width, n)
     ax_a.set_title("(A) repulsive potential")
     ax_b = fig.add_subplot(1, 3, 2)
-    plot_scene(ax_b, scene)
+    draw_scene(ax_b, scene)
     ax_b.set_title("(B) channel and clots")
     ax_c = fig.add_subplot(1, 3, 3)
-    plot_scene(ax_c, scene, result.path)
+    draw_scene(ax_c, scene, result.path)
     ax_c.set_title(f"(C) APF path: {result.status}, {result.length * MM:.2f} mm")
     for ax in (ax_b, ax_c):
         ax.set_xlim(-half_width * MM, half_width * MM)

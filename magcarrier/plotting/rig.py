@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from magcarrier.plotting.planning import plot_scene
+from magcarrier.plotting.scene import draw_scene
 from magcarrier.rig.dataset import RigDataset
 
 __all__ = ["fig13", "plot_axes", "plot_path", "plot_run"]
@@ -24,7 +24,7 @@ MM = 1e3
 def plot_path(ax: Axes, ds: RigDataset, scene: Any = None, title: str | None = None) -> None:
     """Reference and measured path of one run in the water plane (mm)."""
     if scene is not None:
-        plot_scene(ax, scene, label=False, margin=True)
+        draw_scene(ax, scene, label=False, margin=True)
     ref, est = ds.xy("ref") * MM, ds.xy("est") * MM
     ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:blue", lw=1.2, label="reference")
     ax.plot(est[:, 0], est[:, 1], "-", color="tab:orange", lw=1.0, label="particle (measured)")
@@ -56,10 +56,10 @@ def plot_run(ds: RigDataset, scene: Any = None) -> Figure:
     ----------
     ds : RigDataset
         The run.
-    scene : magcarrier.scene.Scene, optional
+    scene : magcarrier.planning.scene.Scene, optional
         Drawn under the path (default: the scene in the metadata).
     """
-    from magcarrier.rig.analysis import dataset_scene, run_metrics
+    from magcarrier.experiments.rig_tracking import dataset_scene, run_metrics
 
     scene = scene if scene is not None else dataset_scene(ds)
     m = run_metrics(ds, scene)
@@ -83,14 +83,14 @@ def fig13(
     ----------
     datasets : sequence of RigDataset
         The runs (e.g. at 58, 44 and 35 µm/s).
-    scene : magcarrier.scene.Scene, optional
+    scene : magcarrier.planning.scene.Scene, optional
         Drawn under each path (default: each run's recorded scene).
     labels : sequence of str, optional
         Column titles.
     paper_ise : sequence of (float, float), optional
         The paper's ISE (x, y) per run, mm²·s, written beside ours.
     """
-    from magcarrier.rig.analysis import dataset_scene, run_metrics
+    from magcarrier.experiments.rig_tracking import dataset_scene, run_metrics
 
     n = len(datasets)
     if n == 0:

@@ -1,6 +1,6 @@
 """Serial link to the rig firmware (pyserial): commands, replies, sequence numbers, retries.
 
-:class:`FirmwareLink` talks the protocol of :mod:`magcarrier.protocol` to the Arduino Uno (or to
+:class:`FirmwareLink` talks the protocol of :mod:`magcarrier.rig.protocol` to the Arduino Uno (or to
 the simulated board of :mod:`magcarrier.rig.simboard`). Every read and write has a timeout;
 every command carries a fresh sequence number and only the reply with that number is accepted
 (stale replies are dropped and counted); a command is sent at most ``1 + retries`` times.
@@ -22,7 +22,7 @@ import numpy as np
 import serial
 from numpy.typing import ArrayLike, NDArray
 
-from magcarrier.protocol import SPEC, Frame, FrameDecoder, ProtocolError, encode, error_name
+from magcarrier.rig.protocol import SPEC, Frame, FrameDecoder, ProtocolError, encode, error_name
 from magcarrier.validation import ParameterError, require_in_range, require_int, require_positive
 
 __all__ = ["FirmwareLink", "LinkError", "LinkStats", "NakError", "Status"]

@@ -50,11 +50,11 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from magcarrier.rig.calibration import CoilCalibration
-from magcarrier.rig.camera import Camera, Frame
+from magcarrier.rig.cameras import Camera, Frame
+from magcarrier.rig.coil_calibration import CoilCalibration
 from magcarrier.rig.dataset import Recorder
 from magcarrier.validation import require_positive
-from magcarrier.vision.calibration import require_point
+from magcarrier.vision.pixel_calibration import require_point
 
 __all__ = [
     "OUTCOMES",
@@ -263,12 +263,12 @@ class ControlLoop:
         See :data:`Detector`.
     to_world, to_pixels : callable
         Image ↔ reservoir mapping, ``(..., 2)`` px ↔ ``(..., 2)`` m (a
-        :class:`magcarrier.vision.calibration.Calibration`'s methods).
+        :class:`magcarrier.vision.pixel_calibration.Calibration`'s methods).
     tracker : callable
         See :data:`Tracker`.
     reference : callable
         ``reference(t_s) -> (position (2,) m, velocity (2,) m/s)``
-        (a :class:`magcarrier.trajectory.Trajectory`'s ``at``).
+        (a :class:`magcarrier.planning.trajectory.Trajectory`'s ``at``).
     reference_duration : float
         End of the reference, s.
     goal : array_like, shape (2,)

@@ -1,10 +1,10 @@
 """One rig run put together: scene → plan → reference, controller, devices, loop, dataset.
 
 Shared by the real rig (serial port + camera) and the simulated one
-(:mod:`magcarrier.rig.simrig`), so both run exactly the same host loop.
+(:mod:`magcarrier.rig.simulated_rig`), so both run exactly the same host loop.
 
-* :func:`plan_reference` plans the scene's path (APF, :mod:`magcarrier.planner`)
-  and times it at the requested average speed (:class:`magcarrier.trajectory.Trajectory`).
+* :func:`plan_reference` plans the scene's path (APF, :mod:`magcarrier.planning.apf`)
+  and times it at the requested average speed (:class:`magcarrier.planning.trajectory.Trajectory`).
 * :func:`rig_controller` gives the rig's PID / NPID / A-NPID parameters (or
   reads them from a JSON file), in the paper's reading: the controller output
   is the signed axis current in A (allocation ``mode="paper"``).
@@ -27,12 +27,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from magcarrier.rig.calibration import CoilCalibration
-from magcarrier.rig.camera import Camera
+from magcarrier.rig.cameras import Camera
+from magcarrier.rig.coil_calibration import CoilCalibration
 from magcarrier.rig.dataset import Recorder
 from magcarrier.rig.loop import ControlLoop, Estimate, Link, LoopConfig
 from magcarrier.validation import ParameterError, require_int, require_positive
-from magcarrier.vision.calibration import DEFAULT_PIXEL_SIZE
+from magcarrier.vision.pixel_calibration import DEFAULT_PIXEL_SIZE
 
 __all__ = [
     "CONTROLLERS",
@@ -55,14 +55,14 @@ CONTROLLERS = ("pid", "npid", "anpid")
 
 #: The rig's default gains, output = signed axis current (A), error in m.
 #: Chosen for the simulated rig as it stands for the physical one: the coils'
-#: physically consistent core factor (:func:`magcarrier.simulate.physical_core_factor`,
+#: physically consistent core factor (:func:`magcarrier.control.simulator.physical_core_factor`,
 #: ≈ 5.7: ≈ 3.9 mm/s per A² at the centre), the spec's 15 V supply and the
 #: firmware's 8-bit PWM (9.5 mA steps), one frame of camera latency at 30
 #: frames/s, the wall meniscus, Brownian motion and a true coil force 26 % below
-#: the controller's model (:data:`magcarrier.rig.simrig.RIG_MISMATCH`). Holding
+#: the controller's model (:data:`magcarrier.rig.simulated_rig.RIG_MISMATCH`). Holding
 #: the particle against the meniscus takes about 0.2 A, so the current moves the
 #: particle at the paper's speeds near ``dv/dI ≈ 2·3.9e-3·0.2 ≈ 1.6 mm/s per A``.
-#: Batch-simulator sweep (:func:`magcarrier.simulate.simulate`, the same system,
+#: Batch-simulator sweep (:func:`magcarrier.control.simulator.simulate`, the same system,
 #: 255-level currents, paper scene at 58 and 35 µm/s, γ = 1e10 and 1e11):
 #: ``k_p`` 1e3 → 8e3 A/m lowers the ISE from ~0.05 to ~0.0005 mm²·s and the start
 #: deviation from 200 to 45 µm; ``k_p`` = 1.6e4 A/m starts a PWM limit cycle
@@ -90,7 +90,7 @@ RIG_GAINS: dict[str, dict[str, float]] = {
 
 #: One-line account of how :data:`RIG_GAINS` were chosen, for the dataset metadata.
 RIG_GAINS_NOTE = (
-    "batch-simulator sweep (magcarrier.simulate) on the simulated rig's system: full four-coil "
+    "batch-simulator sweep (magcarrier.control.simulator) on the simulated rig's system: full four-coil "
     "model at the physical core factor (~5.7), true force 26 % below the model, meniscus, "
     "Brownian motion, 255-level currents, 30 fps with one frame of latency, paper scene at "
     "58 and 35 um/s; kp 1e3-6.4e4 A/m x ki 1e3-8e4 A/(m s): kp = 1.6e4 starts a PWM limit "
@@ -98,7 +98,7 @@ RIG_GAINS_NOTE = (
 )
 
 #: Detector's RMS centre error on the simulated rig's frames, px: measured
-#: 0.03-0.06 px with :func:`magcarrier.vision.evaluation.detection_errors` on the
+#: 0.03-0.06 px with :func:`magcarrier.experiments.vision_eval.detection_errors` on the
 #: default rendering (``tests/test_rig_loop.py`` checks it), taken with margin.
 DETECTOR_RMS_PX = 0.1
 
@@ -148,10 +148,10 @@ def rig_tracker_params(
 
     Returns
     -------
-    magcarrier.tracker.TrackerParams
+    magcarrier.vision.tracker.TrackerParams
     """
-    from magcarrier.particle import Particle
-    from magcarrier.tracker import TrackerParams
+    from magcarrier.physics.particle import Particle
+    from magcarrier.vision.tracker import TrackerParams
 
     fps = require_positive("fps", fps)
     c = Particle().drag_coefficient if drag_coefficient is None else drag_coefficient
@@ -183,7 +183,7 @@ def rig_controller(
     ParameterError
         Unknown kind, unreadable gains file, or unknown/invalid parameters.
     """
-    from magcarrier.controllers import ANPID, NPID, PID
+    from magcarrier.control.controllers import ANPID, NPID, PID
 
     classes = {"pid": PID, "npid": NPID, "anpid": ANPID}
     if kind not in classes:
@@ -234,8 +234,8 @@ def plan_reference(scene: Any, speed: float) -> tuple[Any, Any]:
 
     Returns
     -------
-    plan : magcarrier.planner.PlanResult
-    trajectory : magcarrier.trajectory.Trajectory
+    plan : magcarrier.planning.apf.PlanResult
+    trajectory : magcarrier.planning.trajectory.Trajectory
 
     Raises
     ------
@@ -244,8 +244,8 @@ def plan_reference(scene: Any, speed: float) -> tuple[Any, Any]:
     """
     import warnings
 
-    from magcarrier.planner import plan
-    from magcarrier.trajectory import Trajectory
+    from magcarrier.planning.apf import plan
+    from magcarrier.planning.trajectory import Trajectory
 
     require_positive("speed", speed)
     with warnings.catch_warnings():
@@ -267,11 +267,11 @@ def model_force(system: Any) -> ForceModel:
 
     Parameters
     ----------
-    system : magcarrier.simulate.System
+    system : magcarrier.control.simulator.System
         Its *model* (not the truth): ``system.actuation`` (the four-coil map,
-        :meth:`magcarrier.actuation.ActuationMap.force`) with
+        :meth:`magcarrier.physics.actuation.ActuationMap.force`) with
         ``system.model_particle``, or without a map the paper's linear law
-        ``F = a·b·(I₊ - I₋)`` per axis (:class:`magcarrier.plant.PaperPlant`
+        ``F = a·b·(I₊ - I₋)`` per axis (:class:`magcarrier.control.plant.PaperPlant`
         of the model particle).
 
     Returns
@@ -286,8 +286,8 @@ def model_force(system: Any) -> ForceModel:
             return act.force(xy, currents, particle)
 
         return force
+    from magcarrier.control.plant import PaperPlant
     from magcarrier.paper import b_constant
-    from magcarrier.plant import PaperPlant
 
     b = system.b if system.b is not None else b_constant("paper")
     paper = PaperPlant.from_particle(system.model_particle, b)
@@ -299,7 +299,7 @@ def model_force(system: Any) -> ForceModel:
 
 
 class TrackerAdapter:
-    """Calls :class:`magcarrier.tracker.Tracker` with the loop's ``(t, xy | None) -> Estimate``.
+    """Calls :class:`magcarrier.vision.tracker.Tracker` with the loop's ``(t, xy | None) -> Estimate``.
 
     The rig's particle is overdamped (``m/c`` < 1 ms): its velocity follows the
     coil force within a fraction of a frame, so a constant-velocity model
@@ -341,7 +341,7 @@ class TrackerAdapter:
         from collections import deque
 
         if tracker is None:
-            from magcarrier.tracker import Tracker
+            from magcarrier.vision.tracker import Tracker
 
             tracker = Tracker(rig_tracker_params(), keep_history=False)
         self.tracker = tracker
@@ -402,10 +402,10 @@ def rig_system(mode: Literal["force", "paper"] = "paper", core_factor: float | N
     mode : {"paper", "force"}
         Allocation mode.
     core_factor : float, optional
-        Coil core factor (default :func:`magcarrier.simulate.physical_core_factor`,
+        Coil core factor (default :func:`magcarrier.control.simulator.physical_core_factor`,
         ≈ 5.7; the paper's bare μr is 100).
     """
-    from magcarrier.simulate import System, physical_core_factor
+    from magcarrier.control.simulator import System, physical_core_factor
 
     cf = physical_core_factor() if core_factor is None else core_factor
     return System.build("full", mode, core_factor=cf)
@@ -418,7 +418,7 @@ def rig_tracker(
 
     Parameters
     ----------
-    system : magcarrier.simulate.System
+    system : magcarrier.control.simulator.System
         The controller's model (:func:`model_force`; its model particle's drag).
     delay_frames : int
         Camera latency, frames (:class:`TrackerAdapter`).
@@ -427,7 +427,7 @@ def rig_tracker(
     pixel_size : float
         Camera scale, m/px.
     """
-    from magcarrier.tracker import Tracker
+    from magcarrier.vision.tracker import Tracker
 
     params = rig_tracker_params(
         drag_coefficient=system.model_particle.drag_coefficient, pixel_size=pixel_size, fps=fps
@@ -461,13 +461,13 @@ def build_loop(
         Frame source.
     link : Link
         Firmware link.
-    trajectory : magcarrier.trajectory.Trajectory
+    trajectory : magcarrier.planning.trajectory.Trajectory
         Reference.
     controller : PID, NPID or ANPID
         Per-axis controller (output unit by ``mode``).
-    calibration : magcarrier.vision.calibration.Calibration
+    calibration : magcarrier.vision.pixel_calibration.Calibration
         Pixels ↔ reservoir frame.
-    system : magcarrier.simulate.System, optional
+    system : magcarrier.control.simulator.System, optional
         The controller's model (actuation map and particle for ``"force"``
         allocation and the tracker's force drive); default :func:`rig_system`.
     coils : CoilCalibration, optional
@@ -481,11 +481,11 @@ def build_loop(
     detector_params : magcarrier.vision.detect.DetectorParams, optional
         Detector settings.
     mode : {"force", "paper"}
-        Allocation mode (:func:`magcarrier.allocation.allocate`).
+        Allocation mode (:func:`magcarrier.control.allocation.allocate`).
     on_status : callable, optional
         Called with each recorded row.
     """
-    from magcarrier.allocation import allocate
+    from magcarrier.control.allocation import allocate
     from magcarrier.vision.detect import detect
 
     if system is None:

@@ -31,13 +31,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from magcarrier.protocol import SPEC
+from magcarrier.resources import source_root
 from magcarrier.rig.link import FirmwareLink
+from magcarrier.rig.protocol import SPEC
 from magcarrier.validation import require_positive
 
 __all__ = ["PinState", "SimBoard", "SimBoardError"]
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = source_root() or Path.cwd()
 HARNESS = ROOT / "rig" / "simavr" / "build" / "magcarrier-simavr"
 FIRMWARE = ROOT / "rig" / "firmware" / "build" / "magcarrier_rig.elf"
 _PWM_FULL = SPEC.limits["pwm_full_scale"]

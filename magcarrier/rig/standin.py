@@ -1,9 +1,9 @@
 """A pure-Python stand-in for the rig firmware, speaking the same protocol on a pseudo-terminal.
 
 Used by the simulated rig only where the AVR simulator (simavr) or the built
-firmware is missing; CI runs the real firmware (:mod:`magcarrier.rig.simrig`).
+firmware is missing; CI runs the real firmware (:mod:`magcarrier.rig.simulated_rig`).
 It follows ``rig/firmware/magcarrier_rig.cpp`` command by command, using the
-host codec :mod:`magcarrier.protocol` (so the frame layout is the one shared
+host codec :mod:`magcarrier.rig.protocol` (so the frame layout is the one shared
 spec): BOOT at start, ACK/NAK with the request's sequence number, duties capped
 by ``max_duty``, coils off until the first SET, the host-silence watchdog
 (``watchdog_timeout_ms``, default from the spec), counters of bad frames and
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from magcarrier.protocol import SPEC, Frame, FrameDecoder, ProtocolError, encode
+from magcarrier.rig.protocol import SPEC, Frame, FrameDecoder, ProtocolError, encode
 
 __all__ = ["StandInBoard"]
 

@@ -2,8 +2,8 @@
 
 ``detect(frame, ...) -> Detection | None`` finds the particle (column ``x``, row
 ``y`` and ``radius`` in px); :mod:`magcarrier.vision.render` renders frames with
-ground truth (also the simulated rig's camera); :mod:`magcarrier.vision.calibration`
-maps pixels to metres in the reservoir frame; :mod:`magcarrier.vision.evaluation`
+ground truth (also the simulated rig's camera); :mod:`magcarrier.vision.pixel_calibration`
+maps pixels to metres in the reservoir frame; :mod:`magcarrier.experiments.vision_eval`
 measures detector and tracker errors against the rendered ground truth.
 
 Note: the package attribute ``magcarrier.vision.detect`` is the function (the

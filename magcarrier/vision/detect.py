@@ -44,7 +44,7 @@ from scipy.optimize import leastsq
 from scipy.special import ndtr
 
 from magcarrier.validation import ParameterError, require, require_in_range, require_int
-from magcarrier.vision.calibration import require_point
+from magcarrier.vision.pixel_calibration import require_point
 
 __all__ = ["Detection", "DetectorParams", "Stages", "detect", "detect_stages", "validate_frame"]
 

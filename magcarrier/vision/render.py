@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import erfc
 
 from magcarrier.validation import require, require_in_range, require_int, require_positive
-from magcarrier.vision.calibration import PARTICLE_DIAMETER, Calibration, require_point
+from magcarrier.vision.pixel_calibration import PARTICLE_DIAMETER, Calibration, require_point
 
 __all__ = ["FrameTruth", "RenderConfig", "Renderer", "render_frame"]
 

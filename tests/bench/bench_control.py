@@ -30,12 +30,12 @@ import time
 
 import numpy as np
 
-from magcarrier.allocation import allocate
-from magcarrier.controllers import PID
-from magcarrier.disturbances import Disturbances, Meniscus, Sampling, apparent_weight
-from magcarrier.plant import ExactStep
-from magcarrier.simulate import System, simulate
-from magcarrier.trajectory import Trajectory
+from magcarrier.control.allocation import allocate
+from magcarrier.control.controllers import PID
+from magcarrier.control.disturbances import Disturbances, Meniscus, Sampling, apparent_weight
+from magcarrier.control.plant import ExactStep
+from magcarrier.control.simulator import System, simulate
+from magcarrier.planning.trajectory import Trajectory
 
 
 def _loop_setup(duration: float):
@@ -215,7 +215,7 @@ def run(quick: bool) -> dict:
     )
 
     # DE tuning of the A-NPID (9 parameters), paper model, Fig 8C problem
-    from magcarrier.tuning import fig8_problem, tune
+    from magcarrier.control.tuning import fig8_problem, tune
 
     prob = fig8_problem("anpid")
     res = tune(prob, maxiter=8 if quick else 40, popsize=6, seed=0, progress=False)

@@ -15,7 +15,7 @@
   winding layer (a current sheet K = I/d_w ≡ uniformly magnetised cylinder,
   polarisation μ0 K), 56 magnets on the whole grid; its difference from the loop
   sum is reported, not targeted.
-* the wall time of this issue's three notebooks (``python -m magcarrier.pipeline``), full mode only.
+* the wall time of this issue's three notebooks (``python -m magcarrier.reporting.pipeline``), full mode only.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ from pathlib import Path
 import magpylib
 import numpy as np
 
-from magcarrier.array import CoilArray, plane_grid
-from magcarrier.loops import MU0, grad_b2_from
+from magcarrier.physics.coil_array import CoilArray, plane_grid
+from magcarrier.physics.loops import MU0, grad_b2_from
 
 ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOKS = ["01_coil_field", "02_curve_fit", "03_force_maps"]
@@ -92,7 +92,15 @@ def _timed(fun, *args, repeat: int = 1):
 
 def _notebook_times() -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "magcarrier.pipeline", "--kernel", "magcarrier", "--out", tmp]
+        cmd = [
+            sys.executable,
+            "-m",
+            "magcarrier.reporting.pipeline",
+            "--kernel",
+            "magcarrier",
+            "--out",
+            tmp,
+        ]
         t0 = time.perf_counter()
         proc = subprocess.run(
             [*cmd, "--only", *NOTEBOOKS], cwd=ROOT, capture_output=True, text=True, check=True

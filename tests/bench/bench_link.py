@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from magcarrier.protocol import SPEC, encode
+from magcarrier.rig.protocol import SPEC, encode
 from magcarrier.rig.simboard import SimBoard
 
 TARGET_P99_S = 5e-3

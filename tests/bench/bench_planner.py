@@ -1,7 +1,7 @@
 """Planner benchmark: paper-scene planning time; success and time over random scenes.
 
 * Planning time on the paper scene (median of repeated runs; target <= 5 ms).
-* 200 seeded random solvable scenes (:func:`magcarrier.scene.random_scene`: a
+* 200 seeded random solvable scenes (:func:`magcarrier.planning.scene.random_scene`: a
   channel with 1–5 clots): success rate and p50/p95 planning time for plain APF
   (``escape="none"``) and with escapes (default, target >= 99 % reached); the same
   with a wide influence radius (Q* = 200 µm), where plain APF stalls more often.
@@ -18,8 +18,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from magcarrier.planner import APFParams, PlannerWarning, plan
-from magcarrier.scene import Scene, random_scene, scene_path
+from magcarrier.planning.apf import APFParams, PlannerWarning, plan
+from magcarrier.planning.scene import Scene, random_scene, scene_path
 
 
 def _grid_shortest(scene: Scene, h: float = 10e-6) -> tuple[float, float]:

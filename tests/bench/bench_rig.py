@@ -18,11 +18,11 @@ import numpy as np
 
 
 def run(quick: bool) -> dict:
+    from magcarrier.planning.scene import Scene
     from magcarrier.rig.dataset import Recorder, load
     from magcarrier.rig.loop import LoopConfig
     from magcarrier.rig.session import plan_reference, rig_controller
-    from magcarrier.rig.simrig import SimRig
-    from magcarrier.scene import Scene
+    from magcarrier.rig.simulated_rig import SimRig
 
     duration = 15.0 if quick else 120.0
     scene = Scene.load("data/scenes/paper.toml")

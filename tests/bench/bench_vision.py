@@ -22,9 +22,9 @@ import cv2
 import numpy as np
 import trackpy
 
-from magcarrier.tracker import Tracker
 from magcarrier.vision import detect
 from magcarrier.vision.render import RenderConfig, Renderer
+from magcarrier.vision.tracker import Tracker
 
 ROI = 1.5e-3
 

@@ -1,1 +1,0 @@
-"""Sub-commands of ``magcarrier``: one module each, each with ``register(subparsers)``."""

@@ -1,0 +1,190 @@
+"""Execute the notebooks with papermill and build the reproduction report.
+
+``python -m magcarrier.reporting.pipeline --kernel magcarrier --out figures`` runs every
+``notebooks/*.ipynb`` in name order. Each notebook gets two parameters besides
+its own: ``out_dir`` (its folder under ``--out``, where it writes PNG, CSV and
+``report.json``) and ``quick`` (small sizes, for ``make test``). Executed copies
+go to ``build/notebooks/``, never back into ``notebooks/``. A failing cell stops
+the run with a non-zero exit code and names the notebook and the cell.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from magcarrier.reporting.report import build_report
+from magcarrier.resources import source_root
+
+__all__ = ["main", "run_all", "run_notebook"]
+
+ROOT = source_root() or Path.cwd()
+DEFAULT_TIMEOUT_S = 900
+
+
+def run_notebook(
+    notebook: Path,
+    out_dir: Path,
+    *,
+    kernel: str,
+    quick: bool,
+    executed_dir: Path,
+    timeout_s: int = DEFAULT_TIMEOUT_S,
+    extra: dict | None = None,
+) -> float:
+    """Execute one notebook with papermill; return its wall time in seconds.
+
+    Parameters
+    ----------
+    notebook : Path
+        The stored notebook (without outputs, with a ``parameters`` cell).
+    out_dir : Path
+        Its output folder, passed as the ``out_dir`` parameter (created).
+    kernel : str
+        Jupyter kernel name.
+    quick : bool
+        Passed as the ``quick`` parameter (small sizes, for tests).
+    executed_dir : Path
+        Folder receiving the executed copy (created).
+    timeout_s : int
+        Per-cell timeout, s.
+    extra : dict, optional
+        Further notebook parameters.
+
+    Returns
+    -------
+    float
+        Wall time of the execution, s.
+
+    Raises
+    ------
+    papermill.PapermillExecutionError
+        When a cell raises; the exception names the cell.
+    """
+    import papermill as pm
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    executed_dir.mkdir(parents=True, exist_ok=True)
+    params = {"out_dir": str(out_dir.resolve()), "quick": bool(quick), **(extra or {})}
+    t0 = time.perf_counter()
+    pm.execute_notebook(
+        str(notebook),
+        str(executed_dir / notebook.name),
+        parameters=params,
+        kernel_name=kernel,
+        execution_timeout=timeout_s,
+        cwd=str(ROOT),
+        progress_bar=False,
+        log_output=False,
+    )
+    return time.perf_counter() - t0
+
+
+def run_all(
+    out: Path,
+    *,
+    kernel: str,
+    quick: bool = False,
+    only: list[str] | None = None,
+    notebooks_dir: Path = ROOT / "notebooks",
+    timeout_s: int = DEFAULT_TIMEOUT_S,
+) -> dict[str, float]:
+    """Execute every notebook (or those whose stem is in ``only``); build the report.
+
+    Parameters
+    ----------
+    out : Path
+        Output root: notebook ``<stem>`` writes into ``out/<stem>``; the report goes to
+        ``out/REPORT.md``.
+    kernel : str
+        Jupyter kernel name.
+    quick : bool
+        Small parameters (executed copies go to ``build/notebooks-quick``).
+    only : list of str, optional
+        Notebook stems or stem prefixes to run (default: all).
+    notebooks_dir : Path
+        Folder of the stored notebooks (``_*.ipynb`` are skipped).
+    timeout_s : int
+        Per-cell timeout, s.
+
+    Returns
+    -------
+    dict of str to float
+        Wall time per executed notebook stem, s.
+
+    Raises
+    ------
+    SystemExit
+        With code 1 when a cell raises (the notebook and the cell are printed).
+    """
+    import papermill as pm
+
+    books = sorted(p for p in notebooks_dir.glob("*.ipynb") if not p.name.startswith("_"))
+    if only:
+        books = [b for b in books if b.stem in only or any(b.stem.startswith(o) for o in only)]
+    executed = ROOT / "build" / ("notebooks-quick" if quick else "notebooks")
+    times: dict[str, float] = {}
+    for nb in books:
+        print(
+            f"[magcarrier] executing {nb.name} (kernel {kernel}{', quick' if quick else ''})",
+            flush=True,
+        )
+        try:
+            times[nb.stem] = run_notebook(
+                nb,
+                out / nb.stem,
+                kernel=kernel,
+                quick=quick,
+                executed_dir=executed,
+                timeout_s=timeout_s,
+            )
+        except pm.PapermillExecutionError as err:
+            print(
+                f"[magcarrier] FAILED {nb.name}: cell {err.exec_count} raised {err.ename}: {err.evalue}\n"
+                f"executed copy with the traceback: {executed / nb.name}",
+                file=sys.stderr,
+            )
+            raise SystemExit(1) from None
+        print(f"[magcarrier]   done in {times[nb.stem]:.1f} s", flush=True)
+    report = build_report(out, preamble=_preamble(times, quick))
+    print(f"[magcarrier] report: {report}")
+    return times
+
+
+def _preamble(times: dict[str, float], quick: bool) -> str:
+    lines = [
+        "Generated by `make figures` (`python -m magcarrier.reporting.pipeline`). Each section comes from one "
+        "notebook in `notebooks/`; the numbers behind each figure are in the CSV files beside it.",
+    ]
+    if quick:
+        lines.append(
+            "**Quick mode** (small parameters, as in `make test`): numbers are not the reproduction."
+        )
+    if times:
+        total = sum(times.values())
+        per = ", ".join(f"{k} {v:.1f} s" for k, v in times.items())
+        lines.append(f"Notebook wall time: {total:.1f} s in all ({per}).")
+    return "\n\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; see the module docstring."""
+    ap = argparse.ArgumentParser(
+        prog="python -m magcarrier.reporting.pipeline", description=__doc__.splitlines()[0]
+    )
+    ap.add_argument(
+        "--kernel", required=True, help="Jupyter kernel name (explicit, as papermill needs)"
+    )
+    ap.add_argument("--out", type=Path, default=ROOT / "figures", help="output folder for figures")
+    ap.add_argument("--quick", action="store_true", help="small parameters (for tests)")
+    ap.add_argument("--only", nargs="*", help="notebook stems (or prefixes) to run")
+    ap.add_argument("--timeout", type=int, default=DEFAULT_TIMEOUT_S, help="per-cell timeout in s")
+    args = ap.parse_args(argv)
+    run_all(args.out, kernel=args.kernel, quick=args.quick, only=args.only, timeout_s=args.timeout)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

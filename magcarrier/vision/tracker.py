@@ -1,0 +1,386 @@
+"""Kalman tracking of the particle position (filterpy), online and offline.
+
+A constant-velocity model per axis, state ``[x, vx, y, vy]`` (m, m/s), process
+noise from :func:`filterpy.common.Q_discrete_white_noise` (piecewise-constant
+white acceleration), measurement noise ``R`` from the detector's measured
+error. Each frame carries its own timestamp, so ``dt`` varies. On a frame
+without detection the filter only predicts (coasts). A measurement is first
+tested against the prediction with the squared Mahalanobis distance
+``yᵀ S⁻¹ y`` (before any update) and rejected above the χ²(2) quantile of
+``gate_probability`` (except for the first three measurements of a new track,
+whose velocity is not known yet). After more than ``max_misses`` consecutive
+frames without an accepted measurement the track is *lost*; the next measurement
+starts a new track segment (re-acquisition). :func:`smooth` runs the same filter over a
+recorded dataset and then the Rauch–Tung–Striebel smoother
+(:meth:`filterpy.kalman.KalmanFilter.rts_smoother`) on each segment.
+
+Optionally the commanded magnetic force drives the prediction (an overdamped
+particle moves at ``F / c``); :func:`smooth` does not take forces (filterpy's
+RTS smoother has no control input), so offline smoothing is undriven.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import chi2
+
+from magcarrier.validation import (
+    require,
+    require_finite,
+    require_in_range,
+    require_int,
+    require_positive,
+)
+from magcarrier.vision.pixel_calibration import require_point
+
+__all__ = ["SmoothedTrack", "TrackEstimate", "Tracker", "TrackerParams", "smooth"]
+
+_UNGATED_UPDATES = 3  # accepted measurements of a new track before the gate applies
+_H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Settings of the Kalman tracker (SI).
+
+    Parameters
+    ----------
+    accel_std : float
+        Standard deviation of the white-noise acceleration, m/s² (> 0).
+    measurement_std : float
+        Standard deviation of one position measurement per axis, m (> 0); set it
+        from the detector's measured error times the pixel size.
+    gate_probability : float
+        Probability mass of the χ²(2) validation gate, in (0, 1).
+    max_misses : int
+        Consecutive frames without an accepted measurement before the track is lost.
+    init_velocity_std : float
+        Standard deviation of the velocity when a track starts, m/s (> 0).
+    drag_coefficient : float, optional
+        Stokes drag ``c = 6πηr`` of the particle, N·s/m (e.g.
+        ``Particle().drag_coefficient``); needed to drive the prediction with the
+        commanded force.
+    """
+
+    accel_std: float = 1e-3
+    measurement_std: float = 1e-6
+    gate_probability: float = 0.9999
+    max_misses: int = 15
+    init_velocity_std: float = 5e-4
+    drag_coefficient: float | None = None
+
+    def __post_init__(self) -> None:
+        require_positive("accel_std", self.accel_std)
+        require_positive("measurement_std", self.measurement_std)
+        require_in_range(
+            "gate_probability", self.gate_probability, 0, 1, lo_open=True, hi_open=True
+        )
+        require_int("max_misses", self.max_misses, minimum=0)
+        require_positive("init_velocity_std", self.init_velocity_std)
+        if self.drag_coefficient is not None:
+            require_positive("drag_coefficient", self.drag_coefficient)
+
+    @classmethod
+    def from_detector(cls, rms_px: float, pixel_size: float, **kwargs: object) -> TrackerParams:
+        """Settings with ``R`` from the detector's measured error.
+
+        Parameters
+        ----------
+        rms_px : float
+            Detector's RMS centre error (both axes together), px, e.g.
+            ``magcarrier.experiments.vision_eval.detection_errors(...).rms_px``.
+        pixel_size : float
+            m/px.
+        **kwargs
+            Other fields.
+        """
+        rms = require_positive("rms_px", rms_px)
+        px = require_positive("pixel_size", pixel_size)
+        return cls(measurement_std=rms / np.sqrt(2.0) * px, **kwargs)  # type: ignore[arg-type]
+
+    @property
+    def gate(self) -> float:
+        """Threshold on the squared Mahalanobis distance (χ²(2) quantile)."""
+        return float(chi2.ppf(self.gate_probability, df=2))
+
+
+@dataclass(frozen=True)
+class TrackEstimate:
+    """The tracker's output at one frame.
+
+    Parameters
+    ----------
+    t : float
+        Frame time, s.
+    position : ndarray of shape (2,)
+        Estimated position, m (NaN before the first measurement).
+    velocity : ndarray of shape (2,)
+        Estimated velocity, m/s (NaN before the first measurement); with a force
+        drive, the commanded velocity ``F / c`` plus the estimated drift.
+    covariance : ndarray of shape (4, 4)
+        State covariance, order ``[x, vx, y, vy]`` (SI).
+    status : {"idle", "tracking", "coasting", "lost"}
+        ``coasting``: predicted only (no or rejected measurement).
+    accepted : bool
+        Whether this frame's measurement updated the filter.
+    mahalanobis2 : float
+        Squared Mahalanobis distance of the measurement to the prediction
+        (NaN without measurement or when a track (re)starts).
+    segment : int
+        Track segment (incremented at each (re)acquisition; -1 before the first).
+    """
+
+    t: float
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    status: str
+    accepted: bool
+    mahalanobis2: float
+    segment: int
+
+    @property
+    def lost(self) -> bool:
+        """Whether no track is held."""
+        return self.status in ("idle", "lost")
+
+
+class Tracker:
+    """Online Kalman tracker of the particle's position.
+
+    Parameters
+    ----------
+    params : TrackerParams, optional
+        Noise levels and gating.
+    keep_history : bool
+        Keep every frame's state for :func:`smooth` (turn off for long online runs).
+    """
+
+    def __init__(self, params: TrackerParams | None = None, keep_history: bool = True) -> None:
+        self.params = params if params is not None else TrackerParams()
+        self.keep_history = bool(keep_history)
+        self._gate = self.params.gate
+        self.kf = KalmanFilter(dim_x=4, dim_z=2)
+        self.kf.H = _H.copy()
+        self.kf.R = np.eye(2) * self.params.measurement_std**2
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the track and the history."""
+        self._t: float | None = None
+        self._status = "idle"
+        self._misses = 0
+        self._updates = 0
+        self._u = np.zeros(2)
+        self._segment = -1
+        self.history: list[tuple[float, NDArray, NDArray, NDArray, NDArray, int, bool]] = []
+
+    @property
+    def lost(self) -> bool:
+        """Whether no track is held (before the first detection or after losing it)."""
+        return self._status in ("idle", "lost")
+
+    @property
+    def status(self) -> str:
+        """``"idle"``, ``"tracking"``, ``"coasting"`` or ``"lost"``."""
+        return self._status
+
+    @staticmethod
+    def transition(dt: float) -> NDArray[np.float64]:
+        """Constant-velocity state transition over ``dt`` s, shape (4, 4)."""
+        f = np.array([[1.0, dt], [0.0, 1.0]])
+        return np.kron(np.eye(2), f)
+
+    def process_noise(self, dt: float) -> NDArray[np.float64]:
+        """Process noise over ``dt`` s, shape (4, 4), (m, m/s)²."""
+        return Q_discrete_white_noise(dim=2, dt=dt, var=self.params.accel_std**2, block_size=2)
+
+    def predict_position(self, t: float) -> NDArray[np.float64] | None:
+        """Predicted position at time ``t`` (s), m, shape (2,); ``None`` when lost."""
+        if self.lost or self._t is None:
+            return None
+        dt = require_finite("t", t) - self._t
+        x = self.transition(dt) @ self.kf.x[:, 0]
+        return x[[0, 2]] + self._u * dt  # the last commanded velocity is held
+
+    def update(
+        self, t: float, measurement: ArrayLike | None, force: ArrayLike | None = None
+    ) -> TrackEstimate:
+        """Advance to time ``t`` and fuse a measurement.
+
+        Parameters
+        ----------
+        t : float
+            Frame timestamp, s (strictly increasing).
+        measurement : array_like of shape (2,) or None
+            Detected position, m; ``None`` for a frame without detection.
+        force : array_like of shape (2,), optional
+            Magnetic force commanded over the interval since the previous frame, N
+            (needs ``params.drag_coefficient``). The overdamped particle's commanded
+            velocity ``F / c`` then drives the position (``B·u``, zero-order hold);
+            the velocity state holds the drift the command does not explain, and
+            the reported velocity is their sum.
+
+        Returns
+        -------
+        TrackEstimate
+            The estimate after this frame.
+        """
+        t = require_finite("t", t)
+        if self._t is not None:
+            require(t > self._t, "t", t, f"> the previous frame time {self._t}")
+        z = None
+        if measurement is not None:
+            z = require_point("measurement", measurement, "metres or None")
+        u = np.zeros(2)
+        if force is not None:
+            c = self.params.drag_coefficient
+            require(c is not None, "drag_coefficient", c, "set to drive the tracker by a force")
+            u = require_point("force", force, "N") / c
+        kf, d2, accepted = self.kf, float("nan"), False
+        if self.lost:
+            if z is None:
+                self._t = t if self._status == "lost" else None
+                return self._estimate(t, accepted, d2)
+            self._start(t, z)
+            self._record(t, self.transition(0.0), np.zeros((4, 4)), True)
+            return self._estimate(t, True, d2)
+        dt = t - self._t
+        f, q = self.transition(dt), self.process_noise(dt)
+        b = np.kron(np.eye(2), np.array([[dt], [0.0]]))  # (4, 2): position += u·dt
+        kf.predict(u=u.reshape(2, 1), B=b, F=f, Q=q)
+        self._u = u
+        if z is not None:
+            y = z - _H @ kf.x[:, 0]
+            s = _H @ kf.P @ _H.T + kf.R
+            d2 = float(y @ np.linalg.solve(s, y))  # gate before the update
+            # the first updates of a track are not gated: its velocity is still unknown
+            accepted = d2 <= self._gate or self._updates < _UNGATED_UPDATES
+            if accepted:
+                kf.update(z)
+        self._t = t
+        if accepted:
+            self._misses, self._status = 0, "tracking"
+            self._updates += 1
+        else:
+            self._misses += 1
+            self._status = "lost" if self._misses > self.params.max_misses else "coasting"
+        self._record(t, f, q, accepted)
+        return self._estimate(t, accepted, d2)
+
+    def _start(self, t: float, z: NDArray[np.float64]) -> None:
+        p = self.params
+        self.kf.x = np.array([[z[0]], [0.0], [z[1]], [0.0]])
+        self.kf.P = np.diag([p.measurement_std**2, p.init_velocity_std**2] * 2)
+        self._t, self._status, self._misses, self._updates = t, "tracking", 0, 1
+        self._u = np.zeros(2)
+        self._segment += 1
+
+    def _record(self, t: float, f: NDArray, q: NDArray, accepted: bool) -> None:
+        if not self.keep_history:
+            return
+        self.history.append(
+            (t, self.kf.x[:, 0].copy(), self.kf.P.copy(), f, q, self._segment, accepted)
+        )
+
+    def _estimate(self, t: float, accepted: bool, d2: float) -> TrackEstimate:
+        if self._segment < 0:
+            nan = np.full(2, np.nan)
+            return TrackEstimate(
+                t, nan, nan.copy(), np.full((4, 4), np.nan), self._status, False, d2, -1
+            )
+        x = self.kf.x[:, 0]
+        return TrackEstimate(
+            t,
+            x[[0, 2]].copy(),
+            x[[1, 3]] + self._u,
+            self.kf.P.copy(),
+            self._status,
+            accepted,
+            d2,
+            self._segment,
+        )
+
+
+@dataclass(frozen=True)
+class SmoothedTrack:
+    """Offline estimate of a recorded track.
+
+    Parameters
+    ----------
+    t : ndarray of shape (n,)
+        Frame times, s.
+    position, velocity : ndarray of shape (n, 2)
+        RTS-smoothed position (m) and velocity (m/s); NaN where no track was held.
+    filtered : ndarray of shape (n, 2)
+        Forward (online) filter position, m.
+    accepted : ndarray of bool, shape (n,)
+        Whether each frame's measurement was used.
+    segment : ndarray of int, shape (n,)
+        Track segment of each frame (-1: none).
+    """
+
+    t: NDArray[np.float64]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    filtered: NDArray[np.float64]
+    accepted: NDArray[np.bool_]
+    segment: NDArray[np.int_]
+
+
+def smooth(
+    t: ArrayLike, measurements: ArrayLike, params: TrackerParams | None = None
+) -> SmoothedTrack:
+    """Filter and RTS-smooth a recorded track.
+
+    Parameters
+    ----------
+    t : array_like of shape (n,)
+        Frame times, s (strictly increasing).
+    measurements : array_like of shape (n, 2)
+        Detected positions, m; rows of NaN for frames without detection.
+    params : TrackerParams, optional
+        Tracker settings.
+
+    Returns
+    -------
+    SmoothedTrack
+        Forward-filtered and smoothed estimates.
+    """
+    tt = np.asarray(t, dtype=float)
+    z = np.asarray(measurements, dtype=float)
+    require(tt.ndim == 1 and tt.size >= 1, "t", tt, "a 1-D array of frame times")
+    require(bool(np.all(np.isfinite(tt))), "t", tt, "finite")
+    require(z.shape == (tt.size, 2), "measurements", z, f"shape ({tt.size}, 2)")
+    require(not np.any(np.isinf(z)), "measurements", z, "finite or NaN rows")
+    trk = Tracker(params)
+    n = tt.size
+    filt = np.full((n, 2), np.nan)
+    for k in range(n):
+        zk = None if np.any(np.isnan(z[k])) else z[k]
+        est = trk.update(float(tt[k]), zk)
+        if not est.lost:
+            filt[k] = est.position
+    pos, vel = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+    acc, seg = np.zeros(n, bool), np.full(n, -1)
+    # history rows are the frames with a track; map them back by time
+    idx = np.searchsorted(tt, [h[0] for h in trk.history])
+    segs = np.array([h[5] for h in trk.history], dtype=int)
+    acc[idx] = [h[6] for h in trk.history]
+    seg[idx] = segs
+    for s in np.unique(segs):
+        rows = np.flatnonzero(segs == s)
+        xs = np.array([trk.history[i][1] for i in rows])
+        ps = np.array([trk.history[i][2] for i in rows])
+        fs = np.array([trk.history[i][3] for i in rows])
+        qs = np.array([trk.history[i][4] for i in rows])
+        if rows.size >= 2:
+            xs = trk.kf.rts_smoother(xs[:, :, None], ps, fs, qs)[0][:, :, 0]
+        pos[idx[rows]] = xs[:, [0, 2]]
+        vel[idx[rows]] = xs[:, [1, 3]]
+    return SmoothedTrack(tt, pos, vel, filt, acc, seg)
