@@ -23,7 +23,9 @@ class Published(dict):
     """
 
 
-def publish(experiment: ModuleType, result: Any, out_dir: str | Path, key: str, title: str) -> Published:
+def publish(
+    experiment: ModuleType, result: Any, out_dir: str | Path, key: str, title: str
+) -> Published:
     """Save the figures and tables of ``result`` and write its report section.
 
     Parameters
