@@ -12,8 +12,12 @@ Units puzzle of Eq 9 and of ``b`` (§2.2, §2.5), resolved in this package:
   thousandth of both Eq 8 and Eq 9; read in mT²/mm (as Eq 9) it is 28 T²/m, the
   same order as Eq 9 at 15 mm (23.2 T²/m) and Eq 8 (18.8 T²/m). We take the
   mT²/mm reading: ``b_constant("paper") = 28 T²/m``.
-* The physically consistent value carried through the model is Eq 8's own
-  ``|∂B̃²/∂x|`` at 15 mm, ``B_CONSTANT_SI`` (μr = 100, as the paper).
+* Both values are selectable wherever ``b`` is used (:func:`b_value`: ``"paper"`` or
+  ``"eq8"``/``"si"``, or a number). The **reproduction default** is the paper's 28 T²/m
+  (every plant and the allocation unless told otherwise); Eq 8's own ``|∂B̃²/∂x|`` at
+  15 mm, ``B_CONSTANT_SI`` = 18.8 T²/m (μr = 100, as the paper), is the physically
+  consistent alternative. 28 T²/m is close to the mean of Eq 9 over x = 10–20 mm
+  (:func:`eq9_mean`, 27.3 T²/m): the paper's b is probably that average.
 """
 
 from __future__ import annotations
@@ -24,17 +28,22 @@ __all__ = [
     "B_CONSTANT_PAPER",
     "B_CONSTANT_PAPER_UNIT_SI",
     "B_CONSTANT_SI",
+    "B_DEFAULT",
     "B_DISTANCE",
     "COIL_RESISTANCE",
     "EQ9_COEFFS_PAPER",
     "EQ9_UNIT_SI",
     "FIG3_CURRENT",
     "MAX_CURRENT",
+    "PAPER_SPEEDS",
     "RESERVOIR_SIZE",
     "REYNOLDS_BOUND",
     "ROI_SIZE",
     "SPEED_BOUND",
     "b_constant",
+    "b_label",
+    "b_value",
+    "eq9_mean",
     "eq9_paper",
 ]
 
@@ -77,6 +86,15 @@ SPEED_BOUND = 1e-3
 REYNOLDS_BOUND = 0.1
 """Reynolds number the paper quotes for that speed, §2.2."""
 
+PAPER_SPEEDS: dict[str, float] = {
+    "sim_fast": 1e-3,
+    "sim_slow": 250e-6,
+    "exp_1": 58e-6,
+    "exp_2": 44e-6,
+    "exp_3": 35e-6,
+}
+"""Average speeds used in the paper (m/s): simulation (Fig 8A, 8B), experiment (Fig 13A–C)."""
+
 
 def eq9_paper(x: float) -> float:
     """Eq 9 as printed, converted to SI: ``x`` in m, returns T²/m."""
@@ -106,3 +124,79 @@ def b_constant(kind: Literal["si", "paper"] = "si") -> float:
     from magcarrier.validation import ParameterError
 
     raise ParameterError("kind", kind, "'si' or 'paper'")
+
+
+B_DEFAULT = "paper"
+"""Which ``b`` the reproduction uses when none is given (:func:`b_value`): the paper's."""
+
+_B_NAMES = {"paper": "paper", "si": "si", "eq8": "si"}
+
+
+def b_value(b: float | str | None = None) -> float:
+    """Resolve a ``b`` given by name or value to T²/m (per A²).
+
+    Parameters
+    ----------
+    b : float or {"paper", "eq8", "si"} or None
+        A value in T²/m (> 0, finite); ``"paper"``: the printed 0.28×10⁵ read as mT²/mm
+        (28 T²/m); ``"eq8"`` (alias ``"si"``): Eq 8 at 15 mm, 18.8 T²/m; None:
+        :data:`B_DEFAULT`.
+
+    Returns
+    -------
+    float
+        ``b`` in T²/m.
+
+    Raises
+    ------
+    ParameterError
+        On an unknown name or a non-positive value.
+    """
+    from magcarrier.validation import ParameterError, require_positive
+
+    if b is None:
+        b = B_DEFAULT
+    if isinstance(b, str):
+        if b not in _B_NAMES:
+            raise ParameterError("b", b, "'paper', 'eq8' (or 'si') or a value in T²/m")
+        return b_constant(_B_NAMES[b])  # type: ignore[arg-type]
+    return require_positive("b", b)
+
+
+def b_label(b: float | str | None = None) -> str:
+    """Report wording of the ``b`` a run used, e.g. ``"b = 28.0 T²/m (the paper's)"``.
+
+    Parameters
+    ----------
+    b : float or str or None
+        As for :func:`b_value`.
+
+    Returns
+    -------
+    str
+        The value (T²/m, 3 significant digits) and, when it is one of the two named
+        values, which.
+    """
+    v = b_value(b)
+    if abs(v - b_constant("paper")) < 1e-12:
+        which = " (the paper's 0.28×10⁵ read as mT²/mm)"
+    elif abs(v - b_constant("si")) < 1e-12:
+        which = " (Eq 8 at 15 mm)"
+    else:
+        which = ""
+    return f"b = {v:.3g} T²/m{which}"
+
+
+def eq9_mean(x0: float = 10e-3, x1: float = 20e-3) -> float:
+    """Mean of Eq 9 as printed over ``[x0, x1]`` (m), T²/m: the polynomial's exact integral
+    divided by the interval (10–20 mm: 27.3 T²/m, close to the paper's b = 28 T²/m)."""
+    from magcarrier.validation import require
+
+    require(0 <= x0 < x1, "x1", x1, f"> x0 ({x0}) >= 0 (m)")
+    c3, c2, c1, c0 = EQ9_COEFFS_PAPER
+    a, b = x0 * 1e3, x1 * 1e3
+
+    def prim(x: float) -> float:
+        return ((c3 / 4 * x + c2 / 3) * x + c1 / 2) * x * x + c0 * x
+
+    return (prim(b) - prim(a)) / (b - a) * EQ9_UNIT_SI

@@ -105,3 +105,75 @@ def test_eq10_force_is_eq4_with_the_axial_profile_times_current_squared():
         P.axial_force(f_tilde, np.nan)
     with pytest.raises(ParameterError, match="db2_dx"):
         P.axial_force([np.inf], 1.0)
+
+
+def test_induced_moment_force_is_the_energy_gradient_on_a_loop_axis():
+    # on the axis of a current loop B(x) = μ0 I R² / (2 (R² + x²)^{3/2}); an induced moment
+    # m = a0 B has the energy U = -½ m·B, so F = -dU/dx = a0 B dB/dx (closed form)
+    radius, current = 5e-3, 1.0
+    x = np.linspace(2e-3, 20e-3, 7)
+
+    def field(xx):
+        return MU0 * current * radius**2 / (2 * (radius**2 + xx**2) ** 1.5)
+
+    db = -3 * MU0 * current * radius**2 * x / (2 * (radius**2 + x**2) ** 2.5)
+    grad_b2 = 2 * field(x) * db
+    induced = Particle(force_model="induced")
+    a0 = induced.moment_coefficient
+    np.testing.assert_allclose(induced.force(grad_b2), a0 * field(x) * db, rtol=1e-12)
+    # the same by a numerical derivative of the energy built from moment()
+    h = 1e-7
+
+    def energy(xx):
+        b = np.stack([field(xx), 0 * xx, 0 * xx], axis=-1)
+        return -0.5 * np.sum(induced.moment(b) * b, axis=-1)
+
+    numeric = -(energy(x + h) - energy(x - h)) / (2 * h)
+    np.testing.assert_allclose(induced.force(grad_b2), numeric, rtol=1e-6)
+    # the paper's Eq 4 is twice that; the moment itself does not depend on the choice
+    np.testing.assert_allclose(P.force(grad_b2), 2 * induced.force(grad_b2), rtol=1e-15)
+    assert P.moment_coefficient == induced.moment_coefficient == P.magnetic_coefficient
+    assert induced.plant_gain(1.0) == pytest.approx(0.5 * P.plant_gain(1.0), rel=1e-15)
+    assert P.force_factor == 1.0 and induced.force_factor == 0.5
+
+
+def test_unknown_force_model_raises():
+    with pytest.raises(ParameterError, match="force_model"):
+        Particle(force_model="half")
+
+
+def test_b_by_name_and_value():
+    from magcarrier.paper import B_CONSTANT_SI, b_label, b_value, eq9_mean, eq9_paper
+
+    assert b_value() == b_value("paper") == pytest.approx(28.0)
+    assert b_value("eq8") == b_value("si") == B_CONSTANT_SI
+    assert b_value(3.5) == 3.5
+    assert "paper" in b_label() and "Eq 8" in b_label("eq8") and "3.5" in b_label(3.5)
+    # the mean of Eq 9 over 10–20 mm against a dense Simpson rule
+    from scipy.integrate import simpson
+
+    xs = np.linspace(10e-3, 20e-3, 2001)
+    ys = np.array([eq9_paper(v) for v in xs])
+    assert eq9_mean() == pytest.approx(simpson(ys, x=xs) / 10e-3, rel=1e-10)
+    assert eq9_mean() == pytest.approx(27.32, abs=0.01)
+    for bad in ("eq9", -1.0, 0.0):
+        with pytest.raises(ParameterError, match="b"):
+            b_value(bad)
+    with pytest.raises(ParameterError, match="x1"):
+        eq9_mean(20e-3, 10e-3)
+
+
+def test_system_and_plant_take_b_by_name():
+    from magcarrier.control.plant import PaperPlant
+    from magcarrier.control.simulator import System
+
+    p8 = PaperPlant.from_particle(P, "eq8")
+    pp = PaperPlant.from_particle(P)
+    assert p8.gain / pp.gain == pytest.approx(b_constant("si") / b_constant("paper"))
+    s8 = System.build("paper", b="eq8")
+    assert s8.plant.b == b_constant("si") and s8.b == b_constant("si")
+    assert System.build("paper").plant.b == b_constant("paper")
+    # the output scale follows the model's b (the gains in loop units stay the same loop)
+    assert s8.output_scale * s8.plant.gain == pytest.approx(1.0)
+    with pytest.raises(ParameterError, match="b"):
+        System.build("paper", b="nope")

@@ -151,7 +151,9 @@ class PaperPlant:
     magnetic_coefficient : float
         ``a = V·χ/(μ0(1+χ))`` (m³·A/(T·m) = SI, Eq 27), > 0.
     b : float
-        The constant ``b`` (T²/m, > 0): ``∂B̃²/∂x`` at the reservoir centre.
+        The constant ``b`` (T²/m, > 0): ``∂B̃²/∂x`` at the reservoir centre; the paper's
+        28 T²/m or Eq 8's 18.8 T²/m (:func:`magcarrier.paper.b_value`; the
+        reproduction default is the paper's, see :mod:`magcarrier.paper`).
     drag : float
         ``c = 6πηr``, N·s/m (> 0).
     mass : float
@@ -175,15 +177,17 @@ class PaperPlant:
         require_positive_array("force_scale", self.force_scale)
 
     @classmethod
-    def from_particle(cls, particle: Particle, b: float | None = None, **kw: Any) -> PaperPlant:
-        """Build from a :class:`~magcarrier.physics.particle.Particle` and ``b`` (T²/m).
+    def from_particle(
+        cls, particle: Particle, b: float | str | None = None, **kw: Any
+    ) -> PaperPlant:
+        """Build from a :class:`~magcarrier.physics.particle.Particle` and ``b``.
 
-        ``b`` defaults to :func:`magcarrier.paper.b_constant` ``("paper")``.
+        ``b`` is a value in T²/m or a name resolved by :func:`magcarrier.paper.b_value`:
+        ``"paper"`` (28 T²/m, the default) or ``"eq8"`` (18.8 T²/m, Eq 8 at 15 mm).
         """
-        if b is None:
-            from magcarrier.paper import b_constant
+        from magcarrier.paper import b_value
 
-            b = b_constant("paper")
+        b = b_value(b)
         return cls(particle.magnetic_coefficient, b, particle.drag_coefficient, particle.mass, **kw)
 
     @property

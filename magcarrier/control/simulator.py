@@ -38,6 +38,7 @@ from magcarrier.control.controllers import ANPID, Controller
 from magcarrier.control.disturbances import Disturbances, Mismatch, Sampling, apparent_weight
 from magcarrier.control.metrics import Metrics, evaluate
 from magcarrier.control.plant import ExactStep, FullPlant, PaperPlant, Plant
+from magcarrier.control.run_limits import RunLimits, RunMonitor, check_budget
 from magcarrier.validation import ParameterError, require, require_positive
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -159,7 +160,7 @@ class System:
         *,
         particle: Particle | None = None,
         mismatch: Mismatch | None = None,
-        b: float | None = None,
+        b: float | str | None = None,
         actuation: ActuationMap | None = None,
         i_max: float = I_MAX,
         core_factor: float | None = None,
@@ -179,8 +180,10 @@ class System:
             The nominal particle (default ``Particle()``).
         mismatch : Mismatch, optional
             The truth differs from the nominal model by these fractions.
-        b : float, optional
-            ``b`` in T²/m for the paper model.
+        b : float or {"paper", "eq8"}, optional
+            ``b`` in T²/m for the paper model (and the paper-mode allocation), or a name
+            (:func:`magcarrier.paper.b_value`): ``"paper"`` = 28 T²/m (default),
+            ``"eq8"`` = 18.8 T²/m (Eq 8 at 15 mm).
         actuation : ActuationMap, optional
             Map for the full model and for ``"force"`` allocation.
         i_max : float
@@ -195,6 +198,10 @@ class System:
         nominal = particle or Particle()
         mm = mismatch or Mismatch()
         true = mm.true_particle(nominal) if not mm.is_zero else nominal
+        if b is not None:
+            from magcarrier.paper import b_value
+
+            b = b_value(b)
         if model == "paper":
             if b is None:
                 from magcarrier.paper import b_constant
@@ -317,7 +324,14 @@ class SimResult:
             model_error=cut(self.model_error),
             goal=self.goal[runs],
             t_end=self.t_end[runs],
-            info={**self.info, "diverged": self.info["diverged"][runs]},
+            info={
+                **self.info,
+                **{
+                    k: self.info[k][runs]
+                    for k in ("diverged", "outcome", "stop_time", "stop_message")
+                    if k in self.info
+                },
+            },
         )
 
     def run(self, j: int) -> SimResult:
@@ -362,6 +376,7 @@ def simulate(
     seed: int | Sequence[int] = 0,
     settle_time: float = 3.0,
     start: ArrayLike | None = None,
+    limits: RunLimits | None = None,
 ) -> SimResult:
     """Simulate a batch of closed loops.
 
@@ -383,6 +398,10 @@ def simulate(
         Time simulated after the (longest) reference ends, s (>= 0).
     start : array_like, shape (2,) or (B, 2), optional
         Initial positions, m (default: the references' starts).
+    limits : RunLimits, optional
+        Work budget and stop rules (default ``RunLimits()``: 3600 s simulated, 2 GiB of
+        logs; runs leaving the reservoir, turning non-finite or running away are
+        stopped, see :mod:`magcarrier.control.run_limits`).
 
     Returns
     -------
@@ -392,7 +411,8 @@ def simulate(
     Raises
     ------
     ParameterError
-        On inconsistent batch sizes or invalid settings.
+        On inconsistent batch sizes or invalid settings, or a run over ``limits``'
+        budget (before anything is allocated).
     """
     from magcarrier.planning.trajectory import Trajectory
 
@@ -419,6 +439,9 @@ def simulate(
     ends = np.array([tr.t[-1] for tr in trajs], dtype=float)
     t_end = ends + settle_time
     n = int(np.floor(t_end.max() / dt + 1e-9)) + 1
+    limits = limits or RunLimits()
+    brownian = dist.stochastic and dist.diffusion(system.plant.drag) > 0
+    check_budget(float(t_end.max()), n, bsz, sampling.substeps, brownian, limits)
     t = np.arange(n) * dt
     ref = np.stack([tr.at(t)[0] for tr in trajs], axis=1)  # (n, B, 2)
     goal = np.stack([tr.pos[-1] for tr in trajs])
@@ -467,6 +490,7 @@ def simulate(
     log_kp, log_ki, log_kd = log_gains["kp"], log_gains["ki"], log_gains["kd"]
     log_kp_eff, log_ki_eff, log_kd_eff = (log_gains[g] for g in gain_names[3:])
     substeps = range(sampling.substeps)
+    monitor = RunMonitor(bsz, dt, system.output_limit, limits, pos)
     for k in range(n):
         log_pos[k] = pos
         log_vel[k] = vel
@@ -502,6 +526,9 @@ def simulate(
             pos, vel = step(pos, vel, f)
             if kicks is not None:
                 pos += kicks[k, s]
+        if monitor.check(k, pos, vel, u, diverged):
+            break
+    monitor.fill([log_pos, log_vel, log_meas, log_cmd, log_cur, log_em, *log_gains.values()])
     return SimResult(
         t,
         log_pos,
@@ -520,5 +547,6 @@ def simulate(
             "substeps": sampling.substeps,
             "latency_frames": lat,
             "diverged": diverged,
+            **monitor.info(),
         },
     )

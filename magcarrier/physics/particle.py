@@ -5,19 +5,34 @@ matrix). PLA is ~1.25 g/cm³ and the iron-oxide loading raises it; we take
 1.4×10³ kg/m³, the value typical of that class of magnetic PLA particles (the
 paper gives none). It only sets the mass and the time constant ``T = m/c``
 (~0.8 ms for 100 µm), far below the camera period, so the choice barely matters.
+
+Force of the *induced* moment (``force_model``). The paper applies Eq 1,
+``F = ∇(m·B)``, to the induced moment ``m = a₀B`` of Eq 3 and gets Eq 4,
+``F = a₀∇(B²)`` with ``a₀ = V χ/(μ0(1+χ))``. For a moment that is *induced* by the
+field (linear, reversible magnetisation) the energy is ``U = -½ m·B``, so the force is
+``∇(½ m·B) = (a₀/2)∇(B²)``: half of Eq 4 (e.g. Jackson §5.16; Furlani, *Permanent
+Magnet and Electromechanical Devices*, §2.11). ``force_model="paper"`` (the
+reproduction default) keeps the paper's factor 1; ``"induced"`` uses ½. The factor is
+carried by :attr:`Particle.magnetic_coefficient` (the ``a`` of ``F = a∇B²``, which every
+plant and the allocation use), while :meth:`Particle.moment` always uses ``a₀``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magcarrier.physics.loops import MU0
-from magcarrier.validation import require_finite_array, require_positive
+from magcarrier.validation import require, require_finite_array, require_positive
 
-__all__ = ["PLA_M_DENSITY", "Particle"]
+__all__ = ["FORCE_FACTORS", "PLA_M_DENSITY", "Particle"]
+
+FORCE_FACTORS = {"paper": 1.0, "induced": 0.5}
+"""Factor on Eq 4's force per ``force_model``: the paper's ``∇(m·B)`` (1) or the
+induced-moment ``∇(½ m·B)`` (½); see the module docstring."""
 
 PLA_M_DENSITY = 1.4e3
 """Chosen density of a PLA/iron-oxide particle (kg/m³); see the module docstring."""
@@ -39,6 +54,9 @@ class Particle:
         Fluid dynamic viscosity η (Pa·s); 1 mPa·s.
     fluid_density : float
         Fluid density ρ (kg/m³); 998.2.
+    force_model : {"paper", "induced"}
+        ``"paper"`` (default): Eq 4 as printed, ``F = a₀∇B²``; ``"induced"``: the force of
+        an induced moment, ``∇(½ m·B) = (a₀/2)∇B²`` (see the module docstring).
     """
 
     diameter: float = 100e-6
@@ -46,10 +64,17 @@ class Particle:
     density: float = PLA_M_DENSITY
     viscosity: float = 1e-3
     fluid_density: float = 998.2
+    force_model: Literal["paper", "induced"] = "paper"
 
     def __post_init__(self) -> None:
         for name in ("diameter", "susceptibility", "density", "viscosity", "fluid_density"):
             require_positive(name, getattr(self, name))
+        require(
+            self.force_model in FORCE_FACTORS,
+            "force_model",
+            self.force_model,
+            "'paper' (Eq 4 as printed) or 'induced' (½ of it)",
+        )
 
     @property
     def radius(self) -> float:
@@ -67,9 +92,20 @@ class Particle:
         return self.density * self.volume
 
     @property
-    def magnetic_coefficient(self) -> float:
-        """``a = V_p χm / (μ0 (1 + χm))`` of Eq 4/27 (m³·A/(T·m) = N·m/T²), F = a ∇B²."""
+    def moment_coefficient(self) -> float:
+        """``a₀ = V_p χm / (μ0 (1 + χm))`` of Eq 3 (m³/(μ0) units: A·m²/T), ``m = a₀ B``."""
         return self.volume * self.susceptibility / (MU0 * (1.0 + self.susceptibility))
+
+    @property
+    def force_factor(self) -> float:
+        """Factor on Eq 4's force: 1 (``force_model="paper"``) or ½ (``"induced"``)."""
+        return FORCE_FACTORS[self.force_model]
+
+    @property
+    def magnetic_coefficient(self) -> float:
+        """``a`` of ``F = a ∇B²`` (Eq 4/27; N·m/T²): ``force_factor · a₀``, i.e. the
+        paper's ``V_p χm / (μ0 (1 + χm))`` by default and half of it for ``"induced"``."""
+        return self.force_factor * self.moment_coefficient
 
     @property
     def drag_coefficient(self) -> float:
@@ -82,11 +118,13 @@ class Particle:
         return self.mass / self.drag_coefficient
 
     def moment(self, b: ArrayLike) -> NDArray[np.float64]:
-        """Induced magnetic moment Eq 3, ``m = a B`` (A·m²), for ``B`` (T) of shape (..., 3)."""
-        return self.magnetic_coefficient * require_finite_array("b", b)
+        """Induced magnetic moment Eq 3, ``m = a₀ B`` (A·m²), for ``B`` (T) of shape (..., 3)
+        (independent of ``force_model``)."""
+        return self.moment_coefficient * require_finite_array("b", b)
 
     def force(self, grad_b2: ArrayLike) -> NDArray[np.float64]:
-        """Magnetic force Eq 4, ``F = a ∇(B²)`` (N), for ``∇B²`` (T²/m) of any shape."""
+        """Magnetic force Eq 4, ``F = a ∇(B²)`` (N), for ``∇B²`` (T²/m) of any shape
+        (``a`` = :attr:`magnetic_coefficient`, per ``force_model``)."""
         return self.magnetic_coefficient * require_finite_array("grad_b2", grad_b2)
 
     def axial_force(self, db2_dx: ArrayLike, current: ArrayLike) -> NDArray[np.float64]:
