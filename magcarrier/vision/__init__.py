@@ -1,16 +1,34 @@
-"""Vision: synthetic microscope frames, the particle detector and the camera calibration.
+"""Vision: synthetic microscope frames, the particle detector, calibration and the tracker.
 
 ``detect(frame, ...) -> Detection | None`` finds the particle (column ``x``, row
-``y`` and ``radius`` in px); :mod:`magcarrier.vision.render` renders frames with
-ground truth (also the simulated rig's camera); :mod:`magcarrier.vision.pixel_calibration`
-maps pixels to metres in the reservoir frame; :mod:`magcarrier.experiments.vision_eval`
-measures detector and tracker errors against the rendered ground truth.
+``y`` and ``radius`` in px); :class:`Tracker` filters the detections (constant-velocity
+Kalman filter, filterpy); :class:`Renderer` renders frames with ground truth (also the
+simulated rig's camera); :class:`Calibration` maps pixels to metres in the reservoir
+frame; :mod:`magcarrier.experiments.vision_eval` measures detector and tracker errors
+against the rendered ground truth.
 
 Note: the package attribute ``magcarrier.vision.detect`` is the function (the
-contract's spelling); import the module's other names with
-``from magcarrier.vision.detect import DetectorParams, ...``.
+contract's spelling), while ``import magcarrier.vision.detect`` still gives the module
+in ``sys.modules``; import the module's other names with
+``from magcarrier.vision.detect import Stages, ...``.
 """
 
 from magcarrier.vision.detect import Detection, DetectorParams, detect, detect_stages
+from magcarrier.vision.pixel_calibration import Calibration
+from magcarrier.vision.render import FrameTruth, RenderConfig, Renderer, render_frame
+from magcarrier.vision.tracker import Tracker, TrackerParams, TrackEstimate
 
-__all__ = ["Detection", "DetectorParams", "detect", "detect_stages"]
+__all__ = [
+    "Calibration",
+    "Detection",
+    "DetectorParams",
+    "FrameTruth",
+    "RenderConfig",
+    "Renderer",
+    "TrackEstimate",
+    "Tracker",
+    "TrackerParams",
+    "detect",
+    "detect_stages",
+    "render_frame",
+]
