@@ -57,8 +57,11 @@ notebooks-quick: $(STAMP)
 
 test: lint pytest notebooks-quick
 
+# Jupyter refuses to start as root unless told; pass --allow-root only when the user is root.
+LAB_ROOT_FLAG := $(if $(filter 0,$(shell id -u)),--allow-root,)
+
 lab: $(STAMP)
-	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks $(LAB_ROOT_FLAG)
 
 bench: $(STAMP) firmware harness
 	$(PY) -m tests.bench --out $(FIGURES)/bench
