@@ -37,22 +37,30 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magcarrier.rig.coil_calibration import CoilCalibration
-from magcarrier.validation import ParameterError, require, require_int
+from magcarrier.validation import (
+    ParameterError,
+    require,
+    require_in_range,
+    require_int,
+    require_positive,
+)
 from magcarrier.vision.pixel_calibration import require_point
 
 __all__ = [
     "RIG_MISMATCH",
     "Board",
     "BoardUnavailable",
+    "CoilGainPlant",
     "SimPlant",
     "SimRig",
+    "SimRigOptions",
     "SimavrBoard",
     "make_renderer",
     "open_board",
@@ -105,6 +113,9 @@ class SimPlant:
         Half the reservoir's side, m: the particle's centre stays a radius
         inside the walls (it stops there, velocity zeroed), so a runaway
         command cannot send it out of the model's domain.
+    drift : callable, optional
+        ``drift(xy (2,) m) -> (2,) m/s``: a background flow; it adds the force
+        ``drag · drift(xy)`` (the particle moves with the flow).
     """
 
     def __init__(
@@ -118,6 +129,7 @@ class SimPlant:
         substeps: int = 4,
         seed: int = 0,
         half_width: float = 5e-3,
+        drift: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None,
     ) -> None:
         from magcarrier.control.disturbances import Disturbances, apparent_weight
 
@@ -134,6 +146,7 @@ class SimPlant:
         self._rng = np.random.default_rng(seed)
         self._limit = float(half_width) - float(system.particle.radius)
         require(self._limit > 0, "half_width", half_width, "> the particle radius")
+        self.drift = drift
         self._pos = p.copy()
         self._vel = np.zeros(2)
         self.t = 0.0
@@ -164,6 +177,8 @@ class SimPlant:
             f = plant.force(self._pos, cur)
             if men is not None:
                 f = f + men.force(self._pos, self._weight)
+            if self.drift is not None:
+                f = f + plant.drag * np.asarray(self.drift(self._pos), dtype=float)
             self._pos, self._vel = exact_step(self._pos, self._vel, f, h, plant.mass, plant.drag)
             if self._diffusion > 0:
                 kick = np.sqrt(2 * self._diffusion * h) * self._rng.standard_normal(2)
@@ -321,21 +336,20 @@ on a demagnetisation model of the rod (:class:`magcarrier.physics.iron_core.Core
 χm of a commercial particle is known to tens of percent."""
 
 
-class SimRig:
-    """Board, link, plant and camera of one simulated-rig run (a context manager).
+@dataclass(frozen=True)
+class SimRigOptions:
+    """Settings of a simulated rig (frozen, validated; every one recorded in ``meta.json``).
 
     Parameters
     ----------
-    trajectory : magcarrier.planning.trajectory.Trajectory
-        Reference; the particle starts at its start unless ``start`` is given.
     board : {"auto", "simavr", "standin"}
         Which board runs the protocol (see :func:`open_board`).
     fps : float
-        Camera frame rate, frames/s.
+        Camera frame rate, frames/s, in (0, 1000].
     realtime : bool
         Pace the camera in wall time (like the real rig) or run lockstep.
     seed : int
-        Seed of the rendered scene, the sensor noise and the Brownian motion.
+        Seed of the rendered scene, the sensor noise and the Brownian motion, >= 0.
     model : {"full", "paper"}
         Plant model level (:meth:`magcarrier.control.simulator.System.build`).
     mode : {"paper", "force"}
@@ -350,9 +364,13 @@ class SimRig:
         paper's bare μr is ``magcarrier.physics.coil.Coil().core_factor`` (100).
     mismatch : magcarrier.control.disturbances.Mismatch or None
         How the true plant differs from the controller's model (default
-        :data:`RIG_MISMATCH`; ``None``: none).
+        :data:`RIG_MISMATCH`; ``None``: none). Ignored when ``truth`` is given.
     latency_frames : int
-        Camera latency, frames (default 1).
+        Camera latency, frames, 0-10 (default 1). Replaced by ``truth``'s.
+    truth : magcarrier.rig.plant_calibration.PlantCalibration, optional
+        The true plant as a calibration (``rig run --sim --truth FILE``): per-coil
+        effective core factors (with the model particle), latency and drift field;
+        replaces ``mismatch`` and ``latency_frames``.
     start : array_like, shape (2,), optional
         Initial true position, m.
     drop, hide : callable, optional
@@ -370,28 +388,101 @@ class SimRig:
         how long the coils stay on without the host).
     """
 
+    board: BoardKind = "auto"
+    fps: float = 30.0
+    realtime: bool = False
+    seed: int = 0
+    model: Literal["full", "paper"] = "full"
+    mode: Literal["paper", "force"] = "paper"
+    meniscus: bool = True
+    brownian: bool = True
+    core_factor: float | None = None
+    mismatch: Any = RIG_MISMATCH
+    latency_frames: int = 1
+    truth: Any = None
+    start: tuple[float, float] | None = None
+    drop: Callable[[int], bool] | None = None
+    hide: Callable[[int], bool] | None = None
+    duration_s: float | None = None
+    coils: CoilCalibration | None = None
+    render_config: Any = None
+    link_timeout_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        require(self.board in ("auto", "simavr", "standin"), "board", self.board,
+                "'auto', 'simavr' or 'standin'")  # fmt: skip
+        require_in_range("fps", self.fps, 0.0, 1000.0, lo_open=True)
+        require_int("seed", self.seed, minimum=0)
+        require(self.model in ("full", "paper"), "model", self.model, "'full' or 'paper'")
+        require(self.mode in ("paper", "force"), "mode", self.mode, "'paper' or 'force'")
+        if self.core_factor is not None:
+            require_positive("core_factor", self.core_factor)
+        require_int("latency_frames", self.latency_frames, minimum=0, maximum=10)
+        if self.truth is not None:
+            require(hasattr(self.truth, "gains"), "truth", self.truth, "a PlantCalibration")
+        if self.start is not None:
+            object.__setattr__(self, "start", tuple(require_point("start", self.start, "m")))
+        if self.duration_s is not None:
+            require_positive("duration_s", self.duration_s)
+        require_positive("link_timeout_s", self.link_timeout_s)
+
+    @property
+    def true_latency_frames(self) -> int:
+        """The camera's latency: ``truth``'s when given, else :attr:`latency_frames`."""
+        return self.truth.latency_frames if self.truth is not None else self.latency_frames
+
+
+class CoilGainPlant:
+    """A plant whose coil ``k`` field is ``gains[k]`` times the base plant's.
+
+    The force of currents ``I`` is the base force of ``gains · I`` (the field is linear
+    in the current, the force quadratic in the field), cross terms included.
+
+    Parameters
+    ----------
+    base : magcarrier.control.plant.FullPlant or PaperPlant
+        The model plant (``force``, ``mass``, ``drag``).
+    gains : array_like, shape (4,)
+        Per-coil field gains, > 0.
+    """
+
+    def __init__(self, base: Any, gains: ArrayLike) -> None:
+        g = np.asarray(gains, dtype=float).reshape(-1)
+        require(g.size == 4 and bool(np.all(np.isfinite(g) & (g > 0))), "gains", gains,
+                "4 numbers > 0")  # fmt: skip
+        self.base = base
+        self.gains = g
+
+    @property
+    def mass(self) -> float:
+        """Particle mass, kg."""
+        return self.base.mass
+
+    @property
+    def drag(self) -> float:
+        """Stokes drag, N·s/m."""
+        return self.base.drag
+
+    def force(self, xy: ArrayLike, currents: ArrayLike) -> NDArray[np.float64]:
+        """Force at ``xy`` (..., 2) m of ``currents`` (..., 4) A, N, shape (..., 2)."""
+        return self.base.force(xy, np.asarray(currents, dtype=float) * self.gains)
+
+
+class SimRig:
+    """Board, link, plant and camera of one simulated-rig run (a context manager).
+
+    Parameters
+    ----------
+    trajectory : magcarrier.planning.trajectory.Trajectory
+        Reference; the particle starts at its start unless ``options.start`` is given.
+    options : SimRigOptions, optional
+        The rig's settings (default ``SimRigOptions()``: rig-like).
+    **changes
+        Fields of :class:`SimRigOptions` to change (``SimRig(traj, seed=3)``).
+    """
+
     def __init__(
-        self,
-        trajectory: Any,
-        *,
-        board: BoardKind = "auto",
-        fps: float = 30.0,
-        realtime: bool = False,
-        seed: int = 0,
-        model: Literal["full", "paper"] = "full",
-        mode: Literal["paper", "force"] = "paper",
-        meniscus: bool = True,
-        brownian: bool = True,
-        core_factor: float | None = None,
-        mismatch: Any = RIG_MISMATCH,
-        latency_frames: int = 1,
-        start: ArrayLike | None = None,
-        drop: Callable[[int], bool] | None = None,
-        hide: Callable[[int], bool] | None = None,
-        duration_s: float | None = None,
-        coils: CoilCalibration | None = None,
-        render_config: Any = None,
-        link_timeout_s: float = 0.1,
+        self, trajectory: Any, options: SimRigOptions | None = None, **changes: Any
     ) -> None:
         from magcarrier.control.disturbances import Disturbances, Meniscus
         from magcarrier.control.simulator import System, physical_core_factor
@@ -399,53 +490,72 @@ class SimRig:
         from magcarrier.rig.link import FirmwareLink
         from magcarrier.vision.render import RenderConfig
 
-        cf = physical_core_factor() if core_factor is None else float(core_factor)
+        opts = options if options is not None else SimRigOptions()
+        if changes:
+            unknown = set(changes) - {f.name for f in fields(SimRigOptions)}
+            if unknown:
+                raise ParameterError("SimRig", sorted(unknown), "fields of SimRigOptions")
+            opts = replace(opts, **changes)
+        self.options = opts
+        cf = physical_core_factor() if opts.core_factor is None else float(opts.core_factor)
+        truth = opts.truth
+        mismatch = None if truth is not None else opts.mismatch
+        latency = opts.true_latency_frames
         self.settings = {
-            "fps": fps,
-            "realtime": realtime,
-            "seed": seed,
-            "model": model,
-            "mode": mode,
-            "meniscus": meniscus,
-            "brownian": brownian,
+            "fps": opts.fps,
+            "realtime": opts.realtime,
+            "seed": opts.seed,
+            "model": opts.model,
+            "mode": opts.mode,
+            "meniscus": opts.meniscus,
+            "brownian": opts.brownian,
             "core_factor": cf,
             "mismatch": None if mismatch is None else asdict(mismatch),
-            "latency_frames": latency_frames,
+            "latency_frames": latency,
+            "truth": None if truth is None else truth.to_dict(),
             "detector": "magcarrier.vision.detect on rendered frames",
         }
-        self.mode = mode
-        self.coils = coils if coils is not None else sim_coils()
-        self.system = System.build(model, mode, core_factor=cf, mismatch=mismatch)
-        self.render_config = render_config if render_config is not None else RenderConfig()
+        self.mode = opts.mode
+        self.coils = opts.coils if opts.coils is not None else sim_coils()
+        self.system = System.build(opts.model, opts.mode, core_factor=cf, mismatch=mismatch)
+        drift = None
+        if truth is not None:
+            gains = np.asarray(truth.core_factors) / cf
+            self.system = replace(self.system, plant=CoilGainPlant(self.system.plant, gains))
+            drift = truth.drift if truth.has_drift else None
+        self.render_config = (
+            opts.render_config if opts.render_config is not None else RenderConfig()
+        )
         self.calibration = self.render_config.calibration
-        self.board: Any = open_board(board)
+        self.board: Any = open_board(opts.board)
         self.link: Any = None
         self.camera: Any = None
         try:
-            self.link = FirmwareLink.open(self.board.port, timeout=link_timeout_s)
+            self.link = FirmwareLink.open(self.board.port, timeout=opts.link_timeout_s)
             self.status = self.link.status()
             self.disturbances = Disturbances(
-                meniscus=Meniscus() if meniscus else None, brownian=brownian
+                meniscus=Meniscus() if opts.meniscus else None, brownian=opts.brownian
             )
-            start_xy = trajectory.pos[0] if start is None else start
+            start_xy = trajectory.pos[0] if opts.start is None else opts.start
             self.plant = SimPlant(
                 self.system,
                 start_xy,
                 self.board.applied_duties,
                 self.coils,
                 disturbances=self.disturbances,
-                seed=seed,
+                seed=opts.seed,
+                drift=drift,
             )
-            self.renderer = make_renderer(self.render_config, seed)
+            self.renderer = make_renderer(self.render_config, opts.seed)
             self.camera = SimulatedCamera(
                 self.plant,
                 self.renderer,
-                fps=fps,
-                realtime=realtime,
-                drop=drop,
-                hide=hide,
-                duration_s=duration_s,
-                latency_frames=latency_frames,
+                fps=opts.fps,
+                realtime=opts.realtime,
+                drop=opts.drop,
+                hide=opts.hide,
+                duration_s=opts.duration_s,
+                latency_frames=latency,
             )
         except BaseException:
             self.close()
@@ -496,16 +606,26 @@ class SimRig:
         true = self.system.plant.force(xy, i)
         return float(true[0] / model_force(self.system)(i, xy)[0])
 
-    def tracker(self) -> Any:
-        """The rig's force-driven tracker on the controller's model (:func:`~magcarrier.rig.session.rig_tracker`)."""
+    def tracker(self, calibration: Any = None) -> Any:
+        """The rig's force-driven tracker on the controller's model (:func:`~magcarrier.rig.session.rig_tracker`).
+
+        Its latency is the host's belief: ``calibration.latency_frames`` when a
+        calibration is given, else the options' ``latency_frames`` (a ``truth``'s
+        latency is not known to the host).
+        """
         from magcarrier.rig.session import rig_tracker
 
+        delay = self.options.latency_frames if calibration is None else calibration.latency_frames
         return rig_tracker(
             self.system,
-            delay_frames=self.camera.latency_frames,
+            delay_frames=delay,
             fps=self.camera.fps,
             pixel_size=self.calibration.pixel_size,
         )
+
+    def loop_coils(self, calibration: Any = None) -> CoilCalibration:
+        """The coil calibration the host uses: the rig's, through ``calibration``'s gains if given."""
+        return self.coils if calibration is None else calibration.coils(self.coils)
 
     def build_loop(
         self,
@@ -517,10 +637,14 @@ class SimRig:
         on_status: Callable[[Any], None] | None = None,
         tracker: Any = None,
         link: Any = None,
+        calibration: Any = None,
     ) -> Any:
         """The host control loop on this rig's camera and link (:func:`~magcarrier.rig.session.build_loop`).
 
-        ``link`` replaces the rig's link (fault-injection tests wrap it).
+        ``link`` replaces the rig's link (fault-injection tests wrap it);
+        ``calibration`` (a :class:`~magcarrier.rig.plant_calibration.PlantCalibration`)
+        puts its per-coil gains between the model and the drivers
+        (:meth:`loop_coils`) and its latency into the tracker.
         """
         from magcarrier.rig.session import build_loop
 
@@ -531,10 +655,10 @@ class SimRig:
             controller=controller,
             calibration=self.calibration,
             system=self.system,
-            coils=self.coils,
+            coils=self.loop_coils(calibration),
             config=config,
             recorder=recorder,
-            tracker=tracker if tracker is not None else self.tracker(),
+            tracker=tracker if tracker is not None else self.tracker(calibration),
             mode=self.mode,
             on_status=on_status,
         )
