@@ -1,13 +1,15 @@
 """Four-coil field, ∇B² and speed maps; the paper's force model (Eq 10) vs the exact one; the core factor.
 
 :func:`run` computes everything the ``03_force_maps`` notebook shows (from
-:mod:`magcarrier.physics.coil_array`, :mod:`magcarrier.physics.actuation` and :mod:`magcarrier.physics.iron_core`);
-:func:`tables` gives the CSV columns and :func:`section` the report rows and notes.
+:mod:`magcarrier.physics.coil_array`, :mod:`magcarrier.physics.actuation` and
+:mod:`magcarrier.physics.iron_core`); :func:`section`, :func:`tables` and
+:func:`figures` give the report rows and notes, the CSV columns and the figures.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,16 +20,22 @@ from magcarrier.physics.coil import Coil
 from magcarrier.physics.coil_array import CoilArray, plane_grid
 from magcarrier.physics.eq9_fit import axial_db2_dx
 from magcarrier.physics.iron_core import CoreModel
+from magcarrier.physics.loops import grad_b2_from
 from magcarrier.physics.particle import Particle
 from magcarrier.reporting.report import Row
 from magcarrier.validation import require, require_int, require_positive
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
 
 __all__ = [
     "CASES",
     "MAP_CASE",
     "CoreRow",
-    "ForceMapsResult",
+    "Params",
     "PlaneMap",
+    "Result",
+    "figures",
     "run",
     "section",
     "tables",
@@ -42,22 +50,6 @@ CASES: dict[str, tuple[float, float, float, float]] = {
 
 MAP_CASE = "+x and +y at 1 A"
 """The case drawn in the plane maps."""
-
-NOTES = (
-    'The "+x coil" sits on +x, 15 mm from the centre, and pulls toward +x; a positive current makes each coil\'s '
-    'field at its face point into the reservoir ("same direction in all coils"), so opposite coils\' fields oppose at '
-    "the centre. The paper's model (Eq 10) takes one coil at a time on its axis; off the axis the true force has a "
-    "transverse component, and with two coils on, the cross term 2 I_1 I_2 ∇(B_1·B_2) is large: the table rows give "
-    "how far the paper's model departs over the ROI (3×3 mm) and the reservoir (10×10 mm).\n\n"
-    "**Core.** The paper multiplies the air-core field by μr = 100. A steel rod (80 mm × 20 mm, L/D = 4) has a "
-    "magnetometric demagnetising factor N ≈ 0.098 (computed exactly from Maxwell's mutual inductance), so its "
-    "apparent susceptibility is (μr−1)/(1+N(μr−1)) ≈ 9.2 ≈ 1/N whatever μr; modelled as a uniformly magnetised rod "
-    "(a surface-current solenoid, the loops of `magcarrier.physics.loops`, front flush with the face) it raises B by ≈ 5× at "
-    "15 mm, and B² and the force by ≈ 300× less than μr = 100 does. With μr = 100 a 100 µm particle would reach "
-    '~1 m/s at 1 A (Re ≈ 100, Stokes drag invalid), against the paper\'s "< 1 mm/s"; the estimate gives a few mm/s, '
-    "closer to the paper's observations. The paper's value stays the default for reproduction "
-    "(`Coil(core_factor=100)`); `CoreModel().equivalent_core_factor()` gives a scalar to use instead."
-)
 
 
 @dataclass(frozen=True)
@@ -111,11 +103,59 @@ class CoreRow:
 
 
 @dataclass(frozen=True)
-class ForceMapsResult:
+class Params:
+    """Inputs of the force-map computation.
+
+    Parameters
+    ----------
+    array : CoilArray
+        The four coils (default: the paper's, μr = 100).
+    particle : Particle
+        The particle (default ``Particle()``).
+    reservoir_half, roi_half : float
+        Half-widths of the reservoir and ROI grids, m (> 0, ``roi_half <= reservoir_half``).
+    n : int
+        Grid points per side (≥ 2).
+    n_core : int
+        Samples of the core-factor profile (≥ 2).
+    core_z_max : float
+        Farthest distance of the core-factor profile, m (> 0).
+
+    Raises
+    ------
+    ParameterError
+        When a parameter is out of range.
+    """
+
+    array: CoilArray = field(default_factory=CoilArray)
+    particle: Particle = field(default_factory=Particle)
+    reservoir_half: float = 5e-3
+    roi_half: float = 1.5e-3
+    n: int = 101
+    n_core: int = 161
+    core_z_max: float = 40e-3
+
+    def __post_init__(self) -> None:
+        require_positive("reservoir_half", self.reservoir_half)
+        require_positive("roi_half", self.roi_half)
+        require(
+            self.roi_half <= self.reservoir_half,
+            "roi_half",
+            self.roi_half,
+            f"<= reservoir_half ({self.reservoir_half:g})",
+        )
+        require_int("n", self.n, minimum=2)
+        require_int("n_core", self.n_core, minimum=2)
+        require_positive("core_z_max", self.core_z_max)
+
+
+@dataclass(frozen=True)
+class Result:
     """Everything the ``03_force_maps`` notebook reports.
 
     Parameters
     ----------
+    params : Params
     particle : Particle
     maps : dict of str to PlaneMap
         ``"reservoir"`` and ``"roi"`` maps of :data:`MAP_CASE`.
@@ -133,6 +173,7 @@ class ForceMapsResult:
         The estimate's B / B_air at 15 mm.
     """
 
+    params: Params
     particle: Particle
     maps: dict[str, PlaneMap]
     departure: dict[tuple[str, str], tuple[float, float]]
@@ -146,58 +187,32 @@ class ForceMapsResult:
 
 
 def _grad_b2(cur: NDArray, ub: NDArray, uj: NDArray) -> tuple[NDArray, NDArray]:
-    """Field and in-plane ∇(B²) of currents ``cur`` from the unit fields and Jacobians."""
+    """Field and in-plane ∇(B²) of currents ``cur`` (4,) from per-coil unit fields and Jacobians."""
     b = np.tensordot(cur, ub, axes=(0, 0))
-    jac = np.tensordot(cur, uj, axes=(0, 0))
-    return b, 2 * np.einsum("...ij,...i->...j", jac, b)[..., :2]
+    return b, grad_b2_from(b, np.tensordot(cur, uj, axes=(0, 0)))[..., :2]
 
 
-def run(
-    array: CoilArray | None = None,
-    particle: Particle | None = None,
-    *,
-    reservoir_half: float = 5e-3,
-    roi_half: float = 1.5e-3,
-    n: int = 101,
-    n_core: int = 161,
-    core_z_max: float = 40e-3,
-) -> ForceMapsResult:
+def run(params: Params | None = None) -> Result:
     """Compute the plane maps, the departure of Eq 10 from the exact force, and the core factor.
 
     Parameters
     ----------
-    array : CoilArray, optional
-        Default ``CoilArray()`` (the paper's coils, μr = 100).
-    particle : Particle, optional
-        Default ``Particle()``.
-    reservoir_half, roi_half : float
-        Half-widths of the reservoir and ROI grids, m (> 0, ``roi_half <= reservoir_half``).
-    n : int
-        Grid points per side (≥ 2).
-    n_core : int
-        Samples of the core-factor profile (≥ 2).
-    core_z_max : float
-        Farthest distance of the core-factor profile, m (> 0).
+    params : Params, optional
+        Default ``Params()``.
 
     Returns
     -------
-    ForceMapsResult
+    Result
 
-    Raises
-    ------
-    ParameterError
-        When a parameter is out of range.
+    Examples
+    --------
+    >>> res = run(Params(n=5, n_core=5))
+    >>> sorted(res.maps)
+    ['reservoir', 'roi']
     """
-    require_positive("reservoir_half", reservoir_half)
-    require_positive("roi_half", roi_half)
-    require(
-        roi_half <= reservoir_half, "roi_half", roi_half, f"<= reservoir_half ({reservoir_half:g})"
-    )
-    require_int("n", n, minimum=2)
-    require_int("n_core", n_core, minimum=2)
-    require_positive("core_z_max", core_z_max)
-    array = CoilArray() if array is None else array
-    particle = Particle() if particle is None else particle
+    p = Params() if params is None else params
+    array, particle = p.array, p.particle
+    reservoir_half, roi_half, n = p.reservoir_half, p.roi_half, p.n
     cases = {k: np.array(v) for k, v in CASES.items()}
     maps: dict[str, PlaneMap] = {}
     departure: dict[tuple[str, str], tuple[float, float]] = {}
@@ -230,7 +245,7 @@ def run(
                 paper_all.append(f_pp)
 
     core = CoreModel(coil=Coil())
-    zc = np.linspace(0.0, core_z_max, n_core)
+    zc = np.linspace(0.0, p.core_z_max, p.n_core)
     factor = core.factor(zc)
     x15 = np.array([paper.B_DISTANCE])
     db2 = {
@@ -243,7 +258,8 @@ def run(
             force = float(particle.force(g * amps**2))
             v = float(particle.terminal_velocity(force))
             core_rows.append(CoreRow(name, amps, g, force, v, float(particle.reynolds(v))))
-    return ForceMapsResult(
+    return Result(
+        params=p,
         particle=particle,
         maps=maps,
         departure=departure,
@@ -257,12 +273,12 @@ def run(
     )
 
 
-def tables(res: ForceMapsResult) -> dict[str, dict[str, NDArray | list]]:
+def tables(res: Result) -> dict[str, dict[str, NDArray | list]]:
     """CSV columns: the plane maps (mm, mT, T²/m, mm/s), the departures, the core factor and table.
 
     Parameters
     ----------
-    res : ForceMapsResult
+    res : Result
 
     Returns
     -------
@@ -301,12 +317,12 @@ def tables(res: ForceMapsResult) -> dict[str, dict[str, NDArray | list]]:
     return out
 
 
-def section(res: ForceMapsResult) -> tuple[list[Row], str]:
+def section(res: Result) -> tuple[list[Row], str]:
     """Report rows and notes of the force-map section.
 
     Parameters
     ----------
-    res : ForceMapsResult
+    res : Result
 
     Returns
     -------
@@ -332,4 +348,68 @@ def section(res: ForceMapsResult) -> tuple[list[Row], str]:
             "paper column: the printed b read as mT²/mm; K multiplies I², not I."),
         Row("Eq 28", "T = m/c", "—", particle.time_constant * 1e3, "ms", f"particle density {particle.density:g} kg/m³ (PLA/iron oxide, our choice)."),
     ]  # fmt: skip
-    return rows, NOTES
+    return rows, _notes(res)
+
+
+def _notes(res: Result) -> str:
+    """Markdown notes, every number from ``res``."""
+    core, arr = res.core, res.params.array
+    rod = core.coil
+    mu = next(r for r in res.core_rows if r.core.startswith("μr") and r.current == 1.0)
+    est = next(r for r in res.core_rows if not r.core.startswith("μr") and r.current == 1.0)
+    side_roi = 2 * res.params.roi_half * 1e3
+    side_res = 2 * res.params.reservoir_half * 1e3
+    return (
+        f'The "+x coil" sits on +x, {arr.face_distance * 1e3:g} mm from the centre, and pulls toward +x; a positive '
+        'current makes each coil\'s field at its face point into the reservoir ("same direction in all coils"), so '
+        "opposite coils' fields oppose at the centre. The paper's model (Eq 10) takes one coil at a time on its axis; "
+        "off the axis the true force has a transverse component, and with two coils on, the cross term "
+        "2 I_1 I_2 ∇(B_1·B_2) is large: the table rows give how far the paper's model departs over the ROI "
+        f"({side_roi:g}×{side_roi:g} mm) and the reservoir ({side_res:g}×{side_res:g} mm).\n\n"
+        f"**Core.** The paper multiplies the air-core field by μr = {rod.core_factor:g}. A steel rod "
+        f"({rod.core_length * 1e3:g} mm × {2 * rod.inner_radius * 1e3:g} mm, L/D = {rod.core_length / (2 * rod.inner_radius):g}) "
+        f"has a magnetometric demagnetising factor N = {core.demagnetising_factor:.3f} (computed exactly from Maxwell's "
+        f"mutual inductance), so its apparent susceptibility is (μr−1)/(1+N(μr−1)) = {core.apparent_susceptibility:.3g} "
+        f"(≈ 1/N = {1 / core.demagnetising_factor:.3g} whatever μr); modelled as a uniformly magnetised rod (a "
+        "surface-current solenoid, the loops of `magcarrier.physics.loops`, front flush with the face) it raises B by "
+        f"{res.core_factor_15:.2g}× at {paper.B_DISTANCE * 1e3:g} mm, and the force by {mu.db2_dx / est.db2_dx:.0f}× less "
+        f"than μr = {rod.core_factor:g} does. With μr = {rod.core_factor:g} a {2 * res.particle.radius * 1e6:.0f} µm particle "
+        f"would reach {mu.speed:.2g} m/s at 1 A (Re = {mu.reynolds:.3g}, Stokes drag invalid), against the paper's "
+        f'"< {paper.SPEED_BOUND * 1e3:g} mm/s"; the estimate gives {est.speed * 1e3:.2g} mm/s (Re = {est.reynolds:.2g}). '
+        f"The paper's value stays the default for reproduction (`Coil(core_factor={rod.core_factor:g})`); "
+        f"`CoreModel().equivalent_core_factor()` = {core.equivalent_core_factor():.3g} is a scalar to use instead."
+    )
+
+
+def figures(res: Result) -> dict[str, Figure]:
+    """The plane maps (reservoir and ROI), the departure of Eq 10 and the core factor.
+
+    Parameters
+    ----------
+    res : Result
+
+    Returns
+    -------
+    dict of str to Figure
+        ``fig04b_maps_reservoir``, ``fig04b_maps_roi``, ``fig04b_model_departure``,
+        ``fig04b_core_factor``.
+    """
+    from magcarrier.plotting.force_maps import (
+        plot_fig04b_core_factor,
+        plot_fig04b_maps,
+        plot_fig04b_model_departure,
+    )
+
+    mu = res.params.array.coil.core_factor
+    out = {}
+    for label, m in res.maps.items():
+        roi = 2 * res.params.roi_half if label == "reservoir" else None
+        title = f"{MAP_CASE.replace(' at ', ' coils at ')}, {label} (μr = {mu:g})"
+        out[f"fig04b_maps_{label}"] = plot_fig04b_maps(
+            m.grid, m.b, m.grad_b2, m.speed, title, roi=roi
+        )
+    out["fig04b_model_departure"] = plot_fig04b_model_departure(
+        res.maps["reservoir"].grid, res.exact_force, res.paper_force, list(CASES)
+    )
+    out["fig04b_core_factor"] = plot_fig04b_core_factor(res.z_core, res.core_factor, mu)
+    return out

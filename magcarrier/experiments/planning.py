@@ -1,39 +1,127 @@
-"""Fig 6: APF path planning and the reference trajectories — computation, tables, report rows.
+"""Fig 6: APF path planning and the reference trajectories.
 
 :func:`run` plans the scene (with and without the escape strategy), times the
-planner and builds the reference trajectories at :data:`magcarrier.planning.trajectory.PAPER_SPEEDS`;
-:func:`tables` gives the CSV columns and :func:`section` the report rows and notes
-of the ``04_planning`` notebook.
+planner, builds the reference trajectories at :data:`magcarrier.paper.PAPER_SPEEDS`
+and the repulsive potential on a grid; :func:`section`, :func:`tables` and
+:func:`figures` give the report rows and notes, the CSV columns and Fig 6 of the
+``04_planning`` notebook.
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from magcarrier.planning.apf import APFParams, PlannerWarning, PlanResult, plan
-from magcarrier.planning.scene import Scene
-from magcarrier.planning.trajectory import PAPER_SPEEDS, Trajectory
+from magcarrier.paper import PAPER_SPEEDS, ROI_SIZE
+from magcarrier.planning.apf import APFParams, PlannerWarning, PlanResult, plan, repulsive_potential
+from magcarrier.planning.scene import Scene, find_scene
+from magcarrier.planning.trajectory import Trajectory
 from magcarrier.reporting.report import Row
-from magcarrier.validation import require_int, require_positive
+from magcarrier.validation import require, require_int, require_positive
 
-__all__ = ["PlanningResult", "run", "section", "tables"]
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
 
-PAPER_DURATION_RATIO = 4.0
-"""Fig 8A/B: the 250 µm/s test lasts four times the 1 mm/s one."""
+__all__ = ["Params", "Result", "figures", "potential_grid", "run", "section", "tables"]
 
 
-@dataclass(frozen=True)
-class PlanningResult:
-    """The planned path, its timing and the reference trajectories.
+def potential_grid(
+    scene: Scene,
+    params: APFParams,
+    half_width: float = ROI_SIZE / 2,
+    n: int = 121,
+    cap: float | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Repulsive potential (Eq 18 summed as in Eq 21) on a square grid around the origin.
 
     Parameters
     ----------
     scene : Scene
     params : APFParams
+    half_width : float
+        Half side of the square, m (default: half the paper's ROI).
+    n : int
+        Grid points per side.
+    cap : float, optional
+        Upper clip of the potential (dimensionless) for display; default: the
+        potential at D = Q*/4 of a single item, ``½ η (3/Q*)²``.
+
+    Returns
+    -------
+    x, y : ndarray, shape (n, n)
+        Grid coordinates, m.
+    u : ndarray, shape (n, n)
+        Clipped repulsive potential (dimensionless).
+
+    Examples
+    --------
+    >>> from magcarrier.planning.scene import Scene, scene_path
+    >>> x, y, u = potential_grid(Scene.load(scene_path("paper")), APFParams(), n=5)
+    >>> u.shape
+    (5, 5)
+    """
+    g = np.linspace(-half_width, half_width, n)
+    x, y = np.meshgrid(g, g)
+    u = repulsive_potential(scene, np.stack([x, y], axis=-1), params)
+    if cap is None:
+        cap = 0.5 * params.eta * (3.0 / params.q_star) ** 2
+    return x, y, np.minimum(u, cap)
+
+
+@dataclass(frozen=True)
+class Params:
+    """Inputs of the Fig 6 computation.
+
+    Parameters
+    ----------
+    scene : str or Path
+        A scene name (``"paper"``) or a scene TOML file (:func:`~magcarrier.planning.scene.find_scene`).
+    apf : APFParams
+        Planner parameters.
+    repeats : int
+        Number of timed plans (≥ 1).
+    half_width : float
+        Half side of the plotted square and potential grid, m (> 0).
+    n_grid : int
+        Potential grid points per side (≥ 2).
+    n_samples : int
+        Samples of the tabulated 1 mm/s trajectory (≥ 2).
+
+    Raises
+    ------
+    ParameterError
+        When a parameter is out of range.
+    """
+
+    scene: str | Path = "paper"
+    apf: APFParams = field(default_factory=APFParams)
+    repeats: int = 50
+    half_width: float = ROI_SIZE / 2
+    n_grid: int = 151
+    n_samples: int = 400
+
+    def __post_init__(self) -> None:
+        require(isinstance(self.scene, str | Path), "scene", self.scene, "a scene name or a path")
+        require_int("repeats", self.repeats, minimum=1)
+        require_positive("half_width", self.half_width)
+        require_int("n_grid", self.n_grid, minimum=2)
+        require_int("n_samples", self.n_samples, minimum=2)
+
+
+@dataclass(frozen=True)
+class Result:
+    """The planned path, its timing and the reference trajectories.
+
+    Parameters
+    ----------
+    params : Params
+    scene : Scene
+    apf : APFParams
     result : PlanResult
         The plan with the default escapes.
     times : ndarray, shape (repeats,)
@@ -46,45 +134,48 @@ class PlanningResult:
         Sampling period giving each speed with one path point per period, s.
     by_period : dict of str to Trajectory
         The paper's way: one resampled point per sampling period.
+    potential : tuple of 3 ndarray, each shape (n_grid, n_grid)
+        ``(x, y, u)`` of :func:`potential_grid`, m and dimensionless.
     """
 
+    params: Params
     scene: Scene
-    params: APFParams
+    apf: APFParams
     result: PlanResult
     times: NDArray[np.float64]
     plain: PlanResult
     trajectories: dict[str, Trajectory]
     periods: dict[str, float]
     by_period: dict[str, Trajectory]
+    potential: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
 
 
-def run(scene: Scene, params: APFParams | None = None, *, repeats: int = 50) -> PlanningResult:
-    """Plan ``scene``, time ``repeats`` plans, plan without escapes, build the trajectories.
+def run(params: Params | None = None) -> Result:
+    """Plan the scene, time repeated plans, plan without escapes, build the trajectories.
 
     Parameters
     ----------
-    scene : Scene
-    params : APFParams, optional
-        Default ``APFParams()``.
-    repeats : int
-        Number of timed plans (≥ 1).
+    params : Params, optional
+        Default ``Params()`` (the paper scene).
 
     Returns
     -------
-    PlanningResult
+    Result
 
-    Raises
-    ------
-    ParameterError
-        When ``repeats`` < 1.
+    Examples
+    --------
+    >>> res = run(Params(repeats=1, n_grid=5))
+    >>> res.result.status
+    'reached'
     """
-    require_int("repeats", repeats, minimum=1)
-    params = APFParams() if params is None else params
-    result = plan(scene, params)
-    times = np.array([plan(scene, params).wall_time_s for _ in range(repeats)])
+    p = Params() if params is None else params
+    scene = Scene.load(find_scene(p.scene))
+    apf = p.apf
+    result = plan(scene, apf)
+    times = np.array([plan(scene, apf).wall_time_s for _ in range(p.repeats)])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PlannerWarning)
-        plain = plan(scene, replace(params, escape="none"))
+        plain = plan(scene, replace(apf, escape="none"))
     ds = result.length / (result.path.shape[0] - 1)
     traj = {key: Trajectory.from_path(result.path, speed=v) for key, v in PAPER_SPEEDS.items()}
     periods = {key: ds / v for key, v in PAPER_SPEEDS.items()}  # sampling period giving that speed
@@ -92,51 +183,35 @@ def run(scene: Scene, params: APFParams | None = None, *, repeats: int = 50) -> 
         key: Trajectory.from_path(result.path, sample_period=periods[key], smooth=False)
         for key in PAPER_SPEEDS
     }
-    return PlanningResult(scene, params, result, times, plain, traj, periods, by_period)
+    x, y, u = potential_grid(scene, apf, p.half_width, p.n_grid)
+    u = np.where(scene.inside_channel(np.stack([x, y], axis=-1)), u, np.nan)
+    return Result(p, scene, apf, result, times, plain, traj, periods, by_period, (x, y, u))
 
 
-def tables(
-    res: PlanningResult, half_width: float = 1.5e-3, n_grid: int = 151, n_samples: int = 400
-) -> dict[str, dict]:
+def tables(res: Result) -> dict[str, dict]:
     """CSV columns: the path, the repulsive potential grid, the trajectory table and the 1 mm/s reference.
 
     Parameters
     ----------
-    res : PlanningResult
-    half_width : float
-        Half-width of the potential grid, m (> 0).
-    n_grid : int
-        Potential grid points per side (≥ 2).
-    n_samples : int
-        Samples of the 1 mm/s trajectory (≥ 2).
+    res : Result
 
     Returns
     -------
     dict
         ``fig06c_path``, ``fig06a_repulsive_potential``, ``reference_trajectories``,
         ``trajectory_1mm_s`` (mm, µm/s, s, mm/s).
-
-    Raises
-    ------
-    ParameterError
-        When a parameter is out of range.
     """
-    from magcarrier.plotting.planning import potential_grid
-
-    require_positive("half_width", half_width)
-    require_int("n_grid", n_grid, minimum=2)
-    require_int("n_samples", n_samples, minimum=2)
     path = res.result.path
-    gx, gy, gu = potential_grid(res.scene, res.params, half_width, n_grid)
+    gx, gy, gu = res.potential
     traj = res.trajectories
-    t = np.linspace(0, traj["sim_fast"].duration, n_samples)
+    t = np.linspace(0, traj["sim_fast"].duration, res.params.n_samples)
     pos, vel = traj["sim_fast"].at(t)
     return {
         "fig06c_path": {"x_mm": path[:, 0] * 1e3, "y_mm": path[:, 1] * 1e3},
         "fig06a_repulsive_potential": {
             "x_mm": gx.ravel() * 1e3,
             "y_mm": gy.ravel() * 1e3,
-            "u_rep_clipped": gu.ravel(),
+            "u_rep_clipped": gu.ravel(),  # NaN outside the channel
         },
         "reference_trajectories": {
             "case": list(PAPER_SPEEDS),
@@ -155,43 +230,43 @@ def tables(
     }
 
 
-def section(res: PlanningResult) -> tuple[list[Row], str]:
+def section(res: Result) -> tuple[list[Row], str]:
     """Report rows and notes of Fig 6 and the reference trajectories.
 
     Parameters
     ----------
-    res : PlanningResult
+    res : Result
 
     Returns
     -------
     rows : list of Row
         Status, length (mm), clearance (µm), iterations, planning time (ms), the plain
-        APF status, the 250 µm/s vs 1 mm/s duration ratio (paper: 4) and each
-        trajectory's duration (s).
+        APF status and each trajectory's duration (s).
     notes : str
         Markdown notes with the APF parameters.
     """
-    result, p, times, traj = res.result, res.params, res.times, res.trajectories
-    ratio = traj["sim_slow"].duration / traj["sim_fast"].duration
+    result, p, times, traj = res.result, res.apf, res.times, res.trajectories
+    scene = res.scene
     rows = [
-        Row("Fig 6C", "status", "reached", result.status, "", "Goal reached with the default parameters (no escape needed on this scene)."),
-        Row("Fig 6C", "path length", None, result.length * 1e3, "mm", "The paper gives no number; our scene coordinates are a reconstruction."),
+        Row("Fig 6C", "status", "reached", result.status, "",
+            "Goal reached with the default parameters." if result.status == "reached" else f"The planner ended with {result.status!r}."),
+        Row("Fig 6C", "path length", None, result.length * 1e3, "mm", f"The paper gives no number; scene `{scene.name}`: {scene.description or 'no description'}"),
         Row("Fig 6C", "minimum clearance (surface to particle centre)", None, result.min_clearance * 1e6, "µm",
-            f"Every segment checked; must be >= particle radius {res.scene.particle_radius * 1e6:.0f} µm."),
+            f"Every segment checked; must be >= particle radius {scene.particle_radius * 1e6:.0f} µm: "
+            + ("met." if result.min_clearance >= scene.particle_radius else "NOT met.")),
         Row("Fig 6C", "iterations (Eq 22 steps)", None, result.iterations, "", f"α = {p.alpha:g} m², steps clipped to {p.max_step * 1e6:.0f} µm and D/2."),
         Row("Fig 6C", "planning time (median)", None, float(np.median(times) * 1e3), "ms",
-            f"The paper gives no time; our target is <= 5 ms (see make bench); {times.size} runs in the notebook kernel on a shared 2-core machine (fastest {times.min() * 1e3:.2f} ms)."),
+            f"The paper gives no time; our target is <= 5 ms (see make bench); {times.size} runs in the notebook kernel (fastest {times.min() * 1e3:.2f} ms)."),
         Row("Fig 6C", "plain APF (no escapes) status", "reached", res.plain.status, "", "Same scene without the escape strategy."),
-        Row("Fig 8A/B", "duration ratio 250 µm/s vs 1 mm/s", PAPER_DURATION_RATIO, ratio, "", "Paper: the second test is four times longer than the first."),
     ]  # fmt: skip
     for key, v in PAPER_SPEEDS.items():
         rows.append(Row("Fig 8/13", f"trajectory duration at {v * 1e6:g} µm/s ({key})", None, traj[key].duration, "s",
                         f"Sampling period of the reference giving that speed: {res.periods[key] * 1e3:.1f} ms per point."))  # fmt: skip
+    n_edges, n_clots = len(scene.edges), len(scene.obstacles)
     notes = (
-        "The paper gives no coordinates for Fig 6; `data/scenes/paper.toml` places a 0.8 mm channel with two bends "
-        "diagonally across the 3 x 3 mm ROI, two clots attached to alternate walls and one free clot, matching the "
-        "figure's layout. Eq 15–22 are implemented as written with D(p) the exact distance from the particle centre "
-        "to the nearest surface point **minus the particle radius** (obstacles inflated), U dimensionless, "
+        f"The paper gives no coordinates for Fig 6; scene `{scene.name}` ({n_edges} edges, {n_clots} clots) is ours: "
+        f"{scene.description or 'no description.'} Eq 15–22 are implemented as written with D(p) the exact distance from the "
+        "particle centre to the nearest surface point **minus the particle radius** (obstacles inflated), U dimensionless, "
         f"ξ = {p.xi:g} 1/m², η = {p.eta:g} m², Q* = {p.q_star * 1e6:g} µm, α = {p.alpha:g} m², per-axis threshold "
         f"{p.threshold * 1e6:g} µm (the paper gives none of these values). Each step is clipped to {p.max_step * 1e6:g} µm and to "
         "half the current clearance, so the path is collision-free by construction (and checked segment-wise); the cap is halved when a step reverses the previous one (zig-zag damping). "
@@ -199,3 +274,24 @@ def section(res: PlanningResult) -> tuple[list[Row], str]:
         "(see `magcarrier.planning.apf`); the benchmark (`make bench`) reports the success rate over 200 random scenes."
     )
     return rows, notes
+
+
+def figures(res: Result) -> dict[str, Figure]:
+    """Fig 6 A–C.
+
+    Parameters
+    ----------
+    res : Result
+
+    Returns
+    -------
+    dict of str to Figure
+        ``{"fig06_planning": Figure}``.
+    """
+    from magcarrier.plotting.planning import plot_fig06_planning
+
+    return {
+        "fig06_planning": plot_fig06_planning(
+            res.scene, res.result, res.potential, res.params.half_width
+        )
+    }

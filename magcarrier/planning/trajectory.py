@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from magcarrier.paper import PAPER_SPEEDS  # re-exported: the paper's speeds, one source
 from magcarrier.validation import (
     ParameterError,
     require,
@@ -37,15 +38,6 @@ from magcarrier.validation import (
 )
 
 __all__ = ["PAPER_SPEEDS", "Trajectory", "arc_length", "resample_path", "speed_profile"]
-
-#: Average speeds used in the paper (m/s): simulation (Fig 8A, 8B), experiment (Fig 13A–C).
-PAPER_SPEEDS: dict[str, float] = {
-    "sim_fast": 1e-3,
-    "sim_slow": 250e-6,
-    "exp_1": 58e-6,
-    "exp_2": 44e-6,
-    "exp_3": 35e-6,
-}
 
 
 def arc_length(path: ArrayLike) -> NDArray[np.float64]:

@@ -75,7 +75,7 @@ def run_notebook(
         parameters=params,
         kernel_name=kernel,
         execution_timeout=timeout_s,
-        cwd=str(ROOT),
+        cwd=str(notebook.parent),  # as JupyterLab does: notebooks must not depend on the cwd
         progress_bar=False,
         log_output=False,
     )

@@ -11,6 +11,7 @@ from types import ModuleType
 from typing import Any
 
 from magcarrier.artifacts import save_figure, save_tables
+from magcarrier.resources import source_root
 from magcarrier.reporting.report import write_section
 
 __all__ = ["Published", "publish"]
@@ -37,7 +38,10 @@ def publish(
     result : object
         What ``experiment.run`` returned.
     out_dir : path
-        The notebook's output folder (created).
+        The notebook's output folder (created). A relative path is taken from the
+        repository root in a source checkout (else from the working directory), so a
+        notebook writes to the same place from JupyterLab (kernel in ``notebooks/``),
+        papermill and ``make figures``.
     key : str
         Sort key of the section in the report (e.g. ``"fig03"``).
     title : str
@@ -51,6 +55,8 @@ def publish(
     import matplotlib.pyplot as plt  # lazy: matplotlib start-up is slow and only needed here
 
     out = Path(out_dir)
+    if not out.is_absolute():
+        out = (source_root() or Path.cwd()) / out
     out.mkdir(parents=True, exist_ok=True)
     figs = []
     for stem, fig in experiment.figures(result).items():
