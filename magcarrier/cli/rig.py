@@ -100,6 +100,15 @@ def register(subparsers: Any) -> None:
     run.add_argument("--quiet", action="store_true", help="no live status line")
     run.set_defaults(func=_run)
 
+    run.add_argument(  # issue 14 (H14): plant calibration
+        "--calibration", help="plant calibration file (rig calibrate) for the host's model"
+    )
+    run.add_argument("--truth", help="--sim: the simulated rig's true plant (a calibration file)")
+
+    from magcarrier.cli import _rig_calibrate  # issue 14 (H14): rig calibrate
+
+    _rig_calibrate.register(sub)
+
     rep = sub.add_parser("replay", help="metrics and tracking figure of a recorded run")
     rep.add_argument("dataset", help="run folder (data/rig/<UTC time>-<name>)")
     rep.add_argument("--plot", help="write the tracking figure to this PNG")
@@ -373,6 +382,7 @@ def _run(args: argparse.Namespace) -> int:
     except ParameterError as err:
         raise CommandError(_one_line(err)) from None
     status_line = None if args.quiet else _StatusLine()
+    calibration = _load_calibration(args.calibration)  # issue 14 (H14)
     meta = {
         "scene": scene.to_dict(),
         "scene_file": str(args.scene),
@@ -398,6 +408,7 @@ def _run(args: argparse.Namespace) -> int:
             "settle_s": config.settle_s,
         },
         "command": " ".join(sys.argv),
+        "plant_calibration": None if calibration is None else calibration.to_dict(),
     }
     if args.sim:
         result = _run_sim(args, trajectory, controller, config, name, meta, status_line)
@@ -432,6 +443,8 @@ def _record_and_run(args, name, meta, tracker, make_loop):
 def _run_sim(args, trajectory, controller, config, name, meta, status_line):
     from magcarrier.rig.simulated_rig import BoardUnavailable, SimRig
 
+    calibration = _load_calibration(args.calibration)  # issue 14 (H14)
+    truth = _load_calibration(args.truth)
     try:
         rig = SimRig(
             trajectory,
@@ -440,6 +453,7 @@ def _run_sim(args, trajectory, controller, config, name, meta, status_line):
             realtime=not args.lockstep,
             seed=args.seed,
             **_sim_options(args),
+            **({} if truth is None else {"truth": truth}),
         )
     except BoardUnavailable as err:
         raise CommandError(_one_line(err)) from None
@@ -449,9 +463,14 @@ def _run_sim(args, trajectory, controller, config, name, meta, status_line):
             args,
             name,
             {**meta, **rig.meta()},
-            rig.tracker(),
+            rig.tracker(calibration),
             lambda common: rig.build_loop(
-                trajectory, controller, config=config, on_status=status_line, **common
+                trajectory,
+                controller,
+                config=config,
+                on_status=status_line,
+                calibration=calibration,
+                **common,
             ),
         )
     finally:
@@ -488,6 +507,10 @@ def _run_hw(args, trajectory, controller, config, name, meta, status_line):
         else:
             cal = Calibration.from_particle(det.radius, width=w, height=h)
         coils = CoilCalibration.from_spec()
+        calibration = _load_calibration(args.calibration)  # issue 14 (H14)
+        delay = 0
+        if calibration is not None:
+            coils, delay = calibration.coils(coils), calibration.latency_frames
         system = rig_system()
         hw_meta = {
             "rig": "hardware",
@@ -502,7 +525,7 @@ def _run_hw(args, trajectory, controller, config, name, meta, status_line):
             args,
             name,
             {**meta, **hw_meta},
-            rig_tracker(system, fps=cam.fps, pixel_size=cal.pixel_size),
+            rig_tracker(system, delay_frames=delay, fps=cam.fps, pixel_size=cal.pixel_size),
             lambda common: build_loop(
                 camera=cam, link=link, trajectory=trajectory, controller=controller,
                 calibration=cal, system=system, coils=coils, config=config,
@@ -514,6 +537,19 @@ def _run_hw(args, trajectory, controller, config, name, meta, status_line):
         if camera is not None:
             camera.close()
         link.close()
+
+
+def _load_calibration(path: str | None) -> Any:
+    """A plant calibration file (issue 14), or None; errors as one line."""
+    if not path:
+        return None
+    from magcarrier.rig.plant_calibration import load_calibration
+    from magcarrier.validation import ParameterError
+
+    try:
+        return load_calibration(path)
+    except ParameterError as err:
+        raise CommandError(f"calibration {path}: {_one_line(err)}") from None
 
 
 # -- replay ------------------------------------------------------------------------------
