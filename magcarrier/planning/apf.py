@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from magcarrier.planning.geometry import point_segment_distance, segment_segment_distance
 from magcarrier.planning.scene import Scene
@@ -367,28 +368,73 @@ def narrow_passages(scene: Scene, q_star: float) -> list[Passage]:
     Returns
     -------
     list of Passage
-        Gaps with ``0 < free_width < 2 q_star``; APF may stall in them.
+        Gaps with ``0 < free_width < 2 q_star``, narrowest first; APF may stall in them.
+
+    Notes
+    -----
+    Near-linear in the number of obstacles: obstacle pairs come from a
+    :class:`scipy.spatial.cKDTree` of the centres (pairs closer than the widest
+    possible narrow gap), obstacle-edge gaps from one vectorised distance per edge.
     """
-    names, gaps = [], []
+    return _narrow_gaps(scene, q_star).passages()
+
+
+def _narrow_gaps(scene: Scene, q_star: float) -> _Gaps:
+    """:func:`narrow_passages` as arrays (no per-passage objects)."""
     c, r = scene.centers, scene.radii
-    for i in range(len(r)):
-        for j in range(i + 1, len(r)):
-            names.append((f"obstacle[{i}]", f"obstacle[{j}]"))
-            gaps.append(float(np.hypot(*(c[i] - c[j])) - r[i] - r[j]))
-        for j, e in enumerate(scene.edges):
-            names.append((f"obstacle[{i}]", f"edge[{j}]"))
-            gaps.append(float(point_segment_distance(c[i], e[:-1], e[1:])[0].min() - r[i]))
-    for i in range(len(scene.edges)):
-        for j in range(i + 1, len(scene.edges)):
-            a, b = scene.edges[i], scene.edges[j]
-            names.append((f"edge[{i}]", f"edge[{j}]"))
-            gaps.append(float(segment_segment_distance(a[:-1], a[1:], b[:-1], b[1:]).min()))
-    out = []
-    for n, g in zip(names, gaps, strict=True):
-        free = g - 2.0 * scene.particle_radius
-        if 0.0 < free < 2.0 * q_star:
-            out.append(Passage(n, g, free))
-    return out
+    pr = scene.particle_radius
+    limit = 2.0 * pr + 2.0 * q_star  # a gap narrower than this is a narrow passage
+    # candidates as (item a, item b, gap) arrays; item k < n_o is obstacle[k], else edge[k - n_o]
+    n_o = len(r)
+    parts: list[tuple[NDArray[np.int_], NDArray[np.int_], NDArray[np.float64]]] = []
+    if n_o >= 2:  # obstacle pairs: candidates from a KD-tree of the centres
+        pairs = cKDTree(c).query_pairs(2.0 * float(r.max()) + limit, output_type="ndarray")
+        i, j = pairs[:, 0], pairs[:, 1]
+        parts.append((i, j, np.hypot(*(c[i] - c[j]).T) - r[i] - r[j]))
+    for k, e in enumerate(scene.edges):  # obstacle-edge: one vectorised distance per edge
+        if n_o:
+            g = point_segment_distance(c, e[:-1], e[1:])[0].min(axis=-1) - r
+            parts.append((np.arange(n_o), np.full(n_o, n_o + k), g))
+    for a in range(len(scene.edges)):
+        for b in range(a + 1, len(scene.edges)):
+            ea, eb = scene.edges[a], scene.edges[b]
+            g = segment_segment_distance(ea[:-1], ea[1:], eb[:-1], eb[1:]).min()
+            parts.append((np.array([n_o + a]), np.array([n_o + b]), np.atleast_1d(g)))
+    if not parts:
+        parts.append((np.zeros(0, int), np.zeros(0, int), np.zeros(0)))
+    ia, ib, gap = (np.concatenate(x) for x in zip(*parts, strict=True))
+    free = gap - 2.0 * pr
+    keep = np.flatnonzero((free > 0.0) & (free < 2.0 * q_star))
+    keep = keep[np.argsort(free[keep], kind="stable")]
+    return _Gaps(n_o, ia[keep], ib[keep], gap[keep], free[keep])
+
+
+@dataclass(frozen=True)
+class _Gaps:
+    """Narrow passages as arrays, narrowest first (item k < n_o: obstacle[k], else an edge)."""
+
+    n_o: int
+    a: NDArray[np.int_]
+    b: NDArray[np.int_]
+    gap: NDArray[np.float64]
+    free: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return len(self.gap)
+
+    def item(self, k: int) -> str:
+        return f"obstacle[{k}]" if k < self.n_o else f"edge[{k - self.n_o}]"
+
+    def passages(self, limit: int | None = None) -> list[Passage]:
+        """The first ``limit`` (all) as :class:`Passage`."""
+        return [
+            Passage(
+                (self.item(int(self.a[k])), self.item(int(self.b[k]))),
+                float(self.gap[k]),
+                float(self.free[k]),
+            )
+            for k in range(len(self) if limit is None else min(limit, len(self)))
+        ]
 
 
 # ---------------------------------------------------------------------- planner
@@ -500,6 +546,28 @@ class _Run:
         return True
 
 
+MAX_PASSAGE_WARNINGS = 5
+"""Narrow passages reported one by one; the rest are summarised in one more warning."""
+
+
+def _passage_notes(gaps: _Gaps, q_star: float) -> list[str]:
+    """Warning lines for the narrowest :data:`MAX_PASSAGE_WARNINGS` passages and a summary."""
+    notes = [
+        f"Q* = {q_star * 1e6:.1f} µm exceeds half the free width of the passage between "
+        f"{ps.between[0]} and {ps.between[1]} ({ps.free_width * 1e6:.1f} µm free of "
+        f"{ps.gap * 1e6:.1f} µm, half = {ps.free_width * 5e5:.1f} µm): APF may stall there"
+        for ps in gaps.passages(MAX_PASSAGE_WARNINGS)
+    ]
+    rest = len(gaps) - MAX_PASSAGE_WARNINGS
+    if rest > 0:
+        notes.append(
+            f"... and {rest} more passages narrower than 2 Q* = {2 * q_star * 1e6:.1f} µm "
+            f"(free widths up to {gaps.free[-1] * 1e6:.1f} µm; narrow_passages(scene, q_star) "
+            "lists them all)"
+        )
+    return notes
+
+
 def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
     """Plan a collision-free path from ``scene.start`` to ``scene.goal`` (Eq 15–22).
 
@@ -519,18 +587,31 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
     Warns
     -----
     PlannerWarning
-        When Q* exceeds half the free width of a passage (the numbers are given).
+        When Q* exceeds half the free width of a passage (the numbers are given; at
+        most :data:`MAX_PASSAGE_WARNINGS` of them, then one summary).
+
+    Raises
+    ------
+    TypeError
+        When ``scene`` is not a :class:`Scene` (e.g. a scene name) or ``params`` not
+        an :class:`APFParams`.
     """
-    params = APFParams() if params is None else params
-    t0 = time.perf_counter()
-    notes = []
-    for ps in narrow_passages(scene, params.q_star):
-        msg = (
-            f"Q* = {params.q_star * 1e6:.1f} µm exceeds half the free width of the passage between "
-            f"{ps.between[0]} and {ps.between[1]} ({ps.free_width * 1e6:.1f} µm free of "
-            f"{ps.gap * 1e6:.1f} µm, half = {ps.free_width * 5e5:.1f} µm): APF may stall there"
+    if not isinstance(scene, Scene):
+        hint = (
+            f" (load it first: Scene.load(find_scene({scene!r})))" if isinstance(scene, str) else ""
         )
-        notes.append(msg)
+        raise TypeError(
+            f"plan(scene=...): expected a magcarrier.planning.scene.Scene, got "
+            f"{type(scene).__name__} {scene!r}{hint}"
+        )
+    params = APFParams() if params is None else params
+    if not isinstance(params, APFParams):
+        raise TypeError(
+            f"plan(params=...): expected an APFParams or None, got {type(params).__name__} {params!r}"
+        )
+    t0 = time.perf_counter()  # the passage check counts against the wall-time budget
+    notes = _passage_notes(_narrow_gaps(scene, params.q_star), params.q_star)
+    for msg in notes:
         warnings.warn(msg, PlannerWarning, stacklevel=2)
     run = _Run(scene, params, t0, [scene.start.copy()], rng=np.random.default_rng(params.seed))
     escapes: list[Escape] = []

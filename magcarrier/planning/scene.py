@@ -21,7 +21,9 @@ particle radius. Scenes are stored one per TOML file in ``data/scenes/``::
 source checkout. An installed wheel does not carry ``data/``: point the variable at
 a copy of ``data/scenes`` (or pass file paths, as ``Scene.load`` and the CLI accept).
 
-A scene validates itself at construction: finite numbers, edges of at least two
+A scene validates itself at construction: every coordinate inside the paper's
+10 × 10 mm reservoir (centred on the origin; a hint when they look like millimetres),
+finite numbers, edges of at least two
 points that neither cross themselves nor each other, positive radii, and a start
 and goal that keep the particle radius clear of every obstacle and edge and, when
 there are exactly two edges, lie inside the channel between them (the polygon
@@ -46,6 +48,7 @@ import numpy as np
 import tomli_w
 from numpy.typing import ArrayLike, NDArray
 
+from magcarrier.paper import RESERVOIR_SIZE
 from magcarrier.planning.geometry import (
     SegmentSet,
     point_circle_distance,
@@ -138,12 +141,16 @@ def find_scene(scene: str | Path) -> Path:
     Raises
     ------
     FileNotFoundError
-        ``"scene file not found: …"`` for a path that is not a file; the message of
-        :func:`scene_path` for an unknown name.
+        ``"scene file not found: …"`` for a path that is not a file (``"… is a folder
+        …"`` for a folder); the message of :func:`scene_path` for an unknown name.
     """
     file = Path(scene)
     if file.is_file():
         return file
+    if file.is_dir():
+        raise FileNotFoundError(
+            f"scene {str(scene)!r} is a folder, expected a scene TOML file or a scene name"
+        )
     if file.suffix or len(file.parts) != 1:
         raise FileNotFoundError(f"scene file not found: {file}")
     return scene_path(str(file))
@@ -254,6 +261,7 @@ class Scene:
         for i, o in enumerate(self.obstacles):
             require(isinstance(o, Obstacle), f"obstacle[{i}]", o, "an Obstacle")
         set_(self, "obstacles", tuple(self.obstacles))
+        _check_reservoir(self)
         for i in range(len(edges)):
             for j in range(i + 1, len(edges)):
                 a, b = edges[i], edges[j]
@@ -566,19 +574,80 @@ class Scene:
         ------
         ValueError
             ``"<file>: <entry> = ... is out of range: must be ..."`` for every
-            validation problem, ``"<file>: invalid TOML: ..."`` on a syntax error.
+            validation problem, ``"<file>: invalid TOML: ..."`` on a syntax error,
+            ``"<file>: binary data ..."`` / ``"not UTF-8 text"`` / ``"is a folder"``
+            for a file that is not TOML text (a UTF-8 byte-order mark is accepted).
         OSError
             When the file cannot be read.
         """
         path = Path(path)
+        text = _read_text(path, "scene TOML")
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:
             raise ValueError(f"{path}: invalid TOML: {err}") from None
         try:
             return cls.from_dict(data)
         except ParameterError as err:
             raise ValueError(f"{path}: {err}") from None
+
+
+RESERVOIR_HALF_WIDTH = RESERVOIR_SIZE / 2
+"""Half side of the paper's square reservoir, m: every scene coordinate lies in
+``[-RESERVOIR_HALF_WIDTH, RESERVOIR_HALF_WIDTH]`` (start and goal one particle radius
+inside)."""
+
+
+def _check_reservoir(scene: Scene) -> None:
+    """Raise :class:`ParameterError` for the first entry outside the reservoir (with a
+    hint when the coordinates look like millimetres or micrometres)."""
+    h = RESERVOIR_HALF_WIDTH
+    entries: list[tuple[str, NDArray[np.float64], float]] = [
+        ("start", scene.start, h - scene.particle_radius),
+        ("goal", scene.goal, h - scene.particle_radius),
+        *((f"edge[{i}]", e, h) for i, e in enumerate(scene.edges)),
+        *((f"obstacle[{i}].center", o.center, h) for i, o in enumerate(scene.obstacles)),
+    ]
+    worst = max((float(np.max(np.abs(v))) for _, v, _ in entries), default=0.0)
+    for name, v, lim in entries:
+        if np.max(np.abs(v)) <= lim:
+            continue
+        hint = ""
+        for unit, scale in (("millimetres", 1e-3), ("micrometres", 1e-6)):
+            if worst * scale <= h:
+                hint = (
+                    f"; the coordinates look like {unit}: scenes are in metres "
+                    f"(e.g. {1.5:g} mm = 1.5e-3)"
+                )
+                break
+        raise ParameterError(
+            name,
+            v,
+            f"inside the {RESERVOIR_SIZE * 1e3:g} x {RESERVOIR_SIZE * 1e3:g} mm reservoir, "
+            f"|x|, |y| <= {lim:g} m{hint}",
+        )
+
+
+def _read_text(path: Path, what: str) -> str:
+    """The UTF-8 text of ``path`` (a leading byte-order mark is dropped).
+
+    Raises
+    ------
+    ValueError
+        Naming the file when it is a folder, binary, or not UTF-8.
+    """
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder, expected a {what} file")
+    data = path.read_bytes()
+    if b"\x00" in data:
+        raise ValueError(f"{path}: binary data (NUL bytes), expected a {what} text file")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise ValueError(
+            f"{path}: not UTF-8 text (byte {err.start}: {data[err.start : err.start + 1]!r}), "
+            f"expected a {what} text file"
+        ) from None
 
 
 def _keys(table: Any, entry: str, required: set[str], optional: set[str] = frozenset()) -> None:
