@@ -15,8 +15,33 @@ One folder per run, ``<root>/<UTC time>-<name>/`` (e.g.
     start with ``"outcome": "running"`` and rewritten the same way at the end,
     so it is always a complete JSON document; a run that never reached its end
     (killed) still says ``"running"``, an aborted one says ``"aborted"``.
+``events.csv``
+    One row per event of the run (watchdog trips, firmware resets, NAKs, retries,
+    timeouts, host stalls, polled firmware status …) with its time: the columns of
+    :data:`EVENT_COLUMNS`, described in ``columns.json`` under ``"events"``.
 ``frames/`` (optional)
     The camera frames as PNG, ``<frame index>.png``.
+
+Dataset states (:attr:`RigDataset.state`, from ``meta.json`` and the table together;
+:data:`STATES`):
+
+``complete``
+    The recorder closed the run (any loop outcome but the three below) and the
+    table holds every row ``meta.json`` counts.
+``interrupted``
+    Closed, but the run was cut short: outcome ``interrupted`` (Ctrl-C),
+    ``terminated`` (SIGTERM) or ``aborted`` (an error).
+``killed``
+    Never closed (``meta.json`` still says ``"running"``): the process was killed
+    or the machine stopped; the rows written so far are there.
+``truncated``
+    Closed, but the table has fewer rows than ``meta.json`` counts or ends in a
+    partial line (the file was cut after the run).
+``corrupt``
+    ``meta.json`` is not a JSON object, or the table does not match the data
+    dictionary (missing or unknown columns, wrong cell counts, non-numeric cells):
+    :func:`load` raises :class:`DatasetError` (with ``state = "corrupt"``) in one
+    line; :func:`classify` returns the state and that line without raising.
 
 A finished run can be compressed for shipping with :func:`archive`
 (``data.csv`` → ``data.csv.gz``, about 5× smaller); :func:`load` reads both.
@@ -55,12 +80,15 @@ from magcarrier import __version__
 from magcarrier.artifacts import write_bytes_atomic, write_json_atomic
 
 __all__ = [
+    "EVENT_COLUMNS",
     "RUN_COLUMNS",
+    "STATES",
     "Column",
     "DatasetError",
     "Recorder",
     "RigDataset",
     "archive",
+    "classify",
     "git_commit",
     "load",
     "write_json_atomic",
@@ -71,11 +99,29 @@ ARCHIVE_FILE = "data.csv.gz"
 META_FILE = "meta.json"
 DICTIONARY_FILE = "columns.json"
 FRAMES_DIR = "frames"
+EVENTS_FILE = "events.csv"
+
+STATES = ("complete", "interrupted", "killed", "truncated", "corrupt")
+"""Dataset states, see the module docstring."""
+
+INTERRUPTED_OUTCOMES = frozenset({"interrupted", "terminated", "aborted"})
+"""Loop outcomes of a closed run that was cut short (state ``interrupted``)."""
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 
 
 class DatasetError(ValueError):
-    """A dataset folder is missing, unreadable or inconsistent."""
+    """A dataset folder is missing, unreadable or inconsistent.
+
+    Attributes
+    ----------
+    state : str or None
+        ``"corrupt"`` when the folder holds a dataset whose files do not match
+        (see the module docstring); None when there is no dataset to judge.
+    """
+
+    def __init__(self, message: str, state: str | None = None) -> None:
+        super().__init__(message)
+        self.state = state
 
 
 @dataclass(frozen=True)
@@ -171,6 +217,26 @@ RUN_COLUMNS: tuple[Column, ...] = (
 )
 
 
+#: The columns of the events table ``events.csv`` (the loop writes these).
+EVENT_COLUMNS: tuple[Column, ...] = (
+    _c(
+        "t_s",
+        "s",
+        "run time of the frame being handled when the event was seen (as t_s in data.csv)",
+    ),
+    _c("host_s", "s", "host time since the run's recorder started (time.monotonic)"),
+    _c("frame_index", "1", "camera frame being handled (empty before the first frame)"),
+    _c(
+        "kind",
+        "text",
+        "watchdog_trip, firmware_reset, nak, retry, timeout, stale_reply, bad_reply, "
+        "link_error, host_stall, coils_off, status",
+    ),
+    _c("count", "1", "how many of this kind the event stands for (e.g. trips since the last poll)"),
+    _c("detail", "text", "one line: what happened, with numbers and units"),
+)
+
+
 def git_commit(cwd: str | Path | None = None) -> str | None:
     """Return the git commit of the source tree (``HEAD``), or ``None`` outside git."""
     where = Path(cwd) if cwd is not None else Path(__file__).resolve().parent
@@ -247,6 +313,8 @@ class Recorder:
         self.save_frames = bool(save_frames)
         self.started = _utc_now()
         root = Path(root)
+        if root.exists() and not root.is_dir():
+            raise DatasetError(f"dataset root {root} is a file: expected a folder for run folders")
         root.mkdir(parents=True, exist_ok=True)
         stem = f"{self.started.strftime('%Y%m%dT%H%M%SZ')}-{name}"
         folder = root / stem
@@ -269,6 +337,7 @@ class Recorder:
             "start_utc": _iso(self.started),
             "end_utc": None,
             "outcome": "running",
+            "table": "run" if self.columns == RUN_COLUMNS else "custom",
             **dict(meta or {}),
         }
         write_json_atomic(
@@ -279,6 +348,13 @@ class Recorder:
                     {"name": c.name, "unit": c.unit, "description": c.description}
                     for c in self.columns
                 ],
+                "events": {
+                    "table": EVENTS_FILE,
+                    "columns": [
+                        {"name": c.name, "unit": c.unit, "description": c.description}
+                        for c in EVENT_COLUMNS
+                    ],
+                },
             },
         )
         write_json_atomic(folder / META_FILE, self.meta)
@@ -289,6 +365,12 @@ class Recorder:
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self._last_sync = time.monotonic()
+        self._t0 = self._last_sync
+        self.event_counts: dict[str, int] = {}
+        self._ev = (folder / EVENTS_FILE).open("w", encoding="utf-8", newline="")
+        self._ev_csv = csv.writer(self._ev, lineterminator="\n")
+        self._ev_csv.writerow([c.name for c in EVENT_COLUMNS])
+        self._ev.flush()
 
     @property
     def column_names(self) -> list[str]:
@@ -332,6 +414,48 @@ class Recorder:
             idx = int(row.get("frame_index", self.rows - 1))
             cv2.imwrite(str(self.path / FRAMES_DIR / f"{idx:06d}.png"), frame)
 
+    def write_event(
+        self,
+        kind: str,
+        detail: str = "",
+        *,
+        t_s: float | None = None,
+        frame_index: int | None = None,
+        count: int = 1,
+    ) -> None:
+        """Append one event to ``events.csv`` (flushed at once) and count it.
+
+        Parameters
+        ----------
+        kind : str
+            Event kind (see :data:`EVENT_COLUMNS`), letters, digits and ``_``.
+        detail : str
+            One line: what happened, with numbers and units.
+        t_s : float, optional
+            Run time of the frame being handled, s.
+        frame_index : int, optional
+            That frame's index.
+        count : int
+            How many events of this kind the row stands for (>= 1).
+        """
+        if self.closed:
+            raise DatasetError(f"recorder for {self.path} is closed")
+        if not re.fullmatch(r"[a-z0-9_]+", str(kind)):
+            raise DatasetError(f"event kind {kind!r}: use lower-case letters, digits and '_'")
+        host = time.monotonic() - self._t0
+        self._ev_csv.writerow(
+            [
+                _cell(t_s),
+                _cell(host),
+                _cell(frame_index),
+                kind,
+                str(int(count)),
+                " ".join(str(detail).split()),
+            ]
+        )
+        self._ev.flush()
+        self.event_counts[kind] = self.event_counts.get(kind, 0) + int(count)
+
     def close(self, outcome: str = "completed", **extra: Any) -> Path:
         """Close the table and complete ``meta.json`` with end time, outcome and ``extra``.
 
@@ -343,10 +467,18 @@ class Recorder:
         try:
             self._fh.flush()
             os.fsync(self._fh.fileno())
+            self._ev.flush()
+            os.fsync(self._ev.fileno())
         finally:
             self._fh.close()
+            self._ev.close()
         self.meta.update(extra)
-        self.meta.update(end_utc=_iso(_utc_now()), outcome=str(outcome), rows=self.rows)
+        self.meta.update(
+            end_utc=_iso(_utc_now()),
+            outcome=str(outcome),
+            rows=self.rows,
+            events=dict(self.event_counts),
+        )
         write_json_atomic(self.path / META_FILE, self.meta)
         return self.path
 
@@ -389,7 +521,14 @@ class RigDataset:
         Column name → ``{"unit", "description"}`` from ``columns.json``.
     truncated : bool
         True when a partial last line was dropped (the recorder was killed
-        while writing it).
+        while writing it, or the file was cut).
+    state : str
+        One of :data:`STATES` but ``"corrupt"`` (see the module docstring).
+    state_reason : str
+        One line saying why the state is not ``"complete"`` (empty when it is).
+    events : list of dict
+        The rows of ``events.csv`` (keys of :data:`EVENT_COLUMNS`; numbers as float,
+        empty cells None); empty for runs recorded before the events table existed.
     """
 
     path: Path
@@ -397,6 +536,9 @@ class RigDataset:
     meta: dict[str, Any]
     dictionary: dict[str, dict[str, str]] = field(default_factory=dict)
     truncated: bool = False
+    state: str = "complete"
+    state_reason: str = ""
+    events: list[dict[str, Any]] = field(default_factory=list)
 
     def __getitem__(self, name: str) -> NDArray[np.float64]:
         try:
@@ -418,9 +560,21 @@ class RigDataset:
         return str(self.meta.get("outcome", "unknown"))
 
     @property
-    def complete(self) -> bool:
+    def closed(self) -> bool:
         """True when the recorder closed the run (whatever the outcome)."""
-        return self.outcome != "running" and self.meta.get("end_utc") is not None
+        return self.outcome != "running"
+
+    @property
+    def complete(self) -> bool:
+        """True when the dataset is whole: :attr:`state` is ``"complete"``."""
+        return self.state == "complete"
+
+    def event_counts(self) -> dict[str, int]:
+        """Events per kind (sum of their ``count``)."""
+        out: dict[str, int] = {}
+        for e in self.events:
+            out[e["kind"]] = out.get(e["kind"], 0) + int(e.get("count") or 1)
+        return out
 
     def xy(self, prefix: str) -> NDArray[np.float64]:
         """Stack ``<prefix>_x_m`` and ``<prefix>_y_m`` into shape (n, 2), m."""
@@ -453,8 +607,96 @@ def archive(path: str | Path) -> Path:
     return dst
 
 
+def classify(path: str | Path) -> tuple[str, str]:
+    """The state of a dataset folder and why, without raising for a corrupt one.
+
+    Parameters
+    ----------
+    path : path
+        The run folder (or a file in it).
+
+    Returns
+    -------
+    (str, str)
+        One of :data:`STATES` and a one-line reason (empty for ``"complete"``).
+
+    Raises
+    ------
+    DatasetError
+        When there is no dataset at ``path`` at all (no folder, no ``meta.json``
+        or no table).
+    """
+    try:
+        ds = load(path)
+    except DatasetError as err:
+        if err.state == "corrupt":
+            return "corrupt", str(err)
+        raise
+    return ds.state, ds.state_reason
+
+
+def _corrupt(message: str) -> DatasetError:
+    return DatasetError(f"corrupt dataset: {message}", state="corrupt")
+
+
+def _read_dictionary(dict_path: Path) -> tuple[dict[str, dict[str, str]], list[str]]:
+    """Column name → unit/description, and the names in order, from ``columns.json``."""
+    try:
+        doc = json.loads(dict_path.read_text(encoding="utf-8"))
+        cols = doc["columns"]
+        if not isinstance(cols, list):
+            raise TypeError("'columns' is not a list")
+        dictionary = {c["name"]: {"unit": c["unit"], "description": c["description"]} for c in cols}
+        return dictionary, [c["name"] for c in cols]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as err:
+        raise _corrupt(f"unreadable {dict_path}: {err}") from None
+
+
+def _read_events(folder: Path) -> list[dict[str, Any]]:
+    path = folder / EVENTS_FILE
+    if not path.is_file():
+        return []
+    text = path.read_text(encoding="utf-8", errors="replace")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # a killed run: drop the partial line
+    rows = list(csv.reader(io.StringIO(text)))
+    names = [c.name for c in EVENT_COLUMNS]
+    if not rows or rows[0] != names:
+        raise _corrupt(f"{path}: header is not {','.join(names)}")
+    out = []
+    for k, r in enumerate(rows[1:], start=2):
+        if len(r) != len(names):
+            raise _corrupt(f"{path}: row {k} has {len(r)} cells, header has {len(names)}")
+        e: dict[str, Any] = dict(zip(names, r, strict=True))
+        try:
+            for key in ("t_s", "host_s", "frame_index", "count"):
+                e[key] = float(e[key]) if e[key] != "" else None
+        except ValueError as err:
+            raise _corrupt(f"{path}: row {k}: non-numeric cell ({err})") from None
+        out.append(e)
+    return out
+
+
+def _state(meta: dict[str, Any], n_rows: int, truncated: bool) -> tuple[str, str]:
+    outcome = str(meta.get("outcome", "unknown"))
+    if outcome == "running":
+        return "killed", (
+            f"never closed: meta.json still says 'running' ({n_rows} rows on disk; the "
+            "process was killed or the machine stopped)"
+        )
+    rows = meta.get("rows")
+    if isinstance(rows, int) and n_rows < rows:
+        return "truncated", f"the table holds {n_rows} of the {rows} rows meta.json counts"
+    if truncated:
+        return "truncated", "the table ends in a partial line (the file was cut)"
+    if outcome in INTERRUPTED_OUTCOMES:
+        err = meta.get("error")
+        return "interrupted", f"the run ended {outcome}" + (f" ({err})" if err else "")
+    return "complete", ""
+
+
 def load(path: str | Path) -> RigDataset:
-    """Read a run folder written by :class:`Recorder`.
+    """Read a run folder written by :class:`Recorder` and classify it.
 
     Parameters
     ----------
@@ -464,11 +706,16 @@ def load(path: str | Path) -> RigDataset:
     Returns
     -------
     RigDataset
+        With :attr:`RigDataset.state` ``complete``, ``interrupted``, ``killed`` or
+        ``truncated`` (see the module docstring) and the reason.
 
     Raises
     ------
     DatasetError
-        When the folder, the table or the metadata is missing or malformed.
+        One line, when the folder, the table or the metadata is missing, or (with
+        ``state = "corrupt"``) when ``meta.json`` is not a JSON object or the table
+        does not match the data dictionary (``columns.json``, else
+        :data:`RUN_COLUMNS`).
     """
     folder = Path(path)
     if folder.is_file():
@@ -483,34 +730,57 @@ def load(path: str | Path) -> RigDataset:
             raise DatasetError(f"no dataset at {folder}: {p.name} is missing")
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as err:
-        raise DatasetError(f"unreadable {meta_path}: {err}") from None
-    dictionary: dict[str, dict[str, str]] = {}
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise _corrupt(f"unreadable {meta_path}: {' '.join(str(err).split())}") from None
+    if not isinstance(meta, dict):
+        raise _corrupt(f"{meta_path}: expected a JSON object, got a JSON {type(meta).__name__}")
     dict_path = folder / DICTIONARY_FILE
     if dict_path.is_file():
-        try:
-            for c in json.loads(dict_path.read_text(encoding="utf-8"))["columns"]:
-                dictionary[c["name"]] = {"unit": c["unit"], "description": c["description"]}
-        except (OSError, json.JSONDecodeError, KeyError, TypeError) as err:
-            raise DatasetError(f"unreadable {dict_path}: {err}") from None
+        dictionary, expected = _read_dictionary(dict_path)
+        where = DICTIONARY_FILE
+    else:
+        dictionary = {c.name: {"unit": c.unit, "description": c.description} for c in RUN_COLUMNS}
+        expected, where = list(dictionary), "RUN_COLUMNS (no columns.json)"
+    if meta.get("table", "run") == "run" and meta.get("format", "").startswith(
+        "magcarrier-rig-run"
+    ):
+        lacking = [c.name for c in RUN_COLUMNS if c.name not in dictionary]
+        if lacking:
+            raise _corrupt(f"{dict_path}: run table without column(s) {', '.join(lacking)}")
     if data_path.suffix == ".gz":
         try:
-            text = gzip.decompress(data_path.read_bytes()).decode("utf-8")
+            raw = gzip.decompress(data_path.read_bytes())
         except (OSError, EOFError) as err:
-            raise DatasetError(f"unreadable {data_path}: {err}") from None
+            raise _corrupt(f"unreadable {data_path}: {err}") from None
     else:
-        text = data_path.read_text(encoding="utf-8")
+        raw = data_path.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise _corrupt(f"{data_path}: not UTF-8 text (byte {err.start})") from None
     truncated = bool(text) and not text.endswith("\n")
     if truncated:
         text = text[: text.rfind("\n") + 1]
     rows = list(csv.reader(io.StringIO(text)))
     if not rows:
-        raise DatasetError(f"{data_path} has no header line")
+        raise _corrupt(f"{data_path} has no header line")
     header = rows[0]
+    missing = [n for n in expected if n not in header]
+    unknown = [n for n in header if n not in dictionary]
+    if missing:
+        raise _corrupt(
+            f"{data_path}: lacks column(s) {', '.join(missing[:5])}"
+            + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+            + f" of the data dictionary ({where})"
+        )
+    if unknown:
+        raise _corrupt(
+            f"{data_path}: column(s) {', '.join(unknown[:5])} not in the data dictionary ({where})"
+        )
     body = rows[1:]
     bad = [i for i, r in enumerate(body) if len(r) != len(header)]
     if bad:
-        raise DatasetError(
+        raise _corrupt(
             f"{data_path}: row {bad[0] + 2} has {len(body[bad[0]])} cells, header has {len(header)}"
         )
     if body:
@@ -519,8 +789,12 @@ def load(path: str | Path) -> RigDataset:
         try:
             table = cells.astype(np.float64)
         except ValueError as err:
-            raise DatasetError(f"{data_path}: non-numeric cell ({err})") from None
+            raise _corrupt(f"{data_path}: non-numeric cell ({err})") from None
     else:
         table = np.empty((0, len(header)))
     columns = {name: table[:, j].copy() for j, name in enumerate(header)}
-    return RigDataset(folder, columns, meta, dictionary, truncated)
+    if isinstance(meta.get("rows"), int) and len(body) > meta["rows"]:
+        raise _corrupt(f"{data_path}: {len(body)} rows, meta.json counts {meta['rows']}")
+    events = _read_events(folder)
+    state, reason = _state(meta, len(body), truncated)
+    return RigDataset(folder, columns, meta, dictionary, truncated, state, reason, events)
