@@ -37,3 +37,39 @@ def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "02_bad.ipynb" in err and "RuntimeError" in err and "boom in cell" in err
     assert (tmp_path / "out" / "01_ok" / "report.json").exists()
+
+
+@pytest.mark.slow
+def test_notebooks_run_in_their_own_folder_and_relative_outputs_land_in_the_repo(tmp_path):
+    """As in JupyterLab, the kernel starts in the notebook's folder; ``publish`` anchors a
+    relative ``out_dir`` at the repository root, so no ``notebooks/figures/`` appears."""
+    from magcarrier.resources import source_root
+
+    books = tmp_path / "nb"
+    books.mkdir()
+    _notebook(
+        books / "01_cwd.ipynb",
+        "import os, pathlib\n"
+        "pathlib.Path(out_dir, 'cwd.txt').write_text(os.getcwd())\n"
+        "from magcarrier.resources import data_dir\n"
+        "assert (data_dir('scenes') / 'paper.toml').is_file()",
+    )
+    run_all(tmp_path / "out", kernel="magcarrier", quick=True, notebooks_dir=books, timeout_s=120)
+    assert (tmp_path / "out" / "01_cwd" / "cwd.txt").read_text() == str(books)
+    root = source_root()
+    assert root is not None and not (root / "notebooks" / "figures").exists()
+
+
+def test_publish_anchors_relative_out_dir_at_the_repository_root(tmp_path, monkeypatch):
+    import importlib
+    import types
+
+    pub = importlib.import_module("magcarrier.reporting.publish")  # the module, not the function
+
+    monkeypatch.setattr(pub, "source_root", lambda: tmp_path)
+    monkeypatch.chdir(tmp_path / ".." if (tmp_path / "..").exists() else tmp_path)
+    exp = types.SimpleNamespace(figures=lambda r: {}, tables=lambda r: {"t": {"a": [1, 2]}},
+                                section=lambda r: ([], "notes"))  # fmt: skip
+    out = pub.publish(exp, None, "figures/xx", "k", "title")
+    assert out["section"] == tmp_path / "figures" / "xx" / "report.json"
+    assert (tmp_path / "figures" / "xx" / "t.csv").is_file()
