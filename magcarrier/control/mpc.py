@@ -1,0 +1,483 @@
+"""Model-predictive per-axis controller (MPC) on the PID / NPID / A-NPID interface.
+
+:class:`MPC` is a frozen parameter dataclass like :class:`~magcarrier.control.controllers.PID`:
+``init_state(batch_shape)`` returns an explicit :class:`MPCState` and
+``step(state, reference, measurement, dt) -> (state, output)`` advances it by one camera
+frame. ``reference``/``measurement`` have shape ``batch_shape`` (m); the output has the
+unit of the allocation mode (A in ``"paper"`` mode, N in ``"force"`` mode), so the
+simulator, the sweep and the rig loop use it unchanged. Build it for a system with
+:meth:`MPC.for_system`.
+
+Prediction model (per axis, one camera frame ``h`` per step)
+-------------------------------------------------------------
+The particle is overdamped (``m/c`` ≈ 0.5 ms ≪ ``h`` = 33 ms), so over a frame with the
+command ``u`` held its position moves by ``h·(g·u + d)``: ``g`` is the velocity per unit
+of output (``a·b/c`` in (m/s)/A for the paper's reading, ``1/c`` in (m/s)/N for a force
+command) and ``d`` (m/s) an unknown, slowly varying velocity disturbance (meniscus,
+force-model mismatch) estimated by an observer. The actuation enters through the
+constraints: a coil only pulls and its force grows as ``I²``, so along each axis the
+reachable force at the particle's position is the single-coil pull at the current cap,
+``[-f_-(x)·I_cap², f_+(x)·I_cap²]`` with ``f_±`` from
+:meth:`ActuationMap.unit_force <magcarrier.physics.actuation.ActuationMap.unit_force>`
+(evaluated at the predicted position, held over the horizon) and
+``I_cap = i_max · max_duty`` (the drivers' current limit 0–2 A times the firmware's duty
+cap, current taken proportional to duty). Without a map (paper mode) the bound is
+``±u_max``. The allocation (:mod:`magcarrier.control.allocation`) turns the per-axis
+force into the two driven coils' currents, so the command the MPC plans is what the
+coils deliver.
+
+Latency: the measurement at frame ``k`` shows the position of frame ``k - L``
+(``latency_frames``). The controller keeps the ``L`` commands it sent since and
+predicts the present position from the delayed one (a Smith-predictor-like
+propagation inside the model), then plans from there.
+
+Observer: a two-state predictor-form Luenberger observer on ``(position, d)`` with both
+poles at ``ρ = exp(-h/T_obs)`` (gains ``l_1 = 2(1-ρ)``, ``l_2 = (1-ρ)²``) gives
+offset-free tracking under constant disturbances (Pannocchia & Rawlings 2003).
+
+Optimal-control problem (one per run and axis, solved every frame)
+------------------------------------------------------------------
+With the reference extrapolated at its current velocity, ``r_{k+i} = r_k + i·h·v_r``,
+the planned commands ``u_0 … u_{N-1}`` minimise
+
+``Σ_{i=1..N} ((p_{k+i} - r_{k+i})/ℓ)² + λ_u Σ (u_i/u_ref)² + λ_Δ Σ ((u_i - u_{i-1})/u_ref)²``
+
+subject to the box bounds above (``ℓ = length_scale``; ``u_ref`` the bound at the
+reservoir centre; ``u_{-1}`` the last command). Only ``u_0`` is applied. Positions are
+linear in the commands, so this is a box-constrained QP with a constant Hessian.
+
+Solver: OSQP (``osqp`` on PyPI, the operator-splitting QP solver of Stellato et al.
+2020). Chosen over CasADi/acados/do-mpc because the problem is a convex QP whose
+matrices never change (only the linear term and the bounds do): OSQP factorises the
+KKT matrix once, warm-starts from the shifted previous plan, has a per-solve time
+limit (``time_limit``) and returns a status we can act on; it is a small, actively
+maintained C library with wheels for every platform, no code generation or compiler
+step (acados), and no symbolic layer to pay for (CasADi, do-mpc). All runs and axes of
+a batch are stacked into one block-diagonal QP (one solve per frame); solution
+polishing makes each block's solution the exact optimum of its own QP, so a batch
+equals its single runs to the solver's polishing accuracy.
+
+Fallback: when OSQP does not return ``solved`` (time limit, iteration limit, numerical
+trouble) or returns a non-finite solution, the command is the previous plan shifted by
+one frame and clipped to the present bounds (the standard MPC fallback: a plan that was
+feasible, with zeros appended, so after ``N`` failed frames the coils are off). The
+state records it: ``fallback`` (this frame) and ``fallbacks`` (count since start), per
+run and axis, and ``solve_time`` (s). The rig dataset can log them like the gains.
+
+The state also carries the gain fields every controller state has (``kp, ki, kd`` and
+``*_eff``), filled with NaN: an MPC has no gains, and the simulator and the rig loop log
+those fields for every controller.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from magcarrier.validation import (
+    require,
+    require_in_range,
+    require_int,
+    require_positive,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from magcarrier.control.disturbances import Sampling
+    from magcarrier.control.simulator import System
+    from magcarrier.physics.actuation import ActuationMap
+    from magcarrier.physics.particle import Particle
+
+__all__ = ["MPC", "MPCState", "observer_gains"]
+
+Array = NDArray[np.float64]
+
+
+def observer_gains(dt: float, time_constant: float) -> tuple[float, float]:
+    """Gains ``(l_1, l_2)`` of the position/disturbance observer, both poles at ``exp(-dt/T)``.
+
+    Parameters
+    ----------
+    dt : float
+        Frame period, s (> 0).
+    time_constant : float
+        Observer time constant ``T_obs``, s (> 0).
+
+    Returns
+    -------
+    l1, l2 : float
+        ``2(1-ρ)`` and ``(1-ρ)²`` with ``ρ = exp(-dt/T_obs)``: the error dynamics
+        ``[[1-l1, dt], [-l2/dt, 1]]`` have the double eigenvalue ``ρ``.
+    """
+    rho = math.exp(-require_positive("dt", dt) / require_positive("time_constant", time_constant))
+    return 2.0 * (1.0 - rho), (1.0 - rho) ** 2
+
+
+class _QP:
+    """The stacked OSQP problem of a batch (built at the first step, mutable)."""
+
+    def __init__(self, mpc: MPC, m: int, dt: float) -> None:
+        import osqp
+        import scipy.sparse as sp
+
+        n = mpc.horizon
+        self.n, self.m, self.dt = n, m, dt
+        self.a = dt * mpc.gain * mpc.u_ref / mpc.length_scale  # position step per unit x, in ℓ
+        # Decision variables z_i = Σ_{j<i} x_j (i = 1..N), the planned displacement in units
+        # of a·ℓ: the tracking cost is then diagonal and the Hessian well conditioned
+        # (with the commands x as variables it holds SᵀS, S lower-triangular ones, whose
+        # condition number grows as N²). The commands are x = D z, bounded.
+        d = np.eye(n) - np.eye(n, k=-1)
+        dd = d @ d
+        h = 2.0 * (self.a**2 * np.eye(n) + mpc.input_weight * d.T @ d + mpc.rate_weight * dd.T @ dd)
+        self.rate_row = dd[0].copy()  # (DD)ᵀe₁ = first row of DD
+        self.steps = np.arange(1, n + 1, dtype=float)  # i = 1..N
+        p = sp.triu(sp.kron(sp.identity(m, format="csc"), sp.csc_matrix(h)), format="csc")
+        a = sp.kron(sp.identity(m, format="csc"), sp.csc_matrix(d), format="csc")
+        self.solver = osqp.OSQP()
+        self.solver.setup(
+            P=p,
+            q=np.zeros(m * n),
+            A=a,
+            l=-np.ones(m * n),
+            u=np.ones(m * n),
+            verbose=False,
+            warm_starting=True,
+            polishing=False,
+            eps_abs=mpc.tolerance,
+            eps_rel=mpc.tolerance,
+            max_iter=mpc.max_iter,
+            time_limit=mpc.time_limit if math.isfinite(mpc.time_limit) else 1e10,
+            adaptive_rho_interval=25,  # iteration-based (not time-based): deterministic
+        )
+        self.solved = osqp.SolverStatus.OSQP_SOLVED
+
+
+class MPCState(NamedTuple):
+    """State of :class:`MPC`; every array field has shape ``batch_shape`` unless noted.
+
+    ``kp … kd_eff`` are NaN (see the module docstring); ``started`` is False until the
+    first sample; ``est`` the observer's position estimate of the frame the next
+    measurement will show (m); ``dist`` the estimated velocity disturbance ``d`` (m/s);
+    ``past`` the last ``L`` commands, oldest first, shape ``(L, *batch_shape)``; ``ref``
+    the last reference (m); ``plan`` the last plan in units of ``u_ref``, shape
+    ``(N, *batch_shape)``; ``output`` the last command; ``fallback`` whether this
+    frame's command is the fallback; ``fallbacks`` how many frames fell back;
+    ``solve_time`` the last solve's wall time (s, one value for the batch); ``qp`` the
+    solver (None until the first step).
+    """
+
+    kp: Array
+    ki: Array
+    kd: Array
+    kp_eff: Array
+    ki_eff: Array
+    kd_eff: Array
+    started: NDArray[np.bool_]
+    est: Array
+    dist: Array
+    past: Array
+    ref: Array
+    plan: Array
+    output: Array
+    fallback: NDArray[np.bool_]
+    fallbacks: NDArray[np.int64]
+    solve_time: float
+    qp: Any
+
+
+@dataclass(frozen=True, eq=False)
+class MPC:
+    """Model-predictive controller of the overdamped particle (see the module docstring).
+
+    Parameters
+    ----------
+    gain : float
+        ``g``: particle velocity per unit of output, (m/s)/A in ``"paper"`` mode or
+        (m/s)/N in ``"force"`` mode (> 0). :meth:`for_system` sets it from the model.
+    u_max : float
+        Output bound ``±u_max`` (A or N, > 0) when there is no actuation map; with one,
+        the bound at the reservoir centre is used only to scale the QP.
+    horizon : int
+        Prediction horizon ``N``, frames (1–100); default 15 (0.5 s at 30 fps, about
+        twice the closed-loop time constant the default weights give).
+    length_scale : float
+        ``ℓ``: tracking error that costs as much as ``1/λ_u`` full-scale commands, m
+        (> 0); default 10 µm.
+    input_weight : float
+        ``λ_u`` (>= 0), weight of the normalised command; default 1e-3.
+    rate_weight : float
+        ``λ_Δ`` (>= 0), weight of the normalised command change (smooths the currents
+        against the measurement noise); default 0.05.
+    latency_frames : int
+        Camera latency ``L`` in the model, frames (0–10); default 1 (the simulator's and
+        the rig's processing delay).
+    observer_time : float
+        ``T_obs``: time constant of the disturbance observer, s (> 0); default 0.3 s.
+    actuation : ActuationMap, optional
+        Per-coil force map; with ``particle``, the per-axis bounds are the single-coil
+        pulls at the predicted position (``"force"`` mode; the batch's last axis must be
+        the x/y axis, size 2).
+    particle : Particle, optional
+        The model particle (its ``magnetic_coefficient``), with ``actuation``.
+    i_max : float
+        Drivers' current limit, A (> 0); default 2 A.
+    max_duty : float
+        Firmware duty cap, in (0, 1]; the current cap is ``i_max·max_duty``.
+    time_limit : float
+        OSQP time limit per solve, s (> 0; ``inf``: none); default 3 ms (the rig loop's
+        budget is 5 ms). Offline studies pass ``inf`` so that the machine's load cannot
+        change a result (a time-limited solve is not reproducible).
+    max_iter : int
+        OSQP iteration limit (>= 10); default 400.
+    tolerance : float
+        OSQP absolute and relative tolerance on the normalised problem (> 0); default 1e-5.
+    """
+
+    gain: float
+    u_max: float = 2.0
+    horizon: int = 15
+    length_scale: float = 10e-6
+    input_weight: float = 1e-3
+    rate_weight: float = 0.05
+    latency_frames: int = 1
+    observer_time: float = 0.3
+    actuation: ActuationMap | None = field(default=None, repr=False)
+    particle: Particle | None = field(default=None, repr=False)
+    i_max: float = 2.0
+    max_duty: float = 1.0
+    time_limit: float = 3e-3
+    max_iter: int = 400
+    tolerance: float = 1e-5
+
+    def __post_init__(self) -> None:
+        require_positive("gain", self.gain)
+        require_positive("u_max", self.u_max)
+        require(math.isfinite(self.u_max), "u_max", self.u_max, "finite (> 0)")
+        require_int("horizon", self.horizon, minimum=1, maximum=100)
+        require_positive("length_scale", self.length_scale)
+        require_positive("input_weight", self.input_weight, allow_zero=True)
+        require_positive("rate_weight", self.rate_weight, allow_zero=True)
+        require_int("latency_frames", self.latency_frames, minimum=0, maximum=10)
+        require_positive("observer_time", self.observer_time)
+        require(
+            (self.actuation is None) == (self.particle is None),
+            "particle",
+            self.particle,
+            "given together with actuation (both or neither)",
+        )
+        require_positive("i_max", self.i_max)
+        require_in_range("max_duty", self.max_duty, 0.0, 1.0, lo_open=True)
+        require(
+            not math.isnan(self.time_limit) and self.time_limit > 0,
+            "time_limit",
+            self.time_limit,
+            "> 0 s (inf: none)",
+        )
+        require_int("max_iter", self.max_iter, minimum=10)
+        require_positive("tolerance", self.tolerance)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def for_system(cls, system: System, sampling: Sampling | None = None, **params: Any) -> MPC:
+        """An MPC whose model is ``system``'s controller model.
+
+        Parameters
+        ----------
+        system : System
+            ``"paper"`` mode: ``g = a·b/c`` ((m/s)/A), bounds ``±i_max·max_duty``;
+            ``"force"`` mode: ``g = 1/c`` ((m/s)/N) and, with an actuation map, the
+            position-dependent single-coil bounds.
+        sampling : Sampling, optional
+            Its ``latency_frames`` becomes the model's latency (default 1 frame).
+        **params
+            Any other :class:`MPC` field (horizon, weights, ``max_duty`` …).
+
+        Returns
+        -------
+        MPC
+        """
+        kw: dict[str, Any] = {"i_max": system.i_max}
+        if sampling is not None:
+            kw["latency_frames"] = sampling.latency_frames
+        kw.update(params)
+        duty = float(kw.get("max_duty", 1.0))
+        kw.setdefault("gain", 1.0 / system.output_scale)
+        kw.setdefault("u_max", system.output_limit * (duty if system.mode == "paper" else duty**2))
+        if system.mode == "force" and system.actuation is not None:
+            kw.setdefault("actuation", system.actuation)
+            kw.setdefault("particle", system.model_particle)
+        return cls(**kw)
+
+    @property
+    def u_ref(self) -> float:
+        """Output unit of the normalised QP (A or N): :attr:`u_max`."""
+        return float(self.u_max)
+
+    # ------------------------------------------------------------------ interface
+    def init_state(self, batch_shape: int | tuple[int, ...] = ()) -> MPCState:
+        """Initial state for ``batch_shape`` runs (not started, no plan, no solver yet)."""
+        shape = (batch_shape,) if isinstance(batch_shape, int | np.integer) else tuple(batch_shape)
+        if self.actuation is not None:
+            require(
+                len(shape) >= 1 and shape[-1] == 2,
+                "batch_shape",
+                shape,
+                "a shape ending in the x/y axis (size 2) when an actuation map is given",
+            )
+        z = np.zeros(shape)
+        nan = np.full(shape, np.nan)
+        return MPCState(
+            *(nan.copy() for _ in range(6)),
+            started=np.zeros(shape, bool),
+            est=z.copy(),
+            dist=z.copy(),
+            past=np.zeros((self.latency_frames, *shape)),
+            ref=z.copy(),
+            plan=np.zeros((self.horizon, *shape)),
+            output=z.copy(),
+            fallback=np.zeros(shape, bool),
+            fallbacks=np.zeros(shape, np.int64),
+            solve_time=0.0,
+            qp=None,
+        )
+
+    def bounds(self, position: ArrayLike) -> tuple[Array, Array]:
+        """Per-axis command bounds at ``position`` (output unit).
+
+        Parameters
+        ----------
+        position : array_like, shape (..., 2) with a map, any shape without
+            Particle position, m.
+
+        Returns
+        -------
+        lower, upper : ndarray, shape of ``position``
+            ``-u_max, u_max`` without a map; otherwise the single-coil pulls at the
+            current cap (``lower <= 0 <= upper``).
+        """
+        p = np.asarray(position, dtype=float)
+        if self.actuation is None:
+            return np.full(p.shape, -self.u_max), np.full(p.shape, self.u_max)
+        cap2 = (self.i_max * self.max_duty) ** 2
+        half = float(self.actuation.half_width)
+        q = np.clip(p, -half, half)  # outside the map: its edge
+        uf = np.asarray(self.actuation.unit_force(q, self.particle), dtype=float)  # (..., 4, 2)
+        upper = np.maximum(np.stack([uf[..., 0, 0], uf[..., 2, 1]], axis=-1), 0.0) * cap2
+        lower = np.minimum(np.stack([uf[..., 1, 0], uf[..., 3, 1]], axis=-1), 0.0) * cap2
+        return lower, upper
+
+    def step(
+        self, state: MPCState, reference: ArrayLike, measurement: ArrayLike, dt: float
+    ) -> tuple[MPCState, Array]:
+        """Advance one frame: observer update, prediction over the latency, QP, command.
+
+        Parameters
+        ----------
+        state : MPCState
+            From :meth:`init_state` or a previous step.
+        reference, measurement : array_like, shape batch_shape
+            Set point ``r`` and the (delayed) measured position ``y``, m.
+        dt : float
+            Frame period, s (> 0). The QP is built for the first step's ``dt``; later
+            steps use their own ``dt`` in the observer.
+
+        Returns
+        -------
+        state : MPCState
+        output : ndarray, shape batch_shape
+            Command (A or N), within :meth:`bounds`.
+        """
+        dt = require_positive("dt", dt)
+        r = np.broadcast_to(np.asarray(reference, dtype=float), state.est.shape)
+        y = np.broadcast_to(np.asarray(measurement, dtype=float), state.est.shape)
+        shape = state.est.shape
+        g, lag = self.gain, self.latency_frames
+        qp = state.qp
+        if qp is None:
+            qp = _QP(self, int(np.prod(shape, dtype=int)), dt)
+        started = state.started
+        est = np.where(started, state.est, y)
+        dist = np.where(started, state.dist, 0.0)
+        past = np.where(started, state.past, 0.0)
+        ref_prev = np.where(started, state.ref, r)
+        u_prev = np.where(started, state.output, 0.0)
+        l1, l2 = observer_gains(dt, self.observer_time)
+        innov = y - est
+        dist_new = dist + l2 * innov / dt
+        if lag:
+            p_now = est + l1 * innov + dt * (g * past.sum(axis=0) + lag * dist_new)
+        else:
+            p_now = est + l1 * innov
+        v_ref = (r - ref_prev) / dt
+        lower, upper = self.bounds(p_now)
+        lo_n, hi_n = lower / self.u_ref, upper / self.u_ref
+        # linear term of the stacked QP: 2(a·c - λ_Δ (DD)ᵀe₁ u_prev), c_i = (e0 + i·h·(d - v_r))/ℓ
+        h = qp.dt
+        e0 = (p_now - r).reshape(-1)
+        drift = (dist_new - v_ref).reshape(-1)
+        c = (e0[:, None] + qp.steps[None, :] * h * drift[:, None]) / self.length_scale  # (m, N)
+        q = 2.0 * qp.a * c
+        q -= (2.0 * self.rate_weight * (u_prev.reshape(-1) / self.u_ref))[:, None] * qp.rate_row
+        lo = np.repeat(lo_n.reshape(-1), qp.n)
+        hi = np.repeat(hi_n.reshape(-1), qp.n)
+        shifted = np.concatenate([state.plan[1:], np.zeros((1, *shape))], axis=0)  # (N, *shape)
+        warm = np.clip(shifted.reshape(qp.n, -1).T, lo_n.reshape(-1, 1), hi_n.reshape(-1, 1))
+        t0 = time.perf_counter()
+        qp.solver.update(q=q.reshape(-1), l=lo, u=hi)
+        qp.solver.warm_start(x=np.cumsum(warm, axis=1).reshape(-1))
+        res = qp.solver.solve(raise_error=False)
+        solve_time = time.perf_counter() - t0
+        x = None if res.x is None else np.asarray(res.x, dtype=float)
+        ok = res.info.status_val == qp.solved and x is not None and bool(np.all(np.isfinite(x)))
+        if ok:
+            z = x.reshape(-1, qp.n)
+            cmd = np.diff(z, axis=1, prepend=0.0)
+            plan_mn = np.clip(cmd, lo_n.reshape(-1, 1), hi_n.reshape(-1, 1))
+        else:
+            plan_mn = warm
+        fb = np.full(shape, not ok)
+        plan = plan_mn.T.reshape(qp.n, *shape)
+        u = plan[0] * self.u_ref
+        # predictor-form observer: estimate of the frame the next measurement shows
+        applied = past[0] if lag else u
+        est_next = est + l1 * innov + dt * (g * applied + dist)
+        past_next = np.concatenate([past[1:], u[None]], axis=0) if lag else past
+        new = state._replace(
+            started=np.ones(shape, bool),
+            est=est_next,
+            dist=dist_new,
+            past=past_next,
+            ref=r.copy(),
+            plan=plan,
+            output=u,
+            fallback=fb,
+            fallbacks=state.fallbacks + fb,
+            solve_time=solve_time,
+            qp=qp,
+        )
+        return new, u
+
+    def bumpless(
+        self, state: MPCState, reference: ArrayLike, measurement: ArrayLike, output: ArrayLike
+    ) -> MPCState:
+        """Restart the observer at ``measurement`` and continue from ``output``.
+
+        The disturbance estimate is set so that ``output`` holds the particle still
+        (``d = -g·u``), the past commands and the plan to ``output``.
+        """
+        y = np.broadcast_to(np.asarray(measurement, dtype=float), state.est.shape).copy()
+        u0 = np.broadcast_to(np.asarray(output, dtype=float), y.shape).astype(float)
+        return state._replace(
+            started=np.ones(y.shape, bool),
+            est=y,
+            dist=-self.gain * u0,
+            past=np.broadcast_to(u0, state.past.shape).copy(),
+            ref=np.broadcast_to(np.asarray(reference, dtype=float), y.shape).copy(),
+            plan=np.broadcast_to(u0 / self.u_ref, state.plan.shape).copy(),
+            output=u0.copy(),
+        )
