@@ -229,8 +229,11 @@ EVENT_COLUMNS: tuple[Column, ...] = (
     _c(
         "kind",
         "text",
-        "watchdog_trip, firmware_reset, nak, retry, timeout, stale_reply, bad_reply, "
-        "link_error, host_stall, coils_off, status",
+        "watchdog_trip (firmware watchdog switched the coils off), firmware_reset (uptime "
+        "dropped between two STATUS polls), boot (a BOOT frame: the board reset), nak, retry, "
+        "timeout, stale_reply, bad_reply (link), bad_frames (the board rejected frames), "
+        "link_error (a STATUS poll failed), host_stall (two commands to the board further apart "
+        "than its watchdog timeout)",
     ),
     _c("count", "1", "how many of this kind the event stands for (e.g. trips since the last poll)"),
     _c("detail", "text", "one line: what happened, with numbers and units"),

@@ -5,6 +5,8 @@ the simulated board of :mod:`magcarrier.rig.simboard`). Every read and write has
 every command carries a fresh sequence number and only the reply with that number is accepted
 (stale replies are dropped and counted); a command is sent at most ``1 + retries`` times.
 Failures raise :class:`LinkError` (:class:`NakError` when the board refused the command).
+Every retry, timeout, NAK, stale or bad reply and BOOT frame is also kept as an event
+for the control loop's record (:meth:`FirmwareLink.drain_events`).
 
 Duties on this API are fractions of full PWM in [0, 1]; time is in seconds.
 """
@@ -30,6 +32,7 @@ __all__ = ["FirmwareLink", "LinkError", "LinkStats", "NakError", "Status"]
 _FULL = SPEC.limits["duty_full_scale"]
 _CHANNELS = SPEC.limits["channels"]
 _RETRYABLE = {SPEC.errors["framing"], SPEC.errors["crc"]}
+_MAX_EVENTS = 10_000
 
 
 class LinkError(RuntimeError):
@@ -177,6 +180,7 @@ class FirmwareLink:
         self._seq = 0
         self._lock = threading.Lock()
         self._fd = _fileno(port)
+        self._events: list[tuple[str, int, str]] = []
 
     @classmethod
     def open(
@@ -294,8 +298,10 @@ class FirmwareLink:
         for item in self._decoder.feed(data):
             if isinstance(item, ProtocolError):
                 self.stats.bad_replies += 1
+                self._note("bad_reply", f"undecodable reply from the board: {item}")
             elif item.name == "BOOT":
                 self.stats.boots.append(dict(item.fields))
+                self._note("boot", f"BOOT frame from the board (it reset): {dict(item.fields)}")
             else:
                 self._pending.append(item)
         return bool(data)
@@ -307,11 +313,15 @@ class FirmwareLink:
             fr = self._pending.pop(0)
             if fr.seq != seq:
                 self.stats.stale_replies += 1
+                self._note(
+                    "stale_reply", f"{fr.name} seq {fr.seq} while waiting for {name} seq {seq}"
+                )
                 continue
             # ACK and NAK name the command they answer; the other replies answer one command
             if fr.name in ("NAK", msg.reply) and fr.fields.get("command", msg.code) == msg.code:
                 return fr
             self.stats.stale_replies += 1
+            self._note("stale_reply", f"{fr.name} seq {fr.seq} does not answer {name}")
         return None
 
     def _transact(self, name: str, fields: dict[str, Any], retries: int | None = None) -> Frame:
@@ -320,6 +330,7 @@ class FirmwareLink:
         for attempt in range(tries):
             if attempt:
                 self.stats.retries += 1
+                self._note("retry", f"{name}: attempt {attempt + 1} of {tries} after {last}")
             seq = self._next_seq()
             self._write(encode(name, seq, **fields))
             self.stats.commands += 1
@@ -330,14 +341,35 @@ class FirmwareLink:
             if reply is None:
                 self.stats.timeouts += 1
                 last = f"no reply within {self.timeout} s"
+                self._note("timeout", f"{name} seq {seq}: {last}")
                 continue
             if reply.name == "NAK":
+                self._note("nak", f"{name} seq {seq}: NAK {error_name(reply.fields['error'])}")
                 if reply.fields["error"] in _RETRYABLE:
                     last = f"NAK {error_name(reply.fields['error'])}"
                     continue
                 raise NakError(name, reply.fields["error"])
             return reply
         raise LinkError(f"{name} failed after {tries} attempt(s): {last}")
+
+    def _note(self, kind: str, detail: str) -> None:
+        self._events.append((kind, 1, detail))
+        if len(self._events) > _MAX_EVENTS:  # nobody drains: keep the newest, count the rest
+            del self._events[: len(self._events) - _MAX_EVENTS]
+
+    def drain_events(self) -> list[tuple[str, int, str]]:
+        """The link's events since the last call, oldest first, and forget them.
+
+        Returns
+        -------
+        list of (kind, count, detail)
+            ``kind`` one of ``retry``, ``timeout``, ``nak``, ``stale_reply``,
+            ``bad_reply``, ``boot`` (a BOOT frame: the board reset); ``detail`` one line.
+            At most the newest 10,000 are kept between calls.
+        """
+        with self._lock:
+            out, self._events = self._events, []
+        return out
 
     def request(self, name: str, **fields: Any) -> Frame:
         """Send command ``name`` with ``fields`` and return its reply frame (ACK/STATUS_REPLY).

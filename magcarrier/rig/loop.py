@@ -28,8 +28,20 @@ for the duration of the run when it runs in the main thread). If the link
 itself failed, STOP cannot be sent: the firmware's host-silence watchdog
 switches the coils off, and the metadata says so (``coils_off``).
 
+*Every event on record.* After each frame the loop takes the link's own events
+(retries, timeouts, NAKs, stale or bad replies, BOOT frames of a reset board:
+:meth:`magcarrier.rig.link.FirmwareLink.drain_events`), notes a host stall (frames
+further apart than the firmware's watchdog timeout: two SETs more than that apart),
+and every
+``LoopConfig.status_period_s`` polls the firmware's STATUS: a rise of its
+watchdog-trip or bad-frame counters, or a drop of its uptime (a reset), is an event.
+Events go to the dataset's events table (:data:`magcarrier.rig.dataset.EVENT_COLUMNS`)
+with the frame's time, and their counts per kind into the summary.
+
 Outcomes: ``"reached"`` (held within ``goal_tolerance`` of the goal for
-``settle_s`` after the reference ended), ``"timeout"``, ``"lost"``,
+``settle_s`` after the reference ended, the coils never off unexpectedly),
+``"reached_with_faults"`` (the same, but a watchdog trip or a firmware reset switched
+the coils off during the run), ``"timeout"``, ``"lost"``,
 ``"diverged"`` (the estimate farther than ``max_error`` from the reference:
 coils off),
 ``"camera_ended"``, ``"aborted"``, ``"interrupted"``, ``"terminated"``.
@@ -57,6 +69,7 @@ from magcarrier.validation import require_positive
 from magcarrier.vision.pixel_calibration import require_point
 
 __all__ = [
+    "COILS_OFF_EVENTS",
     "OUTCOMES",
     "ControlLoop",
     "Estimate",
@@ -69,6 +82,7 @@ __all__ = [
 
 OUTCOMES = (
     "reached",
+    "reached_with_faults",
     "timeout",
     "lost",
     "diverged",
@@ -77,6 +91,12 @@ OUTCOMES = (
     "interrupted",
     "terminated",
 )
+
+
+COILS_OFF_EVENTS = frozenset({"watchdog_trip", "firmware_reset", "boot"})
+"""Event kinds that mean the coils went off without the loop asking."""
+
+_COIL_KEYS = ("px", "mx", "py", "my")
 
 
 class Terminated(BaseException):
@@ -127,6 +147,9 @@ class LoopConfig:
         Tracking error that ends the run as ``"diverged"`` with the coils off, m.
     save_frames : bool
         Keep every frame in the dataset (large; off by default).
+    status_period_s : float
+        Host time between STATUS polls of the firmware during the run, s (a link
+        without ``status()`` is not polled).
     """
 
     lost_limit_s: float = 1.0
@@ -137,6 +160,7 @@ class LoopConfig:
     frame_timeout_s: float = 2.0
     max_error: float | None = 500e-6
     save_frames: bool = False
+    status_period_s: float = 0.25
 
     def __post_init__(self) -> None:
         require_positive("lost_limit_s", self.lost_limit_s)
@@ -148,6 +172,44 @@ class LoopConfig:
         require_positive("frame_timeout_s", self.frame_timeout_s)
         if self.max_error is not None:
             require_positive("max_error", self.max_error)
+        require_positive("status_period_s", self.status_period_s)
+
+
+@dataclass
+class _RunState:
+    """What the loop carries from one frame to the next."""
+
+    state: Any
+    t0: float | None = None
+    t: float = 0.0
+    t_prev: float | None = None
+    arrival_prev: float | None = None
+    last_period: float = math.nan
+    last_command: float | None = None
+    command_gap: float = math.nan
+    frame_index: int | None = None
+    estimate: Estimate | None = None
+    last_seen: float = 0.0
+    lost: bool = False
+    diverged: bool = False
+    settled_since: float | None = None
+    status: Any = None
+    polled: float = -math.inf
+    polls: int = 0
+    events: dict[str, int] = field(default_factory=dict)
+    coils_went_off: bool = False
+
+
+def _status_dict(st: Any) -> dict[str, Any]:
+    """A firmware :class:`~magcarrier.rig.link.Status` as JSON-ready numbers."""
+    return {
+        "uptime_s": float(st.uptime_s),
+        "watchdog_trips": int(st.watchdog_trips),
+        "bad_frames": int(st.bad_frames),
+        "flags": int(st.flags),
+        "reset_cause": int(st.reset_cause),
+        "watchdog_timeout_s": float(st.watchdog_timeout_s),
+    }
 
 
 @dataclass(frozen=True)
@@ -327,134 +389,253 @@ class ControlLoop:
         self._compute: list[float] = []
         self._cpu: list[float] = []
         self._period: list[float] = []
+        status = getattr(link, "status", None)
+        self._status: Callable[[], Any] | None = status if callable(status) else None
 
-    # -- one frame ---------------------------------------------------------------------
-    def _step(self, frame: Frame, ctx: dict[str, Any]) -> dict[str, Any]:
+    # -- one frame, in stages -------------------------------------------------------------
+    def _step(self, frame: Frame, run: _RunState) -> dict[str, Any]:
+        """One frame: clock → sense → track → control → guard → actuate → row."""
         cpu0 = time.thread_time()
-        if ctx["t0"] is None:
-            ctx["t0"] = frame.t
-        t = frame.t - ctx["t0"]
-        prediction_px = None
-        if ctx["estimate"] is not None and not ctx["estimate"].lost:
-            prediction_px = np.asarray(self.to_pixels(ctx["estimate"].position), dtype=float)
-        det = self.detector(frame.image, prediction_px)
-        xy = None
-        row: dict[str, Any] = {"t_s": t, "frame_index": frame.index, "found": det is not None}
-        if det is not None:
-            xy = np.asarray(self.to_world(np.array([det.x, det.y], dtype=float)), dtype=float)
-            row.update(
-                det_x_px=det.x,
-                det_y_px=det.y,
-                det_radius_px=det.radius,
-                det_quality=getattr(det, "quality", None),
-                det_x_m=xy[0],
-                det_y_m=xy[1],
-            )
-            ctx["last_seen"] = t
+        t, dt = self._clock(frame, run)
+        row: dict[str, Any] = {"t_s": t, "frame_index": frame.index}
+        xy = self._sense(frame, run, t, row)
         est = self.tracker(t, xy)
-        ctx["estimate"] = est
+        run.estimate = est
+        ref, pos, u, currents = self._control(t, dt, est, run)
+        duties = self.coils.duties(currents)
+        ready = time.perf_counter()
+        cpu = time.thread_time() - cpu0
+        currents, duties = self._actuate(self._guard(t, ref, pos, run), currents, duties)
+        done = time.perf_counter()
+        run.command_gap = done - run.last_command if run.last_command is not None else math.nan
+        run.last_command = done
+        notify = getattr(self.tracker, "commanded", None)
+        if notify is not None:  # after the SET: the force-driven tracker's next prediction
+            notify(self.coils.currents(duties), pos)
+        row.update(self._timing(frame, run, ready, done, cpu))
+        row.update(self._state_columns(run, est, ref, pos, u, currents, duties))
+        if frame.truth is not None:
+            truth = np.asarray(frame.truth, dtype=float)
+            row.update(truth_x_m=truth[0], truth_y_m=truth[1])
+        run.t = t
+        run.frame_index = frame.index
+        return row
+
+    def _clock(self, frame: Frame, run: _RunState) -> tuple[float, float]:
+        """Run time of the frame (camera clock, s) and the controller's step since the last."""
+        if run.t0 is None:
+            run.t0 = frame.t
+        t = frame.t - run.t0
+        dt = t - run.t_prev if run.t_prev is not None else 1.0 / self.camera.fps
+        run.t_prev = t
+        return t, (dt if dt > 0 else 1.0 / self.camera.fps)
+
+    def _sense(
+        self, frame: Frame, run: _RunState, t: float, row: dict[str, Any]
+    ) -> NDArray[np.float64] | None:
+        """Detect the particle (near the tracker's prediction); its position in m, or None."""
+        prediction_px = None
+        if run.estimate is not None and not run.estimate.lost:
+            prediction_px = np.asarray(self.to_pixels(run.estimate.position), dtype=float)
+        det = self.detector(frame.image, prediction_px)
+        row["found"] = det is not None
+        if det is None:
+            return None
+        xy = np.asarray(self.to_world(np.array([det.x, det.y], dtype=float)), dtype=float)
+        row.update(
+            det_x_px=det.x,
+            det_y_px=det.y,
+            det_radius_px=det.radius,
+            det_quality=getattr(det, "quality", None),
+            det_x_m=xy[0],
+            det_y_m=xy[1],
+        )
+        run.last_seen = t
+        return xy
+
+    def _control(
+        self, t: float, dt: float, est: Estimate, run: _RunState
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Reference, estimate, controller output and coil currents (zeros without a track)."""
         ref, _ = self.reference(t)
         ref = np.asarray(ref, dtype=float)
         pos = np.asarray(est.position, dtype=float)
-        dt = t - ctx["t_prev"] if ctx["t_prev"] is not None else 1.0 / self.camera.fps
-        ctx["t_prev"] = t
-        if dt <= 0:
-            dt = 1.0 / self.camera.fps
         if np.all(np.isfinite(pos)):
-            ctx["state"], u = self.controller.step(ctx["state"], ref, pos, dt)
+            run.state, u = self.controller.step(run.state, ref, pos, dt)
             u = np.asarray(u, dtype=float)
             currents = np.asarray(self.allocator(u, pos), dtype=float).reshape(4)
         else:  # no track yet: coils off (the SET of zeros keeps the watchdog fed)
             u, currents = np.zeros(2), np.zeros(4)
-        duties = self.coils.duties(currents)
-        ready = time.perf_counter()
-        cpu = time.thread_time() - cpu0
+        return ref, pos, u, currents
+
+    def _guard(
+        self, t: float, ref: NDArray[np.float64], pos: NDArray[np.float64], run: _RunState
+    ) -> bool:
+        """False when the coils must go off: diverged, or no detection for too long."""
         err = float(np.hypot(*(ref - pos)))
         limit = self.config.max_error
         if limit is not None and err > limit:  # NaN (no track yet) compares False
-            ctx["diverged"] = True
-        if ctx["diverged"] or t - ctx["last_seen"] > self.config.lost_limit_s:
-            ctx["lost"] = not ctx["diverged"]
-            currents = np.zeros(4)
-            duties = np.zeros(4)
+            run.diverged = True
+        if run.diverged or t - run.last_seen > self.config.lost_limit_s:
+            run.lost = not run.diverged
+            return False
+        return True
+
+    def _actuate(
+        self, safe: bool, currents: NDArray[np.float64], duties: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """SET the duties, or STOP when not ``safe``; the currents and duties really sent."""
+        if not safe:
             self.link.stop()
-        else:
-            self.link.set_duties(duties)
-        done = time.perf_counter()
-        notify = getattr(self.tracker, "commanded", None)
-        if notify is not None:  # after the SET: the force-driven tracker's next prediction
-            notify(self.coils.currents(duties), pos)
+            return np.zeros(4), np.zeros(4)
+        self.link.set_duties(duties)
+        return currents, duties
+
+    def _timing(
+        self, frame: Frame, run: _RunState, ready: float, done: float, cpu: float
+    ) -> dict[str, float]:
+        """Timing columns of the row (and their running lists for the summary)."""
         latency = done - frame.arrival
-        period = (
-            frame.arrival - ctx["arrival_prev"] if ctx["arrival_prev"] is not None else math.nan
-        )
-        ctx["arrival_prev"] = frame.arrival
+        period = frame.arrival - run.arrival_prev if run.arrival_prev is not None else math.nan
+        run.arrival_prev = frame.arrival
         self._latency.append(latency)
         self._compute.append(ready - frame.arrival)
         self._cpu.append(cpu)
         self._period.append(period)
-        st = ctx["state"]
-        row.update(
-            dropped_frames=self.camera.dropped,
-            est_x_m=pos[0],
-            est_y_m=pos[1],
-            est_vx_m_s=float(np.asarray(est.velocity)[0]),
-            est_vy_m_s=float(np.asarray(est.velocity)[1]),
-            lost=bool(est.lost),
-            ref_x_m=ref[0],
-            ref_y_m=ref[1],
-            err_x_m=ref[0] - pos[0],
-            err_y_m=ref[1] - pos[1],
-            u_x=u[0],
-            u_y=u[1],
-            i_px_A=currents[0],
-            i_mx_A=currents[1],
-            i_py_A=currents[2],
-            i_my_A=currents[3],
-            duty_px=duties[0],
-            duty_mx=duties[1],
-            duty_py=duties[2],
-            duty_my=duties[3],
-            kp_x=st.kp_eff[0],
-            ki_x=st.ki_eff[0],
-            kd_x=st.kd_eff[0],
-            kp_y=st.kp_eff[1],
-            ki_y=st.ki_eff[1],
-            kd_y=st.kd_eff[1],
-            compute_s=ready - frame.arrival,
-            cpu_s=cpu,
-            latency_s=latency,
-            period_s=period,
-        )
-        if frame.truth is not None:
-            truth = np.asarray(frame.truth, dtype=float)
-            row.update(truth_x_m=truth[0], truth_y_m=truth[1])
-        ctx["t"] = t
-        return row
+        run.last_period = period
+        return {
+            "compute_s": ready - frame.arrival,
+            "cpu_s": cpu,
+            "latency_s": latency,
+            "period_s": period,
+        }
 
-    def _finished(self, ctx: dict[str, Any]) -> str | None:
+    def _state_columns(
+        self,
+        run: _RunState,
+        est: Estimate,
+        ref: NDArray[np.float64],
+        pos: NDArray[np.float64],
+        u: NDArray[np.float64],
+        currents: NDArray[np.float64],
+        duties: NDArray[np.float64],
+    ) -> dict[str, Any]:
+        """Estimate, reference, error, command, currents, duties and gains of the row."""
+        st = run.state
+        vel = np.asarray(est.velocity, dtype=float)
+        return {
+            "dropped_frames": self.camera.dropped,
+            "est_x_m": pos[0],
+            "est_y_m": pos[1],
+            "est_vx_m_s": float(vel[0]),
+            "est_vy_m_s": float(vel[1]),
+            "lost": bool(est.lost),
+            "ref_x_m": ref[0],
+            "ref_y_m": ref[1],
+            "err_x_m": ref[0] - pos[0],
+            "err_y_m": ref[1] - pos[1],
+            "u_x": u[0],
+            "u_y": u[1],
+            **{f"i_{k}_A": currents[n] for n, k in enumerate(_COIL_KEYS)},
+            **{f"duty_{k}": duties[n] for n, k in enumerate(_COIL_KEYS)},
+            **{
+                f"{g}_{a}": getattr(st, f"{g}_eff")[n]
+                for n, a in enumerate("xy")
+                for g in ("kp", "ki", "kd")
+            },
+        }
+
+    # -- events: the firmware's status and the link's faults --------------------------------
+    def _event(self, run: _RunState, kind: str, detail: str, count: int = 1) -> None:
+        run.events[kind] = run.events.get(kind, 0) + count
+        if kind in COILS_OFF_EVENTS:
+            run.coils_went_off = True
+        if self.recorder is not None:
+            t = None if run.t0 is None else run.t
+            self.recorder.write_event(kind, detail, t_s=t, frame_index=run.frame_index, count=count)
+
+    def _watch(self, run: _RunState) -> None:
+        """After a frame: record the link's faults, a host stall, and poll the firmware."""
+        self._drain(run)
+        wd = None if run.status is None else run.status.watchdog_timeout_s
+        if wd is not None and math.isfinite(run.command_gap) and run.command_gap > wd:
+            self._event(
+                run,
+                "host_stall",
+                f"{run.command_gap:.3f} s between two commands to the board, longer than its "
+                f"watchdog's {wd:.3f} s (the watchdog_trip events say whether it tripped)",
+            )
+        now = time.monotonic()
+        if self._status is None or now - run.polled < self.config.status_period_s:
+            return
+        run.polled = now
+        try:
+            st = self._status()
+        except Exception as err:  # the next SET reports a dead link; here, only note it
+            self._drain(run)
+            self._event(run, "link_error", f"STATUS poll failed: {' '.join(str(err).split())}")
+            return
+        self._drain(run)
+        run.polls += 1
+        self._compare_status(run, st)
+        run.status = st
+
+    def _drain(self, run: _RunState) -> None:
+        """Record the link's own events (retries, timeouts, NAKs …) since the last call."""
+        drain = getattr(self.link, "drain_events", None)
+        if drain is not None:
+            for kind, count, detail in drain():
+                self._event(run, kind, detail, count)
+
+    def _compare_status(self, run: _RunState, st: Any) -> None:
+        """Events from the change between the previous status and ``st``."""
+        prev = run.status
+        if prev is None:
+            return
+        if st.uptime_s < prev.uptime_s:
+            self._event(
+                run,
+                "firmware_reset",
+                f"firmware uptime went from {prev.uptime_s:.3f} s to {st.uptime_s:.3f} s "
+                f"(reset cause {st.reset_cause}): the coils were off",
+            )
+            return  # counters restarted from zero
+        trips = st.watchdog_trips - prev.watchdog_trips
+        if trips > 0:
+            self._event(
+                run,
+                "watchdog_trip",
+                f"the host-silence watchdog ({st.watchdog_timeout_s:.3f} s) switched the coils "
+                f"off {trips} time(s) since the last poll (total {st.watchdog_trips})",
+                trips,
+            )
+        bad = st.bad_frames - prev.bad_frames
+        if bad > 0:
+            self._event(run, "bad_frames", f"the board rejected {bad} frame(s)", bad)
+
+    # -- the run -----------------------------------------------------------------------
+    def _finished(self, run: _RunState) -> str | None:
         cfg = self.config
-        t = ctx["t"]
-        if ctx["diverged"]:
+        t = run.t
+        if run.diverged:
             return "diverged"
-        if ctx["lost"]:
+        if run.lost:
             return "lost"
         if t >= self.reference_duration:
-            dist = float(np.hypot(*(np.asarray(ctx["estimate"].position) - self.goal)))
-            if dist <= cfg.goal_tolerance and not ctx["estimate"].lost:
-                if ctx["settled_since"] is None:
-                    ctx["settled_since"] = t
-                if t - ctx["settled_since"] >= cfg.settle_s:
+            dist = float(np.hypot(*(np.asarray(run.estimate.position) - self.goal)))
+            if dist <= cfg.goal_tolerance and not run.estimate.lost:
+                if run.settled_since is None:
+                    run.settled_since = t
+                if t - run.settled_since >= cfg.settle_s:
                     return "reached"
             else:
-                ctx["settled_since"] = None
+                run.settled_since = None
             if t - self.reference_duration > cfg.timeout_after_end_s:
                 return "timeout"
         if cfg.max_duration_s is not None and t >= cfg.max_duration_s:
             return "timeout"
         return None
 
-    # -- the run -----------------------------------------------------------------------
     def run(self, *, raise_errors: bool = False) -> LoopResult:
         """Run until an outcome (see the module docstring); coils off on every way out.
 
@@ -469,20 +650,20 @@ class ControlLoop:
         -------
         LoopResult
             Ctrl-C and SIGTERM end the run as ``"interrupted"``/``"terminated"``;
-            a link, camera or detector error as ``"aborted"``.
+            a link, camera or detector error as ``"aborted"``; a run that would
+            have been ``"reached"`` but during which the coils went off unexpectedly
+            (watchdog trip, firmware reset) as ``"reached_with_faults"``.
         """
-        ctx: dict[str, Any] = {
-            "t0": None,
-            "t": 0.0,
-            "t_prev": None,
-            "arrival_prev": None,
-            "estimate": None,
-            "last_seen": 0.0,
-            "lost": False,
-            "diverged": False,
-            "settled_since": None,
-            "state": self.controller.init_state((2,)),
-        }
+        run = _RunState(state=self.controller.init_state((2,)))
+        drain = getattr(self.link, "drain_events", None)
+        if drain is not None:
+            drain()  # events of opening the link (boot-time pings) are not the run's
+        if self._status is not None:
+            try:
+                run.status = self._status()
+                run.polled = time.monotonic()
+            except Exception as err:
+                self._event(run, "link_error", f"STATUS before the run failed: {err}")
         outcome = "aborted"
         error: BaseException | None = None
         frames = 0
@@ -493,13 +674,14 @@ class ControlLoop:
                     if frame is None:
                         outcome = "camera_ended"
                         break
-                    row = self._step(frame, ctx)
+                    row = self._step(frame, run)
                     if self.recorder is not None:
                         self.recorder.write(row, frame.image if self.config.save_frames else None)
                     frames += 1
+                    self._watch(run)
                     if self.on_status is not None:
                         self.on_status(row)
-                    done = self._finished(ctx)
+                    done = self._finished(run)
                     if done is not None:
                         outcome = done
                         break
@@ -510,30 +692,51 @@ class ControlLoop:
         except BaseException as err:
             outcome, error = "aborted", err
         coils_off = self._coils_off()
+        self._final_status(run)
+        if outcome == "reached" and run.coils_went_off:
+            outcome = "reached_with_faults"
         summary = {
             **latency_summary(np.array(self._latency), np.array(self._period)),
             "compute_p99_s": _p99(self._compute),
             "cpu_p99_s": _p99(self._cpu),
             "dropped_frames": int(self.camera.dropped),
             "frames": frames,
+            "events": dict(run.events),
+            "status_polls": run.polls,
         }
         rejected = getattr(self.tracker, "rejected", None)
         if rejected is not None:  # detections the tracker's gate rejected
             summary["tracker_rejected"] = int(rejected)
-        if ctx["estimate"] is not None:
+        if run.estimate is not None:
             summary["final_error_m"] = float(
-                np.hypot(*(np.asarray(ctx["estimate"].position) - self.goal))
+                np.hypot(*(np.asarray(run.estimate.position) - self.goal))
             )
         err_text = None if error is None else f"{type(error).__name__}: {error}"
         path = None
         if self.recorder is not None:
+            extra = {} if run.status is None else {"firmware_status_end": _status_dict(run.status)}
             path = self.recorder.close(
-                outcome, error=err_text, coils_off=coils_off, summary=summary
+                outcome, error=err_text, coils_off=coils_off, summary=summary, **extra
             )
         result = LoopResult(outcome, frames, path, summary, err_text, error)
         if error is not None and raise_errors:
             raise error
         return result
+
+    def _final_status(self, run: _RunState) -> None:
+        """One last poll after STOP, so that trips since the last poll are on record."""
+        self._drain(run)
+        if self._status is None or run.status is None:
+            return
+        try:
+            st = self._status()
+        except Exception:  # a dead link: the abort already says so
+            self._drain(run)
+            return
+        self._drain(run)
+        run.polls += 1
+        self._compare_status(run, st)
+        run.status = st
 
     def _coils_off(self) -> str:
         """Send STOP; return who switched the coils off (``"host"`` or ``"firmware watchdog"``)."""
