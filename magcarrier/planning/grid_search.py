@@ -16,10 +16,14 @@ Beside the potential field (:mod:`magcarrier.planning.apf`) and fast marching
   ~10⁵-cell grid already runs in a few ms and needs no heuristic.
 * **Path**: the start, the cell chain, the goal; then greedy string pulling: from each
   anchor the farthest later vertex whose straight segment keeps the cell chain's own
-  smallest clearance (exact segment clearance, every candidate checked at once) becomes
-  the next anchor, so shortcuts never narrow the bottleneck the search chose. With
-  ``clearance_weight = 0`` this is (to the grid's resolution) the shortest path at
-  ``margin``, the reference of the planner benchmark.
+  smallest clearance less half a cell (and at least the particle radius; exact segment
+  clearance, every candidate checked at once) becomes the next anchor, so shortcuts do
+  not narrow the bottleneck the search chose by more than half a cell; the pulled
+  path is densified (a point every cell) and pulled again ``refine`` times, which moves
+  its corners off the cell centres toward the taut path. With
+  ``clearance_weight = 0`` this approximates the shortest path at ``margin`` (pulling
+  over grid vertices, not an any-angle search: around a 0.3 mm clot it is 2.6 % longer
+  than the tangent–arc–tangent closed form; ``tests/test_planners_grid_fmm.py``).
 
 Status: ``"reached"`` with a collision-free path (checked exactly), or ``"no_path"``
 when start and goal are not connected in the free grid (or the start or goal cell is
@@ -28,6 +32,7 @@ not free).
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -78,6 +83,8 @@ class GridParams:
         Margin added around the scene's bounding box, m (>= 0); default 50 µm.
     max_cells : int
         Largest grid (cells) allowed; the spacing grows to fit (>= 100); default 400 000.
+    refine : int
+        Passes of densify-and-pull after the first string pulling (>= 0); default 2.
     """
 
     cell: float = 10e-6
@@ -86,10 +93,12 @@ class GridParams:
     clearance_scale: float = 100e-6
     pad: float = 50e-6
     max_cells: int = 400_000
+    refine: int = 2
 
     def __post_init__(self) -> None:
         require_positive("cell", self.cell)
         require_positive("margin", self.margin, allow_zero=True)
+        require_int("refine", self.refine, minimum=0, maximum=20)
         require_positive("clearance_weight", self.clearance_weight, allow_zero=True)
         require_positive("clearance_scale", self.clearance_scale)
         require_positive("pad", self.pad, allow_zero=True)
@@ -317,8 +326,23 @@ def plan(scene: Scene, params: GridParams | None = None) -> PlanResult:
         path = np.vstack([scene.start, cells[:1], path[1:]])
     if segment_clearances(scene, path[-2:-1], path[-1:])[0] < need:
         path = np.vstack([path[:-1], cells[-1:], path[-1:]])
-    path = string_pull(scene, path, _min_clear(scene, path))
+    # shortcuts may dip half a cell below the chain's bottleneck (never below the
+    # particle radius): without that slack a chain tangent to a clot cannot be pulled
+    # past the tangent point
+    level = max(scene.particle_radius, _min_clear(scene, path) - 0.5 * grid.cell)
+    path = string_pull(scene, path, level)
+    for _ in range(params.refine):  # densify and pull again: corners move off the grid
+        path = string_pull(scene, _densify(path, grid.cell), level)
     return _result(scene, path, t0, n_free, "goal reached")
+
+
+def _densify(path: Array, spacing: float) -> Array:
+    """The polyline with points inserted every ``spacing`` m (vertices kept)."""
+    out = [path[:1]]
+    for a, b in itertools.pairwise(path):
+        k = max(1, math.ceil(float(np.hypot(*(b - a))) / spacing))
+        out.append(a + (b - a) * (np.arange(1, k + 1)[:, None] / k))
+    return np.concatenate(out)
 
 
 def _min_clear(scene: Scene, path: Array) -> float:
