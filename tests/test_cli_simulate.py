@@ -9,7 +9,17 @@ import pytest
 from magcarrier.cli import main
 from magcarrier.planning.scene import scene_path
 
-KEYS = {"ise_x_mm2s", "ise_y_mm2s", "sse_um", "max_dev_um", "reached", "collided", "duration_s"}
+KEYS = {
+    "ise_x_mm2s",
+    "ise_y_mm2s",
+    "sse_um",
+    "max_dev_um",
+    "reached",
+    "collided",
+    "duration_s",
+    "outcome",
+    "message",
+}
 
 
 def _run(capsys, *argv):
@@ -26,7 +36,7 @@ def test_json_output_has_the_documented_keys(capsys):
     )  # fmt: skip
     d = json.loads(out)
     assert set(d) == KEYS
-    assert code == 0 and d["reached"] and not d["collided"]
+    assert code == 0 and d["reached"] and not d["collided"] and d["outcome"] == "reached"
     assert d["duration_s"] > 3 and d["ise_x_mm2s"] > 0
 
 

@@ -12,11 +12,21 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import re
 import sys
+from collections.abc import Callable
 
 from magcarrier import __version__
 
-__all__ = ["CommandError", "build_parser", "main"]
+__all__ = [
+    "EXIT_CODES",
+    "CommandError",
+    "build_parser",
+    "join_negative_values",
+    "main",
+    "non_negative_int",
+    "plain",
+]
 
 
 class CommandError(Exception):
@@ -27,10 +37,111 @@ class CommandError(Exception):
         self.code = code
 
 
+EXIT_CODES = {
+    0: "success (the goal was reached; the dataset is complete)",
+    1: "the goal was not reached, or a collision, or the rig run was aborted by an error",
+    2: "bad input: a usage error, a bad or missing file, a parameter out of range",
+    3: "a run that did not end well: rig run ended timeout/lost/diverged/camera_ended; "
+    "simulate stopped the run (the particle left the reservoir, its state became "
+    "non-finite, or the controller ran away)",
+    4: "not a clean record: rig run reached the goal but the coils went off unexpectedly "
+    "(reached_with_faults); rig replay of a dataset that is not complete",
+    130: "interrupted (Ctrl-C)",
+    143: "terminated (SIGTERM)",
+}
+"""Exit codes of every sub-command (the README's table)."""
+
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
+_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
+
+
+def non_negative_int(flag: str) -> Callable[[str], int]:
+    """An argparse ``type`` for an integer >= 0, naming ``flag`` in its message."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{flag} must be an integer >= 0, got {text!r}"
+            ) from None
+        if v < 0:
+            raise argparse.ArgumentTypeError(f"{flag} must be an integer >= 0, got {text!r}")
+        return v
+
+    return parse
+
+
+def plain(text: str | None) -> str | None:
+    """Help text without reStructuredText markup (``x``, :func:`y`, `z`)."""
+    if text is None:
+        return None
+    text = _ROLE.sub(
+        lambda m: m.group(1).rsplit(".", 1)[-1] if "~" in m.group(0) else m.group(1), text
+    )
+    return text.replace("``", "").replace("`", "")
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Every option's default after its help (unless the help names it, or there is none);
+    descriptions keep their line breaks."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if (
+            "default" in text
+            or d in (None, argparse.SUPPRESS)
+            or isinstance(action, argparse._StoreTrueAction | argparse._HelpAction)
+            or not action.option_strings
+        ):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def _polish(parser: argparse.ArgumentParser, help_text: str | None = None) -> None:
+    """Same formatter, plain text and a description for ``parser`` and its sub-parsers."""
+    parser.formatter_class = _Formatter
+    parser.description = plain(parser.description) or plain(help_text)
+    for action in parser._actions:
+        if action.help not in (None, argparse.SUPPRESS):
+            action.help = plain(action.help)
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {a.dest: a.help for a in action._choices_actions}
+            for name, sub in action.choices.items():
+                _polish(sub, helps.get(name))
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """``--speed -250e-6`` → ``--speed=-250e-6``: argparse takes a value that starts with
+    ``-`` and is not a plain integer or decimal for an option ("expected one argument")."""
+    out: list[str] = []
+    k = 0
+    while k < len(argv):
+        a = argv[k]
+        if (
+            a.startswith("--")
+            and "=" not in a
+            and k + 1 < len(argv)
+            and _NEGATIVE_NUMBER.match(argv[k + 1])
+        ):
+            out.append(f"{a}={argv[k + 1]}")
+            k += 2
+            continue
+        out.append(a)
+        k += 1
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the top-level parser with every sub-command registered."""
 
-    ap = argparse.ArgumentParser(prog="magcarrier", description="Magnetic microcarrier toolkit.")
+    ap = argparse.ArgumentParser(
+        prog="magcarrier",
+        description="Magnetic microcarrier toolkit.",
+        epilog="exit codes: "
+        + "; ".join(f"{k} {v.split(':')[0].split(' (')[0]}" for k, v in EXIT_CODES.items()),
+    )
     ap.add_argument("--version", action="version", version=f"magcarrier {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
@@ -38,13 +149,14 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         module = importlib.import_module(f"magcarrier.cli.{info.name}")
         module.register(sub)
+    _polish(ap)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit code."""
+    """Run the command line; return the exit code (:data:`EXIT_CODES`)."""
     ap = build_parser()
-    args = ap.parse_args(argv)
+    args = ap.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     try:
         return int(args.func(args) or 0)
     except CommandError as err:

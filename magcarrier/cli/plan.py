@@ -16,7 +16,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from magcarrier.cli import CommandError
+from magcarrier.cli import CommandError, non_negative_int
 
 __all__ = ["handler", "register"]
 
@@ -39,7 +39,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="local-minimum escape strategy (default: the planner's)",
     )
-    ap.add_argument("--seed", type=int, default=None, help="seed of the escape strategy")
+    ap.add_argument(
+        "--seed",
+        type=non_negative_int("--seed"),
+        default=None,
+        help="seed of the escape strategy, integer >= 0 (default: the planner's)",
+    )
     ap.set_defaults(func=handler)
 
 

@@ -27,12 +27,16 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from magcarrier.cli import CommandError
+from magcarrier.cli import CommandError, non_negative_int
 
 __all__ = ["register"]
 
 EXIT_RUN_FAILED = 3
 """Exit code of a run that ended without reaching the goal."""
+
+EXIT_NOT_CLEAN = 4
+"""Exit code of a run that reached the goal while the coils went off unexpectedly
+(``reached_with_faults``), and of ``replay`` refusing a dataset that is not complete."""
 
 
 def _positive(kind: str):
@@ -76,14 +80,21 @@ def register(subparsers: Any) -> None:
         required=True,
         help="scene TOML file, or a scene name (magcarrier.planning.scene.scene_path)",
     )
-    run.add_argument("--controller", choices=("pid", "npid", "anpid"), default="anpid")
+    run.add_argument(
+        "--controller",
+        choices=("pid", "npid", "anpid"),
+        default="anpid",
+        help="controller: PID, non-linear PID or adaptive NPID",
+    )
     run.add_argument(
         "--speed", type=_positive("--speed"), required=True, help="average reference speed, m/s"
     )
     run.add_argument("--gains", help="JSON file of controller parameters")
     run.add_argument("--name", default=None, help="run name (default: scene-controller)")
     run.add_argument("--out", default="data/rig", help="folder of the run datasets")
-    run.add_argument("--seed", type=int, default=0, help="simulation seed (--sim)")
+    run.add_argument(
+        "--seed", type=non_negative_int("--seed"), default=0, help="simulation seed (--sim)"
+    )
     run.add_argument(
         "--lockstep",
         action="store_true",
@@ -113,6 +124,12 @@ def register(subparsers: Any) -> None:
     rep.add_argument("dataset", help="run folder (data/rig/<UTC time>-<name>)")
     rep.add_argument("--plot", help="write the tracking figure to this PNG")
     rep.add_argument("--scene", help="scene TOML to draw (default: the one in the metadata)")
+    rep.add_argument(
+        "--allow-incomplete",
+        action="store_true",
+        help="replay a dataset that is not complete (interrupted, killed, truncated), every "
+        "line marked with its state; without it such a dataset is refused (exit 4)",
+    )
     rep.set_defaults(func=_replay)
 
 
@@ -247,6 +264,8 @@ def _scene(spec: str) -> Any:
             path = scene_path(spec)
         except FileNotFoundError as err:
             raise CommandError(f"no scene file {spec}: {_one_line(err)}") from None
+    if path.is_dir():
+        raise CommandError(f"--scene {spec}: is a folder, expected a scene TOML file or name")
     if not path.is_file():
         raise CommandError(f"no scene file {spec}")
     try:
@@ -374,7 +393,10 @@ def _run(args: argparse.Namespace) -> int:
     from magcarrier.validation import ParameterError
 
     scene = _scene(args.scene)
-    name = args.name or f"{scene.name}-{args.controller}"
+    name = _run_name(args.name, scene.name, args.controller)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {out}: is a file, expected a folder for the run datasets")
     try:
         controller = rig_controller(args.controller, args.gains)
         plan, trajectory = plan_reference(scene, args.speed)
@@ -429,7 +451,51 @@ def _run(args: argparse.Namespace) -> int:
         raise CommandError(f"run aborted: {result.error}; rows so far in {result.path}", 1)
     if result.outcome in ("interrupted", "terminated"):
         return 130 if result.outcome == "interrupted" else 143
+    if result.outcome == "reached_with_faults":
+        events = ", ".join(f"{k} {v}" for k, v in s.get("events", {}).items())
+        print(
+            f"the coils went off unexpectedly during the run ({events}): not a clean run",
+            file=sys.stderr,
+        )
+        return EXIT_NOT_CLEAN
     return 0 if result.outcome == "reached" else EXIT_RUN_FAILED
+
+
+def _run_name(given: str | None, scene_name: str, controller: str) -> str:
+    """``--name`` checked, or ``<scene>-<controller>`` made safe for a folder name."""
+    import re
+    import unicodedata
+
+    if given is not None:
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}", given):
+            raise CommandError(
+                f"--name {given!r}: use 1-64 ASCII letters, digits, '.', '_' or '-' "
+                "(starting with a letter or digit)"
+            )
+        return given
+    ascii_name = unicodedata.normalize("NFKD", scene_name).encode("ascii", "ignore").decode()
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "-", ascii_name).strip("-._") or "scene"
+    return f"{slug[: 63 - len(controller) - 1]}-{controller}"
+
+
+class _FirstFrameAgain:
+    """A camera whose first ``read`` returns a frame already taken (the one the
+    calibration used), re-timed to its re-delivery so that it is recorded like any other."""
+
+    def __init__(self, camera: Any, first: Any) -> None:
+        self._camera = camera
+        self._first = first
+
+    def read(self, timeout_s: float = 1.0) -> Any:
+        if self._first is not None:
+            from dataclasses import replace
+
+            frame, self._first = self._first, None
+            return replace(frame, arrival=time.perf_counter())
+        return self._camera.read(timeout_s)
+
+    def __getattr__(self, name: str) -> Any:  # fps, dropped, info(), close() ...
+        return getattr(self._camera, name)
 
 
 def _record_and_run(args, name, meta, tracker, make_loop):
@@ -504,8 +570,19 @@ def _run_hw(args, trajectory, controller, config, name, meta, status_line):
         h, w = first.image.shape[:2]
         if args.pixel_size:
             cal = Calibration(pixel_size=args.pixel_size, width=w, height=h)
+            pixel_source = "--pixel-size"
         else:
             cal = Calibration.from_particle(det.radius, width=w, height=h)
+            pixel_source = (
+                "default: the detected particle's radius "
+                f"({det.radius:.2f} px) and its nominal diameter"
+            )
+            print(
+                f"warning: no --pixel-size given: {cal.pixel_size * 1e6:.3f} µm/px from the "
+                f"detected particle ({det.radius:.2f} px radius, nominal diameter); give "
+                "--pixel-size M_PER_PX from a calibration target for measured positions",
+                file=sys.stderr,
+            )
         coils = CoilCalibration.from_spec()
         calibration = _load_calibration(args.calibration)  # issue 14 (H14)
         delay = 0
@@ -518,9 +595,10 @@ def _run_hw(args, trajectory, controller, config, name, meta, status_line):
             "firmware_version": f"{status.version[0]}.{status.version[1]}",
             "camera": camera.info(),
             "calibration": asdict(cal),
+            "pixel_size_source": pixel_source,
             "coils": coils.to_dict(),
         }
-        cam = camera
+        cam = _FirstFrameAgain(camera, first)  # the calibration's frame is the run's first
         return _record_and_run(
             args,
             name,
@@ -562,17 +640,28 @@ def _replay(args: argparse.Namespace) -> int:
     try:
         ds = load(args.dataset)
     except DatasetError as err:
-        raise CommandError(_one_line(err)) from None
+        code = EXIT_NOT_CLEAN if err.state == "corrupt" else 2
+        raise CommandError(_one_line(err), code) from None
+    if not ds.complete and not args.allow_incomplete:
+        raise CommandError(
+            f"dataset {ds.path} is {ds.state}: {ds.state_reason}; not replayed "
+            "(--allow-incomplete replays it marked as such)",
+            EXIT_NOT_CLEAN,
+        )
+    mark = "" if ds.complete else f"[{ds.state.upper()}: {ds.state_reason}] "
     scene = _scene(args.scene) if args.scene else None
     m = run_metrics(ds, scene)
-    print(f"dataset {ds.path} ({ds.n_rows} frames, outcome {ds.outcome})")
-    print(f"ISE x {m['ise_x_mm2s']:.4g} mm²·s, ISE y {m['ise_y_mm2s']:.4g} mm²·s")
-    print(f"steady-state error {m['sse_um']:.3g} µm, max deviation {m['max_dev_um']:.3g} µm")
+    print(f"{mark}dataset {ds.path} ({ds.n_rows} frames, outcome {ds.outcome}, {ds.state})")
+    print(f"{mark}ISE x {m['ise_x_mm2s']:.4g} mm²·s, ISE y {m['ise_y_mm2s']:.4g} mm²·s")
+    print(f"{mark}steady-state error {m['sse_um']:.3g} µm, max deviation {m['max_dev_um']:.3g} µm")
     if m.get("latency_p99_ms") is not None:
         print(
-            f"loop latency p50 {m['latency_p50_ms']:.2f} ms, p99 {m['latency_p99_ms']:.2f} ms, "
-            f"dropped frames {m['dropped_frames']}"
+            f"{mark}loop latency p50 {m['latency_p50_ms']:.2f} ms, "
+            f"p99 {m['latency_p99_ms']:.2f} ms, dropped frames {m['dropped_frames']}"
         )
+    counts = ds.event_counts()
+    if counts:
+        print(f"{mark}events: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     if args.plot:
         from magcarrier.plotting.rig import plot_run
 
@@ -581,4 +670,4 @@ def _replay(args: argparse.Namespace) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(out, dpi=130, bbox_inches="tight")
         print(f"figure: {out}")
-    return 0
+    return 0 if ds.complete else EXIT_NOT_CLEAN

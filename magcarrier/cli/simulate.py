@@ -9,8 +9,14 @@ camera latency. Gains come from a gain file (loop units, see
 :mod:`magcarrier.control.tuning`); by default ``data/gains/<controller>_tuned.json`` (NPID: the
 A-NPID file's non-adaptive part). A file for another controller kind contributes the
 parameters the chosen controller has. With ``--json`` one JSON object is printed with
-``ise_x_mm2s, ise_y_mm2s, sse_um, max_dev_um, reached, collided, duration_s``.
-Exit code 0 when the goal is reached without collision, 1 otherwise, 2 on bad input.
+``ise_x_mm2s, ise_y_mm2s, sse_um, max_dev_um, reached, collided, duration_s, outcome,
+message`` (non-finite numbers as ``null``).
+
+``outcome`` is ``reached``, ``not_reached``, ``collided``, or, for a run the simulator
+stopped (:mod:`magcarrier.control.run_limits`), ``left_reservoir``, ``non_finite`` or
+``runaway``; ``message`` says what happened. Exit code 0 when reached without collision,
+1 not reached or collided, 2 on bad input (including a run over ``--max-duration`` /
+``--max-memory-mb``, refused before it starts), 3 for a stopped run.
 ``SCENE`` is a file or the name of a shipped scene (:func:`magcarrier.planning.scene.find_scene`).
 """
 
@@ -18,10 +24,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import sys
 import warnings
 from pathlib import Path
 
-from magcarrier.cli import CommandError
+from magcarrier.cli import CommandError, non_negative_int
 
 __all__ = ["handler", "register"]
 
@@ -36,21 +44,52 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ap.add_argument(
         "--scene", type=Path, required=True, help="scene TOML file or a shipped scene's name"
     )
-    ap.add_argument("--controller", choices=("pid", "npid", "anpid"), default="anpid")
+    ap.add_argument(
+        "--controller",
+        choices=("pid", "npid", "anpid"),
+        default="anpid",
+        help="controller: PID, non-linear PID or adaptive NPID (paper Eq 23-34)",
+    )
     ap.add_argument(
         "--speed", type=float, required=True, metavar="M_PER_S", help="average speed, m/s"
     )
     ap.add_argument("--gains", type=Path, default=None, help="gain file (JSON, loop units)")
-    ap.add_argument("--model", choices=("paper", "full"), default="paper")
+    ap.add_argument(
+        "--model",
+        choices=("paper", "full"),
+        default="paper",
+        help="plant: the paper's constant-b model or the full coil-array field map",
+    )
     ap.add_argument(
         "--meniscus",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="wall meniscus force (default on)",
+        help="wall meniscus force",
     )
     ap.add_argument("--noise-um", type=float, default=1.0, help="measurement noise σ, µm")
     ap.add_argument("--settle", type=float, default=3.0, help="time held at the goal, s")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--seed",
+        type=non_negative_int("--seed"),
+        default=0,
+        help="seed of the measurement noise and Brownian motion (integer >= 0)",
+    )
+    ap.add_argument(
+        "--max-duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="refuse runs longer than this simulated time, s (reference + settling; "
+        "default: magcarrier.control.run_limits.RunLimits's, stated in the refusal)",
+    )
+    ap.add_argument(
+        "--max-memory-mb",
+        type=float,
+        default=None,
+        metavar="MIB",
+        help="refuse runs whose logs would take more memory than this, MiB (default: "
+        "RunLimits's, stated in the refusal)",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.set_defaults(func=handler)
 
@@ -61,9 +100,22 @@ def _gains(controller: str, path: Path | None) -> dict:
     if path is None:
         name = "anpid" if controller == "npid" else controller
         path = GAINS_DIR / f"{name}_tuned.json"
+    if path.is_dir():
+        raise CommandError(f"--gains {path}: is a folder, expected a JSON gain file", 2)
     if not path.is_file():
         raise CommandError(f"gain file not found: {path}", 2)
-    _, gains = load_gains(path)
+    data = path.read_bytes()
+    if b"\x00" in data:
+        raise CommandError(f"--gains {path}: binary data, expected a JSON gain file (text)", 2)
+    if data.startswith(b"\xef\xbb\xbf"):
+        raise CommandError(
+            f"--gains {path}: starts with a byte-order mark; save it as UTF-8 without BOM", 2
+        )
+    try:
+        _, gains = load_gains(path)
+    except (ValueError, KeyError, TypeError) as err:  # JSON or content errors
+        msg = " ".join(str(err).split())
+        raise CommandError(f"--gains {path}: {msg} (expected a JSON gain file)", 2) from None
     allowed = set(KINDS[controller].__dataclass_fields__)
     return {k: v for k, v in gains.items() if k in allowed}
 
@@ -71,6 +123,7 @@ def _gains(controller: str, path: Path | None) -> dict:
 def handler(args: argparse.Namespace) -> int:
     """Run the ``simulate`` sub-command; return the exit code."""
     from magcarrier.control.disturbances import Disturbances, Meniscus
+    from magcarrier.control.run_limits import RunLimits
     from magcarrier.control.simulator import System, simulate
     from magcarrier.control.tuning import controller_from_gains
     from magcarrier.planning.apf import plan
@@ -81,6 +134,11 @@ def handler(args: argparse.Namespace) -> int:
         raise CommandError(f"--speed = {args.speed!r} m/s: must be in (0, 0.1)", 2)
     if not args.noise_um >= 0:
         raise CommandError(f"--noise-um = {args.noise_um!r}: must be >= 0", 2)
+    if not (args.settle >= 0 and math.isfinite(args.settle)):
+        raise CommandError(f"--settle = {args.settle!r} s: must be finite and >= 0", 2)
+    for flag, v in (("--max-duration", args.max_duration), ("--max-memory-mb", args.max_memory_mb)):
+        if v is not None and not (v > 0 and math.isfinite(v)):
+            raise CommandError(f"{flag} = {v!r}: must be finite and > 0", 2)
     try:
         file = find_scene(args.scene)
     except FileNotFoundError as err:
@@ -99,12 +157,53 @@ def handler(args: argparse.Namespace) -> int:
     dist = Disturbances(
         meniscus=Meniscus() if args.meniscus else None, noise_std=args.noise_um * 1e-6
     )
-    res = simulate(traj, ctrl, system, disturbances=dist, seed=args.seed, settle_time=args.settle)
+    limits = RunLimits(
+        **({} if args.max_duration is None else {"max_duration_s": args.max_duration}),
+        **({} if args.max_memory_mb is None else {"max_memory_bytes": args.max_memory_mb * 2**20}),
+    )
+    res = simulate(
+        traj,
+        ctrl,
+        system,
+        disturbances=dist,
+        seed=args.seed,
+        settle_time=args.settle,
+        limits=limits,
+    )
     summary = res.metrics(scene).summary(0)
+    outcome, message, code = _outcome(res.info, summary)
+    summary = {**summary, "outcome": outcome, "message": message}
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps({k: _json_value(v) for k, v in summary.items()}, allow_nan=False))
     else:
         print(f"scene {scene.name}, {args.controller}, {args.model} model, {args.speed:g} m/s")
         for key, value in summary.items():
             print(f"  {key}: {value:.6g}" if isinstance(value, float) else f"  {key}: {value}")
-    return 0 if summary["reached"] and not summary["collided"] else 1
+        if code:
+            print(f"magcarrier simulate: {message}", file=sys.stderr)
+    return code
+
+
+def _json_value(v: object) -> object:
+    """JSON-ready: numpy scalars to Python, non-finite floats to None."""
+    if hasattr(v, "item"):
+        v = v.item()  # type: ignore[union-attr]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _outcome(info: dict, summary: dict) -> tuple[str, str, int]:
+    """``(outcome, message, exit code)`` of the single run (see the module docstring)."""
+    stop = str(info.get("outcome", ["ok"])[0])
+    if stop != "ok":
+        return stop, str(info["stop_message"][0]), 3
+    if summary["collided"]:
+        return "collided", "the particle touched an obstacle or a channel edge", 1
+    if summary["reached"]:
+        return "reached", "goal reached without collision", 0
+    return (
+        "not_reached",
+        f"the particle did not settle at the goal (steady-state error {summary['sse_um']:.3g} µm)",
+        1,
+    )
