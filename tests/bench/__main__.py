@@ -1,6 +1,8 @@
 """Run every benchmark module and write ``results.json`` and ``BENCH.md``.
 
 ``python -m tests.bench --out figures/bench [--only field planner] [--quick]``.
+With ``--only``, the named benchmarks replace their entries in an existing
+``results.json`` and the others are kept, so one benchmark can be re-run alone.
 Each ``bench_<name>.py`` exposes ``run(quick: bool) -> dict``; the dict should
 hold a ``"summary"`` list of ``{"metric", "value", "unit", "target", "ok", "note"}``
 rows (and may hold anything else JSON-able, kept in results.json).
@@ -42,6 +44,13 @@ def main(argv: list[str] | None = None) -> int:
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "benchmarks": {},
     }
+    previous = args.out / "results.json"
+    if args.only and previous.is_file():
+        try:
+            kept = json.loads(previous.read_text()).get("benchmarks", {})
+        except (json.JSONDecodeError, AttributeError):
+            kept = {}
+        results["benchmarks"].update({k: v for k, v in kept.items() if isinstance(v, dict)})
     failed = []
     for name in names:
         print(f"[bench] {name}", flush=True)
@@ -61,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         f"Run {results['started']} on {results['machine']}.",
         "",
     ]
-    for key, res in results["benchmarks"].items():
+    for key, res in sorted(results["benchmarks"].items()):
         lines += [f"## {key}", ""]
         if "error" in res:
             lines += ["**failed**:", "", "```", res["error"], "```", ""]
