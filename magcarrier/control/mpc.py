@@ -40,11 +40,18 @@ Optimal-control problem (one per run and axis, solved every frame)
 With the reference extrapolated at its current velocity, ``r_{k+i} = r_k + i·h·v_r``,
 the planned commands ``u_0 … u_{N-1}`` minimise
 
-``Σ_{i=1..N} ((p_{k+i} - r_{k+i})/ℓ)² + λ_u Σ (u_i/u_ref)² + λ_Δ Σ ((u_i - u_{i-1})/u_ref)²``
+``Σ_{i=1..N} ((p_{k+i} - r_{k+i})/ℓ)² + λ_u Σ (δ_i/ℓ)² + λ_Δ Σ ((δ_i - δ_{i-1})/ℓ)²``
 
-subject to the box bounds above (``ℓ = length_scale``; ``u_ref`` the bound at the
-reservoir centre; ``u_{-1}`` the last command). Only ``u_0`` is applied. Positions are
-linear in the commands, so this is a box-constrained QP with a constant Hessian.
+with ``δ_i = h·g·u_i`` the displacement the command ``u_i`` produces over a frame,
+subject to the box bounds above (``ℓ = length_scale``; ``δ_{-1}`` from the last
+command). Only ``u_0`` is applied. Weighting the commands through the displacement
+they produce makes the weights independent of the plant's strength: the same
+``λ_u, λ_Δ`` give the same closed loop on the paper's plant (2 A move the particle by
+metres per second) and on the physical-core-factor model (hundreds of times weaker),
+as long as the bounds are not reached. For a still reference and an unbounded command
+the infinite-horizon closed-loop pole is ``λ_u/(P + λ_u)``, ``P = (1 + sqrt(1 + 4λ_u))/2``
+(``λ_Δ = 0``): ``λ_u = 8.5`` is a time constant of 3 frames. Positions are linear in
+the commands, so this is a box-constrained QP with a constant Hessian.
 
 Solver: OSQP (``osqp`` on PyPI, the operator-splitting QP solver of Stellato et al.
 2020). Chosen over CasADi/acados/do-mpc because the problem is a convex QP whose
@@ -92,9 +99,17 @@ if TYPE_CHECKING:  # pragma: no cover
     from magcarrier.physics.actuation import ActuationMap
     from magcarrier.physics.particle import Particle
 
-__all__ = ["MPC", "MPCState", "observer_gains"]
+__all__ = ["DEFAULT_WEIGHTS", "MPC", "MPCState", "observer_gains"]
 
 Array = NDArray[np.float64]
+
+DEFAULT_WEIGHTS = (1.0, 3.0)
+"""Default ``(λ_u, λ_Δ)``. Chosen on the paper plant with the meniscus and 1 µm noise (Fig 8
+path at 1 mm/s and 250 µm/s, Fig 15 wall path at 250 µm/s, 3 seeds) among
+``λ_u ∈ {0.1, 0.3, 1, 3}``, ``λ_Δ ∈ {1, 3, 10, 30}``: the steady-state error is
+0.42–0.54 µm for all of them (the noise floor), the ISE grows with ``λ_Δ``; (1, 3)
+keeps the ISE within 20 % of the smallest while smoothing the commands. An observer
+time of 1 s instead of 0.3 s raised the steady-state error to 9–35 µm."""
 
 
 def observer_gains(dt: float, time_constant: float) -> tuple[float, float]:
@@ -126,14 +141,15 @@ class _QP:
 
         n = mpc.horizon
         self.n, self.m, self.dt = n, m, dt
-        self.a = dt * mpc.gain * mpc.u_ref / mpc.length_scale  # position step per unit x, in ℓ
+        # x = δ/ℓ, the displacement per frame in units of ℓ, is the command unit of the QP
+        self.u_ref = mpc.length_scale / (dt * mpc.gain)
         # Decision variables z_i = Σ_{j<i} x_j (i = 1..N), the planned displacement in units
-        # of a·ℓ: the tracking cost is then diagonal and the Hessian well conditioned
+        # of ℓ: the tracking cost is then diagonal and the Hessian well conditioned
         # (with the commands x as variables it holds SᵀS, S lower-triangular ones, whose
         # condition number grows as N²). The commands are x = D z, bounded.
         d = np.eye(n) - np.eye(n, k=-1)
         dd = d @ d
-        h = 2.0 * (self.a**2 * np.eye(n) + mpc.input_weight * d.T @ d + mpc.rate_weight * dd.T @ dd)
+        h = 2.0 * (np.eye(n) + mpc.input_weight * d.T @ d + mpc.rate_weight * dd.T @ dd)
         self.rate_row = dd[0].copy()  # (DD)ᵀe₁ = first row of DD
         self.steps = np.arange(1, n + 1, dtype=float)  # i = 1..N
         p = sp.triu(sp.kron(sp.identity(m, format="csc"), sp.csc_matrix(h)), format="csc")
@@ -164,7 +180,7 @@ class MPCState(NamedTuple):
     first sample; ``est`` the observer's position estimate of the frame the next
     measurement will show (m); ``dist`` the estimated velocity disturbance ``d`` (m/s);
     ``past`` the last ``L`` commands, oldest first, shape ``(L, *batch_shape)``; ``ref``
-    the last reference (m); ``plan`` the last plan in units of ``u_ref``, shape
+    the last reference (m); ``plan`` the last plan (output unit), shape
     ``(N, *batch_shape)``; ``output`` the last command; ``fallback`` whether this
     frame's command is the fallback; ``fallbacks`` how many frames fell back;
     ``solve_time`` the last solve's wall time (s, one value for the batch); ``qp`` the
@@ -200,19 +216,21 @@ class MPC:
         ``g``: particle velocity per unit of output, (m/s)/A in ``"paper"`` mode or
         (m/s)/N in ``"force"`` mode (> 0). :meth:`for_system` sets it from the model.
     u_max : float
-        Output bound ``±u_max`` (A or N, > 0) when there is no actuation map; with one,
-        the bound at the reservoir centre is used only to scale the QP.
+        Output bound ``±u_max`` (A or N, > 0, finite) when there is no actuation map
+        (with one, the bounds come from the map).
     horizon : int
         Prediction horizon ``N``, frames (1–100); default 15 (0.5 s at 30 fps, about
         twice the closed-loop time constant the default weights give).
     length_scale : float
-        ``ℓ``: tracking error that costs as much as ``1/λ_u`` full-scale commands, m
-        (> 0); default 10 µm.
+        ``ℓ``, the unit of errors and per-frame displacements in the cost, m (> 0);
+        default 10 µm (only the QP's scaling depends on it).
     input_weight : float
-        ``λ_u`` (>= 0), weight of the normalised command; default 1e-3.
+        ``λ_u`` (>= 0), weight of the per-frame displacement the command produces,
+        relative to the tracking error; default see :data:`DEFAULT_WEIGHTS`.
     rate_weight : float
-        ``λ_Δ`` (>= 0), weight of the normalised command change (smooths the currents
-        against the measurement noise); default 0.05.
+        ``λ_Δ`` (>= 0), weight of its change from frame to frame (smooths the currents
+        against the measurement noise, does not penalise a constant speed); default
+        see :data:`DEFAULT_WEIGHTS`.
     latency_frames : int
         Camera latency ``L`` in the model, frames (0–10); default 1 (the simulator's and
         the rig's processing delay).
@@ -242,8 +260,8 @@ class MPC:
     u_max: float = 2.0
     horizon: int = 15
     length_scale: float = 10e-6
-    input_weight: float = 1e-3
-    rate_weight: float = 0.05
+    input_weight: float = DEFAULT_WEIGHTS[0]
+    rate_weight: float = DEFAULT_WEIGHTS[1]
     latency_frames: int = 1
     observer_time: float = 0.3
     actuation: ActuationMap | None = field(default=None, repr=False)
@@ -312,11 +330,6 @@ class MPC:
             kw.setdefault("actuation", system.actuation)
             kw.setdefault("particle", system.model_particle)
         return cls(**kw)
-
-    @property
-    def u_ref(self) -> float:
-        """Output unit of the normalised QP (A or N): :attr:`u_max`."""
-        return float(self.u_max)
 
     # ------------------------------------------------------------------ interface
     def init_state(self, batch_shape: int | tuple[int, ...] = ()) -> MPCState:
@@ -415,17 +428,17 @@ class MPC:
             p_now = est + l1 * innov
         v_ref = (r - ref_prev) / dt
         lower, upper = self.bounds(p_now)
-        lo_n, hi_n = lower / self.u_ref, upper / self.u_ref
+        lo_n, hi_n = lower / qp.u_ref, upper / qp.u_ref
         # linear term of the stacked QP: 2(a·c - λ_Δ (DD)ᵀe₁ u_prev), c_i = (e0 + i·h·(d - v_r))/ℓ
         h = qp.dt
         e0 = (p_now - r).reshape(-1)
         drift = (dist_new - v_ref).reshape(-1)
         c = (e0[:, None] + qp.steps[None, :] * h * drift[:, None]) / self.length_scale  # (m, N)
-        q = 2.0 * qp.a * c
-        q -= (2.0 * self.rate_weight * (u_prev.reshape(-1) / self.u_ref))[:, None] * qp.rate_row
+        q = 2.0 * c
+        q -= (2.0 * self.rate_weight * (u_prev.reshape(-1) / qp.u_ref))[:, None] * qp.rate_row
         lo = np.repeat(lo_n.reshape(-1), qp.n)
         hi = np.repeat(hi_n.reshape(-1), qp.n)
-        shifted = np.concatenate([state.plan[1:], np.zeros((1, *shape))], axis=0)  # (N, *shape)
+        shifted = np.concatenate([state.plan[1:], np.zeros((1, *shape))], axis=0) / qp.u_ref
         warm = np.clip(shifted.reshape(qp.n, -1).T, lo_n.reshape(-1, 1), hi_n.reshape(-1, 1))
         t0 = time.perf_counter()
         qp.solver.update(q=q.reshape(-1), l=lo, u=hi)
@@ -442,7 +455,8 @@ class MPC:
             plan_mn = warm
         fb = np.full(shape, not ok)
         plan = plan_mn.T.reshape(qp.n, *shape)
-        u = plan[0] * self.u_ref
+        plan = plan * qp.u_ref
+        u = plan[0]
         # predictor-form observer: estimate of the frame the next measurement shows
         applied = past[0] if lag else u
         est_next = est + l1 * innov + dt * (g * applied + dist)
@@ -478,6 +492,6 @@ class MPC:
             dist=-self.gain * u0,
             past=np.broadcast_to(u0, state.past.shape).copy(),
             ref=np.broadcast_to(np.asarray(reference, dtype=float), y.shape).copy(),
-            plan=np.broadcast_to(u0 / self.u_ref, state.plan.shape).copy(),
+            plan=np.broadcast_to(u0, state.plan.shape).copy(),
             output=u0.copy(),
         )
