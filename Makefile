@@ -11,7 +11,7 @@ SHELL  := /bin/bash
 .SHELLFLAGS := -o pipefail -ec
 # pip on this workplace prints a warning per package about absent local indexes; keep errors only
 PIPQUIET := 2>&1 | { grep -v -e 'is ignored: it is neither' -e '^  ' -e '^$$' || true; }
-APT_PACKAGES := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config make gcc
+APT_PACKAGES := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config make gcc chromium
 
 .PHONY: all venv figures test lint pytest notebooks-quick lab bench tune firmware harness apt-deps clean
 
@@ -26,9 +26,10 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# Debian packages for the firmware toolchain and the AVR simulator (installed when missing).
+# Debian packages for the firmware toolchain, the AVR simulator and the live view's browser
+# test (chromium, driven by playwright without a browser download), installed when missing.
 apt-deps:
-	@if command -v avr-gcc >/dev/null && command -v simavr >/dev/null && test -f /usr/include/simavr/sim_avr.h -o -f /usr/include/simavr/simavr/sim_avr.h; then :; \
+	@if command -v avr-gcc >/dev/null && command -v simavr >/dev/null && command -v chromium >/dev/null && test -f /usr/include/simavr/sim_avr.h -o -f /usr/include/simavr/simavr/sim_avr.h; then :; \
 	elif [ "$$(id -u)" = 0 ]; then \
 	  echo "installing Debian packages: $(APT_PACKAGES)"; \
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(APT_PACKAGES)) >/dev/null; \

@@ -32,7 +32,7 @@ __all__ = ["register"]
 
 def register(sub: Any) -> None:
     """Add ``calibrate`` to the ``rig`` command's sub-parsers."""
-    from magcarrier.cli.rig import _imperfections, _positive
+    from magcarrier.cli.rig import _imperfections, _positive, _view_options
 
     p = sub.add_parser("calibrate", help="measure the plant (coil factors, latency, drift)")
     p.add_argument("--port", help="serial port of the Arduino (e.g. /dev/ttyACM0)")
@@ -60,6 +60,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--pulse", type=_positive("--pulse"), help="pulse length, s (default 0.5)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    _view_options(p)
     _imperfections(p)
     p.set_defaults(func=_calibrate)
 
@@ -148,7 +149,7 @@ def _loop_parts(protocol: Any) -> tuple[Any, Any, Any]:
 
 
 def _record_sim(args: argparse.Namespace, protocol: Any, meta: dict, status: Any) -> Any:
-    from magcarrier.cli.rig import _check_version, _one_line, _sim_options
+    from magcarrier.cli.rig import _check_version, _one_line, _run_viewed, _sim_options
     from magcarrier.rig.dataset import Recorder
     from magcarrier.rig.plant_calibration import load_calibration
     from magcarrier.rig.simulated_rig import BoardUnavailable, SimRig
@@ -167,7 +168,7 @@ def _record_sim(args: argparse.Namespace, protocol: Any, meta: dict, status: Any
         model = {"core_factor": rig.settings["core_factor"]}
         rec = Recorder(args.out, args.name, {**meta, **rig.meta(), "model": model})
         loop = rig.build_loop(traj, controller, recorder=rec, config=config, on_status=status)
-        return loop.run()
+        return _run_viewed(args, loop)
     finally:
         rig.close()
 
@@ -175,7 +176,7 @@ def _record_sim(args: argparse.Namespace, protocol: Any, meta: dict, status: Any
 def _record_hw(args: argparse.Namespace, protocol: Any, meta: dict, status: Any) -> Any:
     from dataclasses import asdict
 
-    from magcarrier.cli.rig import _check_version, _one_line, _open_link, _safe_stop
+    from magcarrier.cli.rig import _check_version, _one_line, _open_link, _run_viewed, _safe_stop
     from magcarrier.control.simulator import physical_core_factor
     from magcarrier.rig.cameras import CameraError, open_camera
     from magcarrier.rig.coil_calibration import CoilCalibration
@@ -224,7 +225,7 @@ def _record_hw(args: argparse.Namespace, protocol: Any, meta: dict, status: Any)
             tracker=rig_tracker(system, fps=camera.fps, pixel_size=cal.pixel_size),
             on_status=status,
         )  # fmt: skip
-        return loop.run()
+        return _run_viewed(args, loop)
     finally:
         _safe_stop(link)
         if camera is not None:

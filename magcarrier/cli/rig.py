@@ -115,6 +115,7 @@ def register(subparsers: Any) -> None:
         "--calibration", help="plant calibration file (rig calibrate) for the host's model"
     )
     run.add_argument("--truth", help="--sim: the simulated rig's true plant (a calibration file)")
+    _view_options(run)  # issue 14 (H14): live view
 
     from magcarrier.cli import _rig_calibrate  # issue 14 (H14): rig calibrate
 
@@ -503,7 +504,37 @@ def _record_and_run(args, name, meta, tracker, make_loop):
     from magcarrier.rig.dataset import Recorder
 
     rec = Recorder(args.out, name, {**meta, "tracker": tracker.info()})
-    return make_loop({"recorder": rec, "tracker": tracker}).run()
+    loop = make_loop({"recorder": rec, "tracker": tracker})
+    return _run_viewed(args, loop, meta.get("scene"))  # issue 14 (H14): --view
+
+
+def _view_options(p: argparse.ArgumentParser) -> None:
+    """``--view`` and its port/host (issue 14)."""
+    p.add_argument("--view", action="store_true", help="serve a live view of the run (browser)")
+    p.add_argument("--view-port", type=int, default=8765, help="live view TCP port (0: any free)")
+    p.add_argument(
+        "--view-host", default="127.0.0.1", help="live view interface (default loopback only)"
+    )
+
+
+def _run_viewed(args: argparse.Namespace, loop: Any, scene: Any = None) -> Any:
+    """Run ``loop``, with the live view when ``--view`` was given (issue 14)."""
+    if not getattr(args, "view", False):
+        return loop.run()
+    from magcarrier.rig.live_view import LiveView, attach, scene_obstacles
+    from magcarrier.validation import ParameterError
+
+    try:
+        view = LiveView(args.view_port, args.view_host, obstacles=scene_obstacles(scene))
+    except ParameterError as err:
+        raise CommandError(_one_line(err)) from None
+    print(f"live view: {view.url}", file=sys.stderr, flush=True)
+    try:
+        result = attach(loop, view).run()
+        view.finish(result.outcome)
+        return result
+    finally:
+        view.close()
 
 
 def _run_sim(args, trajectory, controller, config, name, meta, status_line):
@@ -663,9 +694,9 @@ def _replay(args: argparse.Namespace) -> int:
     if counts:
         print(f"{mark}events: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     if args.plot:
-        from magcarrier.plotting.rig import plot_run
+        from magcarrier.experiments.rig_tracking import replay_figure
 
-        fig = plot_run(ds, scene)
+        fig = replay_figure(ds, scene)
         out = Path(args.plot)
         out.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(out, dpi=130, bbox_inches="tight")

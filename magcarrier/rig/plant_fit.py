@@ -27,7 +27,9 @@ sandwich ``(JᵀJ)⁻¹ (Σ_{|l|≤2} Σ_k s_k s_{k+l}ᵀ) (JᵀJ)⁻¹`` over t
 ``s_k = J_kᵀ r_k``: the velocity of differenced detections has a lag-one correlation
 of −½, which the plain ``s²(JᵀJ)⁻¹`` would ignore.
 
-Bad datasets raise :class:`CalibrationDataError` naming what is missing: the
+A second pass drops outlier frame pairs (beyond ``outlier_sigma`` robust standard
+deviations: a watchdog trip that switched the coils off for a frame, a glitch of the
+detector) and refits. Bad datasets raise :class:`CalibrationDataError` naming what is missing: the
 particle never moved, a coil never driven, a lost particle, too few frames.
 """
 
@@ -82,6 +84,9 @@ class FitOptions:
         Smallest number of usable frame pairs.
     hac_lags : int
         Lags of the sandwich standard errors, 0-10.
+    outlier_sigma : float
+        Frame pairs whose residual exceeds this many robust standard deviations are
+        dropped before the second pass, > 2.
     """
 
     max_latency: int = 5
@@ -90,6 +95,7 @@ class FitOptions:
     min_drive: float = 1e-3
     min_frames: int = 100
     hac_lags: int = 2
+    outlier_sigma: float = 8.0
 
     def __post_init__(self) -> None:
         require_int("max_latency", self.max_latency, minimum=0, maximum=10)
@@ -98,6 +104,7 @@ class FitOptions:
         require_positive("min_drive", self.min_drive)
         require_int("min_frames", self.min_frames, minimum=12)
         require_int("hac_lags", self.hac_lags, minimum=0, maximum=10)
+        require(self.outlier_sigma > 2, "outlier_sigma", self.outlier_sigma, "> 2")
 
 
 @dataclass
@@ -335,14 +342,29 @@ def fit_plant(
             return ((v - model(theta, mid, cur)) / _SCALE).ravel()
 
         sol = least_squares(resid, theta0, method="trf", x_scale="jac")
+        # second pass without outlier frames (a watchdog trip, a detector glitch): beyond
+        # opts.outlier_sigma robust standard deviations (MAD) on either axis
+        r = sol.fun.reshape(-1, 2)
+        sigma = 1.4826 * np.median(np.abs(r - np.median(r, axis=0)), axis=0)
+        keep = np.all(np.abs(r) <= opts.outlier_sigma * np.maximum(sigma, 1e-12), axis=1)
+        if not keep.all():
+            k, v, mid, dt = k[keep], v[keep], mid[keep], dt[keep]
+            cur = tuple(c[keep] for c in cur)
+
+            def resid(
+                theta: NDArray[np.float64], v: Any = v, mid: Any = mid, cur: Any = cur
+            ) -> Any:
+                return ((v - model(theta, mid, cur)) / _SCALE).ravel()
+
+            sol = least_squares(resid, sol.x, method="trf", x_scale="jac")
         costs[lag] = 2.0 * sol.cost
-        fits[int(lag)] = (sol, k, v, mid, cur, dt, drive)
+        fits[int(lag)] = (sol, k, v, mid, cur, dt, drive, int((~keep).sum()))
     if not fits:
         raise CalibrationDataError(
             f"fewer than {opts.min_frames} consecutive frame pairs with detections"
         )
     best = int(lags[np.argmin(costs)])
-    sol, k, v, mid, cur, dt, drive = fits[best]
+    sol, k, v, mid, cur, dt, drive, rejected = fits[best]
     cov = _sandwich(sol.jac, sol.fun, opts.hac_lags)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     theta = sol.x
@@ -389,6 +411,7 @@ def fit_plant(
                 "latencies_tried": lags.tolist(),
                 "costs_um2_s2": [float(c) for c in costs],
                 "frame_pairs": int(k.size),
+                "outlier_pairs_dropped": rejected,
                 "rms_residual_m_s": float(np.sqrt(np.mean((sol.fun * _SCALE) ** 2))),
                 "standard_errors": f"Jacobian sandwich, {opts.hac_lags} lags",
                 "drive_A2s": drive.tolist(),

@@ -1,0 +1,82 @@
+"""Plant calibration targets (issue 14) on lockstep simulated rigs with unseen true plants.
+
+:mod:`magcarrier.experiments.rig_calibration`: 20 trials (``quick``: 2), each an unseen
+true plant (coil factors 0.75-1.1 × the model's, latency 0-3 frames, a drift, meniscus
+and Brownian motion on) calibrated by the default protocol through the ordinary loop
+and fitted; then 20 seeds per arm (``quick``: 0) of a closed-loop A-NPID run on a
+mismatched plant without and with the calibration. Lockstep runs: the numbers do not
+depend on machine load (only the wall time does).
+
+Targets: every coil within 5 % and inside its 2σ interval in ≥ 90 % of the trials, the
+latency exact in every trial, the calibration run ≤ 90 s of rig time; the closed-loop
+change of ISE and SSE with its 95 % interval over the paired seeds (improvement = < 0).
+"""
+
+from __future__ import annotations
+
+
+def run(quick: bool) -> dict:
+    from magcarrier.experiments import rig_calibration as rc
+
+    params = rc.Params(n_trials=2 if quick else 20, n_seeds=0 if quick else 20)
+    res = rc.run(params)
+    s = rc.summary(res)
+    note = f"{s['trials']} unseen plants, lockstep simulated rig"
+    rows = [
+        {
+            "metric": "trials with every coil factor within 5 % and inside 2σ",
+            "value": s["trials_ok_fraction"] * 100,
+            "unit": "%",
+            "target": ">= 90",
+            "ok": s["trials_ok_fraction"] >= 0.9,
+            "note": note,
+        },
+        {
+            "metric": "largest coil factor error",
+            "value": s["max_abs_rel_error"] * 100,
+            "unit": "%",
+            "target": "<= 5",
+            "ok": s["max_abs_rel_error"] <= 0.05,
+            "note": note,
+        },
+        {
+            "metric": "coil factors inside their 2σ interval",
+            "value": s["within_2se_fraction"] * 100,
+            "unit": "%",
+            "target": "",
+            "ok": None,
+            "note": "about 95 % if the standard errors are right",
+        },
+        {
+            "metric": "latency exact",
+            "value": s["latency_exact_fraction"] * 100,
+            "unit": "%",
+            "target": "100",
+            "ok": s["latency_exact_fraction"] == 1.0,
+            "note": "true latency 0-3 frames",
+        },
+        {
+            "metric": "calibration run, rig time",
+            "value": s["rig_time_max_s"],
+            "unit": "s",
+            "target": "<= 90",
+            "ok": s["rig_time_max_s"] <= 90.0,
+            "note": f"protocol schedule {s['protocol_duration_s']:.1f} s",
+        },
+    ]
+    for name, label, unit in (("ise", "ISE", "mm²·s"), ("sse", "SSE", "µm")):
+        if f"{name}_change_pct" not in s:
+            continue
+        lo, hi = s[f"{name}_change_ci95_pct"]
+        rows.append(
+            {
+                "metric": f"closed-loop {label} change with the calibration",
+                "value": s[f"{name}_change_pct"],
+                "unit": "%",
+                "target": "< 0 (improves)",
+                "ok": hi < 0,
+                "note": f"95 % CI [{lo:+.1f}, {hi:+.1f}] %, {s['closed_loop_seeds']} seeds; "
+                f"{s[f'{name}_uncalibrated_mean']:.3g} → {s[f'{name}_calibrated_mean']:.3g} {unit}",
+            }
+        )
+    return {"summary": rows, "details": s}

@@ -1,0 +1,176 @@
+"""The live view of a rig run (issue 14): server, Stop through the Ctrl-C path, a real browser.
+
+The browser test drives the Debian ``chromium`` (``make apt-deps`` installs it) with
+Playwright's Python API (no browser download); it skips, saying why, only where
+Chromium or Playwright is not installed.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import threading
+import time
+import urllib.request
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from magcarrier.rig.live_view import LiveView, ViewedCamera, attach, plotly_js_path
+from magcarrier.validation import ParameterError
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _get(url: str) -> tuple[int, bytes, str]:
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return r.status, r.read(), r.headers.get("Content-Type", "")
+
+
+def _row(k: int) -> dict:
+    return {
+        "t_s": k / 30, "frame_index": k, "err_x_m": 1e-6 * k, "err_y_m": -2e-6, "i_px_A": 0.1,
+        "i_mx_A": 0.0, "i_py_A": 0.05, "i_my_A": 0.0, "latency_s": 2e-3, "dropped_frames": 0,
+        "det_x_px": 320.0, "det_y_px": 240.0, "det_radius_px": 7.0, "est_x_m": 0.0,
+        "est_y_m": 0.0, "ref_x_m": 1e-4, "ref_y_m": 0.0,
+    }  # fmt: skip
+
+
+def test_server_serves_page_state_frame_and_stop():
+    frame = SimpleNamespace(image=np.full((48, 64, 3), 90, np.uint8), index=0)
+    with LiveView(0, to_pixels=lambda xy: np.asarray(xy) / 7e-6 + [32, 24]) as view:
+        code, body, ctype = _get(view.url)
+        assert code == 200 and b"plotly.min.js" in body and "text/html" in ctype
+        assert b"cdn" not in body.lower()  # offline: the page loads nothing from elsewhere
+        code, js, _ = _get(view.url + "plotly.min.js")
+        assert js == plotly_js_path().read_bytes()
+        assert urllib.request.urlopen(view.url + "frame.jpg", timeout=5).status == 204
+        view.offer_frame(frame)
+        for k in range(5):
+            view.offer_row(_row(k))
+        code, jpg, ctype = _get(view.url + "frame.jpg")
+        assert ctype == "image/jpeg" and jpg[:2] == b"\xff\xd8"
+        state = json.loads(_get(view.url + "state")[1])
+        assert state["rows"] == 5 and state["outcome"] == "running"
+        assert state["history"]["err_x_um"] == pytest.approx([0, 1, 2, 3, 4])
+        assert state["history"]["i_px_mA"] == pytest.approx([100.0] * 5)
+        req = urllib.request.Request(view.url + "stop", data=b"", method="POST")
+        assert urllib.request.urlopen(req, timeout=5).status == 200
+        with pytest.raises(KeyboardInterrupt):  # the loop's Ctrl-C path
+            view.offer_row(_row(5))
+        assert json.loads(_get(view.url + "state")[1])["outcome"] == "stopping"
+        with pytest.raises(urllib.error.HTTPError):
+            _get(view.url + "nothing")
+
+
+def test_view_counts_its_own_drops_and_validates_the_port():
+    with LiveView(0) as view:
+        for k in range(4):  # never fetched: the view drops them, the loop does not wait
+            view.offer_frame(SimpleNamespace(image=np.zeros((4, 4, 3), np.uint8), index=k))
+        assert view.view_drops == 3
+    with pytest.raises(ParameterError, match="port"):
+        LiveView(80)
+    with LiveView(0) as a, pytest.raises(ParameterError, match="free TCP port"):
+        LiveView(a.port)
+
+
+def test_viewed_camera_passes_frames_through():
+    class Cam:
+        fps, dropped = 30.0, 0
+
+        def read(self, timeout_s=1.0):
+            return SimpleNamespace(image=np.zeros((2, 2, 3), np.uint8), index=7)
+
+    with LiveView(0) as view:
+        cam = ViewedCamera(Cam(), view)
+        assert cam.read().index == 7 and cam.fps == 30.0
+        assert view._frame.index == 7
+
+
+def _sim_run(tmp_path: Path, view: LiveView, duration_s: float = 60.0):
+    """A lockstep simulated run of the paper scene, its loop attached to ``view``."""
+    from magcarrier.planning.scene import Scene, scene_path
+    from magcarrier.rig.dataset import Recorder
+    from magcarrier.rig.loop import LoopConfig
+    from magcarrier.rig.session import plan_reference, rig_controller
+    from magcarrier.rig.simulated_rig import SimRig
+
+    scene = Scene.load(scene_path("paper"))
+    _, traj = plan_reference(scene, 58e-6)
+    rig = SimRig(traj, board="auto", seed=1)
+    rec = Recorder(tmp_path, "view", rig.meta())
+    loop = rig.build_loop(
+        traj, rig_controller("anpid"), recorder=rec, config=LoopConfig(max_duration_s=duration_s)
+    )
+    return rig, attach(loop, view)
+
+
+def test_stop_in_the_view_ends_a_simulated_run_as_interrupted(tmp_path):
+    from magcarrier.rig.dataset import load
+
+    with LiveView(0) as view:
+        rig, loop = _sim_run(tmp_path, view)
+        stopper = threading.Timer(4.0, view.stop_requested.set)
+        stopper.start()
+        try:
+            res = loop.run()
+        finally:
+            stopper.cancel()
+            rig.close()
+    assert res.outcome == "interrupted"
+    ds = load(res.path)
+    assert ds.meta["coils_off"] == "host" and ds.n_rows == res.frames
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian chromium is not installed (make apt-deps)")
+def test_browser_sees_frames_and_plots_update_and_stops_the_run(tmp_path):
+    pw = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+    from magcarrier.rig.dataset import load
+
+    with LiveView(0) as view:
+        rig, loop = _sim_run(tmp_path, view)
+        box: dict = {}
+        worker = threading.Thread(target=lambda: box.update(res=loop.run()), daemon=True)
+        worker.start()
+        try:
+            with pw.sync_playwright() as p:
+                browser = p.chromium.launch(
+                    executable_path=CHROMIUM,
+                    args=["--headless", "--no-sandbox", "--disable-gpu",
+                          "--disable-background-networking", "--disable-dev-shm-usage"],
+                )  # fmt: skip
+                page = browser.new_page(viewport={"width": 1200, "height": 1000})
+                page.goto(view.url)
+                page.wait_for_function("(+document.body.dataset.images || 0) >= 3", timeout=60_000)
+                page.wait_for_function("(+document.body.dataset.updates || 0) >= 3", timeout=60_000)
+                f0 = int(page.evaluate("document.body.dataset.frame"))
+                page.wait_for_function(f"+document.body.dataset.frame > {f0 + 10}", timeout=60_000)
+                n_err = page.evaluate("document.getElementById('err').data[0].x.length")
+                assert n_err > 5  # the scrolling plot holds the run's rows
+                shot = Path("figures/rig_live_view.png")
+                shot.parent.mkdir(parents=True, exist_ok=True)
+                page.screenshot(path=str(shot))
+                page.click("#stop")
+                worker.join(60)
+                assert not worker.is_alive()
+                page.wait_for_timeout(500)
+                browser.close()
+        finally:
+            view.stop_requested.set()
+            worker.join(60)
+            rig.close()
+    res = box["res"]
+    assert res.outcome == "interrupted"
+    ds = load(res.path)
+    assert ds.meta["outcome"] == "interrupted" and ds.meta["coils_off"] == "host"
+    assert ds.n_rows == res.frames  # every frame recorded
+    assert np.all(np.diff(ds["frame_index"]) >= 1)
+
+
+def test_page_waits_for_first_frame_without_error():
+    with LiveView(0) as view:
+        state = json.loads(_get(view.url + "state")[1])
+        assert state["rows"] == 0 and state["history"]["t_s"] == []
+        time.sleep(0.05)
