@@ -228,6 +228,16 @@ class Scene:
     ------
     ParameterError
         Naming the entry (``start``, ``edge[1]``, ``obstacle[0].radius`` …) and the problem.
+
+    Examples
+    --------
+    >>> from magcarrier import Scene
+    >>> from magcarrier.planning import find_scene
+    >>> scene = Scene.load(find_scene("paper"))  # data/scenes/paper.toml
+    >>> len(scene.obstacles), (scene.start * 1e3).tolist(), (scene.goal * 1e3).tolist()  # mm
+    (3, [-1.3, -0.91], [1.3, 0.7])
+    >>> bool(scene.clearance([scene.start])[0] > 0)
+    True
     """
 
     name: str
@@ -614,7 +624,8 @@ def _check_reservoir(scene: Scene) -> None:
             continue
         hint = ""
         for unit, scale in (("millimetres", 1e-3), ("micrometres", 1e-6)):
-            if worst * scale <= h:
+            # in that unit the scene fits the reservoir, and is not plausibly metres
+            if 10 * h <= worst and worst * scale <= h:
                 hint = (
                     f"; the coordinates look like {unit}: scenes are in metres "
                     f"(e.g. {1.5:g} mm = 1.5e-3)"
