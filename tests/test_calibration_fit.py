@@ -283,7 +283,8 @@ def test_simrig_calibration_run_recovers_its_truth(tmp_path):
     )
     proto = CalibrationProtocol(positions=((0.0, 0.0),), currents=(0.25,), lead_s=0.5)
     traj = proto.reference()
-    with SimRig(traj, truth=truth, board="standin", seed=5) as rig:
+    lockstep = {"watchdog_timeout_s": 2.0, "link_timeout_s": 0.5}  # load-independent
+    with SimRig(traj, truth=truth, board="standin", seed=5, **lockstep) as rig:
         rec = Recorder(
             tmp_path, "cal", {"kind": "calibration", **rig.meta(), "model": {"core_factor": CF}}
         )

@@ -99,7 +99,7 @@ def _sim_run(tmp_path: Path, view: LiveView, duration_s: float = 60.0):
 
     scene = Scene.load(scene_path("paper"))
     _, traj = plan_reference(scene, 58e-6)
-    rig = SimRig(traj, board="auto", seed=1)
+    rig = SimRig(traj, board="auto", seed=1, watchdog_timeout_s=2.0, link_timeout_s=0.5)
     rec = Recorder(tmp_path, "view", rig.meta())
     loop = rig.build_loop(
         traj, rig_controller("anpid"), recorder=rec, config=LoopConfig(max_duration_s=duration_s)
@@ -124,6 +124,13 @@ def test_stop_in_the_view_ends_a_simulated_run_as_interrupted(tmp_path):
     assert ds.meta["coils_off"] == "host" and ds.n_rows == res.frames
 
 
+def test_simrig_watchdog_option_is_validated():
+    from magcarrier.rig.simulated_rig import SimRigOptions
+
+    with pytest.raises(ParameterError, match="watchdog_timeout_s"):
+        SimRigOptions(watchdog_timeout_s=10.0)
+
+
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian chromium is not installed (make apt-deps)")
 def test_browser_sees_frames_and_plots_update_and_stops_the_run(tmp_path):
     pw = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
@@ -142,11 +149,12 @@ def test_browser_sees_frames_and_plots_update_and_stops_the_run(tmp_path):
                           "--disable-background-networking", "--disable-dev-shm-usage"],
                 )  # fmt: skip
                 page = browser.new_page(viewport={"width": 1200, "height": 1000})
-                page.goto(view.url)
-                page.wait_for_function("(+document.body.dataset.images || 0) >= 3", timeout=60_000)
-                page.wait_for_function("(+document.body.dataset.updates || 0) >= 3", timeout=60_000)
+                page.goto(view.url, wait_until="domcontentloaded", timeout=120_000)
+                wait = 120_000  # generous: the machine may be shared
+                page.wait_for_function("(+document.body.dataset.images || 0) >= 3", timeout=wait)
+                page.wait_for_function("(+document.body.dataset.updates || 0) >= 3", timeout=wait)
                 f0 = int(page.evaluate("document.body.dataset.frame"))
-                page.wait_for_function(f"+document.body.dataset.frame > {f0 + 10}", timeout=60_000)
+                page.wait_for_function(f"+document.body.dataset.frame > {f0 + 10}", timeout=wait)
                 n_err = page.evaluate("document.getElementById('err').data[0].x.length")
                 assert n_err > 5  # the scrolling plot holds the run's rows
                 shot = Path("figures/rig_live_view.png")

@@ -159,6 +159,8 @@ def _record_sim(args: argparse.Namespace, protocol: Any, meta: dict, status: Any
         opts["truth"] = load_calibration(args.truth)
     traj, controller, config = _loop_parts(protocol)
     try:
+        if args.lockstep:  # lockstep: no wall-time watchdog trips from a loaded machine
+            opts.update(watchdog_timeout_s=2.0, link_timeout_s=0.5)
         rig = SimRig(traj, board=args.board, fps=args.fps, realtime=not args.lockstep,
                      seed=args.seed, **opts)  # fmt: skip
     except BoardUnavailable as err:

@@ -47,6 +47,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
 __all__ = [
+    "LOCKSTEP",
     "Params",
     "Result",
     "calibrate_sim",
@@ -57,6 +58,11 @@ __all__ = [
     "section",
     "tables",
 ]
+
+LOCKSTEP = {"realtime": False, "watchdog_timeout_s": 2.0, "link_timeout_s": 0.5}
+"""Simulated-rig options of the study: lockstep, with the firmware's watchdog and the link's
+timeout long enough that a loaded machine's stalls do not trip them (results independent
+of machine load; :class:`~magcarrier.rig.simulated_rig.SimRigOptions`)."""
 
 QUICK_PROTOCOL = CalibrationProtocol(positions=((0.0, 0.0),), currents=(0.25,), lead_s=0.5)
 """The quick mode's protocol: one position, one current (4 pulses, about 7 s of rig time)."""
@@ -188,7 +194,7 @@ def calibrate_sim(
     Returns the fit and the run's rig time, s.
     """
     traj = protocol.reference()
-    with SimRig(traj, truth=truth, board=board, seed=seed) as rig:
+    with SimRig(traj, truth=truth, board=board, seed=seed, **LOCKSTEP) as rig:
         meta = {
             "kind": KIND,
             "protocol": protocol.to_dict(),
@@ -223,7 +229,7 @@ def closed_loop_run(
     path = np.array([[-0.8e-3, -0.4e-3], [0.8e-3, 0.4e-3]])
     traj = Trajectory.from_path(path, speed=speed)
     config = LoopConfig(settle_s=1.0, timeout_after_end_s=3.0)
-    with SimRig(traj, truth=truth, board=board, seed=seed) as rig:
+    with SimRig(traj, truth=truth, board=board, seed=seed, **LOCKSTEP) as rig:
         rec = Recorder(root, f"loop-{seed}", rig.meta())
         res = rig.build_loop(
             traj, rig_controller("anpid"), recorder=rec, config=config, calibration=calibration

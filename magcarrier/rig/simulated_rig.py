@@ -386,6 +386,13 @@ class SimRigOptions:
         link's default: the AVR simulator, paced to wall time, stalls for tens
         of ms on a loaded machine; the firmware's 200 ms watchdog still bounds
         how long the coils stay on without the host).
+    watchdog_timeout_s : float, optional
+        Host-silence watchdog of the firmware, s, in [0.01, 5] (None: the firmware's
+        default, 200 ms). The watchdog runs in wall time; a *lockstep* run on a heavily
+        loaded machine can stall longer than 200 ms between two commands, which trips it
+        and switches the coils off for a frame the simulated physics never waited for:
+        lockstep studies that must not depend on machine load set it longer (with a
+        longer ``link_timeout_s``).
     """
 
     board: BoardKind = "auto"
@@ -407,6 +414,7 @@ class SimRigOptions:
     coils: CoilCalibration | None = None
     render_config: Any = None
     link_timeout_s: float = 0.1
+    watchdog_timeout_s: float | None = None
 
     def __post_init__(self) -> None:
         require(self.board in ("auto", "simavr", "standin"), "board", self.board,
@@ -425,6 +433,8 @@ class SimRigOptions:
         if self.duration_s is not None:
             require_positive("duration_s", self.duration_s)
         require_positive("link_timeout_s", self.link_timeout_s)
+        if self.watchdog_timeout_s is not None:
+            require_in_range("watchdog_timeout_s", self.watchdog_timeout_s, 0.01, 5.0)
 
     @property
     def true_latency_frames(self) -> int:
@@ -513,6 +523,7 @@ class SimRig:
             "mismatch": None if mismatch is None else asdict(mismatch),
             "latency_frames": latency,
             "truth": None if truth is None else truth.to_dict(),
+            "watchdog_timeout_s": opts.watchdog_timeout_s,
             "detector": "magcarrier.vision.detect on rendered frames",
         }
         self.mode = opts.mode
@@ -532,6 +543,8 @@ class SimRig:
         self.camera: Any = None
         try:
             self.link = FirmwareLink.open(self.board.port, timeout=opts.link_timeout_s)
+            if opts.watchdog_timeout_s is not None:
+                self.link.config(watchdog_timeout_s=opts.watchdog_timeout_s)
             self.status = self.link.status()
             self.disturbances = Disturbances(
                 meniscus=Meniscus() if opts.meniscus else None, brownian=opts.brownian
