@@ -679,10 +679,12 @@ def _replay(args: argparse.Namespace) -> int:
             "(--allow-incomplete replays it marked as such)",
             EXIT_NOT_CLEAN,
         )
-    mark = "" if ds.complete else f"[{ds.state.upper()}: {ds.state_reason}] "
+    mark = "" if ds.complete else f"[{ds.state.upper()}] "
     scene = _scene(args.scene) if args.scene else None
     m = run_metrics(ds, scene)
     print(f"{mark}dataset {ds.path} ({ds.n_rows} frames, outcome {ds.outcome}, {ds.state})")
+    if not ds.complete:
+        print(f"{mark}{ds.state_reason}: the numbers below are not those of a whole run")
     print(f"{mark}ISE x {m['ise_x_mm2s']:.4g} mm²·s, ISE y {m['ise_y_mm2s']:.4g} mm²·s")
     print(f"{mark}steady-state error {m['sse_um']:.3g} µm, max deviation {m['max_dev_um']:.3g} µm")
     if m.get("latency_p99_ms") is not None:
