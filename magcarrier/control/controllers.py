@@ -222,6 +222,15 @@ class PID:
         Output limits (``u_min < u_max``; ±inf for none).
     derivative_on : {"measurement", "error"}
         Signal the derivative acts on (see the module docstring).
+
+    Examples
+    --------
+    >>> from magcarrier import PID
+    >>> pid = PID(kp=[1.0, 2.0], ki=0.5)  # a batch of two gain sets
+    >>> state = pid.init_state(2)
+    >>> state, u = pid.step(state, reference=[1.0, 1.0], measurement=[0.0, 0.0], dt=0.1)
+    >>> u.tolist()
+    [1.0, 2.0]
     """
 
     kp: ArrayLike = 1.0
@@ -392,6 +401,15 @@ class NPID(PID):
     v1, v2, v3 : float or array_like
         Scales of the non-linear terms (>= 0), in the unit of ``kp``, ``ki``, ``kd``;
         1 is Eq 24 as printed (see the module docstring).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from magcarrier import NPID
+    >>> npid = NPID(kp=2.0, w1=1.0)
+    >>> _, u = npid.step(npid.init_state(), reference=1.0, measurement=0.0, dt=0.1)
+    >>> bool(np.isclose(u, (2.0 + np.cosh(1.0)) * 1.0))  # (kp + cosh(w1·e))·e for e = 1
+    True
     """
 
     w1: ArrayLike = 0.0
@@ -441,6 +459,16 @@ class ANPID(NPID):
         Regulariser ``α`` of the normalised rule, unit of ``σ_p²`` (m² for ``K = 1``),
         > 0; ignored by ``"mit"``. Below ``|σ_p| ≈ sqrt(α)`` the adaptation fades out
         (it acts as a soft dead zone against measurement noise).
+
+    Examples
+    --------
+    >>> from magcarrier import ANPID
+    >>> anpid = ANPID(kp=2.0, gamma1=1.0, tm=0.5)
+    >>> state = anpid.init_state()
+    >>> for _ in range(3):
+    ...     state, u = anpid.step(state, reference=1.0, measurement=0.0, dt=0.1)
+    >>> bool(state.kp > 2.0)  # the MIT rule raised kp while the output lags the model
+    True
     """
 
     gamma1: ArrayLike = 0.0

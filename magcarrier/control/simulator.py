@@ -101,6 +101,13 @@ class System:
         Current limit, A.
     b : float or None
         ``b`` (T²/m) for ``"force"`` allocation without a map.
+
+    Examples
+    --------
+    >>> from magcarrier import System
+    >>> system = System.build("paper")  # Eq 14 plant, allocation in current
+    >>> system.mode, type(system.plant).__name__, system.i_max
+    ('paper', 'PaperPlant', 2.0)
     """
 
     plant: Plant
@@ -413,6 +420,19 @@ def simulate(
     ParameterError
         On inconsistent batch sizes or invalid settings, or a run over ``limits``'
         budget (before anything is allocated).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from magcarrier import PID, System, Trajectory, simulate
+    >>> system = System.build("paper")
+    >>> ref = Trajectory.from_path([[0.0, 0.0], [1e-3, 0.0]], speed=250e-6)
+    >>> s, lim = system.output_scale, system.output_limit
+    >>> pid = PID(kp=np.array([5.0, 25.0]) * s, u_min=-lim, u_max=lim)  # two runs
+    >>> res = simulate(ref, pid, system, settle_time=1.0, engine="numpy")
+    >>> m = res.metrics()
+    >>> res.batch, m.reached.tolist(), bool(m.sse[1] < m.sse[0])
+    (2, [True, True], True)
     """
     from magcarrier.planning.trajectory import Trajectory
 

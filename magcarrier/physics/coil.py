@@ -64,6 +64,15 @@ class Coil:
         Factor multiplying the air-core field (the paper's μr = 100); > 0.
     core_length : float
         Length of the steel core ``l_c`` (m); 80 mm (used by :mod:`magcarrier.physics.iron_core`).
+
+    Examples
+    --------
+    >>> from magcarrier import Coil
+    >>> coil = Coil()  # the paper's electromagnet
+    >>> coil.n_radial, coil.n_axial
+    (14, 100)
+    >>> f"{coil.axial_field(15e-3, 1.0) * 1e3:.0f} mT"  # on the axis, 15 mm from the face, 1 A
+    '341 mT'
     """
 
     turns: int = 1400

@@ -46,6 +46,16 @@ class CoilArray:
         The electromagnet (default: the paper's).
     face_distance : float
         Distance from the reservoir centre to each coil face (m); 15 mm.
+
+    Examples
+    --------
+    >>> from magcarrier import CoilArray
+    >>> coils = CoilArray()
+    >>> (coils.face_centres * 1e3).round(1).tolist()  # mm
+    [[15.0, 0.0, 0.0], [-15.0, 0.0, 0.0], [0.0, 15.0, 0.0], [0.0, -15.0, 0.0]]
+    >>> g = coils.grad_b2([[0.0, 0.0, 0.0]], [1.0, 0.0, 0.0, 0.0])  # +x coil at 1 A
+    >>> bool(g[0, 0] > 0), g[0, 1:].tolist()  # ∇|B|² at the centre points at the +x coil
+    (True, [0.0, 0.0])
     """
 
     coil: Coil = field(default_factory=Coil)

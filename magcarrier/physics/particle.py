@@ -57,6 +57,18 @@ class Particle:
     force_model : {"paper", "induced"}
         ``"paper"`` (default): Eq 4 as printed, ``F = a₀∇B²``; ``"induced"``: the force of
         an induced moment, ``∇(½ m·B) = (a₀/2)∇B²`` (see the module docstring).
+
+    Examples
+    --------
+    >>> from magcarrier import Particle
+    >>> p = Particle()
+    >>> round(p.radius * 1e6)  # µm
+    50
+    >>> f = p.force([18.8, 0.0, 0.0])  # for ∇|B|² = 18.8 T²/m along x
+    >>> f"{f[0] * 1e6:.2f} µN"
+    '1.14 µN'
+    >>> f"{p.drag_coefficient:.3g} N s/m"  # Stokes, 6πηr
+    '9.42e-07 N s/m'
     """
 
     diameter: float = 100e-6

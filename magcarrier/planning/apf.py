@@ -595,6 +595,16 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
     TypeError
         When ``scene`` is not a :class:`Scene` (e.g. a scene name) or ``params`` not
         an :class:`APFParams`.
+
+    Examples
+    --------
+    >>> from magcarrier import Scene, plan
+    >>> from magcarrier.planning import find_scene
+    >>> res = plan(Scene.load(find_scene("paper")))
+    >>> res.status, res.path.shape[1]
+    ('reached', 2)
+    >>> bool(res.min_clearance > 0), bool(res.length > 0)
+    (True, True)
     """
     if not isinstance(scene, Scene):
         hint = (

@@ -149,6 +149,16 @@ class Trajectory:
     ------
     ParameterError
         On non-finite values, mismatched shapes or non-increasing times.
+
+    Examples
+    --------
+    >>> from magcarrier import Trajectory
+    >>> ref = Trajectory.from_path([[0.0, 0.0], [1e-3, 0.0]], speed=100e-6)  # 1 mm at 100 µm/s
+    >>> ref.duration, ref.length
+    (10.0, 0.001)
+    >>> pos, vel = ref.at(5.0)
+    >>> (pos * 1e3).tolist()  # mm, half-way
+    [0.5, 0.0]
     """
 
     t: NDArray[np.float64]

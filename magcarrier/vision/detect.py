@@ -603,6 +603,15 @@ def detect(
     ------
     ValueError
         For a frame of the wrong dtype, shape or size, a bad ROI or prediction.
+
+    Examples
+    --------
+    >>> from magcarrier import detect
+    >>> from magcarrier.vision.render import render_frame
+    >>> frame, truth = render_frame([0.0, 0.0])  # synthetic frame, particle at the centre
+    >>> d = detect(frame)
+    >>> bool(abs(d.x - truth.center_px[0]) < 0.5 and abs(d.y - truth.center_px[1]) < 0.5)
+    True
     """
     p = _params(params, polarity)
     return _run(validate_frame(frame), p, prediction, roi).detection

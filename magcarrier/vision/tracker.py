@@ -159,6 +159,17 @@ class Tracker:
         Noise levels and gating.
     keep_history : bool
         Keep every frame's state for :func:`smooth` (turn off for long online runs).
+
+    Examples
+    --------
+    >>> from magcarrier import Tracker
+    >>> tracker = Tracker()
+    >>> for k in range(3):
+    ...     est = tracker.update(k / 30, [k * 1e-6, 0.0])  # 30 µm/s along x, 30 fps
+    >>> est.status, est.segment
+    ('tracking', 0)
+    >>> round(float(est.velocity[0]) * 1e6)  # µm/s
+    30
     """
 
     def __init__(self, params: TrackerParams | None = None, keep_history: bool = True) -> None:
