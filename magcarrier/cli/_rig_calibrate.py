@@ -38,7 +38,12 @@ def register(sub: Any) -> None:
     p.add_argument("--port", help="serial port of the Arduino (e.g. /dev/ttyACM0)")
     p.add_argument("--camera", help="camera index, device, video file or frame folder")
     p.add_argument("--sim", action="store_true", help="calibrate the simulated rig")
-    p.add_argument("--board", choices=("auto", "simavr", "standin"), default="auto")
+    p.add_argument(
+        "--board",
+        choices=("auto", "simavr", "standin"),
+        default="auto",
+        help="simulated board: real firmware in simavr, the Python stand-in, or auto",
+    )
     p.add_argument("--fps", type=_positive("--fps"), default=30.0, help="camera frames/s")
     p.add_argument("--truth", help="--sim: the simulated rig's true plant (a calibration file)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed (--sim)")
