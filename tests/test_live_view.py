@@ -18,7 +18,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from magcarrier.rig.live_view import LiveView, ViewedCamera, attach, plotly_js_path
+from magcarrier.rig.live_view import (
+    LiveView,
+    ViewedCamera,
+    attach,
+    plotly_js_path,
+    scene_obstacles,
+)
 from magcarrier.validation import ParameterError
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -104,6 +110,7 @@ def _sim_run(tmp_path: Path, view: LiveView, duration_s: float = 60.0):
     loop = rig.build_loop(
         traj, rig_controller("anpid"), recorder=rec, config=LoopConfig(max_duration_s=duration_s)
     )
+    view.obstacles = scene_obstacles(scene.to_dict())
     return rig, attach(loop, view)
 
 

@@ -10,7 +10,11 @@ camera latency. Gains come from a gain file (loop units, see
 A-NPID file's non-adaptive part). A file for another controller kind contributes the
 parameters the chosen controller has. With ``--json`` one JSON object is printed with
 ``ise_x_mm2s, ise_y_mm2s, sse_um, max_dev_um, reached, collided, duration_s, outcome,
-message`` (non-finite numbers as ``null``).
+message`` (non-finite numbers as ``null``) and ``gains``: for each axis (``x``, ``y``) and
+gain (``kp, ki, kd``: linear/adapted; ``kp_eff, ki_eff, kd_eff``: with the Eq 24 τ terms)
+its ``initial, final, min, max`` in loop units (as in the gain files). ``--trace FILE.csv``
+writes the run per frame: time, true/measured position and reference (m), the four coil
+currents (A) and the gains (loop units).
 
 ``outcome`` is ``reached``, ``not_reached``, ``collided``, or, for a run the simulator
 stopped (:mod:`magcarrier.control.run_limits`), ``left_reservoir``, ``non_finite`` or
@@ -91,6 +95,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "RunLimits's, stated in the refusal)",
     )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument(
+        "--trace",
+        type=Path,
+        default=None,
+        metavar="FILE.csv",
+        help="write the per-frame trajectory, reference, currents and gains (loop units) as CSV",
+    )
     ap.set_defaults(func=handler)
 
 
@@ -173,6 +184,11 @@ def handler(args: argparse.Namespace) -> int:
     summary = res.metrics(scene).summary(0)
     outcome, message, code = _outcome(res.info, summary)
     summary = {**summary, "outcome": outcome, "message": message}
+    trace_path = getattr(args, "trace", None)
+    if trace_path is not None:
+        _write_trace(trace_path, res, system.output_scale)
+    if args.json and res.gains:
+        summary["gains"] = _gains_summary(res, system.output_scale)
     if args.json:
         print(json.dumps({k: _json_value(v) for k, v in summary.items()}, allow_nan=False))
     else:
@@ -182,6 +198,58 @@ def handler(args: argparse.Namespace) -> int:
         if code:
             print(f"magcarrier simulate: {message}", file=sys.stderr)
     return code
+
+
+_GAIN_NAMES = ("kp", "ki", "kd", "kp_eff", "ki_eff", "kd_eff")
+
+
+def _gains_summary(res: object, scale: float) -> dict:
+    """``{axis: {gain: {initial, final, min, max}}}`` of run 0, loop units (gain / ``scale``).
+
+    ``kp, ki, kd`` are the linear (for A-NPID: adapted) gains, ``*_eff`` those applied
+    (with the Eq 24 τ terms); non-finite values become None.
+    """
+    import numpy as np
+
+    out: dict = {}
+    for k, axis in enumerate("xy"):
+        out[axis] = {}
+        for name in _GAIN_NAMES:
+            if name not in res.gains:  # type: ignore[attr-defined]
+                continue
+            g = res.gains[name][:, 0, k] / scale  # type: ignore[attr-defined]
+            finite = g[np.isfinite(g)] if np.isfinite(g).any() else g
+            out[axis][name] = {
+                key: _json_value(float(v))
+                for key, v in (
+                    ("initial", g[0]),
+                    ("final", g[-1]),
+                    ("min", finite.min()),
+                    ("max", finite.max()),
+                )
+            }
+    return out
+
+
+def _write_trace(path: Path, res: object, scale: float) -> Path:
+    """Write run 0 per frame: ``t_s``, true and measured position and reference (m), the
+    four coil currents (A) and every logged gain per axis (loop units)."""
+    from magcarrier.artifacts import save_table
+
+    cols = {"t_s": res.t}  # type: ignore[attr-defined]
+    for k, axis in enumerate("xy"):
+        cols[f"{axis}_m"] = res.pos[:, 0, k]  # type: ignore[attr-defined]
+        cols[f"{axis}_meas_m"] = res.meas[:, 0, k]  # type: ignore[attr-defined]
+        cols[f"{axis}_ref_m"] = res.ref[:, 0, k]  # type: ignore[attr-defined]
+    for c in range(res.currents.shape[-1]):  # type: ignore[attr-defined]
+        cols[f"i{c + 1}_A"] = res.currents[:, 0, c]  # type: ignore[attr-defined]
+    for name in _GAIN_NAMES:
+        if name in res.gains:  # type: ignore[attr-defined]
+            for k, axis in enumerate("xy"):
+                cols[f"{name}_{axis}_loop"] = res.gains[name][:, 0, k] / scale  # type: ignore[attr-defined]
+    path = Path(path)
+    stem = path.name[:-4] if path.name.endswith(".csv") else path.name
+    return save_table(path.parent, stem, cols)
 
 
 def _json_value(v: object) -> object:

@@ -383,9 +383,9 @@ _PAGE = """<!doctype html>
 <script>
 const fmt = (v, d, u) => (v === null || v === undefined) ? "-" : v.toFixed(d) + (u || "");
 Plotly.newPlot("err", [{x: [], y: [], name: "x error"}, {x: [], y: [], name: "y error"}],
-  {title: "tracking error (µm)", margin: {t: 30, b: 30}, xaxis: {title: "t (s)"}});
+  {title: {text: "tracking error (µm)"}, margin: {t: 40, b: 40}, xaxis: {title: {text: "t (s)"}}});
 Plotly.newPlot("cur", ["+x", "-x", "+y", "-y"].map(n => ({x: [], y: [], name: "I " + n})),
-  {title: "coil currents (mA)", margin: {t: 30, b: 30}, xaxis: {title: "t (s)"}});
+  {title: {text: "coil currents (mA)"}, margin: {t: 40, b: 40}, xaxis: {title: {text: "t (s)"}}});
 let busy = false, imgBusy = false, updates = 0;
 async function tick() {
   if (busy) return; busy = true;
