@@ -1,4 +1,5 @@
-"""Vision figures: Fig 11 stages, detection-error histograms, raw vs filtered track.
+"""Vision figures: Fig 11 stages, detection-error histograms, raw vs filtered track, and
+the real brightfield frames (detections, tracks, radii).
 
 Inputs are pixels (images, detector output) or SI metres; axes show px, µm or mm.
 """
@@ -17,7 +18,15 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from magcarrier.vision.detect import Detection, Stages
 
-__all__ = ["plot_detection_errors", "plot_fig11_stages", "plot_track"]
+__all__ = [
+    "draw_detections",
+    "plot_detection_errors",
+    "plot_fig11_stages",
+    "plot_real_detections",
+    "plot_real_radii",
+    "plot_real_tracks",
+    "plot_track",
+]
 
 
 def _show(ax, img, title: str, shape: tuple[int, int], offset: tuple[int, int]) -> None:
@@ -177,4 +186,131 @@ def plot_track(
     a1.set_xlabel("t [s]")
     a1.set_ylabel("position error [µm]")
     a1.legend(fontsize=8)
+    return fig
+
+
+def draw_detections(ax, detections: ArrayLike, reference: ArrayLike | None = None) -> None:
+    """Circles and centres of detections (and a reference's centres) on an image Axes.
+
+    Parameters
+    ----------
+    ax : Axes
+        Showing the frame in pixel coordinates.
+    detections : array_like, shape (n, >= 3)
+        ``(x, y, radius, ...)``, px.
+    reference : array_like, shape (m, >= 2), optional
+        Reference centres ``(x, y, ...)``, px (drawn as crosses).
+    """
+    d = np.asarray(detections, dtype=float)
+    d = d.reshape(-1, d.shape[-1]) if d.size else np.zeros((0, 3))
+    for x, y, r in d[:, :3]:
+        ax.add_patch(Circle((x, y), r, fill=False, ec="tab:cyan", lw=1.0))
+    ax.plot(d[:, 0], d[:, 1], "+", color="tab:cyan", ms=6, label="ours (detect_all)")
+    if reference is not None:
+        ref = np.asarray(reference, dtype=float).reshape(-1, np.shape(reference)[-1])
+        ax.plot(ref[:, 0], ref[:, 1], "x", color="tab:orange", ms=6, label="trackpy ring fit")
+
+
+def plot_real_detections(
+    frame: ArrayLike, detections: ArrayLike, reference: ArrayLike | None = None
+) -> Figure:
+    """A real frame with every detection (radius circle, centre) and trackpy's centres.
+
+    Parameters
+    ----------
+    frame : array_like, shape (H, W)
+        Grey frame.
+    detections : array_like, shape (n, >= 3)
+        ``(x, y, radius, ...)``, px.
+    reference : array_like, shape (n, >= 2), optional
+        trackpy's ring-fit centres, px.
+
+    Returns
+    -------
+    Figure
+        Left: the whole frame; right: a zoom on the first detection.
+    """
+    img = np.asarray(frame)
+    d = np.asarray(detections, dtype=float)
+    d = d.reshape(-1, d.shape[-1]) if d.size else np.zeros((0, 3))
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 5.4), layout="constrained")
+    for ax in (a0, a1):
+        ax.imshow(img, cmap="gray", interpolation="nearest")
+        draw_detections(ax, d, reference)
+        ax.set_xlabel("column [px]")
+    a0.set_ylabel("row [px]")
+    a0.set_title(f"{len(d)} detections", fontsize=9)
+    a0.legend(fontsize=8, loc="lower right")
+    if len(d):
+        x, y, r = d[0, :3]
+        a1.set_xlim(x - 3 * r, x + 3 * r)
+        a1.set_ylim(y + 3 * r, y - 3 * r)
+        a1.set_title(f"zoom: ({x:.2f}, {y:.2f}) px, r = {r:.2f} px", fontsize=9)
+    return fig
+
+
+def plot_real_tracks(tracks: ArrayLike, frame: ArrayLike | None = None) -> Figure:
+    """The tracked particles over the sequence, on the first frame.
+
+    Parameters
+    ----------
+    tracks : array_like, shape (n_tracks, n_frames, 2)
+        Tracked centres, px (NaN: not held).
+    frame : array_like, shape (H, W), optional
+        Background image.
+
+    Returns
+    -------
+    Figure
+        Left: the paths on the frame; right: each track's displacement from its start, px.
+    """
+    tr = np.asarray(tracks, dtype=float)
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 5), layout="constrained")
+    if frame is not None:
+        a0.imshow(np.asarray(frame), cmap="gray", interpolation="nearest")
+    for i, t in enumerate(tr):
+        a0.plot(t[:, 0], t[:, 1], "-", lw=1.2, label=f"track {i}")
+        a1.plot(np.linalg.norm(t - t[0], axis=1), ".-", lw=0.8, label=f"track {i}")
+    a0.set_xlabel("column [px]")
+    a0.set_ylabel("row [px]")
+    a0.legend(fontsize=7)
+    a1.set_xlabel("frame")
+    a1.set_ylabel("displacement from the first frame [px]")
+    return fig
+
+
+def plot_real_radii(radii: ArrayLike, nominal: float, reference: ArrayLike | None = None) -> Figure:
+    """Distribution of the detected radii against the nominal radius (and trackpy's ring).
+
+    Parameters
+    ----------
+    radii : array_like, shape (n,)
+        Detected radii, px (NaN ignored).
+    nominal : float
+        Nominal particle radius, px.
+    reference : array_like, shape (m,), optional
+        trackpy's ring radii, px.
+
+    Returns
+    -------
+    Figure
+    """
+    r = np.asarray(radii, dtype=float)
+    r = r[np.isfinite(r)]
+    fig, ax = plt.subplots(figsize=(6.5, 3.8), layout="constrained")
+    lo = min([r.min(initial=nominal), nominal * 0.85])
+    hi = max([r.max(initial=nominal), nominal * 1.15])
+    if reference is not None:
+        ref = np.asarray(reference, dtype=float)
+        ref = ref[np.isfinite(ref)]
+        hi = max(hi, ref.max(initial=hi))
+        ax.hist(
+            ref, bins=np.linspace(lo, hi, 50), color="tab:orange", alpha=0.6, label="trackpy ring r"
+        )
+    ax.hist(r, bins=np.linspace(lo, hi, 50), color="tab:blue", alpha=0.8, label="ours (edge)")
+    ax.axvline(nominal, color="k", lw=1.2, label=f"nominal {nominal:.2f} px")
+    ax.axvspan(nominal * 0.9, nominal * 1.1, color="k", alpha=0.08, label="±10 %")
+    ax.set_xlabel("radius [px]")
+    ax.set_ylabel("detections")
+    ax.legend(fontsize=8)
     return fig

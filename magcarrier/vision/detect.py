@@ -23,14 +23,26 @@ the work):
    else the largest;
 6. **sub-pixel**: the local background (a plane fitted on an annulus) is
    subtracted, the centre is the |residual|-weighted centroid (iterated), and
-   the radius comes from a least-squares fit (``scipy.optimize.leastsq``) of
-   the radial profile with a blurred disk, or with a blurred disk-with-rim when
-   the plain disk leaves a reduced χ² above 3. A candidate whose refined
-   radius or contrast (``min_snr``) is out of range is skipped for the next one.
+   the radius comes from the radial profile (0.25 px bins), measured at the edge
+   that is the particle's physical edge for its appearance (:data:`APPEARANCES`,
+   option ``appearance``; ``"auto"`` reads it from the profile): a disk's
+   blurred edge (integral of the normalised profile, exact for a Gaussian blur),
+   a ring's or rim's outer edge (its half crossing when sharp, else a few
+   Gauss–Newton steps of a blurred disk-with-rim model started there), or a
+   defocused bead's halo (midway between the core's zero crossing and the
+   fringe's minimum). A candidate whose refined radius or contrast (``min_snr``)
+   is out of range is skipped for the next one.
 
-Speed (``tests/bench/bench_vision.py``): ≈ 0.9 ms per 640×480 frame, ≈ 0.4 ms with a
-prediction (the rig loop's case: only the search window and the margin of the sub-pixel patch
-are converted to grey and segmented).
+:func:`detect` returns one particle (nearest the prediction, else the largest round
+candidate); :func:`detect_all` returns every particle-like candidate with a quality score.
+
+Speed (``tests/bench/bench_vision.py``, side by side with trackpy): the cost no longer
+depends on the frame's source. Foreign frames were ≈ 5× slower because the
+disk-with-rim profile fit (``scipy.optimize.leastsq``) ran to its 100-evaluation limit
+on profiles it does not model (trackpy's Gaussian core inside a sharp ring); the fit is
+now a fixed handful of steps, only for blurred rings, from a start read off the profile,
+and the edge stages are vectorised. Only the search window and the margin of the
+sub-pixel patch are converted to grey and segmented when a prediction is given.
 """
 
 from __future__ import annotations
@@ -40,16 +52,42 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import leastsq
 from scipy.special import ndtr
 
 from magcarrier.validation import ParameterError, require, require_in_range, require_int
 from magcarrier.vision.pixel_calibration import require_point
 
-__all__ = ["Detection", "DetectorParams", "Stages", "detect", "detect_stages", "validate_frame"]
+__all__ = [
+    "APPEARANCES",
+    "Detection",
+    "DetectorParams",
+    "Stages",
+    "detect",
+    "detect_all",
+    "detect_stages",
+    "validate_frame",
+]
+
+APPEARANCES = ("auto", "dark", "bright", "ring", "halo", "rim")
+"""Values of :attr:`DetectorParams.appearance` and the edge measured for each.
+
+``"dark"`` / ``"bright"``: an opaque (absorbing) or a bright disk; the radius is the edge of
+the blurred disk (where the profile falls to half the body level, refined by the integral
+of the normalised profile — exact for a Gaussian-blurred edge). ``"ring"``: a core with a
+band at the periphery that belongs to the particle (an in-focus transparent bead's dark
+edge zone, or a rim): the radius is the band's **outer** edge (trackpy's
+``draw_features_brightfield`` model, our renderer's rims). ``"halo"``: a core with a broad,
+blurred fringe of the other polarity *around* it (a slightly defocused transparent bead,
+like the shared real brightfield frames): the core's zero crossing lies inside the
+physical edge and the fringe's minimum outside it, and the radius is taken midway between
+them (``auto`` calls a ring a halo when the core's edge is blurred by more than
+:data:`_HALO_BLUR_PX` σ). ``"rim"``: only a band, the body at the background level: the
+band's outer edge. ``"auto"``: decided per candidate.
+"""
 
 _INV_SQRT_2PI = 1.0 / np.sqrt(2.0 * np.pi)
-_RIM_CHI2 = 3.0  # reduced chi² above which the radial profile is also fitted with a rim
+_SHARP_PX = 0.6  # 25–75 % width (px) of an unblurred edge sampled at pixel centres
+_HALO_BLUR_PX = 1.1  # core-edge blur σ (px) above which a core with a fringe is a defocused bead
 _BIN = 0.25  # radial-profile bin, px
 _MAX_TRIES = 3  # candidates refined before giving up
 
@@ -80,8 +118,14 @@ class DetectorParams:
     subpixel : bool
         Refine centre and radius to sub-pixel (else the equivalent-area circle).
     min_snr : float
-        Smallest body contrast in residual noise σ (rejects faint shadow-edge and
-        illumination artefacts), >= 0.
+        Smallest contrast (body, or rim for a rim-only particle) in residual noise σ
+        (rejects faint shadow-edge and illumination artefacts), >= 0.
+    appearance : {"auto", "dark", "bright", "ring", "halo", "rim"}
+        How the particle looks, which decides the edge that is measured (see
+        :data:`APPEARANCES`); ``"auto"`` decides per candidate from its radial profile.
+    max_candidates : int
+        Most candidates refined per frame by :func:`detect_all` (the roundest, largest
+        first), >= 1.
     """
 
     polarity: str = "auto"
@@ -94,6 +138,8 @@ class DetectorParams:
     background_scale: int = 8
     subpixel: bool = True
     min_snr: float = 8.0
+    appearance: str = "auto"
+    max_candidates: int = 64
 
     @classmethod
     def for_particle(
@@ -138,6 +184,13 @@ class DetectorParams:
         require_in_range("search_radius_px", self.search_radius_px, 1.0, 1e5)
         require_int("background_scale", self.background_scale, minimum=1, maximum=64)
         require_in_range("min_snr", self.min_snr, 0.0, 1e4)
+        require(
+            self.appearance in APPEARANCES,
+            "appearance",
+            self.appearance,
+            "one of " + ", ".join(repr(a) for a in APPEARANCES),
+        )
+        require_int("max_candidates", self.max_candidates, minimum=1, maximum=10_000)
 
 
 @dataclass(frozen=True)
@@ -159,6 +212,8 @@ class Detection:
         Signed residual at the body (negative: darker than background), grey levels.
     noise : float
         Robust residual noise σ of the frame, grey levels.
+    appearance : {"disk", "ring", "halo", "rim"}
+        The appearance the radius was measured for (see :data:`APPEARANCES`).
     """
 
     x: float
@@ -167,6 +222,7 @@ class Detection:
     quality: float
     contrast: float
     noise: float
+    appearance: str = "disk"
 
     @property
     def xy(self) -> NDArray[np.float64]:
@@ -326,133 +382,309 @@ def _edge(r: NDArray[np.float64], radius: float, s: float) -> tuple[NDArray, NDA
     return e, g, g * z
 
 
-def _fit_disk(
-    r: NDArray[np.float64], prof: NDArray[np.float64], wt: NDArray[np.float64], q0: NDArray
-) -> NDArray[np.float64] | None:
-    """Fit ``d·E(r; R, s)`` (q = d, R, s) to a radial profile; ``None`` if it fails."""
-
-    def res(q: NDArray) -> NDArray:
-        return (q[0] * _edge(r, q[1], abs(q[2]) + 0.1)[0] - prof) * wt
-
-    def jac(q: NDArray) -> NDArray:
-        e, g, gz = _edge(r, q[1], abs(q[2]) + 0.1)
-        return np.array([e, q[0] * g, q[0] * gz * np.sign(q[2])]) * wt
-
-    q, _, _, _, ier = leastsq(res, q0, Dfun=jac, col_deriv=True, maxfev=100, full_output=True)
-    return q if ier in (1, 2, 3, 4) else None
-
-
 def _fit_rim(
-    r: NDArray[np.float64], prof: NDArray[np.float64], wt: NDArray[np.float64], q0: NDArray
+    r: NDArray[np.float64],
+    prof: NDArray[np.float64],
+    wt: NDArray[np.float64],
+    q0: NDArray,
+    iterations: int = 6,
 ) -> NDArray[np.float64] | None:
-    """Fit a disk with a rim: ``d_rim·E(r; R) + d_in·E(r; R - w)`` (q = d_rim, d_in, R, w, s)."""
+    """Fit a disk with a rim: ``d_rim·E(r; R) + d_in·E(r; R - w)`` (q = d_rim, d_in, R, w, s).
 
-    def parts(q: NDArray) -> tuple:
+    A few damped Gauss–Newton (Levenberg–Marquardt) steps from a start taken from the
+    profile's crossings (close to the optimum: the fit only removes the blur's bias), so
+    the cost is fixed and small; ``None`` if the normal equations are singular.
+    """
+    q = np.array(q0, dtype=np.float64)
+    lam = 1e-3
+
+    def model(q: NDArray) -> tuple[NDArray, NDArray]:
         s = abs(q[4]) + 0.1
-        return _edge(r, q[2], s), _edge(r, q[2] - abs(q[3]), s)
-
-    def res(q: NDArray) -> NDArray:
-        (e1, _, _), (e2, _, _) = parts(q)
-        return (q[0] * e1 + q[1] * e2 - prof) * wt
-
-    def jac(q: NDArray) -> NDArray:
-        (e1, g1, z1), (e2, g2, z2) = parts(q)
+        (e1, g1, z1), (e2, g2, z2) = _edge(r, q[2], s), _edge(r, q[2] - abs(q[3]), s)
         sw, ss = np.sign(q[3]), np.sign(q[4])
-        cols = [e1, e2, q[0] * g1 + q[1] * g2, -q[1] * g2 * sw, (q[0] * z1 + q[1] * z2) * ss]
-        return np.array(cols) * wt
+        cols = np.array(
+            [e1, e2, q[0] * g1 + q[1] * g2, -q[1] * g2 * sw, (q[0] * z1 + q[1] * z2) * ss]
+        )
+        return (q[0] * e1 + q[1] * e2 - prof) * wt, cols * wt
 
-    q, _, _, _, ier = leastsq(res, q0, Dfun=jac, col_deriv=True, maxfev=100, full_output=True)
-    return q if ier in (1, 2, 3, 4) else None
+    res, jac = model(q)
+    sse = float(res @ res)
+    for _ in range(iterations):
+        a = jac @ jac.T
+        g = jac @ res
+        try:
+            step = np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), -g)
+        except np.linalg.LinAlgError:
+            return None
+        res2, jac2 = model(q + step)
+        sse2 = float(res2 @ res2)
+        if sse2 < sse:
+            q, res, jac, sse, lam = q + step, res2, jac2, sse2, lam * 0.3
+        else:
+            lam *= 10.0
+    return q
 
 
-def _refine(
+def _profile(
     grey: NDArray, scale: float, x: float, y: float, r0: float, sigma: float
-) -> tuple[float, float, float, float] | None:
-    """Sub-pixel centre, radius and body contrast from the patch around ``(x, y)``.
+) -> tuple | None:
+    """Sub-pixel centre and the background-subtracted radial profile around ``(x, y)``.
 
-    ``r0`` is the enclosing-circle radius (≈ the outer edge), ``sigma`` the
-    residual noise (8-bit grey levels).
+    ``r0`` is the candidate's segmented radius (≈ the outer edge of everything that differs
+    from the background), ``sigma`` the residual noise (8-bit grey levels). Returns
+    ``(cx, cy, rr, prof, wt, n, (res, uu, vv))``: bin radii (px), mean residuals, weights
+    (1 / noise of the bin mean) and pixel counts, out to ``r0 + 4.5`` px, and the patch's
+    residual with its column and row coordinates.
     """
     h, w = grey.shape
     half = int(np.ceil(r0 + 7))
     u0, u1 = max(0, int(x) - half), min(w, int(x) + half + 2)
     v0, v1 = max(0, int(y) - half), min(h, int(y) + half + 2)
     patch = grey[v0:v1, u0:u1].astype(np.float64) * scale
-    uu = np.arange(u0, u1, dtype=np.float64)[None, :]  # broadcast (1, w) and (h, 1)
-    vv = np.arange(v0, v1, dtype=np.float64)[:, None]
-    du, dv = np.broadcast_arrays(uu - x, vv - y)
-    d = np.hypot(du, dv)
-    ring = (d >= r0 + 2.5) & (d < r0 + 6.5)
-    if np.count_nonzero(ring) < 12:
+    uu = np.arange(u0, u1, dtype=np.float64)  # columns, rows: separable coordinates
+    vv = np.arange(v0, v1, dtype=np.float64)
+    du, dv = uu - x, (vv - y)[:, None]
+    d2 = du * du + dv * dv
+    ring = (d2 >= (r0 + 2.5) ** 2) & (d2 < (r0 + 6.5) ** 2)
+    iv, iu = np.nonzero(ring)
+    if iv.size < 12:
         return None
-    a = np.stack([np.ones(np.count_nonzero(ring)), du[ring], dv[ring]])
-    coef = np.linalg.solve(a @ a.T, a @ patch[ring])  # plane fitted to the annulus
-    res = patch - (coef[0] + coef[1] * du + coef[2] * dv)
-    mag = np.abs(res) - 2.0 * sigma
+    a = np.stack([np.ones(iv.size), du[iu], dv[iv, 0]])
+    coef = np.linalg.solve(a @ a.T, a @ patch[iv, iu])  # plane fitted to the annulus
+    res = patch - coef[0] - coef[1] * du - coef[2] * dv
+    mag = np.abs(res)
+    mag -= 2.0 * sigma
     np.maximum(mag, 0.0, out=mag)
     cx, cy = x, y
+    rc2 = (r0 + 1.5) ** 2
     for _ in range(3):
-        wgt = mag * (np.hypot(uu - cx, vv - cy) < r0 + 1.5)
+        ex, ey = uu - cx, (vv - cy)[:, None]
+        wgt = mag * ((ex * ex + ey * ey) < rc2)
         tot = wgt.sum()
         if tot <= 0:
             return None
-        cx, cy = float((wgt * uu).sum() / tot), float((wgt * vv).sum() / tot)
-    d = np.hypot(uu - cx, vv - cy)
-    sel = d < r0 + 4.5
-    dd, yy = d[sel], res[sel]
+        cx = float(wgt.sum(axis=0) @ uu / tot)
+        cy = float(wgt.sum(axis=1) @ vv / tot)
+    return (cx, cy, *_bins(res, uu, vv, cx, cy, r0 + 4.5, sigma), (res, uu, vv))
+
+
+def _bins(
+    res: NDArray, uu: NDArray, vv: NDArray, cx: float, cy: float, r_max: float, sigma: float
+) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Radial profile of ``res`` about ``(cx, cy)`` out to ``r_max``: ``(rr, prof, wt, n)``."""
+    ex, ey = uu - cx, (vv - cy)[:, None]
+    d2 = ex * ex + ey * ey
+    sel = d2 < r_max**2
+    dd, yy = np.sqrt(d2[sel]), res[sel]
     idx = (dd * (1.0 / _BIN)).astype(np.intp)
     cnt = np.bincount(idx)
     keep = cnt > 0
     n = cnt[keep].astype(np.float64)
     rr = np.bincount(idx, dd)[keep] / n  # mean radius of each bin's pixels
     prof = np.bincount(idx, yy)[keep] / n
-    wt = np.sqrt(n) / sigma  # residuals in units of the bin mean's noise
-    inner = rr < 0.5 * r0
+    return rr, prof, np.sqrt(n) / sigma, n
+
+
+def _band_centre(
+    res: NDArray,
+    uu: NDArray,
+    vv: NDArray,
+    cx: float,
+    cy: float,
+    sign: float,
+    band: tuple[float, float],
+    sectors: int = 24,
+) -> tuple[float, float]:
+    """Centre of a fringe: a circle fitted to its extreme in each angular sector.
+
+    In each of ``sectors`` sectors the band's ``sign``-side extreme (0.5 px radial bins
+    between ``band[0]`` and ``band[1]``, parabolic vertex) gives one point of the fringe;
+    an algebraic (Kåsa) least-squares circle through them gives the centre. Geometric,
+    so a fringe darker on one side does not pull it (a weighted centroid would).
+    """
+    lo, hi = band
+    nb = max(int(np.ceil((hi - lo) / 0.5)), 3)
+    for _ in range(2):
+        ex, ey = uu - cx, (vv - cy)[:, None]
+        d = np.sqrt(ex * ex + ey * ey)
+        sel = (d >= lo) & (d < lo + nb * 0.5)
+        ang = np.arctan2(np.broadcast_to(ey, d.shape)[sel], np.broadcast_to(ex, d.shape)[sel])
+        sec = np.minimum(((ang + np.pi) * (sectors / (2 * np.pi))).astype(np.intp), sectors - 1)
+        rb = np.minimum(((d[sel] - lo) * 2.0).astype(np.intp), nb - 1)
+        cell = sec * nb + rb
+        cnt = np.bincount(cell, minlength=sectors * nb).reshape(sectors, nb)
+        val = np.bincount(cell, sign * res[sel], minlength=sectors * nb).reshape(sectors, nb)
+        mean = np.where(cnt > 0, val / np.maximum(cnt, 1), -np.inf)
+        k = np.clip(np.argmax(mean[:, 1:-1], axis=1) + 1, 1, nb - 2)
+        rows = np.arange(sectors)
+        y0, y1, y2 = mean[rows, k - 1], mean[rows, k], mean[rows, k + 1]
+        ok = np.isfinite(y0) & np.isfinite(y1) & np.isfinite(y2)
+        y0, y1, y2 = (np.where(ok, v, 0.0) for v in (y0, y1, y2))
+        den = y0 - 2 * y1 + y2
+        ok &= den < 0
+        if np.count_nonzero(ok) < 8:
+            break
+        off = np.where(ok, 0.5 * (y0 - y2) / np.where(ok, den, -1.0), 0.0)
+        r = lo + 0.5 * (k + 0.5 + np.clip(off, -1.0, 1.0))
+        th = (rows + 0.5) * (2 * np.pi / sectors) - np.pi
+        px, py = cx + r[ok] * np.cos(th[ok]), cy + r[ok] * np.sin(th[ok])
+        a = np.column_stack([px, py, np.ones(px.size)])
+        sol = np.linalg.lstsq(a, -(px * px + py * py), rcond=None)[0]
+        nx, ny = -0.5 * sol[0], -0.5 * sol[1]
+        if not (np.isfinite(nx) and np.isfinite(ny)) or np.hypot(nx - cx, ny - cy) > 0.5 * lo:
+            break
+        cx, cy = float(nx), float(ny)
+    return cx, cy
+
+
+def _crossing(rr: NDArray, prof: NDArray, level: float, i0: int, step: int) -> float | None:
+    """Radius where ``prof`` first crosses ``level`` from bin ``i0`` in direction ``step``."""
+    seq = prof[i0::step] if step > 0 else prof[i0::-1]
+    rs = rr[i0::step] if step > 0 else rr[i0::-1]
+    above = (seq - level) > 0
+    k = np.flatnonzero(above[1:] != above[0])
+    if k.size == 0:
+        return None
+    k1 = int(k[0]) + 1
+    s0, s1 = seq[k1 - 1] - level, seq[k1] - level
+    f = s0 / (s0 - s1) if s0 != s1 else 0.0
+    return float(rs[k1 - 1] + f * (rs[k1] - rs[k1 - 1]))
+
+
+def _integral_edge(rr: NDArray, norm: NDArray, r_a: float, r_b: float) -> float | None:
+    """Edge of a blurred step from ``norm = 1`` to 0: ``r_a + ∫_{r_a}^{r_b} norm dr`` (exact
+    for an erf edge, whose derivative is a Gaussian centred on the edge)."""
+    part = (rr >= r_a) & (rr < r_b)
+    if np.count_nonzero(part) < 4:
+        return None
+    x, f = rr[part], norm[part]
+    return float(r_a + (x[0] - r_a) * f[0] + np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(x)))
+
+
+def _edge_radius(
+    rr: NDArray, prof: NDArray, wt: NDArray, n: NDArray, r0: float, appearance: str
+) -> tuple[float, float, str, float, tuple[float, float]] | None:
+    """Radius (px), contrast, appearance, and the sign and radial span of the edge band.
+
+    The radius is the particle's edge, measured per appearance (see the module notes):
+
+    * ``"dark"`` / ``"bright"`` disk: the edge of the blurred disk (integral of the
+      normalised profile, no fit);
+    * ``"ring"`` (a core with a band of the other, or a stronger, level at the periphery,
+      the band being the particle's own edge zone) and ``"rim"`` (the band alone): the
+      band's outer edge, from a least-squares fit of a blurred disk-with-rim;
+    * ``"halo"`` (a core with a broad, blurred fringe of the other polarity around it: a
+      defocused transparent bead): midway between the core's zero crossing (inside the
+      edge) and the fringe's minimum (outside it).
+    """
+    inner = rr < max(0.3 * r0, 1.0)
     body = float(np.average(prof[inner], weights=n[inner])) if inner.any() else float(prof[0])
-    # first half-contrast crossing: a start for the fit that ignores debris touching the blob
-    low = np.flatnonzero((np.abs(prof) < 0.5 * abs(body)) & (rr > 0.3 * r0))
-    r_half = float(rr[low[0]]) if low.size else r0
-    strong = np.flatnonzero(np.abs(prof) >= 0.25 * abs(body))
-    r_out = float(rr[strong[-1]]) if strong.size else r0  # outer edge, rim included
-    full = rr, prof, wt
-    r0 = min(r0, r_half + 1.5)
-    # A monotone profile (no rim) from the body level to 0: for a blurred edge the
-    # radius is exactly r_a + ∫_{r_a}^∞ p(r) / p_body dr (the edge's derivative is a
-    # Gaussian centred on R). Linear in the data: no fit needed.
-    norm = prof / body
-    zone = rr < r_half + 3.0
-    tol = 4.0 / (wt * abs(body)) + 0.05  # 4 σ of a bin, in body units, plus 5 %
-    if not np.any(zone & ((norm > 1.0 + tol) | (norm < -tol))):
+    within = rr < r0 + 3.0
+    big = int(np.argmax(np.abs(prof) * within))
+    peak = float(prof[big])
+    tol_bin = 4.0 / wt  # 4 σ of each bin mean
+    sb = 1.0 if body >= 0 else -1.0
+    opp = np.where(within, -sb * prof, -np.inf)
+    i_opp = int(np.argmax(opp))
+    same = np.where(within & (rr > 0.3 * r0), sb * prof, -np.inf)
+    i_same = int(np.argmax(same))
+    lobe_sign = -sb
+    if abs(body) < max(0.3 * abs(peak), 4.0 / wt[0]) or appearance == "rim":
+        kind, lobe_sign = "rim", (1.0 if peak >= 0 else -1.0)
+    elif opp[i_opp] > max(0.15 * abs(body), tol_bin[i_opp]):
+        kind = "ring"  # a band of the other polarity around the core
+    elif same[i_same] > 1.25 * abs(body) + tol_bin[i_same]:
+        kind, lobe_sign = "ring", sb  # a rim of the body's polarity, stronger than the body
+    else:
+        kind = "disk"
+    if appearance in ("dark", "bright"):
+        kind = "disk"
+    elif appearance in ("ring", "halo") and kind == "disk":
+        kind = "ring"
+    if kind == "disk":
+        norm = prof / body
+        r_half = _crossing(rr, norm, 0.5, 0, 1)
+        if r_half is None:
+            return None
         r_a = max(0.3 * r_half, r_half - 2.5)  # on the plateau, > 3 blur σ inside
-        part = (rr >= r_a) & (rr < r_half + 3.0)
-        if np.count_nonzero(part) >= 4:
-            x, f = rr[part], norm[part]
-            radius = r_a + (x[0] - r_a) * f[0] + float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(x)))
-            if 0.5 * r0 <= radius <= 1.5 * r0 + 1:
-                return cx, cy, float(radius), body
-    within = rr < r0 + 4.5
-    rr, prof, wt = rr[within], prof[within], wt[within]
-    radius = r0
-    q = _fit_disk(rr, prof, wt, np.array([body, r_half, 0.8]))
-    chi2 = np.inf
-    if q is not None:
-        radius = q[1]
-        chi2 = float(np.mean(((q[0] * _edge(rr, q[1], abs(q[2]) + 0.1)[0] - prof) * wt) ** 2))
-    if chi2 > _RIM_CHI2:  # the plain disk does not explain the profile: a rim?
-        rr, prof, wt = (a[full[0] < r_out + 3.5] for a in full)
-        band = (rr > r_out - 2.0) & (rr < r_out - 1.0)
-        edge = float(np.mean(prof[band])) if band.any() else body
-        q5 = _fit_rim(rr, prof, wt, np.array([edge, body - edge, r_out - 0.5, 0.3 * r_out, 0.8]))
-        if q5 is not None:
-            e1 = _edge(rr, q5[2], abs(q5[4]) + 0.1)[0]
-            e2 = _edge(rr, q5[2] - abs(q5[3]), abs(q5[4]) + 0.1)[0]
-            sse5 = float(np.sum(((q5[0] * e1 + q5[1] * e2 - prof) * wt) ** 2))
-            # the rim model must explain its (larger) domain clearly better than the disk
-            if sse5 / rr.size < 0.7 * chi2:
-                radius = q5[2]
-    if not 0.5 * r0 <= radius <= 1.5 * r0 + 1:
-        radius = r0  # the fit went astray: fall back on the enclosing circle
-    return cx, cy, float(radius), body
+        radius = _integral_edge(rr, norm, r_a, r_half + 3.0)
+        return None if radius is None else (radius, body, "disk", 0.0, (0.0, 0.0))
+    # the outermost lobe: the extreme beyond the core (or the rim itself)
+    z = None
+    if kind == "ring" and lobe_sign != sb:
+        z = _crossing(rr, prof, 0.0, 0, 1)  # core → band
+    start = 0 if z is None else int(np.searchsorted(rr, z))
+    seg = lobe_sign * prof[start:]
+    seg = np.where(rr[start:] < r0 + 3.0, seg, -np.inf)
+    im = start + int(np.argmax(seg))
+    lobe = float(prof[im])
+    if lobe_sign * lobe <= 0:
+        return None
+    # parabolic vertex of the lobe over ±1.5 px: the fringe's minimum without bin noise
+    near = np.abs(rr - rr[im]) <= 1.5
+    if np.count_nonzero(near) >= 5:
+        c2, c1, _ = np.polyfit(rr[near] - rr[im], prof[near], 2, w=wt[near])
+        r_m = float(rr[im] - c1 / (2 * c2)) if c2 * lobe_sign < 0 else float(rr[im])
+        r_m = float(np.clip(r_m, rr[im] - 1.5, rr[im] + 1.5))
+    else:
+        r_m = float(rr[im])
+    r_out = _crossing(rr, prof, 0.5 * lobe, im, 1)
+    if r_out is None:
+        return None
+    if z is not None and appearance != "ring":
+        # blur of the core → band edge: its slope at the zero crossing
+        sl = np.abs(rr - z) <= 0.75
+        slope = np.polyfit(rr[sl], prof[sl], 1)[0] if np.count_nonzero(sl) >= 3 else 0.0
+        blur = (abs(body) + abs(lobe)) / (np.sqrt(2 * np.pi) * abs(slope)) if slope else np.inf
+        if appearance == "halo" or blur > _HALO_BLUR_PX:
+            return 0.5 * (z + r_m), body, "halo", lobe_sign, (z, r_out + 1.0)
+    # the band is the particle's edge zone: its outer edge. A sharp flank (25–75 % in less
+    # than _SHARP_PX) is the edge itself; a blurred one is fitted with a blurred
+    # disk-with-rim, whose edge the half crossing of a narrow band overestimates.
+    q1 = _crossing(rr, prof, 0.75 * lobe, im, 1)
+    q3 = _crossing(rr, prof, 0.25 * lobe, im, 1)
+    r_in = z if z is not None else max(r_m - (r_out - r_m), 0.3 * r_out)
+    contrast = lobe if kind == "rim" else body
+    band = (r_in, r_out + 1.0) if lobe_sign != sb or kind == "rim" else (0.0, 0.0)
+    b_sign = lobe_sign if band[1] > 0 else 0.0
+    if q1 is not None and q3 is not None and q3 - q1 < _SHARP_PX:
+        return r_out, contrast, kind, b_sign, band
+    dom = rr < r_out + 3.5
+    q0 = np.array([lobe, body - lobe, r_out, max(r_out - r_in, 0.5), 0.7])
+    q5 = _fit_rim(rr[dom], prof[dom], wt[dom], q0)
+    radius = r_out
+    if q5 is not None and abs(q5[2] - r_out) < 0.25 * r_out:
+        radius = float(q5[2])
+    return radius, contrast, kind, b_sign, band
+
+
+def _refine(
+    grey: NDArray,
+    scale: float,
+    x: float,
+    y: float,
+    r0: float,
+    sigma: float,
+    appearance: str = "auto",
+) -> tuple[float, float, float, float, str] | None:
+    """Sub-pixel centre, radius, body contrast and appearance of the candidate at ``(x, y)``."""
+    prof = _profile(grey, scale, x, y, r0, sigma)
+    if prof is None:
+        return None
+    cx, cy, rr, pr, wt, n, (res, uu, vv) = prof
+    out = _edge_radius(rr, pr, wt, n, r0, appearance)
+    if out is None:
+        return None
+    if out[2] == "halo":
+        # the outline of a defocused bead is its fringe, whose centre can differ from the
+        # core's (the bright focal spot need not be concentric with it): the centre is the
+        # fringe's; the radius stays the one measured about the core (each profile
+        # feature about its own centre)
+        cx, cy = _band_centre(res, uu, vv, cx, cy, out[3], out[4])
+    radius, body, kind = out[:3]
+    if not 0.4 * r0 <= radius <= 1.5 * r0 + 1:
+        return None
+    return cx, cy, float(radius), body, kind
 
 
 @dataclass(frozen=True)
@@ -498,18 +730,14 @@ class _Grey:
         return (*self._full, (0, 0))
 
 
-def _run(
-    frame: NDArray,
+def _windows(
+    shape: tuple[int, int],
     p: DetectorParams,
-    prediction: ArrayLike | None,
+    pred: NDArray[np.float64] | None,
     roi: tuple[int, int, int, int] | None,
-) -> _Outcome:
-    fh, fw = frame.shape[:2]
-    # the sub-pixel patch reaches ceil(r + 7) + 2 px beyond a candidate's centre (_refine)
-    grey_of = _Grey(frame, margin=int(np.ceil(p.max_radius_px)) + 10)
-    pred = None
-    if prediction is not None:
-        pred = require_point("prediction", prediction, "px (column, row)")
+) -> list[tuple[int, int, int, int]]:
+    """Searched windows ``(x0, y0, x1, y1)``: the prediction's window first, then the region."""
+    fh, fw = shape
     if roi is not None:
         require(len(roi) == 4, "roi", roi, "(x, y, w, h)")
         x0, y0, rw, rh = (int(v) for v in roi)
@@ -529,15 +757,72 @@ def _run(
         win = (max(bx0, px - s), max(by0, py - s), min(bx1, px + s + 1), min(by1, py + s + 1))
         if win[2] - win[0] >= 16 and win[3] - win[1] >= 16:
             windows.insert(0, win)
+    return windows
+
+
+@dataclass(frozen=True)
+class _Search:
+    """One window's segmentation, its candidates and the grey region they are refined in."""
+
+    seg: _Segmentation
+    cands: list
+    window: tuple[int, int, int, int]
+    grey: NDArray
+    grey8: NDArray[np.uint8]
+    scale: float
+    offset: tuple[int, int]
+
+
+def _search(grey_of: _Grey, window: tuple[int, int, int, int], p: DetectorParams) -> _Search:
+    x0, y0, x1, y1 = window
+    grey, grey8, scale, (ox, oy) = grey_of.region(window)
+    seg = _segment(grey8[y0 - oy : y1 - oy, x0 - ox : x1 - ox], p)
+    cands = _candidates(seg, p, (x0, y0), grey_of.shape)
+    return _Search(seg, cands, window, grey, grey8, scale, (ox, oy))
+
+
+def _detection(sr: _Search, cand: tuple, p: DetectorParams) -> Detection | None:
+    """Refine one candidate; ``None`` if its radius or contrast is out of range."""
+    cx, cy, r, fill, _, _ = cand
+    seg, (ox, oy) = sr.seg, sr.offset
+    if not p.subpixel:
+        x0, y0 = sr.window[:2]
+        iy = min(max(int(cy - y0) // 2, 0), seg.residual.shape[0] - 1)
+        ix = min(max(int(cx - x0) // 2, 0), seg.residual.shape[1] - 1)
+        body = float(seg.residual[iy, ix]) - seg.median
+        kind = "disk"
+    else:
+        ref = _refine(sr.grey, sr.scale, cx - ox, cy - oy, r, seg.sigma, p.appearance)
+        if (
+            ref is None
+            or not p.min_radius_px <= ref[2] <= p.max_radius_px
+            or abs(ref[3]) < p.min_snr * seg.sigma
+        ):
+            return None
+        cx, cy, r, body, kind = ref[0] + ox, ref[1] + oy, ref[2], ref[3], ref[4]
+    quality = fill * min(1.0, abs(body) / (20.0 * seg.sigma))
+    return Detection(float(cx), float(cy), float(r), float(quality), float(body), seg.sigma, kind)
+
+
+def _run(
+    frame: NDArray,
+    p: DetectorParams,
+    prediction: ArrayLike | None,
+    roi: tuple[int, int, int, int] | None,
+) -> _Outcome:
+    # the sub-pixel patch reaches ceil(r + 7) + 2 px beyond a candidate's centre (_refine)
+    grey_of = _Grey(frame, margin=int(np.ceil(p.max_radius_px)) + 10)
+    pred = None
+    if prediction is not None:
+        pred = require_point("prediction", prediction, "px (column, row)")
+    windows = _windows(frame.shape[:2], p, pred, roi)
     for i, window in enumerate(windows):
-        x0, y0, x1, y1 = window
-        grey, grey8, scale, (ox, oy) = grey_of.region(window)
-        seg = _segment(grey8[y0 - oy : y1 - oy, x0 - ox : x1 - ox], p)
-        cands = _candidates(seg, p, (x0, y0), (fh, fw))
+        sr = _search(grey_of, window, p)
+        cands = sr.cands
         last = i == len(windows) - 1
         if not cands:
             if last:
-                return _Outcome(None, seg, window, grey8, None, (ox, oy))
+                return _Outcome(None, sr.seg, window, sr.grey8, None, sr.offset)
             continue
         if pred is not None:
             cands.sort(key=lambda c: (c[0] - pred[0]) ** 2 + (c[1] - pred[1]) ** 2)
@@ -547,25 +832,10 @@ def _run(
             continue  # cut by the search window: look at the whole region instead
         break
     for cand in cands[:_MAX_TRIES]:
-        cx, cy, r, fill, contour, _ = cand
-        if not p.subpixel:
-            iy = min(max(int(cy - y0) // 2, 0), seg.residual.shape[0] - 1)
-            ix = min(max(int(cx - x0) // 2, 0), seg.residual.shape[1] - 1)
-            body = float(seg.residual[iy, ix]) - seg.median
-            break
-        ref = _refine(grey, scale, cx - ox, cy - oy, r, seg.sigma)
-        if (
-            ref is not None
-            and p.min_radius_px <= ref[2] <= p.max_radius_px
-            and abs(ref[3]) >= p.min_snr * seg.sigma
-        ):
-            cx, cy, r, body = ref[0] + ox, ref[1] + oy, ref[2], ref[3]
-            break
-    else:
-        return _Outcome(None, seg, window, grey8, None, (ox, oy))
-    quality = fill * min(1.0, abs(body) / (20.0 * seg.sigma))
-    det = Detection(float(cx), float(cy), float(r), float(quality), float(body), seg.sigma)
-    return _Outcome(det, seg, window, grey8, contour, (ox, oy))
+        det = _detection(sr, cand, p)
+        if det is not None:
+            return _Outcome(det, sr.seg, sr.window, sr.grey8, cand[4], sr.offset)
+    return _Outcome(None, sr.seg, sr.window, sr.grey8, None, sr.offset)
 
 
 def detect(
@@ -583,7 +853,7 @@ def detect(
     frame : ndarray of uint8 or uint16, shape (H, W), (H, W, 1) or (H, W, 3)
         Grey or BGR image.
     params : DetectorParams, optional
-        Detector settings (defaults work for both polarities and rims).
+        Detector settings (defaults work for both polarities, rims, rings and halos).
     prediction : array_like of shape (2,), optional
         Expected centre ``(column, row)``, px: only a window of
         ``params.search_radius_px`` around it is searched first (fast), the
@@ -597,7 +867,8 @@ def detect(
     Returns
     -------
     Detection or None
-        ``None`` when no particle-like object is found.
+        ``None`` when no particle-like object is found. Without a prediction, the
+        largest round candidate (several particles: see :func:`detect_all`).
 
     Raises
     ------
@@ -615,6 +886,62 @@ def detect(
     """
     p = _params(params, polarity)
     return _run(validate_frame(frame), p, prediction, roi).detection
+
+
+def detect_all(
+    frame: NDArray,
+    params: DetectorParams | None = None,
+    *,
+    prediction: ArrayLike | None = None,
+    roi: tuple[int, int, int, int] | None = None,
+    polarity: str | None = None,
+) -> list[Detection]:
+    """Every particle-like object in one frame, best quality first.
+
+    Each candidate blob (round, of an accepted size, not on the image border) is
+    refined as :func:`detect` refines its choice; candidates whose refined radius or
+    contrast is out of range are dropped, and of two detections closer than the
+    larger radius only the better one is kept (a rim split from its body).
+
+    Parameters
+    ----------
+    frame : ndarray of uint8 or uint16, shape (H, W), (H, W, 1) or (H, W, 3)
+        Grey or BGR image.
+    params : DetectorParams, optional
+        Detector settings; at most ``params.max_candidates`` candidates are refined.
+    prediction : array_like of shape (2,), optional
+        Search only the window of ``params.search_radius_px`` around this
+        ``(column, row)``, px (the tracking loop's case; no fall-back to the frame).
+    roi : tuple of int, optional
+        Region of interest ``(x, y, width, height)``, px.
+    polarity : {"auto", "dark", "bright"}, optional
+        Overrides ``params.polarity``.
+
+    Returns
+    -------
+    list of Detection
+        Sorted by decreasing :attr:`Detection.quality` (empty when nothing is found).
+
+    Raises
+    ------
+    ValueError
+        For a frame of the wrong dtype, shape or size, a bad ROI or prediction.
+    """
+    p = _params(params, polarity)
+    f = validate_frame(frame)
+    pred = None
+    if prediction is not None:
+        pred = require_point("prediction", prediction, "px (column, row)")
+    window = _windows(f.shape[:2], p, pred, roi)[0]
+    sr = _search(_Grey(f, margin=int(np.ceil(p.max_radius_px)) + 10), window, p)
+    cands = sorted(sr.cands, key=lambda c: -c[2] * c[3])[: p.max_candidates]
+    dets = [d for d in (_detection(sr, c, p) for c in cands) if d is not None]
+    dets.sort(key=lambda d: -d.quality)
+    kept: list[Detection] = []
+    for d in dets:
+        if all(np.hypot(d.x - k.x, d.y - k.y) >= max(d.radius, k.radius) for k in kept):
+            kept.append(d)
+    return kept
 
 
 def detect_stages(
@@ -650,4 +977,6 @@ def _params(params: DetectorParams | None, polarity: str | None) -> DetectorPara
     p = params if params is not None else DetectorParams()
     if polarity is not None and polarity != p.polarity:
         p = replace(p, polarity=polarity)
+    if p.polarity == "auto" and p.appearance in ("dark", "bright"):
+        p = replace(p, polarity=p.appearance)  # an opaque or a bright disk: one polarity
     return p

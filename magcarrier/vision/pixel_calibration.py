@@ -192,6 +192,47 @@ class Calibration:
         return cls(pixel_size=d / (2.0 * r), **kwargs)  # type: ignore[arg-type]
 
     @classmethod
+    def from_length(
+        cls,
+        p0: ArrayLike,
+        p1: ArrayLike,
+        length: float,
+        **kwargs: object,
+    ) -> Calibration:
+        """Calibrate the pixel size from two image points a known distance apart.
+
+        For a length seen in the frame (the reservoir's 10 mm width, a stage
+        micrometer's divisions), independent of how large the optics make a
+        particle look.
+
+        Parameters
+        ----------
+        p0, p1 : array_like of shape (2,)
+            The two points ``(column, row)``, px (sub-pixel allowed), distinct.
+        length : float
+            Their distance on the water plane, m (> 0).
+        **kwargs
+            Other :class:`Calibration` fields (``width``, ``height``, ``center_px``,
+            ``origin``, ``rotation``).
+
+        Returns
+        -------
+        Calibration
+            ``pixel_size = length / |p1 - p0|``.
+
+        Raises
+        ------
+        ParameterError
+            For non-finite points, coincident points or a length <= 0.
+        """
+        a = require_point("p0", p0, "px (column, row)")
+        b = require_point("p1", p1, "px (column, row)")
+        d = require_positive("length", length)
+        dist = float(np.hypot(*(b - a)))
+        require(dist > 0.0, "p1", tuple(b), "a point distinct from p0")
+        return cls(pixel_size=d / dist, **kwargs)  # type: ignore[arg-type]
+
+    @classmethod
     def from_points(
         cls, pixels: ArrayLike, world: ArrayLike, width: int = 640, height: int = 480
     ) -> Calibration:

@@ -17,11 +17,22 @@ recorded dataset and then the Rauch–Tung–Striebel smoother
 Optionally the commanded magnetic force drives the prediction (an overdamped
 particle moves at ``F / c``); :func:`smooth` does not take forces (filterpy's
 RTS smoother has no control input), so offline smoothing is undriven.
+
+*Several particles.* :meth:`Tracker.update_many` takes every detection of a frame
+(:func:`magcarrier.vision.detect.detect_all`): the track continues with the candidate of
+smallest Mahalanobis distance inside the gate, so another particle or debris only takes
+over when the chosen one is absent *and* the intruder lies inside the gate.
+:class:`TrackEstimate` says how many candidates were inside the gate; a track re-acquired
+after a loss at a place the lost track's coasted prediction does not explain (outside
+its gate) is flagged ``switched`` (it is most likely another particle); the tracker counts
+``losses`` and ``switches``. :class:`ParticleFollower` is the rig loop's detector with
+that selection in the image (it keeps to the size and appearance of the particle it
+acquired).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
@@ -36,9 +47,17 @@ from magcarrier.validation import (
     require_int,
     require_positive,
 )
+from magcarrier.vision.detect import Detection, DetectorParams, detect_all
 from magcarrier.vision.pixel_calibration import require_point
 
-__all__ = ["SmoothedTrack", "TrackEstimate", "Tracker", "TrackerParams", "smooth"]
+__all__ = [
+    "ParticleFollower",
+    "SmoothedTrack",
+    "TrackEstimate",
+    "Tracker",
+    "TrackerParams",
+    "smooth",
+]
 
 _UNGATED_UPDATES = 3  # accepted measurements of a new track before the gate applies
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -133,6 +152,12 @@ class TrackEstimate:
         (NaN without measurement or when a track (re)starts).
     segment : int
         Track segment (incremented at each (re)acquisition; -1 before the first).
+    in_gate : int
+        Candidates inside the gate at this frame (:meth:`Tracker.update_many`; 0 or 1
+        with :meth:`Tracker.update`); more than one: an ambiguous frame.
+    switched : bool
+        This frame re-acquired a lost track at a place its coasted prediction does not
+        explain (outside the gate): probably another particle.
     """
 
     t: float
@@ -143,6 +168,8 @@ class TrackEstimate:
     accepted: bool
     mahalanobis2: float
     segment: int
+    in_gate: int = 0
+    switched: bool = False
 
     @property
     def lost(self) -> bool:
@@ -189,6 +216,9 @@ class Tracker:
         self._updates = 0
         self._u = np.zeros(2)
         self._segment = -1
+        self._last: tuple[float, NDArray, NDArray] | None = None  # (t, x, P) when lost
+        self.losses = 0
+        self.switches = 0
         self.history: list[tuple[float, NDArray, NDArray, NDArray, NDArray, int, bool]] = []
 
     @property
@@ -258,9 +288,11 @@ class Tracker:
             if z is None:
                 self._t = t if self._status == "lost" else None
                 return self._estimate(t, accepted, d2)
+            switched = self._is_switch(t, z)
+            self.switches += int(switched)
             self._start(t, z)
             self._record(t, self.transition(0.0), np.zeros((4, 4)), True)
-            return self._estimate(t, True, d2)
+            return self._estimate(t, True, d2, in_gate=1, switched=switched)
         dt = t - self._t
         f, q = self.transition(dt), self.process_noise(dt)
         b = np.kron(np.eye(2), np.array([[dt], [0.0]]))  # (4, 2): position += u·dt
@@ -281,8 +313,92 @@ class Tracker:
         else:
             self._misses += 1
             self._status = "lost" if self._misses > self.params.max_misses else "coasting"
+            if self._status == "lost":
+                self.losses += 1
+                self._last = (t, kf.x[:, 0].copy(), kf.P.copy())
         self._record(t, f, q, accepted)
-        return self._estimate(t, accepted, d2)
+        return self._estimate(t, accepted, d2, in_gate=int(accepted))
+
+    def gate_distances(self, t: float, candidates: ArrayLike) -> NDArray[np.float64]:
+        """Squared Mahalanobis distances of candidate positions to the prediction at ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Frame time, s.
+        candidates : array_like of shape (n, 2)
+            Candidate positions, m.
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            Distances (χ²(2) scale); all NaN when no track is held.
+        """
+        c = np.asarray(candidates, dtype=float).reshape(-1, 2)
+        require(bool(np.all(np.isfinite(c))), "candidates", c, "finite positions, m")
+        if self.lost or self._t is None:
+            return np.full(c.shape[0], np.nan)
+        dt = require_finite("t", t) - self._t
+        f = self.transition(dt)
+        x = f @ self.kf.x[:, 0]
+        p = f @ self.kf.P @ f.T + self.process_noise(dt) if dt > 0 else self.kf.P
+        pred = x[[0, 2]] + self._u * dt
+        s = _H @ p @ _H.T + self.kf.R
+        y = c - pred
+        return np.einsum("ni,ij,nj->n", y, np.linalg.inv(s), y)
+
+    def update_many(
+        self, t: float, candidates: ArrayLike | None, force: ArrayLike | None = None
+    ) -> tuple[TrackEstimate, int | None]:
+        """Advance to ``t`` with every candidate of a frame and keep to the tracked one.
+
+        The candidate of smallest Mahalanobis distance to the prediction is fused if it
+        lies inside the gate (a new or re-acquired track takes the first candidate:
+        order them by preference, e.g. quality, or nearest to the lost position).
+
+        Parameters
+        ----------
+        t : float
+            Frame timestamp, s.
+        candidates : array_like of shape (n, 2) or None
+            Candidate positions, m (``None`` or empty: no detection).
+        force : array_like of shape (2,), optional
+            As in :meth:`update`.
+
+        Returns
+        -------
+        estimate : TrackEstimate
+            With ``in_gate`` the number of candidates inside the gate.
+        index : int or None
+            The candidate used (``None``: none).
+        """
+        c = np.zeros((0, 2)) if candidates is None else np.asarray(candidates, dtype=float)
+        c = c.reshape(-1, 2)
+        if c.shape[0] == 0:
+            return self.update(t, None, force), None
+        if self.lost:
+            return self.update(t, c[0], force), 0
+        d2 = self.gate_distances(t, c)
+        k = int(np.argmin(d2))
+        n_in = int(np.count_nonzero(d2 <= self._gate))
+        ungated = self._updates < _UNGATED_UPDATES  # update() accepts these ungated
+        est = self.update(t, c[k], force)
+        if est.accepted and (n_in or ungated):
+            est = replace(est, in_gate=max(n_in, 1))
+        return est, (k if est.accepted else None)
+
+    def _is_switch(self, t: float, z: NDArray[np.float64]) -> bool:
+        """Whether re-acquiring at ``z`` is outside the lost track's coasted gate."""
+        if self._last is None:
+            return False
+        t0, x0, p0 = self._last
+        dt = max(t - t0, 0.0)
+        f = self.transition(dt)
+        x = f @ x0
+        p = f @ p0 @ f.T + self.process_noise(dt) if dt > 0 else p0
+        s = _H @ p @ _H.T + self.kf.R
+        y = z - x[[0, 2]]
+        return bool(y @ np.linalg.solve(s, y) > self._gate)
 
     def _start(self, t: float, z: NDArray[np.float64]) -> None:
         p = self.params
@@ -299,7 +415,9 @@ class Tracker:
             (t, self.kf.x[:, 0].copy(), self.kf.P.copy(), f, q, self._segment, accepted)
         )
 
-    def _estimate(self, t: float, accepted: bool, d2: float) -> TrackEstimate:
+    def _estimate(
+        self, t: float, accepted: bool, d2: float, in_gate: int = 0, switched: bool = False
+    ) -> TrackEstimate:
         if self._segment < 0:
             nan = np.full(2, np.nan)
             return TrackEstimate(
@@ -315,6 +433,8 @@ class Tracker:
             accepted,
             d2,
             self._segment,
+            in_gate,
+            switched,
         )
 
 
@@ -395,3 +515,76 @@ def smooth(
         pos[idx[rows]] = xs[:, [0, 2]]
         vel[idx[rows]] = xs[:, [1, 3]]
     return SmoothedTrack(tt, pos, vel, filt, acc, seg)
+
+
+class ParticleFollower:
+    """Detector for the tracking loop that keeps to one particle among several.
+
+    Called as ``follower(image, prediction_px)`` (the signature of
+    :data:`magcarrier.rig.loop.Detector`). It runs :func:`~magcarrier.vision.detect.detect_all`
+    in the window around the prediction (or on the whole frame without one), keeps the
+    candidates that look like the particle it acquired (same appearance and contrast sign,
+    radius within ``radius_tolerance``) and returns the one nearest the prediction; the
+    tracker's gate then decides. Without a prediction (start, or a lost track) it takes the
+    compatible candidate of best quality (nearest the last position when it had one).
+
+    Parameters
+    ----------
+    params : DetectorParams, optional
+        Detector settings.
+    radius_tolerance : float
+        Accepted relative radius difference to the followed particle, in (0, 1).
+    """
+
+    def __init__(self, params: DetectorParams | None = None, radius_tolerance: float = 0.3) -> None:
+        self.params = params if params is not None else DetectorParams()
+        self.radius_tolerance = require_in_range(
+            "radius_tolerance", radius_tolerance, 0.0, 1.0, lo_open=True, hi_open=True
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the followed particle."""
+        self.target: Detection | None = None
+        self.candidates: list[Detection] = []
+
+    def _compatible(self, d: Detection) -> bool:
+        t = self.target
+        if t is None:
+            return True
+        return (
+            d.appearance == t.appearance
+            and np.sign(d.contrast) == np.sign(t.contrast)
+            and abs(d.radius / t.radius - 1.0) <= self.radius_tolerance
+        )
+
+    def __call__(self, image: NDArray, prediction: ArrayLike | None = None) -> Detection | None:
+        """The followed particle's detection in ``image`` (``None``: not found).
+
+        Parameters
+        ----------
+        image : ndarray
+            Frame (as :func:`~magcarrier.vision.detect.detect` takes it).
+        prediction : array_like of shape (2,), optional
+            Expected centre ``(column, row)``, px.
+        """
+        cands: list[Detection] = []
+        if prediction is not None:
+            pred = require_point("prediction", prediction, "px (column, row)")
+            cands = [
+                d for d in detect_all(image, self.params, prediction=pred) if self._compatible(d)
+            ]
+        if not cands:
+            cands = [d for d in detect_all(image, self.params) if self._compatible(d)]
+        self.candidates = cands
+        if not cands:
+            return None
+        if prediction is not None:
+            best = min(cands, key=lambda d: (d.x - pred[0]) ** 2 + (d.y - pred[1]) ** 2)
+        elif self.target is not None:
+            tx, ty = self.target.x, self.target.y
+            best = min(cands, key=lambda d: (d.x - tx) ** 2 + (d.y - ty) ** 2)
+        else:
+            best = cands[0]  # best quality
+        self.target = best
+        return best
