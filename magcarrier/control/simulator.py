@@ -429,7 +429,7 @@ def simulate(
     >>> ref = Trajectory.from_path([[0.0, 0.0], [1e-3, 0.0]], speed=250e-6)
     >>> s, lim = system.output_scale, system.output_limit
     >>> pid = PID(kp=np.array([5.0, 25.0]) * s, u_min=-lim, u_max=lim)  # two runs
-    >>> res = simulate(ref, pid, system, settle_time=1.0, engine="numpy")
+    >>> res = simulate(ref, pid, system, settle_time=1.0)
     >>> m = res.metrics()
     >>> res.batch, m.reached.tolist(), bool(m.sse[1] < m.sse[0])
     (2, [True, True], True)
