@@ -10,6 +10,12 @@
   switch its imperfections, and ``meta.json`` records them.
 * ``rig replay DATASET [--plot out.png]``: ISE per axis, steady-state error
   and the tracking figure of a recorded run.
+* ``rig calibrate (--sim [--truth FILE] | --port PORT --camera CAM | --dataset DIR |
+  --field FILE.csv)``: measure the plant and write a calibration file
+  (:mod:`magcarrier.cli._rig_calibrate`); ``rig run --calibration FILE`` uses it,
+  ``rig run --sim --truth FILE`` simulates it as the true plant (issue 14).
+* ``--view [--view-port N]`` on ``run`` and ``calibrate``: a live view of the run on
+  ``http://127.0.0.1:N/`` with a Stop button (:mod:`magcarrier.rig.live_view`).
 
 Errors a user can fix (wrong or busy port, no camera, no particle in view,
 firmware version mismatch, bad arguments) are one line on stderr with a
