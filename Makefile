@@ -50,8 +50,10 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check magcarrier tests
 	$(VENV)/bin/ruff format --check magcarrier tests
 
+# tests/ (incl. the walls test and the wheel test), then the docstrings' Examples
 pytest: $(STAMP) firmware harness
 	$(PY) -m pytest -q
+	$(PY) -m pytest -q --doctest-modules magcarrier
 
 notebooks-quick: $(STAMP)
 	$(PY) -m magcarrier.reporting.pipeline --kernel $(KERNEL) --quick --out build/test-figures

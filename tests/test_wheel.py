@@ -1,0 +1,191 @@
+"""The package works installed from a wheel, outside the source tree.
+
+A wheel is built from the repository (``pip wheel --no-deps``, with build isolation:
+the build backend comes from PyPI, as for a user), installed into a fresh venv in a
+temporary folder, and the ``magcarrier`` command of that venv plans and simulates the
+paper scene from a directory that is not the checkout. Scenes and gains then come from
+the wheel's package data (``magcarrier/_data``), never from ``data/``.
+
+Where the dependencies come from: the fresh venv is made ``--without-pip`` and a
+``.pth`` file puts the test environment's site-packages after its own. Installing the
+dependencies afresh (``pip install <wheel>``) would download about 400 MB (scipy,
+OpenCV, jupyterlab, numba, dask, ...) on every CI run; the ``.pth`` route takes a few
+seconds, works offline, and still isolates what the test is about: the ``magcarrier``
+package itself is only the wheel's copy (a path line in a ``.pth`` file is appended to
+``sys.path`` without running the ``.pth`` files inside it, so the checkout's editable
+install is not active — asserted below). What it cannot see, an import of a package the
+wheel does not declare, is checked by :func:`test_every_third_party_import_is_declared`.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import subprocess
+import sys
+import sysconfig
+import tomllib
+from importlib.metadata import packages_distributions
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NO_INDEX = ("--no-index",)
+
+
+def _requirement_name(req: str) -> str:
+    """Normalised distribution name of a PEP 508 requirement (``"dask[distributed]>=1"``)."""
+    name = req
+    for sep in "[<>=!~; ":
+        name = name.split(sep)[0]
+    return name.strip().lower().replace("_", "-")
+
+
+def test_every_third_party_import_is_declared():
+    """Each third-party module imported anywhere in ``magcarrier`` is a declared dependency."""
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    declared = {_requirement_name(r) for r in meta["dependencies"]}
+    for extra in meta.get("optional-dependencies", {}).values():
+        declared |= {_requirement_name(r) for r in extra}
+    dists = packages_distributions()
+    missing: dict[str, list[str]] = {}
+    for path in sorted((ROOT / "magcarrier").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                top = name.split(".")[0]
+                if top in sys.stdlib_module_names or top == "magcarrier":
+                    continue
+                provided = {d.lower().replace("_", "-") for d in dists.get(top, [top])}
+                if not provided & declared:
+                    where = f"{path.relative_to(ROOT)}:{node.lineno}"
+                    missing.setdefault(top, []).append(where)
+    assert not missing, f"imports not declared in pyproject.toml (module: places): {missing}"
+
+
+def _clean_env() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "MAGCARRIER_"))}
+    env.pop("VIRTUAL_ENV", None)
+    return env
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory) -> Path:
+    """``bin/`` of a fresh venv holding the wheel built from this checkout."""
+    tmp = tmp_path_factory.mktemp("wheel")
+    wheels = tmp / "dist"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(ROOT)],
+        check=True,
+        capture_output=True,
+        env=_clean_env(),
+    )
+    (wheel,) = wheels.glob("magcarrier-*.whl")
+    venv = tmp / "venv"
+    base = getattr(sys, "_base_executable", sys.executable)
+    subprocess.run([base, "-m", "venv", "--without-pip", str(venv)], check=True)
+    py = venv / "bin" / "python"
+    purelib = subprocess.run(
+        [str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    deps = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
+    (Path(purelib) / "_magcarrier_test_deps.pth").write_text("\n".join(deps) + "\n")
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(py),
+            "install",
+            "-q",
+            "--no-deps",
+            *NO_INDEX,
+            str(wheel),
+        ],
+        check=True,
+        capture_output=True,
+        env=_clean_env(),
+    )
+    return venv / "bin"
+
+
+def _run(bin_dir: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(bin_dir / args[0]), *args[1:]],
+        cwd=cwd,
+        env=_clean_env(),
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+
+
+@pytest.mark.slow
+def test_wheel_carries_the_data_and_runs_from_its_own_copy(installed, tmp_path):
+    code = (
+        "import json, magcarrier, magcarrier.resources as r\n"
+        "print(json.dumps({'file': magcarrier.__file__, 'root': str(r.source_root()),"
+        " 'kinds': {k: sorted(p.name for p in r.data_dir(k).iterdir()) for k in r.DATA_KINDS}}))"
+    )
+    out = _run(installed, tmp_path, "python", "-c", code)
+    assert out.returncode == 0, out.stderr
+    info = json.loads(out.stdout)
+    assert Path(info["file"]).is_relative_to(installed.parent), info["file"]
+    assert info["root"] == "None"
+    for kind, folder in {"scenes": "data/scenes", "gains": "data/gains"}.items():
+        shipped = sorted(
+            p.name for p in (ROOT / folder).iterdir() if p.suffix in {".toml", ".json"}
+        )
+        assert info["kinds"][kind] == shipped
+    assert "protocol.toml" in info["kinds"]["protocol"]
+
+
+@pytest.mark.slow
+def test_installed_command_plans_the_paper_scene(installed, tmp_path):
+    from magcarrier.planning import find_scene, plan
+    from magcarrier.planning.scene import Scene
+
+    out = _run(installed, tmp_path, "magcarrier", "plan", "paper", "--json")
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    ref = plan(Scene.load(find_scene("paper")))  # the checkout's planner on data/scenes
+    assert got["status"] == "reached"
+    assert got["points"] == ref.path.shape[0]
+    assert got["length_m"] == pytest.approx(ref.length, rel=1e-12)
+
+    text = _run(installed, tmp_path, "magcarrier", "plan", "paper")
+    assert text.returncode == 0, text.stderr
+    assert "status: reached" in text.stdout
+
+
+@pytest.mark.slow
+def test_installed_command_simulates_the_paper_scene(installed, tmp_path):
+    out = _run(
+        installed,
+        tmp_path,
+        "magcarrier",
+        "simulate",
+        "--scene",
+        "paper",
+        "--controller",
+        "anpid",
+        "--speed",
+        "250e-6",
+        "--json",
+    )
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    assert got["reached"] is True
+    assert got["collided"] is False
+    assert 0 < got["ise_x_mm2s"] < 1 and 0 < got["ise_y_mm2s"] < 1
