@@ -200,3 +200,29 @@ def eq9_mean(x0: float = 10e-3, x1: float = 20e-3) -> float:
         return ((c3 / 4 * x + c2 / 3) * x + c1 / 2) * x * x + c0 * x
 
     return (prim(b) - prim(a)) / (b - a) * EQ9_UNIT_SI
+
+
+# -- control results the paper prints (Fig 8, 13, 15; §3) ------------------------------
+
+FIG8_PAPER_ISE = {"A": (0.21, 0.31), "B": (0.28, 0.21), "C": (4e-4, 4e-4)}
+"""Fig 8D-F: ISE per simulation test (x, y), mm²·s."""
+
+FIG8_DURATION_RATIO = 4.0
+"""§3.1: test B plays the test-A path four times slower (an input of Fig 8, not a result)."""
+
+EXPERIMENT_SPEEDS = (35e-6, 44e-6, 58e-6)
+"""Average speeds of the paper's rig experiments (Fig 13, Fig 15), m/s."""
+
+FIG13_PAPER_ISE = {58e-6: (0.43, 0.56), 44e-6: (0.53, 0.40), 35e-6: (0.15, 0.19)}
+"""Fig 13D-F: ISE (x, y) of the rig experiments by average speed (m/s), mm²·s."""
+
+FIG15_PAPER_SSE_UM = {"anpid": 4.0, "pid": 150.0}
+"""Fig 15 / §3.2: steady-state error near the wall, µm (A-NPID ≈ 4, PID ≈ 150 "in the best case")."""
+
+__all__ += [
+    "EXPERIMENT_SPEEDS",
+    "FIG8_DURATION_RATIO",
+    "FIG8_PAPER_ISE",
+    "FIG13_PAPER_ISE",
+    "FIG15_PAPER_SSE_UM",
+]

@@ -1,4 +1,5 @@
-"""Fig 15 experiment pieces: meniscus stiffness, wall analysis, batched configurations."""
+"""Control experiment pieces: Fig 15 (meniscus stiffness, wall analysis, batched
+configurations) and Fig 13 from data (lag fit, start transient, generated text)."""
 
 from __future__ import annotations
 
@@ -8,11 +9,11 @@ import pytest
 from magcarrier.control.controllers import PID
 from magcarrier.control.disturbances import Disturbances, Meniscus, apparent_weight
 from magcarrier.control.simulator import System, simulate
-from magcarrier.experiments.control_runs import (
+from magcarrier.experiments._common import gain_set, planned
+from magcarrier.experiments.steady_state import (
     Fig15Scenario,
-    _run_configs,
     fig15,
-    gain_set,
+    run_configs,
     wall_meniscus,
 )
 from magcarrier.physics.particle import Particle
@@ -81,7 +82,7 @@ def test_run_configs_batch_equals_separate_runs_and_shares_identical_ones():
         ("hand", "pid"): gain_set("hand", "pid"),
         ("again", "pid"): gain_set("hand", "pid"),
     }
-    out = _run_configs(configs, trajs, system, None, dist, [0, 1], 0.5)
+    out = run_configs(configs, trajs, system, None, dist, [0, 1], 0.5)
     assert out["hand", "pid"] is out["again", "pid"]
     from magcarrier.control.tuning import controller_from_gains
 
@@ -99,8 +100,6 @@ def test_run_configs_batch_equals_separate_runs_and_shares_identical_ones():
 
 
 def fig15_path():
-    from magcarrier.experiments.control_runs import planned
-
     return planned("wall_goal")
 
 
@@ -146,3 +145,125 @@ def test_invalid_scenarios_name_the_parameter(kw, name):
 def test_fig15_rejects_no_seeds():
     with pytest.raises(ParameterError, match="n_seeds"):
         fig15(n_seeds=0, scenarios=())
+
+
+# --- Fig 13 from data (experiments.rig_tracking) -----------------------------------------
+
+
+def _synthetic_run(root, name, speed, tau, *, close=True, noise=0.0, kick=0.0, seed=0):
+    """A fabricated rig dataset: the planned paper path at ``speed`` followed by an exact
+    first-order lag ``tau`` (plus optional noise and a start kick), at 30 frames/s."""
+    from magcarrier.experiments.rig_tracking import lag_response
+    from magcarrier.planning.apf import plan
+    from magcarrier.planning.scene import Scene, scene_path
+    from magcarrier.planning.trajectory import Trajectory
+    from magcarrier.rig.dataset import Recorder
+
+    scene = Scene.load(scene_path("paper"))
+    traj = Trajectory.from_path(plan(scene).path, speed=speed)
+    t = np.arange(0.0, traj.t[-1] + 3.0, 1 / 30)
+    ref, _ = traj.at(t)
+    pos = lag_response(t, ref, ref[0], tau)
+    rng = np.random.default_rng(seed)
+    pos = pos + rng.normal(0, noise, pos.shape)
+    pos[:, 0] += kick * np.exp(-t / 0.5) * (1 - np.exp(-t / 0.1))
+    meta = {"scene": scene.to_dict(), "reference": {"speed_m_s": speed},
+            "controller": {"kind": "PID", "params": {}}}  # fmt: skip
+    rec = Recorder(root, name, meta, fsync_period_s=60.0)
+    for k in range(len(t)):
+        rec.write({"t_s": t[k], "frame_index": k, "dropped_frames": 0, "latency_s": 1e-3,
+                   "ref_x_m": ref[k, 0], "ref_y_m": ref[k, 1], "est_x_m": pos[k, 0],
+                   "est_y_m": pos[k, 1], "kp_x": 100.0, "kp_y": 100.0})  # fmt: skip
+    if close:
+        rec.close("reached")
+    return rec.path
+
+
+@pytest.fixture(scope="module")
+def synthetic_runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rig")
+    slow = [
+        _synthetic_run(root, f"slowlag-{v}um", v * 1e-6, 2.0, noise=0.3e-6) for v in (58, 44, 35)
+    ]
+    fast = [_synthetic_run(root, f"fastlag-{v}um", v * 1e-6, 0.05, noise=0.3e-6) for v in (58, 35)]
+    return slow, fast
+
+
+def test_fig13_fit_gives_back_a_known_lag_and_the_text_follows(synthetic_runs):
+    from magcarrier.experiments import rig_tracking as rt
+
+    slow, fast = synthetic_runs
+    res = rt.run(rt.Params(datasets=tuple(slow + fast)))
+    by = {r.name.split("-", 1)[1]: r for r in res.runs}
+    for r in res.runs:
+        want = 2.0 if r.group == "slowlag" else 0.05
+        assert r.lag.tau == pytest.approx(want, rel=0.02)
+        assert r.lag.explained > 0.9 and r.complete
+        assert r.transient == 0.0  # a pure lag has no start transient
+        np.testing.assert_allclose(r.ise_after, r.ise)
+    # the τ the paper's ISE implies on the lag's own reference: ISE_lag(τ) = paper's ISE
+    r58 = by["slowlag-58um"]
+    for k in (0, 1):
+        tau_k = r58.implied_tau[k]
+        ise_k = rt.lag_ise(r58.t, r58.ref, tau_k)[k] * 1e6
+        assert ise_k == pytest.approx(rt.paper.FIG13_PAPER_ISE[58e-6][k], rel=1e-4)
+    rows, notes = rt.section(res)
+    q = {r.quantity: r for r in rows}
+    assert q["first-order-lag τ, 58 µm/s, slowlag"].ours == pytest.approx(2.0, rel=0.02)
+    assert q["ISE x, 58 µm/s, slowlag"].paper == 0.43
+    assert "A first-order lag fits with τ = 2 s" in notes
+    assert "A first-order lag fits with τ = 0.05 s" in notes
+    # the slow lag is the one near the paper's implied τ
+    assert "Of the loops here, the runs 'slowlag'" in notes
+    assert "the paper's rig most likely had a loop of that kind" in notes
+    # the ISE quoted is the data's (rectangle rule on the 30 fps frames), slowest run first
+    from magcarrier.rig import load
+
+    tot = []
+    for p in slow[::-1]:
+        ds = load(p)
+        tot.append(float(np.sum((ds.xy("ref") - ds.xy("est")) ** 2)) / 30 * 1e6)
+    assert "ISE x + y " + " / ".join(f"{v:.2g}" for v in tot) + " mm²·s: rising" in notes
+    # a fixed lag τ lags by v·τ for a time L/v: ISE ≈ v τ² L ∝ v¹, like the paper's rise
+    n = np.polyfit(np.log([35, 44, 58]), np.log(tot), 1)[0]
+    assert 0.9 < n < 1.3
+    assert f"(ISE ∝ v^{n:.2f})" in notes
+    pv = sorted(rt.paper.FIG13_PAPER_ISE)
+    n_paper = np.polyfit(np.log(pv), np.log([sum(rt.paper.FIG13_PAPER_ISE[v]) for v in pv]), 1)[0]
+    assert f"rising with the speed (v^{n:.2f} against the paper's v^{n_paper:.2f})" in notes
+    assert "the trend's direction is reproduced" in notes
+    assert "τ ∝ v^0.00" in notes  # a fixed lag: τ does not depend on the speed
+    only_fast = rt.run(rt.Params(datasets=tuple(fast)))
+    _, notes_fast = rt.section(only_fast)
+    assert "none of these loops is the paper's" in notes_fast and "slowlag" not in notes_fast
+
+
+def test_fig13_marks_incomplete_runs_and_finds_a_start_transient(tmp_path):
+    from magcarrier.experiments import rig_tracking as rt
+
+    killed = _synthetic_run(tmp_path, "cut-58um", 58e-6, 0.05, close=False)
+    kicked = _synthetic_run(tmp_path, "kick-44um", 44e-6, 0.05, kick=200e-6)
+    res = rt.run(rt.Params(datasets=(killed, kicked)))
+    a, b = res.runs
+    assert a.state == "killed" and not a.complete
+    rows, notes = rt.section(res)
+    cut = [r for r in rows if "cut" in r.quantity]
+    assert cut and all("[killed]" in r.quantity for r in cut)
+    assert "**Incomplete runs**" in notes and a.name in notes
+    # the kick (200 µm decaying over 0.5 s) is a start transient of about 2-3 s
+    assert 1.0 < b.transient < 4.0 and b.ise_start_share > 0.5
+    tables = rt.tables(res)
+    assert list(tables["fig13_metrics"]["state"]) == ["killed", "complete"]
+
+
+def test_fig13_errors():
+    from magcarrier.experiments import rig_tracking as rt
+
+    for kw, name in (({"window": 0.0}, "window"), ({"settle_factor": 1.0}, "settle_factor"),
+                     ({"smooth_s": -1.0}, "smooth_s"), ({"table_step": 0}, "table_step")):  # fmt: skip
+        with pytest.raises(ParameterError, match=name):
+            rt.Params(**kw)
+    with pytest.raises(ParameterError, match="tau"):
+        rt.lag_response(np.arange(3.0), np.zeros((3, 2)), np.zeros(2), 0.0)
+    with pytest.raises(ParameterError, match=r"res\.runs"):
+        rt.section(rt.Result(rt.Params(), []))

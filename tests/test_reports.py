@@ -8,20 +8,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from magcarrier.control.simulator import System
 from magcarrier.experiments import (
     steady_state,
     tracking_sim,
     vision,
 )
-from magcarrier.experiments.control_runs import (
-    FIG8_PAPER_ISE,
-    FIG15_PAPER_SSE_UM,
-    FIG15_SPEEDS,
-    Fig15Row,
-    fig8,
-    gain_set,
-)
+from magcarrier.experiments._common import gain_set
+from magcarrier.experiments.steady_state import FIG15_SPEEDS, Fig15Row
+from magcarrier.paper import FIG8_PAPER_ISE, FIG15_PAPER_SSE_UM
 from magcarrier.reporting.report import Row
 from magcarrier.validation import ParameterError
 
@@ -40,39 +34,44 @@ def _check_tables(tables: dict) -> None:
 
 
 @pytest.fixture(scope="module")
-def fig8_tests():
-    return fig8(quick=True)[2]
+def fig8_res():
+    return tracking_sim.run(tracking_sim.Params(quick=True))
 
 
-def test_tracking_sim_rows_carry_the_papers_ise(fig8_tests):
-    rows, notes = tracking_sim.section(fig8_tests)
+def test_tracking_sim_rows_carry_the_papers_ise(fig8_res):
+    rows, notes = tracking_sim.section(fig8_res)
     q = _by_quantity(rows)
-    for t in fig8_tests:
+    tests = fig8_res.tests
+    for t in tests:
         s = t.metrics.summary()
         assert q[f"ISE x, test {t.label}"].paper == FIG8_PAPER_ISE[t.label][0]
         assert q[f"ISE y, test {t.label}"].paper == FIG8_PAPER_ISE[t.label][1]
         assert q[f"ISE x, test {t.label}"].ours == s["ise_x_mm2s"]
         assert q[f"ISE x, test {t.label}"].unit == "mm²·s"
-    a, b, _ = fig8_tests
-    dur = q["reference duration, test B / test A"]
-    assert dur.paper == 4 and dur.ours == pytest.approx(b.ref_duration / a.ref_duration)
+    a, b, _ = tests
+    # the duration ratio is an input of the figure: no row reports it as a result
+    assert not any("duration" in r.quantity for r in rows)
     x, _ = (float(v) for v in q["ISE test B / test A (x, y)"].ours.split(" / "))
     assert x == pytest.approx(b.metrics.ise[0, 0] / a.metrics.ise[0, 0], abs=0.005)
-    assert "ISE ∝ speed" in notes
+    px = FIG8_PAPER_ISE["B"][0] / FIG8_PAPER_ISE["A"][0]
+    assert q["ISE test B / test A (x, y)"].paper.startswith(f"{px:.2f} / ")
+    assert "its ISE ∝ v, i.e. 0.25 here" in notes
+    assert f"{b.metrics.ise[0, 0] / a.metrics.ise[0, 0]:.2f} (x)" in notes
 
 
-def test_tracking_sim_tables_and_errors(fig8_tests):
-    scale = System.build("paper").output_scale
-    t = tracking_sim.tables(fig8_tests, scale)
+def test_tracking_sim_tables_figures_and_errors(fig8_res):
+    t = tracking_sim.tables(fig8_res)
     assert sorted(t) == ["fig08_A", "fig08_B", "fig08_C"]
     _check_tables(t)
     np.testing.assert_allclose(
-        t["fig08_A"]["kp_x"] * scale, fig8_tests[0].result.gains["kp"][:, 0, 0]
+        t["fig08_A"]["kp_x"] * fig8_res.scale, fig8_res.tests[0].result.gains["kp"][:, 0, 0]
     )
-    with pytest.raises(ParameterError, match="scale"):
-        tracking_sim.tables(fig8_tests, 0.0)
+    figs = tracking_sim.figures(fig8_res)
+    assert sorted(figs) == ["fig08_gains_A", "fig08_tracking"]
+    with pytest.raises(ParameterError, match="model"):
+        tracking_sim.Params(model="exact")
     with pytest.raises(ParameterError, match="tests"):
-        tracking_sim.section(fig8_tests[:2])
+        tracking_sim.section(dataclasses.replace(fig8_res, tests=fig8_res.tests[:2]))
 
 
 # --- vision (Fig 11) ----------------------------------------------------------------
@@ -146,7 +145,7 @@ def test_runaway_and_per_speed_notes():
 
 @pytest.fixture(scope="module")
 def steady_res():
-    return steady_state.run(quick=True)
+    return steady_state.run(steady_state.Params(quick=True))
 
 
 def test_steady_state_rows_carry_the_papers_sse(steady_res):
@@ -180,7 +179,9 @@ def test_steady_state_rows_carry_the_papers_sse(steady_res):
     assert digest[0].startswith("meniscus at the goal") and len(digest) == 1 + len(steady_res.rows)
 
 
-def test_steady_state_tables(steady_res):
+def test_steady_state_tables_and_figures(steady_res):
+    figs = steady_state.figures(steady_res)
+    assert sorted(figs) == ["fig15_gains", "fig15_gains_normalized", "fig15_sse", "fig15_tracks"]
     t = steady_state.tables(steady_res)
     assert sorted(t) == ["fig15_sse"]  # the side studies run only in the full run
     _check_tables(t)
@@ -191,7 +192,7 @@ def test_steady_state_tables(steady_res):
 
 def test_steady_state_errors(steady_res):
     with pytest.raises(ParameterError, match="n_seeds"):
-        steady_state.run(n_seeds=0)
+        steady_state.Params(n_seeds=0)
     empty = dataclasses.replace(steady_res, runs={})
     with pytest.raises(ParameterError, match="runs"):
         steady_state.section(empty)

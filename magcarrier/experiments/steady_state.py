@@ -1,67 +1,549 @@
-"""Fig 15: steady-state error near the wall, PID vs A-NPID — experiment, tables, report rows.
+"""Fig 15: steady-state error near the reservoir wall, PID vs A-NPID.
 
-:func:`run` runs :func:`magcarrier.experiments.control_runs.fig15` with the sensitivity
-and gap-condition studies (or their quick versions); :func:`tables` gives the CSV
-columns, :func:`summary` a printable digest, and :func:`section` the report rows
-(beside :data:`magcarrier.experiments.control_runs.FIG15_PAPER_SSE_UM`) and the notes of
-the ``08_steady_state`` notebook.
+Goal 0.6 mm from the +x wall (``data/scenes/wall_goal.toml``) where the meniscus acts, at
+the paper's experimental average speeds (:data:`magcarrier.paper.EXPERIMENT_SPEEDS`), for
+three gain sets (hand gains with the paper's MIT rule, the same hand gains with the
+normalised MIT rule, DE-tuned gains), meniscus on and off, 1 µm measurement noise, 30 fps,
+one frame latency, and plant/actuator variants (:func:`default_scenarios`: full four-coil
+model, 8-bit PWM currents, model mismatch, a rig-like combination). "PID" is the same
+controller with the adaptation and τ terms removed, i.e. the A-NPID's *initial*
+``k_p, k_i, k_d`` kept fixed ("only the PID gains left", §3.2).
+
+* :func:`fig15` — the SSE of every configuration (all speeds and seeds in one batch);
+* :func:`gap_conditions` — the SSE of PID and normalised A-NPID against the meniscus
+  strength and the initial ``k_i``: what the paper's gap would need;
+* :func:`normalized_sensitivity` — the normalised A-NPID's SSE against ``γ_i`` and ``α``;
+* :func:`wall_meniscus` — the meniscus at the wall goal in closed-form terms.
+
+:func:`run` (``Params`` → :class:`Result`) runs them; :func:`section`, :func:`tables`,
+:func:`figures` and :func:`summary` report the result (beside
+:data:`magcarrier.paper.paper.FIG15_PAPER_SSE_UM`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from magcarrier.control.simulator import SimResult, System
-from magcarrier.experiments.control_runs import (
-    FIG15_PAPER_SSE_UM,
-    FIG15_SPEEDS,
-    Fig15Row,
-    WallMeniscus,
-    default_scenarios,
-    fig15,
-    gain_set,
-    gap_conditions,
-    normalized_sensitivity,
-    wall_meniscus,
+from magcarrier import paper
+from magcarrier.control.disturbances import (
+    Disturbances,
+    Meniscus,
+    Mismatch,
+    Sampling,
+    apparent_weight,
 )
-from magcarrier.plotting.control import RUNAWAY_UM
+from magcarrier.control.metrics import M2_TO_MM2, M_TO_UM
+from magcarrier.control.simulator import SimResult, System, simulate
+from magcarrier.control.tuning import controller_from_gains
+from magcarrier.experiments._common import gain_set, planned
 from magcarrier.reporting.report import Row
-from magcarrier.validation import require, require_int
+from magcarrier.validation import (
+    require,
+    require_int,
+    require_positive,
+    require_positive_array,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
 
 __all__ = [
+    "FIG15_GAIN_SETS",
+    "FIG15_SPEEDS",
     "GAIN_LABELS",
     "RUNAWAY_UM",
-    "SteadyStateResult",
+    "Fig15Row",
+    "Fig15Scenario",
+    "Params",
+    "Result",
+    "WallMeniscus",
+    "default_scenarios",
+    "fig15",
+    "figures",
     "find_row",
+    "gap_conditions",
     "is_runaway",
+    "normalized_sensitivity",
     "per_speed_note",
     "run",
+    "run_configs",
     "section",
     "sse_range",
     "summary",
     "tables",
+    "wall_meniscus",
 ]
+
+FIG15_SPEEDS = paper.EXPERIMENT_SPEEDS
+"""The paper's experimental average speeds (Fig 13/15), m/s."""
+
+FIG15_GAIN_SETS = ("hand", "hand_normalized", "tuned")
+"""Gain sets of Fig 15: ``data/gains/anpid_<name>.json``."""
+
+RUNAWAY_UM = 5000.0
+"""SSE above which a Fig 15 run counts as a runaway (drawn as × at the top), µm."""
+
+
+@dataclass(frozen=True)
+class Fig15Scenario:
+    """A plant/actuator/sensor variant of the Fig 15 experiment.
+
+    Parameters
+    ----------
+    label : str
+        Name used in keys, plots and report rows (non-empty).
+    model : {"paper", "full"}
+        Plant model level.
+    core_factor : float or None
+        Coil core factor of truth and model (None: the paper's 100).
+    current_levels : int
+        Current quantisation (255: the rig's 8-bit PWM; 0: continuous).
+    meniscus : tuple of bool
+        Run with the meniscus on and/or off (non-empty).
+    mismatch : Mismatch or None
+        The true plant differs from the controller's model (None: no mismatch).
+    noise_std : float or None
+        Measurement noise, m (None: :func:`fig15`'s ``noise_std``).
+    sampling : Sampling or None
+        Camera rate and latency (None: ``Sampling()``, 30 fps, one frame).
+    brownian : bool
+        Brownian motion of the particle.
+    """
+
+    label: str
+    model: str = "paper"
+    core_factor: float | None = None
+    current_levels: int = 0
+    meniscus: tuple[bool, ...] = (True, False)
+    mismatch: Mismatch | None = None
+    noise_std: float | None = None
+    sampling: Sampling | None = None
+    brownian: bool = False
+
+    def __post_init__(self) -> None:
+        require(bool(self.label), "label", self.label, "a non-empty string")
+        require(self.model in ("paper", "full"), "model", self.model, "'paper' or 'full'")
+        require_int("current_levels", self.current_levels, minimum=0, maximum=1_000_000)
+        require(
+            len(self.meniscus) >= 1 and all(isinstance(m, bool) for m in self.meniscus),
+            "meniscus",
+            self.meniscus,
+            "a non-empty tuple of bool",
+        )
+        if self.core_factor is not None:
+            require_positive("core_factor", self.core_factor)
+        if self.noise_std is not None:
+            require_positive("noise_std", self.noise_std, allow_zero=True)
+
+    def system(self) -> System:
+        """The scenario's :class:`~magcarrier.control.simulator.System`."""
+        return System.build(self.model, core_factor=self.core_factor, mismatch=self.mismatch)
+
+
+def _force_mismatch(fraction: float) -> Mismatch:
+    """A mismatch whose true coil force is ``(1 + fraction)`` times the modelled one."""
+    return Mismatch(core_factor=float(np.sqrt(1.0 + fraction) - 1.0))
+
+
+def default_scenarios(quick: bool = False) -> tuple[Fig15Scenario, ...]:
+    """The Fig 15 variants.
+
+    Paper model (meniscus on and off); full four-coil model; 8-bit PWM currents at the
+    paper's μr = 100 and at the physically estimated core factor; the true coil force
+    30 % below and above the controller's model; and a rig-like combination (physical
+    core factor, 8-bit PWM, 25 frames/s with two frames of latency, 3 µm noise, force
+    30 % low, Brownian motion). ``quick``: the paper model with the meniscus only.
+    """
+    from magcarrier.control.simulator import physical_core_factor
+
+    if quick:
+        return (Fig15Scenario("paper model", meniscus=(True,)),)
+    cf = physical_core_factor()
+    on = (True,)
+    return (
+        Fig15Scenario("paper model"),
+        Fig15Scenario("full model", model="full", meniscus=on),
+        Fig15Scenario("paper model, 8-bit PWM", current_levels=255, meniscus=on),
+        Fig15Scenario(
+            f"paper model, core {cf:.1f}x, 8-bit PWM",
+            core_factor=cf,
+            current_levels=255,
+            meniscus=on,
+        ),
+        Fig15Scenario("paper model, true force -30 %", mismatch=_force_mismatch(-0.3), meniscus=on),
+        Fig15Scenario("paper model, true force +30 %", mismatch=_force_mismatch(0.3), meniscus=on),
+        Fig15Scenario(
+            f"rig-like: core {cf:.1f}x, PWM, 25 fps, 2 frames, 3 µm noise, force -30 %",
+            core_factor=cf,
+            current_levels=255,
+            meniscus=on,
+            mismatch=_force_mismatch(-0.3),
+            noise_std=3e-6,
+            sampling=Sampling(fps=25.0, latency_frames=2),
+            brownian=True,
+        ),
+    )
+
+
+#: Controller parameters that may differ between the runs of one batch.
+_BATCHABLE = frozenset(
+    ("kp", "ki", "kd", "tm", "gamma1", "gamma2", "gamma3", "w1", "w2", "w3", "v1", "v2", "v3")
+)
+
+
+def run_configs(
+    configs: dict[tuple[str, str], dict[str, Any]],
+    trajs: list[Any],
+    system: System,
+    sampling: Sampling | None,
+    dist: Disturbances,
+    seeds: list[int],
+    settle_time: float,
+) -> dict[tuple[str, str], SimResult]:
+    """Simulate every ``(gain set, kind) → loop-unit gains`` on ``trajs`` (run ``j`` with
+    noise seed ``seeds[j]``).
+
+    Configurations of one controller kind whose non-batchable parameters agree run as
+    one batch (gain arrays of shape (configs·speeds,), common random numbers), and
+    identical configurations run once; each result is the configuration's own batch
+    over ``trajs``.
+    """
+    groups: dict[tuple, list[tuple[str, str]]] = {}
+    unique: dict[tuple, tuple[str, str]] = {}
+    alias: dict[tuple[str, str], tuple[str, str]] = {}
+    for name, g in configs.items():
+        full = (name[1], tuple(sorted((k, repr(v)) for k, v in g.items())))
+        if full in unique:
+            alias[name] = unique[full]
+            continue
+        unique[full] = alias[name] = name
+        fixed = tuple(sorted((k, repr(v)) for k, v in g.items() if k not in _BATCHABLE))
+        groups.setdefault((name[1], fixed, tuple(sorted(g))), []).append(name)
+    n = len(trajs)
+    out: dict[tuple[str, str], SimResult] = {}
+    for (kind, _, keys), names in groups.items():
+        gains = {
+            k: (
+                np.repeat([float(configs[nm][k]) for nm in names], n)
+                if k in _BATCHABLE and len(names) > 1
+                else configs[names[0]][k]
+            )
+            for k in keys
+        }
+        ctrl = controller_from_gains(kind, gains, system)
+        res = simulate(
+            trajs * len(names),
+            ctrl,
+            system,
+            sampling=sampling,
+            disturbances=dist,
+            seed=seeds * len(names),
+            settle_time=settle_time,
+        )
+        for i, nm in enumerate(names):
+            out[nm] = res.take(slice(i * n, (i + 1) * n)) if len(names) > 1 else res
+    return {name: out[alias[name]] for name in configs}
+
+
+@dataclass(frozen=True)
+class Fig15Row:
+    """Steady-state error of one configuration at each speed (µm).
+
+    ``sse_um`` and ``ise_mm2s`` are means over the noise seeds, ``sse_sd_um`` the standard
+    deviation of the SSE across them; ``reached`` holds for every seed, ``diverged`` for
+    any.
+    """
+
+    scenario: str
+    gains: str
+    controller: str
+    meniscus: bool
+    speeds: tuple[float, ...]
+    sse_um: tuple[float, ...]
+    ise_mm2s: tuple[float, ...]
+    reached: tuple[bool, ...]
+    diverged: tuple[bool, ...]
+    sse_sd_um: tuple[float, ...] = ()
+
+
+def fig15(
+    *,
+    speeds: Sequence[float] = FIG15_SPEEDS,
+    gain_sets: Sequence[str] = FIG15_GAIN_SETS,
+    scenarios: Sequence[Fig15Scenario] | None = None,
+    noise_std: float = 1e-6,
+    settle_time: float = 3.0,
+    seed: int = 0,
+    n_seeds: int = 1,
+) -> tuple[Any, np.ndarray, list[Fig15Row], dict[str, SimResult]]:
+    """Run the Fig 15 comparison (all speeds and seeds of one configuration in one batch).
+
+    For every scenario, gain set and meniscus setting the A-NPID of the gain set and the
+    PID made of its linear part (same ``tf, k_p, k_i, k_d``; adaptation and τ terms off)
+    run on the same noise. Gain sets with the same linear part share one PID run.
+
+    Parameters
+    ----------
+    speeds : sequence of float
+        Average speeds along the planned path, m/s.
+    gain_sets : sequence of str
+        Names of ``data/gains/anpid_<name>.json``.
+    scenarios : sequence of Fig15Scenario, optional
+        Default :func:`default_scenarios`.
+    noise_std : float
+        Measurement noise where the scenario does not set it, m.
+    settle_time : float
+        Time held at the goal after the reference ends, s (the SSE is the mean distance
+        to the goal over its last 1 s).
+    seed : int
+        First noise seed; every configuration runs on the same seeds.
+    n_seeds : int
+        Seeds ``seed .. seed + n_seeds - 1`` per speed (>= 1); the SSE is their mean.
+
+    Returns
+    -------
+    scene, path, rows, runs
+        The wall scene, its path, one :class:`Fig15Row` per configuration, and the runs
+        keyed ``"<scenario>/<gains>/<controller>/<meniscus on|off>"`` (batch of
+        ``len(speeds)·n_seeds``, speed-major: run ``j`` has speed ``j // n_seeds``).
+    """
+    from magcarrier.planning.trajectory import Trajectory
+
+    scene, path = planned("wall_goal")
+    n_seeds = require_int("n_seeds", n_seeds, minimum=1, maximum=1000)
+    trajs = [Trajectory.from_path(path, speed=v) for v in speeds for _ in range(n_seeds)]
+    seeds = [seed + i for _ in speeds for i in range(n_seeds)]
+    shape = (len(speeds), n_seeds)
+    rows, runs = [], {}
+    for sc in scenarios if scenarios is not None else default_scenarios():
+        system = sc.system()
+        for men in sc.meniscus:
+            dist = Disturbances(
+                meniscus=Meniscus() if men else None,
+                noise_std=noise_std if sc.noise_std is None else sc.noise_std,
+                current_levels=sc.current_levels,
+                brownian=sc.brownian,
+            )
+            configs: dict[tuple[str, str], dict[str, Any]] = {}
+            for gains in gain_sets:
+                for kind in ("pid", "anpid"):
+                    configs[gains, kind] = gain_set(gains, kind)
+            results = run_configs(configs, trajs, system, sc.sampling, dist, seeds, settle_time)
+            for (gains, kind), res in results.items():
+                m = res.metrics(scene)
+                runs[f"{sc.label}/{gains}/{kind}/{'on' if men else 'off'}"] = res
+                sse = (m.sse * M_TO_UM).reshape(shape)
+                rows.append(
+                    Fig15Row(
+                        sc.label,
+                        gains,
+                        kind,
+                        men,
+                        tuple(float(v) for v in speeds),
+                        tuple(float(v) for v in sse.mean(axis=1)),
+                        tuple(
+                            float(v) for v in (m.ise.sum(axis=1) * M2_TO_MM2).reshape(shape).mean(1)
+                        ),
+                        tuple(bool(v) for v in m.reached.reshape(shape).all(axis=1)),
+                        tuple(bool(v) for v in res.info["diverged"].reshape(shape).any(axis=1)),
+                        tuple(float(v) for v in sse.std(axis=1)),
+                    )
+                )
+    return scene, path, rows, runs
+
+
+@dataclass(frozen=True)
+class WallMeniscus:
+    """The meniscus at the Fig 15 goal in closed-form terms (SI).
+
+    Attributes
+    ----------
+    goal : ndarray, shape (2,)
+        The goal, m.
+    wall_distance : float
+        Goal to the nearest wall, m.
+    force : ndarray, shape (2,)
+        Meniscus force at the goal, N.
+    stiffness : ndarray, shape (2, 2)
+        ``-∂F/∂xy`` at the goal, N/m (:meth:`Meniscus.stiffness`).
+    drag : float
+        Stokes drag ``c``, N·s/m.
+    drift_speed : float
+        ``|F|/c``: the speed the uncompensated force would give, m/s.
+    stiffness_rate : float
+        ``K_xx/c``, 1/s: the meniscus's contribution to the loop's proportional rate
+        (compare ``k_p`` in loop units, 1/s).
+    force_gradient_along_path : float
+        ``d|F|/ds`` over the last 1 mm of the path, N/m.
+    """
+
+    goal: np.ndarray
+    wall_distance: float
+    force: np.ndarray
+    stiffness: np.ndarray
+    drag: float
+    drift_speed: float
+    stiffness_rate: float
+    force_gradient_along_path: float
+
+    def ramp_lag(self, speed: ArrayLike, ki: ArrayLike) -> np.ndarray:
+        """Lag of a fixed-gain PI loop behind the meniscus force growing along the path, m.
+
+        A type-1 loop (``u = k_p e + k_i ∫e`` in loop units, 1/s and 1/s²) facing a
+        disturbance velocity that ramps at ``ρ = v·(dF/ds)/c`` settles to the error
+        ``ρ/k_i`` (independent of ``k_p``); it decays after the particle stops with the
+        loop's slow root ``≈ k_i/k_p``. An upper bound of the SSE that a slow integrator
+        leaves right after the arrival.
+
+        Parameters
+        ----------
+        speed : array_like
+            Average speed, m/s.
+        ki : array_like
+            Integral gain, loop units (1/s²), > 0.
+        """
+        ki = require_positive_array("ki", ki, unit="1/s², loop units")
+        v = np.asarray(speed, dtype=float)
+        return v * self.force_gradient_along_path / self.drag / ki
+
+
+def wall_meniscus(meniscus: Meniscus | None = None) -> WallMeniscus:
+    """Evaluate ``meniscus`` (default :class:`Meniscus`) at the Fig 15 goal and path.
+
+    Returns
+    -------
+    WallMeniscus
+    """
+    from magcarrier.physics.particle import Particle
+
+    men = meniscus or Meniscus()
+    scene, path = planned("wall_goal")
+    particle = Particle()
+    weight = apparent_weight(particle)
+    goal = np.asarray(scene.goal, dtype=float)
+    f = men.force(goal, weight)
+    k = men.stiffness(goal, weight)
+    c = particle.drag_coefficient
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    last = s >= s[-1] - 1e-3
+    fmag = np.linalg.norm(men.force(path[last], weight), axis=-1)
+    grad = float(np.polyfit(s[last], fmag, 1)[0])
+    return WallMeniscus(
+        goal=goal,
+        wall_distance=float(men.half_width - np.max(np.abs(goal))),
+        force=f,
+        stiffness=k,
+        drag=c,
+        drift_speed=float(np.linalg.norm(f) / c),
+        stiffness_rate=float(k[0, 0] / c),
+        force_gradient_along_path=grad,
+    )
+
+
+def normalized_sensitivity(
+    *,
+    gamma_scales: Sequence[float] = (0.2, 1.0, 5.0),
+    alphas: Sequence[float] = (1e-14, 1e-12, 1e-10),
+    speeds: Sequence[float] = FIG15_SPEEDS,
+    noise_std: float = 1e-6,
+    settle_time: float = 3.0,
+    seed: int = 0,
+) -> list[tuple[float, float, tuple[float, ...]]]:
+    """SSE of the normalised A-NPID near the wall against its ``γ_i`` and ``α``.
+
+    Paper model, meniscus on; ``anpid_hand_normalized.json`` with every ``γ_i`` times a
+    scale and the regulariser ``α`` replaced (all scales of one ``α`` in one batch).
+
+    Returns
+    -------
+    list of (gamma_scale, alpha, sse_um per speed)
+    """
+    from magcarrier.planning.trajectory import Trajectory
+
+    scene, path = planned("wall_goal")
+    trajs = [Trajectory.from_path(path, speed=v) for v in speeds]
+    system = System.build("paper")
+    dist = Disturbances(meniscus=Meniscus(), noise_std=noise_std)
+    base = gain_set("hand_normalized")
+    configs = {
+        (f"{g:g}/{a:g}", "anpid"): {
+            **base,
+            "alpha": float(a),
+            **{f"gamma{i}": float(base.get(f"gamma{i}", 0.0)) * g for i in (1, 2, 3)},
+        }
+        for g in gamma_scales
+        for a in alphas
+    }
+    res = run_configs(configs, trajs, system, None, dist, [seed] * len(trajs), settle_time)
+    out = []
+    for g in gamma_scales:
+        for a in alphas:
+            m = res[f"{g:g}/{a:g}", "anpid"].metrics(scene)
+            out.append((float(g), float(a), tuple(float(v) for v in m.sse * M_TO_UM)))
+    return out
+
+
+def gap_conditions(
+    *,
+    strengths: Sequence[float] = (1.0, 3.0, 10.0),
+    kis: Sequence[float] = (0.2, 0.05, 0.02),
+    speeds: Sequence[float] = FIG15_SPEEDS,
+    noise_std: float = 1e-6,
+    settle_time: float = 3.0,
+    seed: int = 0,
+) -> list[tuple[float, float, tuple[float, ...], tuple[float, ...]]]:
+    """What the paper's Fig 15 gap needs: SSE against meniscus strength and ``k_i``.
+
+    Paper model; the hand gain set with its initial ``k_i`` replaced, as a PID (fixed
+    gains) and as the normalised A-NPID (``anpid_hand_normalized.json``), both from the
+    same ``k_p, k_i, k_d``, with the meniscus force scaled by ``strength``.
+
+    Returns
+    -------
+    list of (strength, ki, PID sse_um per speed, A-NPID sse_um per speed)
+        ``ki`` in loop units (1/s²).
+    """
+    from magcarrier.planning.trajectory import Trajectory
+
+    scene, path = planned("wall_goal")
+    trajs = [Trajectory.from_path(path, speed=v) for v in speeds]
+    system = System.build("paper")
+    norm = gain_set("hand_normalized")
+    configs = {}
+    for ki in kis:
+        configs[f"{ki:g}", "pid"] = {**gain_set("hand_normalized", "pid"), "ki": float(ki)}
+        configs[f"{ki:g}", "anpid"] = {**norm, "ki": float(ki)}
+    out = []
+    for strength in strengths:
+        dist = Disturbances(meniscus=Meniscus(strength=float(strength)), noise_std=noise_std)
+        res = run_configs(configs, trajs, system, None, dist, [seed] * len(trajs), settle_time)
+        for ki in kis:
+            sse = [
+                tuple(float(v) for v in res[f"{ki:g}", kind].metrics(scene).sse * M_TO_UM)
+                for kind in ("pid", "anpid")
+            ]
+            out.append((float(strength), float(ki), sse[0], sse[1]))
+    return out
+
 
 GAIN_LABELS = {
     "hand": "hand gains, paper's MIT rule",
     "hand_normalized": "hand gains, normalised MIT rule",
     "tuned": "tuned gains",
 }
-"""Report wording of each gain set of :data:`~magcarrier.experiments.control_runs.FIG15_GAIN_SETS`."""
+"""Report wording of each gain set of :data:`FIG15_GAIN_SETS`."""
 
-TUNED_KP_LOOP = 24.0
-"""The tuned gain set's k_p in loop units, 1/s (rounded, as quoted in the notes)."""
-
-PAPER_GAP_SSE_UM = "150 / 4"
+PAPER_GAP_SSE_UM = f"{paper.FIG15_PAPER_SSE_UM['pid']:g} / {paper.FIG15_PAPER_SSE_UM['anpid']:g}"
 """The paper's PID / A-NPID SSE (µm), as a report cell."""
 
 SENSITIVITY_RANGE = "γ x0.2–5 and α = 1e-14–1e-10 m²"
-"""The γ and α ranges of :func:`~magcarrier.experiments.control_runs.normalized_sensitivity`."""
+"""The γ and α ranges of :func:`normalized_sensitivity`."""
 
 GAP_STRENGTHS = (1.0, 3.0)
 """Meniscus strengths of the full run's gap-condition study."""
@@ -73,8 +555,28 @@ Sensitivity = list[tuple[float, float, tuple[float, ...]]]
 Gap = list[tuple[float, float, tuple[float, ...], tuple[float, ...]]]
 
 
+@dataclass(frozen=True)
+class Params:
+    """Inputs of Fig 15.
+
+    Parameters
+    ----------
+    quick : bool
+        Small run for tests: 58 µm/s only, the two hand gain sets, 1 s at the goal, the
+        quick scenarios, one seed, no side studies.
+    n_seeds : int
+        Noise seeds per speed of the full run (>= 1; the SSE is their mean).
+    """
+
+    quick: bool = False
+    n_seeds: int = 5
+
+    def __post_init__(self) -> None:
+        require_int("n_seeds", self.n_seeds, minimum=1, maximum=1000)
+
+
 @dataclass(frozen=True, eq=False)
-class SteadyStateResult:
+class Result:
     """Everything the ``08_steady_state`` notebook reports.
 
     Parameters
@@ -121,28 +623,15 @@ class SteadyStateResult:
         return self.wall.ramp_lag(np.array(FIG15_SPEEDS), self.hand["ki"])
 
 
-def run(*, quick: bool = False, n_seeds: int = 5) -> SteadyStateResult:
-    """Run Fig 15 (and, unless ``quick``, the sensitivity and gap-condition studies).
-
-    Parameters
-    ----------
-    quick : bool
-        Small run for tests: 58 µm/s only, the two hand gain sets, 1 s at the goal,
-        the quick scenarios, one seed, no side studies.
-    n_seeds : int
-        Noise seeds per speed of the full run (≥ 1; the SSE is their mean).
+def run(params: Params | None = None) -> Result:
+    """Run Fig 15 (and, unless ``params.quick``, the sensitivity and gap-condition studies).
 
     Returns
     -------
-    SteadyStateResult
-
-    Raises
-    ------
-    ParameterError
-        When ``n_seeds`` < 1.
+    Result
     """
-    require_int("n_seeds", n_seeds, minimum=1)
-    if quick:
+    params = params or Params()
+    if params.quick:
         speeds: tuple[float, ...] = (58e-6,)
         scene, path, rows, runs = fig15(
             speeds=speeds,
@@ -154,11 +643,11 @@ def run(*, quick: bool = False, n_seeds: int = 5) -> SteadyStateResult:
         gap: Gap = []
     else:
         speeds = FIG15_SPEEDS
-        scene, path, rows, runs = fig15(n_seeds=n_seeds)
+        scene, path, rows, runs = fig15(n_seeds=params.n_seeds)
         sens = normalized_sensitivity()
         gap = gap_conditions(strengths=GAP_STRENGTHS, kis=GAP_KIS)
     scale = System.build("paper").output_scale
-    return SteadyStateResult(scene, path, rows, runs, sens, gap, wall_meniscus(), scale, speeds)
+    return Result(scene, path, rows, runs, sens, gap, wall_meniscus(), scale, speeds)
 
 
 def find_row(
@@ -257,12 +746,12 @@ def _gap_txt(gap: Gap, strength: float, ki: float) -> str:
     return "n/a"
 
 
-def tables(res: SteadyStateResult) -> dict[str, dict[str, NDArray]]:
+def tables(res: Result) -> dict[str, dict[str, NDArray]]:
     """CSV columns: SSE per configuration and speed, and (full run) the side studies.
 
     Parameters
     ----------
-    res : SteadyStateResult
+    res : Result
 
     Returns
     -------
@@ -300,12 +789,12 @@ def tables(res: SteadyStateResult) -> dict[str, dict[str, NDArray]]:
     return out
 
 
-def summary(res: SteadyStateResult) -> str:
+def summary(res: Result) -> str:
     """A printable digest of the run.
 
     Parameters
     ----------
-    res : SteadyStateResult
+    res : Result
 
     Returns
     -------
@@ -331,23 +820,24 @@ def summary(res: SteadyStateResult) -> str:
     return "\n".join(lines)
 
 
-def _meniscus_rows(res: SteadyStateResult) -> list[Row]:
+def _meniscus_rows(res: Result) -> list[Row]:
     wall, hand, lag = res.wall, res.hand, res.ramp_lag
+    tuned_kp = float(gain_set("tuned", "pid")["kp"])
     return [
         Row("Fig 14", "meniscus force at the goal (0.6 mm from the wall)", "not given", float(np.linalg.norm(wall.force) * 1e9), "nN",
             f"down-slope apparent weight on the capillary profile; uncompensated it would drift the particle at {wall.drift_speed * 1e3:.2f} mm/s, "
             f"15–25x the paper's speeds"),
         Row("Fig 14", "meniscus stiffness at the goal, K_xx/c", "not given", wall.stiffness_rate, "1/s",
-            f"position dependence: adds to the loop's proportional rate k_p = {hand['kp']:g}/s (hand) or {TUNED_KP_LOOP:g}/s (tuned), i.e. "
-            f"{wall.stiffness_rate / hand['kp'] * 100:.0f} % / {wall.stiffness_rate / TUNED_KP_LOOP * 100:.0f} %: a small change of the effective plant"),
+            f"position dependence: adds to the loop's proportional rate k_p = {hand['kp']:g}/s (hand) or {tuned_kp:g}/s (tuned), i.e. "
+            f"{wall.stiffness_rate / hand['kp'] * 100:.0f} % / {wall.stiffness_rate / tuned_kp * 100:.0f} %: a small change of the effective plant"),
         Row("Fig 14", "meniscus force gradient along the last 1 mm of the path", "not given", wall.force_gradient_along_path * 1e6, "nN/mm",
             "a fixed-gain PI loop lags a ramping load by v·(dF/ds)/(c·k_i): with the hand k_i = "
             f"{hand['ki']:g}/s² that is " + " / ".join(f"{x * 1e6:.0f}" for x in lag) + " µm at 35 / 44 / 58 µm/s during the approach: the scale of the PID's error at arrival, which then decays slowly"),
     ]  # fmt: skip
 
 
-def _sse_rows(res: SteadyStateResult) -> list[Row]:
-    rows, paper = res.rows, FIG15_PAPER_SSE_UM
+def _sse_rows(res: Result) -> list[Row]:
+    rows, psse = res.rows, paper.FIG15_PAPER_SSE_UM
     out = []
     for sc in dict.fromkeys(r.scenario for r in rows):
         for men, tag, agg_a, agg_p in (
@@ -358,16 +848,16 @@ def _sse_rows(res: SteadyStateResult) -> list[Row]:
                 a = find_row(rows, sc, gains, "anpid", men)
                 if a is not None:
                     out.append(Row("Fig 15", f"A-NPID SSE, {GAIN_LABELS[gains]}, {sc}{tag} ({agg_a})",
-                                   paper["anpid"] if men else "—", _fmt(a, max), "µm", per_speed_note(a)))  # fmt: skip
+                                   psse["anpid"] if men else "—", _fmt(a, max), "µm", per_speed_note(a)))  # fmt: skip
             for gains in ("hand", "tuned"):
                 p = find_row(rows, sc, gains, "pid", men)
                 if p is not None:
                     out.append(Row("Fig 15", f"PID SSE, linear part of the {gains} gains, {sc}{tag} ({agg_p})",
-                                   paper["pid"] if men else "—", _fmt(p, min), "µm", per_speed_note(p)))  # fmt: skip
+                                   psse["pid"] if men else "—", _fmt(p, min), "µm", per_speed_note(p)))  # fmt: skip
     return out
 
 
-def _study_rows(res: SteadyStateResult) -> list[Row]:
+def _study_rows(res: Result) -> list[Row]:
     out = []
     for st, ki, sp, sa in res.gap:
         if (st, ki) == (1.0, res.hand["ki"]):
@@ -383,7 +873,7 @@ def _study_rows(res: SteadyStateResult) -> list[Row]:
     return out
 
 
-def _notes(res: SteadyStateResult) -> str:
+def _notes(res: Result) -> str:
     rows, wall, hand, gap_rows = res.rows, res.wall, res.hand, res.gap
 
     def pick(*key: Any, men: bool = True) -> Fig15Row | None:
@@ -450,12 +940,12 @@ A-NPID, unlike ours, does not. None of these is described in the paper. Meniscus
 `magcarrier.control.disturbances`. Full model: force from the four-coil actuation map, allocation with cross terms."""
 
 
-def section(res: SteadyStateResult) -> tuple[list[Row], str]:
+def section(res: Result) -> tuple[list[Row], str]:
     """Report rows and notes of Fig 15.
 
     Parameters
     ----------
-    res : SteadyStateResult
+    res : Result
         Must hold the ``"paper model"`` scenario's ``hand_normalized`` A-NPID run with
         the meniscus on (the notes quote its adapted gains).
 
@@ -477,3 +967,34 @@ def section(res: SteadyStateResult) -> tuple[list[Row], str]:
     require(key in res.runs, "res.runs", sorted(res.runs), f"must contain {key!r}")
     out = _meniscus_rows(res) + _sse_rows(res) + _study_rows(res)
     return out, _notes(res)
+
+
+def figures(res: Result) -> dict[str, Figure]:
+    """``fig15_sse`` (SSE vs speed per scenario), ``fig15_tracks`` (the three hand-gain
+    controllers at the slowest speed) and the A-NPID gains of both rules (``fig15_gains``,
+    ``fig15_gains_normalized``)."""
+    from magcarrier.plotting.gains import plot_gains
+    from magcarrier.plotting.steady_state import plot_fig15_sse, plot_fig15_tracks
+
+    v = f"{res.speeds[0] * 1e6:.0f} µm/s"
+    out = {"fig15_sse": plot_fig15_sse(res.rows, paper.FIG15_PAPER_SSE_UM, RUNAWAY_UM)}
+    panels = [
+        (res.runs[f"paper model/{g}/{k}/on"], f"{name}, {v}, meniscus on")
+        for g, k, name in (
+            ("hand", "pid", "PID (A-NPID's initial gains)"),
+            ("hand", "anpid", "A-NPID, paper's MIT rule"),
+            ("hand_normalized", "anpid", "A-NPID, normalised MIT rule"),
+        )
+        if f"paper model/{g}/{k}/on" in res.runs
+    ]
+    if panels:
+        out["fig15_tracks"] = plot_fig15_tracks(res.scene, panels)
+    for g, rule, stem in (
+        ("hand", "paper's MIT rule", "fig15_gains"),
+        ("hand_normalized", "normalised MIT rule", "fig15_gains_normalized"),
+    ):
+        key = f"paper model/{g}/anpid/on"
+        if key in res.runs:
+            title = f"A-NPID gains, hand, {rule} (paper model, meniscus on, {v})"
+            out[stem] = plot_gains(res.runs[key], res.scale, title=title)
+    return out

@@ -27,6 +27,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from magcarrier.resources import data_dir
 from magcarrier.rig.cameras import Camera
 from magcarrier.rig.coil_calibration import CoilCalibration
 from magcarrier.rig.dataset import Recorder
@@ -38,6 +39,7 @@ __all__ = [
     "CONTROLLERS",
     "DETECTOR_RMS_PX",
     "RIG_GAINS",
+    "RIG_GAINS_FILE",
     "RIG_GAINS_NOTE",
     "ForceModel",
     "TrackerAdapter",
@@ -53,49 +55,20 @@ __all__ = [
 
 CONTROLLERS = ("pid", "npid", "anpid")
 
-#: The rig's default gains, output = signed axis current (A), error in m.
-#: Chosen for the simulated rig as it stands for the physical one: the coils'
-#: physically consistent core factor (:func:`magcarrier.control.simulator.physical_core_factor`,
-#: ≈ 5.7: ≈ 3.9 mm/s per A² at the centre), the spec's 15 V supply and the
-#: firmware's 8-bit PWM (9.5 mA steps), one frame of camera latency at 30
-#: frames/s, the wall meniscus, Brownian motion and a true coil force 26 % below
-#: the controller's model (:data:`magcarrier.rig.simulated_rig.RIG_MISMATCH`). Holding
-#: the particle against the meniscus takes about 0.2 A, so the current moves the
-#: particle at the paper's speeds near ``dv/dI ≈ 2·3.9e-3·0.2 ≈ 1.6 mm/s per A``.
-#: Batch-simulator sweep (:func:`magcarrier.control.simulator.simulate`, the same system,
-#: 255-level currents, paper scene at 58 and 35 µm/s, γ = 1e10 and 1e11):
-#: ``k_p`` 1e3 → 8e3 A/m lowers the ISE from ~0.05 to ~0.0005 mm²·s and the start
-#: deviation from 200 to 45 µm; ``k_p`` = 1.6e4 A/m starts a PWM limit cycle
-#: (steady-state error 8 µm instead of 0.4 µm) and 3.2e4 collides. We take
-#: ``k_p`` = 8e3 A/m (half the limit-cycle onset) and ``k_i`` = 2e4 A/(m·s)
-#: (4e4 is a little better, 8e4 starts to raise the steady-state error). A-NPID
-#: adapts ``k_p``, ``k_i`` by the MIT rule against a 0.3 s reference model
-#: (γ = 1e11; 1e10 gives the same ISE to 2 digits). The output is limited to
-#: ±0.6 A (≈ 1.4 mm/s at the centre, three times the meniscus hold).
-_PID_BASE = {"kp": 8e3, "ki": 2e4, "kd": 0.0, "tf": 0.05, "u_min": -0.6, "u_max": 0.6}
-_NPID_WEIGHTS = {"w1": 2e3, "w2": 2e3, "w3": 0.0}
-RIG_GAINS: dict[str, dict[str, float]] = {
-    "pid": dict(_PID_BASE),
-    "npid": {**_PID_BASE, **_NPID_WEIGHTS},
-    "anpid": {
-        **_PID_BASE,
-        **_NPID_WEIGHTS,
-        "gamma1": 1e11,
-        "gamma2": 1e11,
-        "gamma3": 0.0,
-        "tm": 0.3,
-        "gain_max": 1e5,
-    },
-}
+RIG_GAINS_FILE = data_dir("gains") / "rig.json"
+"""The rig's default gains (``data/gains/rig.json``; how they were chosen: ``data/gains/README.md``)."""
 
-#: One-line account of how :data:`RIG_GAINS` were chosen, for the dataset metadata.
-RIG_GAINS_NOTE = (
-    "batch-simulator sweep (magcarrier.control.simulator) on the simulated rig's system: full four-coil "
-    "model at the physical core factor (~5.7), true force 26 % below the model, meniscus, "
-    "Brownian motion, 255-level currents, 30 fps with one frame of latency, paper scene at "
-    "58 and 35 um/s; kp 1e3-6.4e4 A/m x ki 1e3-8e4 A/(m s): kp = 1.6e4 starts a PWM limit "
-    "cycle, kp = 8e3, ki = 2e4 taken (half the onset)"
-)
+
+def _load_rig_gains(path: Path = RIG_GAINS_FILE) -> tuple[dict[str, dict[str, float]], str]:
+    """``({kind: params}, note)`` of a rig gain file (SI, output = signed axis current, A)."""
+    data = json.loads(Path(path).read_text(encoding="utf-8"))
+    return {k: {n: float(v) for n, v in data[k].items()} for k in CONTROLLERS}, str(data["note"])
+
+
+#: ``RIG_GAINS``: the rig's default gains per controller kind (output = signed axis
+#: current, A; error in m); ``RIG_GAINS_NOTE``: one-line account of how they were chosen,
+#: for the dataset metadata. Both read from :data:`RIG_GAINS_FILE`.
+RIG_GAINS, RIG_GAINS_NOTE = _load_rig_gains()
 
 #: Detector's RMS centre error on the simulated rig's frames, px: measured
 #: 0.03-0.06 px with :func:`magcarrier.experiments.vision_eval.detection_errors` on the
