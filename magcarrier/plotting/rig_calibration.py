@@ -71,11 +71,18 @@ def draw_factor_errors(
     for k in range(4):
         x = k + np.linspace(-0.3, 0.3, n) if n > 1 else np.array([k])
         ax.errorbar(x, rel[:, k], yerr=err[:, k], fmt="o", ms=3, capsize=2)
-    ax.axhspan(-tolerance * 100, tolerance * 100, color="0.9", zorder=0, label="±5 % target")
     ax.axhline(0, color="0.5", lw=0.8)
+    reach = float(np.nanmax(np.abs(rel) + err)) if rel.size else 0.0
+    tol = tolerance * 100
+    if reach >= 0.5 * tol:  # the target band is on the scale of the errors: draw it
+        ax.axhspan(-tol, tol, color="0.9", zorder=0, label=f"±{tol:g} % target")
+        ax.legend(loc="upper right")
+    else:  # far inside the target: zoom on the errors, say where the target is
+        ax.set_ylim(-1.5 * reach, 1.5 * reach)
+        ax.text(0.02, 0.95, f"target ±{tol:g} % is off this scale", transform=ax.transAxes,
+                va="top", fontsize=9, color="0.3")  # fmt: skip
     ax.set_xticks(range(4), [f"coil {lab}" for lab in _LABELS])
     ax.set_ylabel("fitted − true core factor (%), ±2σ")
-    ax.legend(loc="upper right")
 
 
 def plot_calibration_fit(fit: Any) -> Figure:
