@@ -220,3 +220,28 @@ def test_step_rejects_a_bad_dt():
     mpc = MPC.for_system(PAPER)
     with pytest.raises(ParameterError, match="dt"):
         mpc.step(mpc.init_state(()), 0.0, 0.0, 0.0)
+
+
+def test_cli_simulate_with_mpc(capsys):
+    import json
+
+    from magcarrier.cli import main
+
+    code = main(
+        [
+            "simulate",
+            "--scene",
+            "straight",
+            "--controller",
+            "mpc",
+            "--speed",
+            "1e-3",
+            "--settle",
+            "3",
+            "--json",
+        ]
+    )
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert out["reached"] and not out["collided"]
+    assert out["sse_um"] < 3.0, {k: v for k, v in out.items() if k != "gains"}

@@ -157,3 +157,16 @@ def test_invalid_parameters_name_the_parameter(cls, kw):
     (name,) = kw
     with pytest.raises(ParameterError, match=name):
         cls(**kw)
+
+
+@pytest.mark.parametrize("name", ["fmm", "grid"])
+def test_cli_plan_planner_flag(name, capsys):
+    import json
+
+    from magcarrier.cli import main
+
+    assert main(["plan", "straight", "--planner", name, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "reached"
+    assert out["length_m"] == pytest.approx(2.4e-3, rel=2e-3)
+    assert main(["plan", "blocked", "--planner", name]) == 1

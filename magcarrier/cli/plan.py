@@ -32,6 +32,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "scene", type=Path, help="scene TOML file (e.g. data/scenes/paper.toml) or a scene name"
     )
     ap.add_argument("--json", action="store_true", help="print one JSON object (SI units)")
+    ap.add_argument(
+        "--planner",
+        choices=("apf", "fmm", "grid"),
+        default="apf",
+        help="apf: potential field (paper); fmm: fast marching; grid: Dijkstra with clearance",
+    )
     ap.add_argument("--plot", type=Path, metavar="OUT.png", help="save a plot of the path")
     ap.add_argument(
         "--escape",
@@ -52,7 +58,8 @@ def handler(args: argparse.Namespace) -> int:
     """Run the ``plan`` sub-command; return the exit code (0 reached, 1 not reached)."""
     from dataclasses import replace
 
-    from magcarrier.planning.apf import APFParams, plan
+    from magcarrier.planning.apf import APFParams
+    from magcarrier.planning.planners import plan
     from magcarrier.planning.scene import Scene, find_scene
 
     try:
@@ -60,14 +67,15 @@ def handler(args: argparse.Namespace) -> int:
     except FileNotFoundError as err:
         raise CommandError(str(err), 2) from None
     scene = Scene.load(file)  # ValueError -> one-line error, exit 2 (cli.main)
-    params = APFParams()
-    if args.escape is not None:
+    planner = getattr(args, "planner", "apf")
+    params = APFParams() if planner == "apf" else None  # --escape/--seed: APF only
+    if params is not None and args.escape is not None:
         params = replace(params, escape=args.escape)
-    if args.seed is not None:
+    if params is not None and args.seed is not None:
         params = replace(params, seed=args.seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # reported below, once, in the output
-        result = plan(scene, params)
+        result = plan(scene, planner, params)
     if args.plot is not None:
         import matplotlib.pyplot as plt
 
@@ -84,6 +92,7 @@ def handler(args: argparse.Namespace) -> int:
         print(json.dumps(out, allow_nan=False))
     else:
         print(f"scene: {scene.name}")
+        print(f"planner: {planner}")
         print(f"status: {result.status}")
         print(f"points: {result.path.shape[0]}")
         print(f"length: {result.length * 1e3:.4f} mm")

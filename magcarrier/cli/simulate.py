@@ -50,9 +50,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     ap.add_argument(
         "--controller",
-        choices=("pid", "npid", "anpid"),
+        choices=("pid", "npid", "anpid", "mpc"),
         default="anpid",
-        help="controller: PID, non-linear PID or adaptive NPID (paper Eq 23-34)",
+        help="controller: PID, non-linear PID or adaptive NPID (paper Eq 23-34), or MPC "
+        "(magcarrier.control.mpc; --gains ignored)",
+    )
+    ap.add_argument(
+        "--planner",
+        choices=("apf", "fmm", "grid"),
+        default="apf",
+        help="path planner (magcarrier.planning.planners)",
     )
     ap.add_argument(
         "--speed", type=float, required=True, metavar="M_PER_S", help="average speed, m/s"
@@ -137,7 +144,7 @@ def handler(args: argparse.Namespace) -> int:
     from magcarrier.control.run_limits import RunLimits
     from magcarrier.control.simulator import System, simulate
     from magcarrier.control.tuning import controller_from_gains
-    from magcarrier.planning.apf import plan
+    from magcarrier.planning.planners import plan
     from magcarrier.planning.scene import Scene, find_scene
     from magcarrier.planning.trajectory import Trajectory
 
@@ -157,14 +164,19 @@ def handler(args: argparse.Namespace) -> int:
     scene = Scene.load(file)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        planned = plan(scene)
+        planned = plan(scene, getattr(args, "planner", "apf"))
     if planned.status != "reached":
         raise CommandError(
             f"scene {scene.name!r} has no path: the planner stopped with {planned.status!r}", 1
         )
     traj = Trajectory.from_path(planned.path, speed=args.speed)
     system = System.build(args.model)
-    ctrl = controller_from_gains(args.controller, _gains(args.controller, args.gains), system)
+    if args.controller == "mpc":
+        from magcarrier.control.mpc import MPC
+
+        ctrl = MPC.for_system(system, time_limit=math.inf)  # offline: no wall-clock limit
+    else:
+        ctrl = controller_from_gains(args.controller, _gains(args.controller, args.gains), system)
     dist = Disturbances(
         meniscus=Meniscus() if args.meniscus else None, noise_std=args.noise_um * 1e-6
     )
