@@ -11,6 +11,11 @@
   loop × point pairs): on a random subset of the grid points (its memory grows as
   points × loops), time extrapolated linearly to the whole grid; field only (it has
   no gradient), so the ratio favours magpylib.
+* magpylib on the *same distinct (ρ, ζ) pairs* ours evaluates (the fair row): the
+  pairs are found independently here (``np.unique`` of the quantised coil-frame
+  ``(ρ, z + depth)`` over the four coils and the loop planes), and magpylib evaluates
+  every pair for the 14 radii, one call (field only); ours does the same work plus the
+  de-duplication, the Jacobian and the gather.
 * magpylib's fastest approximation: one ``magpylib.func.cylinder_field`` magnet per
   winding layer (a current sheet K = I/d_w ≡ uniformly magnetised cylinder,
   polarisation μ0 K), 56 magnets on the whole grid; its difference from the loop
@@ -58,6 +63,32 @@ def _magpylib_loops(array: CoilArray, pts: np.ndarray, currents: np.ndarray) -> 
         b_local = b.reshape(len(pts), n_l, 3).sum(axis=1)
         out += b_local @ array.rotations[k]
     return out
+
+
+def _distinct_pairs(array: CoilArray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct coil-frame ``(ρ, ζ = z + depth)`` pairs of ``pts`` over the four coils
+    and the loop planes (quantised at 1e-12 m as ours), found with ``np.unique``."""
+    local = array.to_coil_frame(pts)  # (4, P, 3)
+    rho = np.hypot(local[..., 0], local[..., 1]).ravel()
+    z = local[..., 2].ravel()
+    q = 1e-12
+    pts_q = np.unique(np.stack([np.rint(rho / q), np.rint(z / q)], 1).astype(np.int64), axis=0)
+    depth_q = np.rint(array.coil.loop_depths / q).astype(np.int64)
+    pairs = np.stack(
+        [np.repeat(pts_q[:, 0], depth_q.size), (pts_q[:, 1][:, None] + depth_q[None, :]).ravel()], 1
+    )
+    pairs = np.unique(pairs, axis=0)
+    return pairs[:, 0] * q, pairs[:, 1] * q
+
+
+def _magpylib_pairs(array: CoilArray, rho: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+    """magpylib's field of each of the 14 loop radii at every pair (one vectorised call)."""
+    radii = array.coil.loop_radii
+    n = rho.size
+    obs = np.zeros((n * radii.size, 3))
+    obs[:, 0] = np.repeat(rho, radii.size)
+    obs[:, 2] = np.repeat(zeta, radii.size)
+    return magpylib.func.circle_field("B", obs, np.tile(2 * radii, n), 1.0)
 
 
 def _magpylib_cylinders(array: CoilArray, pts: np.ndarray, currents: np.ndarray) -> np.ndarray:
@@ -131,6 +162,9 @@ def run(quick: bool) -> dict:
     t_mp = t_mp_sub * len(pts) / n_sub
     err_loops = float(np.max(np.linalg.norm(b[sub] - b_mp, axis=1) / np.linalg.norm(b_mp, axis=1)))
 
+    rho, zeta = _distinct_pairs(array, pts)
+    t_mp_pairs, _ = _timed(_magpylib_pairs, array, rho, zeta)
+
     t_cyl, b_cyl = _timed(_magpylib_cylinders, array, pts, currents)
     err_cyl = float(np.max(np.linalg.norm(b_cyl - b, axis=1) / np.linalg.norm(b, axis=1)))
 
@@ -168,6 +202,15 @@ def run(quick: bool) -> dict:
             "note": "ours includes the Jacobian and ∇B², magpylib the field only",
         },
         {
+            "metric": "magpylib circle_field on the same distinct (ρ, ζ) pairs ours evaluates",
+            "value": t_mp_pairs,
+            "unit": "s",
+            "target": "",
+            "ok": None,
+            "note": f"{rho.size:,} pairs × {array.coil.loop_radii.size} radii, field only; "
+            f"ours / this = {t_ours / t_mp_pairs:.3g} (ours adds de-duplication, Jacobian, gather)",
+        },
+        {
             "metric": "magpylib Cylinder sheets (14 per coil), whole grid",
             "value": t_cyl,
             "unit": "s",
@@ -184,6 +227,9 @@ def run(quick: bool) -> dict:
         "magpylib_loops_subset_s": t_mp_sub,
         "magpylib_loops_extrapolated_s": t_mp,
         "magpylib_cylinders_s": t_cyl,
+        "distinct_pairs": int(rho.size),
+        "magpylib_same_pairs_s": t_mp_pairs,
+        "ours_over_magpylib_same_pairs": t_ours / t_mp_pairs,
         "err_vs_magpylib_loops": err_loops,
         "err_cylinders_vs_loops": err_cyl,
         "grad_b2_max_T2_per_m": float(np.abs(g).max()),
