@@ -402,11 +402,13 @@ def test_experiment_params_and_report_from_a_result():
     )
     s = rc.summary(res)
     assert s["trials_ok_fraction"] == 0.5  # trial 1 has coil -x 8 % off
+    assert s["coil_ok_fraction_min"] == 0.5
+    np.testing.assert_allclose(res.coil_ok_fraction, [1.0, 0.5, 1.0, 1.0])
     assert s["latency_exact_fraction"] == 0.5
     assert s["ise_change_pct"] == pytest.approx(-50.0)
     lo, hi = s["ise_change_ci95_pct"]
     assert lo <= -50.0 <= hi
     rows, notes = rc.section(res)
-    assert "50%" in rows[0].ours and "-50.0" in notes
+    assert rows[0].ours == "50%" and "-50.0" in notes
     tab = rc.tables(res)
     assert tab["rig_calibration_trials"]["fitted_-x"][1] == pytest.approx(5.2 * 1.08)

@@ -34,12 +34,20 @@ def run(quick: bool) -> dict:
     note = f"{s['trials']} unseen plants, lockstep simulated rig"
     rows = [
         {
-            "metric": "trials with every coil factor within 5 % and inside 2σ",
-            "value": s["trials_ok_fraction"] * 100,
+            "metric": "trials with the coil's factor within 5 % and inside 2σ (worst coil)",
+            "value": s["coil_ok_fraction_min"] * 100,
             "unit": "%",
             "target": ">= 90",
-            "ok": s["trials_ok_fraction"] >= 0.9,
+            "ok": s["coil_ok_fraction_min"] >= 0.9,
             "note": note,
+        },
+        {
+            "metric": "trials with all four coils within 5 % and inside 2σ",
+            "value": s["trials_ok_fraction"] * 100,
+            "unit": "%",
+            "target": "",
+            "ok": None,
+            "note": "about 83 % for exact 2σ intervals (0.954⁴)",
         },
         {
             "metric": "largest coil factor error",
