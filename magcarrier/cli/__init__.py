@@ -56,7 +56,23 @@ _ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
 
 
 def non_negative_int(flag: str) -> Callable[[str], int]:
-    """An argparse ``type`` for an integer >= 0, naming ``flag`` in its message."""
+    """An argparse ``type`` for an integer >= 0, naming ``flag`` in its message.
+
+    Parameters
+    ----------
+    flag : str
+        The option as the user types it (``"--seed"``), quoted in the error message.
+
+    Returns
+    -------
+    callable
+        ``str -> int``, raising :class:`argparse.ArgumentTypeError` for anything else.
+
+    Examples
+    --------
+    >>> non_negative_int("--seed")("3")
+    3
+    """
 
     def parse(text: str) -> int:
         try:
@@ -73,7 +89,18 @@ def non_negative_int(flag: str) -> Callable[[str], int]:
 
 
 def plain(text: str | None) -> str | None:
-    """Help text without reStructuredText markup (``x``, :func:`y`, `z`)."""
+    """Help text without reStructuredText markup (``x``, :func:`y`, `z`).
+
+    Parameters
+    ----------
+    text : str or None
+        Help or description text (None passes through).
+
+    Examples
+    --------
+    >>> plain("see :func:`magcarrier.plan` and ``--json``")
+    'see magcarrier.plan and --json'
+    """
     if text is None:
         return None
     text = _ROLE.sub(
@@ -114,7 +141,18 @@ def _polish(parser: argparse.ArgumentParser, help_text: str | None = None) -> No
 
 def join_negative_values(argv: list[str]) -> list[str]:
     """``--speed -250e-6`` → ``--speed=-250e-6``: argparse takes a value that starts with
-    ``-`` and is not a plain integer or decimal for an option ("expected one argument")."""
+    ``-`` and is not a plain integer or decimal for an option ("expected one argument").
+
+    Parameters
+    ----------
+    argv : list of str
+        Command-line arguments (without the program name).
+
+    Examples
+    --------
+    >>> join_negative_values(["simulate", "--speed", "-250e-6", "--json"])
+    ['simulate', '--speed=-250e-6', '--json']
+    """
     out: list[str] = []
     k = 0
     while k < len(argv):
@@ -154,7 +192,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit code (:data:`EXIT_CODES`)."""
+    """Run the command line; return the exit code (:data:`EXIT_CODES`).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments without the program name (default: ``sys.argv[1:]``).
+    """
     ap = build_parser()
     args = ap.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     try:
