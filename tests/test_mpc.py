@@ -245,3 +245,16 @@ def test_cli_simulate_with_mpc(capsys):
     assert code == 0
     assert out["reached"] and not out["collided"]
     assert out["sse_um"] < 3.0, {k: v for k, v in out.items() if k != "gains"}
+
+
+def test_rig_controller_builds_the_mpc():
+    from magcarrier.rig.session import rig_controller
+
+    mpc = rig_controller("mpc", i_max=0.5)
+    assert isinstance(mpc, MPC)
+    assert mpc.u_max == 0.5
+    assert mpc.time_limit == pytest.approx(3e-3)
+    assert rig_controller("mpc", {"horizon": 8}).horizon == 8
+    st = mpc.init_state((2,))
+    st, u = mpc.step(st, [1e-4, 0.0], [0.0, 0.0], DT)
+    assert np.all(np.abs(u) <= 0.5)

@@ -143,8 +143,10 @@ def rig_controller(
 
     Parameters
     ----------
-    kind : {"pid", "npid", "anpid"}
-        Controller type.
+    kind : {"pid", "npid", "anpid", "mpc"}
+        Controller type (``"mpc"``: :class:`magcarrier.control.mpc.MPC` on
+        :func:`rig_system`'s paper-mode model, output ±i_max A, OSQP time limit 3 ms;
+        ``gains`` may then be a mapping of MPC fields).
     gains : path or mapping, optional
         Parameters overriding :data:`RIG_GAINS` (a JSON object, or a file
         holding one, optionally under a ``"params"`` or ``kind`` key).
@@ -158,9 +160,15 @@ def rig_controller(
     """
     from magcarrier.control.controllers import ANPID, NPID, PID
 
+    if kind == "mpc":  # issue 16: model-predictive control on the rig's model (paper mode, A)
+        from magcarrier.control.mpc import MPC
+
+        extra = dict(gains) if isinstance(gains, Mapping) else {}
+        cap = RIG_GAINS["pid"]["u_max"] if i_max is None else require_positive("i_max", i_max)
+        return MPC.for_system(rig_system("paper"), u_max=cap, **extra)
     classes = {"pid": PID, "npid": NPID, "anpid": ANPID}
     if kind not in classes:
-        raise ParameterError("controller", kind, "one of 'pid', 'npid', 'anpid'")
+        raise ParameterError("controller", kind, "one of 'pid', 'npid', 'anpid', 'mpc'")
     params: dict[str, Any] = dict(RIG_GAINS[kind])
     if gains is not None:
         if isinstance(gains, str | Path):
