@@ -415,3 +415,25 @@ def test_anpid_normalised_adaptation_is_amplitude_invariant_where_the_plain_rule
 def test_invalid_normalisation_parameters_name_the_parameter(factory, name):
     with pytest.raises(ParameterError, match=name):
         factory()
+
+
+def test_eq24_terms_at_a_size_that_matters_follow_the_closed_form():
+    # P-only NPID on x' = u with w·e(0) = 3: the applied gain is k_p + v·cosh(w e) at every
+    # sample, so the error follows e_{k+1} = e_k (1 - dt (k_p + v cosh(w e_k))) exactly;
+    # at the start the τ term is v·cosh(3) ≈ 10 v, i.e. 50 % of k_p here
+    kp, v, dt, ref = 2.0, 0.1, 0.01, 1.0
+    w = 3.0 / ref
+    npid = NPID(kp=kp, w1=w, v1=v, v2=0.0, v3=0.0)
+    xs, _, state = _integrator_loop(npid, 200, dt, ref=ref)
+    e = [ref]
+    for _ in range(200):
+        e.append(e[-1] * (1 - dt * (kp + v * np.cosh(w * e[-1]))))
+    np.testing.assert_allclose(ref - xs, e[1:], rtol=1e-12, atol=1e-15)
+    assert (v * np.cosh(w * ref)) / kp == pytest.approx(0.5034, abs=1e-4)
+    assert float(state.kp_eff) == pytest.approx(kp + v * np.cosh(w * e[-2]), rel=1e-12)
+    # it converges faster than the PID with the gain at e = 0 (k_p + v) and slower than one
+    # with the gain at e(0): the gain schedules with |e|
+    lo, _, _ = _integrator_loop(PID(kp=kp + v), 200, dt, ref=ref)
+    hi, _, _ = _integrator_loop(PID(kp=kp + v * np.cosh(3.0)), 200, dt, ref=ref)
+    k = 50
+    assert abs(ref - hi[k]) < abs(ref - xs[k]) < abs(ref - lo[k])

@@ -29,7 +29,12 @@ Choices the paper leaves open (documented and tested in ``tests/test_controllers
   whose gains are one unit larger. In SI (A per m of error) a derivative gain of
   1 A·s/m already destabilises the paper's plant at 30 fps, so the scale ``v_i`` (unit of
   the matching gain) is a parameter: ``v_i = 1`` reproduces Eq 24, smaller values keep
-  the idea (a gain growing with ``|e|`` as ``v_i·w_i²e²/2``) at our units.
+  the idea (a gain growing with ``|e|`` as ``v_i·w_i²e²/2``) at our units. The terms only
+  matter where ``w_i·|e|`` is of order 1: with the gain files' ``w ≈ 10³/m`` and
+  :func:`magcarrier.control.tuning.controller_from_gains`'s default ``v = 0.01`` they add
+  ≈ 0.5 % to the gains at 100 µm. :mod:`magcarrier.experiments.ablation` sets them from
+  the errors that occur (``w_i = x/e95``, ``v_i = s·k_i/cosh(x)``: the share ``s`` of the
+  gain at the 95th-percentile error) and reports what they do.
 * **Adaptation** (A-NPID, MIT rule Eq 26): the reference model ``y_m = K_m/(T_m s+1) r``
   and the sensitivity filter ``σ_p = K²/(T_m s+1) e`` (Eq 31) are first-order lags
   discretised exactly for a held input (:func:`first_order_lag_step`);
