@@ -22,7 +22,7 @@ import json
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, fields, is_dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +34,17 @@ from magcarrier.rig.dataset import Recorder
 from magcarrier.rig.loop import ControlLoop, Estimate, Link, LoopConfig
 from magcarrier.validation import ParameterError, require_int, require_positive
 from magcarrier.vision.pixel_calibration import DEFAULT_PIXEL_SIZE
+
+if TYPE_CHECKING:  # annotations only: the layers below are imported where they are used
+    from magcarrier.control.controllers import Controller
+    from magcarrier.control.mpc import MPC
+    from magcarrier.control.simulator import System
+    from magcarrier.planning.apf import PlanResult
+    from magcarrier.planning.scene import Scene
+    from magcarrier.planning.trajectory import Trajectory
+    from magcarrier.vision.detect import Detection, DetectorParams
+    from magcarrier.vision.pixel_calibration import Calibration
+    from magcarrier.vision.tracker import Tracker, TrackerParams
 
 __all__ = [
     "CONTROLLERS",
@@ -91,7 +102,7 @@ def rig_tracker_params(
     pixel_size: float = DEFAULT_PIXEL_SIZE,
     rms_px: float = DETECTOR_RMS_PX,
     fps: float = 30.0,
-) -> Any:
+) -> TrackerParams:
     """Tracker settings for the rig's particle, from the physics and the detector's noise.
 
     The tracker's prediction is driven by the commanded magnetic force
@@ -138,7 +149,7 @@ def rig_tracker_params(
 
 def rig_controller(
     kind: str, gains: str | Path | Mapping[str, Any] | None = None, *, i_max: float | None = None
-) -> Any:
+) -> Controller | MPC:
     """The controller parameters for the rig.
 
     Parameters
@@ -194,7 +205,7 @@ def rig_controller(
     return cls(**params)
 
 
-def controller_meta(controller: Any, mode: str) -> dict[str, Any]:
+def controller_meta(controller: Controller | MPC, mode: str) -> dict[str, Any]:
     """JSON-able description of a controller for ``meta.json``."""
     d = asdict(controller) if is_dataclass(controller) else {}
     return {
@@ -210,7 +221,7 @@ def controller_meta(controller: Any, mode: str) -> dict[str, Any]:
     }
 
 
-def plan_reference(scene: Any, speed: float) -> tuple[Any, Any]:
+def plan_reference(scene: Scene, speed: float) -> tuple[PlanResult, Trajectory]:
     """Plan the scene's path and time it at ``speed`` (m/s).
 
     Returns
@@ -243,7 +254,7 @@ ForceModel = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.flo
 """``force(currents (4,) A, position (2,) m) -> (2,) N``: the modelled magnetic force."""
 
 
-def model_force(system: Any) -> ForceModel:
+def model_force(system: System) -> ForceModel:
     """The controller's model of the magnetic force, for the tracker's prediction.
 
     Parameters
@@ -317,7 +328,7 @@ class TrackerAdapter:
     """
 
     def __init__(
-        self, tracker: Any = None, force: ForceModel | None = None, delay_frames: int = 0
+        self, tracker: Tracker | None = None, force: ForceModel | None = None, delay_frames: int = 0
     ) -> None:
         from collections import deque
 
@@ -375,7 +386,9 @@ class TrackerAdapter:
         }
 
 
-def rig_system(mode: Literal["force", "paper"] = "paper", core_factor: float | None = None) -> Any:
+def rig_system(
+    mode: Literal["force", "paper"] = "paper", core_factor: float | None = None
+) -> System:
     """The controller's model of the rig: the full four-coil model at the physical core factor.
 
     Parameters
@@ -393,7 +406,11 @@ def rig_system(mode: Literal["force", "paper"] = "paper", core_factor: float | N
 
 
 def rig_tracker(
-    system: Any, *, delay_frames: int = 0, fps: float = 30.0, pixel_size: float = DEFAULT_PIXEL_SIZE
+    system: System,
+    *,
+    delay_frames: int = 0,
+    fps: float = 30.0,
+    pixel_size: float = DEFAULT_PIXEL_SIZE,
 ) -> TrackerAdapter:
     """The rig's tracker: :func:`rig_tracker_params` driven by ``system``'s force model.
 
@@ -422,15 +439,15 @@ def build_loop(
     *,
     camera: Camera,
     link: Link,
-    trajectory: Any,
-    controller: Any,
-    calibration: Any,
-    system: Any = None,
+    trajectory: Trajectory,
+    controller: Controller | MPC,
+    calibration: Calibration,
+    system: System | None = None,
     coils: CoilCalibration | None = None,
     config: LoopConfig | None = None,
     recorder: Recorder | None = None,
-    tracker: Callable[[float, Any], Estimate] | None = None,
-    detector_params: Any = None,
+    tracker: Callable[[float, NDArray[np.float64] | None], Estimate] | None = None,
+    detector_params: DetectorParams | None = None,
     mode: Literal["force", "paper"] = "paper",
     on_status: Callable[[Mapping[str, Any]], None] | None = None,
 ) -> ControlLoop:
@@ -474,13 +491,15 @@ def build_loop(
     coils = coils if coils is not None else CoilCalibration.from_spec()
     i_max = float(min(system.i_max, np.min(coils.max_current)))
 
-    def detector(image: NDArray[np.uint8], prediction: NDArray[np.float64] | None) -> Any:
+    def detector(
+        image: NDArray[np.uint8], prediction: NDArray[np.float64] | None
+    ) -> Detection | None:
         return detect(image, detector_params, prediction=prediction)
 
     def allocator(u: NDArray[np.float64], xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return allocate(u, xy, system.actuation, system.model_particle, mode, i_max, b=system.b)
 
-    def reference(t: float) -> tuple[Any, Any]:
+    def reference(t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return trajectory.at(t)
 
     return ControlLoop(
