@@ -83,6 +83,8 @@ SCENES_ENV = "MAGCARRIER_SCENES"
 
 def default_particle_radius() -> float:
     """Radius of the default particle, m (:class:`magcarrier.physics.particle.Particle`)."""
+    # Lazy: importing magcarrier.physics loads its package (scipy.interpolate/integrate for
+    # the actuation map and the iron core), which reading or planning a scene never needs.
     from magcarrier.physics.particle import Particle
 
     return float(Particle().radius)
@@ -368,7 +370,7 @@ class Scene:
 
     def inside_channel(self, points: ArrayLike) -> NDArray[np.bool_]:
         """Whether points (..., 2), m, lie inside the channel polygon (all True without two edges)."""
-        from matplotlib.path import Path as MplPath
+        from matplotlib.path import Path as MplPath  # lazy: matplotlib only for channel scenes
 
         p = np.asarray(points, dtype=np.float64)
         poly = self.channel_polygon()
