@@ -13,7 +13,7 @@ from setuptools.command.build_py import build_py
 
 HERE = Path(__file__).resolve().parent
 SHIPPED = {"scenes": ("data/scenes", "*.toml"), "gains": ("data/gains", "*.json"),
-           "protocol": ("rig/protocol", "*.*")}
+           "protocol": ("rig/protocol", "*.*"), "sweeps": ("data/sweeps", "*.toml")}
 
 
 class BuildPyWithData(build_py):

@@ -45,6 +45,7 @@ LAYERS = frozenset(
         "plotting",
         "reporting",
         "cli",
+        "sweep",
     }
 )
 #: Files allowed flat at the top of the package besides the base modules.
@@ -67,6 +68,10 @@ WALLS: dict[str, tuple[frozenset[str], str]] = {
         "plotting imports no experiment or rig module",
     ),
     "reporting": (frozenset({"rig"}), "nothing outside rig/, cli/, experiments/ imports rig/"),
+    "sweep": (
+        frozenset({"vision", "rig", "experiments", "plotting"}),
+        "sweep runs simulations (physics, planning, control) and imports no experiment",
+    ),
 }
 #: Layers that may import ``rig``.
 RIG_USERS = frozenset({"rig", "cli", "experiments"})

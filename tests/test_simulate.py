@@ -270,3 +270,99 @@ def test_metrics_against_closed_forms():
 def test_invalid_simulation_inputs(call, name):
     with pytest.raises(ParameterError, match=name):
         call()
+
+
+# -- the compiled kernel against the numpy reference engine --------------------------------
+ROUGH = Disturbances(meniscus=Meniscus(), noise_std=2e-6, brownian=True, current_levels=255)
+
+
+def _tuned(kind: str, system: System, file: str | None = None):
+    from magcarrier.control.tuning import GAINS_DIR, KINDS, controller_from_gains, load_gains
+
+    file = file or f"{'anpid' if kind == 'npid' else kind}_tuned"
+    _, gains = load_gains(GAINS_DIR / f"{file}.json")
+    allowed = set(KINDS[kind].__dataclass_fields__)
+    return controller_from_gains(kind, {k: v for k, v in gains.items() if k in allowed}, system)
+
+
+#: controller → its gain file in data/gains (gain sets that keep every run below "ok")
+KERNEL_CASES = {
+    "pid": ("pid", "pid_tuned"),
+    "npid": ("npid", "anpid_tuned"),
+    "anpid": ("anpid", "anpid_hand"),
+    "anpid_normalized": ("anpid", "anpid_hand_normalized"),
+}
+
+
+@pytest.mark.parametrize("model", ["paper", "full"])
+@pytest.mark.parametrize("kind", ["pid", "npid", "anpid", "anpid_normalized"])
+def test_kernel_agrees_with_the_numpy_engine(model, kind):
+    """Every controller, both plants, all disturbances on (meniscus, noise, Brownian
+    motion, 8-bit currents), a mismatched truth, 3 sub-steps: trajectories agree to 1 nm,
+    currents and gains to rounding."""
+    system = System.build(model, mismatch=Mismatch(core_factor=0.1, diameter=-0.05))
+    ctrl = _tuned(KERNEL_CASES[kind][0], system, KERNEL_CASES[kind][1])
+    trajs = [TRAJ, Trajectory.from_path(PATH[::-1], speed=0.7e-3)]
+    kw = dict(
+        sampling=Sampling(fps=30.0, substeps=3, latency_frames=1),
+        disturbances=ROUGH,
+        seed=[4, 5],
+        settle_time=1.0,
+    )
+    ref = simulate(trajs, ctrl, system, engine="numpy", **kw)
+    fast = simulate(trajs, ctrl, system, engine="numba", **kw)
+    assert ref.info["engine"] == "numpy" and fast.info["engine"] == "numba"
+    assert list(ref.info["outcome"]) == list(fast.info["outcome"]) == ["ok", "ok"]
+    assert np.abs(fast.pos - ref.pos).max() <= 1e-9
+    np.testing.assert_allclose(fast.currents, ref.currents, rtol=1e-6, atol=1e-9)
+    for name in ref.gains:
+        np.testing.assert_allclose(fast.gains[name], ref.gains[name], rtol=1e-6, atol=0)
+    if ref.model_error is not None:
+        np.testing.assert_allclose(fast.model_error, ref.model_error, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(fast.info["diverged"], ref.info["diverged"])
+
+
+def test_kernel_reproduces_the_run_monitor_stops():
+    """A run that leaves the reservoir is stopped, frozen and reported the same way by
+    both engines; when every run has stopped the logs end at the same tick."""
+    sys_ = System.build("paper")
+    sc = sys_.output_scale
+    lim = sys_.output_limit
+    wild = dict(kp=3.0 * sc, ki=2.0 * sc, u_min=-lim, u_max=lim, w1=100.0)
+    for v1 in ([0.0, 0.5 * sc], [0.5 * sc, 0.4 * sc]):  # one run stops / both stop
+        from magcarrier.control.controllers import NPID
+
+        ctrl = NPID(v1=np.array(v1), **wild)
+        a = simulate(TRAJ, ctrl, sys_, disturbances=NOISY, seed=[1, 2], engine="numpy")
+        b = simulate(TRAJ, ctrl, sys_, disturbances=NOISY, seed=[1, 2], engine="numba")
+        assert "left_reservoir" in list(a.info["outcome"])
+        for key in ("outcome", "stop_message"):
+            assert list(a.info[key]) == list(b.info[key])
+        np.testing.assert_array_equal(a.info["stop_time"], b.info["stop_time"])
+        assert a.info["ticks_simulated"] == b.info["ticks_simulated"]
+        assert np.abs(a.pos - b.pos).max() <= 1e-9
+
+
+def test_kernel_batch_equals_single_runs_bit_for_bit():
+    sys_ = System.build("full")
+    ctrl = _tuned("anpid", sys_)
+    trajs = [TRAJ, Trajectory.from_path(PATH, speed=0.5e-3), TRAJ]
+    batch = simulate(trajs, ctrl, sys_, disturbances=ROUGH, seed=[3, 4, 5], settle_time=0.3)
+    for j in range(3):
+        one = simulate(trajs[j], ctrl, sys_, disturbances=ROUGH, seed=3 + j, settle_time=0.3)
+        n = one.t.size
+        np.testing.assert_array_equal(batch.pos[:n, j], one.pos[:, 0])
+        np.testing.assert_array_equal(batch.gains["kp"][:n, j], one.gains["kp"][:, 0])
+
+
+def test_engine_selection_and_unsupported_loops():
+    from magcarrier.control.simulator import kernel_supports
+
+    odd = ANPID(kp=1.0, km=np.array([1.0, 1.0]))  # a per-run reference-model gain
+    assert not kernel_supports(odd, PAPER) and kernel_supports(PID_PAPER, PAPER)
+    res = simulate(TRAJ, odd, PAPER, settle_time=0.1)
+    assert res.info["engine"] == "numpy"
+    with pytest.raises(ParameterError, match="engine"):
+        simulate(TRAJ, odd, PAPER, settle_time=0.1, engine="numba")
+    with pytest.raises(ParameterError, match="engine"):
+        simulate(TRAJ, PID_PAPER, PAPER, settle_time=0.1, engine="fortran")

@@ -16,6 +16,14 @@ batch of one. Every tick of the camera (``Sampling.fps``):
    each sub-step; Brownian displacements ``sqrt(2Dh)·ξ`` are added (overdamped
    approximation, valid as ``m/c`` ≪ ``h``).
 
+Stages of :func:`simulate`: ``_prepare_batch`` (validate, size the batch, sample the
+references at the ticks), ``_draw_random`` (the per-run random streams), ``_Logs``
+(the logs, stored run by run), the tick loop in one of two *engines* — ``_loop_numpy``,
+the numpy reference, or ``_loop_kernel``, the compiled kernel of
+:mod:`magcarrier.control.kernel` (``engine=``; they agree to rounding, ≤ 1 nm) — and
+the run monitor (:mod:`magcarrier.control.run_limits`) that stops runs leaving the
+reservoir or running away.
+
 Random numbers: run ``j`` draws its measurement noise and its Brownian steps from two
 streams spawned from ``numpy.random.SeedSequence(seeds[j])``, tick by tick, so a batch
 equals the same runs done one by one (also when the runs differ in length). An
@@ -47,7 +55,15 @@ if TYPE_CHECKING:  # pragma: no cover
     from magcarrier.planning.scene import Scene
     from magcarrier.planning.trajectory import Trajectory
 
-__all__ = ["SimResult", "System", "default_actuation", "physical_core_factor", "simulate"]
+__all__ = [
+    "Engine",
+    "SimResult",
+    "System",
+    "default_actuation",
+    "kernel_supports",
+    "physical_core_factor",
+    "simulate",
+]
 
 Array = NDArray[np.float64]
 
@@ -373,6 +389,403 @@ def _per_axis(controller: Controller) -> Controller:
     return replace(controller, **changes) if changes else controller
 
 
+Engine = Literal["auto", "numpy", "numba"]
+"""Simulator engines: the numpy reference, the compiled kernel, or the kernel where it applies."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Batch:
+    """Stage 1: the batch's time grid, references, goals, seeds and start states."""
+
+    size: int
+    seeds: list[int]
+    t: Array
+    ref: Array  # (n, B, 2)
+    goal: Array  # (B, 2)
+    t_end: Array  # (B,)
+    start: Array  # (B, 2)
+
+    @property
+    def n(self) -> int:
+        return self.t.size
+
+
+def _prepare_batch(
+    trajectory: Trajectory | Sequence[Trajectory],
+    controller: Controller,
+    system: System,
+    seed: int | Sequence[int],
+    settle_time: float,
+    start: ArrayLike | None,
+    sampling: Sampling,
+    dist: Disturbances,
+    limits: RunLimits,
+) -> _Batch:
+    """Validate the inputs, size the batch and sample the references at the ticks."""
+    from magcarrier.planning.trajectory import Trajectory
+
+    settle_time = require_positive("settle_time", settle_time, allow_zero=True)
+    trajs = [trajectory] if isinstance(trajectory, Trajectory) else list(trajectory)
+    require(
+        len(trajs) >= 1 and all(isinstance(tr, Trajectory) for tr in trajs),
+        "trajectory",
+        type(trajectory).__name__,
+        "a Trajectory or a non-empty sequence of Trajectory",
+    )
+    fs = getattr(system.plant, "force_scale", 1.0)
+    st = None if start is None else np.asarray(start, dtype=float)
+    bsz = _batch_size(controller, trajs, seed, fs, st if st is not None and st.ndim == 2 else None)
+    if len(trajs) == 1:
+        trajs = trajs * bsz
+    seeds = [int(seed)] * bsz if isinstance(seed, int | np.integer) else [int(s) for s in seed]
+    if len(seeds) == 1:
+        seeds = seeds * bsz
+    dt = sampling.dt
+    ends = np.array([tr.t[-1] for tr in trajs], dtype=float)
+    t_end = ends + settle_time
+    n = int(np.floor(t_end.max() / dt + 1e-9)) + 1
+    brownian = dist.stochastic and dist.diffusion(system.plant.drag) > 0
+    check_budget(float(t_end.max()), n, bsz, sampling.substeps, brownian, limits)
+    t = np.arange(n) * dt
+    sampled: dict[int, Array] = {}  # one evaluation per distinct trajectory object
+    for tr in trajs:
+        if id(tr) not in sampled:
+            sampled[id(tr)] = tr.at(t)[0]
+    ref = np.moveaxis(np.stack([sampled[id(tr)] for tr in trajs]), 0, 1)  # (n, B, 2), run-major
+    goal = np.stack([tr.pos[-1] for tr in trajs])
+    pos = ref[0].copy() if st is None else np.broadcast_to(st, (bsz, 2)).astype(float).copy()
+    return _Batch(bsz, seeds, t, ref, goal, t_end, pos)
+
+
+def _draw_random(
+    batch: _Batch, dist: Disturbances, system: System, sampling: Sampling
+) -> tuple[Array, Array | None]:
+    """Stage 2: per-run streams, measurement noise (n, B, 2) and Brownian kicks
+    (n, substeps, B, 2) or None (see the module docstring)."""
+    n, bsz, sub = batch.n, batch.size, sampling.substeps
+    noise_rm = np.zeros((bsz, n, 2))  # run-major storage (see _run_major)
+    kicks_rm = None
+    diff = dist.diffusion(system.plant.drag)
+    if dist.stochastic:
+        h = sampling.dt / sub
+        if diff > 0:
+            kicks_rm = np.zeros((bsz, n, sub, 2))
+        for j, s in enumerate(batch.seeds):
+            seq_noise, seq_kick = np.random.SeedSequence(s).spawn(2)
+            if dist.noise_std > 0:
+                rng = np.random.default_rng(seq_noise)
+                noise_rm[j] = dist.noise_std * rng.standard_normal((n, 2))
+            if kicks_rm is not None:
+                rng = np.random.default_rng(seq_kick)
+                kicks_rm[j] = np.sqrt(2 * diff * h) * rng.standard_normal((n, sub, 2))
+    kicks = None if kicks_rm is None else np.moveaxis(kicks_rm, 0, 2)
+    return np.moveaxis(noise_rm, 0, 1), kicks
+
+
+_GAIN_NAMES = ("kp", "ki", "kd", "kp_eff", "ki_eff", "kd_eff")
+
+
+def _run_major(n: int, bsz: int, *rest: int) -> Array:
+    """An uninitialised ``(n, B, *rest)`` array stored run by run (a transposed view of a
+    C-ordered ``(B, n, *rest)`` array): the compiled kernel writes each run's logs
+    contiguously; numpy sees the usual ``(n, B, ...)`` axes."""
+    store = np.empty((bsz, n, *rest))
+    return np.moveaxis(store, 0, 1)
+
+
+def _runs_first(a: Array) -> Array:
+    """The C-ordered ``(B, n, ...)`` array behind a :func:`_run_major` view (no copy)."""
+    out = np.moveaxis(a, 1, 0)
+    require(bool(out.flags.c_contiguous), "log", out.shape, "a run-major log")
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class _Logs:
+    """Stage 3: the per-tick logs ``(n, B, ...)``, stored run-major, filled by an engine."""
+
+    pos: Array
+    vel: Array
+    meas: Array
+    cmd: Array
+    cur: Array
+    gains: dict[str, Array]
+    model_error: Array | None
+    gain_store: Array  # (6, B, n, 2), the gains' storage
+
+    @classmethod
+    def allocate(cls, n: int, bsz: int, anpid: bool) -> _Logs:
+        store = np.empty((len(_GAIN_NAMES), bsz, n, 2))
+        return cls(
+            _run_major(n, bsz, 2),
+            _run_major(n, bsz, 2),
+            _run_major(n, bsz, 2),
+            _run_major(n, bsz, 2),
+            _run_major(n, bsz, 4),
+            {k: np.moveaxis(store[i], 0, 1) for i, k in enumerate(_GAIN_NAMES)},
+            _run_major(n, bsz, 2) if anpid else None,
+            store,
+        )
+
+    def arrays(self) -> list[Array | None]:
+        return [self.pos, self.vel, self.meas, self.cmd, self.cur, self.model_error,
+                *self.gains.values()]  # fmt: skip
+
+
+def _loop_numpy(
+    batch: _Batch,
+    ctrl: Controller,
+    system: System,
+    sampling: Sampling,
+    dist: Disturbances,
+    noise: Array,
+    kicks: Array | None,
+    logs: _Logs,
+    monitor: RunMonitor,
+) -> NDArray[np.bool_]:
+    """Stage 4 (reference engine): the tick loop in numpy, batch on the leading axis.
+    Fills ``logs``; returns ``diverged`` (B,)."""
+    n, bsz = batch.n, batch.size
+    dt = sampling.dt
+    h = dt / sampling.substeps
+    ref = batch.ref
+    pos = batch.start.copy()
+    vel = np.zeros((bsz, 2))
+    weight = apparent_weight(system.particle) if dist.meniscus is not None else 0.0
+    state = ctrl.init_state((bsz, 2))
+    frames = np.empty((n, bsz, 2))
+    lat = sampling.latency_frames
+    diverged = np.zeros(bsz, dtype=bool)
+    # everything constant over the run is looked up or computed once, out of the loop
+    plant = system.plant
+    force = plant._force if isinstance(plant, FullPlant) else plant.force
+    meniscus = dist.meniscus
+    step = ExactStep(h, plant.mass, plant.drag)
+    quantum = system.i_max / dist.current_levels if dist.current_levels else None
+    log_kp, log_ki, log_kd = (logs.gains[g] for g in _GAIN_NAMES[:3])
+    log_kp_eff, log_ki_eff, log_kd_eff = (logs.gains[g] for g in _GAIN_NAMES[3:])
+    log_em = logs.model_error
+    substeps = range(sampling.substeps)
+    for k in range(n):
+        logs.pos[k] = pos
+        logs.vel[k] = vel
+        np.add(pos, noise[k], out=frames[k])
+        y = frames[max(k - lat, 0)]
+        log_kp[k], log_ki[k], log_kd[k] = state.kp, state.ki, state.kd
+        state, u = ctrl.step(state, ref[k], y, dt)
+        bad = ~np.isfinite(u)
+        if bad.any():  # a diverging controller (e.g. runaway adaptation) commands nothing
+            diverged |= bad.any(axis=-1)
+            u = np.where(bad, 0.0, u)
+        log_kp_eff[k], log_ki_eff[k], log_kd_eff[k] = state.kp_eff, state.ki_eff, state.kd_eff
+        if log_em is not None:
+            log_em[k] = state.model_error
+        cur = allocate(
+            u,
+            y,
+            system.actuation,
+            system.model_particle,
+            system.mode,
+            system.i_max,
+            b=system.b,
+        )
+        if quantum is not None:
+            cur = np.round(cur / quantum) * quantum
+        logs.meas[k] = y
+        logs.cmd[k] = u
+        logs.cur[k] = cur
+        for s in substeps:
+            f = force(pos, cur)
+            if meniscus is not None:
+                f += meniscus.force(pos, weight)
+            pos, vel = step(pos, vel, f)
+            if kicks is not None:
+                pos += kicks[k, s]
+        if monitor.check(k, pos, vel, u, diverged):
+            break
+    return diverged
+
+
+def kernel_supports(controller: Controller, system: System) -> bool:
+    """Whether the compiled kernel (:mod:`magcarrier.control.kernel`) can run this loop.
+
+    It covers :class:`PID`, :class:`NPID` and :class:`ANPID` with scalar
+    ``tf, u_min, u_max, km, tm, plant_gain, gain_min, gain_max, alpha`` (gains of any
+    batch shape), both plants and every allocation mode; a plant mass or drag given per
+    run is left to the numpy engine.
+    """
+    from magcarrier.control.controllers import NPID, PID
+
+    if type(controller) not in (PID, NPID, ANPID):
+        return False
+    names = ("tf", "u_min", "u_max", "km", "tm", "plant_gain", "gain_min", "gain_max", "alpha")
+    if any(np.ndim(getattr(controller, a, 0.0)) != 0 for a in names):
+        return False
+    plant = system.plant
+    return np.ndim(plant.mass) == 0 and np.ndim(plant.drag) == 0
+
+
+def _map_geometry(act: ActuationMap | None) -> tuple[Array, Array]:
+    """Cell coefficients and ``(half_width, cells per m, n cells)`` of a map (dummies for None)."""
+    if act is None:  # read-only like a map's coefficients: one compiled signature
+        dummy = np.zeros((1, 1, 4, 4, 24))
+        dummy.setflags(write=False)
+        return dummy, np.array([1.0, 1.0, 1.0])
+    ncell = act.grid.size - 1
+    return act.coeffs, np.array([act.half_width, ncell / (2.0 * act.half_width), float(ncell)])
+
+
+def _loop_kernel(
+    batch: _Batch,
+    ctrl: Controller,
+    system: System,
+    sampling: Sampling,
+    dist: Disturbances,
+    noise: Array,
+    kicks: Array | None,
+    logs: _Logs,
+    monitor: RunMonitor,
+) -> NDArray[np.bool_]:
+    """Stage 4 (compiled engine): pack the loop for :func:`magcarrier.control.kernel.run_batch`,
+    run it, and replay its stops into ``monitor``. Fills ``logs``; returns ``diverged``."""
+    from magcarrier.control import kernel
+    from magcarrier.control.controllers import NPID
+    from magcarrier.control.plant import _step_coefficients
+
+    bsz, dt = batch.size, sampling.dt
+    shape = (bsz, 2)
+
+    def per_run(v: ArrayLike) -> Array:
+        return np.broadcast_to(np.asarray(v, dtype=float), shape)
+
+    is_anpid = isinstance(ctrl, ANPID)
+    kind = (
+        kernel.CTRL_ANPID
+        if is_anpid
+        else (kernel.CTRL_NPID if isinstance(ctrl, NPID) else kernel.CTRL_PID)
+    )
+    zero = 0.0
+    names = ("kp", "ki", "kd", "w1", "w2", "w3", "v1", "v2", "v3", "gamma1", "gamma2", "gamma3")
+    g = np.ascontiguousarray(np.stack([per_run(getattr(ctrl, a, zero)) for a in names]))
+    cs = np.array(
+        [
+            float(ctrl.tf),
+            float(ctrl.u_min),
+            float(ctrl.u_max),
+            1.0 if ctrl.derivative_on == "measurement" else 0.0,
+            float(getattr(ctrl, "km", 1.0)),
+            float(getattr(ctrl, "tm", 1.0)),
+            float(getattr(ctrl, "plant_gain", 1.0)),
+            float(getattr(ctrl, "gain_min", 0.0)),
+            float(getattr(ctrl, "gain_max", np.inf)),
+            1.0 if getattr(ctrl, "adaptation", "mit") == "normalized" else 0.0,
+            float(getattr(ctrl, "alpha", 1.0)),
+        ]
+    )
+    model_a = system.model_particle.magnetic_coefficient
+    if system.mode == "paper":
+        alloc, ab = kernel.ALLOC_PAPER, 0.0
+    elif system.actuation is None:
+        b = system.b
+        if b is None:
+            from magcarrier.paper import b_constant
+
+            b = b_constant("paper")
+        alloc, ab = kernel.ALLOC_FORCE_CONST, model_a * require_positive("b", b)
+    else:
+        alloc, ab = kernel.ALLOC_FORCE_MAP, 0.0
+    model_coeffs, model_geom = _map_geometry(
+        system.actuation if alloc == kernel.ALLOC_FORCE_MAP else None
+    )
+    plant = system.plant
+    if isinstance(plant, FullPlant):
+        plant_kind = kernel.PLANT_FULL
+        plant_coeffs, plant_geom = _map_geometry(plant.actuation)
+        gain = np.broadcast_to(np.asarray(plant._gain, dtype=float)[..., 0], (bsz,))
+    else:
+        plant_kind = kernel.PLANT_PAPER
+        plant_coeffs, plant_geom = _map_geometry(None)
+        scale = np.asarray(plant.force_scale, dtype=float)
+        gain = np.broadcast_to(scale * plant.magnetic_coefficient * plant.b, (bsz,))
+    men = dist.meniscus
+    men_arr = np.zeros(6)
+    if men is not None:
+        weight = apparent_weight(system.particle)
+        men_arr[:] = [
+            1.0,
+            men.capillary_length,
+            men.half_width,
+            men.wall_height,
+            men.strength,
+            weight,
+        ]
+    h = dt / sampling.substeps
+    c, lag, decay = (
+        float(np.asarray(x).ravel()[0]) for x in _step_coefficients(h, plant.mass, plant.drag)
+    )
+    lim = monitor.limits
+    quantum = system.i_max / dist.current_levels if dist.current_levels else 0.0
+    stops = kernel.run_batch(
+        n=batch.n,
+        substeps=sampling.substeps,
+        lat=sampling.latency_frames,
+        dt=dt,
+        ref=_runs_first(batch.ref),
+        start=np.ascontiguousarray(batch.start),
+        noise=_runs_first(noise),
+        kicks=np.moveaxis(kicks, 2, 0) if kicks is not None else np.zeros((1, 1, 1, 2)),
+        has_kicks=kicks is not None,
+        ctrl_kind=kind,
+        g=g,
+        cs=cs,
+        alloc_kind=alloc,
+        model_coeffs=model_coeffs,
+        map_geom=model_geom,
+        model_a=float(model_a),
+        ab_const=float(ab),
+        i_max=float(system.i_max),
+        quantum=float(quantum),
+        plant_kind=plant_kind,
+        plant_coeffs=plant_coeffs,
+        plant_geom=plant_geom,
+        plant_gain=np.array(gain, dtype=float),  # a writeable copy: one compiled signature
+        men=men_arr,
+        step=np.array([c, lag, decay, h]),
+        mon=np.array([lim.half_width, monitor.max_output]),
+        log_pos=_runs_first(logs.pos),
+        log_vel=_runs_first(logs.vel),
+        log_meas=_runs_first(logs.meas),
+        log_cmd=_runs_first(logs.cmd),
+        log_cur=_runs_first(logs.cur),
+        log_gains=logs.gain_store,
+        log_em=_runs_first(logs.model_error)
+        if logs.model_error is not None
+        else np.zeros((1, 1, 2)),
+        res_i=np.array([8], dtype=np.int64),
+    )
+    return _replay_stops(stops, batch.n, monitor)
+
+
+def _replay_stops(stops: NDArray[np.int64], n: int, monitor: RunMonitor) -> NDArray[np.bool_]:
+    """Give ``monitor`` the kernel's per-run stops as the numpy loop would have.
+
+    The numpy loop ends when every run has stopped (tick ``K``), so the ticks after
+    ``K`` are not simulated and a controller diverging after ``K`` is not seen:
+    ``diverged`` counts only first divergences at or before the last simulated tick.
+    """
+    tick, code, div = stops[:, 0], stops[:, 1], stops[:, 2]
+    bsz = tick.size
+    for k in np.unique(tick[tick >= 0]):
+        at = tick == k
+        pos = np.zeros((bsz, 2))
+        pos[at & (code == 1)] = np.nan
+        pos[at & (code == 2)] = 2.0 * monitor.limits.half_width
+        monitor.check(int(k), pos, np.zeros((bsz, 2)), np.zeros((bsz, 2)), at & (code == 3))
+    last = int(tick.max()) if bool(np.all(tick >= 0)) else n - 1
+    monitor.ticks = last + 1
+    return (div >= 0) & (div <= last)
+
+
 def simulate(
     trajectory: Trajectory | Sequence[Trajectory],
     controller: Controller,
@@ -384,6 +797,7 @@ def simulate(
     settle_time: float = 3.0,
     start: ArrayLike | None = None,
     limits: RunLimits | None = None,
+    engine: Engine = "auto",
 ) -> SimResult:
     """Simulate a batch of closed loops.
 
@@ -409,17 +823,21 @@ def simulate(
         Work budget and stop rules (default ``RunLimits()``: 3600 s simulated, 2 GiB of
         logs; runs leaving the reservoir, turning non-finite or running away are
         stopped, see :mod:`magcarrier.control.run_limits`).
+    engine : {"auto", "numpy", "numba"}
+        ``"numpy"``: the reference loop in numpy; ``"numba"``: the compiled kernel
+        (:mod:`magcarrier.control.kernel`, agrees with numpy to rounding, ≤ 1 nm);
+        ``"auto"``: the kernel where :func:`kernel_supports` the loop, else numpy.
 
     Returns
     -------
     SimResult
-        The logged batch.
+        The logged batch (``info["engine"]`` says which engine ran).
 
     Raises
     ------
     ParameterError
-        On inconsistent batch sizes or invalid settings, or a run over ``limits``'
-        budget (before anything is allocated).
+        On inconsistent batch sizes or invalid settings, an engine that cannot run the
+        loop, or a run over ``limits``' budget (before anything is allocated).
 
     Examples
     --------
@@ -429,144 +847,51 @@ def simulate(
     >>> ref = Trajectory.from_path([[0.0, 0.0], [1e-3, 0.0]], speed=250e-6)
     >>> s, lim = system.output_scale, system.output_limit
     >>> pid = PID(kp=np.array([5.0, 25.0]) * s, u_min=-lim, u_max=lim)  # two runs
-    >>> res = simulate(ref, pid, system, settle_time=1.0)
+    >>> res = simulate(ref, pid, system, settle_time=1.0, engine="numpy")
     >>> m = res.metrics()
     >>> res.batch, m.reached.tolist(), bool(m.sse[1] < m.sse[0])
     (2, [True, True], True)
     """
-    from magcarrier.planning.trajectory import Trajectory
-
     sampling = sampling or Sampling()
     dist = disturbances or Disturbances()
-    settle_time = require_positive("settle_time", settle_time, allow_zero=True)
-    trajs = [trajectory] if isinstance(trajectory, Trajectory) else list(trajectory)
-    require(
-        len(trajs) >= 1 and all(isinstance(tr, Trajectory) for tr in trajs),
-        "trajectory",
-        type(trajectory).__name__,
-        "a Trajectory or a non-empty sequence of Trajectory",
-    )
-    fs = getattr(system.plant, "force_scale", 1.0)
-    st = None if start is None else np.asarray(start, dtype=float)
-    bsz = _batch_size(controller, trajs, seed, fs, st if st is not None and st.ndim == 2 else None)
-    if len(trajs) == 1:
-        trajs = trajs * bsz
-    seeds = [int(seed)] * bsz if isinstance(seed, int | np.integer) else [int(s) for s in seed]
-    if len(seeds) == 1:
-        seeds = seeds * bsz
-    dt = sampling.dt
-    h = dt / sampling.substeps
-    ends = np.array([tr.t[-1] for tr in trajs], dtype=float)
-    t_end = ends + settle_time
-    n = int(np.floor(t_end.max() / dt + 1e-9)) + 1
     limits = limits or RunLimits()
-    brownian = dist.stochastic and dist.diffusion(system.plant.drag) > 0
-    check_budget(float(t_end.max()), n, bsz, sampling.substeps, brownian, limits)
-    t = np.arange(n) * dt
-    ref = np.stack([tr.at(t)[0] for tr in trajs], axis=1)  # (n, B, 2)
-    goal = np.stack([tr.pos[-1] for tr in trajs])
-    pos = ref[0].copy() if st is None else np.broadcast_to(st, (bsz, 2)).astype(float).copy()
-    vel = np.zeros((bsz, 2))
-
-    # random streams, one per run: measurement noise (n, 2), Brownian (n, substeps, 2)
-    noise = np.zeros((n, bsz, 2))
-    kicks = None
-    diff = dist.diffusion(system.plant.drag)
-    if dist.stochastic:
-        if diff > 0:
-            kicks = np.zeros((n, sampling.substeps, bsz, 2))
-        for j, s in enumerate(seeds):
-            rng_noise, rng_kick = (
-                np.random.default_rng(c) for c in np.random.SeedSequence(s).spawn(2)
-            )
-            if dist.noise_std > 0:
-                noise[:, j] = dist.noise_std * rng_noise.standard_normal((n, 2))
-            if kicks is not None:
-                kicks[:, :, j] = np.sqrt(2 * diff * h) * rng_kick.standard_normal(
-                    (n, sampling.substeps, 2)
-                )
-    weight = apparent_weight(system.particle) if dist.meniscus is not None else 0.0
-
+    require(engine in ("auto", "numpy", "numba"), "engine", engine, "'auto', 'numpy' or 'numba'")
+    batch = _prepare_batch(
+        trajectory, controller, system, seed, settle_time, start, sampling, dist, limits
+    )
+    noise, kicks = _draw_random(batch, dist, system, sampling)
     ctrl = _per_axis(controller)
-    state = ctrl.init_state((bsz, 2))
     is_anpid = isinstance(ctrl, ANPID)
-    log_pos = np.empty((n, bsz, 2))
-    log_vel = np.empty((n, bsz, 2))
-    log_meas = np.empty((n, bsz, 2))
-    log_cmd = np.empty((n, bsz, 2))
-    log_cur = np.empty((n, bsz, 4))
-    gain_names = ("kp", "ki", "kd", "kp_eff", "ki_eff", "kd_eff")
-    log_gains = {k: np.empty((n, bsz, 2)) for k in gain_names}
-    log_em = np.empty((n, bsz, 2)) if is_anpid else None
-    frames = np.empty((n, bsz, 2))
-    lat = sampling.latency_frames
-    diverged = np.zeros(bsz, dtype=bool)
-    # everything constant over the run is looked up or computed once, out of the loop
-    plant = system.plant
-    force = plant._force if isinstance(plant, FullPlant) else plant.force
-    meniscus = dist.meniscus
-    step = ExactStep(h, plant.mass, plant.drag)
-    quantum = system.i_max / dist.current_levels if dist.current_levels else None
-    log_kp, log_ki, log_kd = log_gains["kp"], log_gains["ki"], log_gains["kd"]
-    log_kp_eff, log_ki_eff, log_kd_eff = (log_gains[g] for g in gain_names[3:])
-    substeps = range(sampling.substeps)
-    monitor = RunMonitor(bsz, dt, system.output_limit, limits, pos)
-    for k in range(n):
-        log_pos[k] = pos
-        log_vel[k] = vel
-        np.add(pos, noise[k], out=frames[k])
-        y = frames[max(k - lat, 0)]
-        log_kp[k], log_ki[k], log_kd[k] = state.kp, state.ki, state.kd
-        state, u = ctrl.step(state, ref[k], y, dt)
-        bad = ~np.isfinite(u)
-        if bad.any():  # a diverging controller (e.g. runaway adaptation) commands nothing
-            diverged |= bad.any(axis=-1)
-            u = np.where(bad, 0.0, u)
-        log_kp_eff[k], log_ki_eff[k], log_kd_eff[k] = state.kp_eff, state.ki_eff, state.kd_eff
-        if log_em is not None:
-            log_em[k] = state.model_error
-        cur = allocate(
-            u,
-            y,
-            system.actuation,
-            system.model_particle,
-            system.mode,
-            system.i_max,
-            b=system.b,
+    logs = _Logs.allocate(batch.n, batch.size, is_anpid)
+    monitor = RunMonitor(batch.size, sampling.dt, system.output_limit, limits, batch.start)
+    supported = kernel_supports(controller, system)
+    if engine == "numba" and not supported:
+        raise ParameterError(
+            "engine", engine, "'numpy' or 'auto' for this loop (see kernel_supports)"
         )
-        if quantum is not None:
-            cur = np.round(cur / quantum) * quantum
-        log_meas[k] = y
-        log_cmd[k] = u
-        log_cur[k] = cur
-        for s in substeps:
-            f = force(pos, cur)
-            if meniscus is not None:
-                f += meniscus.force(pos, weight)
-            pos, vel = step(pos, vel, f)
-            if kicks is not None:
-                pos += kicks[k, s]
-        if monitor.check(k, pos, vel, u, diverged):
-            break
-    monitor.fill([log_pos, log_vel, log_meas, log_cmd, log_cur, log_em, *log_gains.values()])
+    use_kernel = engine == "numba" or (engine == "auto" and supported)
+    loop = _loop_kernel if use_kernel else _loop_numpy
+    diverged = loop(batch, ctrl, system, sampling, dist, noise, kicks, logs, monitor)
+    monitor.fill(logs.arrays())
     return SimResult(
-        t,
-        log_pos,
-        log_vel,
-        log_meas,
-        ref,
-        log_cmd,
-        log_cur,
-        log_gains,
-        log_em,
-        goal,
-        t_end,
+        batch.t,
+        logs.pos,
+        logs.vel,
+        logs.meas,
+        batch.ref,
+        logs.cmd,
+        logs.cur,
+        logs.gains,
+        logs.model_error,
+        batch.goal,
+        batch.t_end,
         system.i_max,
         {
             "fps": sampling.fps,
             "substeps": sampling.substeps,
-            "latency_frames": lat,
+            "latency_frames": sampling.latency_frames,
             "diverged": diverged,
+            "engine": "numba" if use_kernel else "numpy",
             **monitor.info(),
         },
     )

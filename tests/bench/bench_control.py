@@ -16,7 +16,10 @@
    sub-step, counted and reported); the ratio of the loop as first written is reported
    beside it, as is the share of the reference's time spent in the shared physics.
    Times are the best of two runs (wall; CPU in the note), python-control imported
-   before timing.
+   before timing. "Ours" is the compiled kernel (:mod:`magcarrier.control.kernel`); the
+   numpy reference engine is timed beside it (issue 15 targets: a 30 s run <= 50 ms and
+   >= 15x python-control; batch of 1,024 >= 50,000 simulated s per wall s; a 10,000-run
+   sweep on a 2-worker LocalCluster <= 60 s; JIT compile reported apart).
 2. The same for a batch of 32 runs (32 gain sets): python-control runs them one by one.
 3. A-NPID tuning of 9 parameters by differential evolution (Fig 8C problem, paper
    model; and a shorter run on the full model): wall time (target <= 120 s on 2 cores)
@@ -172,6 +175,100 @@ def _timed(fn, repeat: int):
     return out, min(walls), min(cpus)
 
 
+def _jit_times() -> dict:
+    """Kernel compile time with a cold cache and load time with a warm one, each in a
+    fresh process (``NUMBA_CACHE_DIR`` pointed at a temporary folder)."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    code = "from magcarrier.control import kernel; print(kernel.warm_up())"
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for key in ("cold_s", "warm_s"):
+            r = subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+            )
+            out[key] = float(r.stdout.strip().splitlines()[-1])
+    return out
+
+
+def _throughput(system, traj, sampling, settle, duration, batch) -> dict:
+    """Simulated seconds per wall second of a batch (full model, meniscus, noise, latency)."""
+    import numba
+
+    c = system.particle.drag_coefficient
+    dist = Disturbances(meniscus=Meniscus(), noise_std=2e-6)
+
+    def ctrl_of(b):
+        kps = np.linspace(4, 12, b) * c
+        return PID(kp=kps, ki=4 * c, kd=0.01 * c, tf=0.03, u_min=-1e-6, u_max=1e-6)
+
+    def go(b, engine):
+        return simulate(
+            traj, ctrl_of(b), system, sampling=sampling, disturbances=dist, settle_time=settle,
+            seed=list(range(b)), engine=engine,
+        )  # fmt: skip
+
+    go(8, "numba")
+    _, t_k, cpu_k = _timed(lambda: go(batch, "numba"), 2)
+    nb = min(batch, 64)
+    _, t_n, _ = _timed(lambda: go(nb, "numpy"), 1)
+    return {
+        "batch": batch,
+        "threads": numba.get_num_threads(),
+        "kernel_s": t_k,
+        "kernel_cpu_s": cpu_k,
+        "kernel_rate": batch * duration / t_k,
+        "numpy_batch": nb,
+        "numpy_rate": nb * duration / t_n,
+    }
+
+
+def _sweep_bench(runs: int, duration: float) -> dict:
+    """A ``runs``-run sweep of ``duration`` s runs (full model) on a 2-worker LocalCluster."""
+    import tempfile
+
+    from magcarrier.sweep import spec_from_mapping
+    from magcarrier.sweep.runner import _scene_and_path, run_sweep
+
+    path = _scene_and_path("straight")[1]
+    length = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
+    settle = 3.0
+    seeds = runs // 10
+    chunk = 250 if runs >= 5000 else 50
+    spec = spec_from_mapping(
+        {
+            "sweep": {"name": "bench", "model": "full", "design": "grid", "seeds": seeds,
+                      "settle_time": settle, "chunk_size": chunk},
+            "scenes": {"names": ["straight"]},
+            "speeds": {"values": [length / (duration - settle)]},
+            "controllers": [{"name": "pid", "kind": "pid", "gains": "pid_tuned.json"},
+                            {"name": "anpid", "kind": "anpid", "gains": "anpid_tuned.json"}],
+            "disturbances": {"meniscus_strength": [0.0, 0.5, 1.0, 2.0, 3.0],
+                             "noise_std": [1e-6]},
+        }
+    )  # fmt: skip
+    from dask.distributed import Client, LocalCluster
+
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cl:
+        Client(cl).close()
+    startup = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as out:
+        res = run_sweep(spec, out, n_workers=2, progress=False)
+    return {
+        "runs": len(res.table),
+        "chunks": res.computed_chunks,
+        "chunk_size": chunk,
+        "wall_s": res.wall_s,
+        "startup_s": startup,
+        "rate": float(res.table["duration_s"].sum()) / res.wall_s,
+    }
+
+
 def run(quick: bool) -> dict:
     """Run the benchmark; return the summary rows and raw numbers."""
     duration = 8.0 if quick else 30.0
@@ -180,15 +277,25 @@ def run(quick: bool) -> dict:
     system, ctrl, traj = _loop_setup(duration)
     dist = Disturbances(meniscus=meniscus)
     settle = duration - traj.t[-1]
+    jit = _jit_times()
     simulate(traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle)
     importlib.import_module("control")  # its ~1 s import is not the loop's cost
     # best of two for both loops (the machine is shared): wall and CPU seconds
     ours, t_ours, cpu_ours = _timed(
         lambda: simulate(
-            traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle
+            traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle,
+            engine="numba",
         ),
-        2,
-    )
+        3,
+    )  # fmt: skip
+    ours_np, t_numpy, _ = _timed(
+        lambda: simulate(
+            traj, ctrl, system, sampling=sampling, disturbances=dist, settle_time=settle,
+            engine="numpy",
+        ),
+        1,
+    )  # fmt: skip
+    engine_diff = float(np.abs(ours.pos - ours_np.pos).max())
     (_, out_pc, pc_stats), t_ref, cpu_ref = _timed(
         lambda: _python_control_run(system, ctrl, traj, sampling, meniscus, duration), 2
     )
@@ -213,6 +320,8 @@ def run(quick: bool) -> dict:
         ),
         2,
     )
+    thr = _throughput(system, traj, sampling, settle, duration, 128 if quick else 1024)
+    sweep_row = _sweep_bench(500 if quick else 10_000, duration)
 
     # DE tuning of the A-NPID (9 parameters), paper model, Fig 8C problem
     from magcarrier.control.tuning import fig8_problem, tune
@@ -224,6 +333,55 @@ def run(quick: bool) -> dict:
 
     speed = t_ref / t_ours
     summary = [
+        {
+            "metric": f"single {duration:g} s full-model run, compiled kernel",
+            "value": t_ours * 1e3,
+            "unit": "ms",
+            "target": "<= 50",
+            "ok": t_ours <= 0.05,
+            "note": f"numpy reference engine {t_numpy * 1e3:.0f} ms "
+            f"({t_numpy / t_ours:.1f}x slower); python-control {t_ref:.2f} s; "
+            f"max |Δpos| kernel vs numpy {engine_diff * 1e9:.2g} nm",
+        },
+        {
+            "metric": "single run: python-control / compiled kernel",
+            "value": speed,
+            "unit": "x",
+            "target": ">= 15",
+            "ok": speed >= 15,
+            "note": "the same loop (force, PID, allocation) in python-control's nlsys",
+        },
+        {
+            "metric": f"full-model batch throughput, batch {thr['batch']}, {duration:g} s runs "
+            "(meniscus, 2 µm noise, 1 frame latency)",
+            "value": thr["kernel_rate"],
+            "unit": "sim s / wall s",
+            "target": ">= 50000",
+            "ok": thr["kernel_rate"] >= 50_000,
+            "note": f"kernel on {thr['threads']} threads: {thr['kernel_s']:.2f} s wall, "
+            f"{thr['kernel_cpu_s']:.2f} CPU s; numpy engine {thr['numpy_rate']:.0f} sim s/s "
+            f"(measured on {thr['numpy_batch']} runs); python-control "
+            f"{duration / t_ref:.0f} sim s/s (one run at a time)",
+        },
+        {
+            "metric": f"sweep of {sweep_row['runs']} runs of {duration:g} s, 2-worker LocalCluster",
+            "value": sweep_row["wall_s"],
+            "unit": "s",
+            "target": "<= 60" if not quick else "",
+            "ok": sweep_row["wall_s"] <= 60 if not quick else None,
+            "note": f"{sweep_row['chunks']} chunks of {sweep_row['chunk_size']} runs, "
+            f"{sweep_row['rate']:.0f} sim s/s including cluster start-up "
+            f"({sweep_row['startup_s']:.1f} s) and planning",
+        },
+        {
+            "metric": "JIT compile of the kernel (cold cache), reported apart",
+            "value": jit["cold_s"],
+            "unit": "s",
+            "target": "",
+            "ok": None,
+            "note": f"loading the cached machine code in a new process: {jit['warm_s']:.2f} s "
+            "(numba cache=True; every later process pays only this)",
+        },
         {
             "metric": f"{duration:g} s closed loop (full model, meniscus): python-control / ours",
             "value": speed,
@@ -289,6 +447,11 @@ def run(quick: bool) -> dict:
     ]
     return {
         "summary": summary,
+        "jit": jit,
+        "throughput": thr,
+        "sweep": sweep_row,
+        "numpy_single_s": t_numpy,
+        "engine_max_diff_m": engine_diff,
         "ours_s": t_ours,
         "ours_cpu_s": cpu_ours,
         "python_control_cpu_s": cpu_ref,
