@@ -232,7 +232,8 @@ def test_fig13_fit_gives_back_a_known_lag_and_the_text_follows(synthetic_runs):
     n_paper = np.polyfit(np.log(pv), np.log([sum(rt.paper.FIG13_PAPER_ISE[v]) for v in pv]), 1)[0]
     assert f"rising with the speed (v^{n:.2f} against the paper's v^{n_paper:.2f})" in notes
     assert "the trend's direction is reproduced" in notes
-    assert "τ ∝ v^0.00" in notes  # a fixed lag: τ does not depend on the speed
+    # a fixed lag: τ does not depend on the speed, and the lag alone predicts ISE ∝ v¹
+    assert "τ ∝ v^0.00, so the lag alone predicts ISE ∝ v^1.00" in notes
     only_fast = rt.run(rt.Params(datasets=tuple(fast)))
     _, notes_fast = rt.section(only_fast)
     assert "none of these loops is the paper's" in notes_fast and "slowlag" not in notes_fast

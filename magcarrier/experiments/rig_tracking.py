@@ -669,7 +669,10 @@ def _notes(res: Result) -> str:
         )
         n_tau = _exponent([r.speed for r in ok], taus)
         if n_tau is not None and min(expl) >= 0.5:
-            txt += f"; τ ∝ v^{n_tau:.2f}"
+            txt += (
+                f"; τ ∝ v^{n_tau:.2f}, so the lag alone predicts ISE ∝ v^{1 + 2 * n_tau:.2f} "
+                "(an error v·τ for a time ∝ 1/v)"
+            )
         if min(expl) < 0.5:
             txt += (
                 ": this loop's error is mostly not a lag on the reference (start transient, "

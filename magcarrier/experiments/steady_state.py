@@ -38,7 +38,7 @@ from magcarrier.control.disturbances import (
     apparent_weight,
 )
 from magcarrier.control.metrics import M2_TO_MM2, M_TO_UM
-from magcarrier.control.simulator import SimResult, System, simulate
+from magcarrier.control.simulator import SimResult, System, physical_core_factor, simulate
 from magcarrier.control.tuning import controller_from_gains
 from magcarrier.experiments._common import gain_set, planned
 from magcarrier.reporting.report import Row
@@ -826,7 +826,7 @@ def _meniscus_rows(res: Result) -> list[Row]:
     return [
         Row("Fig 14", "meniscus force at the goal (0.6 mm from the wall)", "not given", float(np.linalg.norm(wall.force) * 1e9), "nN",
             f"down-slope apparent weight on the capillary profile; uncompensated it would drift the particle at {wall.drift_speed * 1e3:.2f} mm/s, "
-            f"15–25x the paper's speeds"),
+            f"{wall.drift_speed / max(res.speeds):.0f}–{wall.drift_speed / min(res.speeds):.0f}x the paper's speeds"),
         Row("Fig 14", "meniscus stiffness at the goal, K_xx/c", "not given", wall.stiffness_rate, "1/s",
             f"position dependence: adds to the loop's proportional rate k_p = {hand['kp']:g}/s (hand) or {tuned_kp:g}/s (tuned), i.e. "
             f"{wall.stiffness_rate / hand['kp'] * 100:.0f} % / {wall.stiffness_rate / tuned_kp * 100:.0f} %: a small change of the effective plant"),
@@ -893,6 +893,28 @@ def _notes(res: Result) -> str:
            " / ".join(f"{x / y:.0f}x" for x, y in zip(_p.sse_um, _a.sse_um, strict=True)) + " at "
            + " / ".join(f"{v * 1e6:.0f}" for v in _p.speeds) + " µm/s")  # fmt: skip
     rng = sse_range
+    psse = paper.FIG15_PAPER_SSE_UM
+    tuned_kp = float(gain_set("tuned", "pid")["kp"])
+    fps = Sampling().fps
+    k_paper = 1.0 / scale  # m/s per A of the paper's plant (loop unit = 1/scale A)
+    step = paper.MAX_CURRENT / 255
+    cf = physical_core_factor()
+    rig_tuned = next(
+        (r for r in rows if r.scenario.startswith("rig-like") and r.gains == "tuned"), None
+    )
+    gh = (
+        res.runs["paper model/hand/anpid/on"].gains["ki"][:, 0, 0]
+        if "paper model/hand/anpid/on" in res.runs
+        else None
+    )
+    ki_swing: tuple[str, float] = ("n/a", float("nan"))
+    if gh is not None and gh[0] != 0:
+        far = np.flatnonzero(np.abs(gh / gh[0] - 1) > 0.5)
+        t_run = res.runs["paper model/hand/anpid/on"].t
+        ki_swing = (
+            f"{t_run[far[0]]:.0f} s" if far.size else "never (within the run)",
+            float(np.max(gh) / gh[0]),
+        )
     return f"""**A fair test of the paper's claim.** The paper's PID is its A-NPID with "only the PID gains left", so the PID here
 uses the *same* k_p, k_i, k_d (and derivative filter) as the A-NPID starts from; both run on the same noise. The hand gains
 are those of Fig 8 (chosen there to give the paper's test-A ISE), not chosen for this figure.
@@ -907,8 +929,8 @@ the speed), which decays only with the loop's slow root ≈ k_i/k_p after the pa
 **Result (paper model, meniscus on, 35–58 µm/s).** PID with the A-NPID's initial (hand) gains: {rng(pm[("hand", "pid")])}
 (no meniscus: {rng(pm_off[("hand", "pid")])}). A-NPID with the paper's MIT rule, same gains: {rng(pm[("hand", "anpid")])}:
 *worse* than the PID, because the un-normalised rule's adaptation speed grows with the signal level (Åström & Wittenmark §5.3)
-and near the wall the integral sensitivity σ_i is large: after ≈ 50 s k_i starts to swing between 0 and over 10x its
-initial value, the loop goes into a growing oscillation (`fig15_gains.png`) and the goal is not held. A-NPID with the **normalised MIT rule** (`ANPID(adaptation="normalized")`, `data/gains/anpid_hand_normalized.json`;
+and near the wall the integral sensitivity σ_i is large: k_i leaves ±50 % of its start after {ki_swing[0]}
+and reaches {ki_swing[1]:.2g}x its initial value, the loop goes into a growing oscillation (`fig15_gains.png`) and the goal is not held. A-NPID with the **normalised MIT rule** (`ANPID(adaptation="normalized")`, `data/gains/anpid_hand_normalized.json`;
 not in the paper), same initial gains: {rng(pm[("hand_normalized", "anpid")])} (no meniscus: {rng(pm_off[("hand_normalized", "anpid")])}).
 What the adaptation does (`fig15_gains_normalized.png`, 35 µm/s): k_i rises from {hand["ki"]:g} to {ki_end:.2g}/s² ({ki_end / hand["ki"]:.0f}x) and the
 loop ends as a much faster PI loop; k_p does *not* settle but chatters between 0 and its bound during the approach (at a
@@ -917,23 +939,23 @@ would be visible as jerky motion. The SSE is robust to γ and α (row below). So
 direction of the paper's claim is reproduced (PID/A-NPID ratio {gap}, the PID's SSE growing with the speed), and it
 survives the full four-coil model, the physical core factor with 8-bit PWM, ±30 % force mismatch and the rig-like
 combination (25 fps, two frames of latency, 3 µm noise), see the rows. But the gap is {gap}, not the
-paper's 150/4 ≈ 40x, and it is *mostly not a meniscus effect*: without the meniscus the same PID still sits at {rng(pm_off[("hand", "pid")])}, because
-its slow integrator (slow root ≈ 0.1/s) has not settled in the 3 s at the goal. A PID tuned for the loop (Fig 8C's tuned
+paper's {psse["pid"]:g}/{psse["anpid"]:g} ≈ {psse["pid"] / psse["anpid"]:.0f}x, and it is *mostly not a meniscus effect*: without the meniscus the same PID still sits at {rng(pm_off[("hand", "pid")])}, because
+its slow integrator (slow root ≈ {hand["ki"] / hand["kp"]:.2g}/s) has not settled in the 3 s at the goal. A PID tuned for the loop (Fig 8C's tuned
 linear part): {rng(pm[("tuned", "pid")])}, as good as any A-NPID; the tuned A-NPID (paper's rule): {rng(pm[("tuned", "anpid")])}.
-The tuned gains sit close to the stability limit of the 30 fps, one-frame-latency loop (k_p·dt ≈ 0.8): with the true force
+The tuned gains sit close to the stability limit of the 30 fps, one-frame-latency loop (k_p·dt ≈ {tuned_kp / fps:.2g}): with the true force
 30 % above the model both tuned controllers go unstable, and in the rig-like case (two frames of latency) both limit-cycle
-with ≈ 0.5 mm, while the hand PID and the normalised A-NPID stay fine.
+with SSE {rng(rig_tuned)}, while the hand PID and the normalised A-NPID stay fine.
 
-**Actuator quantisation.** With the paper's μr = 100 the plant gain is ≈ 1.8 m/s per A, so one 8-bit PWM step (7.8 mA) is
-≈ 14 mm/s: every controller hunts between levels with an SSE of hundreds of µm (the adaptive one no better). At the
-physically estimated core factor (≈ 5.7x, `magcarrier.physics.iron_core`) a step is ≈ 46 µm/s and harmless.
+**Actuator quantisation.** With the paper's μr = 100 the plant gain is ≈ {k_paper:.2g} m/s per A, so one 8-bit PWM step ({step * 1e3:.2g} mA) is
+≈ {k_paper * step * 1e3:.2g} mm/s: every controller hunts between levels with an SSE of hundreds of µm (the adaptive one no better). At the
+physically estimated core factor (≈ {cf:.2g}x, `magcarrier.physics.iron_core`) a step is ≈ {k_paper * step * (cf / 100) ** 2 * 1e6:.2g} µm/s and harmless.
 
 **What the paper's gap (PID ≈ 150 µm, A-NPID ≈ 4 µm) would need.** In our model a fixed-gain PID with working integral
 action cannot keep 150 µm at a static load; it can lag that much behind a load that keeps growing as it arrives. The rows
 "meniscus x…" (`gap_conditions`) show the two ways to get there while the normalised A-NPID, started from the same gains,
-stays at ≈ 1 µm: (i) a PID integrator ≈ 4x slower than our hand gains (k_i = 0.05/s² with k_p = 2/s: PID
-{_gap_txt(gap_rows, 1.0, 0.05)}), i.e. initial gains that are poor for the wall, or an observation window shorter than the PID's settling
-time; (ii) a meniscus load ≈ 3x ours near the goal (PID {_gap_txt(gap_rows, 3.0, hand["ki"])}), e.g. a lower contact angle, a goal
+stays at ≈ 1 µm: (i) a PID integrator ≈ {hand["ki"] / min(GAP_KIS):.0f}x slower than our hand gains (k_i = {min(GAP_KIS):g}/s² with k_p = {hand["kp"]:g}/s: PID
+{_gap_txt(gap_rows, 1.0, min(GAP_KIS))}), i.e. initial gains that are poor for the wall, or an observation window shorter than the PID's settling
+time; (ii) a meniscus load ≈ {max(GAP_STRENGTHS):g}x ours near the goal (PID {_gap_txt(gap_rows, max(GAP_STRENGTHS), hand["ki"])}), e.g. a lower contact angle, a goal
 closer to the contact line, or a steeper ("sudden") inclination than the capillary profile; (iii) a non-smooth force the integrator cannot follow, e.g. pinning/stick–slip of the floating
 particle at the contact line; or (iv) actuation so coarse that the PID limit-cycles (μr = 100 with 8-bit PWM) while the
 A-NPID, unlike ours, does not. None of these is described in the paper. Meniscus physics and magnitude:
