@@ -111,7 +111,7 @@ def test_quick_study_is_consistent(quick):
 
 def test_quick_section_tables_figures(quick):
     rows, notes = ad.section(quick)
-    assert len(rows) == 2 * 3 * 2 + 2 * 2
+    assert len(rows) == 2 * 3 * 2 + 2 * 2 + 2  # boundaries, chosen, merits, shipped files
     assert "Chosen γ1, γ2, γ3" in notes and quick.b_label in notes
     t = ad.tables(quick)
     assert set(t) == {"adaptation_sweep", "adaptation_chosen"}

@@ -103,7 +103,7 @@ class Params:
     Parameters
     ----------
     quick : bool
-        Small sizes for tests (tests A and wall, 4 seeds, 1 s settling, 58 µm/s).
+        Small sizes for tests (tests A and wall, 4 seeds, 1 s settling, 200 µm/s).
     n_seeds : int
         Seeds per cell (>= 2; the issue asks for >= 20).
     tests : tuple of str
@@ -156,12 +156,12 @@ class Params:
 
     @classmethod
     def quick_params(cls) -> Params:
-        """Seconds: tests A and wall, 4 seeds, 1 s settling, 58 µm/s, two NPID shares."""
+        """Seconds: tests A and wall, 4 seeds, 1 s settling, 200 µm/s, two NPID shares."""
         return cls(
             quick=True,
             n_seeds=4,
             tests=("A", "wall"),
-            wall_speed=58e-6,
+            wall_speed=200e-6,
             settle_time=1.0,
             tau_shares=(0.5, 1.0),
         )

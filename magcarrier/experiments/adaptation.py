@@ -201,13 +201,13 @@ class Params:
 
     @classmethod
     def quick_params(cls) -> Params:
-        """The quick configuration (seconds): paper plant, three γ per rule, 58 µm/s."""
+        """The quick configuration (seconds): paper plant, three γ per rule, 200 µm/s."""
         return cls(
             quick=True,
             gammas_mit=(1e5, 1e7, 1e9),
             gammas_normalized=(0.1, 1.0, 10.0),
             plants=("paper",),
-            wall_speed=58e-6,
+            wall_speed=200e-6,
             settle_time=1.0,
         )
 
@@ -591,7 +591,37 @@ def section(res: Result) -> tuple[list[Row], str]:
                     + ("; FAILS (criterion above)" if cm["failed"] else ""),
                 )
             )
+    rows += _shipped_rows(res)
     return rows, _notes(res, plant)
+
+
+def _shipped_rows(res: Result) -> list[Row]:
+    """Whether the shipped ``anpid_adapted_<rule>.json`` hold this run's chosen γ."""
+    out = []
+    for rule in RULES:
+        path = data_dir("gains") / f"anpid_adapted_{rule}.json"
+        chosen = " / ".join(f"{res.chosen[rule][g]:.3g}" for g in ("gamma1", "gamma2", "gamma3"))
+        if not path.is_file():
+            out.append(Row("Eq 26", f"shipped {path.name}", "—", "missing", "",
+                           f"this run chose {chosen}; write it with `python -m magcarrier.experiments.adaptation --write-gains data/gains`"))  # fmt: skip
+            continue
+        _, g = load_gains(path)
+        shipped = tuple(float(g.get(f"gamma{i}", 0.0)) for i in (1, 2, 3))
+        same = np.allclose(shipped, [res.chosen[rule][f"gamma{i}"] for i in (1, 2, 3)], rtol=1e-9)
+        out.append(
+            Row(
+                "Eq 26",
+                f"shipped {path.name}: γ1 / γ2 / γ3",
+                "—",
+                " / ".join(f"{v:.3g}" for v in shipped),
+                GAMMA_UNITS[rule],
+                "equal to this run's choice"
+                if same
+                else f"differs from this run's choice ({chosen}; quick run or changed inputs): regenerate with "
+                "`python -m magcarrier.experiments.adaptation --write-gains data/gains`",
+            )
+        )
+    return out
 
 
 def _notes(res: Result, plant: str) -> str:

@@ -71,7 +71,7 @@ def plot_ablation_gains(runs: Mapping[tuple[str, str], Any]) -> Figure:
         for name, col in (("kp", "tab:blue"), ("ki", "tab:orange"), ("kd", "tab:green")):
             g = np.asarray(res.gains[name][:, 0, 0], dtype=float)
             ax.plot(res.t, g / g[0] if g[0] > 0 else g, color=col, lw=1, label=name)
-        ax.set_yscale("log")
+        ax.axhline(1.0, color="0.6", lw=0.6)
         ax.set_title(f"{key[1]}, {'wall' if key[0] == 'wall' else 'test ' + key[0]}", fontsize=8)
         ax.set_xlabel("t (s)", fontsize=8)
         ax.set_ylabel("k(t)/k(0), x", fontsize=8)
