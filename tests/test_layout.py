@@ -20,9 +20,11 @@ A violation fails naming ``file:line``, the import as written and the wall it br
 from __future__ import annotations
 
 import ast
+import importlib
 import json
 import subprocess
 import sys
+import types
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -282,3 +284,69 @@ def test_notebook_stored_without_outputs(path):
     cells = json.loads(path.read_text())["cells"]
     with_output = [i for i, c in enumerate(cells) if c["cell_type"] == "code" and c.get("outputs")]
     assert not with_output, f"{path.relative_to(ROOT)}: code cells {with_output} carry outputs"
+
+
+# --- the curated public API ----------------------------------------------------------------
+
+EVERYDAY = {
+    "Coil": "magcarrier.physics.coil",
+    "CoilArray": "magcarrier.physics.coil_array",
+    "Particle": "magcarrier.physics.particle",
+    "Scene": "magcarrier.planning.scene",
+    "plan": "magcarrier.planning.apf",
+    "Trajectory": "magcarrier.planning.trajectory",
+    "PID": "magcarrier.control.controllers",
+    "NPID": "magcarrier.control.controllers",
+    "ANPID": "magcarrier.control.controllers",
+    "System": "magcarrier.control.simulator",
+    "simulate": "magcarrier.control.simulator",
+    "detect": "magcarrier.vision.detect",
+    "Tracker": "magcarrier.vision.tracker",
+}
+SUBPACKAGES = ("physics", "planning", "control", "vision", "rig", "reporting", "plotting", "cli")
+
+
+def test_top_level_gives_the_everyday_names():
+    import magcarrier
+
+    assert sorted(magcarrier.__all__) == sorted(["__version__", *EVERYDAY])
+    for name, module in EVERYDAY.items():
+        obj = getattr(magcarrier, name)
+        assert obj.__module__ == module, (name, obj.__module__)
+        assert obj is getattr(importlib.import_module(module), name)
+    assert set(EVERYDAY) <= set(dir(magcarrier))
+    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+        magcarrier.nonexistent  # noqa: B018
+
+
+@pytest.mark.parametrize("sub", SUBPACKAGES)
+def test_subpackage_all_resolves(sub):
+    pkg = importlib.import_module(f"magcarrier.{sub}")
+    assert pkg.__all__, f"magcarrier.{sub} exports nothing"
+    assert len(set(pkg.__all__)) == len(pkg.__all__)
+    for name in pkg.__all__:
+        assert getattr(pkg, name) is not None, f"magcarrier.{sub}.{name}"
+
+
+def test_detect_function_and_module_do_not_shadow_each_other():
+    import magcarrier.vision
+    from magcarrier.vision.detect import DetectorParams, Stages  # from the module
+
+    detect_module = importlib.import_module("magcarrier.vision.detect")
+    assert isinstance(detect_module, types.ModuleType)
+    assert detect_module is sys.modules["magcarrier.vision.detect"]
+    assert (DetectorParams, Stages) == (detect_module.DetectorParams, detect_module.Stages)
+    assert isinstance(magcarrier.vision.detect, types.FunctionType)
+    assert magcarrier.vision.detect is detect_module.detect
+    simulator = importlib.import_module("magcarrier.control.simulator")
+    assert importlib.import_module("magcarrier.control").simulate is simulator.simulate
+
+
+def test_rig_load_is_the_dataset_reader_and_rig_stays_light():
+    code = (
+        "import json, sys, magcarrier.rig, magcarrier.rig.dataset as d\n"
+        "heavy = ['cv2', 'serial', 'magcarrier.control', 'magcarrier.vision']\n"
+        "print(json.dumps([magcarrier.rig.load is d.load, [m for m in heavy if m in sys.modules]]))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout) == [True, []]

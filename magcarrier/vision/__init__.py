@@ -8,9 +8,10 @@ frame; :mod:`magcarrier.experiments.vision_eval` measures detector and tracker e
 against the rendered ground truth.
 
 Note: the package attribute ``magcarrier.vision.detect`` is the function (the
-contract's spelling), while ``import magcarrier.vision.detect`` still gives the module
-in ``sys.modules``; import the module's other names with
-``from magcarrier.vision.detect import Stages, ...``.
+contract's spelling), so ``import magcarrier.vision.detect as m`` (an attribute lookup)
+gives the function too; the module stays in ``sys.modules`` — import its other names
+with ``from magcarrier.vision.detect import Stages, ...`` or get it with
+``importlib.import_module("magcarrier.vision.detect")``.
 """
 
 from magcarrier.vision.detect import Detection, DetectorParams, detect, detect_stages
