@@ -166,6 +166,11 @@ class Params:
             tau_shares=(0.5, 1.0),
         )
 
+    @classmethod
+    def of(cls, quick: bool, n_seeds: int = 20) -> Params:
+        """:meth:`quick_params` when ``quick``, else ``Params(n_seeds=n_seeds)``."""
+        return cls.quick_params() if quick else cls(n_seeds=n_seeds)
+
 
 @dataclass(frozen=True)
 class Stat:

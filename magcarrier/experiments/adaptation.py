@@ -211,6 +211,11 @@ class Params:
             settle_time=1.0,
         )
 
+    @classmethod
+    def of(cls, quick: bool) -> Params:
+        """:meth:`quick_params` when ``quick``, else the full study ``Params()``."""
+        return cls.quick_params() if quick else cls()
+
     def gammas(self, rule: str) -> tuple[float, ...]:
         """The swept γ of ``rule``."""
         return self.gammas_mit if rule == "mit" else self.gammas_normalized
