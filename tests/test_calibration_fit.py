@@ -148,6 +148,8 @@ def test_fit_options_are_validated():
         FitOptions(min_found=0.0)
     with pytest.raises(ParameterError, match="min_frames"):
         FitOptions(min_frames=3)
+    with pytest.raises(ParameterError, match="hac_lags"):
+        FitOptions(hac_lags=31)
     with pytest.raises(ParameterError, match="outlier_sigma"):
         FitOptions(outlier_sigma=1.0)
 

@@ -23,9 +23,10 @@ frames it moves at the velocity the force gives it. With the detections
 For each integer latency ``ℓ = 0 … max_latency`` :func:`scipy.optimize.least_squares`
 fits ``g`` (4) and the drift (6); the latency is the profile's minimum (an integer:
 exact, not rounded). Standard errors come from the Jacobian at the solution, as a
-sandwich ``(JᵀJ)⁻¹ (Σ_{|l|≤2} Σ_k s_k s_{k+l}ᵀ) (JᵀJ)⁻¹`` over the per-frame scores
-``s_k = J_kᵀ r_k``: the velocity of differenced detections has a lag-one correlation
-of −½, which the plain ``s²(JᵀJ)⁻¹`` would ignore.
+sandwich ``(JᵀJ)⁻¹ (Σ_{|l|≤L} Σ_k s_k s_{k+l}ᵀ) (JᵀJ)⁻¹`` over the per-frame scores
+``s_k = J_kᵀ r_k`` (``L = FitOptions.hac_lags``): the velocity of differenced
+detections has a lag-one correlation of −½, and the model's small errors persist
+over a pulse, both of which the plain ``s²(JᵀJ)⁻¹`` would ignore.
 
 A second pass drops outlier frame pairs (beyond ``outlier_sigma`` robust standard
 deviations: a watchdog trip that switched the coils off for a frame, a glitch of the
@@ -83,7 +84,10 @@ class FitOptions:
     min_frames : int
         Smallest number of usable frame pairs.
     hac_lags : int
-        Lags of the sandwich standard errors, 0-10.
+        Lags of the sandwich standard errors, 0-30: the model's small errors are
+        correlated over a pulse (15 frames), which the default 10 covers (measured on a
+        70 s calibration run: with 2 lags the standard errors are 35 % smaller and one
+        coil's error was 2.2σ; with 10, all within 1.4σ).
     outlier_sigma : float
         Frame pairs whose residual exceeds this many robust standard deviations are
         dropped before the second pass, > 2.
@@ -94,7 +98,7 @@ class FitOptions:
     min_travel: float = 20e-6
     min_drive: float = 1e-3
     min_frames: int = 100
-    hac_lags: int = 2
+    hac_lags: int = 10
     outlier_sigma: float = 8.0
 
     def __post_init__(self) -> None:
@@ -103,7 +107,7 @@ class FitOptions:
         require_positive("min_travel", self.min_travel)
         require_positive("min_drive", self.min_drive)
         require_int("min_frames", self.min_frames, minimum=12)
-        require_int("hac_lags", self.hac_lags, minimum=0, maximum=10)
+        require_int("hac_lags", self.hac_lags, minimum=0, maximum=30)
         require(self.outlier_sigma > 2, "outlier_sigma", self.outlier_sigma, "> 2")
 
 
