@@ -33,8 +33,9 @@ class StatusLink(FakeLink):
         if self.sets == 5:
             self.queue.append(("retry", 1, "SET: attempt 2 of 3 after no reply within 0.05 s"))
 
-    def status(self):
+    def status(self, *, retries=None):
         self.polls += 1
+        self.retries_asked = retries
         return SimpleNamespace(
             uptime_s=self.uptime,
             watchdog_trips=self.trips,
@@ -56,6 +57,7 @@ def test_a_clean_run_polls_and_stays_reached(tmp_path):
     link = StatusLink()
     res = _build(tmp_path, link=link, config=CFG)[0].run()
     assert res.outcome == "reached" and link.polls >= 3
+    assert link.retries_asked == 0  # a poll never holds the loop for several timeouts
     ds = load(res.path)
     assert ds.event_counts() == {"retry": 1} and ds.meta["summary"]["status_polls"] >= 2
     assert ds.events[0]["frame_index"] == 4  # seen after the frame whose SET it was

@@ -65,7 +65,13 @@ def test_board_choice_follows_the_environment():
 def test_paper_scene_reaches_the_goal_without_collision(tmp_path):
     scene, _ = _paper()
     res, ds, _ = _run(tmp_path, "e2e")
-    assert res.outcome == "reached", (res.error, res.summary)
+    # issue 11: coils off unexpectedly is not a clean "reached"; on a loaded machine the
+    # host can stall past the firmware's watchdog, and then the events must say so
+    stalled = res.summary["latency_max_s"] > ds.meta["firmware_status_end"]["watchdog_timeout_s"]
+    faults = (
+        res.outcome == "reached_with_faults" and stalled and "watchdog_trip" in ds.meta["events"]
+    )
+    assert res.outcome == "reached" or faults, (res.error, res.summary)
     assert set(ds.columns) == {c.name for c in RUN_COLUMNS}
     assert ds.n_rows == res.frames and ds.complete
     truth = ds.xy("truth")

@@ -391,9 +391,20 @@ class FirmwareLink:
         self.request("PING")
         return time.perf_counter() - t0
 
-    def status(self) -> Status:
-        """Query the board's :class:`Status`."""
-        return Status.from_frame(self.request("STATUS"))
+    def status(self, *, retries: int | None = None) -> Status:
+        """Query the board's :class:`Status`.
+
+        Parameters
+        ----------
+        retries : int, optional
+            Extra attempts (default: the link's); the control loop polls with 0, so
+            that a lost reply never holds the loop longer than one reply timeout.
+        """
+        if retries is None:
+            return Status.from_frame(self.request("STATUS"))
+        n = require_int("retries", retries, minimum=0, maximum=10)
+        with self._lock:
+            return Status.from_frame(self._transact("STATUS", {}, retries=n))
 
     def set_duties(self, duties: ArrayLike) -> None:
         """Set the four coil duties (fractions in [0, 1], order (+x, -x, +y, -y)).

@@ -50,6 +50,8 @@ coils off),
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import math
 import signal
 import threading
@@ -198,6 +200,18 @@ class _RunState:
     polls: int = 0
     events: dict[str, int] = field(default_factory=dict)
     coils_went_off: bool = False
+
+
+def _poller(link: Any) -> Callable[[], Any] | None:
+    """The link's ``status`` as a single-attempt poll (``retries=0`` where it takes it)."""
+    status = getattr(link, "status", None)
+    if not callable(status):
+        return None
+    try:
+        takes_retries = "retries" in inspect.signature(status).parameters
+    except (TypeError, ValueError):
+        takes_retries = False
+    return functools.partial(status, retries=0) if takes_retries else status
 
 
 def _status_dict(st: Any) -> dict[str, Any]:
@@ -389,8 +403,7 @@ class ControlLoop:
         self._compute: list[float] = []
         self._cpu: list[float] = []
         self._period: list[float] = []
-        status = getattr(link, "status", None)
-        self._status: Callable[[], Any] | None = status if callable(status) else None
+        self._status = _poller(link)
 
     # -- one frame, in stages -------------------------------------------------------------
     def _step(self, frame: Frame, run: _RunState) -> dict[str, Any]:
