@@ -268,3 +268,16 @@ def test_fig13_errors():
         rt.lag_response(np.arange(3.0), np.zeros((3, 2)), np.zeros(2), 0.0)
     with pytest.raises(ParameterError, match=r"res\.runs"):
         rt.section(rt.Result(rt.Params(), []))
+
+
+def test_fig13_shipped_runs_and_plot_errors():
+    from magcarrier.experiments import rig_tracking as rt
+    from magcarrier.plotting.rig_tracking import plot_fig13_gains, plot_fig13_rig_tracking
+
+    paths = rt.shipped_datasets()
+    stems = [p.name.split("-", 1)[1].rsplit("-", 1)[0] for p in paths]
+    assert sorted(set(stems)) == sorted(rt.SHIPPED_RUNS) and len(paths) == 6
+    with pytest.raises(ValueError, match="at least one run"):
+        plot_fig13_rig_tracking([])
+    with pytest.raises(ValueError, match="at least one run"):
+        plot_fig13_gains([])

@@ -67,7 +67,7 @@ def test_tracking_sim_tables_figures_and_errors(fig8_res):
         t["fig08_A"]["kp_x"] * fig8_res.scale, fig8_res.tests[0].result.gains["kp"][:, 0, 0]
     )
     figs = tracking_sim.figures(fig8_res)
-    assert sorted(figs) == ["fig08_gains_A", "fig08_tracking"]
+    assert sorted(figs) == ["fig08_gains_A", "fig08_gains_B", "fig08_gains_C", "fig08_tracking"]
     with pytest.raises(ParameterError, match="model"):
         tracking_sim.Params(model="exact")
     with pytest.raises(ParameterError, match="tests"):

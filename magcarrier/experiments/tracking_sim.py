@@ -194,7 +194,7 @@ figure). The largest deviation from the reference orders {order} (the paper: A l
 is {ratio[0]:.2f} (x) and {ratio[1]:.2f} (y); a fixed-gain linear loop lags a reference moving at v by ∝ v for a time ∝ 1/v,
 so its ISE ∝ v, i.e. {1 / speed_ratio:.2f} here; the paper's B/A is {p_ratio[0]:.2f} / {p_ratio[1]:.2f}, which a loop whose error shrinks
 with the speed does not give. Over test A the A-NPID's gains (paper's MIT rule, `fig08_gains_A.png`) move by
-{_gain_motion(res, a)} of their start; over C by {_gain_motion(res, c)}."""
+{_gain_motion(res, a)} of their start; over C by {_gain_motion(res, c)} (`fig08_gains_C.png`)."""
 
 
 def section(res: Result) -> tuple[list[Row], str]:
@@ -241,11 +241,13 @@ def section(res: Result) -> tuple[list[Row], str]:
 
 
 def figures(res: Result) -> dict[str, Figure]:
-    """``fig08_tracking`` (tracking and x/y against time) and ``fig08_gains_A`` (A-NPID gains)."""
+    """``fig08_tracking`` (tracking and x/y against time) and ``fig08_gains_<label>`` (the
+    A-NPID's gains over each test)."""
     from magcarrier.plotting.gains import plot_gains
     from magcarrier.plotting.tracking_sim import plot_fig08_tracking
 
-    return {
-        "fig08_tracking": plot_fig08_tracking(res.scene, res.tests, paper.FIG8_PAPER_ISE),
-        "fig08_gains_A": plot_gains(res.tests[0].result, res.scale, title="A-NPID gains, test A"),
-    }
+    out = {"fig08_tracking": plot_fig08_tracking(res.scene, res.tests, paper.FIG8_PAPER_ISE)}
+    for t in res.tests:
+        title = f"A-NPID gains, test {t.label} ({t.gains} gains, {t.speed * 1e6:.0f} µm/s)"
+        out[f"fig08_gains_{t.label}"] = plot_gains(t.result, res.scale, title=title)
+    return out
