@@ -154,13 +154,11 @@ def _synthetic_run(root, name, speed, tau, *, close=True, noise=0.0, kick=0.0, s
     """A fabricated rig dataset: the planned paper path at ``speed`` followed by an exact
     first-order lag ``tau`` (plus optional noise and a start kick), at 30 frames/s."""
     from magcarrier.experiments.rig_tracking import lag_response
-    from magcarrier.planning.apf import plan
-    from magcarrier.planning.scene import Scene, scene_path
     from magcarrier.planning.trajectory import Trajectory
     from magcarrier.rig.dataset import Recorder
 
-    scene = Scene.load(scene_path("paper"))
-    traj = Trajectory.from_path(plan(scene).path, speed=speed)
+    scene, path = planned("paper")
+    traj = Trajectory.from_path(path, speed=speed)
     t = np.arange(0.0, traj.t[-1] + 3.0, 1 / 30)
     ref, _ = traj.at(t)
     pos = lag_response(t, ref, ref[0], tau)

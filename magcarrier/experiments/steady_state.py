@@ -899,9 +899,37 @@ def _notes(res: Result) -> str:
     k_paper = 1.0 / scale  # m/s per A of the paper's plant (loop unit = 1/scale A)
     step = paper.MAX_CURRENT / 255
     cf = physical_core_factor()
-    rig_tuned = next(
-        (r for r in rows if r.scenario.startswith("rig-like") and r.gains == "tuned"), None
-    )
+    scenarios = list(dict.fromkeys(r.scenario for r in rows if r.meniscus))
+
+    def better(sc: str) -> bool:
+        p_, a_ = find_row(rows, sc, "hand", "pid"), find_row(rows, sc, "hand_normalized", "anpid")
+        return (
+            p_ is not None
+            and a_ is not None
+            and not is_runaway(a_)
+            and all(x < y for x, y in zip(a_.sse_um, p_.sse_um, strict=True))
+        )
+
+    good = [sc for sc in scenarios if better(sc)]
+    holds = f"{len(good)} of {len(scenarios)} plant variants" + (
+        "" if len(good) == len(scenarios) else
+        " (not in: " + "; ".join(sc for sc in scenarios if sc not in good) + ")"
+    )  # fmt: skip
+
+    def runaway(g1: str, k1: str, g2: str, k2: str) -> str:
+        bad = []
+        for sc in scenarios:
+            kinds = [n for g, k, n in ((g1, k1, "PID"), (g2, k2, "A-NPID"))
+                     if (r := find_row(rows, sc, g, k)) is not None and is_runaway(r)]  # fmt: skip
+            if kinds:
+                bad.append(f"{sc} ({' and '.join(kinds)})")
+        return "; ".join(bad) if bad else "no variant"
+
+    def worst(g1: str, k1: str, g2: str, k2: str) -> str:
+        cand = [(max(r.sse_um), sc) for sc in scenarios for g, k in ((g1, k1), (g2, k2))
+                if (r := find_row(rows, sc, g, k)) is not None and not is_runaway(r)]  # fmt: skip
+        return f"{max(cand)[0]:.3g} µm ({max(cand)[1]})" if cand else "n/a"
+
     gh = (
         res.runs["paper model/hand/anpid/on"].gains["ki"][:, 0, 0]
         if "paper model/hand/anpid/on" in res.runs
@@ -936,15 +964,15 @@ What the adaptation does (`fig15_gains_normalized.png`, 35 µm/s): k_i rises fro
 loop ends as a much faster PI loop; k_p does *not* settle but chatters between 0 and its bound during the approach (at a
 bound {kp_bound:.0%} of the time: the sign of e_m·σ_p keeps flipping, and the normalised step is large); on a rig that chatter
 would be visible as jerky motion. The SSE is robust to γ and α (row below). So with a *working* adaptation the
-direction of the paper's claim is reproduced (PID/A-NPID ratio {gap}, the PID's SSE growing with the speed), and it
-survives the full four-coil model, the physical core factor with 8-bit PWM, ±30 % force mismatch and the rig-like
-combination (25 fps, two frames of latency, 3 µm noise), see the rows. But the gap is {gap}, not the
+direction of the paper's claim is reproduced (PID/A-NPID ratio {gap}, the PID's SSE growing with the speed); the
+normalised A-NPID's SSE is below the hand PID's at every speed in {holds}. But the gap is {gap}, not the
 paper's {psse["pid"]:g}/{psse["anpid"]:g} ≈ {psse["pid"] / psse["anpid"]:.0f}x, and it is *mostly not a meniscus effect*: without the meniscus the same PID still sits at {rng(pm_off[("hand", "pid")])}, because
 its slow integrator (slow root ≈ {hand["ki"] / hand["kp"]:.2g}/s) has not settled in the 3 s at the goal. A PID tuned for the loop (Fig 8C's tuned
 linear part): {rng(pm[("tuned", "pid")])}, as good as any A-NPID; the tuned A-NPID (paper's rule): {rng(pm[("tuned", "anpid")])}.
-The tuned gains sit close to the stability limit of the 30 fps, one-frame-latency loop (k_p·dt ≈ {tuned_kp / fps:.2g}): with the true force
-30 % above the model both tuned controllers go unstable, and in the rig-like case (two frames of latency) both limit-cycle
-with SSE {rng(rig_tuned)}, while the hand PID and the normalised A-NPID stay fine.
+The tuned gains sit close to the stability limit of the 30 fps, one-frame-latency loop (k_p·dt ≈ {tuned_kp / fps:.2g}): the
+tuned controllers run away (or sit above {RUNAWAY_UM:g} µm) in {runaway("tuned", "pid", "tuned", "anpid")}; the hand PID and the
+normalised A-NPID in {runaway("hand", "pid", "hand_normalized", "anpid")}. Otherwise the largest SSE of the tuned controllers is
+{worst("tuned", "pid", "tuned", "anpid")}, of the hand PID and normalised A-NPID {worst("hand", "pid", "hand_normalized", "anpid")}.
 
 **Actuator quantisation.** With the paper's μr = 100 the plant gain is ≈ {k_paper:.2g} m/s per A, so one 8-bit PWM step ({step * 1e3:.2g} mA) is
 ≈ {k_paper * step * 1e3:.2g} mm/s: every controller hunts between levels with an SSE of hundreds of µm (the adaptive one no better). At the
