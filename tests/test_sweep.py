@@ -150,7 +150,7 @@ def test_dask_local_cluster_equals_the_serial_run_bit_for_bit(tmp_path):
 
 def _cli(args, **kw):
     code = "import sys; from magcarrier.cli import main; sys.exit(main(sys.argv[1:]))"
-    return subprocess.Popen([sys.executable, "-c", code, *args], **kw)
+    return subprocess.Popen([sys.executable, "-c", code, "sweep", *args], **kw)
 
 
 @pytest.mark.slow
@@ -216,3 +216,29 @@ def test_cli_runs_the_quick_spec_and_writes_table_dictionary_summary_figures(tmp
         assert (out / name).is_file(), name
     table = pd.read_parquet(out / "runs.parquet")
     assert len(table) == load_spec(find_spec("quick")).n_runs
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path):
+    """SIGKILL of a dask worker process after the first chunk: its tasks are rerun
+    elsewhere and the table equals the serial run."""
+    from dask.distributed import Client, LocalCluster
+
+    spec = spec_from_mapping(SPEC)
+    serial = run_sweep(spec, tmp_path / "serial", scheduler="serial", progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+        with Client(cluster) as client:
+            pids = list(client.run(os.getpid).values())
+        killed = []
+
+        def kill_one(_index):
+            if not killed:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(pids[0])
+
+        res = run_sweep(
+            spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False,
+            on_chunk=kill_one,
+        )  # fmt: skip
+    assert killed and res.computed_chunks == len(chunks(spec))
+    pd.testing.assert_frame_equal(res.table, serial.table, check_exact=True)

@@ -106,6 +106,7 @@ class Result:
     summary: pd.DataFrame
     wall_s: float
     store: Path
+    scheduler: str | None = None
 
 
 def run(params: Params) -> Result:
@@ -117,7 +118,8 @@ def run(params: Params) -> Result:
     if params.fresh and store.exists():
         shutil.rmtree(store)
     res = run_sweep(spec, store, scheduler=params.scheduler_used, progress=False)
-    return Result(spec, res.table, summarize(res.table, spec), res.wall_s, store)
+    sched = params.scheduler_used
+    return Result(spec, res.table, summarize(res.table, spec), res.wall_s, store, sched)
 
 
 def _nominal(table: pd.DataFrame, spec: SweepSpec) -> pd.DataFrame:
@@ -128,7 +130,7 @@ def _nominal(table: pd.DataFrame, spec: SweepSpec) -> pd.DataFrame:
     return table[mask]
 
 
-def section(result: Result) -> tuple[list[Row], list[str]]:
+def section(result: Result) -> tuple[list[Row], str]:
     """Report rows (success and ISE per controller at the nominal and at each axis's
     worst value) and notes; every number is read from the run table."""
     from magcarrier.sweep.summary import mean_ci, wilson
@@ -176,27 +178,33 @@ def section(result: Result) -> tuple[list[Row], list[str]]:
                     "not studied",
                     round(float(worst["success_rate"]), 3),
                     "fraction",
-                    f"at {axis} = {worst['value']} ({int(worst['n'])} runs pooled over the "
-                    f"other axes' values); 95 % CI [{worst['success_lo']:.2f}, "
-                    f"{worst['success_hi']:.2f}]",
+                    f"at {axis} = {worst['value']} ({int(worst['n'])} runs); 95 % CI "
+                    f"[{worst['success_lo']:.2f}, {worst['success_hi']:.2f}]",
                 )
             )
     spec = result.spec
-    notes = [
+    paragraphs = [
         f"Sweep `{spec.name}` ({spec.design} design, {spec.model} model): {len(t)} runs = "
         f"{len(spec.cells())} cells × {len(spec.scene_keys)} scene(s) × {len(spec.speeds)} "
-        f"speed(s) × {spec.seeds} seeds, simulated in {result.wall_s:.1f} s wall on "
-        f"dask.distributed; replicate r uses seed base_seed + r in every cell, so the "
-        "controllers are compared on the same noise.",
+        f"speed(s) × {spec.seeds} seeds, simulated in {result.wall_s:.1f} s wall "
+        + (
+            "in one process (serial scheduler)"
+            if result.scheduler == "serial"
+            else "on a dask.distributed LocalCluster"
+            if result.scheduler is None
+            else f"on the dask scheduler {result.scheduler}"
+        )
+        + "; replicate r uses seed base_seed + r in every cell, so the controllers are "
+        "compared on the same noise.",
         "A run succeeds when it reaches the goal without collision and is not stopped by "
         f"the run monitor; overall {int(t['success'].sum())}/{len(t)} runs succeeded, "
         f"{int((t['outcome'] != 'ok').sum())} were stopped "
         f"({', '.join(f'{k}: {v}' for k, v in t['outcome'].value_counts().items())}).",
         "Intervals: success rate 95 % Wilson score; error means 95 % Student t over the runs "
-        "that were not stopped. Values on one axis pool the runs at that value (in a "
-        "one-at-a-time design, the other axes at their nominal).",
+        "that were not stopped. Values on one axis pool the runs at that value over the "
+        "other axes (in a one-at-a-time design the other axes stay at their nominal).",
     ]
-    return rows, notes
+    return rows, "\n\n".join(paragraphs)
 
 
 def tables(result: Result) -> dict[str, dict[str, Any]]:
