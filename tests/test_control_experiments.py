@@ -242,13 +242,18 @@ def test_fig13_marks_incomplete_runs_and_finds_a_start_transient(tmp_path):
 
     killed = _synthetic_run(tmp_path, "cut-58um", 58e-6, 0.05, close=False)
     kicked = _synthetic_run(tmp_path, "kick-44um", 44e-6, 0.05, kick=200e-6)
-    res = rt.run(rt.Params(datasets=(killed, kicked)))
+    broken = _synthetic_run(tmp_path, "broken-35um", 35e-6, 0.05)
+    (broken / "meta.json").write_text("[1, 2]")  # not an object: a corrupt dataset
+    res = rt.run(rt.Params(datasets=(killed, kicked, broken)))
     a, b = res.runs
+    assert [(n, st) for n, st, _ in res.unreadable] == [(broken.name, "corrupt")]
     assert a.state == "killed" and not a.complete
     rows, notes = rt.section(res)
     cut = [r for r in rows if "cut" in r.quantity]
     assert cut and all("[killed]" in r.quantity for r in cut)
     assert "**Incomplete runs**" in notes and a.name in notes
+    assert f"{broken.name} (corrupt: not analysed)" in notes
+    assert rows[0].quantity == f"run {broken.name} [corrupt]" and rows[0].ours is None
     # the kick (200 µm decaying over 0.5 s) is a start transient of about 2-3 s
     assert 1.0 < b.transient < 4.0 and b.ise_start_share > 0.5
     tables = rt.tables(res)

@@ -51,7 +51,7 @@ from magcarrier.control.metrics import (
 )
 from magcarrier.reporting.report import Row
 from magcarrier.resources import source_root
-from magcarrier.rig.dataset import RigDataset, load
+from magcarrier.rig.dataset import DatasetError, RigDataset, load
 from magcarrier.rig.loop import latency_summary
 from magcarrier.validation import ParameterError, require, require_positive
 
@@ -400,10 +400,14 @@ class RunAnalysis:
 
 @dataclass(frozen=True, eq=False)
 class Result:
-    """The analysed runs, in the order given."""
+    """The analysed runs, in the order given, and the folders that could not be read.
+
+    ``unreadable`` holds ``(folder name, state, reason)`` of each corrupt dataset.
+    """
 
     params: Params
     runs: list[RunAnalysis] = field(default_factory=list)
+    unreadable: list[tuple[str, str, str]] = field(default_factory=list)
 
     def groups(self) -> dict[str, list[RunAnalysis]]:
         """Runs by group (run name without the speed), each sorted by speed."""
@@ -514,7 +518,8 @@ def run(params: Params | None = None) -> Result:
     ParameterError
         When there is no dataset to analyse.
     DatasetError
-        When a folder is not a readable run.
+        When a folder holds no dataset at all (a corrupt one is kept in
+        ``Result.unreadable`` and reported).
     """
     params = params or Params()
     paths = list(params.datasets) or shipped_datasets()
@@ -524,7 +529,17 @@ def run(params: Params | None = None) -> Result:
         from magcarrier.planning.scene import Scene, scene_path
 
         scene = Scene.load(scene_path(params.scene))
-    return Result(params, [analyse(load(p), params, scene) for p in paths])
+    runs, unreadable = [], []
+    for p in paths:
+        try:
+            ds = load(p)
+        except DatasetError as err:
+            if err.state != "corrupt":
+                raise
+            unreadable.append((Path(p).name, "corrupt", str(err)))
+            continue
+        runs.append(analyse(ds, params, scene))
+    return Result(params, runs, unreadable)
 
 
 # -- report -----------------------------------------------------------------------------------
@@ -627,11 +642,12 @@ def _gain_sentence(runs: Sequence[RunAnalysis]) -> str:
 def _notes(res: Result) -> str:
     groups = res.groups()
     paras = []
-    incomplete = [r for r in res.runs if not r.complete]
+    incomplete = [f"{r.name} ({r.state}, outcome {r.outcome})" for r in res.runs if not r.complete]
+    incomplete += [f"{name} ({state}: not analysed)" for name, state, _ in res.unreadable]
     if incomplete:
         paras.append(
             "**Incomplete runs** (marked in every row, left out of the comparisons): "
-            + "; ".join(f"{r.name} ({r.state}, outcome {r.outcome})" for r in incomplete)
+            + "; ".join(incomplete)
             + "."
         )
     paper_pairs = sorted(paper.FIG13_PAPER_ISE.items())
@@ -770,7 +786,10 @@ def section(res: Result) -> tuple[list[Row], str]:
         When ``res`` holds no run.
     """
     require(len(res.runs) > 0, "res.runs", len(res.runs), "at least one analysed run")
-    rows = []
+    rows = [
+        Row("Fig 13", f"run {name} [{state}]", None, None, "", f"Not analysed: {reason}")
+        for name, state, reason in res.unreadable
+    ]
     for _g, rs in res.groups().items():
         for j, r in enumerate(rs[::-1]):
             tag = f"Fig 13{_LETTERS[j] if j < len(_LETTERS) else ''}"
