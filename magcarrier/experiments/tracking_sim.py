@@ -166,8 +166,15 @@ def _gain_motion(res: Result, t: Fig8Test) -> str:
         if np.any(a0 == 0):
             continue
         rel = (a / a0 - 1.0) * 100
-        parts.append(f"{g} {rel.min():+.2g} to {rel.max():+.2g} %")
+        parts.append(f"{g} {_pct(rel.min())} to {_pct(rel.max())} %")
     return ", ".join(parts)
+
+
+def _pct(x: float) -> str:
+    """A signed percentage: 2 significant digits, whole from 100 up, ``+0`` below 0.01."""
+    if abs(x) < 0.01:
+        return "+0"
+    return f"{x:+.0f}" if abs(x) >= 100 else f"{x:+.2g}"
 
 
 def _notes(res: Result) -> str:
