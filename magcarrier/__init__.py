@@ -28,7 +28,8 @@ name               what                                           home
 Examples
 --------
 >>> import magcarrier as mc
->>> scene = mc.Scene.load("paper")
+>>> from magcarrier.planning import find_scene
+>>> scene = mc.Scene.load(find_scene("paper"))  # data/scenes/paper.toml
 >>> res = mc.plan(scene)
 >>> res.reached
 True
