@@ -119,3 +119,37 @@ def test_require_point():
     for bad in ([1.0], [[1.0, 2.0]], [np.inf, 0.0], [0.0, np.nan], 3.0):
         with pytest.raises(ParameterError, match=r"where.*2 finite px"):
             require_point("where", bad, "px")
+
+
+@given(
+    st.floats(1e-6, 5e-5),
+    st.floats(-math.pi, math.pi),
+    st.floats(20.0, 600.0),
+    st.floats(0.0, 400.0),
+    st.floats(0.0, 400.0),
+)
+def test_from_length_recovers_the_pixel_size(pixel_size, angle, length_px, x0, y0):
+    """Two marks a known distance apart, in any direction: pixel size = length / distance."""
+    p0 = np.array([x0, y0])
+    p1 = p0 + length_px * np.array([math.cos(angle), math.sin(angle)])
+    cal = Calibration.from_length(p0, p1, length_px * pixel_size, width=800, height=600)
+    assert cal.pixel_size == pytest.approx(pixel_size, rel=1e-9)
+    assert (cal.width, cal.height) == (800, 600)
+    # and the mapped marks are that far apart on the water plane
+    w = cal.to_world(np.array([p0, p1]))
+    assert np.linalg.norm(w[1] - w[0]) == pytest.approx(length_px * pixel_size, rel=1e-9)
+
+
+def test_from_length_reservoir_width():
+    """The reservoir's 10 mm width spanning 1428.6 px gives 7.0 µm/px."""
+    cal = Calibration.from_length((10.0, 240.0), (1438.571428, 240.0), 10e-3)
+    assert cal.pixel_size == pytest.approx(7.0e-6, rel=1e-6)
+
+
+def test_from_length_errors():
+    with pytest.raises(ParameterError, match="p1"):
+        Calibration.from_length((3.0, 4.0), (3.0, 4.0), 1e-3)
+    with pytest.raises(ParameterError, match="length"):
+        Calibration.from_length((0.0, 0.0), (10.0, 0.0), 0.0)
+    with pytest.raises(ParameterError, match="p0"):
+        Calibration.from_length((np.nan, 0.0), (10.0, 0.0), 1e-3)

@@ -72,15 +72,18 @@ RADIUS_TOLERANCE = 0.02
 """Relative radius error counted as "within" (2 %)."""
 
 NOTES = (
-    "Synthetic frames (`magcarrier.vision.render`): 7.0 µm/px so the whole 3×3 mm ROI fits the 640×480 view "
-    "(4.48×3.36 mm; the 100 µm particle spans 14.3 px), uneven illumination, 25 debris specks smaller than the "
-    "particle, meniscus shadows along the left and right borders, optical blur, sensor noise. The paper reports no "
-    "detection accuracy or time; its LabVIEW chain is reproduced stage by stage (Fig 11 panels a–f) with a robust "
-    "threshold and a sub-pixel refinement (|residual|-weighted centroid; radius from a least-squares fit of the "
-    "radial profile with a blurred disk, or a disk with a rim). The tracked run moves at 30–140 µm/s (the paper's "
-    "44–58 µm/s in between); the filter gains little over the detections because their error is dominated by "
-    "slowly varying biases (the particle passing over debris), not by white noise."
+    "Synthetic frames (`magcarrier.vision.render`): {px_um:.1f} µm/px so the whole 3×3 mm ROI fits the "
+    "{w}×{h} view ({fov_x:.2f}×{fov_y:.2f} mm; the particle spans {d_px:.1f} px), uneven illumination, "
+    "{n_debris} debris specks smaller than the particle, meniscus shadows along the left and right borders, "
+    "optical blur, sensor noise. The paper reports no detection accuracy or time; its LabVIEW chain is "
+    "reproduced stage by stage (Fig 11 panels a–f) with a robust threshold and a sub-pixel refinement "
+    "(|residual|-weighted centroid; the radius read off the radial profile at the edge that is the particle's "
+    "for its appearance: a disk's blurred edge, a ring's or rim's outer edge, a defocused bead's halo — see "
+    "`magcarrier.vision.detect.APPEARANCES`). The tracked run moves along a Lissajous curve across the ROI; "
+    "the filter gains little over the detections because their error is dominated by slowly varying biases "
+    "(the particle passing over debris), not by white noise."
 )
+"""Notes of the report section (formatted with the rendered frames' geometry)."""
 
 
 @dataclass(frozen=True)
@@ -792,7 +795,11 @@ def section(res: VisionResult) -> tuple[list[Row], str]:
         rows.append(Row("Fig 11", f"centre RMS error at noise σ = {v.noise_std:g}", "not reported", v.rms_px, "px",
                         f"radius within 2 %: {v.radius_within * 100:.0f} %, found {v.found * 100:.0f} %"))  # fmt: skip
     rows += _real_rows(res.real)
-    return rows, NOTES + " " + _real_notes(res.real)
+    c = res.config
+    fov = cal.field_of_view
+    notes = NOTES.format(px_um=cal.pixel_size * 1e6, w=cal.width, h=cal.height, fov_x=fov[0] * 1e3,
+                         fov_y=fov[1] * 1e3, d_px=2 * c.radius_px, n_debris=c.n_debris)  # fmt: skip
+    return rows, notes + " " + _real_notes(res.real)
 
 
 def _real_rows(r: RealFrames) -> list[Row]:

@@ -176,7 +176,7 @@ def rig_controller(
 
         extra = dict(gains) if isinstance(gains, Mapping) else {}
         cap = RIG_GAINS["pid"]["u_max"] if i_max is None else require_positive("i_max", i_max)
-        return MPC.for_system(rig_system("paper"), u_max=cap, **extra)
+        return MPC.for_system(rig_system("paper"), i_max=cap, **extra)
     classes = {"pid": PID, "npid": NPID, "anpid": ANPID}
     if kind not in classes:
         raise ParameterError("controller", kind, "one of 'pid', 'npid', 'anpid', 'mpc'")
@@ -484,17 +484,21 @@ def build_loop(
         Called with each recorded row.
     """
     from magcarrier.control.allocation import allocate
-    from magcarrier.vision.detect import detect
+    from magcarrier.vision.tracker import ParticleFollower
 
     if system is None:
         system = rig_system(mode)
     coils = coils if coils is not None else CoilCalibration.from_spec()
     i_max = float(min(system.i_max, np.min(coils.max_current)))
 
+    # keeps to the particle it acquired: a second bead entering the view cannot take the
+    # track (issue 13; detect_all in the predicted window, size and appearance matched)
+    follower = ParticleFollower(detector_params)
+
     def detector(
         image: NDArray[np.uint8], prediction: NDArray[np.float64] | None
     ) -> Detection | None:
-        return detect(image, detector_params, prediction=prediction)
+        return follower(image, prediction)
 
     def allocator(u: NDArray[np.float64], xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return allocate(u, xy, system.actuation, system.model_particle, mode, i_max, b=system.b)

@@ -450,7 +450,12 @@ def _profile(
     if iv.size < 12:
         return None
     a = np.stack([np.ones(iv.size), du[iu], dv[iv, 0]])
-    coef = np.linalg.solve(a @ a.T, a @ patch[iv, iu])  # plane fitted to the annulus
+    b = patch[iv, iu]
+    coef = np.linalg.solve(a @ a.T, a @ b)  # plane fitted to the annulus
+    out = np.abs(b - coef @ a) > 3.0 * sigma  # a neighbour or debris in the annulus
+    if np.count_nonzero(out) and iv.size - np.count_nonzero(out) >= 12:
+        a, b = a[:, ~out], b[~out]
+        coef = np.linalg.solve(a @ a.T, a @ b)
     res = patch - coef[0] - coef[1] * du - coef[2] * dv
     mag = np.abs(res)
     mag -= 2.0 * sigma

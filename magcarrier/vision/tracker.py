@@ -112,7 +112,7 @@ class TrackerParams:
         ----------
         rms_px : float
             Detector's RMS centre error (both axes together), px, e.g.
-            ``magcarrier.experiments.vision_eval.detection_errors(...).rms_px``.
+            ``magcarrier.experiments.vision.detection_errors(...).rms_px``.
         pixel_size : float
             m/px.
         **kwargs
@@ -522,11 +522,12 @@ class ParticleFollower:
 
     Called as ``follower(image, prediction_px)`` (the signature of
     :data:`magcarrier.rig.loop.Detector`). It runs :func:`~magcarrier.vision.detect.detect_all`
-    in the window around the prediction (or on the whole frame without one), keeps the
-    candidates that look like the particle it acquired (same appearance and contrast sign,
-    radius within ``radius_tolerance``) and returns the one nearest the prediction; the
-    tracker's gate then decides. Without a prediction (start, or a lost track) it takes the
-    compatible candidate of best quality (nearest the last position when it had one).
+    in the window around the prediction only (so a bead elsewhere in the view is never
+    returned while the track is held), keeps the candidates that look like the particle it
+    acquired (same appearance and contrast sign, radius within ``radius_tolerance``) and
+    returns the one nearest the prediction; the tracker's gate then decides. Without a
+    prediction (start, or a lost track) it searches the whole frame and takes the compatible
+    candidate nearest the last position it had, else the one of best quality.
 
     Parameters
     ----------
@@ -568,14 +569,12 @@ class ParticleFollower:
         prediction : array_like of shape (2,), optional
             Expected centre ``(column, row)``, px.
         """
-        cands: list[Detection] = []
         if prediction is not None:
             pred = require_point("prediction", prediction, "px (column, row)")
-            cands = [
-                d for d in detect_all(image, self.params, prediction=pred) if self._compatible(d)
-            ]
-        if not cands:
-            cands = [d for d in detect_all(image, self.params) if self._compatible(d)]
+            found = detect_all(image, self.params, prediction=pred)
+        else:
+            found = detect_all(image, self.params)
+        cands = [d for d in found if self._compatible(d)]
         self.candidates = cands
         if not cands:
             return None

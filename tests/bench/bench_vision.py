@@ -11,6 +11,16 @@
 Frames: default :class:`RenderConfig` (moderate noise σ = 3 grey levels, 25 debris,
 meniscus shadows, uneven illumination), particle at seeded positions in the 3 mm ROI
 (accuracy set), and along a smooth curve at 30 fps (tracking set).
+
+Frames we did not draw (issue 13), side by side with trackpy in the same run:
+
+* trackpy-drawn brightfield particles (``trackpy.artificial.draw_features_brightfield``,
+  640×480, radius 10.6 px, noise 5–30 levels): our whole-frame and windowed time, centre
+  RMS and radius error against the drawn truth; trackpy's ``locate_brightfield_ring``
+  (started 1 px from the truth) on the same frames;
+* the shared real brightfield frames (``../shared/data/brightfield``, skipped when absent):
+  time, every particle found, centres against trackpy's ring fit, radius against the
+  nominal 6.98 px and its frame-to-frame spread.
 """
 
 from __future__ import annotations
@@ -40,6 +50,112 @@ def _median_ms(fn, items) -> tuple[float, list]:
 
 def _rms(err: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+
+
+def _foreign(quick: bool) -> list[dict]:
+    """Rows for trackpy-drawn and real brightfield frames."""
+    import pandas as pd
+    from trackpy.artificial import draw_features_brightfield
+
+    from magcarrier.experiments.vision import (
+        REAL_NOMINAL_RADIUS_PX,
+        default_frames_dir,
+        real_frames_study,
+    )
+    from magcarrier.vision.detect import detect_all
+
+    n, radius = (15 if quick else 100), 10.6
+    rng = np.random.default_rng(13)
+    frames, truth = [], []
+    for _ in range(n):
+        xy = rng.uniform([40, 40], [600, 440])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            frames.append(
+                draw_features_brightfield(
+                    (480, 640),
+                    [(xy[1], xy[0])],
+                    (radius, radius),
+                    noise_level=int(rng.integers(5, 31)),
+                )
+            )
+        truth.append(xy)
+    truth = np.array(truth)
+    detect(frames[0])
+    full_ms, dets = _median_ms(detect, frames)
+    offs = rng.normal(0, 3.0, (n, 2))
+    win_ms, _ = _median_ms(lambda k: detect(frames[k], prediction=truth[k] + offs[k]), range(n))
+    xy = np.array([[d.x, d.y] if d else [np.nan, np.nan] for d in dets])
+    rad = np.array([d.radius if d else np.nan for d in dets])
+    found = np.isfinite(rad)
+    rms = _rms(xy[found] - truth[found])
+    rad_err = np.abs(rad[found] / radius - 1)
+
+    def tp_ring(k):
+        seed = pd.DataFrame({"x": [truth[k, 0] + 0.7], "y": [truth[k, 1] - 0.7]})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return trackpy.locate_brightfield_ring(frames[k], 21, previous_coords=seed, processes=1)
+
+    tp_ring(0)
+    tp_ms, tp_out = _median_ms(tp_ring, range(n))
+    tp_xy = np.array([[f["x"].iloc[0], f["y"].iloc[0]] if len(f) else [np.nan] * 2 for f in tp_out])
+    tp_ok = np.all(np.isfinite(tp_xy), axis=1)
+    tp_rms = _rms(tp_xy[tp_ok] - truth[tp_ok])
+    tp_r = np.array([f["r"].iloc[0] if len(f) else np.nan for f in tp_out])
+    rows = [
+        {"metric": "trackpy-drawn brightfield: detect, whole 640x480 frame (median)", "value": full_ms,
+         "unit": "ms", "target": "<= 1", "ok": full_ms <= 1.0,
+         "note": f"{n} frames, radius {radius} px, noise 5-30; trackpy ring refine (1 particle, seeded) "
+                 f"{tp_ms:.2f} ms, ratio {tp_ms / full_ms:.1f}x"},
+        {"metric": "trackpy-drawn brightfield: detect, window around prediction (median)", "value": win_ms,
+         "unit": "ms", "target": "<= 0.5", "ok": win_ms <= 0.5, "note": "prediction = truth + N(0, 3 px)"},
+        {"metric": "trackpy-drawn brightfield: centre RMS (ours)", "value": rms, "unit": "px",
+         "target": "<= 0.1", "ok": rms <= 0.1,
+         "note": f"found {found.sum()}/{n}; trackpy ring fit RMS {tp_rms:.3f} px"},
+        {"metric": "trackpy-drawn brightfield: max radius error (ours)", "value": float(rad_err.max()) * 100,
+         "unit": "%", "target": "<= 5", "ok": float(rad_err.max()) <= 0.05,
+         "note": f"median {np.median(rad_err) * 100:.2f} %; trackpy ring r median "
+                 f"{(np.nanmedian(tp_r) / radius - 1) * 100:+.1f} % (its dark-ring radius)"},
+    ]  # fmt: skip
+    folder = default_frames_dir()
+    real = real_frames_study(folder, limit=5 if quick else 0, reference=True)
+    if not real.ran:
+        rows.append({"metric": "real brightfield frames", "value": "skipped", "unit": "", "target": "",
+                     "ok": None, "note": real.message})  # fmt: skip
+        return rows
+    from magcarrier.experiments.vision import load_frames
+
+    _, imgs = load_frames(folder, 5 if quick else 0)
+    detect(imgs[0])
+    r_full, _ = _median_ms(detect, imgs)
+    r_all, _ = _median_ms(detect_all, imgs)
+    pred = real.tracks[0]
+    r_win, _ = _median_ms(lambda k: detect(imgs[k], prediction=pred[k] + 1.0), range(len(imgs)))
+    off = real.centre_offsets()
+    rad = real.radii[np.isfinite(real.radii)]
+    spread = float(np.nanmax(real.radius_spread()))
+    med_rel = float(np.median(rad) / REAL_NOMINAL_RADIUS_PX - 1)
+    h, w = imgs[0].shape[:2]
+    rows += [
+        {"metric": f"real brightfield ({w}x{h}): detect, whole frame (median)", "value": r_full, "unit": "ms",
+         "target": "<= 1", "ok": r_full <= 1.0,
+         "note": f"detect_all (all {real.tracks.shape[0]} particles) {r_all:.2f} ms; window {r_win:.2f} ms"},
+        {"metric": "real brightfield: every particle in every frame", "value": int(real.found_all),
+         "unit": "bool", "target": "1", "ok": real.found_all,
+         "note": f"{real.tracks.shape[0]} tracks x {real.tracks.shape[1]} frames; {real.losses} losses, "
+                 f"{real.switches} switches"},
+        {"metric": "real brightfield: centre vs trackpy ring fit (median)", "value": float(np.median(off)),
+         "unit": "px", "target": "<= 0.3", "ok": float(np.median(off)) <= 0.3,
+         "note": f"95th percentile {np.percentile(off, 95):.2f} px over {off.size} track-frames"},
+        {"metric": "real brightfield: median radius vs nominal 6.98 px", "value": med_rel * 100, "unit": "%",
+         "target": "within ±10", "ok": abs(med_rel) <= 0.10,
+         "note": f"per particle {', '.join(f'{v:.2f}' for v in np.nanmedian(real.radii, axis=1))} px; "
+                 f"trackpy ring r {np.nanmedian(real.reference[..., 2]):.2f} px"},
+        {"metric": "real brightfield: radius frame-to-frame spread (worst particle)", "value": spread * 100,
+         "unit": "%", "target": "<= 3", "ok": spread <= 0.03, "note": "std / mean over the frames"},
+    ]  # fmt: skip
+    return rows
 
 
 def run(quick: bool = False) -> dict:
@@ -129,8 +245,8 @@ def run(quick: bool = False) -> dict:
             "metric": "detect, window around prediction (median)",
             "value": pred_ms,
             "unit": "ms",
-            "target": "<= 1",
-            "ok": pred_ms <= 1.0,
+            "target": "<= 0.5",
+            "ok": pred_ms <= 0.5,
             "note": "prediction = truth + N(0, 3 px)",
         },
         {
@@ -183,6 +299,7 @@ def run(quick: bool = False) -> dict:
             "note": "after 5 frames of warm-up",
         },
     ]
+    summary += _foreign(quick)
     return {
         "summary": summary,
         "frames": n,

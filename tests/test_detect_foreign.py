@@ -1,0 +1,149 @@
+"""Detector on frames we did not draw: trackpy's artificial brightfield particles and the
+shared real brightfield frames (skipped when ``../shared`` is absent)."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from magcarrier.experiments.vision import (
+    REAL_NOMINAL_RADIUS_PX,
+    default_frames_dir,
+    load_frames,
+    real_frames_study,
+)
+from magcarrier.validation import ParameterError
+from magcarrier.vision.detect import APPEARANCES, DetectorParams, detect, detect_all
+
+trackpy_artificial = pytest.importorskip("trackpy.artificial")
+
+FRAMES = default_frames_dir()
+needs_real = pytest.mark.skipif(
+    FRAMES is None or not FRAMES.is_dir(), reason="../shared/data/brightfield absent"
+)
+
+
+def _tp_frames(n, radius, seed, k=1, shape=(480, 640)):
+    """trackpy-drawn brightfield frames: (image, truth (k, 2) as (column, row), noise)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        m = 3 * radius + 2
+        xy = np.column_stack([rng.uniform(m, shape[1] - m, k), rng.uniform(m, shape[0] - m, k)])
+        if k > 1:  # keep them apart: a grid with jitter
+            cols = np.linspace(m + 10, shape[1] - m - 10, k)
+            xy = np.column_stack([cols + rng.uniform(-5, 5, k), rng.uniform(m, shape[0] - m, k)])
+        noise = int(rng.integers(5, 31))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            img = trackpy_artificial.draw_features_brightfield(
+                shape, [(y, x) for x, y in xy], (radius, radius), noise_level=noise
+            )
+        out.append((img, xy, noise))
+    return out
+
+
+@pytest.mark.parametrize("radius", [7.3, 10.6, 14.2])
+def test_trackpy_brightfield_centre_and_radius(radius):
+    """Centre RMS <= 0.1 px, radius within 5 % of the drawn outer edge of the dark ring."""
+    err, rel = [], []
+    for img, xy, _ in _tp_frames(15, radius, seed=int(radius * 10)):
+        d = detect(img)
+        assert d is not None
+        assert d.appearance == "ring"
+        err.append(d.xy - xy[0])
+        rel.append(d.radius / radius - 1.0)
+    err, rel = np.array(err), np.array(rel)
+    assert np.sqrt(np.mean(np.sum(err**2, axis=1))) <= 0.1
+    assert np.all(np.abs(rel) <= 0.05), rel
+
+
+def test_trackpy_brightfield_detect_all_finds_every_particle():
+    for img, xy, _ in _tp_frames(4, 10.6, seed=3, k=4):
+        dets = detect_all(img)
+        assert len(dets) == 4
+        found = np.array([[d.x, d.y] for d in dets])
+        dist = np.linalg.norm(found[:, None] - xy[None], axis=-1).min(axis=0)
+        assert np.all(dist < 0.3)
+        q = [d.quality for d in dets]
+        assert q == sorted(q, reverse=True)
+        assert all(0 < v <= 1 for v in q)
+
+
+def test_detect_all_on_a_blank_frame_is_empty():
+    rng = np.random.default_rng(0)
+    img = (128 + rng.normal(0, 3, (480, 640))).clip(0, 255).astype(np.uint8)
+    assert detect_all(img) == []
+    assert detect(img) is None
+
+
+def test_detect_all_window_only_sees_the_window():
+    img, xy, _ = _tp_frames(1, 10.6, seed=5, k=4)[0]
+    dets = detect_all(img, prediction=xy[1] + 1.0)
+    assert len(dets) == 1
+    assert np.hypot(dets[0].x - xy[1, 0], dets[0].y - xy[1, 1]) < 0.3
+
+
+def test_appearance_option_changes_the_edge_measured():
+    img = _tp_frames(1, 10.6, seed=7)[0][0]
+    ring = detect(img, DetectorParams(appearance="ring"))
+    halo = detect(img, DetectorParams(appearance="halo"))
+    disk = detect(img, DetectorParams(appearance="bright"))
+    assert ring is not None and halo is not None
+    assert ring.appearance == "ring" and halo.appearance == "halo"
+    # a halo's edge lies inside the band's outer edge; the bright disk is the core only
+    assert halo.radius < 0.97 * ring.radius
+    assert disk is None or disk.radius < ring.radius
+
+
+@pytest.mark.parametrize("bad", ["grey", "", "Ring"])
+def test_bad_appearance(bad):
+    with pytest.raises(ParameterError, match="appearance"):
+        DetectorParams(appearance=bad)
+    assert bad not in APPEARANCES
+
+
+def test_bad_max_candidates():
+    with pytest.raises(ParameterError, match="max_candidates"):
+        DetectorParams(max_candidates=0)
+
+
+def test_load_frames_missing_folder(tmp_path):
+    assert load_frames(tmp_path / "nope") == ([], [])
+    assert load_frames(None) == ([], [])
+    res = real_frames_study(tmp_path / "nope", reference=False)
+    assert not res.ran and "no frames" in res.message
+
+
+@pytest.fixture(scope="module")
+def real():
+    return real_frames_study(FRAMES, reference=True)
+
+
+@needs_real
+def test_real_frames_every_particle_in_every_frame(real):
+    n_t, n_f = real.tracks.shape[:2]
+    assert n_t == 5 and n_f == 25
+    assert real.found_all
+    assert all(len(d) == n_t for d in real.detections)  # no debris, no duplicates
+    assert real.losses == 0 and real.switches == 0
+    assert set(real.appearance) == {"halo"}
+
+
+@needs_real
+def test_real_frames_agree_with_trackpy_ring_fit(real):
+    off = real.centre_offsets()
+    assert off.size == 125
+    assert np.median(off) <= 0.3
+
+
+@needs_real
+def test_real_frames_radius_near_nominal_and_steady(real):
+    """The population's median radius within 10 % of the nominal; each particle steady.
+
+    (One bead of the five is measured +10 % and shows a larger core and fringe alike: the
+    beads are not all the nominal size; the nominal is a population value.)"""
+    rad = real.radii[np.isfinite(real.radii)]
+    assert abs(np.median(rad) / REAL_NOMINAL_RADIUS_PX - 1) <= 0.10
+    assert np.all(np.abs(np.nanmedian(real.radii, axis=1) / REAL_NOMINAL_RADIUS_PX - 1) <= 0.15)
+    assert np.all(real.radius_spread() <= 0.03)
