@@ -252,9 +252,25 @@ def test_rig_controller_builds_the_mpc():
 
     mpc = rig_controller("mpc", i_max=0.5)
     assert isinstance(mpc, MPC)
-    assert mpc.u_max == 0.5
+    assert mpc.i_max == 0.5 and mpc.current_output
     assert mpc.time_limit == pytest.approx(3e-3)
     assert rig_controller("mpc", {"horizon": 8}).horizon == 8
     st = mpc.init_state((2,))
     st, u = mpc.step(st, [1e-4, 0.0], [0.0, 0.0], DT)
     assert np.all(np.abs(u) <= 0.5)
+
+
+def test_current_output_is_the_current_of_the_planned_force():
+    rig = System.build("full", "paper")
+    mpc = MPC.for_system(rig, time_limit=np.inf)
+    assert mpc.current_output and mpc.gain == pytest.approx(1 / rig.model_particle.drag_coefficient)
+    st, cur = mpc.step(mpc.init_state((2,)), [30e-6, -20e-6], [0.0, 0.0], DT)
+    force = st.output  # the state keeps the planned force (N)
+    uf = rig.actuation.unit_force(np.zeros(2), rig.model_particle)
+    per = np.array(
+        [uf[0, 0] if force[0] >= 0 else -uf[1, 0], uf[2, 1] if force[1] >= 0 else -uf[3, 1]]
+    )
+    np.testing.assert_allclose(cur, np.sign(force) * np.sqrt(np.abs(force) / per), rtol=1e-9)
+    assert np.sign(cur).tolist() == [1.0, -1.0]
+    with pytest.raises(ParameterError, match="current_output"):
+        MPC(gain=1.0, current_output=True)

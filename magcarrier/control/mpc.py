@@ -244,6 +244,11 @@ class MPC:
         The model particle (its ``magnetic_coefficient``), with ``actuation``.
     i_max : float
         Drivers' current limit, A (> 0); default 2 A.
+    current_output : bool
+        With a map: plan forces but output the signed current of the coil on the force's
+        side, ``sign(F)·sqrt(|F|/f_±(x))`` (A), for the ``"paper"`` allocation (which
+        drives that coil with ``|u|``) on a plant whose force grows as ``I²`` (the rig's
+        full model). :meth:`for_system` sets it for a paper-mode system with a map.
     max_duty : float
         Firmware duty cap, in (0, 1]; the current cap is ``i_max·max_duty``.
     time_limit : float
@@ -268,6 +273,7 @@ class MPC:
     particle: Particle | None = field(default=None, repr=False)
     i_max: float = 2.0
     max_duty: float = 1.0
+    current_output: bool = False
     time_limit: float = 3e-3
     max_iter: int = 400
     tolerance: float = 1e-5
@@ -291,6 +297,12 @@ class MPC:
         require_positive("i_max", self.i_max)
         require_in_range("max_duty", self.max_duty, 0.0, 1.0, lo_open=True)
         require(
+            not self.current_output or self.actuation is not None,
+            "current_output",
+            self.current_output,
+            "False without an actuation map",
+        )
+        require(
             not math.isnan(self.time_limit) and self.time_limit > 0,
             "time_limit",
             self.time_limit,
@@ -307,7 +319,9 @@ class MPC:
         Parameters
         ----------
         system : System
-            ``"paper"`` mode: ``g = a·b/c`` ((m/s)/A), bounds ``±i_max·max_duty``;
+            ``"paper"`` mode without a map (the paper plant, force ∝ I): ``g = a·b/c``
+            ((m/s)/A), bounds ``±i_max·max_duty``; with a map (the full model):
+            forces planned on the map, currents output (``current_output``);
             ``"force"`` mode: ``g = 1/c`` ((m/s)/N) and, with an actuation map, the
             position-dependent single-coil bounds.
         sampling : Sampling, optional
@@ -326,9 +340,17 @@ class MPC:
         duty = float(kw.get("max_duty", 1.0))
         kw.setdefault("gain", 1.0 / system.output_scale)
         kw.setdefault("u_max", system.output_limit * (duty if system.mode == "paper" else duty**2))
-        if system.mode == "force" and system.actuation is not None:
+        if system.actuation is not None and (
+            system.mode == "force" or kw.get("current_output", True)
+        ):
+            # plan forces on the map; in paper mode output the matching current (force ∝ I²)
             kw.setdefault("actuation", system.actuation)
             kw.setdefault("particle", system.model_particle)
+            if system.mode == "paper":
+                kw["current_output"] = True
+                kw["gain"] = params.get("gain", 1.0 / system.model_particle.drag_coefficient)
+                f0 = system.actuation.unit_force(np.zeros(2), system.model_particle)[0, 0]
+                kw["u_max"] = params.get("u_max", float(f0) * (kw["i_max"] * duty) ** 2)
         return cls(**kw)
 
     # ------------------------------------------------------------------ interface
@@ -474,6 +496,12 @@ class MPC:
             solve_time=solve_time,
             qp=qp,
         )
+        if self.current_output:  # the current that makes the planned force (paper allocation)
+            cap2 = (self.i_max * self.max_duty) ** 2
+            per = np.where(u >= 0, upper, -lower) / cap2  # N/A² of the coil on u's side
+            ok_f = per > 0
+            mag = np.where(ok_f, np.sqrt(np.abs(u) / np.where(ok_f, per, 1.0)), 0.0)
+            return new, np.sign(u) * np.minimum(mag, self.i_max * self.max_duty)
         return new, u
 
     def bumpless(

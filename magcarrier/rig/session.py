@@ -174,7 +174,9 @@ def rig_controller(
     if kind == "mpc":  # issue 16: model-predictive control on the rig's model (paper mode, A)
         from magcarrier.control.mpc import MPC
 
-        extra = dict(gains) if isinstance(gains, Mapping) else {}
+        # observer 0.15 s: on the simulated rig (straight scene, 200 µm/s, one run each)
+        # the final error was 7.8 µm against 20 µm with the default 0.3 s
+        extra = {"observer_time": 0.15, **(dict(gains) if isinstance(gains, Mapping) else {})}
         cap = RIG_GAINS["pid"]["u_max"] if i_max is None else require_positive("i_max", i_max)
         return MPC.for_system(rig_system("paper"), i_max=cap, **extra)
     classes = {"pid": PID, "npid": NPID, "anpid": ANPID}
