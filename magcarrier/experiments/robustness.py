@@ -171,6 +171,8 @@ def section(result: Result) -> tuple[list[Row], str]:
             continue
         for ctrl, g in part.groupby("controller", sort=False):
             worst = g.loc[g["success_rate"].idxmin()]
+            tie = bool(np.all(g["success_rate"] == worst["success_rate"]))
+            where = "at every value" if tie else f"at {axis} = {worst['value']}"
             rows.append(
                 Row(
                     "robustness",
@@ -178,7 +180,7 @@ def section(result: Result) -> tuple[list[Row], str]:
                     "not studied",
                     round(float(worst["success_rate"]), 3),
                     "fraction",
-                    f"at {axis} = {worst['value']} ({int(worst['n'])} runs); 95 % CI "
+                    f"{where} ({int(worst['n'])} runs); 95 % CI "
                     f"[{worst['success_lo']:.2f}, {worst['success_hi']:.2f}]",
                 )
             )

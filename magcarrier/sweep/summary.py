@@ -93,7 +93,7 @@ def summarize(table: pd.DataFrame, spec: SweepSpec | None = None) -> pd.DataFram
                 row = {
                     "controller": ctrl,
                     "axis": axis,
-                    "value": value,
+                    "value": str(value),
                     "n": n,
                     "success_rate": k / n,
                     "success_lo": float(lo),
