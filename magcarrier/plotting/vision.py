@@ -262,18 +262,25 @@ def plot_real_tracks(tracks: ArrayLike, frame: ArrayLike | None = None) -> Figur
     Returns
     -------
     Figure
-        Left: the paths on the frame; right: each track's displacement from its start, px.
+        Left: the paths on the frame; middle: each path relative to its start, px;
+        right: each track's distance from its start, px.
     """
     tr = np.asarray(tracks, dtype=float)
-    fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 5), layout="constrained")
+    fig, (a0, am, a1) = plt.subplots(1, 3, figsize=(14, 4.8), layout="constrained")
     if frame is not None:
         a0.imshow(np.asarray(frame), cmap="gray", interpolation="nearest")
     for i, t in enumerate(tr):
         a0.plot(t[:, 0], t[:, 1], "-", lw=1.2, label=f"track {i}")
-        a1.plot(np.linalg.norm(t - t[0], axis=1), ".-", lw=0.8, label=f"track {i}")
+        rel = t - t[0]
+        am.plot(rel[:, 0], rel[:, 1], ".-", lw=0.8, ms=3, label=f"track {i}")
+        a1.plot(np.linalg.norm(rel, axis=1), ".-", lw=0.8, label=f"track {i}")
     a0.set_xlabel("column [px]")
     a0.set_ylabel("row [px]")
     a0.legend(fontsize=7)
+    am.set_aspect("equal")
+    am.invert_yaxis()
+    am.set_xlabel("Δ column from the first frame [px]")
+    am.set_ylabel("Δ row [px]")
     a1.set_xlabel("frame")
     a1.set_ylabel("displacement from the first frame [px]")
     return fig
