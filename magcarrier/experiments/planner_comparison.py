@@ -6,9 +6,9 @@ paper scene with every planner and measures, per scene and planner: success (sta
 ``"reached"``, the path checked collision-free), path length against the shortest
 feasible path (grid search with zero clearance weight and zero margin, within ~3 % of
 the true shortest path: ``tests/test_planners_grid_fmm.py``), minimum clearance beyond
-the particle radius, curvature (total turning angle, and the 95th percentile of
-``|Δθ|/Δs`` on the path resampled every 20 µm), and planning time (wall clock of one
-plan, this machine). Then the closed loop: the paths of the first ``closed_loop_scenes``
+the particle radius, curvature (total turning angle, and the peak ``|Δθ|/Δs`` on the
+path resampled every 20 µm: a polyline's corner counts as its angle over 20 µm), and
+planning time (wall clock and thread CPU time of one plan, this machine). Then the closed loop: the paths of the first ``closed_loop_scenes``
 scenes (the paper scene first) are timed at ``speed`` and tracked by A-NPID (tuned gains)
 and by the MPC on the paper plant with the wall meniscus and 1 µm measurement noise (one
 seed per scene); success = goal reached without touching a clot or wall.
@@ -105,13 +105,14 @@ class Result:
     shortest: NDArray[np.float64]
     clearance: NDArray[np.float64]
     time_s: NDArray[np.float64]
+    cpu_s: NDArray[np.float64]
     turning: NDArray[np.float64]
-    curvature_p95: NDArray[np.float64]
+    curvature_peak: NDArray[np.float64]
     loop: dict[tuple[str, str], dict[str, NDArray]]
 
 
 def _curvature(path: NDArray[np.float64]) -> tuple[float, float]:
-    """Total turning (rad) and the 95th percentile of |Δθ|/Δs (1/m) at 20 µm spacing."""
+    """Total turning (rad) and the peak |Δθ|/Δs (1/m) at 20 µm spacing."""
     from magcarrier.planning.trajectory import arc_length, resample_path
 
     total = float(arc_length(path)[-1])
@@ -124,7 +125,7 @@ def _curvature(path: NDArray[np.float64]) -> tuple[float, float]:
     dth = np.abs(np.diff(th))
     ds = np.hypot(d[:, 0], d[:, 1])
     kappa = dth / np.maximum(0.5 * (ds[1:] + ds[:-1]), 1e-12)
-    return float(dth.sum()), float(np.percentile(kappa, 95))
+    return float(dth.sum()), float(kappa.max())
 
 
 def _closed_loop(
@@ -171,7 +172,7 @@ def run(params: Params) -> Result:
     names = params.planners
     shape = (len(names), len(scenes))
     reached = np.zeros(shape, bool)
-    length, clear, tsec, turn, kap = (np.full(shape, np.nan) for _ in range(5))
+    length, clear, tsec, tcpu, turn, kap = (np.full(shape, np.nan) for _ in range(6))
     paths: dict[str, list] = {p: [] for p in names}
     shortest = np.full(len(scenes), np.nan)
     ref = GridParams(clearance_weight=0.0, margin=0.0)
@@ -181,9 +182,10 @@ def run(params: Params) -> Result:
             s = plan(sc, "grid", ref)
             shortest[k] = s.length if s.reached else np.nan
             for i, name in enumerate(names):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 r = plan(sc, name)
                 tsec[i, k] = time.perf_counter() - t0
+                tcpu[i, k] = time.thread_time() - c0
                 reached[i, k] = r.reached
                 paths[name].append(r.path)
                 if r.reached:
@@ -198,7 +200,9 @@ def run(params: Params) -> Result:
         for c in CONTROLLERS:
             sc_ok, p_ok = [scenes[k] for k in ok], [paths[name][k] for k in ok]
             loop[name, c] = _closed_loop(sc_ok, p_ok, c, speed, settle) if ok else {}
-    return Result(params, scenes, paths, reached, length, shortest, clear, tsec, turn, kap, loop)
+    return Result(
+        params, scenes, paths, reached, length, shortest, clear, tsec, tcpu, turn, kap, loop
+    )
 
 
 # ---------------------------------------------------------------------- report
@@ -222,8 +226,9 @@ def _stats(result: Result) -> dict[str, dict[str, float]]:
             "clear_min_um": float(np.nanmin(result.clearance[i]) * 1e6),
             "time_med_ms": float(np.median(result.time_s[i]) * 1e3),
             "time_p95_ms": float(np.percentile(result.time_s[i], 95) * 1e3),
+            "cpu_med_ms": float(np.median(result.cpu_s[i]) * 1e3),
             "turn_med": float(np.nanmedian(result.turning[i])),
-            "kappa_med_per_mm": float(np.nanmedian(result.curvature_p95[i]) * 1e-3),
+            "kappa_med_per_mm": float(np.nanmedian(result.curvature_peak[i]) * 1e-3),
             "paper_ms": float(result.time_s[i, 0] * 1e3),
         }
     return out
@@ -270,7 +275,7 @@ def recommendation(result: Result) -> list[str]:
         "feasible path) — when time to goal matters more than margin.",
         f"Largest clearance: **{safe}** (median {st[safe]['clear_med_um']:.0f} µm beyond the "
         "particle radius) — for rigs with large tracking errors or uncertain walls.",
-        f"Smoothest: **{smooth}** (median p95 curvature {st[smooth]['kappa_med_per_mm']:.2f} "
+        f"Smoothest: **{smooth}** (median peak curvature {st[smooth]['kappa_med_per_mm']:.1f} "
         "1/mm).",
         f"Most reliable: **{reliable}** ({st[reliable]['success'] * 100:.1f} % of "
         f"{result.reached.shape[1]} scenes).",
@@ -309,7 +314,8 @@ def section(result: Result) -> tuple[list[Row], str]:
                 "—",
                 s["time_med_ms"],
                 "ms",
-                f"p95 {s['time_p95_ms']:.1f} ms; paper scene {s['paper_ms']:.1f} ms; target <= 50 ms"
+                f"p95 {s['time_p95_ms']:.1f} ms; CPU median {s['cpu_med_ms']:.1f} ms; paper scene "
+                f"{s['paper_ms']:.1f} ms; target <= 50 ms"
                 + (" (APF <= 5 ms)" if p == "apf" else ""),
             ),
             Row(
@@ -330,7 +336,7 @@ def section(result: Result) -> tuple[list[Row], str]:
             ),
             Row(
                 "issue 16",
-                f"{p}: p95 curvature, median over scenes",
+                f"{p}: peak curvature, median over scenes",
                 "—",
                 s["kappa_med_per_mm"],
                 "1/mm",
@@ -354,7 +360,7 @@ def section(result: Result) -> tuple[list[Row], str]:
     notes = [
         f"{n} scenes: the paper scene and {n - 1} seeded random vessel scenes, every one "
         "solvable by construction. Times are wall-clock on this machine (2 cores shared "
-        "with the rest of `make figures`).",
+        "with the rest of `make figures`); the CPU medians are the planner's own work.",
         "Planners meeting both targets (>= 99 % success, <= 50 ms median): "
         + (", ".join(met) if met else "none")
         + ".",
@@ -376,8 +382,9 @@ def tables(result: Result) -> dict[str, dict[str, Any]]:
         "shortest_mm": np.tile(result.shortest, len(names)) * 1e3,
         "clearance_um": result.clearance.ravel() * 1e6,
         "time_ms": result.time_s.ravel() * 1e3,
+        "cpu_ms": result.cpu_s.ravel() * 1e3,
         "turning_rad": result.turning.ravel(),
-        "curvature_p95_per_mm": result.curvature_p95.ravel() * 1e-3,
+        "curvature_peak_per_mm": result.curvature_peak.ravel() * 1e-3,
     }
     rows: dict[str, list] = {
         "planner": [],
@@ -416,7 +423,7 @@ def figures(result: Result) -> dict[str, Figure]:
                 "planning time (ms)": result.time_s * 1e3,
                 "length / shortest feasible": result.length / result.shortest[None, :],
                 "min clearance beyond radius (µm)": result.clearance * 1e6,
-                "p95 curvature (1/mm)": result.curvature_p95 * 1e-3,
+                "peak curvature (1/mm)": result.curvature_peak * 1e-3,
             },
         ),
         "planners_closed_loop": pl.plot_planners_closed_loop(
