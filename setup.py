@@ -24,9 +24,11 @@ class BuildPyWithData(build_py):
         for kind, (src, pattern) in SHIPPED.items():
             dst = Path(self.build_lib) / "magcarrier" / "_data" / kind
             dst.mkdir(parents=True, exist_ok=True)
-            for f in sorted((HERE / src).glob(pattern)):
-                if f.is_file():
-                    shutil.copy2(f, dst / f.name)
+            shipped = [f for f in sorted((HERE / src).glob(pattern)) if f.is_file()]
+            if not shipped:  # e.g. an sdist made without MANIFEST.in: fail, not a wheel without data
+                raise FileNotFoundError(f"no {pattern} in {HERE / src}: nothing to ship as {kind}")
+            for f in shipped:
+                shutil.copy2(f, dst / f.name)
 
 
 setup(cmdclass={"build_py": BuildPyWithData})
