@@ -168,6 +168,7 @@ def test_calibration_file_round_trip_and_errors(tmp_path):
         model_core_factor=CF,
         latency_frames=2,
         drift_velocity=(1e-6, 0.0),
+        drift_cubic=(-50.0, 0.0),
         core_factors_se=(0.01, 0.01, 0.02, 0.01),
         source={"dataset": "x"},
     )
@@ -176,7 +177,7 @@ def test_calibration_file_round_trip_and_errors(tmp_path):
     assert back == cal
     doc = json.loads(path.read_text())
     assert doc["core_factors"]["unit"] == "1" and doc["latency_frames"]["unit"] == "frames"
-    np.testing.assert_allclose(back.drift([1e-3, 0.0]), [1e-6, 0.0])
+    np.testing.assert_allclose(back.drift([1e-3, 0.0]), [1e-6 - 50.0 * 1e-9, 0.0])
     with pytest.raises(ParameterError, match="core_factors"):
         PlantCalibration(core_factors=(1.0, -1.0, 1.0, 1.0), model_core_factor=CF)
     with pytest.raises(ParameterError, match="latency_frames"):

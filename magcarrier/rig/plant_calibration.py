@@ -11,8 +11,9 @@ The calibration describes how the real plant differs from the controller's model
   ``(core_factors[k] / model_core_factor)²`` times the model's;
 * ``latency_frames``: frames between a command and the first frame that shows its
   effect, beyond the one frame the loop needs anyway (the camera's latency);
-* a slow ``drift`` velocity field over the region, affine:
-  ``v(x) = drift_velocity + drift_gradient · x`` (m/s, 1/s): meniscus, flow;
+* a slow ``drift`` velocity field over the region:
+  ``v(x) = drift_velocity + drift_gradient · x + drift_cubic ∘ x³`` (m/s, 1/s,
+  1/(m²·s)): flow, and the meniscus (odd in each axis, like ``sinh(x/ℓc)``);
 * ``particle_radius`` from the detected image radius (if the camera scale is
   known independently), m.
 
@@ -73,6 +74,8 @@ class PlantCalibration:
         Drift velocity at the centre, m/s.
     drift_gradient : array_like, shape (2, 2)
         ``∂v_i/∂x_j`` of the drift, 1/s.
+    drift_cubic : array_like, shape (2,)
+        Cubic term per axis ``(c_x, c_y)``: ``v_i += c_i x_i³``, 1/(m²·s).
     core_factors_se, drift_velocity_se, drift_gradient_se : array_like, optional
         Standard errors, same units and shapes (None: not measured).
     particle_radius, particle_radius_se : float, optional
@@ -86,9 +89,11 @@ class PlantCalibration:
     latency_frames: int = 0
     drift_velocity: tuple[float, ...] = (0.0, 0.0)
     drift_gradient: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    drift_cubic: tuple[float, ...] = (0.0, 0.0)
     core_factors_se: tuple[float, ...] | None = None
     drift_velocity_se: tuple[float, ...] | None = None
     drift_gradient_se: tuple[float, ...] | None = None
+    drift_cubic_se: tuple[float, ...] | None = None
     particle_radius: float | None = None
     particle_radius_se: float | None = None
     source: dict[str, Any] = field(default_factory=dict, compare=False)
@@ -104,7 +109,14 @@ class PlantCalibration:
         )
         s(self, "drift_velocity", _vector("drift_velocity", self.drift_velocity, 2))
         s(self, "drift_gradient", _vector("drift_gradient", self.drift_gradient, 4))
-        for name, n in (("core_factors_se", 4), ("drift_velocity_se", 2), ("drift_gradient_se", 4)):
+        s(self, "drift_cubic", _vector("drift_cubic", self.drift_cubic, 2))
+        optional = (
+            ("core_factors_se", 4),
+            ("drift_velocity_se", 2),
+            ("drift_gradient_se", 4),
+            ("drift_cubic_se", 2),
+        )
+        for name, n in optional:
             if getattr(self, name) is not None:
                 s(self, name, _vector(name, getattr(self, name), n))
         if self.particle_radius is not None:
@@ -119,12 +131,12 @@ class PlantCalibration:
         """Drift velocity at ``xy`` (..., 2) m, m/s, shape (..., 2)."""
         p = np.asarray(xy, dtype=float)
         a = np.asarray(self.drift_gradient).reshape(2, 2)
-        return np.asarray(self.drift_velocity) + p @ a.T
+        return np.asarray(self.drift_velocity) + p @ a.T + np.asarray(self.drift_cubic) * p**3
 
     @property
     def has_drift(self) -> bool:
         """True when the drift field is not zero."""
-        return any(self.drift_velocity) or any(self.drift_gradient)
+        return any(self.drift_velocity) or any(self.drift_gradient) or any(self.drift_cubic)
 
     def coils(self, base: CoilCalibration | None = None) -> CalibratedCoils:
         """The coil drivers with this calibration's per-coil gains (:class:`CalibratedCoils`)."""
@@ -162,6 +174,9 @@ class PlantCalibration:
                 "1/s",
                 "dv/dx row-major (dvx/dx, dvx/dy, dvy/dx, dvy/dy)",
             ),
+            "drift_cubic": q(
+                self.drift_cubic, self.drift_cubic_se, "1/(m^2 s)", "v_i += c_i x_i^3 (x, y)"
+            ),
             "particle_radius": q(
                 self.particle_radius, self.particle_radius_se, "m", "from the detected radius"
             ),
@@ -192,9 +207,11 @@ class PlantCalibration:
             latency_frames=v("latency_frames", default=0),
             drift_velocity=v("drift_velocity", default=(0.0, 0.0)),
             drift_gradient=v("drift_gradient", default=(0.0, 0.0, 0.0, 0.0)),
+            drift_cubic=v("drift_cubic", default=(0.0, 0.0)),
             core_factors_se=v("core_factors", "se"),
             drift_velocity_se=v("drift_velocity", "se"),
             drift_gradient_se=v("drift_gradient", "se"),
+            drift_cubic_se=v("drift_cubic", "se"),
             particle_radius=v("particle_radius"),
             particle_radius_se=v("particle_radius", "se"),
             source=dict(d.get("source") or {}),
