@@ -583,7 +583,8 @@ def _edge_radius(
       edge) and the fringe's minimum (outside it).
     """
     inner = rr < max(0.3 * r0, 1.0)
-    body = float(np.average(prof[inner], weights=n[inner])) if inner.any() else float(prof[0])
+    ni = n[inner]
+    body = float(prof[inner] @ ni / ni.sum()) if ni.size else float(prof[0])
     within = rr < r0 + 3.0
     big = int(np.argmax(np.abs(prof) * within))
     peak = float(prof[big])
