@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magcarrier.planning.apf import PlanResult
-from magcarrier.planning.grid_search import Grid, occupancy_grid, segment_clearances
+from magcarrier.planning.grid_search import Grid, no_path, occupancy_grid, segment_clearances
 from magcarrier.planning.scene import Scene
 from magcarrier.planning.trajectory import arc_length
 from magcarrier.validation import require_in_range, require_int, require_positive
@@ -186,14 +186,8 @@ def plan(scene: Scene, params: FMMParams | None = None) -> PlanResult:
     grid, t = arrival_time(scene, params)
     s = grid.index(scene.start)
     if not np.isfinite(t[s]):
-        return PlanResult(
-            status="no_path",
-            path=scene.start[None].copy(),
-            iterations=0,
-            wall_time_s=time.perf_counter() - t0,
-            min_clearance=float(scene.clearance(scene.start)),
-            message="the front from the goal does not reach the start (no free connection)",
-        )
+        msg = "the front from the goal does not reach the start (no free connection)"
+        return no_path(scene, t0, 0, msg)
     pts, arrived, steps = _descend(grid, t, scene.start, scene.goal, scene, params)
     path = np.asarray(pts)
     keep = np.arange(0, path.shape[0], params.keep_every)

@@ -54,6 +54,7 @@ __all__ = [
     "Grid",
     "GridParams",
     "clearance_field",
+    "no_path",
     "occupancy_grid",
     "plan",
     "segment_clearances",
@@ -308,12 +309,12 @@ def plan(scene: Scene, params: GridParams | None = None) -> PlanResult:
     n_free = int(grid.free.sum())
     need = scene.particle_radius + params.margin
     if not (grid.free[s] and grid.free[g]):
-        return _failed(scene, t0, n_free, "start or goal cell is not free at the margin")
+        return no_path(scene, t0, n_free, "start or goal cell is not free at the margin")
     graph = _graph(grid, scene, params)
     si, gi = s[0] * nx + s[1], g[0] * nx + g[1]
     dist, pred = dijkstra(graph, indices=si, return_predecessors=True)
     if not np.isfinite(dist[gi]):
-        return _failed(scene, t0, n_free, "start and goal are not connected in the free grid")
+        return no_path(scene, t0, n_free, "start and goal are not connected in the free grid")
     chain = [gi]
     while chain[-1] != si:
         chain.append(int(pred[chain[-1]]))
@@ -349,7 +350,8 @@ def _min_clear(scene: Scene, path: Array) -> float:
     return float(segment_clearances(scene, path[:-1], path[1:]).min(initial=np.inf))
 
 
-def _failed(scene: Scene, t0: float, n: int, message: str) -> PlanResult:
+def no_path(scene: Scene, t0: float, n: int, message: str) -> PlanResult:
+    """The ``"no_path"`` result: the start alone, ``n`` iterations, time since ``t0``."""
     return PlanResult(
         status="no_path",
         path=scene.start[None].copy(),
