@@ -262,7 +262,7 @@ def _sweep_bench(runs: int, duration: float) -> dict:
     return {
         "runs": len(res.table),
         "chunks": res.computed_chunks,
-        "chunk_size": chunk,
+        "chunk_size": len(res.table) // max(res.computed_chunks, 1),
         "wall_s": res.wall_s,
         "startup_s": startup,
         "rate": float(res.table["duration_s"].sum()) / res.wall_s,
