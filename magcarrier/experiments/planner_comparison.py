@@ -356,12 +356,13 @@ def section(result: Result) -> tuple[list[Row], str]:
                     f"max deviation {s['maxdev_um']:.1f} µm (95 % CI {s['maxdev_lo']:.1f}–{s['maxdev_hi']:.1f})",
                 )
             )
-    met = [p for p, s in st.items() if s["success"] >= 0.99 and s["time_med_ms"] <= 50.0]
+    # the time target is judged on CPU time: the wall clock also counts waiting for a core
+    met = [p for p, s in st.items() if s["success"] >= 0.99 and s["cpu_med_ms"] <= 50.0]
     notes = [
         f"{n} scenes: the paper scene and {n - 1} seeded random vessel scenes, every one "
         "solvable by construction. Times are wall-clock on this machine (2 cores shared "
         "with the rest of `make figures`); the CPU medians are the planner's own work.",
-        "Planners meeting both targets (>= 99 % success, <= 50 ms median): "
+        "Planners meeting both targets (>= 99 % success, <= 50 ms median CPU time): "
         + (", ".join(met) if met else "none")
         + ".",
         "Which planner to use when (from the numbers above):",
