@@ -235,7 +235,7 @@ def test_config_variants_are_frozen():
 
 
 def test_detection_errors_over_seeded_positions():
-    from magcarrier.experiments.vision_eval import detection_errors
+    from magcarrier.experiments.vision import detection_errors
 
     res = detection_errors(RenderConfig(), n=8, seed=3)
     assert res.errors_px.shape == (8, 2) and res.found.all()

@@ -538,7 +538,7 @@ def test_model_force_is_the_controllers_model():
 
 
 def test_rig_tracker_params_from_physics_and_the_detectors_noise():
-    from magcarrier.experiments.vision_eval import detection_errors
+    from magcarrier.experiments.vision import detection_errors
     from magcarrier.physics.particle import Particle
     from magcarrier.rig.session import DETECTOR_RMS_PX, rig_tracker_params
 

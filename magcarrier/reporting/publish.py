@@ -11,8 +11,8 @@ from types import ModuleType
 from typing import Any
 
 from magcarrier.artifacts import save_figure, save_tables
-from magcarrier.resources import source_root
 from magcarrier.reporting.report import write_section
+from magcarrier.resources import source_root
 
 __all__ = ["Published", "publish"]
 

@@ -4,7 +4,7 @@
 ``y`` and ``radius`` in px); :class:`Tracker` filters the detections (constant-velocity
 Kalman filter, filterpy); :class:`Renderer` renders frames with ground truth (also the
 simulated rig's camera); :class:`Calibration` maps pixels to metres in the reservoir
-frame; :mod:`magcarrier.experiments.vision_eval` measures detector and tracker errors
+frame; :mod:`magcarrier.experiments.vision` measures detector and tracker errors
 against the rendered ground truth.
 
 Note: the package attribute ``magcarrier.vision.detect`` is the function (the
@@ -14,22 +14,24 @@ with ``from magcarrier.vision.detect import Stages, ...`` or get it with
 ``importlib.import_module("magcarrier.vision.detect")``.
 """
 
-from magcarrier.vision.detect import Detection, DetectorParams, detect, detect_stages
+from magcarrier.vision.detect import Detection, DetectorParams, detect, detect_all, detect_stages
 from magcarrier.vision.pixel_calibration import Calibration
 from magcarrier.vision.render import FrameTruth, RenderConfig, Renderer, render_frame
-from magcarrier.vision.tracker import Tracker, TrackerParams, TrackEstimate
+from magcarrier.vision.tracker import ParticleFollower, Tracker, TrackerParams, TrackEstimate
 
 __all__ = [
     "Calibration",
     "Detection",
     "DetectorParams",
     "FrameTruth",
+    "ParticleFollower",
     "RenderConfig",
     "Renderer",
     "TrackEstimate",
     "Tracker",
     "TrackerParams",
     "detect",
+    "detect_all",
     "detect_stages",
     "render_frame",
 ]
