@@ -82,7 +82,7 @@ def _load_rig_gains(path: Path = RIG_GAINS_FILE) -> tuple[dict[str, dict[str, fl
 RIG_GAINS, RIG_GAINS_NOTE = _load_rig_gains()
 
 #: Detector's RMS centre error on the simulated rig's frames, px: measured
-#: 0.03-0.06 px with :func:`magcarrier.experiments.vision_eval.detection_errors` on the
+#: 0.03-0.06 px with :func:`magcarrier.experiments.vision.detection_errors` on the
 #: default rendering (``tests/test_rig_loop.py`` checks it), taken with margin.
 DETECTOR_RMS_PX = 0.1
 
