@@ -19,6 +19,7 @@ from magcarrier.control.plant import exact_step
 from magcarrier.control.simulator import System, physical_core_factor
 from magcarrier.rig.calibration_protocol import (
     CalibrationProtocol,
+    DetectionTracker,
     ProtocolController,
     calibration_loop_config,
 )
@@ -292,7 +293,11 @@ def test_simrig_calibration_run_recovers_its_truth(tmp_path):
             tmp_path, "cal", {"kind": "calibration", **rig.meta(), "model": {"core_factor": CF}}
         )
         res = rig.build_loop(
-            traj, ProtocolController(proto), recorder=rec, config=calibration_loop_config(proto)
+            traj,
+            ProtocolController(proto),
+            recorder=rec,
+            config=calibration_loop_config(proto),
+            tracker=DetectionTracker(),
         ).run()
     # a loaded machine can stall the lockstep loop past the firmware's 200 ms watchdog
     assert res.outcome in ("reached", "reached_with_faults")
@@ -415,3 +420,15 @@ def test_experiment_params_and_report_from_a_result():
     assert rows[0].ours == "50%" and "-50.0" in notes
     tab = rc.tables(res)
     assert tab["rig_calibration_trials"]["fitted_-x"][1] == pytest.approx(5.2 * 1.08)
+
+
+def test_detection_tracker_follows_detections():
+    tr = DetectionTracker(max_misses=2)
+    assert tr(0.0, None).lost
+    tr(0.1, np.array([1e-3, 0.0]))
+    e = tr(0.2, np.array([1.1e-3, 0.0]))
+    np.testing.assert_allclose(e.position, [1.1e-3, 0.0])
+    np.testing.assert_allclose(e.velocity, [1e-3, 0.0])
+    assert not tr(0.3, None).lost and not tr(0.4, None).lost and tr(0.5, None).lost
+    with pytest.raises(ParameterError, match="max_misses"):
+        DetectionTracker(0)

@@ -155,6 +155,7 @@ def _loop_parts(protocol: Any) -> tuple[Any, Any, Any]:
 
 def _record_sim(args: argparse.Namespace, protocol: Any, meta: dict, status: Any) -> Any:
     from magcarrier.cli.rig import _check_version, _one_line, _run_viewed, _sim_options
+    from magcarrier.rig.calibration_protocol import DetectionTracker
     from magcarrier.rig.dataset import Recorder
     from magcarrier.rig.plant_calibration import load_calibration
     from magcarrier.rig.simulated_rig import BoardUnavailable, SimRig
@@ -174,7 +175,8 @@ def _record_sim(args: argparse.Namespace, protocol: Any, meta: dict, status: Any
         _check_version(rig.status)
         model = {"core_factor": rig.settings["core_factor"]}
         rec = Recorder(args.out, args.name, {**meta, **rig.meta(), "model": model})
-        loop = rig.build_loop(traj, controller, recorder=rec, config=config, on_status=status)
+        loop = rig.build_loop(traj, controller, recorder=rec, config=config, on_status=status,
+                              tracker=DetectionTracker())  # fmt: skip
         return _run_viewed(args, loop)
     finally:
         rig.close()
@@ -185,10 +187,11 @@ def _record_hw(args: argparse.Namespace, protocol: Any, meta: dict, status: Any)
 
     from magcarrier.cli.rig import _check_version, _one_line, _open_link, _run_viewed, _safe_stop
     from magcarrier.control.simulator import physical_core_factor
+    from magcarrier.rig.calibration_protocol import DetectionTracker
     from magcarrier.rig.cameras import CameraError, open_camera
     from magcarrier.rig.coil_calibration import CoilCalibration
     from magcarrier.rig.dataset import Recorder
-    from magcarrier.rig.session import build_loop, rig_system, rig_tracker
+    from magcarrier.rig.session import build_loop, rig_system
     from magcarrier.vision.detect import detect
     from magcarrier.vision.pixel_calibration import Calibration
 
@@ -229,7 +232,7 @@ def _record_hw(args: argparse.Namespace, protocol: Any, meta: dict, status: Any)
         loop = build_loop(
             camera=camera, link=link, trajectory=traj, controller=controller, calibration=cal,
             system=system, coils=coils, config=config, recorder=rec,
-            tracker=rig_tracker(system, fps=camera.fps, pixel_size=cal.pixel_size),
+            tracker=DetectionTracker(),
             on_status=status,
         )  # fmt: skip
         return _run_viewed(args, loop)

@@ -34,6 +34,7 @@ from magcarrier.reporting.report import Row
 from magcarrier.rig.calibration_protocol import (
     KIND,
     CalibrationProtocol,
+    DetectionTracker,
     ProtocolController,
     calibration_loop_config,
 )
@@ -213,6 +214,7 @@ def calibrate_sim(
             ProtocolController(protocol),
             recorder=rec,
             config=calibration_loop_config(protocol),
+            tracker=DetectionTracker(),
         ).run()
     ds = load(res.path)
     return fit_plant(ds), float(ds["t_s"][-1])

@@ -29,6 +29,7 @@ from magcarrier.validation import ParameterError, require, require_positive
 __all__ = [
     "KIND",
     "CalibrationProtocol",
+    "DetectionTracker",
     "ProtocolController",
     "ProtocolState",
     "calibration_loop_config",
@@ -268,6 +269,51 @@ class ProtocolController:
             return ProtocolState(state.inner, t, k, z, z, z), self._command[k].copy()
         inner, u = self.inner.step(state.inner, reference, measurement, dt)
         return ProtocolState(inner, t, -1, inner.kp_eff, inner.ki_eff, inner.kd_eff), u
+
+
+class DetectionTracker:
+    """The calibration run's tracker: the latest detection, its finite-difference velocity.
+
+    The rig's force-driven Kalman tracker predicts with the *model's* force; during a
+    calibration pulse on an uncalibrated plant that prediction is off by the very
+    mismatch being measured, its gate rejects the detections and the estimate drifts
+    away from the particle (and with it the detector's search window). The protocol only
+    needs the estimate to bring the particle back between pulses, and the fit uses the
+    detections themselves, so this tracker follows the detections: the estimate is the
+    last detection; lost after ``max_misses`` frames without one.
+
+    Parameters
+    ----------
+    max_misses : int
+        Frames without a detection before ``lost``, >= 1.
+    """
+
+    def __init__(self, max_misses: int = 5) -> None:
+        from magcarrier.validation import require_int
+
+        self.max_misses = require_int("max_misses", max_misses, minimum=1)
+        self._last: NDArray[np.float64] | None = None
+        self._t_last = 0.0
+        self._vel = np.zeros(2)
+        self._misses = 0
+
+    def __call__(self, t: float, xy: NDArray[np.float64] | None) -> Any:
+        from magcarrier.rig.loop import Estimate
+
+        if xy is not None:
+            p = np.asarray(xy, dtype=float).reshape(2)
+            if self._last is not None and t > self._t_last:
+                self._vel = (p - self._last) / (t - self._t_last)
+            self._last, self._t_last, self._misses = p, t, 0
+        else:
+            self._misses += 1
+        if self._last is None:
+            return Estimate(np.full(2, np.nan), np.zeros(2), True)
+        return Estimate(self._last.copy(), self._vel.copy(), self._misses > self.max_misses)
+
+    def info(self) -> dict[str, Any]:
+        """Tracker description for the metadata."""
+        return {"kind": "DetectionTracker", "max_misses": self.max_misses}
 
 
 def calibration_loop_config(protocol: CalibrationProtocol, **changes: Any) -> Any:
