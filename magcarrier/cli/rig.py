@@ -88,9 +88,9 @@ def register(subparsers: Any) -> None:
     )
     run.add_argument(
         "--controller",
-        choices=("pid", "npid", "anpid"),
+        choices=("pid", "npid", "anpid", "mpc"),
         default="anpid",
-        help="controller: PID, non-linear PID or adaptive NPID",
+        help="controller: PID, non-linear PID, adaptive NPID or model-predictive (OSQP)",
     )
     run.add_argument(
         "--speed", type=_positive("--speed"), required=True, help="average reference speed, m/s"

@@ -210,14 +210,17 @@ def rig_controller(
 def controller_meta(controller: Controller | MPC, mode: str) -> dict[str, Any]:
     """JSON-able description of a controller for ``meta.json``."""
     d = asdict(controller) if is_dataclass(controller) else {}
+
+    def plain(v: Any) -> Any:  # numbers, arrays, strings and nested parameter dataclasses (MPC)
+        if isinstance(v, str) or v is None:
+            return v
+        if isinstance(v, Mapping):
+            return {k: plain(x) for k, x in v.items()}
+        return float(v) if np.ndim(v) == 0 else np.asarray(v, dtype=float).tolist()
+
     return {
         "kind": type(controller).__name__,
-        "params": {
-            k: (float(v) if np.ndim(v) == 0 else np.asarray(v).tolist())
-            for k, v in d.items()
-            if not isinstance(v, str)
-        }
-        | {k: v for k, v in d.items() if isinstance(v, str)},
+        "params": {k: plain(v) for k, v in d.items()},
         "allocation_mode": mode,
         "output_unit": "A" if mode == "paper" else "N",
     }
