@@ -47,13 +47,7 @@ OBJECTS = public_objects()
 
 #: Known gaps, in files owned elsewhere (issue 10 report); strict, so a fixed one fails
 #: here until it is removed from this list.
-KNOWN_GAPS = frozenset(
-    {
-        "magcarrier.reporting.Section",
-        "magcarrier.reporting.load_sections",
-        "magcarrier.vision.detect_stages",
-    }
-)
+KNOWN_GAPS: frozenset[str] = frozenset()
 
 
 def arguments(obj: object) -> list[str]:

@@ -60,7 +60,21 @@ class Row:
 
 @dataclass(frozen=True)
 class Section:
-    """A report section: the rows of one notebook, its figures and notes."""
+    """A report section: the rows of one notebook, its figures and notes.
+
+    Parameters
+    ----------
+    key : str
+        Sort key in the report (e.g. ``"fig03"``).
+    title : str
+        Heading of the section.
+    rows : tuple of Row
+        The compared numbers.
+    notes : str
+        Markdown shown under the table.
+    figures : tuple of str
+        Figure file names inside the section's folder.
+    """
 
     key: str
     title: str
@@ -113,7 +127,18 @@ def write_section(
 
 
 def load_sections(figures_dir: str | Path) -> list[tuple[Path, Section]]:
-    """Read every ``*/report.json`` under ``figures_dir``, sorted by key."""
+    """Read every ``*/report.json`` under ``figures_dir``, sorted by key.
+
+    Parameters
+    ----------
+    figures_dir : path
+        The output root of the pipeline (``figures/``), one folder per notebook.
+
+    Returns
+    -------
+    list of (Path, Section)
+        Each section with its folder, sorted by ``(key, folder name)``.
+    """
     found = []
     for path in sorted(Path(figures_dir).glob(f"*/{SECTION_FILE}")):
         d = json.loads(path.read_text())

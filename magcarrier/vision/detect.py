@@ -958,7 +958,28 @@ def detect_stages(
     roi: tuple[int, int, int, int] | None = None,
     polarity: str | None = None,
 ) -> tuple[Detection | None, Stages]:
-    """Like :func:`detect`, also returning the intermediate images (Fig 11)."""
+    """Like :func:`detect`, also returning the intermediate images (Fig 11).
+
+    Parameters
+    ----------
+    frame : ndarray, shape (h, w) or (h, w, 3)
+        Grey or BGR image, uint8 or float.
+    params : DetectorParams, optional
+        Detector parameters (default ``DetectorParams()``).
+    prediction : array_like, shape (2,), optional
+        Predicted centre, px; restricts the search to a window around it.
+    roi : tuple of 4 int, optional
+        ``(x0, y0, x1, y1)`` region of interest, px.
+    polarity : str, optional
+        Overrides ``params.polarity``.
+
+    Returns
+    -------
+    detection : Detection or None
+        As :func:`detect`.
+    stages : Stages
+        The images of each stage of the chain, cropped to the searched window.
+    """
     p = _params(params, polarity)
     f = validate_frame(frame)
     out = _run(f, p, prediction, roi)
