@@ -272,11 +272,25 @@ def notebook_code_lines(path: Path) -> int:
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 
 
-@pytest.mark.xfail(strict=False, reason="notebooks are still being thinned (issue 10)")
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_is_thin(path):
     n = notebook_code_lines(path)
     assert n < 30, f"{path.relative_to(ROOT)} has {n} code lines (limit: fewer than 30)"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_has_parameters_and_no_logic(path):
+    """A ``parameters`` cell, then calls: no loops, functions or classes of its own."""
+    cells = [c for c in json.loads(path.read_text())["cells"] if c["cell_type"] == "code"]
+    tagged = [c for c in cells if "parameters" in c.get("metadata", {}).get("tags", [])]
+    assert len(tagged) == 1, f"{path.relative_to(ROOT)}: {len(tagged)} cells tagged parameters"
+    logic = (ast.For, ast.While, ast.FunctionDef, ast.ClassDef, ast.ListComp, ast.DictComp)
+    for c in cells:
+        tree = ast.parse("".join(c["source"]))
+        found = [type(n).__name__ for n in ast.walk(tree) if isinstance(n, logic)]
+        assert not found, (
+            f"{path.relative_to(ROOT)}: notebook logic {found}; move it to the library"
+        )
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
