@@ -242,3 +242,21 @@ def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path):
         )  # fmt: skip
     assert killed and res.computed_chunks == len(chunks(spec))
     pd.testing.assert_frame_equal(res.table, serial.table, check_exact=True)
+
+
+def test_mpc_runs_in_a_sweep_without_a_gain_file(tmp_path):
+    """Issue 16: the sweep takes ``kind = "mpc"`` (its documented defaults, no gain file);
+    every MPC run of the straight scene reaches the goal."""
+    spec = spec_from_mapping(
+        {
+            **SPEC,
+            "speeds": {"values": [1e-3]},
+            "disturbances": {"noise_std": [1e-6]},
+            "controllers": [{"name": "mpc", "kind": "mpc"}],
+        }
+    )
+    res = run_sweep(spec, tmp_path / "mpc", scheduler="serial", progress=False)
+    assert set(res.table["controller"]) == {"mpc"}
+    assert len(res.table) == spec.n_runs and res.table["reached"].all()
+    with pytest.raises(ParameterError, match="kind"):
+        spec_from_mapping({**SPEC, "controllers": [{"name": "x", "kind": "lqr"}]})

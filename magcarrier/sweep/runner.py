@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import os
 import time
 import warnings
@@ -138,9 +139,6 @@ def run_chunk(spec: SweepSpec, chunk: Chunk) -> pd.DataFrame:
     cell = spec.cells()[chunk.cell_index]
     scene, path = _scene_and_path(chunk.scene)
     system = _system(spec.model, cell)
-    ctrl = controller_from_gains(
-        cell.controller.kind, _gains(cell.controller.kind, cell.controller.gains), system
-    )
     strength = float(cell.value("meniscus_strength"))
     dist = Disturbances(
         meniscus=Meniscus(strength=strength) if strength != 0 else None,
@@ -151,6 +149,14 @@ def run_chunk(spec: SweepSpec, chunk: Chunk) -> pd.DataFrame:
     sampling = Sampling(
         fps=float(cell.value("fps")), latency_frames=int(cell.value("latency_frames"))
     )
+    if cell.controller.kind == "mpc":  # defaults of MPC, no time limit offline (deterministic)
+        from magcarrier.control.mpc import MPC
+
+        ctrl = MPC.for_system(system, sampling, time_limit=math.inf)
+    else:
+        ctrl = controller_from_gains(
+            cell.controller.kind, _gains(cell.controller.kind, cell.controller.gains), system
+        )
     trajs_by_speed = {
         v: Trajectory.from_path(path, speed=v) for v in {s for s, _, _ in chunk.items}
     }

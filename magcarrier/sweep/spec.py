@@ -20,7 +20,7 @@ A spec file looks like ``data/sweeps/example.toml``::
 
     [[controllers]]
     name = "pid"
-    kind = "pid"                # pid | npid | anpid
+    kind = "pid"                # pid | npid | anpid | mpc (mpc: no gain file, its defaults)
     gains = "pid_tuned.json"    # a file in data/gains or a path
 
     [disturbances]              # each key an axis, each value the list of its values
@@ -179,10 +179,10 @@ class SweepSpec:
         require(len(set(names)) == len(names), "controllers.name", names, "distinct names")
         for c in self.controllers:
             require(
-                c.kind in ("pid", "npid", "anpid"),
+                c.kind in ("pid", "npid", "anpid", "mpc"),
                 f"controllers.{c.name}.kind",
                 c.kind,
-                "pid, npid or anpid",
+                "pid, npid, anpid or mpc",
             )
         for axis, values in self.axes.items():
             require(axis in AXES, "disturbances", axis, f"one of {sorted(AXES)}")
@@ -301,7 +301,9 @@ def spec_from_mapping(d: Mapping[str, Any]) -> SweepSpec:
         kind = str(c.get("kind", ""))
         ctrls.append(
             ControllerSpec(
-                str(c.get("name", kind)), kind, str(c.get("gains", f"{kind}_tuned.json"))
+                str(c.get("name", kind)),
+                kind,
+                str(c.get("gains", "" if kind == "mpc" else f"{kind}_tuned.json")),
             )
         )
     axes = {}
