@@ -8,6 +8,7 @@ Chromium or Playwright is not installed.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import threading
 import time
@@ -164,9 +165,11 @@ def test_browser_sees_frames_and_plots_update_and_stops_the_run(tmp_path):
                 page.wait_for_function(f"+document.body.dataset.frame > {f0 + 10}", timeout=wait)
                 n_err = page.evaluate("document.getElementById('err').data[0].x.length")
                 assert n_err > 5  # the scrolling plot holds the run's rows
-                shot = Path("figures/rig_live_view.png")
+                # the README's screenshot is refreshed only on request (it is a tracked file)
+                shot = Path(os.environ.get("MAGCARRIER_SCREENSHOT", tmp_path / "live_view.png"))
                 shot.parent.mkdir(parents=True, exist_ok=True)
                 page.screenshot(path=str(shot))
+                assert shot.stat().st_size > 10_000  # a rendered page, not a blank one
                 page.click("#stop")
                 worker.join(60)
                 assert not worker.is_alive()
