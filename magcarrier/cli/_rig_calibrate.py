@@ -185,36 +185,17 @@ def _record_sim(args: argparse.Namespace, protocol: Any, meta: dict, status: Any
 def _record_hw(args: argparse.Namespace, protocol: Any, meta: dict, status: Any) -> Any:
     from dataclasses import asdict
 
-    from magcarrier.cli.rig import _check_version, _one_line, _open_link, _run_viewed, _safe_stop
+    from magcarrier.cli.rig import _open_hardware, _open_link, _run_viewed, _safe_stop
     from magcarrier.control.simulator import physical_core_factor
     from magcarrier.rig.calibration_protocol import DetectionTracker
-    from magcarrier.rig.cameras import CameraError, open_camera
     from magcarrier.rig.coil_calibration import CoilCalibration
     from magcarrier.rig.dataset import Recorder
     from magcarrier.rig.session import build_loop, rig_system
-    from magcarrier.vision.detect import detect
-    from magcarrier.vision.pixel_calibration import Calibration
 
     link = _open_link(args.port)
     camera = None
     try:
-        status_fw = link.status()
-        _check_version(status_fw)
-        try:
-            camera = open_camera(args.camera, fps=args.fps)
-            first = camera.read(2.0)
-        except CameraError as err:
-            raise CommandError(f"camera {args.camera}: {_one_line(err)}") from None
-        if first is None:
-            raise CommandError(f"camera {args.camera}: no frame")
-        det = detect(first.image)
-        if det is None:
-            raise CommandError("no particle in view: check focus, illumination and the ROI")
-        h, w = first.image.shape[:2]
-        if args.pixel_size:
-            cal = Calibration(pixel_size=args.pixel_size, width=w, height=h)
-        else:
-            cal = Calibration.from_particle(det.radius, width=w, height=h)
+        status_fw, camera, _, cal, pixel_source = _open_hardware(args, link)
         coils = CoilCalibration.from_spec()
         system = rig_system()
         traj, controller, config = _loop_parts(protocol)
@@ -224,7 +205,7 @@ def _record_hw(args: argparse.Namespace, protocol: Any, meta: dict, status: Any)
             "firmware_version": f"{status_fw.version[0]}.{status_fw.version[1]}",
             "camera": camera.info(),
             "calibration": asdict(cal),
-            "pixel_size_from": "--pixel-size" if args.pixel_size else "particle radius",
+            "pixel_size_source": pixel_source,
             "coils": coils.to_dict(),
             "model": {"core_factor": physical_core_factor()},
         }

@@ -580,22 +580,43 @@ def _run_sim(args, trajectory, controller, config, name, meta, status_line):
         rig.close()
 
 
-def _run_hw(args, trajectory, controller, config, name, meta, status_line):
-    from dataclasses import asdict
+def _open_hardware(args: argparse.Namespace, link: Any) -> tuple[Any, Any, Any, Any, str]:
+    """Check the firmware, open the camera, take its first frame and the pixel calibration.
 
+    Shared by ``rig run`` and ``rig calibrate`` on the real rig. Without ``--pixel-size`` the
+    pixel size comes from the detected particle and a warning says so.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``camera``, ``fps`` and ``pixel_size`` (m/px or None).
+    link : FirmwareLink
+        The open link.
+
+    Returns
+    -------
+    status, camera, first, calibration, pixel_source
+        The firmware STATUS, the open camera, its first frame, the
+        :class:`~magcarrier.vision.pixel_calibration.Calibration` and where its pixel size
+        came from (for ``meta.json``).
+
+    Raises
+    ------
+    CommandError
+        When the camera gives no frame or no particle is in view (the camera is closed).
+    """
     from magcarrier.rig.cameras import CameraError, open_camera
-    from magcarrier.rig.coil_calibration import CoilCalibration
-    from magcarrier.rig.session import build_loop, rig_system, rig_tracker
     from magcarrier.vision.detect import detect
     from magcarrier.vision.pixel_calibration import Calibration
 
-    link = _open_link(args.port)
-    camera = None
+    status = link.status()
+    _check_version(status)
     try:
-        status = link.status()
-        _check_version(status)
+        camera = open_camera(args.camera, fps=args.fps)
+    except CameraError as err:
+        raise CommandError(f"camera {args.camera}: {_one_line(err)}") from None
+    try:
         try:
-            camera = open_camera(args.camera, fps=args.fps)
             first = camera.read(2.0)
         except CameraError as err:
             raise CommandError(f"camera {args.camera}: {_one_line(err)}") from None
@@ -604,22 +625,41 @@ def _run_hw(args, trajectory, controller, config, name, meta, status_line):
         det = detect(first.image)
         if det is None:
             raise CommandError("no particle in view: check focus, illumination and the ROI")
-        h, w = first.image.shape[:2]
-        if args.pixel_size:
-            cal = Calibration(pixel_size=args.pixel_size, width=w, height=h)
-            pixel_source = "--pixel-size"
-        else:
-            cal = Calibration.from_particle(det.radius, width=w, height=h)
-            pixel_source = (
-                "default: the detected particle's radius "
-                f"({det.radius:.2f} px) and its nominal diameter"
-            )
-            print(
-                f"warning: no --pixel-size given: {cal.pixel_size * 1e6:.3f} µm/px from the "
-                f"detected particle ({det.radius:.2f} px radius, nominal diameter); give "
-                "--pixel-size M_PER_PX from a calibration target for measured positions",
-                file=sys.stderr,
-            )
+    except BaseException:
+        camera.close()
+        raise
+    h, w = first.image.shape[:2]
+    if args.pixel_size:
+        return (
+            status,
+            camera,
+            first,
+            Calibration(pixel_size=args.pixel_size, width=w, height=h),
+            "--pixel-size",
+        )
+    cal = Calibration.from_particle(det.radius, width=w, height=h)
+    print(
+        f"warning: no --pixel-size given: {cal.pixel_size * 1e6:.3f} µm/px from the "
+        f"detected particle ({det.radius:.2f} px radius, nominal diameter); give "
+        "--pixel-size M_PER_PX from a calibration target for measured positions",
+        file=sys.stderr,
+    )
+    source = (
+        f"default: the detected particle's radius ({det.radius:.2f} px) and its nominal diameter"
+    )
+    return status, camera, first, cal, source
+
+
+def _run_hw(args, trajectory, controller, config, name, meta, status_line):
+    from dataclasses import asdict
+
+    from magcarrier.rig.coil_calibration import CoilCalibration
+    from magcarrier.rig.session import build_loop, rig_system, rig_tracker
+
+    link = _open_link(args.port)
+    camera = None
+    try:
+        status, camera, first, cal, pixel_source = _open_hardware(args, link)
         coils = CoilCalibration.from_spec()
         calibration = _load_calibration(args.calibration)  # issue 14 (H14)
         delay = 0
