@@ -10,6 +10,7 @@ from magcarrier.cli import main
 from magcarrier.planning.scene import scene_path
 
 KEYS = {
+    "gains",
     "ise_x_mm2s",
     "ise_y_mm2s",
     "sse_um",

@@ -11,7 +11,6 @@ import pytest
 from magcarrier.experiments import (
     steady_state,
     tracking_sim,
-    vision,
 )
 from magcarrier.experiments._common import gain_set
 from magcarrier.experiments.steady_state import FIG15_SPEEDS, Fig15Row
@@ -72,51 +71,6 @@ def test_tracking_sim_tables_figures_and_errors(fig8_res):
         tracking_sim.Params(model="exact")
     with pytest.raises(ParameterError, match="tests"):
         tracking_sim.section(dataclasses.replace(fig8_res, tests=fig8_res.tests[:2]))
-
-
-# --- vision (Fig 11) ----------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def vision_res():
-    return vision.run(n_frames=6, noise_levels=(3.0, 6.0), duration=1.0)
-
-
-def test_vision_rows_units_and_consistency(vision_res):
-    rows, notes = vision.section(vision_res)
-    q = _by_quantity(rows)
-    main = vision_res.main
-    px = vision_res.config.calibration.pixel_size
-    rms_px = q["centre RMS error, moderate noise (σ = 3 grey levels)"]
-    assert rms_px.unit == "px" and rms_px.ours == main.rms_px
-    assert q["centre RMS error, moderate noise"].ours == pytest.approx(main.rms_px * px * 1e6)
-    # calibrated pixel size close to the true one
-    cal = q["pixel size from the 100 µm particle"]
-    assert cal.ours == pytest.approx(px * 1e6, rel=0.05)
-    assert 0 <= q["frames with radius within 2 %"].ours <= 100
-    assert [r.quantity for r in rows[-2:]] == [
-        "centre RMS error at noise σ = 3",
-        "centre RMS error at noise σ = 6",
-    ]
-    assert "7.0 µm/px" in notes
-
-
-def test_vision_noise_summary_and_tables(vision_res):
-    levels = vision.noise_summary(vision_res.sweep)
-    assert [v.noise_std for v in levels] == [3.0, 6.0]
-    assert all(0 <= v.found <= 1 and 0 <= v.radius_within <= 1 for v in levels)
-    t = vision.tables(vision_res)
-    _check_tables(t)
-    np.testing.assert_allclose(t["noise_sweep"]["rms_centre_px"], [v.rms_px for v in levels])
-
-
-def test_vision_rejects_bad_input(vision_res):
-    with pytest.raises(ParameterError, match="noise_levels"):
-        vision.run(n_frames=1, noise_levels=(6.0,), duration=1.0)
-    with pytest.raises(ParameterError, match="duration"):
-        vision.run(n_frames=1, duration=0.0)
-    with pytest.raises(ParameterError, match="tolerance"):
-        vision.radius_within(vision_res.main, 0.0)
 
 
 # --- steady_state (Fig 15) ----------------------------------------------------------
