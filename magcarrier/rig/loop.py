@@ -67,6 +67,7 @@ from numpy.typing import NDArray
 from magcarrier.rig.cameras import Camera, Frame
 from magcarrier.rig.coil_calibration import CoilCalibration
 from magcarrier.rig.dataset import Recorder
+from magcarrier.rig.link import LinkError
 from magcarrier.validation import require_positive
 from magcarrier.vision.pixel_calibration import require_point
 
@@ -704,6 +705,8 @@ class ControlLoop:
             outcome = "terminated"
         except BaseException as err:
             outcome, error = "aborted", err
+            if isinstance(err, LinkError):  # the link died (NakError included): on record too
+                self._event(run, "link_error", " ".join(f"run aborted: {err}".split()))
         coils_off = self._coils_off()
         self._final_status(run)
         if outcome == "reached" and run.coils_went_off:
