@@ -284,3 +284,18 @@ def test_fig13_shipped_runs_and_plot_errors():
         plot_fig13_rig_tracking([])
     with pytest.raises(ValueError, match="at least one run"):
         plot_fig13_gains([])
+
+
+def test_fig13_says_when_an_adaptive_controller_acts_as_a_fixed_gain_pi():
+    """The Fig 13 text calls the A-NPID static only when its gains stay within 5 %."""
+    from types import SimpleNamespace
+
+    from magcarrier.experiments.rig_tracking import _gain_sentence
+
+    t = np.linspace(0, 1, 50)
+    still = SimpleNamespace(controller="ANPID", rms_after=2e-6,
+                            gains={"kp": np.c_[1 + 0.01 * t, 1 + 0 * t]})  # fmt: skip
+    moving = SimpleNamespace(controller="ANPID", rms_after=2e-6,
+                             gains={"kp": np.c_[1 + 0.5 * t, 1 + 0 * t]})  # fmt: skip
+    assert "fixed-gain PI" in _gain_sentence([still]) and "2 µm RMS" in _gain_sentence([still])
+    assert "fixed-gain PI" not in _gain_sentence([moving]) and "+50 %" in _gain_sentence([moving])

@@ -616,9 +616,14 @@ def _run_rows(r: RunAnalysis, tag: str, band: float) -> list[Row]:
     return rows
 
 
+#: Below this largest gain motion (% of its start) a run's adaptive controller is called static.
+STATIC_GAINS_PERCENT = 5.0
+
+
 def _gain_sentence(runs: Sequence[RunAnalysis]) -> str:
     """How far the recorded gains moved from their start over ``runs`` (% range per gain)."""
     parts = []
+    widest = 0.0
     for g in ("kp", "ki", "kd"):
         rel = []
         for r in runs:
@@ -631,12 +636,22 @@ def _gain_sentence(runs: Sequence[RunAnalysis]) -> str:
             hi = max(float(np.nanmax(x)) for x in rel)
             if hi - lo > 1e-9:
                 parts.append(f"{g} {lo:+.2g} to {hi:+.2g} %")
+                widest = max(widest, abs(lo), abs(hi))
     if not parts:
         return ""
     kinds = "/".join(sorted({r.controller for r in runs}))
-    return (
+    text = (
         f"The {kinds} gains move from their start by " + ", ".join(parts) + " (`fig13_gains.png`)"
     )
+    if widest < STATIC_GAINS_PERCENT:
+        rms = max(r.rms_after for r in runs) * M_TO_UM
+        text += (
+            f"; with every gain within {widest:.2g} % of its start this controller acts as the fixed-gain "
+            f"PI it starts as: its error after the start transient (at most {rms:.2g} µm RMS) leaves the "
+            "MIT rule, whose updates are proportional to the error, almost nothing to adapt to; the gains "
+            "move where the error is larger (adaptation study, `fig15b`)"
+        )
+    return text
 
 
 def _notes(res: Result) -> str:
