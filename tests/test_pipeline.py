@@ -73,3 +73,14 @@ def test_publish_anchors_relative_out_dir_at_the_repository_root(tmp_path, monke
     out = pub.publish(exp, None, "figures/xx", "k", "title")
     assert out["section"] == tmp_path / "figures" / "xx" / "report.json"
     assert (tmp_path / "figures" / "xx" / "t.csv").is_file()
+
+
+def test_report_preamble_keeps_the_times_of_notebooks_not_rerun(tmp_path):
+    from magcarrier.reporting.pipeline import _merge_times
+
+    for stem in ("01_a", "02_b"):
+        (tmp_path / stem).mkdir()
+        (tmp_path / stem / "report.json").write_text("{}")
+    assert _merge_times(tmp_path, {"01_a": 1.0, "02_b": 2.0}, False) == {"01_a": 1.0, "02_b": 2.0}
+    assert _merge_times(tmp_path, {"02_b": 5.0}, False) == {"01_a": 1.0, "02_b": 5.0}
+    assert _merge_times(tmp_path, {"02_b": 0.5}, True) == {"02_b": 0.5}  # quick never mixes

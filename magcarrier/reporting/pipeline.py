@@ -11,6 +11,7 @@ the run with a non-zero exit code and names the notebook and the cell.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -148,9 +149,33 @@ def run_all(
             )
             raise SystemExit(1) from None
         print(f"[magcarrier]   done in {times[nb.stem]:.1f} s", flush=True)
-    report = build_report(out, preamble=_preamble(times, quick))
+    report = build_report(out, preamble=_preamble(_merge_times(out, times, quick), quick))
     print(f"[magcarrier] report: {report}")
     return times
+
+
+def _merge_times(out: Path, times: dict[str, float], quick: bool) -> dict[str, float]:
+    """Wall times of this run merged into those kept from earlier runs in ``out``.
+
+    ``--only`` re-runs a few notebooks; the report's preamble still lists every notebook's
+    latest time (``out/notebook_times.json``, written atomically). A quick run and a full
+    run never mix: the file records which it was.
+    """
+    from magcarrier.artifacts import write_json_atomic
+
+    file = out / "notebook_times.json"
+    kept: dict[str, float] = {}
+    if file.is_file():
+        try:
+            d = json.loads(file.read_text())
+            if isinstance(d, dict) and d.get("quick") == quick:
+                kept = {k: float(v) for k, v in d.get("times", {}).items()}
+        except (json.JSONDecodeError, TypeError, ValueError):
+            kept = {}
+    present = {p.parent.name for p in out.glob("*/report.json")}
+    merged = {k: v for k, v in {**kept, **times}.items() if k in present or k in times}
+    write_json_atomic(file, {"quick": quick, "times": dict(sorted(merged.items()))})
+    return dict(sorted(merged.items()))
 
 
 def _preamble(times: dict[str, float], quick: bool) -> str:
