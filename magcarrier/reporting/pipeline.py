@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -42,7 +43,7 @@ def run_notebook(
     notebook : Path
         The stored notebook (without outputs, with a ``parameters`` cell).
     out_dir : Path
-        Its output folder, passed as the ``out_dir`` parameter (created).
+        Its output folder, passed as the ``out_dir`` parameter (created; emptied first).
     kernel : str
         Jupyter kernel name.
     quick : bool
@@ -66,6 +67,8 @@ def run_notebook(
     """
     import papermill as pm
 
+    if out_dir.is_dir():  # a build output: no file of an earlier run survives beside the new ones
+        shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     executed_dir.mkdir(parents=True, exist_ok=True)
     params = {"out_dir": str(out_dir.resolve()), "quick": bool(quick), **(extra or {})}
