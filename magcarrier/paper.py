@@ -22,7 +22,11 @@ Units puzzle of Eq 9 and of ``b`` (§2.2, §2.5), resolved in this package:
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only: this module imports nothing at run time
+    import numpy as np
+    from numpy.typing import NDArray
 
 __all__ = [
     "B_CONSTANT_PAPER",
@@ -96,8 +100,8 @@ PAPER_SPEEDS: dict[str, float] = {
 """Average speeds used in the paper (m/s): simulation (Fig 8A, 8B), experiment (Fig 13A–C)."""
 
 
-def eq9_paper(x: float) -> float:
-    """Eq 9 as printed, converted to SI: ``x`` in m, returns T²/m."""
+def eq9_paper(x: float | NDArray[np.float64]) -> float | NDArray[np.float64]:
+    """Eq 9 as printed, converted to SI: ``x`` in m (scalar or array), returns T²/m."""
     xm = x * 1e3
     c3, c2, c1, c0 = EQ9_COEFFS_PAPER
     return (((c3 * xm + c2) * xm + c1) * xm + c0) * EQ9_UNIT_SI

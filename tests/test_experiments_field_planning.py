@@ -20,19 +20,8 @@ from magcarrier.physics.eq9_fit import FitRange, axial_db2_dx
 from magcarrier.physics.particle import Particle
 from magcarrier.planning.scene import scene_path
 from magcarrier.reporting.publish import publish
-from magcarrier.reporting.report import Row
 from magcarrier.validation import ParameterError
-
-
-def _by_quantity(rows: list[Row]) -> dict[str, Row]:
-    return {r.quantity: r for r in rows}
-
-
-def _check_tables(tables: dict) -> None:
-    for name, cols in tables.items():
-        lengths = {len(np.asarray(v)) for v in cols.values()}
-        assert len(lengths) == 1, (name, lengths)
-
+from tests._report_helpers import by_quantity, check_tables
 
 # --- coil_field (Fig 3) -------------------------------------------------------------
 
@@ -44,7 +33,7 @@ def coil_res():
 
 def test_coil_field_rows_follow_eq8_and_scale_with_current_squared(coil_res):
     rows, notes = coil_field.section(coil_res)
-    q = _by_quantity(rows)
+    q = by_quantity(rows)
     coil = Coil()
     b15 = float(coil.axial_field(np.array([paper.B_DISTANCE]), 0.8)[0])
     # exact loop sum on the axis = Eq 8 (independent implementation, closed-form loop sum)
@@ -69,8 +58,8 @@ def test_coil_field_notes_follow_the_coil():
     res = coil_field.run(coil_field.Params(coil=coil, current=1.2, n_axis=11, n_grid=5))
     rows, notes = coil_field.section(res)
     assert "μr = 50" in notes and "700 loops" in notes and f"i = 1…{coil.n_axial}" in notes
-    assert "B at 15 mm, 1.2 A" in _by_quantity(rows)
-    assert "1.44 × the 1 A value" in _by_quantity(rows)["∂(B²)/∂x at 15 mm, 1.2 A"].note
+    assert "B at 15 mm, 1.2 A" in by_quantity(rows)
+    assert "1.44 × the 1 A value" in by_quantity(rows)["∂(B²)/∂x at 15 mm, 1.2 A"].note
 
 
 def test_coil_field_table_units_and_figure(coil_res, tmp_path):
@@ -117,13 +106,13 @@ def test_curve_fit_rows_carry_the_papers_coefficients_and_b(fit_res):
     np.testing.assert_allclose([r.ours for r in coeff], fit.coeffs_paper_units)
     # the paper's Eq 9 is ≈ 1.2× ours (the note says so): ratio of the leading terms
     assert 1 / 1.35 < coeff[0].ratio < 1 / 1.1
-    q = _by_quantity(rows)
+    q = by_quantity(rows)
     assert q["b at 15 mm"].paper == paper.b_constant("paper")
     assert q["b at 15 mm"].ours == paper.b_constant("si")
     assert "0–30 mm" in q["R² of the cubic"].note and "31 samples" in q["R² of the cubic"].note
     assert "mT²/mm" in notes and "28 T²/m" in notes
     t = curve_fit.tables(fit_res)
-    _check_tables(t)
+    check_tables(t)
     np.testing.assert_allclose(t["fig04_samples"]["residual_T2_per_m"], t["fig04_samples"]["dB2_dx_T2_per_m"] - t["fig04_samples"]["fit_T2_per_m"], atol=1e-9)  # fmt: skip
     assert list(curve_fit.figures(fit_res)) == ["fig04_curve_fit"]
 
@@ -133,7 +122,7 @@ def test_curve_fit_b_is_the_mean_of_eq9_over_10_to_20_mm(fit_res):
     c = np.polyint(paper.EQ9_COEFFS_PAPER)
     mean = (np.polyval(c, 20.0) - np.polyval(c, 10.0)) / 10.0 * paper.EQ9_UNIT_SI
     assert fit_res.eq9_mean == pytest.approx(mean, rel=1e-6)
-    row = _by_quantity(curve_fit.section(fit_res)[0])["b vs the mean of Eq 9 over 10–20 mm"]
+    row = by_quantity(curve_fit.section(fit_res)[0])["b vs the mean of Eq 9 over 10–20 mm"]
     assert row.ours == pytest.approx(27.32, abs=0.01) and row.paper == 28.0
     # the root of Eq 9 closes the fitted range
     assert np.polyval(paper.EQ9_COEFFS_PAPER, fit_res.eq9_root * 1e3) == pytest.approx(0, abs=1e-6)
@@ -163,7 +152,7 @@ def test_force_maps_core_rows_obey_stokes_and_the_square_of_the_current(maps_res
     speed_rows = [r for r in rows if r.quantity.startswith("terminal speed")]
     assert {r.paper for r in speed_rows} == {paper.SPEED_BOUND * 1e3}
     assert all(r.unit == "mm/s" for r in speed_rows)
-    assert _by_quantity(rows)["core factor B/B_air at 15 mm"].paper == 100.0
+    assert by_quantity(rows)["core factor B/B_air at 15 mm"].paper == 100.0
     assert "μr = 100" in notes
     # the notes quote the computed demagnetising factor and speeds
     assert f"N = {maps_res.core.demagnetising_factor:.3f}" in notes
@@ -190,7 +179,7 @@ def test_force_maps_symmetry_and_departure(maps_res):
     for mx, med in maps_res.departure.values():
         assert 0 <= med <= mx
     t = force_maps.tables(maps_res)
-    _check_tables(t)
+    check_tables(t)
     assert len(t["fig04b_maps_roi"]["x_mm"]) == 81
     assert set(force_maps.figures(maps_res)) == {
         "fig04b_maps_reservoir", "fig04b_maps_roi", "fig04b_model_departure", "fig04b_core_factor"
@@ -224,7 +213,7 @@ def plan_res():
 
 def test_planning_rows(plan_res):
     rows, notes = planning.section(plan_res)
-    q = _by_quantity(rows)
+    q = by_quantity(rows)
     assert q["status"].ours == "reached"
     assert not any("duration ratio" in k for k in q)  # no input reported as a result
     assert q["path length"].ours == pytest.approx(plan_res.result.length * 1e3)
@@ -241,7 +230,7 @@ def test_planning_takes_a_scene_file_and_tables(plan_res):
     res = planning.run(planning.Params(scene=scene_path("straight"), repeats=1, n_grid=5))
     assert res.scene.name == "straight" and "`straight`" in planning.section(res)[1]
     t = planning.tables(plan_res)
-    _check_tables(t)
+    check_tables(t)
     assert len(t["fig06a_repulsive_potential"]["x_mm"]) == 25
     ref = t["reference_trajectories"]
     np.testing.assert_allclose(

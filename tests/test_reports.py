@@ -15,19 +15,8 @@ from magcarrier.experiments import (
 from magcarrier.experiments._common import gain_set
 from magcarrier.experiments.steady_state import FIG15_SPEEDS, Fig15Row
 from magcarrier.paper import FIG8_PAPER_ISE, FIG15_PAPER_SSE_UM
-from magcarrier.reporting.report import Row
 from magcarrier.validation import ParameterError
-
-
-def _by_quantity(rows: list[Row]) -> dict[str, Row]:
-    return {r.quantity: r for r in rows}
-
-
-def _check_tables(tables: dict) -> None:
-    for name, cols in tables.items():
-        lengths = {len(np.asarray(v)) for v in cols.values()}
-        assert len(lengths) == 1, (name, lengths)
-
+from tests._report_helpers import by_quantity, check_tables
 
 # --- tracking_sim (Fig 8) -----------------------------------------------------------
 
@@ -39,7 +28,7 @@ def fig8_res():
 
 def test_tracking_sim_rows_carry_the_papers_ise(fig8_res):
     rows, notes = tracking_sim.section(fig8_res)
-    q = _by_quantity(rows)
+    q = by_quantity(rows)
     tests = fig8_res.tests
     for t in tests:
         s = t.metrics.summary()
@@ -61,7 +50,7 @@ def test_tracking_sim_rows_carry_the_papers_ise(fig8_res):
 def test_tracking_sim_tables_figures_and_errors(fig8_res):
     t = tracking_sim.tables(fig8_res)
     assert sorted(t) == ["fig08_A", "fig08_B", "fig08_C"]
-    _check_tables(t)
+    check_tables(t)
     np.testing.assert_allclose(
         t["fig08_A"]["kp_x"] * fig8_res.scale, fig8_res.tests[0].result.gains["kp"][:, 0, 0]
     )
@@ -138,7 +127,7 @@ def test_steady_state_tables_and_figures(steady_res):
     assert sorted(figs) == ["fig15_gains", "fig15_gains_normalized", "fig15_sse", "fig15_tracks"]
     t = steady_state.tables(steady_res)
     assert sorted(t) == ["fig15_sse"]  # the side studies run only in the full run
-    _check_tables(t)
+    check_tables(t)
     n = sum(len(r.speeds) for r in steady_res.rows)
     assert len(t["fig15_sse"]["sse_um"]) == n
     np.testing.assert_allclose(np.unique(t["fig15_sse"]["speed_um_per_s"]), [58.0])

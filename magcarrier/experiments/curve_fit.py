@@ -96,11 +96,6 @@ class Result:
     ratio_range: tuple[float, float]
 
 
-def _eq9_si(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The paper's Eq 9 at ``x`` (m), read in mT²/mm, converted to T²/m."""
-    return np.polyval(paper.EQ9_COEFFS_PAPER, np.asarray(x) * 1e3) * paper.EQ9_UNIT_SI
-
-
 def run(params: Params | None = None) -> Result:
     """Fit Eq 8 with a cubic and evaluate Eq 8, Eq 9 and b where the paper does.
 
@@ -130,10 +125,10 @@ def run(params: Params | None = None) -> Result:
         params=p,
         fit=fit,
         eq8_at_b=float(axial_db2_dx(p.coil, xb)[0]),
-        eq9_at_b=float(_eq9_si(xb)[0]),
+        eq9_at_b=float(paper.eq9_paper(paper.B_DISTANCE)),
         eq9_root=float(pos[0] * 1e-3) if pos.size else float("nan"),
         eq9_mean=paper.eq9_mean(*p.b_mean_range),
-        ratio_paper_ours=_eq9_si(fit.x[strong]) / fit(fit.x[strong]),
+        ratio_paper_ours=paper.eq9_paper(fit.x[strong]) / fit(fit.x[strong]),
         ratio_range=(float(fit.x[strong][0]), float(fit.x[strong][-1])),
     )
 
