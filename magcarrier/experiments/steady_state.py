@@ -963,7 +963,7 @@ not in the paper), same initial gains: {rng(pm[("hand_normalized", "anpid")])} (
 What the adaptation does (`fig15_gains_normalized.png`, 35 µm/s): k_i rises from {hand["ki"]:g} to {ki_end:.2g}/s² ({ki_end / hand["ki"]:.0f}x) and the
 loop ends as a much faster PI loop; k_p does *not* settle but chatters between 0 and its bound during the approach (at a
 bound {kp_bound:.0%} of the time: the sign of e_m·σ_p keeps flipping, and the normalised step is large); on a rig that chatter
-would be visible as jerky motion. The SSE is robust to γ and α (row below). So with a *working* adaptation the
+would be visible as jerky motion. Its SSE against γ and α is in the rows below. So with a *working* adaptation the
 direction of the paper's claim is reproduced (PID/A-NPID ratio {gap}, the PID's SSE growing with the speed); the
 normalised A-NPID's SSE is below the hand PID's at every speed in {holds}. But the gap is {gap}, not the
 paper's {psse["pid"]:g}/{psse["anpid"]:g} ≈ {psse["pid"] / psse["anpid"]:.0f}x, and it is *mostly not a meniscus effect*: without the meniscus the same PID still sits at {rng(pm_off[("hand", "pid")])}, because
@@ -975,13 +975,13 @@ normalised A-NPID in {runaway("hand", "pid", "hand_normalized", "anpid")}. Other
 {worst("tuned", "pid", "tuned", "anpid")}, of the hand PID and normalised A-NPID {worst("hand", "pid", "hand_normalized", "anpid")}.
 
 **Actuator quantisation.** With the paper's μr = 100 the plant gain is ≈ {k_paper:.2g} m/s per A, so one 8-bit PWM step ({step * 1e3:.2g} mA) is
-≈ {k_paper * step * 1e3:.2g} mm/s: every controller hunts between levels with an SSE of hundreds of µm (the adaptive one no better). At the
+≈ {k_paper * step * 1e3:.2g} mm/s: every controller hunts between levels (the SSE of the 8-bit PWM rows; the adaptive one no better). At the
 physically estimated core factor (≈ {cf:.2g}x, `magcarrier.physics.iron_core`) a step is ≈ {k_paper * step * (cf / 100) ** 2 * 1e6:.2g} µm/s and harmless.
 
 **What the paper's gap (PID ≈ 150 µm, A-NPID ≈ 4 µm) would need.** In our model a fixed-gain PID with working integral
 action cannot keep 150 µm at a static load; it can lag that much behind a load that keeps growing as it arrives. The rows
 "meniscus x…" (`gap_conditions`) show the two ways to get there while the normalised A-NPID, started from the same gains,
-stays at ≈ 1 µm: (i) a PID integrator ≈ {hand["ki"] / min(GAP_KIS):.0f}x slower than our hand gains (k_i = {min(GAP_KIS):g}/s² with k_p = {hand["kp"]:g}/s: PID
+stays at {rng(pm[("hand_normalized", "anpid")])} with the meniscus on: (i) a PID integrator ≈ {hand["ki"] / min(GAP_KIS):.0f}x slower than our hand gains (k_i = {min(GAP_KIS):g}/s² with k_p = {hand["kp"]:g}/s: PID
 {_gap_txt(gap_rows, 1.0, min(GAP_KIS))}), i.e. initial gains that are poor for the wall, or an observation window shorter than the PID's settling
 time; (ii) a meniscus load ≈ {max(GAP_STRENGTHS):g}x ours near the goal (PID {_gap_txt(gap_rows, max(GAP_STRENGTHS), hand["ki"])}), e.g. a lower contact angle, a goal
 closer to the contact line, or a steeper ("sudden") inclination than the capillary profile; (iii) a non-smooth force the integrator cannot follow, e.g. pinning/stick–slip of the floating
