@@ -567,3 +567,82 @@ def test_simulated_rig_defaults_are_the_physical_rig():
     ]
     assert volts == [15.0] and sim_coils().supply_voltage == volts[0]
     assert 5.0 < physical_core_factor() < 6.5
+
+
+# -- STATUS polls off the control thread ---------------------------------------------------
+
+
+class BlockingStatusLink(FakeLink):
+    """A link whose STATUS reply never comes while ``release`` is unset (a hung poll)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        import threading
+
+        self.release = threading.Event()
+        self.polls = 0
+        self.threads: set[str] = set()
+
+    def status(self):
+        import threading
+
+        self.polls += 1
+        self.threads.add(threading.current_thread().name)
+        if self.polls > 1:  # the first (before the run) answers; the next ones hang
+            self.release.wait(30)
+        return SimpleNamespace(uptime_s=float(self.polls), watchdog_trips=0, bad_frames=0,
+                               flags=0, reset_cause=1, watchdog_timeout_s=0.2)  # fmt: skip
+
+
+def test_a_hung_status_poll_never_holds_the_control_thread(tmp_path):
+    import threading
+
+    link = BlockingStatusLink()
+    link.timeout = 0.05  # the loop waits this (+0.5 s) for the poll in flight at the end
+    cfg = LoopConfig(goal_tolerance=5e-6, settle_s=0.2, timeout_after_end_s=3.0,
+                     status_period_s=1e-3)  # fmt: skip
+    res = _build(tmp_path, link=link, config=cfg)[0].run()
+    link.release.set()
+    # on the control thread the second poll would have blocked the run for 30 s
+    assert res.outcome == "reached" and res.frames > 30
+    assert link.polls == 2 and res.summary["status_polls"] == 0  # no final poll after a hung one
+    assert link.threads == {threading.current_thread().name, "status-poll"}
+
+
+def test_status_poller_hands_back_answers_and_errors_one_at_a_time():
+    import threading
+
+    from magcarrier.rig.loop import StatusPoller
+
+    gate, calls = threading.Event(), []
+
+    def poll():
+        calls.append(1)
+        gate.wait(5)
+        if len(calls) == 2:
+            raise OSError("no reply")
+        return len(calls)
+
+    p = StatusPoller(poll)
+    assert p.take() is None and p.request()
+    assert not p.request()  # one in flight: not started again
+    gate.set()
+    assert p.close(5) == (1, None) and len(calls) == 1
+    p2 = StatusPoller(poll)
+    assert p2.request()
+    answer = p2.close(5)
+    assert answer[0] is None and isinstance(answer[1], OSError)
+    assert not p2.request()  # closed
+
+
+def test_status_answers_are_recorded_at_a_later_frame(tmp_path):
+    from tests.test_hardening_loop import StatusLink
+
+    link = StatusLink(trip_at=(10,))
+    cfg = LoopConfig(goal_tolerance=5e-6, settle_s=0.2, timeout_after_end_s=3.0,
+                     status_period_s=1e-3)  # fmt: skip
+    res = _build(tmp_path, link=link, config=cfg)[0].run()
+    ds = load(res.path)
+    (trip,) = [e for e in ds.events if e["kind"] == "watchdog_trip"]
+    assert trip["frame_index"] >= 9  # SET 10 is frame 9's: its poll answers later
+    assert res.summary["status_polls"] == link.polls - 1 >= 3  # all but the one before the run

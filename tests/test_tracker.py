@@ -22,6 +22,19 @@ def test_process_noise_is_the_piecewise_white_acceleration_closed_form():
     np.testing.assert_allclose(tr.transition(dt)[0], [1.0, dt, 0.0, 0.0])
 
 
+@pytest.mark.parametrize("dt", [1e-4, 1 / 30, 0.0517, 0.4])
+def test_process_noise_and_transition_equal_filterpys_and_krons(dt):
+    from filterpy.common import Q_discrete_white_noise
+
+    tr = Tracker(TrackerParams(accel_std=2e-3))
+    q = Q_discrete_white_noise(dim=2, dt=dt, var=4e-6, block_size=2)
+    np.testing.assert_allclose(tr.process_noise(dt), q, rtol=1e-12, atol=0)
+    f = np.kron(np.eye(2), np.array([[1.0, dt], [0.0, 1.0]]))
+    np.testing.assert_array_equal(tr.transition(dt), f)
+    b = np.kron(np.eye(2), np.array([[dt], [0.0]]))
+    np.testing.assert_array_equal(tr._drive(dt), b)
+
+
 def test_exact_measurements_of_a_straight_line_give_its_velocity():
     t, pos = _line()
     tr = Tracker(TrackerParams(measurement_std=1e-9))

@@ -35,6 +35,10 @@ further apart than the firmware's watchdog timeout: two SETs more than that apar
 and every
 ``LoopConfig.status_period_s`` polls the firmware's STATUS: a rise of its
 watchdog-trip or bad-frame counters, or a drop of its uptime (a reset), is an event.
+The poll runs in a thread of its own (:class:`StatusPoller`), asked for right after a
+frame's SET, when the board and the serial line are idle until the next frame; its
+answer is taken at a later frame. The control thread never waits for a STATUS reply
+(at worst a SET queues behind a poll still in flight, for one reply timeout).
 Events go to the dataset's events table (:data:`magcarrier.rig.dataset.EVENT_COLUMNS`)
 with the frame's time, and their counts per kind into the summary.
 
@@ -78,6 +82,7 @@ __all__ = [
     "Estimate",
     "LoopConfig",
     "LoopResult",
+    "StatusPoller",
     "Terminated",
     "latency_summary",
     "stop_on_signals",
@@ -213,6 +218,72 @@ def _poller(link: Any) -> Callable[[], Any] | None:
     except (TypeError, ValueError):
         takes_retries = False
     return functools.partial(status, retries=0) if takes_retries else status
+
+
+class StatusPoller:
+    """Firmware STATUS polls in a thread of their own, off the control path.
+
+    The control thread calls :meth:`request` (returns at once; ignored while a poll is in
+    flight) and, at later frames, :meth:`take` (the finished poll's answer, or ``None``).
+
+    Parameters
+    ----------
+    poll : callable
+        ``poll() -> Status``; may raise (the exception is handed back by :meth:`take`).
+    """
+
+    def __init__(self, poll: Callable[[], Any]) -> None:
+        self._poll = poll
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._idle = threading.Event()
+        self._idle.set()
+        self._result: tuple[Any, BaseException | None] | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._serve, name="status-poll", daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        while True:
+            self._wake.wait()
+            self._wake.clear()
+            if self._closed:
+                return
+            try:
+                out: tuple[Any, BaseException | None] = (self._poll(), None)
+            except Exception as err:
+                out = (None, err)
+            with self._lock:
+                self._result = out
+            self._idle.set()
+
+    def request(self) -> bool:
+        """Start a poll unless one is in flight or its answer not yet taken; True if started."""
+        with self._lock:
+            if not self._idle.is_set() or self._result is not None or self._closed:
+                return False
+            self._idle.clear()
+        self._wake.set()
+        return True
+
+    def take(self) -> tuple[Any, BaseException | None] | None:
+        """The finished poll's ``(status, None)`` or ``(None, error)``; ``None`` if none."""
+        with self._lock:
+            out, self._result = self._result, None
+        return out
+
+    @property
+    def in_flight(self) -> bool:
+        """Whether a poll was started and has not answered yet."""
+        return not self._idle.is_set()
+
+    def close(self, timeout_s: float = 1.0) -> tuple[Any, BaseException | None] | None:
+        """Wait up to ``timeout_s`` s for a poll in flight, stop the thread; its answer, if any."""
+        self._idle.wait(timeout_s)
+        self._closed = True
+        self._wake.set()
+        self._thread.join(timeout_s)
+        return self.take()
 
 
 def _status_dict(st: Any) -> dict[str, Any]:
@@ -405,6 +476,7 @@ class ControlLoop:
         self._cpu: list[float] = []
         self._period: list[float] = []
         self._status = _poller(link)
+        self._poller: StatusPoller | None = None
 
     # -- one frame, in stages -------------------------------------------------------------
     def _step(self, frame: Frame, run: _RunState) -> dict[str, Any]:
@@ -579,17 +651,22 @@ class ControlLoop:
                 f"{run.command_gap:.3f} s between two commands to the board, longer than its "
                 f"watchdog's {wd:.3f} s (the watchdog_trip events say whether it tripped)",
             )
-        now = time.monotonic()
-        if self._status is None or now - run.polled < self.config.status_period_s:
+        poller = self._poller
+        if poller is None:
             return
-        run.polled = now
-        try:
-            st = self._status()
-        except Exception as err:  # the next SET reports a dead link; here, only note it
-            self._drain(run)
+        answer = poller.take()
+        if answer is not None:
+            self._polled(run, *answer)
+        now = time.monotonic()
+        if now - run.polled >= self.config.status_period_s and poller.request():
+            run.polled = now  # the poll runs while the loop waits for the next frame
+
+    def _polled(self, run: _RunState, st: Any, err: BaseException | None) -> None:
+        """Record the answer of a STATUS poll (its events, or its failure)."""
+        self._drain(run)
+        if err is not None:  # the next SET reports a dead link; here, only note it
             self._event(run, "link_error", f"STATUS poll failed: {' '.join(str(err).split())}")
             return
-        self._drain(run)
         run.polls += 1
         self._compare_status(run, st)
         run.status = st
@@ -681,6 +758,8 @@ class ControlLoop:
         outcome = "aborted"
         error: BaseException | None = None
         frames = 0
+        if self._status is not None:
+            self._poller = StatusPoller(self._status)
         try:
             with stop_on_signals():
                 while True:
@@ -740,7 +819,16 @@ class ControlLoop:
         return result
 
     def _final_status(self, run: _RunState) -> None:
-        """One last poll after STOP, so that trips since the last poll are on record."""
+        """The poll in flight, then one last poll after STOP, so that trips since the last
+        poll are on record."""
+        if self._poller is not None:
+            poller, self._poller = self._poller, None
+            answer = poller.close(self._link_timeout_s())
+            if answer is not None:
+                self._polled(run, *answer)
+            if poller.in_flight:  # the board did not answer within the timeout: no more polls
+                self._drain(run)
+                return
         self._drain(run)
         if self._status is None or run.status is None:
             return
@@ -753,6 +841,11 @@ class ControlLoop:
         run.polls += 1
         self._compare_status(run, st)
         run.status = st
+
+    def _link_timeout_s(self) -> float:
+        """Longest a STATUS poll in flight may take: the link's reply timeout (else 1 s) + 0.5 s."""
+        timeout = getattr(self.link, "timeout", None)
+        return (float(timeout) if isinstance(timeout, int | float) else 1.0) + 0.5
 
     def _coils_off(self) -> str:
         """Send STOP; return who switched the coils off (``"host"`` or ``"firmware watchdog"``)."""

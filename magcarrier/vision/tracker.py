@@ -1,9 +1,9 @@
 """Kalman tracking of the particle position (filterpy), online and offline.
 
 A constant-velocity model per axis, state ``[x, vx, y, vy]`` (m, m/s), process
-noise from :func:`filterpy.common.Q_discrete_white_noise` (piecewise-constant
-white acceleration), measurement noise ``R`` from the detector's measured
-error. Each frame carries its own timestamp, so ``dt`` varies. On a frame
+noise of piecewise-constant white acceleration (the closed form of
+:func:`filterpy.common.Q_discrete_white_noise`), measurement noise ``R`` from the
+detector's measured error. Each frame carries its own timestamp, so ``dt`` varies. On a frame
 without detection the filter only predicts (coasts). A measurement is first
 tested against the prediction with the squared Mahalanobis distance
 ``yᵀ S⁻¹ y`` (before any update) and rejected above the χ²(2) quantile of
@@ -35,7 +35,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
@@ -234,12 +233,26 @@ class Tracker:
     @staticmethod
     def transition(dt: float) -> NDArray[np.float64]:
         """Constant-velocity state transition over ``dt`` s, shape (4, 4)."""
-        f = np.array([[1.0, dt], [0.0, 1.0]])
-        return np.kron(np.eye(2), f)
+        return np.array(
+            [[1.0, dt, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, dt], [0.0, 0.0, 0.0, 1.0]]
+        )
 
     def process_noise(self, dt: float) -> NDArray[np.float64]:
-        """Process noise over ``dt`` s, shape (4, 4), (m, m/s)²."""
-        return Q_discrete_white_noise(dim=2, dt=dt, var=self.params.accel_std**2, block_size=2)
+        """Process noise over ``dt`` s, shape (4, 4), (m, m/s)².
+
+        The closed form of :func:`filterpy.common.Q_discrete_white_noise` (``dim=2``,
+        ``block_size=2``; the tests compare the two), written out because filterpy's
+        general version (``scipy.linalg.block_diag`` per call) cost more than the
+        rest of a tracker step.
+        """
+        v = self.params.accel_std**2
+        a, b, c = v * dt**4 / 4.0, v * dt**3 / 2.0, v * dt**2
+        return np.array([[a, b, 0.0, 0.0], [b, c, 0.0, 0.0], [0.0, 0.0, a, b], [0.0, 0.0, b, c]])
+
+    @staticmethod
+    def _drive(dt: float) -> NDArray[np.float64]:
+        """Control matrix (4, 2): a velocity command ``u`` moves the position by ``u·dt``."""
+        return np.array([[dt, 0.0], [0.0, 0.0], [0.0, dt], [0.0, 0.0]])
 
     def predict_position(self, t: float) -> NDArray[np.float64] | None:
         """Predicted position at time ``t`` (s), m, shape (2,); ``None`` when lost."""
@@ -295,8 +308,7 @@ class Tracker:
             return self._estimate(t, True, d2, in_gate=1, switched=switched)
         dt = t - self._t
         f, q = self.transition(dt), self.process_noise(dt)
-        b = np.kron(np.eye(2), np.array([[dt], [0.0]]))  # (4, 2): position += u·dt
-        kf.predict(u=u.reshape(2, 1), B=b, F=f, Q=q)
+        kf.predict(u=u.reshape(2, 1), B=self._drive(dt), F=f, Q=q)
         self._u = u
         if z is not None:
             y = z - _H @ kf.x[:, 0]
