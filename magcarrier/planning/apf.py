@@ -43,6 +43,13 @@ Choices the paper leaves open (documented here, parameters in :class:`APFParams`
   ``max_wall_time_s``; when either runs out the status is ``max_iterations``
   (the message says which). A path that did not reach the goal is never
   reported as reached.
+* Scale: from :data:`TREE_MIN_OBSTACLES` clots on, each step evaluates only the
+  clots that can be within Q* (or the nearest one), found with a
+  :class:`scipy.spatial.cKDTree` of the centres built once per plan; the final
+  clearance check queries it per chunk of path segments. Far clots add exact zeros
+  to the (sequential) sums, so the planned path is the same, bit for bit, as with
+  the dense sums over every clot (tested); on 10,000 clots a plan takes about a
+  tenth of the time (``make bench``).
 * :func:`narrow_passages` warns (a :class:`PlannerWarning`, with the numbers)
   when Q* exceeds half the free width of a passage (between two items, after
   inflating both by the particle radius) — a classic cause of APF local minima.
@@ -53,13 +60,17 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from magcarrier.planning.geometry import point_segment_distance, segment_segment_distance
+from magcarrier.planning.geometry import (
+    point_segment_distance,
+    segment_circle_clearance,
+    segment_segment_distance,
+)
 from magcarrier.planning.scene import Scene
 from magcarrier.planning.trajectory import arc_length
 from magcarrier.validation import require, require_in_range, require_int, require_positive
@@ -326,12 +337,32 @@ def potential_gradient(
     """
     p = np.asarray(points, dtype=np.float64)
     D_all, G_all = _clearances(scene, p, ends=True)
-    n = len(scene.obstacles) + len(scene.edges)
+    return _gradient(scene, p, params, D_all, G_all, len(scene.obstacles) + len(scene.edges))
+
+
+def _gradient(
+    scene: Scene,
+    p: NDArray[np.float64],
+    params: APFParams,
+    D_all: NDArray[np.float64],
+    G_all: NDArray[np.float64],
+    n: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`potential_gradient` from clearances D (..., k) and gradients (..., k, 2).
+
+    The first ``n`` items repel (obstacles, edges); the rest (open ends) only bound
+    ``D_min``. Items farther than Q* contribute exactly zero, so any subset that holds
+    every item with ``D <= Q*`` and the nearest item, in the same order, gives the same
+    result.
+    """
     D, G = D_all[..., :n], G_all[..., :n, :]
     inside = (D <= params.q_star) & (D > 0)
     inv = 1.0 / np.where(inside, D, params.q_star)  # outside: 1/Q*, which gives coef = 0
     coef = params.eta * (1.0 / params.q_star - inv) * inv * inv
-    grad = params.xi * (p - scene.goal) + (coef[..., None, :] @ G)[..., 0, :]
+    # summed item after item (a reduction over the non-contiguous item axis is sequential),
+    # so the exact zeros of far items change nothing: any subset in the same order gives
+    # the same bits
+    grad = params.xi * (p - scene.goal) + np.add.reduce(coef[..., None] * G, axis=-2)
     # D_min includes the channel's open ends: steps never cross them either
     return grad, D_all.min(axis=-1, initial=np.inf)
 
@@ -437,6 +468,100 @@ class _Gaps:
         ]
 
 
+# ---------------------------------------------------------------------- item index
+TREE_MIN_OBSTACLES = 32
+"""From this many obstacles on, :func:`plan` finds them with a KD-tree (else dense sums)."""
+
+_PAD = 1.0 + 1e-9  # ball radii are padded so that round-off never drops a boundary item
+_CHUNK = 16  # path segments per KD-tree query in the final clearance check
+
+
+class _Items:
+    """The items of one scene near a point, for one :func:`plan` (built once per plan).
+
+    Below :data:`TREE_MIN_OBSTACLES` obstacles (or with ``tree=False``) every item is
+    evaluated, as :func:`potential_gradient` does. Otherwise the obstacles come from a
+    :class:`scipy.spatial.cKDTree` of their centres: those that can be within Q* of the
+    particle (centre closer than ``Q* + particle radius + largest radius``), and, when
+    none is, those that can be the nearest one (a nearest-centre query bounds the
+    nearest surface). Edges and open ends are few and always evaluated. The subset
+    holds every item that repels and the nearest item, in the dense order, so
+    gradient, ``D_min`` and the nearest item equal the dense ones (the sum to
+    round-off).
+    """
+
+    def __init__(self, scene: Scene, params: APFParams, tree: bool | None = None) -> None:
+        self.scene, self.params = scene, params
+        n_o = len(scene.obstacles)
+        use = n_o >= TREE_MIN_OBSTACLES if tree is None else bool(tree) and n_o > 0
+        self.tree = cKDTree(scene.centers) if use else None
+        if self.tree is not None:
+            self.walls = replace(scene, obstacles=())  # edges and open ends only
+            self.r_max = float(scene.radii.max())
+            self.reach = (params.q_star + scene.particle_radius + self.r_max) * _PAD
+            self._no_walls = (np.zeros(0), np.zeros((0, 2)))
+
+    def near(self, p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+        """Inflated clearances D (k,), m, gradients (k, 2) and the number of repelling
+        items for a point p (2,), m: obstacles (a subset, in index order), edges, ends."""
+        sc = self.scene
+        if self.tree is None:
+            D, G = _clearances(sc, p, ends=True)
+            return D, G, len(sc.obstacles) + len(sc.edges)
+        idx = self.tree.query_ball_point(p, self.reach, return_sorted=True)
+        if idx:
+            Do, Go = self._obstacles(p, idx)
+        if not idx or Do.min() - sc.particle_radius > self.params.q_star:
+            s, j = self.tree.query(p)  # none repels: take every candidate nearest surface
+            reach = (s - sc.radii[j] + self.r_max) * _PAD
+            idx = self.tree.query_ball_point(p, reach, return_sorted=True)
+            Do, Go = self._obstacles(p, idx)
+        Dw, Gw = self.walls.item_distances(p, ends=True) if sc.edges else self._no_walls
+        D = np.concatenate([Do - sc.particle_radius, Dw - sc.particle_radius])
+        return D, np.concatenate([Go, Gw]), len(idx) + len(sc.edges)
+
+    def _obstacles(
+        self, p: NDArray[np.float64], idx: list[int]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:func:`point_circle_distance` to the obstacles ``idx`` (the same arithmetic,
+        without its per-call input validation: p is the planner's own finite point)."""
+        v = p - self.scene.centers[idx]
+        norm = np.hypot(v[:, 0], v[:, 1])
+        return norm - self.scene.radii[idx], v / np.where(norm > 0, norm, np.inf)[:, None]
+
+    def gradient(self, p: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+        """:func:`potential_gradient` at one point p (2,), m."""
+        D, G, n = self.near(p)
+        g, d_min = _gradient(self.scene, p, self.params, D, G, n)
+        return g, float(d_min)
+
+    def path_clearance(self, path: NDArray[np.float64]) -> float:
+        """:meth:`Scene.path_clearance` of a polyline (n, 2), m (the same value)."""
+        sc = self.scene
+        if self.tree is None or path.shape[0] < 2:
+            return sc.path_clearance(path)
+        out = self.walls.path_clearance(path)
+        # a vertex's distance to its nearest centre's surface bounds the path's clearance
+        s, j = self.tree.query(path)
+        bound = s - sc.radii[j]
+        for k in range(0, path.shape[0] - 1, _CHUNK):
+            q = path[k : k + _CHUNK + 1]  # these segments lie in the ball (m, rad)
+            m = q.mean(axis=0)
+            rad = float(np.hypot(*(q - m).T).max())
+            reach = (rad + float(bound[k : k + _CHUNK + 1].min()) + self.r_max) * _PAD
+            idx = self.tree.query_ball_point(m, reach)
+            if idx:
+                c = segment_circle_clearance(q[:-1], q[1:], sc.centers[idx], sc.radii[idx])
+                out = min(out, float(c.min()))
+        return out
+
+    def collides(self, path: NDArray[np.float64]) -> bool:
+        """:meth:`Scene.collides` of a polyline (n, 2), m."""
+        return self.path_clearance(path) < self.scene.particle_radius or bool(
+            self.scene.leaves_channel(path)
+        )
+
+
 # ---------------------------------------------------------------------- planner
 @dataclass
 class _Run:
@@ -447,9 +572,12 @@ class _Run:
     iterations: int = 0
     rng: np.random.Generator | None = None
     stop: str = ""
+    items: _Items | None = None
 
     def __post_init__(self) -> None:
         self._goal = tuple(self.scene.goal.tolist())
+        if self.items is None:
+            self.items = _Items(self.scene, self.params)
 
     @property
     def p(self) -> NDArray[np.float64]:
@@ -488,12 +616,12 @@ class _Run:
         start = len(self.pts)
         cap, prev = prm.max_step, None
         while self.budget_left():
-            g, d_min = potential_gradient(self.scene, self.p, prm)
+            g, d_min = self.items.gradient(self.p)
             step = -prm.alpha * g
             if prev is not None:  # zig-zag damping: halve the cap when the step reverses
                 turn = step[0] * prev[0] + step[1] * prev[1] < 0.0
                 cap = 0.5 * cap if turn else min(prm.max_step, 1.25 * cap)
-            prev = self.bounded(step, float(d_min), cap)
+            prev = self.bounded(step, d_min, cap)
             self.push(prev)
             if self.at_goal(self.p):
                 return None
@@ -511,7 +639,7 @@ class _Run:
         for _ in range(prm.follow_max_steps):
             if not self.budget_left():
                 return False
-            D, G = _clearances(self.scene, self.p, ends=True)
+            D, G, _ = self.items.near(self.p)
             k = int(np.argmin(D))
             n = G[k]
             tangent = side * np.array([-n[1], n[0]])
@@ -526,7 +654,7 @@ class _Run:
         for _ in range(prm.random_walk_steps):
             if not self.budget_left():
                 return
-            D, _ = _clearances(self.scene, self.p, ends=True)
+            D, _, _ = self.items.near(self.p)
             theta = self.rng.uniform(0.0, 2.0 * np.pi)
             step = prm.max_step * np.array([np.cos(theta), np.sin(theta)])
             self.push(self.bounded(step, float(np.min(D, initial=np.inf))))
@@ -537,7 +665,7 @@ class _Run:
         dist = math.dist(p, goal)
         if dist > self.params.shortcut_radius:
             return False
-        if self.scene.collides(np.array([p, goal])):
+        if self.items.collides(np.array([p, goal])):
             return False
         n = max(math.ceil(dist / self.params.max_step), 1)
         for u in np.linspace(0.0, 1.0, n + 1)[1:]:
@@ -659,8 +787,8 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
         count = visits.get(cell, 0)
         visits[cell] = count + 1
         d_leave = math.dist(stall_at, scene.goal) - params.leave_margin * (1 + count)
-        _, d_min = potential_gradient(scene, stall_at, params)
-        level = min(float(d_min), params.follow_clearance)
+        _, d_min = run.items.gradient(stall_at)
+        level = min(d_min, params.follow_clearance)
         first = 1 if run.rng.random() < 0.5 else -1
         ok, side = False, first
         for side in (first, -first):
@@ -681,10 +809,10 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
         closed = np.vstack([path, scene.goal])
         # clear if the last point's clearance D exceeds the segment length (1-Lipschitz);
         # otherwise check the segment exactly
-        _, d_last = potential_gradient(scene, path[-1], params)
-        if d_last >= math.dist(path[-1], scene.goal) or not scene.collides(closed[-2:]):
+        _, d_last = run.items.gradient(path[-1])
+        if d_last >= math.dist(path[-1], scene.goal) or not run.items.collides(closed[-2:]):
             path = closed
-    clearance = scene.path_clearance(path)
+    clearance = run.items.path_clearance(path)
     if status == "reached" and (clearance < scene.particle_radius or scene.leaves_channel(path)):
         # impossible by construction (steps <= D/2); never report such a path as reached
         raise RuntimeError("planner produced a colliding path; please report this bug")

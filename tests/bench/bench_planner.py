@@ -8,6 +8,11 @@
 * Path quality against a reference: the shortest collision-free path on a 10 µm
   grid (``scipy.sparse.csgraph.dijkstra``, 8-connected, cells with clearance below
   the particle radius removed) — ratio of our path length to it, and of times.
+* Scale: a seeded field of 10,000 clots (5 µm, uniform over 9 × 9 mm of the reservoir):
+  ``plan()`` with its defaults (target <= 2 s, its own wall-time budget, not cut by that
+  budget), against the dense sums over every clot (the planner before the KD-tree
+  index, ``apf.TREE_MIN_OBSTACLES`` raised; full mode only, it takes tens of seconds):
+  time ratio and whether the two paths are the same bits.
 """
 
 from __future__ import annotations
@@ -18,8 +23,63 @@ from dataclasses import replace
 
 import numpy as np
 
+from magcarrier.planning import apf
 from magcarrier.planning.apf import APFParams, PlannerWarning, plan
-from magcarrier.planning.scene import Scene, random_scene, scene_path
+from magcarrier.planning.scene import Obstacle, Scene, random_scene, scene_path
+
+
+def clot_field(n: int = 10_000, seed: int = 1) -> Scene:
+    """``n`` seeded clots of 5 µm radius uniform over ±4.5 mm; corner to corner (±4.9 mm)."""
+    rng = np.random.default_rng(seed)
+    obs = tuple(Obstacle(p, 5e-6) for p in rng.uniform(-4.5e-3, 4.5e-3, (n, 2)))
+    return Scene(f"clots-{n}", (-4.9e-3, -4.9e-3), (4.9e-3, 4.9e-3), obstacles=obs)
+
+
+def _scale(quick: bool) -> tuple[dict, dict]:
+    """The 10,000-clot plan with the index (and, in full mode, the dense reference)."""
+    scene = clot_field()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlannerWarning)
+        c0 = time.process_time()
+        res = plan(scene)
+        cpu = time.process_time() - c0
+        ref = None
+        if not quick:
+            keep = apf.TREE_MIN_OBSTACLES
+            apf.TREE_MIN_OBSTACLES = 10**9  # every clot in every sum: the planner before
+            try:
+                ref = plan(scene, replace(APFParams(), max_wall_time_s=600.0))
+            finally:
+                apf.TREE_MIN_OBSTACLES = keep
+    cut = "wall-time budget" in res.message
+    ok = res.wall_time_s <= 2.0 and not cut
+    note = (
+        f"{len(scene.obstacles)} clots; status {res.status} ({res.message}), {res.iterations} "
+        f"iterations, {len(res.escapes)} escapes, CPU {cpu:.2f} s"
+    )
+    if ref is not None:
+        same = ref.path.shape == res.path.shape and bool(np.array_equal(ref.path, res.path))
+        note += (
+            f"; dense sums over every clot: {ref.wall_time_s:.2f} s, {ref.iterations} "
+            f"iterations, status {ref.status}, paths {'the same bits' if same else 'DIFFER'} "
+            f"(time ratio ours/dense {res.wall_time_s / ref.wall_time_s:.3g})"
+        )
+    row = {
+        "metric": "10,000-clot scene planning time",
+        "value": res.wall_time_s,
+        "unit": "s",
+        "target": "<= 2, not cut by the budget",
+        "ok": ok,
+        "note": note,
+    }
+    raw = {
+        "wall_s": res.wall_time_s,
+        "cpu_s": cpu,
+        "status": res.status,
+        "iterations": res.iterations,
+        "dense_wall_s": None if ref is None else ref.wall_time_s,
+    }
+    return row, raw
 
 
 def _grid_shortest(scene: Scene, h: float = 10e-6) -> tuple[float, float]:
@@ -87,6 +147,7 @@ def run(quick: bool) -> dict:
             "escapes": _random_set(n, base),
         }
     ref_len, ref_time = _grid_shortest(paper)
+    scale_row, scale_raw = _scale(quick)
     summary = [
         {
             "metric": "paper scene planning time (median)",
@@ -130,8 +191,10 @@ def run(quick: bool) -> dict:
                     "note": f"{n} seeded scenes; p50 {s['p50_ms']:.2f} ms, p95 {s['p95_ms']:.2f} ms",
                 }
             )
+    summary.append(scale_row)
     return {
         "summary": summary,
+        "scale_10k": scale_raw,
         "paper_times_s": times,
         "paper_cpu_s": cpu,
         "random": sets,
