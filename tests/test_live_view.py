@@ -96,8 +96,9 @@ def test_viewed_camera_passes_frames_through():
         assert view._frame.index == 7
 
 
-def _sim_run(tmp_path: Path, view: LiveView, duration_s: float = 60.0):
-    """A lockstep simulated run of the paper scene, its loop attached to ``view``."""
+def _sim_run(tmp_path: Path, view: LiveView, on_status=None):
+    """A lockstep simulated run of the paper scene, its loop attached to ``view``; it ends
+    only by the view's Stop (no time limit within the test's reach)."""
     from magcarrier.planning.scene import Scene, scene_path
     from magcarrier.rig.dataset import Recorder
     from magcarrier.rig.loop import LoopConfig
@@ -108,8 +109,9 @@ def _sim_run(tmp_path: Path, view: LiveView, duration_s: float = 60.0):
     _, traj = plan_reference(scene, 58e-6)
     rig = SimRig(traj, board="auto", seed=1, watchdog_timeout_s=2.0, link_timeout_s=0.5)
     rec = Recorder(tmp_path, "view", rig.meta())
+    endless = LoopConfig(max_duration_s=3600.0, settle_s=3600.0, timeout_after_end_s=3600.0)
     loop = rig.build_loop(
-        traj, rig_controller("anpid"), recorder=rec, config=LoopConfig(max_duration_s=duration_s)
+        traj, rig_controller("anpid"), recorder=rec, config=endless, on_status=on_status
     )
     view.obstacles = scene_obstacles(scene.to_dict())
     return rig, attach(loop, view)
@@ -119,17 +121,19 @@ def test_stop_in_the_view_ends_a_simulated_run_as_interrupted(tmp_path):
     from magcarrier.rig.dataset import load
 
     with LiveView(0) as view:
-        rig, loop = _sim_run(tmp_path, view)
-        stopper = threading.Timer(4.0, view.stop_requested.set)
-        stopper.start()
+
+        def press_stop_at_frame_40(row):  # as the Stop button does (lockstep: deterministic)
+            if row["frame_index"] >= 40:
+                view.stop_requested.set()
+
+        rig, loop = _sim_run(tmp_path, view, on_status=press_stop_at_frame_40)
         try:
             res = loop.run()
         finally:
-            stopper.cancel()
             rig.close()
     assert res.outcome == "interrupted"
     ds = load(res.path)
-    assert ds.meta["coils_off"] == "host" and ds.n_rows == res.frames
+    assert ds.meta["coils_off"] == "host" and ds.n_rows == res.frames == 41
 
 
 def test_simrig_watchdog_option_is_validated():
@@ -171,9 +175,8 @@ def test_browser_sees_frames_and_plots_update_and_stops_the_run(tmp_path):
                 page.screenshot(path=str(shot))
                 assert shot.stat().st_size > 10_000  # a rendered page, not a blank one
                 page.click("#stop")
-                worker.join(60)
+                worker.join(120)
                 assert not worker.is_alive()
-                page.wait_for_timeout(500)
                 browser.close()
         finally:
             view.stop_requested.set()
@@ -185,6 +188,45 @@ def test_browser_sees_frames_and_plots_update_and_stops_the_run(tmp_path):
     assert ds.meta["outcome"] == "interrupted" and ds.meta["coils_off"] == "host"
     assert ds.n_rows == res.frames  # every frame recorded
     assert np.all(np.diff(ds["frame_index"]) >= 1)
+
+
+def test_state_since_sends_only_new_rows_and_keeps_the_last_900():
+    with LiveView(0) as view:
+        for k in range(1000):
+            view.offer_row(_row(k))
+        full = json.loads(_get(view.url + "state")[1])
+        assert full["rows"] == full["history_end"] == 1000
+        # the last 900 rows, converted to µm (independently: 1e-6·k m → k µm)
+        assert full["history"]["err_x_um"] == pytest.approx(np.arange(100, 1000))
+        assert json.loads(_get(view.url + "state?since=1000")[1])["history"]["t_s"] == []
+        for k in range(1000, 1003):
+            view.offer_row(_row(k))
+        part = json.loads(_get(view.url + "state?since=1000")[1])
+        assert part["history"]["err_x_um"] == pytest.approx([1000, 1001, 1002])
+        assert part["history_end"] == 1003 and part["fps"] == pytest.approx(30.0)
+
+
+def test_the_control_thread_only_hands_over_references():
+    class Poison(float):  # a value the control thread must never convert
+        def __float__(self):
+            raise AssertionError("converted")
+
+    import sys
+
+    before = sys.getswitchinterval()
+    with LiveView(0) as view:
+        assert sys.getswitchinterval() <= 5e-4
+        frame = SimpleNamespace(image=np.zeros((8, 8, 3), np.uint8), index=0)
+        view.offer_frame(frame)
+        row = {**_row(0), "err_x_m": Poison(1.0)}
+        view.offer_row(row)  # no conversion, no copy: nothing raises here
+        assert view._frame is frame and view._row is row
+        for _ in range(3):  # the same frame fetched again is not a new frame served
+            assert _get(view.url + "frame.jpg")[0] == 200
+        assert view.frames_served == 1 and view.view_drops == 0
+        with pytest.raises(AssertionError, match="converted"):  # the view's side converts
+            view.state()
+    assert sys.getswitchinterval() == before
 
 
 def test_page_waits_for_first_frame_without_error():

@@ -646,3 +646,21 @@ def test_status_answers_are_recorded_at_a_later_frame(tmp_path):
     (trip,) = [e for e in ds.events if e["kind"] == "watchdog_trip"]
     assert trip["frame_index"] >= 9  # SET 10 is frame 9's: its poll answers later
     assert res.summary["status_polls"] == link.polls - 1 >= 3  # all but the one before the run
+
+
+def test_the_detector_is_warmed_up_before_the_first_frame(tmp_path):
+    loop, *_, cam = _build(tmp_path)
+    order = []
+    read, detect = cam.read, loop.detector
+
+    def reading(*a, **k):
+        order.append("read")
+        return read(*a, **k)
+
+    def detector(image, prediction):
+        return detect(image, prediction)
+
+    detector.warm_up = lambda: order.append("warm_up")
+    cam.read, loop.detector = reading, detector
+    assert loop.run().outcome == "reached"
+    assert order[:2] == ["warm_up", "read"] and order.count("warm_up") == 1

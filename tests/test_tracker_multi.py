@@ -141,3 +141,10 @@ def test_follower_returns_none_without_a_compatible_particle():
 def test_follower_bad_tolerance():
     with pytest.raises(ParameterError, match="radius_tolerance"):
         ParticleFollower(radius_tolerance=0.0)
+
+
+def test_warm_up_detects_without_following():
+    follow = ParticleFollower()
+    follow.warm_up()
+    assert follow.target is None and follow.candidates == []
+    assert follow(_frame([(300.0, 200.0, 7.0)]), None) is not None  # then follows as before

@@ -17,10 +17,18 @@ are plotly.js served from the ``plotly`` Python package's own bundled
 
 *Not slowing the loop.* The control thread only hands over references
 (:meth:`LiveView.offer_frame` through :class:`ViewedCamera`, :meth:`LiveView.offer_row`
-through the loop's existing ``on_status`` callback): no copy, no encoding. Drawing
-and JPEG encoding happen in the server's threads when the browser asks, on the newest
-frame only, so a slow browser simply gets fewer frames (the view's own drops, counted
-in ``/state``).
+through the loop's existing ``on_status`` callback): one attribute store (a one-slot
+handoff, the newest frame replaces the one before) and one ``deque.append`` of the
+row, no lock, no copy, no conversion. Everything else happens in the server's threads
+when the browser asks: the plot history is converted from the rows there (only the
+rows new since the last request), ``/state?since=N`` sends only the rows the page does
+not have yet, and drawing and JPEG encoding (``cv2``, which releases the GIL) work on
+the newest frame only, so a slow browser simply gets fewer frames (the view's own
+drops, counted in ``/state``). The frame and the row offered must not be changed
+afterwards (the loop makes a new row per frame and never writes into a frame).
+While a view is open the interpreter's thread switch interval is lowered to
+:data:`SWITCH_INTERVAL_S`, so that the control thread waits at most that long for
+the GIL while a server thread runs Python code (restored by :meth:`LiveView.close`).
 """
 
 from __future__ import annotations
@@ -28,23 +36,42 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import sys
 import threading
-import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
+from urllib.parse import parse_qs
 
 import numpy as np
 from numpy.typing import NDArray
 
 from magcarrier.validation import ParameterError, require_int
 
-__all__ = ["LiveView", "ViewedCamera", "attach", "plotly_js_path", "scene_obstacles"]
+__all__ = [
+    "SWITCH_INTERVAL_S",
+    "LiveView",
+    "ViewedCamera",
+    "attach",
+    "plotly_js_path",
+    "scene_obstacles",
+]
 
 _HISTORY = 900
 """Rows kept for the scrolling plots (30 s at 30 frames/s)."""
+
+SWITCH_INTERVAL_S = 5e-4
+"""Thread switch interval while a view is open, s (CPython's default is 5 ms)."""
+
+_COLS = ("t_s", "err_x_um", "err_y_um", "i_px_mA", "i_mx_mA", "i_py_mA", "i_my_mA")
+_SOURCES = (
+    ("t_s", 1.0, math.nan),
+    ("err_x_m", 1e6, math.nan),
+    ("err_y_m", 1e6, math.nan),
+    *((f"i_{k}_A", 1e3, 0.0) for k in ("px", "mx", "py", "my")),
+)  # row key, factor to the column's unit, value when missing
 
 
 def plotly_js_path() -> Path:
@@ -111,17 +138,19 @@ class LiveView:
         self.path = None if path is None else np.asarray(path, dtype=float).reshape(-1, 2)
         self.obstacles = [tuple(map(float, o)) for o in obstacles]
         self.stop_requested = threading.Event()
-        self._lock = threading.Lock()
-        self._frame: Any = None
-        self._frame_no = 0
-        self._served_no = -1
-        self.view_drops = 0
-        self.frames_served = 0
-        self._row: dict[str, Any] | None = None
+        # control thread → view: plain stores and deque appends (atomic under the GIL)
+        self._slot: tuple[int, Any] = (0, None)  # (frames offered, the newest frame)
+        self._row: Mapping[str, Any] | None = None
         self._rows = 0
-        self._history: deque[tuple[float, ...]] = deque(maxlen=_HISTORY)
+        self._recent: deque[tuple[int, Mapping[str, Any]]] = deque(maxlen=_HISTORY)
+        # view threads only, under their lock
+        self._lock = threading.Lock()
+        self._served_no = 0
+        self.frames_served = 0
+        self._hist = np.full((_HISTORY, len(_COLS)), np.nan)
+        self._hist_rows = 0  # rows converted into the history so far
+        self._overlay: tuple[tuple[int, ...], Any, list[tuple[Any, int]]] | None = None
         self._outcome: str | None = None
-        self._arrivals: deque[float] = deque(maxlen=60)
         self._js = plotly_js_path().read_bytes()
         try:
             self._server = ThreadingHTTPServer((host, port), self._handler())
@@ -132,6 +161,8 @@ class LiveView:
         self._thread = threading.Thread(
             target=self._server.serve_forever, name="live-view", daemon=True
         )
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch, SWITCH_INTERVAL_S))
         self._thread.start()
 
     @property
@@ -141,34 +172,36 @@ class LiveView:
 
     # -- control thread side (cheap: references only) ------------------------------------
     def offer_frame(self, frame: Any) -> None:
-        """Keep a reference to the newest frame (``.image``, ``.index``)."""
-        with self._lock:
-            if self._frame_no > self._served_no + 1 and self._frame is not None:
-                self.view_drops += 1  # the previous one was never fetched
-            self._frame = frame
-            self._frame_no += 1
+        """Hand over the newest frame (``.image``, ``.index``) by reference (no lock, no copy).
+
+        It replaces the one before: a frame the view did not fetch in time is dropped
+        (:attr:`view_drops`).
+        """
+        self._slot = (self._slot[0] + 1, frame)  # one store: only this thread writes it
 
     def offer_row(self, row: Mapping[str, Any]) -> None:
-        """Keep the newest dataset row and its plot values; raise ``KeyboardInterrupt``
+        """Hand over the newest dataset row by reference; raise ``KeyboardInterrupt``
         after the Stop button was pressed (the loop's Ctrl-C path).
 
-        Pass as (or call from) the loop's ``on_status``.
+        Pass as (or call from) the loop's ``on_status``. The row must not change later.
         """
-        g = row.get
-        with self._lock:
-            self._row = dict(row)
-            self._rows += 1
-            self._arrivals.append(time.monotonic())
-            self._history.append(
-                (
-                    float(g("t_s", math.nan)),
-                    float(g("err_x_m", math.nan)) * 1e6,
-                    float(g("err_y_m", math.nan)) * 1e6,
-                    *(float(g(f"i_{k}_A", 0.0)) * 1e3 for k in ("px", "mx", "py", "my")),
-                )
-            )
+        self._recent.append((self._rows, row))
+        self._row = row
+        self._rows += 1
         if self.stop_requested.is_set():
             raise KeyboardInterrupt("stop pressed in the live view")
+
+    @property
+    def _frame(self) -> Any:
+        """The newest frame offered (None before the first)."""
+        return self._slot[1]
+
+    @property
+    def view_drops(self) -> int:
+        """Frames offered that the view never served (replaced before a browser asked)."""
+        offered, served = self._slot[0], self.frames_served
+        pending = 1 if offered > self._served_no else 0  # the newest, not fetched yet
+        return max(offered - served - pending, 0)
 
     def status_callback(
         self, other: Callable[[Mapping[str, Any]], None] | None = None
@@ -188,15 +221,40 @@ class LiveView:
             self._outcome = outcome
 
     # -- server side ---------------------------------------------------------------------
-    def state(self) -> dict[str, Any]:
-        """What ``/state`` returns: status numbers and the plot history."""
+    def _history(self) -> tuple[NDArray[np.float64], int]:
+        """The plot history (oldest first, at most :data:`_HISTORY` rows, in :data:`_COLS`
+        units) and the number of rows it ends at; converts only the rows new since the last
+        call (view threads, under the view's lock)."""
+        recent = self._recent.copy()  # C-level copy: consistent while the loop appends
+        rows = [r for k, r in recent if k >= self._hist_rows]
+        if rows:
+            new = len(rows)
+            vals = np.array(
+                [[float(r.get(k, d)) for k, _, d in _SOURCES] for r in rows], dtype=float
+            ) * np.array([f for _, f, _ in _SOURCES])
+            self._hist = np.vstack([self._hist[new:], vals])
+            self._hist_rows = recent[-1][0] + 1
+        held = min(self._hist_rows, _HISTORY)
+        return self._hist[_HISTORY - held :], self._hist_rows
+
+    def state(self, since: int = 0) -> dict[str, Any]:
+        """What ``/state`` returns: status numbers and the plot history.
+
+        Parameters
+        ----------
+        since : int
+            Rows the caller already has: the history holds only the later ones (of the
+            last :data:`_HISTORY`); ``history_end`` is the count to ask with next time.
+        """
         with self._lock:
             row = dict(self._row or {})
-            hist = np.array(self._history, dtype=float).reshape(-1, 7)
-            arr = list(self._arrivals)
+            hist, end = self._history()
             outcome = self._outcome
-            frame_no = self._frame_no
-        fps = (len(arr) - 1) / (arr[-1] - arr[0]) if len(arr) > 1 and arr[-1] > arr[0] else None
+            frame_no = self._slot[0]
+        hist = hist[max(hist.shape[0] - max(end - max(int(since), 0), 0), 0) :]
+        t = hist[-60:, 0]
+        t = t[np.isfinite(t)]
+        fps = (t.size - 1) / (t[-1] - t[0]) if t.size > 1 and t[-1] > t[0] else None
 
         def clean(v: Any) -> Any:
             if isinstance(v, float | np.floating):
@@ -205,26 +263,24 @@ class LiveView:
                 return v.item()
             return v
 
-        cols = ["t_s", "err_x_um", "err_y_um", "i_px_mA", "i_mx_mA", "i_py_mA", "i_my_mA"]
         return {
             "frame": frame_no,
-            "rows": self._rows,
+            "rows": end,
+            "history_end": end,
             "fps": fps,
             "latency_ms": None if row.get("latency_s") is None else row["latency_s"] * 1e3,
             "dropped": row.get("dropped_frames"),
             "view_drops": self.view_drops,
             "outcome": outcome or ("stopping" if self.stop_requested.is_set() else "running"),
             "row": {k: clean(v) for k, v in row.items()},
-            "history": {c: [clean(x) for x in hist[:, j]] for j, c in enumerate(cols)},
+            "history": {c: [clean(x) for x in hist[:, j].tolist()] for j, c in enumerate(_COLS)},
         }
 
     def jpeg(self) -> bytes | None:
         """The newest frame with the overlays, as JPEG (None before the first frame)."""
         import cv2
 
-        with self._lock:
-            frame, row, no = self._frame, dict(self._row or {}), self._frame_no
-            self._served_no = no
+        (no, frame), row = self._slot, dict(self._row or {})
         if frame is None or frame.image.size == 0:
             return None
         img = frame.image.copy()
@@ -232,7 +288,10 @@ class LiveView:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
         self._draw(img, row)
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
-        self.frames_served += 1
+        with self._lock:
+            if no > self._served_no:  # a frame counts once, however often it is fetched
+                self._served_no = no
+                self.frames_served += 1
         return buf.tobytes() if ok else None
 
     def _px(self, xy: Any) -> NDArray[np.float64] | None:
@@ -241,19 +300,32 @@ class LiveView:
         p = np.asarray(self.to_pixels(np.asarray(xy, dtype=float)), dtype=float)
         return p if np.all(np.isfinite(p)) else None
 
+    def _static_overlay(self) -> tuple[Any, list[tuple[Any, int]]]:
+        """The planned path (polyline, px) and the obstacles (centre, radius px), computed
+        once per path/calibration/obstacle set."""
+        key = (id(self.path), id(self.to_pixels), hash(tuple(self.obstacles)))
+        if self._overlay is None or self._overlay[0] != key:
+            line = None
+            if self.path is not None and self.to_pixels is not None:
+                pts = self._px(self.path)
+                line = None if pts is None else np.rint(pts).astype(np.int32)
+            circles = []
+            for x, y, r in self.obstacles:
+                c, e = self._px([x, y]), self._px([x + r, y])
+                if c is not None and e is not None:
+                    rad = round(float(np.hypot(*(e - c))))
+                    circles.append((tuple(int(v) for v in np.rint(c)), rad))
+            self._overlay = (key, line, circles)
+        return self._overlay[1], self._overlay[2]
+
     def _draw(self, img: NDArray[np.uint8], row: dict[str, Any]) -> None:
         import cv2
 
-        if self.path is not None and self.to_pixels is not None:
-            pts = self._px(self.path)
-            if pts is not None:
-                cv2.polylines(img, [np.rint(pts).astype(np.int32)], False, (255, 160, 0), 1)
-        for x, y, r in self.obstacles:
-            c = self._px([x, y])
-            e = self._px([x + r, y])
-            if c is not None and e is not None:
-                rad = round(float(np.hypot(*(e - c))))
-                cv2.circle(img, tuple(np.rint(c).astype(int)), rad, (80, 80, 220), 1)
+        line, circles = self._static_overlay()
+        if line is not None:
+            cv2.polylines(img, [line], False, (255, 160, 0), 1)
+        for c, rad in circles:
+            cv2.circle(img, c, rad, (80, 80, 220), 1)
         for key, color, size in (("ref", (0, 200, 0), 6), ("est", (0, 220, 255), 4)):
             xy = (row.get(f"{key}_x_m"), row.get(f"{key}_y_m"))
             if None not in xy:
@@ -282,13 +354,15 @@ class LiveView:
                     self.wfile.write(body)
 
             def do_GET(self) -> None:
-                route = self.path.split("?", 1)[0]
+                route, _, query = self.path.partition("?")
                 if route == "/":
                     self._send(200, _page(view.title).encode(), "text/html; charset=utf-8")
                 elif route == "/plotly.min.js":
                     self._send(200, view._js, "application/javascript")
                 elif route == "/state":
-                    body = json.dumps(view.state(), allow_nan=False).encode()
+                    since = parse_qs(query).get("since", ["0"])[0]
+                    n = int(since) if since.isdigit() else 0
+                    body = json.dumps(view.state(n), allow_nan=False).encode()
                     self._send(200, body, "application/json")
                 elif route == "/frame.jpg":
                     jpg = view.jpeg()
@@ -309,9 +383,10 @@ class LiveView:
         return Handler
 
     def close(self) -> None:
-        """Stop the server."""
+        """Stop the server (and restore the thread switch interval)."""
         self._server.shutdown()
         self._server.server_close()
+        sys.setswitchinterval(self._switch)
 
     def __enter__(self) -> LiveView:
         return self
@@ -343,7 +418,7 @@ def scene_obstacles(scene: Mapping[str, Any] | None) -> list[tuple[float, float,
 
 
 def _page(title: str) -> str:
-    return _PAGE.replace("__TITLE__", title)
+    return _PAGE.replace("__TITLE__", title).replace("__HISTORY__", str(_HISTORY))
 
 
 _PAGE = """<!doctype html>
@@ -386,11 +461,11 @@ Plotly.newPlot("err", [{x: [], y: [], name: "x error"}, {x: [], y: [], name: "y 
   {title: {text: "tracking error (µm)"}, margin: {t: 40, b: 40}, xaxis: {title: {text: "t (s)"}}});
 Plotly.newPlot("cur", ["+x", "-x", "+y", "-y"].map(n => ({x: [], y: [], name: "I " + n})),
   {title: {text: "coil currents (mA)"}, margin: {t: 40, b: 40}, xaxis: {title: {text: "t (s)"}}});
-let busy = false, imgBusy = false, updates = 0;
+let busy = false, imgBusy = false, updates = 0, have = 0;
 async function tick() {
   if (busy) return; busy = true;
   try {
-    const s = await (await fetch("/state")).json();
+    const s = await (await fetch("/state?since=" + have)).json();
     const h = s.history, r = s.row;
     document.getElementById("s-outcome").textContent = s.outcome;
     document.getElementById("s-frame").textContent = s.frame;
@@ -401,9 +476,12 @@ async function tick() {
     document.getElementById("s-vdrop").textContent = s.view_drops;
     const e = (r.err_x_m === null || r.err_x_m === undefined) ? null : Math.hypot(r.err_x_m, r.err_y_m) * 1e6;
     document.getElementById("s-err").textContent = fmt(e, 1, " µm");
-    Plotly.update("err", {x: [h.t_s, h.t_s], y: [h.err_x_um, h.err_y_um]});
-    Plotly.update("cur", {x: [h.t_s, h.t_s, h.t_s, h.t_s],
-                          y: [h.i_px_mA, h.i_mx_mA, h.i_py_mA, h.i_my_mA]});
+    if (h.t_s.length) {  // only the rows new since the last request: append them
+      Plotly.extendTraces("err", {x: [h.t_s, h.t_s], y: [h.err_x_um, h.err_y_um]}, [0, 1], __HISTORY__);
+      Plotly.extendTraces("cur", {x: [h.t_s, h.t_s, h.t_s, h.t_s],
+                                  y: [h.i_px_mA, h.i_mx_mA, h.i_py_mA, h.i_my_mA]}, [0, 1, 2, 3], __HISTORY__);
+    }
+    have = s.history_end;
     updates += 1; document.body.dataset.updates = updates;
     document.body.dataset.outcome = s.outcome; document.body.dataset.frame = s.frame;
   } catch (err) { document.getElementById("s-outcome").textContent = "server gone"; }

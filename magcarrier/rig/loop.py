@@ -408,7 +408,8 @@ class ControlLoop:
     link : Link
         Serial link to the firmware (``set_duties``, ``stop``).
     detector : callable
-        See :data:`Detector`.
+        See :data:`Detector`. One with a ``warm_up()`` method (e.g.
+        :class:`magcarrier.vision.tracker.ParticleFollower`) is warmed up before the run.
     to_world, to_pixels : callable
         Image ↔ reservoir mapping, ``(..., 2)`` px ↔ ``(..., 2)`` m (a
         :class:`magcarrier.vision.pixel_calibration.Calibration`'s methods).
@@ -746,6 +747,9 @@ class ControlLoop:
             (watchdog trip, firmware reset) as ``"reached_with_faults"``.
         """
         run = _RunState(state=self.controller.init_state((2,)))
+        warm_up = getattr(self.detector, "warm_up", None)
+        if callable(warm_up):  # one-time costs before the first frame, not during it
+            warm_up()
         drain = getattr(self.link, "drain_events", None)
         if drain is not None:
             drain()  # events of opening the link (boot-time pings) are not the run's

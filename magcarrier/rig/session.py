@@ -505,6 +505,8 @@ def build_loop(
     ) -> Detection | None:
         return follower(image, prediction)
 
+    detector.warm_up = follower.warm_up  # type: ignore[attr-defined]  # the loop calls it first
+
     def allocator(u: NDArray[np.float64], xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return allocate(u, xy, system.actuation, system.model_particle, mode, i_max, b=system.b)
 

@@ -561,6 +561,20 @@ class ParticleFollower:
         self.target: Detection | None = None
         self.candidates: list[Detection] = []
 
+    def warm_up(self) -> None:
+        """Run the detector once on a synthetic frame, whole and windowed, without following.
+
+        The first detection in a process pays one-time costs (lazy imports, loading
+        compiled code) of hundreds of ms; a loop calls this before its camera's first
+        frame so that no frame pays them (and none is dropped meanwhile). The follower's
+        state is unchanged.
+        """
+        from magcarrier.vision.render import render_frame
+
+        frame, truth = render_frame([0.0, 0.0])
+        detect_all(frame, self.params)
+        detect_all(frame, self.params, prediction=np.asarray(truth.center_px, dtype=float))
+
     def _compatible(self, d: Detection) -> bool:
         t = self.target
         if t is None:

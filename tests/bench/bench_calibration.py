@@ -11,18 +11,10 @@ Targets: every coil within 5 % and inside its 2σ interval in ≥ 90 % of the tr
 latency exact in every trial, the calibration run ≤ 90 s of rig time; the closed-loop
 change of ISE and SSE with its 95 % interval over the paired seeds (improvement = < 0).
 
-The live view (:mod:`magcarrier.rig.live_view`) must not slow the loop: the same
-real-time simulated run (30 frames/s, 60 s; ``quick``: 15 s) with and without the view,
-the view polled like a browser does (state at 5 Hz, frame at 10 Hz, from another
-thread); the loop latency p99 and the dropped frames of both, against the rig's targets
-(p99 <= 5 ms, no drops, :mod:`tests.bench.bench_rig`).
+The live view's benchmark (the loop with and without it) is in :mod:`tests.bench.bench_rig`.
 """
 
 from __future__ import annotations
-
-import threading
-import time
-import urllib.request
 
 
 def run(quick: bool) -> dict:
@@ -97,77 +89,4 @@ def run(quick: bool) -> dict:
                 f"{s[f'{name}_uncalibrated_mean']:.3g} → {s[f'{name}_calibrated_mean']:.3g} {unit}",
             }
         )
-    rows += _view_rows(15.0 if quick else 60.0)
     return {"summary": rows, "details": s}
-
-
-def _timed_run(duration: float, view: bool) -> dict:
-    import tempfile
-
-    import numpy as np
-
-    from magcarrier.planning.scene import Scene, scene_path
-    from magcarrier.rig.dataset import Recorder, load
-    from magcarrier.rig.live_view import LiveView, attach
-    from magcarrier.rig.loop import LoopConfig
-    from magcarrier.rig.session import plan_reference, rig_controller
-    from magcarrier.rig.simulated_rig import SimRig
-
-    _, traj = plan_reference(Scene.load(scene_path("paper")), 58e-6)
-    config = LoopConfig(max_duration_s=duration, settle_s=duration + 1)
-    with tempfile.TemporaryDirectory() as tmp, SimRig(traj, realtime=True, fps=30.0) as rig:
-        loop = rig.build_loop(traj, rig_controller("anpid"), recorder=Recorder(tmp, "v", rig.meta()),
-                              config=config)  # fmt: skip
-        polled = {"state": 0, "frame": 0}
-        if view:
-            lv = LiveView(0)
-            attach(loop, lv)
-            done = threading.Event()
-
-            def client() -> None:  # a browser's polling, in another thread
-                k = 0
-                while not done.is_set():
-                    with urllib.request.urlopen(lv.url + "frame.jpg", timeout=5) as r:
-                        r.read()
-                        polled["frame"] += 1
-                    if k % 2 == 0:
-                        with urllib.request.urlopen(lv.url + "state", timeout=5) as r:
-                            r.read()
-                            polled["state"] += 1
-                    k += 1
-                    time.sleep(0.1)
-
-            th = threading.Thread(target=client, daemon=True)
-            th.start()
-        try:
-            res = loop.run()
-        finally:
-            if view:
-                done.set()
-                th.join(10)
-                lv.close()
-        ds = load(res.path)
-    return {
-        "p99_ms": float(np.percentile(ds["latency_s"] * 1e3, 99)),
-        "p50_ms": float(np.percentile(ds["latency_s"] * 1e3, 50)),
-        "dropped": int(ds["dropped_frames"][-1]),
-        "frames": ds.n_rows,
-        "polled": polled,
-        "kind": rig.kind,
-    }
-
-
-def _view_rows(duration: float) -> list[dict]:
-    runs = {
-        name: _timed_run(duration, name == "with view") for name in ("without view", "with view")
-    }
-    rows = []
-    for name, r in runs.items():
-        note = f"{r['kind']} board, {r['frames']} frames in {duration:g} s"
-        if name == "with view":
-            note += f"; view polled {r['polled']['frame']} frames, {r['polled']['state']} states"
-        rows.append({"metric": f"loop latency p99, {name}", "value": r["p99_ms"], "unit": "ms",
-                     "target": "<= 5", "ok": r["p99_ms"] <= 5.0, "note": note})  # fmt: skip
-        rows.append({"metric": f"dropped frames, {name}", "value": r["dropped"], "unit": "",
-                     "target": "0", "ok": r["dropped"] == 0, "note": note})  # fmt: skip
-    return rows

@@ -1,118 +1,212 @@
-"""Loop latency of the rig host on the simulated rig (real firmware in simavr when available).
+"""Loop latency and CPU time of the rig host on the simulated rig (real firmware in simavr
+when available), without and with the live view.
 
 The simulated camera runs in real time (30 frames/s, a producer thread like a
 live camera's grabber) and the unchanged host loop tracks the paper scene at
 58 µm/s, then holds the goal, for 2 minutes (``quick``: 15 s). Latency is from
 the frame's arrival on the host to ``set_duties`` returning (SET written *and*
 acknowledged by the firmware, an upper bound of "SET written"); ``compute`` is
-arrival to the SET handed to the link; ``cpu`` is the loop thread's CPU time for the frame (what the
-loop costs, whatever else runs on the machine). Targets: latency p99 <= 5 ms
+arrival to the SET handed to the link; ``cpu`` is the loop thread's CPU time for the
+frame up to the SET (``thread_time``: what the loop costs, whatever else runs on the
+machine; the primary number on a shared machine). Targets: latency p99 <= 5 ms
 (15 % of a 30 fps frame), no dropped frames.
+
+The live view (:mod:`magcarrier.rig.live_view`) must not slow the loop: the same
+real-time run (60 s; ``quick``: 10 s) without and with the view, one after the other in
+this benchmark, the view polled like its page does (``/state?since=N`` at 5 Hz and the
+frame at 10 Hz, from another thread); CPU per frame, latency p99 and dropped frames of
+both, against the same targets.
 """
 
 from __future__ import annotations
 
 import tempfile
+import threading
+import time
+import urllib.request
+from typing import Any
 
 import numpy as np
 
 
-def run(quick: bool) -> dict:
-    from magcarrier.planning.scene import Scene
+def _timed_run(duration: float, view: bool = False) -> dict[str, Any]:
+    """One real-time simulated run of ``duration`` s; its timing columns (ms) and counts."""
+    import json
+
+    from magcarrier.planning.scene import Scene, scene_path
     from magcarrier.rig.dataset import Recorder, load
+    from magcarrier.rig.live_view import LiveView, attach
     from magcarrier.rig.loop import LoopConfig
     from magcarrier.rig.session import plan_reference, rig_controller
     from magcarrier.rig.simulated_rig import SimRig
 
-    duration = 15.0 if quick else 120.0
-    scene = Scene.load("data/scenes/paper.toml")
-    _, traj = plan_reference(scene, 58e-6)
+    _, traj = plan_reference(Scene.load(scene_path("paper")), 58e-6)
     config = LoopConfig(
         max_duration_s=duration, settle_s=duration + 1, timeout_after_end_s=duration + 1
     )
+    polled = {"state": 0, "frame": 0}
+    lv = None
     with tempfile.TemporaryDirectory() as tmp, SimRig(traj, realtime=True, fps=30.0) as rig:
         rec = Recorder(tmp, "bench", rig.meta())
-        res = rig.build_loop(traj, rig_controller("anpid"), recorder=rec, config=config).run()
+        loop = rig.build_loop(traj, rig_controller("anpid"), recorder=rec, config=config)
+        done = threading.Event()
+        if view:
+            lv = LiveView(0)
+            attach(loop, lv)
+
+            def client() -> None:  # the page's polling, in another thread
+                k, have = 0, 0
+                while not done.is_set():
+                    with urllib.request.urlopen(lv.url + "frame.jpg", timeout=5) as r:
+                        r.read()
+                        polled["frame"] += 1
+                    if k % 2 == 0:
+                        with urllib.request.urlopen(f"{lv.url}state?since={have}", timeout=5) as r:
+                            have = json.loads(r.read())["history_end"]
+                            polled["state"] += 1
+                    k += 1
+                    time.sleep(0.1)
+
+            th = threading.Thread(target=client, daemon=True)
+            th.start()
+        try:
+            res = loop.run()
+        finally:
+            done.set()
+            if lv is not None:
+                th.join(10)
+                lv.close()
         ds = load(res.path)
         kind = rig.kind
-    lat = ds["latency_s"] * 1e3
-    comp = ds["compute_s"] * 1e3
-    cpu = ds["cpu_s"] * 1e3
-    per = ds["period_s"][1:] * 1e3
+    return {
+        "latency": ds["latency_s"] * 1e3,
+        "compute": ds["compute_s"] * 1e3,
+        "cpu": ds["cpu_s"] * 1e3,
+        "period": ds["period_s"][1:] * 1e3,
+        "dropped": int(ds["dropped_frames"][-1]),
+        "frames": ds.n_rows,
+        "expected": round(duration * 30.0) + 1,
+        "outcome": res.outcome,
+        "kind": kind,
+        "polled": polled,
+        "view_frames_served": None if lv is None else lv.frames_served,
+        "view_drops": None if lv is None else lv.view_drops,
+    }
+
+
+def _view_rows(duration: float) -> tuple[list[dict], dict]:
+    runs = {name: _timed_run(duration, name == "with view") for name in ("without", "with view")}
+    rows, details = [], {}
+    for name, r in runs.items():
+        label = "without view" if name == "without" else name
+        u50, u99 = np.percentile(r["cpu"], [50, 99])
+        p99 = float(np.percentile(r["latency"], 99))
+        note = f"{r['kind']} board, {r['frames']} of {r['expected']} frames in {duration:g} s"
+        if r["polled"]["frame"]:
+            note += (
+                f"; page polled {r['polled']['frame']} frames, {r['polled']['state']} states; "
+                f"view served {r['view_frames_served']}, dropped {r['view_drops']} of its own"
+            )
+        rows += [
+            {"metric": f"loop CPU per frame p50, {label}", "value": float(u50), "unit": "ms",
+             "target": "", "ok": None, "note": f"p99 {u99:.2f} ms; {note}"},
+            {"metric": f"loop latency p99, {label}", "value": p99, "unit": "ms",
+             "target": "<= 5", "ok": p99 <= 5.0, "note": note},
+            {"metric": f"dropped frames, {label}", "value": r["dropped"], "unit": "frames",
+             "target": "0", "ok": r["dropped"] == 0, "note": note},
+        ]  # fmt: skip
+        details[label] = {
+            "cpu_ms": {"p50": float(u50), "p99": float(u99)},
+            "latency_p99_ms": p99,
+            "dropped": r["dropped"],
+            "frames": r["frames"],
+            "polled": r["polled"],
+            "view_frames_served": r["view_frames_served"],
+            "view_drops": r["view_drops"],
+        }
+    return rows, details
+
+
+def run(quick: bool) -> dict:
+    duration = 15.0 if quick else 120.0
+    r = _timed_run(duration)
+    lat, comp, cpu, per = r["latency"], r["compute"], r["cpu"], r["period"]
     p50, p99 = np.percentile(lat, [50, 99])
     c50, c99 = np.percentile(comp, [50, 99])
     u50, u99 = np.percentile(cpu, [50, 99])
-    dropped = int(ds["dropped_frames"][-1])
-    expected = round(duration * 30.0) + 1
-    note = f"{kind} board, {ds.n_rows} frames in {duration:g} s, outcome {res.outcome}"
+    dropped = r["dropped"]
+    note = f"{r['kind']} board, {r['frames']} frames in {duration:g} s, outcome {r['outcome']}"
+    summary = [
+        {
+            "metric": "loop CPU time per frame p50 (thread_time)",
+            "value": float(u50),
+            "unit": "ms",
+            "target": "",
+            "ok": None,
+            "note": f"p99 {u99:.2f} ms; the work itself up to the SET, without waiting for a "
+            "core (the latency minus this is scheduling and the serial round trip)",
+        },
+        {
+            "metric": "loop latency p50 (arrival → SET acked)",
+            "value": float(p50),
+            "unit": "ms",
+            "target": "",
+            "ok": None,
+            "note": note,
+        },
+        {
+            "metric": "loop latency p99 (arrival → SET acked)",
+            "value": float(p99),
+            "unit": "ms",
+            "target": "<= 5",
+            "ok": bool(p99 <= 5.0),
+            "note": "includes the firmware's ACK",
+        },
+        {
+            "metric": "compute p50 (arrival → SET handed to the link)",
+            "value": float(c50),
+            "unit": "ms",
+            "target": "",
+            "ok": None,
+            "note": "detect + track + control",
+        },
+        {
+            "metric": "compute p99 (arrival → SET handed to the link)",
+            "value": float(c99),
+            "unit": "ms",
+            "target": "<= 5",
+            "ok": bool(c99 <= 5.0),
+            "note": "",
+        },
+        {
+            "metric": "frame period jitter (std)",
+            "value": float(np.std(per)),
+            "unit": "ms",
+            "target": "",
+            "ok": None,
+            "note": f"mean period {np.mean(per):.2f} ms",
+        },
+        {
+            "metric": "dropped frames",
+            "value": dropped,
+            "unit": "frames",
+            "target": "0",
+            "ok": dropped == 0,
+            "note": f"{r['frames']} of {r['expected']} frames processed",
+        },
+    ]
+    view_rows, view = _view_rows(10.0 if quick else 60.0)
     return {
-        "summary": [
-            {
-                "metric": "loop latency p50 (arrival → SET acked)",
-                "value": float(p50),
-                "unit": "ms",
-                "target": "",
-                "ok": None,
-                "note": note,
-            },
-            {
-                "metric": "loop latency p99 (arrival → SET acked)",
-                "value": float(p99),
-                "unit": "ms",
-                "target": "<= 5",
-                "ok": bool(p99 <= 5.0),
-                "note": "includes the firmware's ACK",
-            },
-            {
-                "metric": "compute p50 (arrival → SET handed to the link)",
-                "value": float(c50),
-                "unit": "ms",
-                "target": "",
-                "ok": None,
-                "note": "detect + track + control",
-            },
-            {
-                "metric": "compute p99 (arrival → SET handed to the link)",
-                "value": float(c99),
-                "unit": "ms",
-                "target": "<= 5",
-                "ok": bool(c99 <= 5.0),
-                "note": "",
-            },
-            {
-                "metric": "loop CPU time per frame p50 / p99 (thread_time)",
-                "value": float(u99),
-                "unit": "ms",
-                "target": "",
-                "ok": None,
-                "note": f"p50 {u50:.2f} ms; the work itself, without waiting for a core "
-                "(the latency minus this is scheduling and the serial round trip)",
-            },
-            {
-                "metric": "frame period jitter (std)",
-                "value": float(np.std(per)),
-                "unit": "ms",
-                "target": "",
-                "ok": None,
-                "note": f"mean period {np.mean(per):.2f} ms",
-            },
-            {
-                "metric": "dropped frames",
-                "value": dropped,
-                "unit": "frames",
-                "target": "0",
-                "ok": dropped == 0,
-                "note": f"{ds.n_rows} of {expected} frames processed",
-            },
-        ],
+        "summary": summary + view_rows,
         "cpu_ms": {"p50": float(u50), "p99": float(u99)},
-        "board": kind,
-        "outcome": res.outcome,
+        "board": r["kind"],
+        "outcome": r["outcome"],
         "latency_ms": {
             "p50": float(p50),
             "p90": float(np.percentile(lat, 90)),
             "p99": float(p99),
             "max": float(lat.max()),
         },
-        "frames": ds.n_rows,
+        "frames": r["frames"],
+        "view": view,
     }
