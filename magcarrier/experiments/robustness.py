@@ -1,12 +1,14 @@
 """Robustness study: success rate and tracking error over a Monte-Carlo sweep, per controller.
 
 The sweep (:mod:`magcarrier.sweep`) runs a TOML spec (default ``data/sweeps/small.toml``:
-PID vs A-NPID with their tuned gains on the full four-coil model, one axis at a time
-around a nominal: meniscus strength, measurement noise, camera latency, core-factor
-mismatch; 20 seeds per cell) on dask.distributed; this module turns its run table into
-the report: success rates with 95 % Wilson intervals and mean errors with 95 % t
-intervals against each varied axis, per controller. Every number in the notes is read
-from the table.
+PID and A-NPID with their tuned gains and the MPC (:mod:`magcarrier.control.mpc`) with
+its defaults, on the full four-coil model, one axis at a time around a nominal:
+meniscus strength, measurement noise, camera latency, core-factor mismatch; 20 seeds
+per cell) on dask.distributed; this module turns its run table into the report:
+success rates with 95 % Wilson intervals and mean errors with 95 % t intervals against
+each varied axis, per controller, and for an MPC the paired difference of its ISE
+from each other controller's at the nominal (runs matched on scene, speed and seed).
+Every number in the notes is read from the table.
 
 :func:`run` (``Params`` → :class:`Result`); :func:`section`, :func:`tables`,
 :func:`figures` report it.
@@ -32,6 +34,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
 __all__ = [
+    "MIN_SEEDS",
+    "PAIRED_METRICS",
     "Params",
     "Result",
     "figures",
@@ -184,6 +188,7 @@ def section(result: Result) -> tuple[list[Row], str]:
                     f"[{worst['success_lo']:.2f}, {worst['success_hi']:.2f}]",
                 )
             )
+    rows += _mpc_rows(nom, result.spec)
     spec = result.spec
     paragraphs = [
         f"Sweep `{spec.name}` ({spec.design} design, {spec.model} model): {len(t)} runs = "
@@ -205,8 +210,129 @@ def section(result: Result) -> tuple[list[Row], str]:
         "Intervals: success rate 95 % Wilson score; error means 95 % Student t over the runs "
         "that were not stopped. Values on one axis pool the runs at that value over the "
         "other axes (in a one-at-a-time design the other axes stay at their nominal).",
+        _failures(result.summary, spec),
+        *_mpc_notes(nom, spec),
     ]
+    if spec.seeds < MIN_SEEDS:
+        paragraphs.append(
+            f"Only {spec.seeds} seeds per cell (fewer than the {MIN_SEEDS} a comparison of "
+            "controllers needs here): the intervals above check the pipeline, they do not "
+            "rank the controllers."
+        )
     return rows, "\n\n".join(paragraphs)
+
+
+def _failures(summary: pd.DataFrame, spec: SweepSpec) -> str:
+    """Every disturbance value at which some controller's success rate is below 1,
+    with every controller's successes there (from the summary)."""
+    s = summary[summary["axis"].isin(list(spec.axes))]
+    where = []
+    for (axis, value), g in s.groupby(["axis", "value"], sort=False):
+        if (g["success_rate"] < 1).any():
+            runs = ", ".join(
+                f"{r.controller} {round(r.success_rate * r.n)}/{r.n}" for r in g.itertuples()
+            )
+            where.append(f"{axis} = {value}: {runs}")
+    if not where:
+        return "Every controller succeeded in every run at every value of every disturbance axis."
+    return (
+        "Where a controller fails (success rate below 1; the other axes at their nominal), "
+        "successes per controller: " + "; ".join(where) + "."
+    )
+
+
+MIN_SEEDS = 20
+"""Seeds per cell below which the notes say the controllers are not compared."""
+
+_PAIR_KEYS = ["scene", "speed_m_s", "replicate"]
+
+
+def _mpc_names(spec: SweepSpec) -> tuple[list[str], list[str]]:
+    """Names of the MPC-kind controllers and of the others, in spec order."""
+    mpc = [c.name for c in spec.controllers if c.kind == "mpc"]
+    return mpc, [c.name for c in spec.controllers if c.kind != "mpc"]
+
+
+PAIRED_METRICS = {"ise_mm2s": ("ISE x+y", "mm²·s"), "sse_um": ("SSE", "µm")}
+"""Errors compared run by run between an MPC and the other controllers (label, unit)."""
+
+
+def _paired(
+    nom: pd.DataFrame, a: str, b: str, metric: str = "ise_mm2s"
+) -> tuple[int, float, float, float]:
+    """``metric`` of ``a`` minus ``b`` over nominal runs matched on scene, speed and seed,
+    both not stopped: (pairs, mean, 95 % t interval lo, hi), in the metric's unit."""
+    from magcarrier.sweep.summary import mean_ci
+
+    ok = nom[nom["outcome"] == "ok"]
+    x = ok[ok["controller"] == a].set_index(_PAIR_KEYS)[metric]
+    y = ok[ok["controller"] == b].set_index(_PAIR_KEYS)[metric]
+    d = (x - y).dropna()
+    m, lo, hi = mean_ci(d.to_numpy())
+    return len(d), m, lo, hi
+
+
+def _mpc_rows(nom: pd.DataFrame, spec: SweepSpec) -> list[Row]:
+    """Paired ISE and SSE differences at the nominal, each MPC against each other controller."""
+    mpc, others = _mpc_names(spec)
+    rows = []
+    for metric, (label, unit) in PAIRED_METRICS.items():
+        for a in mpc:
+            for b in others:
+                n, m, lo, hi = _paired(nom, a, b, metric)
+                rows.append(
+                    Row(
+                        "robustness",
+                        f"{label}, {a} minus {b}, nominal (paired)",
+                        "not studied",
+                        float(f"{m:.3g}"),
+                        unit,
+                        f"mean of {n} runs matched on scene, speed and seed; 95 % CI "
+                        f"[{lo:.3g}, {hi:.3g}]",
+                    )
+                )
+    return rows
+
+
+def _mpc_notes(nom: pd.DataFrame, spec: SweepSpec) -> list[str]:
+    """What the MPC is given, and its paired comparison at the nominal, from the table."""
+    from dataclasses import fields
+
+    from magcarrier.control.mpc import MPC
+
+    mpc, others = _mpc_names(spec)
+    if not mpc:
+        return []
+    d = {f.name: f.default for f in fields(MPC)}
+    notes = [
+        f"The MPC ({', '.join(f'`{n}`' for n in mpc)}) runs with its defaults: horizon "
+        f"{d['horizon']} frames, weights λ_u = {d['input_weight']:g} and λ_Δ = "
+        f"{d['rate_weight']:g}, disturbance observer T_obs = {d['observer_time']:g} s, and "
+        "no solver time limit (offline: a time-limited solve would depend on the machine's "
+        f"load; the rig loop uses its default {d['time_limit'] * 1e3:g} ms limit with a "
+        "fallback). Its prediction model is given each cell's camera latency "
+        "(latency_frames), which the PID-family controllers do not use. It runs the same "
+        f"{spec.seeds} seeds per cell as the others."
+    ]
+    for metric, (label, unit) in PAIRED_METRICS.items():
+        parts = []
+        for a in mpc:
+            for b in others:
+                n, m, lo, hi = _paired(nom, a, b, metric)
+                if not np.isfinite(lo):
+                    verdict = "too few pairs for an interval"
+                elif hi < 0:
+                    verdict = f"{a} lower"
+                elif lo > 0:
+                    verdict = f"{b} lower"
+                else:
+                    verdict = "no difference resolved"
+                parts.append(
+                    f"{a} − {b}: {m:.3g} {unit}, 95 % CI [{lo:.3g}, {hi:.3g}] over {n} pairs "
+                    f"({verdict})"
+                )
+        notes.append(f"Nominal {label}, paired differences: " + "; ".join(parts) + ".")
+    return notes
 
 
 def tables(result: Result) -> dict[str, dict[str, Any]]:
