@@ -486,8 +486,8 @@ class _Items:
     none is, those that can be the nearest one (a nearest-centre query bounds the
     nearest surface). Edges and open ends are few and always evaluated. The subset
     holds every item that repels and the nearest item, in the dense order, so
-    gradient, ``D_min`` and the nearest item equal the dense ones (the sum to
-    round-off).
+    gradient, ``D_min`` and the nearest item equal the dense ones bit for bit (the
+    repulsive sum is sequential, and far items add exact zeros).
     """
 
     def __init__(self, scene: Scene, params: APFParams, tree: bool | None = None) -> None:

@@ -9,10 +9,11 @@
   grid (``scipy.sparse.csgraph.dijkstra``, 8-connected, cells with clearance below
   the particle radius removed) — ratio of our path length to it, and of times.
 * Scale: a seeded field of 10,000 clots (5 µm, uniform over 9 × 9 mm of the reservoir):
-  ``plan()`` with its defaults (target <= 2 s, its own wall-time budget, not cut by that
-  budget), against the dense sums over every clot (the planner before the KD-tree
-  index, ``apf.TREE_MIN_OBSTACLES`` raised; full mode only, it takes tens of seconds):
-  time ratio and whether the two paths are the same bits.
+  ``plan()`` with its defaults (target <= 2 s wall, its own wall-time budget, not cut by
+  that budget; and <= 2 s CPU), then without a wall-time budget against the dense sums
+  over every clot (the planner before the KD-tree index, ``apf.TREE_MIN_OBSTACLES``
+  raised; full mode only, it takes tens of seconds): CPU-time ratio and whether the two
+  paths are the same bits.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ def clot_field(n: int = 10_000, seed: int = 1) -> Scene:
     return Scene(f"clots-{n}", (-4.9e-3, -4.9e-3), (4.9e-3, 4.9e-3), obstacles=obs)
 
 
-def _scale(quick: bool) -> tuple[dict, dict]:
+def _scale(quick: bool) -> tuple[list[dict], dict]:
     """The 10,000-clot plan with the index (and, in full mode, the dense reference)."""
     scene = clot_field()
     with warnings.catch_warnings():
@@ -43,43 +44,70 @@ def _scale(quick: bool) -> tuple[dict, dict]:
         c0 = time.process_time()
         res = plan(scene)
         cpu = time.process_time() - c0
-        ref = None
-        if not quick:
+        ref = ours = None
+        if not quick:  # both without a wall-time budget, so that the load cannot cut either
+            free = replace(APFParams(), max_wall_time_s=600.0)
+            c0 = time.process_time()
+            ours = plan(scene, free)
+            ours_cpu = time.process_time() - c0
             keep = apf.TREE_MIN_OBSTACLES
             apf.TREE_MIN_OBSTACLES = 10**9  # every clot in every sum: the planner before
             try:
-                ref = plan(scene, replace(APFParams(), max_wall_time_s=600.0))
+                c0 = time.process_time()
+                ref = plan(scene, free)
+                ref_cpu = time.process_time() - c0
             finally:
                 apf.TREE_MIN_OBSTACLES = keep
     cut = "wall-time budget" in res.message
-    ok = res.wall_time_s <= 2.0 and not cut
     note = (
-        f"{len(scene.obstacles)} clots; status {res.status} ({res.message}), {res.iterations} "
-        f"iterations, {len(res.escapes)} escapes, CPU {cpu:.2f} s"
+        f"{len(scene.obstacles)} clots, default parameters; status {res.status} "
+        f"({res.message}), {res.iterations} iterations, {len(res.escapes)} escapes "
+        "(shared 2-core machine: wall time includes waiting)"
     )
+    rows = [
+        {
+            "metric": "10,000-clot scene planning time",
+            "value": res.wall_time_s,
+            "unit": "s",
+            "target": "<= 2, not cut by the budget",
+            "ok": res.wall_time_s <= 2.0 and not cut,
+            "note": note,
+        },
+        {
+            "metric": "10,000-clot scene planning CPU time",
+            "value": cpu,
+            "unit": "s",
+            "target": "<= 2",
+            "ok": cpu <= 2.0,
+            "note": "process CPU time of the plan above (less sensitive to other jobs)",
+        },
+    ]
     if ref is not None:
-        same = ref.path.shape == res.path.shape and bool(np.array_equal(ref.path, res.path))
-        note += (
-            f"; dense sums over every clot: {ref.wall_time_s:.2f} s, {ref.iterations} "
-            f"iterations, status {ref.status}, paths {'the same bits' if same else 'DIFFER'} "
-            f"(time ratio ours/dense {res.wall_time_s / ref.wall_time_s:.3g})"
+        same = ref.path.shape == ours.path.shape and bool(np.array_equal(ref.path, ours.path))
+        rows.append(
+            {
+                "metric": "10,000-clot scene: KD-tree / dense sums CPU time",
+                "value": ours_cpu / ref_cpu,
+                "unit": "ratio",
+                "target": "",
+                "ok": None,
+                "note": f"no wall-time budget: ours {ours_cpu:.2f} s CPU ({ours.wall_time_s:.2f} s "
+                f"wall), {ours.iterations} iterations, status {ours.status}; dense sums over "
+                f"every clot {ref_cpu:.2f} s CPU ({ref.wall_time_s:.2f} s wall), "
+                f"{ref.iterations} iterations, status {ref.status}; paths "
+                f"{'the same bits' if same else 'DIFFER'}",
+            }
         )
-    row = {
-        "metric": "10,000-clot scene planning time",
-        "value": res.wall_time_s,
-        "unit": "s",
-        "target": "<= 2, not cut by the budget",
-        "ok": ok,
-        "note": note,
-    }
     raw = {
         "wall_s": res.wall_time_s,
         "cpu_s": cpu,
         "status": res.status,
         "iterations": res.iterations,
+        "unbudgeted_cpu_s": None if ours is None else ours_cpu,
+        "dense_cpu_s": None if ref is None else ref_cpu,
         "dense_wall_s": None if ref is None else ref.wall_time_s,
     }
-    return row, raw
+    return rows, raw
 
 
 def _grid_shortest(scene: Scene, h: float = 10e-6) -> tuple[float, float]:
@@ -147,7 +175,7 @@ def run(quick: bool) -> dict:
             "escapes": _random_set(n, base),
         }
     ref_len, ref_time = _grid_shortest(paper)
-    scale_row, scale_raw = _scale(quick)
+    scale_rows, scale_raw = _scale(quick)
     summary = [
         {
             "metric": "paper scene planning time (median)",
@@ -191,7 +219,7 @@ def run(quick: bool) -> dict:
                     "note": f"{n} seeded scenes; p50 {s['p50_ms']:.2f} ms, p95 {s['p95_ms']:.2f} ms",
                 }
             )
-    summary.append(scale_row)
+    summary += scale_rows
     return {
         "summary": summary,
         "scale_10k": scale_raw,
