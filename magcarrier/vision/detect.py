@@ -52,9 +52,9 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import ndtr
 
 from magcarrier.validation import ParameterError, require, require_in_range, require_int
+from magcarrier.vision import _subpixel
 from magcarrier.vision.pixel_calibration import require_point
 
 __all__ = [
@@ -85,11 +85,11 @@ them (``auto`` calls a ring a halo when the core's edge is blurred by more than
 band's outer edge. ``"auto"``: decided per candidate.
 """
 
-_INV_SQRT_2PI = 1.0 / np.sqrt(2.0 * np.pi)
 _SHARP_PX = 0.6  # 25–75 % width (px) of an unblurred edge sampled at pixel centres
 _HALO_BLUR_PX = 1.1  # core-edge blur σ (px) above which a core with a fringe is a defocused bead
 _BIN = 0.25  # radial-profile bin, px
 _MAX_TRIES = 3  # candidates refined before giving up
+_MEDIAN_MIN_WIDTH = 72  # cv2.medianBlur (5x5, uint8) is vectorised only from ~68 columns
 
 
 @dataclass(frozen=True)
@@ -248,6 +248,9 @@ class Stages:
     offset: tuple[int, int]
 
 
+_DEFAULT_PARAMS = DetectorParams()
+
+
 def validate_frame(frame: object) -> NDArray:
     """Check a frame and return it as an ndarray.
 
@@ -284,19 +287,6 @@ def _to_grey(frame: NDArray) -> tuple[NDArray, NDArray[np.uint8], float]:
     return grey, cv2.convertScaleAbs(grey, alpha=scale), scale
 
 
-def _robust_stats(res8: NDArray[np.uint8]) -> tuple[float, float]:
-    """Median and robust σ (1.4826·MAD) of an 8-bit image, from its histogram."""
-    hist = cv2.calcHist([res8], [0], None, [256], [0, 256]).ravel()
-    cdf = np.cumsum(hist)
-    half = cdf[-1] / 2.0
-    med = int(np.searchsorted(cdf, half))
-    d = np.arange(256)
-    hi = cdf[np.minimum(med + d, 255)]
-    lo = np.where(med - d - 1 >= 0, cdf[np.maximum(med - d - 1, 0)], 0.0)
-    mad = int(np.searchsorted(hi - lo, half))
-    return float(med), max(1.4826 * mad, 1.0)
-
-
 @dataclass(frozen=True)
 class _Segmentation:
     residual: NDArray[np.uint8]
@@ -307,17 +297,48 @@ class _Segmentation:
 
 
 def _segment(grey8: NDArray[np.uint8], p: DetectorParams) -> _Segmentation:
-    """Threshold the background-normalised residual at half resolution."""
+    """Threshold the background-normalised residual at half resolution.
+
+    Every resampling is by an integer factor (OpenCV's fast paths; a non-integer
+    ``INTER_AREA`` is ≈ 5× slower): the half-resolution image bins 2×2 pixels (an odd
+    last row or column is dropped), and the background bins ``f×f`` of it after
+    replicating the edge up to a multiple of ``f`` (by repeated 2×2 binning while ``f``
+    is even: the same means, faster). The coarse image is widened (edge
+    replicated, which is the median filter's own border rule) to at least
+    :data:`_MEDIAN_MIN_WIDTH` columns, below which ``cv2.medianBlur`` takes a scalar
+    path ≈ 15× slower per pixel; the median of the original columns is unchanged.
+    """
     h, w = grey8.shape
     w2, h2 = max(w // 2, 4), max(h // 2, 4)
-    half = cv2.resize(grey8, (w2, h2), interpolation=cv2.INTER_AREA)
+    if 2 * w2 <= w and 2 * h2 <= h:
+        half = cv2.resize(grey8[: 2 * h2, : 2 * w2], (w2, h2), interpolation=cv2.INTER_AREA)
+    else:  # a window narrower than 8 px: upsampled, as before
+        half = cv2.resize(grey8, (w2, h2), interpolation=cv2.INTER_AREA)
     f = max(p.background_scale // 2, 1)
-    sw, sh = max(w2 // f, 3), max(h2 // f, 3)
-    small = cv2.resize(half, (sw, sh), interpolation=cv2.INTER_AREA)
-    small = cv2.medianBlur(small, 5 if min(sw, sh) >= 5 else 3)
-    bg = cv2.resize(small, (w2, h2), interpolation=cv2.INTER_LINEAR)
+    sw, sh = -(-w2 // f), -(-h2 // f)
+    small = half
+    if f > 1:
+        small = cv2.copyMakeBorder(half, 0, sh * f - h2, 0, sw * f - w2, cv2.BORDER_REPLICATE)
+        g = f
+        while g % 2 == 0:  # 2×2 means, OpenCV's fastest path; exactly the f×f mean
+            g //= 2
+            small = cv2.resize(
+                small, (small.shape[1] // 2, small.shape[0] // 2), interpolation=cv2.INTER_AREA
+            )
+        if g > 1:
+            small = cv2.resize(small, (sw, sh), interpolation=cv2.INTER_AREA)
+    k = 5 if min(sw, sh) >= 5 else 3
+    wide = cv2.copyMakeBorder(small, 0, 0, 0, max(_MEDIAN_MIN_WIDTH - sw, 0), cv2.BORDER_REPLICATE)
+    small = cv2.medianBlur(wide, k)[:, :sw]
+    if f > 1:
+        bg = cv2.resize(small, (sw * f, sh * f), interpolation=cv2.INTER_LINEAR)[:h2, :w2]
+    else:
+        bg = small
     res = cv2.addWeighted(half, 1.0, bg, -1.0, 128.0)
-    med, sigma = _robust_stats(res[:: 2 if h2 >= 64 else 1])
+    # median and 1.4826·MAD of the residual, from its histogram: robust, one small
+    # particle on a large background does not move it (where Otsu would split the
+    # background itself)
+    med, sigma = _subpixel.robust_stats(res, 2 if h2 >= 64 else 1)
     thr = p.k_mad * sigma if p.threshold == "auto" else float(p.threshold)
     lo, hi = max(med - thr, 0.0), min(med + thr, 255.0)
     if p.polarity == "dark":
@@ -345,7 +366,9 @@ def _candidates(
     h, w = seg.binary.shape
     ox, oy = offset
     r_min, r_max = p.min_radius_px / 2.0, p.max_radius_px / 2.0
-    min_box = np.pi * r_min**2 * p.min_fill
+    # a blob's pixel count is at most its bounding box's area, so a box smaller than the
+    # smallest accepted disk cannot hold a particle (most debris ends here, before moments)
+    min_box = np.pi * r_min**2
     out = []
     for c in seg.contours:
         if len(c) < 3:
@@ -374,126 +397,40 @@ def _candidates(
     return out
 
 
-def _edge(r: NDArray[np.float64], radius: float, s: float) -> tuple[NDArray, NDArray, NDArray]:
-    """Blurred straight edge at ``radius`` (σ ``s``): value and derivatives in radius, s."""
-    z = (r - radius) / s
-    e = ndtr(-z)  # = erfc(z / √2) / 2
-    g = np.exp(-0.5 * z * z) * (_INV_SQRT_2PI / s)
-    return e, g, g * z
-
-
-def _fit_rim(
-    r: NDArray[np.float64],
-    prof: NDArray[np.float64],
-    wt: NDArray[np.float64],
-    q0: NDArray,
-    iterations: int = 6,
-) -> NDArray[np.float64] | None:
-    """Fit a disk with a rim: ``d_rim·E(r; R) + d_in·E(r; R - w)`` (q = d_rim, d_in, R, w, s).
-
-    A few damped Gauss–Newton (Levenberg–Marquardt) steps from a start taken from the
-    profile's crossings (close to the optimum: the fit only removes the blur's bias), so
-    the cost is fixed and small; ``None`` if the normal equations are singular.
-    """
-    q = np.array(q0, dtype=np.float64)
-    lam = 1e-3
-
-    def model(q: NDArray) -> tuple[NDArray, NDArray]:
-        s = abs(q[4]) + 0.1
-        (e1, g1, z1), (e2, g2, z2) = _edge(r, q[2], s), _edge(r, q[2] - abs(q[3]), s)
-        sw, ss = np.sign(q[3]), np.sign(q[4])
-        cols = np.array(
-            [e1, e2, q[0] * g1 + q[1] * g2, -q[1] * g2 * sw, (q[0] * z1 + q[1] * z2) * ss]
-        )
-        return (q[0] * e1 + q[1] * e2 - prof) * wt, cols * wt
-
-    res, jac = model(q)
-    sse = float(res @ res)
-    for _ in range(iterations):
-        a = jac @ jac.T
-        g = jac @ res
-        try:
-            step = np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), -g)
-        except np.linalg.LinAlgError:
-            return None
-        res2, jac2 = model(q + step)
-        sse2 = float(res2 @ res2)
-        if sse2 < sse:
-            q, res, jac, sse, lam = q + step, res2, jac2, sse2, lam * 0.3
-        else:
-            lam *= 10.0
-    return q
-
-
 def _profile(
     grey: NDArray, scale: float, x: float, y: float, r0: float, sigma: float
 ) -> tuple | None:
     """Sub-pixel centre and the background-subtracted radial profile around ``(x, y)``.
 
     ``r0`` is the candidate's segmented radius (≈ the outer edge of everything that differs
-    from the background), ``sigma`` the residual noise (8-bit grey levels). Returns
-    ``(cx, cy, rr, prof, wt, n, (res, uu, vv))``: bin radii (px), mean residuals, weights
+    from the background), ``sigma`` the residual noise (8-bit grey levels). A plane fitted
+    to the annulus ``r0 + 2.5 <= d < r0 + 6.5`` (pixels off it by more than 3σ, a neighbour
+    or debris, dropped) is the local background; the centre is the |residual|-weighted
+    centroid (weights ``|res| - 2σ`` within ``r0 + 1.5``, three iterations). Returns
+    ``(cx, cy, rr, prof, wt, n, (res, u0, v0))``: bin radii (px), mean residuals, weights
     (1 / noise of the bin mean) and pixel counts, out to ``r0 + 4.5`` px, and the patch's
-    residual with its column and row coordinates.
+    residual with the column and row of its first pixel. The loops over the patch are
+    compiled (:mod:`magcarrier.vision._subpixel`).
     """
     h, w = grey.shape
     half = int(np.ceil(r0 + 7))
     u0, u1 = max(0, int(x) - half), min(w, int(x) + half + 2)
     v0, v1 = max(0, int(y) - half), min(h, int(y) + half + 2)
-    patch = grey[v0:v1, u0:u1].astype(np.float64) * scale
-    uu = np.arange(u0, u1, dtype=np.float64)  # columns, rows: separable coordinates
-    vv = np.arange(v0, v1, dtype=np.float64)
-    du, dv = uu - x, (vv - y)[:, None]
-    d2 = du * du + dv * dv
-    ring = (d2 >= (r0 + 2.5) ** 2) & (d2 < (r0 + 6.5) ** 2)
-    iv, iu = np.nonzero(ring)
-    if iv.size < 12:
+    patch = grey[v0:v1, u0:u1].astype(np.float64)
+    if scale != 1.0:
+        patch *= scale
+    ok, cx, cy, res, cnt, sr, sv = _subpixel.profile_core(patch, u0, v0, x, y, r0, sigma, _BIN)
+    if not ok:
         return None
-    a = np.stack([np.ones(iv.size), du[iu], dv[iv, 0]])
-    b = patch[iv, iu]
-    coef = np.linalg.solve(a @ a.T, a @ b)  # plane fitted to the annulus
-    out = np.abs(b - coef @ a) > 3.0 * sigma  # a neighbour or debris in the annulus
-    if np.count_nonzero(out) and iv.size - np.count_nonzero(out) >= 12:
-        a, b = a[:, ~out], b[~out]
-        coef = np.linalg.solve(a @ a.T, a @ b)
-    res = patch - coef[0] - coef[1] * du - coef[2] * dv
-    mag = np.abs(res)
-    mag -= 2.0 * sigma
-    np.maximum(mag, 0.0, out=mag)
-    cx, cy = x, y
-    rc2 = (r0 + 1.5) ** 2
-    for _ in range(3):
-        ex, ey = uu - cx, (vv - cy)[:, None]
-        wgt = mag * ((ex * ex + ey * ey) < rc2)
-        tot = wgt.sum()
-        if tot <= 0:
-            return None
-        cx = float(wgt.sum(axis=0) @ uu / tot)
-        cy = float(wgt.sum(axis=1) @ vv / tot)
-    return (cx, cy, *_bins(res, uu, vv, cx, cy, r0 + 4.5, sigma), (res, uu, vv))
-
-
-def _bins(
-    res: NDArray, uu: NDArray, vv: NDArray, cx: float, cy: float, r_max: float, sigma: float
-) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-    """Radial profile of ``res`` about ``(cx, cy)`` out to ``r_max``: ``(rr, prof, wt, n)``."""
-    ex, ey = uu - cx, (vv - cy)[:, None]
-    d2 = ex * ex + ey * ey
-    sel = d2 < r_max**2
-    dd, yy = np.sqrt(d2[sel]), res[sel]
-    idx = (dd * (1.0 / _BIN)).astype(np.intp)
-    cnt = np.bincount(idx)
     keep = cnt > 0
     n = cnt[keep].astype(np.float64)
-    rr = np.bincount(idx, dd)[keep] / n  # mean radius of each bin's pixels
-    prof = np.bincount(idx, yy)[keep] / n
-    return rr, prof, np.sqrt(n) / sigma, n
+    return (cx, cy, sr[keep] / n, sv[keep] / n, np.sqrt(n) / sigma, n, (res, u0, v0))
 
 
 def _band_centre(
     res: NDArray,
-    uu: NDArray,
-    vv: NDArray,
+    u0: int,
+    v0: int,
     cx: float,
     cy: float,
     sign: float,
@@ -504,39 +441,21 @@ def _band_centre(
 
     In each of ``sectors`` sectors the band's ``sign``-side extreme (0.5 px radial bins
     between ``band[0]`` and ``band[1]``, parabolic vertex) gives one point of the fringe;
-    an algebraic (Kåsa) least-squares circle through them gives the centre. Geometric,
-    so a fringe darker on one side does not pull it (a weighted centroid would).
+    an algebraic (Kåsa) least-squares circle through them gives the centre (two passes,
+    the second about the first's centre; at least 8 sectors, a move under half the band's
+    inner radius). Geometric, so a fringe darker on one side does not pull it (a weighted
+    centroid would).
     """
     lo, hi = band
     nb = max(int(np.ceil((hi - lo) / 0.5)), 3)
     for _ in range(2):
-        ex, ey = uu - cx, (vv - cy)[:, None]
-        d = np.sqrt(ex * ex + ey * ey)
-        sel = (d >= lo) & (d < lo + nb * 0.5)
-        ang = np.arctan2(np.broadcast_to(ey, d.shape)[sel], np.broadcast_to(ex, d.shape)[sel])
-        sec = np.minimum(((ang + np.pi) * (sectors / (2 * np.pi))).astype(np.intp), sectors - 1)
-        rb = np.minimum(((d[sel] - lo) * 2.0).astype(np.intp), nb - 1)
-        cell = sec * nb + rb
-        cnt = np.bincount(cell, minlength=sectors * nb).reshape(sectors, nb)
-        val = np.bincount(cell, sign * res[sel], minlength=sectors * nb).reshape(sectors, nb)
-        mean = np.where(cnt > 0, val / np.maximum(cnt, 1), -np.inf)
-        k = np.clip(np.argmax(mean[:, 1:-1], axis=1) + 1, 1, nb - 2)
-        rows = np.arange(sectors)
-        y0, y1, y2 = mean[rows, k - 1], mean[rows, k], mean[rows, k + 1]
-        ok = np.isfinite(y0) & np.isfinite(y1) & np.isfinite(y2)
-        y0, y1, y2 = (np.where(ok, v, 0.0) for v in (y0, y1, y2))
-        den = y0 - 2 * y1 + y2
-        ok &= den < 0
+        px, py, ok = _subpixel.sector_extremes(res, u0, v0, cx, cy, sign, lo, nb, sectors)
         if np.count_nonzero(ok) < 8:
             break
-        off = np.where(ok, 0.5 * (y0 - y2) / np.where(ok, den, -1.0), 0.0)
-        r = lo + 0.5 * (k + 0.5 + np.clip(off, -1.0, 1.0))
-        th = (rows + 0.5) * (2 * np.pi / sectors) - np.pi
-        px, py = cx + r[ok] * np.cos(th[ok]), cy + r[ok] * np.sin(th[ok])
-        a = np.column_stack([px, py, np.ones(px.size)])
-        sol = np.linalg.lstsq(a, -(px * px + py * py), rcond=None)[0]
-        nx, ny = -0.5 * sol[0], -0.5 * sol[1]
-        if not (np.isfinite(nx) and np.isfinite(ny)) or np.hypot(nx - cx, ny - cy) > 0.5 * lo:
+        good, nx, ny = _subpixel.kasa_circle(px, py, ok, cx, cy)
+        if not good or not (np.isfinite(nx) and np.isfinite(ny)):
+            break
+        if np.hypot(nx - cx, ny - cy) > 0.5 * lo:
             break
         cx, cy = float(nx), float(ny)
     return cx, cy
@@ -554,6 +473,13 @@ def _crossing(rr: NDArray, prof: NDArray, level: float, i0: int, step: int) -> f
     s0, s1 = seq[k1 - 1] - level, seq[k1] - level
     f = s0 / (s0 - s1) if s0 != s1 else 0.0
     return float(rs[k1 - 1] + f * (rs[k1] - rs[k1 - 1]))
+
+
+def _slope(x: NDArray, y: NDArray) -> float:
+    """Least-squares slope of ``y`` against ``x`` (``numpy.polyfit(x, y, 1)[0]``)."""
+    dx = x - x.mean()
+    den = float(dx @ dx)
+    return float(dx @ (y - y.mean())) / den if den > 0 else 0.0
 
 
 def _integral_edge(rr: NDArray, norm: NDArray, r_a: float, r_b: float) -> float | None:
@@ -629,7 +555,7 @@ def _edge_radius(
     # parabolic vertex of the lobe over ±1.5 px: the fringe's minimum without bin noise
     near = np.abs(rr - rr[im]) <= 1.5
     if np.count_nonzero(near) >= 5:
-        c2, c1, _ = np.polyfit(rr[near] - rr[im], prof[near], 2, w=wt[near])
+        _, c2, c1, _ = _subpixel.quadratic_fit(rr[near] - rr[im], prof[near], wt[near])
         r_m = float(rr[im] - c1 / (2 * c2)) if c2 * lobe_sign < 0 else float(rr[im])
         r_m = float(np.clip(r_m, rr[im] - 1.5, rr[im] + 1.5))
     else:
@@ -640,7 +566,7 @@ def _edge_radius(
     if z is not None and appearance != "ring":
         # blur of the core → band edge: its slope at the zero crossing
         sl = np.abs(rr - z) <= 0.75
-        slope = np.polyfit(rr[sl], prof[sl], 1)[0] if np.count_nonzero(sl) >= 3 else 0.0
+        slope = _slope(rr[sl], prof[sl]) if np.count_nonzero(sl) >= 3 else 0.0
         blur = (abs(body) + abs(lobe)) / (np.sqrt(2 * np.pi) * abs(slope)) if slope else np.inf
         if appearance == "halo" or blur > _HALO_BLUR_PX:
             return 0.5 * (z + r_m), body, "halo", lobe_sign, (z, r_out + 1.0)
@@ -657,9 +583,9 @@ def _edge_radius(
         return r_out, contrast, kind, b_sign, band
     dom = rr < r_out + 3.5
     q0 = np.array([lobe, body - lobe, r_out, max(r_out - r_in, 0.5), 0.7])
-    q5 = _fit_rim(rr[dom], prof[dom], wt[dom], q0)
+    ok, q5 = _subpixel.fit_rim(rr[dom], prof[dom], wt[dom], q0, 6)
     radius = r_out
-    if q5 is not None and abs(q5[2] - r_out) < 0.25 * r_out:
+    if ok and abs(q5[2] - r_out) < 0.25 * r_out:
         radius = float(q5[2])
     return radius, contrast, kind, b_sign, band
 
@@ -677,7 +603,7 @@ def _refine(
     prof = _profile(grey, scale, x, y, r0, sigma)
     if prof is None:
         return None
-    cx, cy, rr, pr, wt, n, (res, uu, vv) = prof
+    cx, cy, rr, pr, wt, n, (res, u0, v0) = prof
     out = _edge_radius(rr, pr, wt, n, r0, appearance)
     if out is None:
         return None
@@ -686,7 +612,7 @@ def _refine(
         # core's (the bright focal spot need not be concentric with it): the centre is the
         # fringe's; the radius stays the one measured about the core (each profile
         # feature about its own centre)
-        cx, cy = _band_centre(res, uu, vv, cx, cy, out[3], out[4])
+        cx, cy = _band_centre(res, u0, v0, cx, cy, out[3], out[4])
     radius, body, kind = out[:3]
     if not 0.4 * r0 <= radius <= 1.5 * r0 + 1:
         return None
@@ -1001,7 +927,7 @@ def detect_stages(
 
 
 def _params(params: DetectorParams | None, polarity: str | None) -> DetectorParams:
-    p = params if params is not None else DetectorParams()
+    p = params if params is not None else _DEFAULT_PARAMS
     if polarity is not None and polarity != p.polarity:
         p = replace(p, polarity=polarity)
     if p.polarity == "auto" and p.appearance in ("dark", "bright"):

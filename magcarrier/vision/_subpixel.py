@@ -1,0 +1,615 @@
+"""Compiled inner loops of the detector's sub-pixel stage (numba, cached on disk).
+
+The sub-pixel stage works on a patch of about 30×30 pixels around one candidate: a plane
+fitted to an annulus, an iterated weighted centroid, a radial profile in 0.25 px bins and,
+for a defocused bead, a fringe's extreme per angular sector. In numpy each step is a
+dozen calls on a thousand pixels, so the cost is the calls' overhead (≈ 1 ms per
+candidate); here each is one pass over the patch's pixels (tens of µs). The arithmetic is
+that of the numpy formulation it replaces (same selections, same normal equations); only
+the order of summation differs (round-off).
+
+Compiled on first use (a few seconds once per machine: ``cache=True`` keeps the machine
+code in ``__pycache__``; later processes load it in milliseconds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "annulus_plane",
+    "centroid",
+    "fit_rim",
+    "kasa_circle",
+    "profile_core",
+    "quadratic_fit",
+    "radial_bins",
+    "robust_stats",
+    "sector_extremes",
+    "solve3",
+]
+
+
+@numba.njit(cache=True)
+def solve3(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[bool, NDArray[np.float64]]:
+    """Solve the 3×3 system ``a x = b`` by Cramer's rule.
+
+    Parameters
+    ----------
+    a : ndarray, shape (3, 3)
+        Matrix (symmetric normal equations here).
+    b : ndarray, shape (3,)
+        Right-hand side.
+
+    Returns
+    -------
+    ok : bool
+        ``False`` when ``a`` is singular (relative determinant below 1e-14).
+    x : ndarray, shape (3,)
+        The solution (zeros when singular).
+    """
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    scale = abs(a[0, 0] * a[1, 1] * a[2, 2]) + 1e-300
+    x = np.zeros(3)
+    if not abs(det) > 1e-14 * scale:
+        return False, x
+    c10 = a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]
+    c11 = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
+    c12 = a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]
+    c20 = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
+    c21 = a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
+    c22 = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    x[0] = (c00 * b[0] + c10 * b[1] + c20 * b[2]) / det
+    x[1] = (c01 * b[0] + c11 * b[1] + c21 * b[2]) / det
+    x[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+    return True, x
+
+
+@numba.njit(cache=True)
+def annulus_plane(
+    patch: NDArray[np.float64],
+    u0: int,
+    v0: int,
+    x: float,
+    y: float,
+    r_in: float,
+    r_out: float,
+    clip: float,
+) -> tuple[int, NDArray[np.float64]]:
+    """Plane ``c0 + c1·(u - x) + c2·(v - y)`` fitted to the patch's annulus, outliers dropped.
+
+    Parameters
+    ----------
+    patch : ndarray, shape (H, W)
+        Grey values (8-bit scale), float64; pixel ``[i, j]`` is at column ``u0 + j``,
+        row ``v0 + i``.
+    u0, v0 : int
+        Column and row of the patch's first pixel, px.
+    x, y : float
+        Centre of the annulus, px.
+    r_in, r_out : float
+        Annulus ``r_in <= d < r_out``, px.
+    clip : float
+        Residual beyond which an annulus pixel is an outlier (a neighbour or debris) and
+        the plane is refitted without it, when >= 12 pixels remain, grey levels.
+
+    Returns
+    -------
+    n : int
+        Pixels in the annulus (the caller needs >= 12).
+    coef : ndarray, shape (3,)
+        ``c0`` (grey levels), ``c1``, ``c2`` (grey levels / px).
+    """
+    h, w = patch.shape
+    ri2, ro2 = r_in * r_in, r_out * r_out
+    coef = np.zeros(3)
+    n0 = 0
+    for rnd in range(2):
+        a = np.zeros((3, 3))
+        b = np.zeros(3)
+        n = 0
+        n_out = 0
+        for i in range(h):
+            dv = v0 + i - y
+            for j in range(w):
+                du = u0 + j - x
+                d2 = du * du + dv * dv
+                if d2 < ri2 or d2 >= ro2:
+                    continue
+                val = patch[i, j]
+                if rnd == 1 and abs(val - coef[0] - coef[1] * du - coef[2] * dv) > clip:
+                    n_out += 1
+                    continue
+                n += 1
+                a[0, 0] += 1.0
+                a[0, 1] += du
+                a[0, 2] += dv
+                a[1, 1] += du * du
+                a[1, 2] += du * dv
+                a[2, 2] += dv * dv
+                b[0] += val
+                b[1] += du * val
+                b[2] += dv * val
+        if rnd == 0:
+            n0 = n
+            if n < 12:
+                return n, coef
+        elif n_out == 0 or n < 12:
+            break  # nothing to drop, or too little left: keep the first fit
+        a[1, 0], a[2, 0], a[2, 1] = a[0, 1], a[0, 2], a[1, 2]
+        ok, sol = solve3(a, b)
+        if not ok:
+            return 0, coef
+        coef = sol
+    return n0, coef
+
+
+@numba.njit(cache=True)
+def centroid(
+    mag: NDArray[np.float64], u0: int, v0: int, x: float, y: float, r_c: float, iterations: int
+) -> tuple[bool, float, float]:
+    """Iterated ``mag``-weighted centroid of the pixels within ``r_c`` of the current centre.
+
+    Parameters
+    ----------
+    mag : ndarray, shape (H, W)
+        Non-negative weights (|residual| above the noise), float64.
+    u0, v0 : int
+        Column and row of the first pixel, px.
+    x, y : float
+        Starting centre, px.
+    r_c : float
+        Radius of the disk averaged, px.
+    iterations : int
+        Number of iterations.
+
+    Returns
+    -------
+    ok : bool
+        ``False`` when a disk holds no weight.
+    cx, cy : float
+        Centre, px.
+    """
+    h, w = mag.shape
+    rc2 = r_c * r_c
+    cx, cy = x, y
+    for _ in range(iterations):
+        tot = 0.0
+        su = 0.0
+        sv = 0.0
+        for i in range(h):
+            ey = v0 + i - cy
+            for j in range(w):
+                ex = u0 + j - cx
+                if ex * ex + ey * ey < rc2:
+                    m = mag[i, j]
+                    tot += m
+                    su += m * (u0 + j)
+                    sv += m * (v0 + i)
+        if not tot > 0:
+            return False, cx, cy
+        cx, cy = su / tot, sv / tot
+    return True, cx, cy
+
+
+@numba.njit(cache=True)
+def radial_bins(
+    res: NDArray[np.float64], u0: int, v0: int, cx: float, cy: float, r_max: float, width: float
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """Radial profile sums about ``(cx, cy)``: bins of ``width`` px out to ``r_max``.
+
+    Parameters
+    ----------
+    res : ndarray, shape (H, W)
+        Values (background-subtracted residual), float64.
+    u0, v0 : int
+        Column and row of the first pixel, px.
+    cx, cy : float
+        Centre, px.
+    r_max : float
+        Pixels with distance ``< r_max`` are binned, px.
+    width : float
+        Bin width, px.
+
+    Returns
+    -------
+    count : ndarray of int64, shape (K,)
+        Pixels per bin, ``K = floor(r_max / width) + 1``.
+    sum_r : ndarray, shape (K,)
+        Sum of the pixels' distances, px.
+    sum_v : ndarray, shape (K,)
+        Sum of their values.
+    """
+    h, w = res.shape
+    k = int(r_max / width) + 1
+    cnt = np.zeros(k, np.int64)
+    sr = np.zeros(k)
+    sv = np.zeros(k)
+    r2 = r_max * r_max
+    inv = 1.0 / width
+    for i in range(h):
+        ey = v0 + i - cy
+        for j in range(w):
+            ex = u0 + j - cx
+            d2 = ex * ex + ey * ey
+            if d2 < r2:
+                d = math.sqrt(d2)
+                b = min(int(d * inv), k - 1)
+                cnt[b] += 1
+                sr[b] += d
+                sv[b] += res[i, j]
+    return cnt, sr, sv
+
+
+@numba.njit(cache=True)
+def sector_extremes(
+    res: NDArray[np.float64],
+    u0: int,
+    v0: int,
+    cx: float,
+    cy: float,
+    sign: float,
+    lo: float,
+    nb: int,
+    sectors: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Where a fringe peaks in each angular sector: points ``(x, y)`` and which are valid.
+
+    Pixels at ``lo <= d < lo + nb/2`` from ``(cx, cy)`` are binned by sector (``sectors``
+    equal angles from -π) and by 0.5 px of radius; in each sector the bin of largest mean
+    ``sign·res`` (not the first or last) and its neighbours give a parabolic vertex.
+
+    Parameters
+    ----------
+    res : ndarray, shape (H, W)
+        Residual, float64.
+    u0, v0 : int
+        Column and row of the first pixel, px.
+    cx, cy : float
+        Centre, px.
+    sign : float
+        +1 for a bright fringe, -1 for a dark one.
+    lo : float
+        Inner radius of the band, px.
+    nb : int
+        Radial bins of 0.5 px (>= 3).
+    sectors : int
+        Angular sectors.
+
+    Returns
+    -------
+    px, py : ndarray, shape (sectors,)
+        The fringe's point in each sector, px.
+    ok : ndarray of bool, shape (sectors,)
+        Sectors with three filled bins around a strict maximum.
+    """
+    h, w = res.shape
+    cnt = np.zeros((sectors, nb))
+    val = np.zeros((sectors, nb))
+    hi = lo + nb * 0.5
+    for i in range(h):
+        ey = v0 + i - cy
+        for j in range(w):
+            ex = u0 + j - cx
+            d = math.sqrt(ex * ex + ey * ey)
+            if d < lo or d >= hi:
+                continue
+            s = min(int((math.atan2(ey, ex) + math.pi) * (sectors / (2 * math.pi))), sectors - 1)
+            rb = min(int((d - lo) * 2.0), nb - 1)
+            cnt[s, rb] += 1.0
+            val[s, rb] += sign * res[i, j]
+    px = np.zeros(sectors)
+    py = np.zeros(sectors)
+    ok = np.zeros(sectors, np.bool_)
+    for s in range(sectors):
+        best, k = -np.inf, 1
+        for b in range(1, nb - 1):
+            m = val[s, b] / cnt[s, b] if cnt[s, b] > 0 else -np.inf
+            if m > best:
+                best, k = m, b
+        if cnt[s, k - 1] == 0 or cnt[s, k] == 0 or cnt[s, k + 1] == 0:
+            continue
+        y0 = val[s, k - 1] / cnt[s, k - 1]
+        y1 = val[s, k] / cnt[s, k]
+        y2 = val[s, k + 1] / cnt[s, k + 1]
+        den = y0 - 2 * y1 + y2
+        if not den < 0:
+            continue
+        off = min(max(0.5 * (y0 - y2) / den, -1.0), 1.0)
+        r = lo + 0.5 * (k + 0.5 + off)
+        th = (s + 0.5) * (2 * math.pi / sectors) - math.pi
+        px[s] = cx + r * math.cos(th)
+        py[s] = cy + r * math.sin(th)
+        ok[s] = True
+    return px, py, ok
+
+
+@numba.njit(cache=True)
+def kasa_circle(
+    px: NDArray[np.float64], py: NDArray[np.float64], ok: NDArray[np.bool_], x0: float, y0: float
+) -> tuple[bool, float, float]:
+    """Centre of the algebraic (Kåsa) least-squares circle through the valid points.
+
+    Minimises ``Σ (x² + y² + D x + E y + F)²`` over ``D, E, F`` (normal equations); the
+    centre is ``(-D/2, -E/2)``.
+
+    Parameters
+    ----------
+    px, py : ndarray, shape (N,)
+        Points, px.
+    ok : ndarray of bool, shape (N,)
+        Which points to use.
+    x0, y0 : float
+        A point near the centre, px: the sums are taken about it (conditioning).
+
+    Returns
+    -------
+    ok : bool
+        ``False`` when the points do not determine a circle.
+    x, y : float
+        Centre, px.
+    """
+    a = np.zeros((3, 3))
+    b = np.zeros(3)
+    for k in range(px.size):
+        if not ok[k]:
+            continue
+        x, y = px[k] - x0, py[k] - y0
+        z = -(x * x + y * y)
+        a[0, 0] += x * x
+        a[0, 1] += x * y
+        a[0, 2] += x
+        a[1, 1] += y * y
+        a[1, 2] += y
+        a[2, 2] += 1.0
+        b[0] += x * z
+        b[1] += y * z
+        b[2] += z
+    a[1, 0], a[2, 0], a[2, 1] = a[0, 1], a[0, 2], a[1, 2]
+    good, sol = solve3(a, b)
+    return good, x0 - 0.5 * sol[0], y0 - 0.5 * sol[1]
+
+
+@numba.njit(cache=True)
+def quadratic_fit(
+    x: NDArray[np.float64], y: NDArray[np.float64], w: NDArray[np.float64]
+) -> tuple[bool, float, float, float]:
+    """Weighted least-squares parabola ``c2 x² + c1 x + c0`` (``numpy.polyfit(x, y, 2, w=w)``).
+
+    Minimises ``Σ (w_k (y_k - p(x_k)))²``, so ``w`` is 1 / the noise of each point.
+
+    Parameters
+    ----------
+    x, y, w : ndarray, shape (N,)
+        Abscissae, values and weights (N >= 3).
+
+    Returns
+    -------
+    ok : bool
+        ``False`` when the points do not determine a parabola.
+    c2, c1, c0 : float
+        Coefficients, highest power first.
+    """
+    a = np.zeros((3, 3))
+    b = np.zeros(3)
+    for k in range(x.size):
+        q = w[k] * w[k]
+        xk = x[k]
+        x2 = xk * xk
+        a[0, 0] += q * x2 * x2
+        a[0, 1] += q * x2 * xk
+        a[0, 2] += q * x2
+        a[1, 2] += q * xk
+        a[2, 2] += q
+        b[0] += q * x2 * y[k]
+        b[1] += q * xk * y[k]
+        b[2] += q * y[k]
+    a[1, 1] = a[0, 2]
+    a[1, 0], a[2, 0], a[2, 1] = a[0, 1], a[0, 2], a[1, 2]
+    ok, sol = solve3(a, b)
+    return ok, sol[0], sol[1], sol[2]
+
+
+@numba.njit(cache=True)
+def profile_core(
+    patch: NDArray[np.float64],
+    u0: int,
+    v0: int,
+    x: float,
+    y: float,
+    r0: float,
+    sigma: float,
+    width: float,
+) -> tuple[
+    bool, float, float, NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray
+]:
+    """The sub-pixel stage on one patch: background plane, centre, radial profile.
+
+    The plane fitted to the annulus ``r0 + 2.5 <= d < r0 + 6.5`` about ``(x, y)``
+    (:func:`annulus_plane`, outliers beyond 3σ dropped) is subtracted; the centre is the
+    centroid (:func:`centroid`, three iterations within ``r0 + 1.5``) of ``|res| - 2σ``
+    clipped at 0; the profile is binned about it out to ``r0 + 4.5`` (:func:`radial_bins`).
+
+    Parameters
+    ----------
+    patch : ndarray, shape (H, W)
+        Grey values (8-bit scale), float64.
+    u0, v0 : int
+        Column and row of the patch's first pixel, px.
+    x, y : float
+        The candidate's centre, px.
+    r0 : float
+        The candidate's segmented radius, px.
+    sigma : float
+        Residual noise σ, grey levels.
+    width : float
+        Profile bin width, px.
+
+    Returns
+    -------
+    ok : bool
+        ``False`` when the annulus has < 12 pixels or a centroid has no weight.
+    cx, cy : float
+        Centre, px.
+    res : ndarray, shape (H, W)
+        Background-subtracted patch.
+    count, sum_r, sum_v : ndarray, shape (K,)
+        The profile's sums (:func:`radial_bins`).
+    """
+    h, w = patch.shape
+    res = np.empty((h, w))
+    n_ring, coef = annulus_plane(patch, u0, v0, x, y, r0 + 2.5, r0 + 6.5, 3.0 * sigma)
+    empty_i = np.zeros(1, np.int64)
+    empty_f = np.zeros(1)
+    if n_ring < 12:
+        return False, x, y, res, empty_i, empty_f, empty_f
+    mag = np.empty((h, w))
+    for i in range(h):
+        dv = v0 + i - y
+        for j in range(w):
+            r = patch[i, j] - coef[0] - coef[1] * (u0 + j - x) - coef[2] * dv
+            res[i, j] = r
+            m = abs(r) - 2.0 * sigma
+            mag[i, j] = m if m > 0.0 else 0.0
+    ok, cx, cy = centroid(mag, u0, v0, x, y, r0 + 1.5, 3)
+    if not ok:
+        return False, cx, cy, res, empty_i, empty_f, empty_f
+    cnt, sr, sv = radial_bins(res, u0, v0, cx, cy, r0 + 4.5, width)
+    return True, cx, cy, res, cnt, sr, sv
+
+
+@numba.njit(cache=True)
+def robust_stats(img: NDArray[np.uint8], row_step: int) -> tuple[float, float]:
+    """Median and robust σ (``1.4826·MAD``, at least 1) of an 8-bit image's every
+    ``row_step``-th row, from its histogram (integer grey levels, as ``cv2.calcHist``).
+
+    Parameters
+    ----------
+    img : ndarray of uint8, shape (H, W)
+        Image.
+    row_step : int
+        Row subsampling (>= 1).
+
+    Returns
+    -------
+    median : float
+        The lower median grey level.
+    sigma : float
+        ``max(1.4826·MAD, 1)``, grey levels, the MAD being the smallest ``d`` with at
+        least half the pixels within ``median ± d``.
+    """
+    hist = np.zeros(256, np.int64)
+    h, w = img.shape
+    for i in range(0, h, row_step):
+        for j in range(w):
+            hist[img[i, j]] += 1
+    total = 0
+    for v in range(256):
+        total += hist[v]
+    half = total / 2.0
+    cum = 0
+    med = 255
+    for v in range(256):
+        cum += hist[v]
+        if cum >= half:
+            med = v
+            break
+    inside = hist[med]
+    d = 0
+    while inside < half and d < 256:
+        d += 1
+        if med + d <= 255:
+            inside += hist[med + d]
+        if med - d >= 0:
+            inside += hist[med - d]
+    return float(med), max(1.4826 * d, 1.0)
+
+
+@numba.njit(cache=True)
+def _rim_model(
+    r: NDArray[np.float64], prof: NDArray[np.float64], wt: NDArray[np.float64], q: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Weighted residuals (N,) and Jacobian (5, N) of the blurred disk-with-rim model."""
+    n = r.size
+    s = abs(q[4]) + 0.1
+    sw = 1.0 if q[3] > 0 else (-1.0 if q[3] < 0 else 0.0)
+    ss = 1.0 if q[4] > 0 else (-1.0 if q[4] < 0 else 0.0)
+    r_in = q[2] - abs(q[3])
+    res = np.empty(n)
+    jac = np.empty((5, n))
+    c = 1.0 / (math.sqrt(2.0 * math.pi) * s)
+    for k in range(n):
+        z1 = (r[k] - q[2]) / s
+        z2 = (r[k] - r_in) / s
+        e1 = 0.5 * math.erfc(z1 / math.sqrt(2.0))
+        e2 = 0.5 * math.erfc(z2 / math.sqrt(2.0))
+        g1 = math.exp(-0.5 * z1 * z1) * c
+        g2 = math.exp(-0.5 * z2 * z2) * c
+        w = wt[k]
+        res[k] = (q[0] * e1 + q[1] * e2 - prof[k]) * w
+        jac[0, k] = e1 * w
+        jac[1, k] = e2 * w
+        jac[2, k] = (q[0] * g1 + q[1] * g2) * w
+        jac[3, k] = -q[1] * g2 * sw * w
+        jac[4, k] = (q[0] * g1 * z1 + q[1] * g2 * z2) * ss * w
+    return res, jac
+
+
+@numba.njit(cache=True)
+def fit_rim(
+    r: NDArray[np.float64],
+    prof: NDArray[np.float64],
+    wt: NDArray[np.float64],
+    q0: NDArray[np.float64],
+    iterations: int,
+) -> tuple[bool, NDArray[np.float64]]:
+    """Fit ``d_rim·E(r; R) + d_in·E(r; R - w)`` to a radial profile (``q = d_rim, d_in, R, w, s``).
+
+    ``E(r; R) = Φ(-(r - R) / s)`` is a straight edge at ``R`` blurred by a Gaussian of σ
+    ``s' = |s| + 0.1`` px. A fixed number of damped Gauss–Newton (Levenberg–Marquardt)
+    steps from ``q0`` (the profile's crossings, close to the optimum: the fit only removes
+    the blur's bias), so the cost is fixed and small.
+
+    Parameters
+    ----------
+    r, prof, wt : ndarray, shape (N,)
+        Bin radii (px), mean residuals (grey levels) and weights (1 / noise of the mean).
+    q0 : ndarray, shape (5,)
+        Start: rim and inner contrasts (grey levels), outer radius, rim width, blur (px).
+    iterations : int
+        Steps tried.
+
+    Returns
+    -------
+    ok : bool
+        ``False`` when the normal equations became singular.
+    q : ndarray, shape (5,)
+        The fitted parameters.
+    """
+    q = q0.copy()
+    lam = 1e-3
+    res, jac = _rim_model(r, prof, wt, q)
+    sse = res @ res
+    for _ in range(iterations):
+        a = jac @ jac.T
+        g = jac @ res
+        damped = a.copy()
+        for i in range(5):
+            damped[i, i] += lam * (a[i, i] + 1e-12)
+        if not np.all(np.isfinite(damped)) or abs(np.linalg.det(damped)) < 1e-300:
+            return False, q
+        step = np.linalg.solve(damped, -g)
+        res2, jac2 = _rim_model(r, prof, wt, q + step)
+        sse2 = res2 @ res2
+        if sse2 < sse:
+            q, res, jac, sse, lam = q + step, res2, jac2, sse2, lam * 0.3
+        else:
+            lam *= 10.0
+    return True, q

@@ -1,0 +1,173 @@
+"""The detector's compiled sub-pixel loops against numpy / scipy formulations of the same sums."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from magcarrier.vision import _subpixel as sp
+
+
+def _patch(seed: int, h: int = 31, w: int = 29) -> tuple[np.ndarray, int, int]:
+    rng = np.random.default_rng(seed)
+    return rng.normal(100.0, 10.0, (h, w)), int(rng.integers(0, 400)), int(rng.integers(0, 300))
+
+
+@given(st.integers(0, 2**31 - 1))
+@settings(max_examples=30)
+def test_solve3_matches_numpy(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    m = rng.normal(size=(3, 3))
+    a = m @ m.T + 0.1 * np.eye(3)
+    b = rng.normal(size=3)
+    ok, x = sp.solve3(a, b)
+    assert ok
+    np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=1e-8, atol=1e-10)
+
+
+def test_solve3_reports_a_singular_matrix() -> None:
+    ok, x = sp.solve3(np.ones((3, 3)), np.ones(3))
+    assert not ok and np.all(x == 0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_annulus_plane_is_the_least_squares_plane_without_outliers(seed: int) -> None:
+    patch, u0, v0 = _patch(seed)
+    x, y = u0 + 14.3, v0 + 15.7
+    patch[2, 14] += 500.0  # an outlier inside the annulus
+    uu, vv = np.arange(u0, u0 + patch.shape[1]), np.arange(v0, v0 + patch.shape[0])
+    du, dv = np.meshgrid(uu - x, vv - y)
+    d2 = du**2 + dv**2
+    ring = (d2 >= 8.0**2) & (d2 < 13.0**2)
+    a = np.column_stack([np.ones(ring.sum()), du[ring], dv[ring]])
+    coef = np.linalg.lstsq(a, patch[ring], rcond=None)[0]
+    keep = np.abs(patch[ring] - a @ coef) <= 30.0
+    assert not keep.all()
+    ref = np.linalg.lstsq(a[keep], patch[ring][keep], rcond=None)[0]
+    n, got = sp.annulus_plane(patch, u0, v0, x, y, 8.0, 13.0, 30.0)
+    assert n == ring.sum()
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9)
+
+
+def test_annulus_plane_refuses_a_thin_annulus() -> None:
+    patch, u0, v0 = _patch(0)
+    n, _ = sp.annulus_plane(patch, u0, v0, u0 + 14.0, v0 + 15.0, 3.0, 3.05, 30.0)
+    assert n < 12
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_radial_bins_match_bincount(seed: int) -> None:
+    res, u0, v0 = _patch(seed)
+    cx, cy = u0 + 13.2, v0 + 16.9
+    uu, vv = np.arange(u0, u0 + res.shape[1]), np.arange(v0, v0 + res.shape[0])
+    ex, ey = np.meshgrid(uu - cx, vv - cy)
+    d = np.sqrt(ex * ex + ey * ey)
+    sel = d < 11.5
+    idx = (d[sel] * (1 / 0.25)).astype(int)
+    k = int(11.5 / 0.25) + 1
+    cnt, sr, sv = sp.radial_bins(res, u0, v0, cx, cy, 11.5, 0.25)
+    np.testing.assert_array_equal(cnt, np.bincount(idx, minlength=k))
+    np.testing.assert_allclose(sr, np.bincount(idx, d[sel], minlength=k), rtol=1e-12)
+    np.testing.assert_allclose(sv, np.bincount(idx, res[sel], minlength=k), rtol=1e-12)
+
+
+def test_centroid_of_a_symmetric_blob_is_its_centre() -> None:
+    uu, vv = np.meshgrid(np.arange(40.0), np.arange(36.0))
+    mag = np.exp(-((uu - 17.25) ** 2 + (vv - 19.5) ** 2) / 8.0)
+    ok, cx, cy = sp.centroid(mag, 0, 0, 16.0, 20.0, 12.0, 5)
+    assert ok
+    assert cx == pytest.approx(17.25, abs=1e-6) and cy == pytest.approx(19.5, abs=1e-6)
+    assert not sp.centroid(np.zeros((5, 5)), 0, 0, 2.0, 2.0, 2.0, 1)[0]
+
+
+@given(st.floats(-50, 50), st.floats(-50, 50), st.floats(3, 40), st.integers(0, 2**31 - 1))
+@settings(max_examples=40)
+def test_kasa_circle_recovers_a_circle(x0: float, y0: float, r: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    th = np.sort(rng.uniform(-np.pi, np.pi, 16))
+    px, py = 300 + x0 + r * np.cos(th), 200 + y0 + r * np.sin(th)
+    ok = np.ones(16, bool)
+    ok[::5] = False
+    px[::5] += 1e3  # masked points must not count
+    good, cx, cy = sp.kasa_circle(px, py, ok, 300.0, 200.0)
+    assert good
+    assert cx == pytest.approx(300 + x0, abs=1e-6) and cy == pytest.approx(200 + y0, abs=1e-6)
+
+
+@given(st.integers(0, 2**31 - 1))
+@settings(max_examples=30)
+def test_quadratic_fit_matches_numpy_polyfit(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = np.sort(rng.uniform(-2, 2, 9))
+    y = rng.normal(size=9)
+    w = rng.uniform(0.5, 3.0, 9)
+    ok, c2, c1, c0 = sp.quadratic_fit(x, y, w)
+    assert ok
+    np.testing.assert_allclose([c2, c1, c0], np.polyfit(x, y, 2, w=w), rtol=1e-7, atol=1e-9)
+
+
+def test_sector_extremes_find_a_ring() -> None:
+    """A dark Gaussian ring of radius 15 px: the valid sectors' vertices lie on it."""
+    uu, vv = np.meshgrid(np.arange(61.0), np.arange(61.0))
+    d = np.hypot(uu - 30.3, vv - 29.8)
+    res = -np.exp(-((d - 15.0) ** 2) / 2.0)
+    px, py, ok = sp.sector_extremes(res, 0, 0, 30.3, 29.8, -1.0, 12.0, 12, 24)
+    assert ok.sum() >= 20
+    np.testing.assert_allclose(np.hypot(px - 30.3, py - 29.8)[ok], 15.0, atol=0.2)
+
+
+@given(
+    st.floats(10, 240),
+    st.floats(0.3, 40),
+    st.integers(8, 120),
+    st.integers(8, 120),
+    st.integers(1, 3),
+    st.integers(0, 2**31 - 1),
+)
+@settings(max_examples=40)
+def test_robust_stats_is_the_median_and_mad_of_the_pixels(
+    mu: float, s: float, h: int, w: int, step: int, seed: int
+) -> None:
+    """Against the definitions on the pixel values themselves (numpy, no histogram)."""
+    rng = np.random.default_rng(seed)
+    img = np.clip(rng.normal(mu, s, (h, w)), 0, 255).astype(np.uint8)
+    img[: h // 10] = 255  # a bright band: the median and MAD must not care much
+    v = img[::step].ravel().astype(int)
+    half = v.size / 2
+    med = min(g for g in range(256) if np.count_nonzero(v <= g) >= half)
+    mad = min(d for d in range(257) if np.count_nonzero(np.abs(v - med) <= d) >= half)
+    assert sp.robust_stats(img, step) == (float(med), max(1.4826 * mad, 1.0))
+
+
+def _rim(r: np.ndarray, q: np.ndarray) -> np.ndarray:
+    from scipy.special import ndtr
+
+    s = abs(q[4]) + 0.1
+    return q[0] * ndtr(-(r - q[2]) / s) + q[1] * ndtr(-(r - (q[2] - abs(q[3]))) / s)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fit_rim_agrees_with_scipy_least_squares(seed: int) -> None:
+    """Same model, same weighted residuals: the fixed LM steps reach scipy's optimum.
+
+    The cost is within 1 % of scipy's (``method="lm"``, run to convergence from the same
+    start) and the outer edge within 0.3 px of the truth. (The model is ill-conditioned
+    when the blur approaches the rim width, where a free LM run can drift to degenerate
+    rims with the same cost: the radius is the number used, so it is checked on truth.)
+    """
+    from scipy.optimize import least_squares
+
+    rng = np.random.default_rng(seed)
+    r = np.linspace(0.2, 15.0, 60)
+    q = np.array([-60.0, 30.0, rng.uniform(7, 10), rng.uniform(1.5, 3.0), rng.uniform(0.3, 1.0)])
+    prof = _rim(r, q) + rng.normal(0, 1.0, r.size)
+    wt = np.full(r.size, 2.0)
+    q0 = q * rng.uniform(0.95, 1.05, 5)
+    ok, got = sp.fit_rim(r, prof, wt, q0, 12)
+    ref = least_squares(lambda p: (_rim(r, p) - prof) * wt, q0, method="lm").x
+    assert ok
+    assert got[2] == pytest.approx(q[2], abs=0.3)
+    cost = np.sum(((_rim(r, got) - prof) * wt) ** 2)
+    assert cost <= 1.01 * np.sum(((_rim(r, ref) - prof) * wt) ** 2)
