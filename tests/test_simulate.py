@@ -366,3 +366,27 @@ def test_engine_selection_and_unsupported_loops():
         simulate(TRAJ, odd, PAPER, settle_time=0.1, engine="numba")
     with pytest.raises(ParameterError, match="engine"):
         simulate(TRAJ, PID_PAPER, PAPER, settle_time=0.1, engine="fortran")
+
+
+def test_random_streams_are_the_spawned_children_of_each_seed():
+    """Run j's measurement noise is child 0 and its Brownian steps child 1 of
+    ``SeedSequence(seeds[j]).spawn(2)``, drawn tick by tick (the documented streams)."""
+    from magcarrier.control.run_limits import RunLimits
+    from magcarrier.control.simulator import _draw_random, _prepare_batch
+
+    seeds = [3, 9, 3]
+    sampling = Sampling(fps=30.0, substeps=3, latency_frames=0)
+    res = simulate(TRAJ, PID_PAPER, PAPER, sampling=sampling, disturbances=NOISY, seed=seeds)
+    n = res.t.size
+    batch = _prepare_batch(TRAJ, PID_PAPER, PAPER, seeds, 3.0, None, sampling, NOISY, RunLimits())
+    noise, kicks = _draw_random(batch, NOISY, PAPER, sampling)
+    step = np.sqrt(2 * NOISY.diffusion(PAPER.plant.drag) * sampling.dt / sampling.substeps)
+    for j, s in enumerate(seeds):
+        child_noise, child_kick = np.random.SeedSequence(s).spawn(2)
+        expect = NOISY.noise_std * np.random.default_rng(child_noise).standard_normal((n, 2))
+        np.testing.assert_array_equal(noise[:, j], expect)
+        # latency 0: the controller sees this tick's frame, the true position plus noise
+        np.testing.assert_allclose(res.meas[:, j] - res.pos[:, j], expect, rtol=0, atol=1e-15)
+        kick = step * np.random.default_rng(child_kick).standard_normal((n, sampling.substeps, 2))
+        np.testing.assert_array_equal(kicks[:, :, j], kick)
+    np.testing.assert_array_equal(noise[:, 0], noise[:, 2])  # same seed, same stream

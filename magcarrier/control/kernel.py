@@ -12,13 +12,17 @@ numpy stages (:mod:`magcarrier.control.controllers`, :mod:`magcarrier.control.al
 assert ≤ 1 nm on every trajectory) and a run's result does not depend on the batch it
 is in (each run is computed alone).
 
-What the kernel evaluates less often than the numpy path, with the same value: only
-the (at most two) coils with a non-zero current enter the superposed field, and the
-per-coil unit force is evaluated only for the two coils the command's signs select.
-Where it rounds differently: the bicubic sums run channel-innermost (contiguous
-coefficients) and the meniscus profile uses ``e^{-(w∓p)/ℓc} = e^{-w/ℓc}·e^{±p/ℓc}``
-(one exponential per axis instead of two), so the engines agree to rounding, not bit
-for bit.
+What the kernel evaluates less often than the numpy path, with the same value: the
+currents are held over a frame, so the superposed field's bicubic coefficients
+``Σ_k I_k c_k`` (only the coils with a non-zero current) are formed once per frame and
+cell, and each plant sub-step evaluates that one polynomial (6 channels) instead of
+one per coil; the allocation evaluates only the two coils the command's signs select.
+Where it rounds differently: coefficients are superposed before the polynomial is
+evaluated (numpy: after), polynomials are evaluated by Horner's rule, multiply-adds may
+be fused (``fastmath={"contract"}``, no other fast-math licence), divisions by constants
+are multiplications by their reciprocals, and the meniscus profile uses
+``e^{-(w∓p)/ℓc} = e^{-w/ℓc}·e^{±p/ℓc}`` (one exponential per axis instead of two); so
+the engines agree to rounding, not bit for bit.
 
 Random numbers are drawn by the caller (numpy, per-run streams) and passed in, so
 both engines consume identical noise. The first call compiles the kernel (several
@@ -70,32 +74,62 @@ def _cell(q: float, hw: float, scale: float, ncell: int) -> tuple[int, float]:
     return c, s - c - 0.5
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
+def _horner(c, ch, ux, uy):  # pragma: no cover - compiled
+    """Channel ``ch`` of the bicubic rows ``c`` (16, 6) at ``(ux, uy)``, by Horner:
+    ``Σ_a ux^a Σ_b uy^b c[4a + b, ch]`` (short dependency chains)."""
+    q0 = c[0, ch] + uy * (c[1, ch] + uy * (c[2, ch] + uy * c[3, ch]))
+    q1 = c[4, ch] + uy * (c[5, ch] + uy * (c[6, ch] + uy * c[7, ch]))
+    q2 = c[8, ch] + uy * (c[9, ch] + uy * (c[10, ch] + uy * c[11, ch]))
+    q3 = c[12, ch] + uy * (c[13, ch] + uy * (c[14, ch] + uy * c[15, ch]))
+    return q0 + ux * (q1 + ux * (q2 + ux * q3))
+
+
+@numba.njit(cache=True, inline="always")
 def _coil_channels(coeffs, cx, cy, ux, uy, k, out):  # pragma: no cover - compiled
-    """The 6 channels of coil ``k`` at one point into ``out`` (6,): Σ_ab u^a v^b c_ab."""
-    o0 = o1 = o2 = o3 = o4 = o5 = 0.0
-    ch = 6 * k
-    pu = 1.0
+    """The 6 channels of coil ``k`` at ``(ux, uy)`` in cell ``(cx, cy)`` into ``out`` (6,):
+    ``Σ_a ux^a Σ_b uy^b coeffs[cx, cy, a, b, 6k + ch]``, by Horner."""
+    for ch in range(6):
+        i = 6 * k + ch
+        q0 = coeffs[cx, cy, 0, 0, i] + uy * (
+            coeffs[cx, cy, 0, 1, i] + uy * (coeffs[cx, cy, 0, 2, i] + uy * coeffs[cx, cy, 0, 3, i])
+        )
+        q1 = coeffs[cx, cy, 1, 0, i] + uy * (
+            coeffs[cx, cy, 1, 1, i] + uy * (coeffs[cx, cy, 1, 2, i] + uy * coeffs[cx, cy, 1, 3, i])
+        )
+        q2 = coeffs[cx, cy, 2, 0, i] + uy * (
+            coeffs[cx, cy, 2, 1, i] + uy * (coeffs[cx, cy, 2, 2, i] + uy * coeffs[cx, cy, 2, 3, i])
+        )
+        q3 = coeffs[cx, cy, 3, 0, i] + uy * (
+            coeffs[cx, cy, 3, 1, i] + uy * (coeffs[cx, cy, 3, 2, i] + uy * coeffs[cx, cy, 3, 3, i])
+        )
+        out[ch] = q0 + ux * (q1 + ux * (q2 + ux * q3))
+
+
+@numba.njit(cache=True, inline="always")
+def _superpose(coeffs, cx, cy, c0, c1, c2, c3, comb):  # pragma: no cover - compiled
+    """``comb[4a + b, ch] = Σ_k I_k coeffs[cx, cy, a, b, 6k + ch]`` over the coils with
+    a non-zero current: the superposed field's bicubic coefficients in one cell."""
     for a in range(4):
-        w = pu
         for b in range(4):
-            o0 += w * coeffs[cx, cy, a, b, ch]
-            o1 += w * coeffs[cx, cy, a, b, ch + 1]
-            o2 += w * coeffs[cx, cy, a, b, ch + 2]
-            o3 += w * coeffs[cx, cy, a, b, ch + 3]
-            o4 += w * coeffs[cx, cy, a, b, ch + 4]
-            o5 += w * coeffs[cx, cy, a, b, ch + 5]
-            w *= uy
-        pu *= ux
-    out[0] = o0
-    out[1] = o1
-    out[2] = o2
-    out[3] = o3
-    out[4] = o4
-    out[5] = o5
+            r = 4 * a + b
+            for ch in range(6):
+                comb[r, ch] = 0.0
+            if c0 != 0.0:
+                for ch in range(6):
+                    comb[r, ch] += c0 * coeffs[cx, cy, a, b, ch]
+            if c1 != 0.0:
+                for ch in range(6):
+                    comb[r, ch] += c1 * coeffs[cx, cy, a, b, 6 + ch]
+            if c2 != 0.0:
+                for ch in range(6):
+                    comb[r, ch] += c2 * coeffs[cx, cy, a, b, 12 + ch]
+            if c3 != 0.0:
+                for ch in range(6):
+                    comb[r, ch] += c3 * coeffs[cx, cy, a, b, 18 + ch]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"contract"})
 def _one_run(  # pragma: no cover - compiled
     j,
     n,
@@ -148,34 +182,29 @@ def _one_run(  # pragma: no cover - compiled
     # step, monitor, meniscus
     c_drag, lag, decay, h = step[0], step[1], step[2], step[3]
     mon_hw, mon_max = mon[0], mon[1]
-    men_on, men_lc, men_w, men_h0, men_str, men_weight = (
-        men[0] > 0.5,
-        men[1],
-        men[2],
-        men[3],
-        men[4],
-        men[5],
-    )
+    men_on = men[0] > 0.5
+    men_lc, men_w, men_h0 = men[1], men[2], men[3]
+    men_k = -men[4] * men[5]  # -strength · apparent weight
     men_slope = men_h0 / men_lc
     men_ew = np.exp(-men_w / men_lc)
+    inv_lc = 1.0 / men_lc
+    inv_c = 1.0 / c_drag
     m_hw, m_scale, m_ncell = map_geom[0], map_geom[1], int(map_geom[2])
     p_hw, p_scale, p_ncell = plant_geom[0], plant_geom[1], int(plant_geom[2])
     a2 = 2.0 * model_a
+    pg = plant_gain[j]
+    comb = np.empty((16, 6))
     chp = np.empty(6)
     chq = np.empty(6)
     ring = np.empty((lat + 1, 2))
     frame0 = np.empty(2)
-    pos = np.empty(2)
-    vel = np.zeros(2)
-    last = np.empty(2)
-    f = np.empty(2)
     u = np.empty(2)
     y = np.empty(2)
-    cur = np.empty(4)
     mag = np.empty(2)
-    for ax in range(2):
-        pos[ax] = start[j, ax]
-        last[ax] = start[j, ax]
+    # the plant state as scalars (kept in registers over the sub-steps)
+    px, py = start[j, 0], start[j, 1]
+    vx = vy = 0.0
+    last_x, last_y = px, py
     # controller state per axis
     integ = np.zeros(2)
     filt = np.zeros(2)
@@ -195,13 +224,18 @@ def _one_run(  # pragma: no cover - compiled
     stop_code = 0
     for k in range(n):
         # 1. camera: log the state, take a frame, read the delayed one
-        for ax in range(2):
-            log_pos[j, k, ax] = pos[ax]
-            log_vel[j, k, ax] = vel[ax]
-            fr = pos[ax] + noise[j, k, ax]
-            ring[k % (lat + 1), ax] = fr
-            if k == 0:
-                frame0[ax] = fr
+        log_pos[j, k, 0] = px
+        log_pos[j, k, 1] = py
+        log_vel[j, k, 0] = vx
+        log_vel[j, k, 1] = vy
+        fx = px + noise[j, k, 0]
+        fy = py + noise[j, k, 1]
+        slot = k % (lat + 1)
+        ring[slot, 0] = fx
+        ring[slot, 1] = fy
+        if k == 0:
+            frame0[0] = fx
+            frame0[1] = fy
         for ax in range(2):
             y[ax] = ring[(k - lat) % (lat + 1), ax] if k >= lat else frame0[ax]
         # 2. controller, per axis
@@ -266,8 +300,8 @@ def _one_run(  # pragma: no cover - compiled
         if bad_any and diverged_at < 0:
             diverged_at = k
         # 3. allocation
-        for ax in range(2):
-            mag[ax] = 0.0
+        mag[0] = 0.0
+        mag[1] = 0.0
         if alloc_kind == ALLOC_PAPER:
             for ax in range(2):
                 mag[ax] = abs(u[ax])
@@ -293,75 +327,81 @@ def _one_run(  # pragma: no cover - compiled
             mag[1] = np.sqrt(abs(u[1]) / per1) if per1 > 0 else 0.0
             if alloc_kind == ALLOC_FORCE_MAP and u[0] != 0 and u[1] != 0:
                 _refine(u, mag, chp, chq, a2, res_i)
-        for ax in range(2):
-            mag[ax] = min(mag[ax], i_max)
-        cur[0] = mag[0] if u[0] > 0 else 0.0
-        cur[1] = mag[0] if u[0] < 0 else 0.0
-        cur[2] = mag[1] if u[1] > 0 else 0.0
-        cur[3] = mag[1] if u[1] < 0 else 0.0
+        m0c = min(mag[0], i_max)
+        m1c = min(mag[1], i_max)
+        c0 = m0c if u[0] > 0 else 0.0
+        c1 = m0c if u[0] < 0 else 0.0
+        c2 = m1c if u[1] > 0 else 0.0
+        c3 = m1c if u[1] < 0 else 0.0
         if quantum > 0:
-            for c in range(4):
-                cur[c] = np.rint(cur[c] / quantum) * quantum
+            c0 = np.rint(c0 / quantum) * quantum
+            c1 = np.rint(c1 / quantum) * quantum
+            c2 = np.rint(c2 / quantum) * quantum
+            c3 = np.rint(c3 / quantum) * quantum
         for ax in range(2):
             log_meas[j, k, ax] = y[ax]
             log_cmd[j, k, ax] = u[ax]
-        for c in range(4):
-            log_cur[j, k, c] = cur[c]
-        # 4. plant sub-steps
+        log_cur[j, k, 0] = c0
+        log_cur[j, k, 1] = c1
+        log_cur[j, k, 2] = c2
+        log_cur[j, k, 3] = c3
+        # 4. plant sub-steps (the currents are held: the superposed field's coefficients
+        # are formed once per cell visited in this frame)
+        pcx = pcy = -1
         for s in range(substeps):
             if plant_kind == PLANT_PAPER:
-                f[0] = plant_gain[j] * (cur[0] - cur[1])
-                f[1] = plant_gain[j] * (cur[2] - cur[3])
+                f0 = pg * (c0 - c1)
+                f1 = pg * (c2 - c3)
             else:
-                cx, ux = _cell(pos[0], p_hw, p_scale, p_ncell)
-                cy, uy = _cell(pos[1], p_hw, p_scale, p_ncell)
-                m0 = m1 = m2 = m3 = m4 = m5 = 0.0
-                for coil in range(4):
-                    ic = cur[coil]
-                    if ic != 0.0:
-                        _coil_channels(plant_coeffs, cx, cy, ux, uy, coil, chp)
-                        m0 += ic * chp[0]
-                        m1 += ic * chp[1]
-                        m2 += ic * chp[2]
-                        m3 += ic * chp[3]
-                        m4 += ic * chp[4]
-                        m5 += ic * chp[5]
-                f[0] = plant_gain[j] * (2.0 * (m0 * m2 + m1 * m4))
-                f[1] = plant_gain[j] * (2.0 * (m0 * m3 + m1 * m5))
+                cx, ux = _cell(px, p_hw, p_scale, p_ncell)
+                cy, uy = _cell(py, p_hw, p_scale, p_ncell)
+                if cx != pcx or cy != pcy:
+                    _superpose(plant_coeffs, cx, cy, c0, c1, c2, c3, comb)
+                    pcx, pcy = cx, cy
+                m0 = _horner(comb, 0, ux, uy)
+                m1 = _horner(comb, 1, ux, uy)
+                m2 = _horner(comb, 2, ux, uy)
+                m3 = _horner(comb, 3, ux, uy)
+                m4 = _horner(comb, 4, ux, uy)
+                m5 = _horner(comb, 5, ux, uy)
+                f0 = pg * (2.0 * (m0 * m2 + m1 * m4))
+                f1 = pg * (2.0 * (m0 * m3 + m1 * m5))
             if men_on:  # e^{-(w∓p)/ℓc} = e^{-w/ℓc}·e^{±p/ℓc}: one exp per axis
-                e0 = np.exp(pos[0] / men_lc)
-                e1 = np.exp(pos[1] / men_lc)
-                g0 = men_slope * (men_ew * e0 - men_ew / e0)
-                g1 = men_slope * (men_ew * e1 - men_ew / e1)
-                nrm = np.sqrt(1.0 + (g0 * g0 + g1 * g1))
-                f[0] += -men_str * men_weight * g0 / nrm
-                f[1] += -men_str * men_weight * g1 / nrm
-            for ax in range(2):
-                v_inf = f[ax] / c_drag
-                dv = vel[ax] - v_inf
-                pos[ax] = pos[ax] + v_inf * h + dv * lag
-                vel[ax] = v_inf + dv * decay
-                if has_kicks:
-                    pos[ax] += kicks[j, k, s, ax]
+                e0 = np.exp(px * inv_lc)
+                e1 = np.exp(py * inv_lc)
+                g0 = men_slope * (men_ew * e0 - men_ew * (1.0 / e0))
+                g1 = men_slope * (men_ew * e1 - men_ew * (1.0 / e1))
+                kn = men_k / np.sqrt(1.0 + (g0 * g0 + g1 * g1))
+                f0 += kn * g0
+                f1 += kn * g1
+            v_inf = f0 * inv_c
+            dv = vx - v_inf
+            px = px + v_inf * h + dv * lag
+            vx = v_inf + dv * decay
+            v_inf = f1 * inv_c
+            dv = vy - v_inf
+            py = py + v_inf * h + dv * lag
+            vy = v_inf + dv * decay
+            if has_kicks:
+                px += kicks[j, k, s, 0]
+                py += kicks[j, k, s, 1]
         # 5. run monitor (magcarrier.control.run_limits.RunMonitor.check)
         if stop_tick < 0:
-            finite = np.isfinite(pos[0]) and np.isfinite(pos[1])
-            finite = finite and np.isfinite(vel[0]) and np.isfinite(vel[1])
+            finite = np.isfinite(px) and np.isfinite(py) and np.isfinite(vx) and np.isfinite(vy)
             if not finite:
                 stop_code = 1
-            elif abs(pos[0]) > mon_hw or abs(pos[1]) > mon_hw:
+            elif abs(px) > mon_hw or abs(py) > mon_hw:
                 stop_code = 2
             elif bad_any or diverged_at >= 0 or max(abs(u[0]), abs(u[1])) > mon_max:
                 stop_code = 3
             if stop_code > 0:
                 stop_tick = k
             else:
-                last[0] = pos[0]
-                last[1] = pos[1]
+                last_x = px
+                last_y = py
         if stop_tick >= 0:
-            for ax in range(2):
-                pos[ax] = last[ax]
-                vel[ax] = 0.0
+            px, py = last_x, last_y
+            vx = vy = 0.0
     return stop_tick, stop_code, diverged_at
 
 

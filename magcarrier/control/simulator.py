@@ -463,21 +463,32 @@ def _draw_random(
     """Stage 2: per-run streams, measurement noise (n, B, 2) and Brownian kicks
     (n, substeps, B, 2) or None (see the module docstring)."""
     n, bsz, sub = batch.n, batch.size, sampling.substeps
-    noise_rm = np.zeros((bsz, n, 2))  # run-major storage (see _run_major)
     kicks_rm = None
     diff = dist.diffusion(system.plant.drag)
+    noisy = dist.stochastic and dist.noise_std > 0
+    # run-major storage (see _run_major)
+    noise_rm = np.empty((bsz, n, 2)) if noisy else np.zeros((bsz, n, 2))
     if dist.stochastic:
         h = sampling.dt / sub
         if diff > 0:
-            kicks_rm = np.zeros((bsz, n, sub, 2))
+            kicks_rm = np.empty((bsz, n, sub, 2))
+        # child i of SeedSequence(s).spawn(2) is SeedSequence(s, spawn_key=(i,)): build
+        # only the streams in use, filling the logs in place (same numbers, less work)
         for j, s in enumerate(batch.seeds):
-            seq_noise, seq_kick = np.random.SeedSequence(s).spawn(2)
-            if dist.noise_std > 0:
-                rng = np.random.default_rng(seq_noise)
-                noise_rm[j] = dist.noise_std * rng.standard_normal((n, 2))
+            if noisy:
+                rng = np.random.Generator(
+                    np.random.PCG64(np.random.SeedSequence(s, spawn_key=(0,)))
+                )
+                rng.standard_normal((n, 2), out=noise_rm[j])
             if kicks_rm is not None:
-                rng = np.random.default_rng(seq_kick)
-                kicks_rm[j] = np.sqrt(2 * diff * h) * rng.standard_normal((n, sub, 2))
+                rng = np.random.Generator(
+                    np.random.PCG64(np.random.SeedSequence(s, spawn_key=(1,)))
+                )
+                rng.standard_normal((n, sub, 2), out=kicks_rm[j])
+        if noisy:
+            noise_rm *= dist.noise_std
+        if kicks_rm is not None:
+            kicks_rm *= np.sqrt(2 * diff * h)
     kicks = None if kicks_rm is None else np.moveaxis(kicks_rm, 0, 2)
     return np.moveaxis(noise_rm, 0, 1), kicks
 

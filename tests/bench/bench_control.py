@@ -212,8 +212,11 @@ def _throughput(system, traj, sampling, settle, duration, batch) -> dict:
             seed=list(range(b)), engine=engine,
         )  # fmt: skip
 
+    import os
+
     go(8, "numba")
-    _, t_k, cpu_k = _timed(lambda: go(batch, "numba"), 2)
+    load = os.getloadavg()[0]  # other processes on the 2 cores stretch the wall time
+    _, t_k, cpu_k = _timed(lambda: go(batch, "numba"), 3)
     nb = min(batch, 64)
     _, t_n, _ = _timed(lambda: go(nb, "numpy"), 1)
     return {
@@ -222,6 +225,8 @@ def _throughput(system, traj, sampling, settle, duration, batch) -> dict:
         "kernel_s": t_k,
         "kernel_cpu_s": cpu_k,
         "kernel_rate": batch * duration / t_k,
+        "cpu_rate": batch * duration / cpu_k,
+        "load_1min": load,
         "numpy_batch": nb,
         "numpy_rate": nb * duration / t_n,
     }
@@ -358,8 +363,10 @@ def run(quick: bool) -> dict:
             "unit": "sim s / wall s",
             "target": ">= 50000",
             "ok": thr["kernel_rate"] >= 50_000,
-            "note": f"kernel on {thr['threads']} threads: {thr['kernel_s']:.2f} s wall, "
-            f"{thr['kernel_cpu_s']:.2f} CPU s; numpy engine {thr['numpy_rate']:.0f} sim s/s "
+            "note": f"simulate() with the kernel on {thr['threads']} threads, best of 3: "
+            f"{thr['kernel_s']:.2f} s wall, {thr['kernel_cpu_s']:.2f} CPU s "
+            f"({thr['cpu_rate']:.0f} sim s per CPU s; 1-min load average before the runs "
+            f"{thr['load_1min']:.1f}); numpy engine {thr['numpy_rate']:.0f} sim s/s "
             f"(measured on {thr['numpy_batch']} runs); python-control "
             f"{duration / t_ref:.0f} sim s/s (one run at a time)",
         },
