@@ -20,8 +20,10 @@ positions (mean and 95 % interval of the paired differences).
 
 from __future__ import annotations
 
+import json
 import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -51,13 +53,19 @@ __all__ = [
     "LOCKSTEP",
     "Params",
     "Result",
+    "bench_record",
     "calibrate_sim",
     "closed_loop_run",
     "draw_truth",
     "figures",
+    "from_record",
+    "obtain",
+    "params_record",
     "run",
     "section",
+    "summary",
     "tables",
+    "to_record",
 ]
 
 LOCKSTEP = {"realtime": False, "watchdog_timeout_s": 2.0, "link_timeout_s": 0.5}
@@ -120,7 +128,7 @@ class Params:
         require(0 < self.tolerance < 1, "tolerance", self.tolerance, "in (0, 1)")
 
     @classmethod
-    def for_mode(cls, quick: bool, n_trials: int = 2, n_seeds: int = 0) -> Params:
+    def for_mode(cls, quick: bool, n_trials: int = 20, n_seeds: int = 20) -> Params:
         """The notebook's sizes: ``quick`` = one trial of :data:`QUICK_PROTOCOL`, no
         closed loop (``n_trials``, ``n_seeds`` ignored); else the given sizes."""
         if quick:
@@ -151,6 +159,8 @@ class Result:
     sse_um: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     closed_loop_truth: PlantCalibration | None = None
     outcomes: dict[str, list[str]] = field(default_factory=dict)
+    source: str = "run here"
+    record_check: dict[str, Any] | None = None
 
     @property
     def rel_error(self) -> NDArray[np.float64]:
@@ -166,6 +176,11 @@ class Result:
     def within_2se(self) -> NDArray[np.bool_]:
         """|fitted − true| <= 2 se, (n_trials, 4)."""
         return np.abs(self.fitted - self.true) <= 2 * self.se
+
+    @property
+    def z_scores(self) -> NDArray[np.float64]:
+        """(fitted − true)/se, (n_trials, 4): standard normal if the σ are right."""
+        return (self.fitted - self.true) / self.se
 
     @property
     def coil_ok_fraction(self) -> NDArray[np.float64]:
@@ -262,59 +277,262 @@ CLOSED_LOOP_TRUTH = PlantCalibration(
 of latency (the host assumes one), a few µm/s of drift."""
 
 
-def run(params: Params) -> Result:
-    """Calibrate ``n_trials`` unseen plants, then compare closed-loop runs (module docstring)."""
-    true, fitted, se, tl, fl, rt, verdicts = [], [], [], [], [], [], []
-    example = None
+def _trial(params: Params, k: int) -> dict[str, Any]:
+    """Trial ``k``: draw its plant, calibrate it in a temporary folder of its own."""
+    truth = draw_truth(params, k)
     with tempfile.TemporaryDirectory() as root:
-        for k in range(params.n_trials):
-            truth = draw_truth(params, k)
-            fit, rig_time = calibrate_sim(
-                truth, params.protocol, seed=params.seed + k, board=params.board, root=root
-            )
-            c = fit.calibration
-            true.append(truth.core_factors)
-            fitted.append(c.core_factors)
-            se.append(c.core_factors_se)
-            tl.append(truth.latency_frames)
-            fl.append(c.latency_frames)
-            rt.append(rig_time)
-            verdicts.append(fit.verdict)
-            example = example or fit
-        ise_d: dict[str, list[float]] = {"uncalibrated": [], "calibrated": []}
-        sse_d: dict[str, list[float]] = {"uncalibrated": [], "calibrated": []}
-        outcomes: dict[str, list[str]] = {"uncalibrated": [], "calibrated": []}
-        cal = None
+        fit, rig_time = calibrate_sim(
+            truth, params.protocol, seed=params.seed + k, board=params.board, root=root
+        )
+    c = fit.calibration
+    return {
+        "true": truth.core_factors,
+        "fitted": c.core_factors,
+        "se": c.core_factors_se,
+        "true_latency": truth.latency_frames,
+        "fitted_latency": c.latency_frames,
+        "rig_time_s": rig_time,
+        "verdict": fit.verdict,
+        "fit": fit,
+    }
+
+
+def _closed_loop_calibration(params: Params) -> PlantCalibration:
+    """The calibration of :data:`CLOSED_LOOP_TRUTH` used by the calibrated arm."""
+    with tempfile.TemporaryDirectory() as root:
+        fit, _ = calibrate_sim(
+            CLOSED_LOOP_TRUTH, params.protocol, seed=10_000, board=params.board, root=root
+        )
+    return fit.calibration
+
+
+def _closed_loop(
+    params: Params, calibration: PlantCalibration | None, seed: int
+) -> tuple[float, float, str]:
+    """One closed-loop run of the comparison, in a temporary folder of its own."""
+    with tempfile.TemporaryDirectory() as root:
+        return closed_loop_run(
+            CLOSED_LOOP_TRUTH, calibration, seed=seed, speed=params.speed, board=params.board,
+            root=root,
+        )  # fmt: skip
+
+
+ARMS = ("uncalibrated", "calibrated")
+
+
+def run(params: Params, *, scheduler: str | None = None, n_workers: int | None = None) -> Result:
+    """Calibrate ``n_trials`` unseen plants, then compare closed-loop runs (module docstring).
+
+    Every trial and closed-loop run is an independent task (its own seed, temporary
+    folder and simulated board process); they run on dask.distributed
+    (:func:`magcarrier.sweep.cluster.dask_client`) and the result is the same as a
+    serial run's, whatever the workers or the order tasks finish in.
+
+    Parameters
+    ----------
+    params : Params
+    scheduler : str, optional
+        ``None``: a local cluster of ``n_workers`` processes; a scheduler address;
+        ``"serial"``: in this process. A study of a single task (the quick mode) always
+        runs in this process (a cluster's start-up would cost more than the task).
+    n_workers : int, optional
+        Workers of the local cluster (default: the machine's cores).
+    """
+    from magcarrier.sweep.cluster import SERIAL, dask_client
+
+    n_tasks = params.n_trials + (1 + 2 * params.n_seeds if params.n_seeds else 0)
+    seeds = range(params.n_seeds)
+    if scheduler == SERIAL or n_tasks == 1:
+        trials = [_trial(params, k) for k in range(params.n_trials)]
+        loops: dict[str, list[tuple[float, float, str]]] = {a: [] for a in ARMS}
         if params.n_seeds:
-            cal_fit, _ = calibrate_sim(
-                CLOSED_LOOP_TRUTH, params.protocol, seed=10_000, board=params.board, root=root
-            )
-            cal = cal_fit.calibration
-            for s in range(params.n_seeds):
-                for arm, c in (("uncalibrated", None), ("calibrated", cal)):
-                    e, sse, outcome = closed_loop_run(
-                        CLOSED_LOOP_TRUTH, c, seed=s, speed=params.speed, board=params.board,
-                        root=root,
-                    )  # fmt: skip
-                    ise_d[arm].append(e)
-                    sse_d[arm].append(sse)
-                    outcomes[arm].append(outcome)
-    assert example is not None
+            cal = _closed_loop_calibration(params)
+            loops = {
+                arm: [_closed_loop(params, c, s) for s in seeds]
+                for arm, c in (("uncalibrated", None), ("calibrated", cal))
+            }
+    else:
+        with dask_client(scheduler, n_workers) as client:
+            p = client.scatter(params, broadcast=True)
+            # closed-loop tasks first: they are the longer ones
+            futs: dict[str, list[Any]] = {a: [] for a in ARMS}
+            if params.n_seeds:
+                cal_f = client.submit(_closed_loop_calibration, p, pure=False)
+                futs = {
+                    arm: [client.submit(_closed_loop, p, c, s, pure=False) for s in seeds]
+                    for arm, c in (("uncalibrated", None), ("calibrated", cal_f))
+                }
+            trial_f = [client.submit(_trial, p, k, pure=False) for k in range(params.n_trials)]
+            trials = client.gather(trial_f)
+            loops = {arm: client.gather(f) for arm, f in futs.items()}
     return Result(
         params=params,
-        true=np.array(true),
-        fitted=np.array(fitted),
-        se=np.array(se),
-        true_latency=np.array(tl),
-        fitted_latency=np.array(fl),
-        rig_time_s=np.array(rt),
-        verdicts=verdicts,
-        example=example,
-        ise_mm2s={k: np.array(v) for k, v in ise_d.items()},
-        sse_um={k: np.array(v) for k, v in sse_d.items()},
+        true=np.array([t["true"] for t in trials]),
+        fitted=np.array([t["fitted"] for t in trials]),
+        se=np.array([t["se"] for t in trials]),
+        true_latency=np.array([t["true_latency"] for t in trials]),
+        fitted_latency=np.array([t["fitted_latency"] for t in trials]),
+        rig_time_s=np.array([t["rig_time_s"] for t in trials]),
+        verdicts=[t["verdict"] for t in trials],
+        example=trials[0]["fit"],
+        ise_mm2s={a: np.array([r[0] for r in loops[a]]) for a in ARMS},
+        sse_um={a: np.array([r[1] for r in loops[a]]) for a in ARMS},
         closed_loop_truth=CLOSED_LOOP_TRUTH if params.n_seeds else None,
-        outcomes=outcomes,
+        outcomes={a: [r[2] for r in loops[a]] for a in ARMS},
     )
+
+
+RECORD_VERSION = 1
+"""Version of :func:`to_record`'s layout."""
+
+
+def params_record(params: Params) -> dict[str, Any]:
+    """``params`` as JSON-able values (what a record is checked against)."""
+    return {
+        "n_trials": params.n_trials,
+        "n_seeds": params.n_seeds,
+        "seed": params.seed,
+        "factor_range": list(params.factor_range),
+        "max_latency": params.max_latency,
+        "drift_speed": params.drift_speed,
+        "protocol": params.protocol.to_dict(),
+        "speed": params.speed,
+        "tolerance": params.tolerance,
+    }
+
+
+def to_record(result: Result, **extra: Any) -> dict[str, Any]:
+    """The per-trial and per-seed results as JSON-able lists (what the benchmark saves in
+    ``results.json`` for the notebook, :func:`from_record`); ``extra`` is stored too."""
+    r = result
+    return {
+        "version": RECORD_VERSION,
+        "params": params_record(r.params),
+        "board": r.params.board,
+        "trials": {
+            "true": r.true.tolist(),
+            "fitted": r.fitted.tolist(),
+            "se": r.se.tolist(),
+            "true_latency": r.true_latency.tolist(),
+            "fitted_latency": r.fitted_latency.tolist(),
+            "rig_time_s": r.rig_time_s.tolist(),
+            "verdicts": list(r.verdicts),
+        },
+        "closed_loop": {
+            "ise_mm2s": {k: v.tolist() for k, v in r.ise_mm2s.items()},
+            "sse_um": {k: v.tolist() for k, v in r.sse_um.items()},
+            "outcomes": {k: list(v) for k, v in r.outcomes.items()},
+        },
+        **extra,
+    }
+
+
+def from_record(params: Params, record: dict[str, Any]) -> Result:
+    """A :class:`Result` from a saved record, with trial 0 re-run here.
+
+    Trial 0 is calibrated again in this process (its fit is the figure's residual
+    example) and compared with the record's trial 0: the result's
+    ``record_check`` holds the largest relative difference of the fitted factors and
+    whether the latency agrees (a lockstep run is deterministic, so both should match).
+
+    Raises
+    ------
+    ValueError
+        If the record's version or parameters differ from ``params`` (the record is
+        then of another study: re-run the benchmark).
+    """
+    if record.get("version") != RECORD_VERSION:
+        raise ValueError(
+            f"calibration record version {record.get('version')!r}, expected {RECORD_VERSION}"
+        )
+    want = params_record(params)
+    if record.get("params") != want:
+        diff = sorted(k for k in want if record.get("params", {}).get(k) != want[k])
+        raise ValueError(f"calibration record was made with other parameters: {', '.join(diff)}")
+    tr, cl = record["trials"], record["closed_loop"]
+    first = _trial(params, 0)
+    fitted = np.array(tr["fitted"], dtype=float)
+    check = {
+        "max_rel_diff": float(np.max(np.abs(np.asarray(first["fitted"]) / fitted[0] - 1))),
+        "latency_equal": int(first["fitted_latency"]) == int(tr["fitted_latency"][0]),
+    }
+    return Result(
+        params=params,
+        true=np.array(tr["true"], dtype=float),
+        fitted=fitted,
+        se=np.array(tr["se"], dtype=float),
+        true_latency=np.array(tr["true_latency"], dtype=np.int64),
+        fitted_latency=np.array(tr["fitted_latency"], dtype=np.int64),
+        rig_time_s=np.array(tr["rig_time_s"], dtype=float),
+        verdicts=list(tr["verdicts"]),
+        example=first["fit"],
+        ise_mm2s={k: np.array(v, dtype=float) for k, v in cl["ise_mm2s"].items()},
+        sse_um={k: np.array(v, dtype=float) for k, v in cl["sse_um"].items()},
+        closed_loop_truth=CLOSED_LOOP_TRUTH if params.n_seeds else None,
+        outcomes={k: list(v) for k, v in cl["outcomes"].items()},
+        source=f"saved record ({record.get('saved_by', 'benchmark')})",
+        record_check=check,
+    )
+
+
+BENCH_RESULTS = "figures/bench/results.json"
+"""Where ``make bench`` saves its results (relative to the source checkout)."""
+
+
+def bench_record(path: str | Path | None = None) -> dict[str, Any] | None:
+    """The calibration study's record saved by the benchmark, or None if there is none.
+
+    Parameters
+    ----------
+    path : path, optional
+        A ``results.json`` of ``python -m tests.bench``; default :data:`BENCH_RESULTS`
+        in the source checkout (None when the package is installed, not checked out).
+    """
+    from magcarrier.resources import source_root
+
+    if path is None:
+        root = source_root()
+        if root is None:
+            return None
+        path = root / BENCH_RESULTS
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+    record = data.get("benchmarks", {}).get("calibration", {}).get("record")
+    return record if isinstance(record, dict) else None
+
+
+def obtain(params: Params, record: str | Path | None = "bench", **run_kw: Any) -> Result:
+    """The study's result: from the benchmark's saved record when it is of ``params``,
+    else run here (:func:`run` with ``run_kw``).
+
+    The full study (20 trials, 2 × 20 closed-loop runs) takes longer than a notebook's
+    budget, so the notebook reads the per-trial and per-seed results ``make bench``
+    saved and re-runs trial 0 (:func:`from_record`). The result's ``source`` says which.
+
+    Parameters
+    ----------
+    params : Params
+    record : {"bench"} or path or None
+        ``"bench"``: :func:`bench_record`'s default file; a path: that ``results.json``;
+        None: always run here.
+    """
+    rec = None
+    if record is not None:
+        rec = bench_record(None if record == "bench" else record)
+    why = "no saved record" if record is not None else "asked to run here"
+    if rec is not None:
+        try:
+            return from_record(params, rec)
+        except ValueError as exc:
+            why = f"the saved record does not apply: {exc}"
+    res = run(params, **run_kw)
+    res.source = f"run here ({why})"
+    return res
 
 
 def _paired(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[float, float, float]:
@@ -339,7 +557,27 @@ def summary(result: Result) -> dict[str, Any]:
         "latency_exact_fraction": float(np.mean(r.true_latency == r.fitted_latency)),
         "rig_time_max_s": float(r.rig_time_s.max()),
         "protocol_duration_s": r.params.protocol.duration_s,
+        "source": r.source,
     }
+    abs_pct = np.abs(r.rel_error) * 100
+    z = r.z_scores
+    out["per_coil"] = {
+        lab: {
+            "median_abs_error_pct": float(np.median(abs_pct[:, k])),
+            "max_abs_error_pct": float(abs_pct[:, k].max()),
+            "within_tolerance_fraction": float(r.within_tolerance[:, k].mean()),
+            "within_2se_fraction": float(r.within_2se[:, k].mean()),
+            "ok_fraction": float(r.coil_ok_fraction[k]),
+        }
+        for k, lab in enumerate(COIL_LABELS)
+    }
+    out["median_abs_error_pct"] = float(np.median(abs_pct))
+    out["p90_abs_error_pct"] = float(np.percentile(abs_pct, 90))
+    out["z_mean"] = float(z.mean())
+    out["z_std"] = float(z.std(ddof=1)) if z.size > 1 else float("nan")
+    out["z_abs_max"] = float(np.abs(z).max())
+    if r.record_check is not None:
+        out["record_check"] = dict(r.record_check)
     if r.ise_mm2s.get("calibrated") is not None and r.ise_mm2s["calibrated"].size:
         for name, d in (("ise", r.ise_mm2s), ("sse", r.sse_um)):
             m, lo, hi = _paired(d["uncalibrated"], d["calibrated"])
@@ -380,6 +618,38 @@ def section(result: Result) -> tuple[list[Row], str]:
         f"{s['latency_exact_fraction']:.0%}; a calibration run takes {s['rig_time_max_s']:.1f} s "
         "of rig time."
     ]
+    pc = s["per_coil"]
+    coils = "; ".join(
+        f"{lab} {v['median_abs_error_pct']:.2g} / {v['max_abs_error_pct']:.2g} % "
+        f"({v['within_2se_fraction']:.0%} inside 2σ)"
+        for lab, v in pc.items()
+    )
+    n_in = int(result.within_tolerance.sum())
+    notes.append(
+        f"Factor errors over the {s['trials']} trials, per coil, median / largest |fitted − true| "
+        f"/ true: {coils}; {n_in} of {result.within_tolerance.size} coil factors are within "
+        f"{p.tolerance:.0%} (median of all {s['median_abs_error_pct']:.2g} %, 90th percentile "
+        f"{s['p90_abs_error_pct']:.2g} %). The normalised errors (fitted − true)/σ have mean "
+        f"{s['z_mean']:+.2f} and standard deviation {s['z_std']:.2f} (largest |z| "
+        f"{s['z_abs_max']:.2f}); honest standard errors give 0 and 1"
+        + (
+            ", so the fit's σ are too small by about that factor and its 2σ intervals cover "
+            "less than 95 %."
+            if s["z_std"] > 1.5
+            else "."
+        )
+    )
+    if result.record_check is not None:
+        chk = result.record_check
+        notes.append(
+            f"Trials and closed-loop seeds: {result.source}, read from `{BENCH_RESULTS}`; "
+            f"trial 0 re-run here {'reproduces' if chk['latency_equal'] else 'differs from'} "
+            f"it (fitted factors agree to a relative {chk['max_rel_diff']:.1g}, latency "
+            f"{'equal' if chk['latency_equal'] else 'different'}); the figure's residuals are "
+            "that re-run's."
+        )
+    else:
+        notes.append(f"Trials and closed-loop seeds: {result.source}.")
     if "ise_change_pct" in s:
         for name, label in (("ise", "ISE"), ("sse", "SSE")):
             lo, hi = s[f"{name}_change_ci95_pct"]
@@ -395,11 +665,32 @@ def section(result: Result) -> tuple[list[Row], str]:
             f"({s['ise_change_pct']:+.1f} %, 95 % CI {s['ise_change_ci95_pct'][0]:+.1f} to "
             f"{s['ise_change_ci95_pct'][1]:+.1f} %), SSE {s['sse_uncalibrated_mean']:.3g} → "
             f"{s['sse_calibrated_mean']:.3g} µm ({s['sse_change_pct']:+.1f} %, 95 % CI "
-            f"{s['sse_change_ci95_pct'][0]:+.1f} to {s['sse_change_ci95_pct'][1]:+.1f} %)."
+            f"{s['sse_change_ci95_pct'][0]:+.1f} to {s['sse_change_ci95_pct'][1]:+.1f} %): "
+            f"the calibration {_verdict(s, 'ise')} ISE and {_verdict(s, 'sse')} SSE "
+            f"(paired seeds; run outcomes {_outcomes(result)})."
         )
     else:
         notes.append("Closed-loop comparison not run in this mode (n_seeds = 0).")
     return rows, "\n\n".join(notes)
+
+
+def _verdict(s: dict[str, Any], name: str) -> str:
+    """What the 95 % interval of a paired change says."""
+    lo, hi = s[f"{name}_change_ci95_pct"]
+    if hi < 0:
+        return "lowers"
+    if lo > 0:
+        return "raises"
+    return "does not change significantly"
+
+
+def _outcomes(result: Result) -> str:
+    """``"uncalibrated 20 completed, calibrated 20 completed"``-like counts."""
+    parts = []
+    for arm, out in result.outcomes.items():
+        vals, counts = np.unique(np.asarray(out, dtype=str), return_counts=True)
+        parts.append(f"{arm} " + ", ".join(f"{c} {v}" for v, c in zip(vals, counts, strict=True)))
+    return "; ".join(parts)
 
 
 def tables(result: Result) -> dict[str, dict[str, Any]]:
@@ -414,7 +705,17 @@ def tables(result: Result) -> dict[str, dict[str, Any]]:
     cols["true_latency_frames"] = r.true_latency
     cols["fitted_latency_frames"] = r.fitted_latency
     cols["rig_time_s"] = r.rig_time_s
-    out = {"rig_calibration_trials": cols}
+    cols["verdict"] = np.asarray(r.verdicts, dtype=str)
+    pc = summary(r)["per_coil"]
+    out = {
+        "rig_calibration_trials": cols,
+        "rig_calibration_coils": {
+            "coil": list(pc),
+            **{key: np.array([v[key] for v in pc.values()]) for key in next(iter(pc.values()))},
+            "z_mean": r.z_scores.mean(axis=0),
+            "z_std": r.z_scores.std(axis=0, ddof=1) if n > 1 else np.full(4, np.nan),
+        },
+    }
     if r.ise_mm2s.get("calibrated") is not None and r.ise_mm2s["calibrated"].size:
         out["rig_calibration_closed_loop"] = {
             "seed": np.arange(r.ise_mm2s["calibrated"].size),
@@ -433,6 +734,15 @@ def figures(result: Result) -> dict[str, Figure]:
     r = result
     return {
         "rig_calibration": plot_rig_calibration(
-            r.true, r.fitted, r.se, r.example, r.params.tolerance
+            r.true,
+            r.fitted,
+            r.se,
+            r.example,
+            r.params.tolerance,
+            closed_loop={
+                label: (d["uncalibrated"], d["calibrated"])
+                for label, d in (("ISE", r.ise_mm2s), ("SSE", r.sse_um))
+                if d.get("calibrated") is not None and d["calibrated"].size
+            },
         )
     }

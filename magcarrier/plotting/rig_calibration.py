@@ -19,6 +19,8 @@ from numpy.typing import ArrayLike
 __all__ = [
     "draw_factor_errors",
     "draw_latency_profile",
+    "draw_normalised_errors",
+    "draw_paired_change",
     "draw_velocity_residuals",
     "plot_calibration_fit",
     "plot_field_fit",
@@ -123,19 +125,81 @@ def plot_field_fit(fit: Any) -> Figure:
     return fig
 
 
+def draw_normalised_errors(ax: Axes, true: ArrayLike, fitted: ArrayLike, se: ArrayLike) -> None:
+    """Histogram of ``(fitted − true)/σ`` over every coil of every trial, with N(0, 1).
+
+    Honest standard errors give a standard normal; a wider histogram means the fit's
+    σ are too small (its 2σ intervals cover less than 95 %).
+
+    Parameters
+    ----------
+    true, fitted, se : array_like, shape (n_trials, 4)
+        True factor, fitted factor and its standard error.
+    """
+    z = (np.asarray(fitted, dtype=float) - np.asarray(true, dtype=float)) / np.asarray(
+        se, dtype=float
+    )
+    z = z[np.isfinite(z)].ravel()
+    reach = max(4.0, float(np.ceil(np.abs(z).max()))) if z.size else 4.0
+    ax.hist(z, bins=np.linspace(-reach, reach, 17), density=True, color="C0", alpha=0.7,
+            label=f"{z.size} coil factors")  # fmt: skip
+    g = np.linspace(-reach, reach, 200)
+    ax.plot(g, np.exp(-0.5 * g**2) / np.sqrt(2 * np.pi), "k-", lw=1, label="N(0, 1)")
+    for v in (-2, 2):
+        ax.axvline(v, color="0.5", ls=":", lw=0.8)
+    ax.set_xlabel("(fitted − true) / σ")
+    ax.set_ylabel("density")
+    ax.legend(loc="upper right", fontsize=8)
+
+
+def draw_paired_change(ax: Axes, metrics: dict[str, tuple[ArrayLike, ArrayLike]]) -> None:
+    """Per-seed relative change (%) of each metric, calibrated against uncalibrated.
+
+    Parameters
+    ----------
+    metrics : dict
+        ``{label: (uncalibrated (n,), calibrated (n,))}``; one column of points per label,
+        its mean marked.
+    """
+    for k, (a, b) in enumerate(metrics.values()):
+        a = np.asarray(a, dtype=float)
+        d = (np.asarray(b, dtype=float) - a) / a * 100
+        x = k + (np.linspace(-0.25, 0.25, d.size) if d.size > 1 else np.zeros(d.size))
+        ax.plot(x, d, "o", ms=3, color=f"C{k}")
+        if d.size:
+            ax.plot([k - 0.35, k + 0.35], [d.mean()] * 2, "k-", lw=2)
+    ax.axhline(0, color="0.5", lw=0.8)
+    ax.set_xticks(range(len(metrics)), list(metrics))
+    ax.set_ylabel("calibrated vs uncalibrated, per seed (%)")
+
+
 def plot_rig_calibration(
     true: ArrayLike,
     fitted: ArrayLike,
     se: ArrayLike,
     example_fit: Any,
     tolerance: float = 0.05,
+    closed_loop: dict[str, tuple[ArrayLike, ArrayLike]] | None = None,
 ) -> Figure:
-    """Fitted against true factors over seeded trials, and one trial's residuals."""
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2), constrained_layout=True)
-    draw_factor_errors(axes[0], true, fitted, se, tolerance)
-    axes[0].set_title("per-coil factor over seeded trials (unseen true plants)")
+    """Fitted against true factors over seeded trials, their normalised errors, one
+    trial's residuals and (if given, ``{label: (uncalibrated, calibrated)}``) the
+    closed-loop change per seed."""
+    fig, axes = plt.subplots(2, 2, figsize=(13, 8.4), constrained_layout=True)
+    ax = axes.ravel()
+    draw_factor_errors(ax[0], true, fitted, se, tolerance)
+    n = np.atleast_2d(np.asarray(true)).shape[0]
+    ax[0].set_title(f"per-coil factor over {n} seeded trials (unseen true plants)")
+    draw_normalised_errors(ax[1], true, fitted, se)
+    ax[1].set_title("normalised factor errors (all coils, all trials)")
     draw_velocity_residuals(
-        axes[1], example_fit.t, np.asarray(example_fit.measured) - np.asarray(example_fit.predicted)
+        ax[2], example_fit.t, np.asarray(example_fit.measured) - np.asarray(example_fit.predicted)
     )
-    axes[1].set_title("velocity residuals of one trial")
+    ax[2].set_title("velocity residuals of trial 0")
+    if closed_loop:
+        draw_paired_change(ax[3], closed_loop)
+        ax[3].set_title("closed loop on a mismatched plant (A-NPID)")
+    else:
+        ax[3].axis("off")
+        ax[3].text(0.5, 0.5, "closed-loop comparison not run (n_seeds = 0)", ha="center",
+                   va="center", transform=ax[3].transAxes, color="0.3")  # fmt: skip
     return fig

@@ -364,26 +364,15 @@ def _run_dask(
     scheduler: str | None,
     n_workers: int | None,
 ) -> None:
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import as_completed
 
-    cluster = None
-    if scheduler is None:
-        n = n_workers or os.cpu_count() or 1
-        cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
-    try:
+    from magcarrier.sweep.cluster import dask_client
+
+    with dask_client(scheduler, n_workers) as client:
         spec_f = client.scatter(spec, broadcast=True)
         futures = {client.submit(_worker_chunk, spec_f, c, pure=False): c for c in todo}
         for fut in as_completed(futures):
             store(futures[fut].index, fut.result())
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def _assemble(out: Path, n_chunks: int) -> pd.DataFrame:

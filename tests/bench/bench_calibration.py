@@ -16,12 +16,18 @@ The live view's benchmark (the loop with and without it) is in :mod:`tests.bench
 
 from __future__ import annotations
 
+import os
+import time
+
 
 def run(quick: bool) -> dict:
     from magcarrier.experiments import rig_calibration as rc
 
     params = rc.Params(n_trials=2 if quick else 20, n_seeds=0 if quick else 20)
-    res = rc.run(params)
+    workers = os.cpu_count() or 1
+    t0 = time.perf_counter()
+    res = rc.run(params, n_workers=workers)  # trials and seeds on a dask LocalCluster
+    study_wall_s = time.perf_counter() - t0
     s = rc.summary(res)
     note = f"{s['trials']} unseen plants, lockstep simulated rig"
     rows = [
@@ -89,4 +95,16 @@ def run(quick: bool) -> dict:
                 f"{s[f'{name}_uncalibrated_mean']:.3g} → {s[f'{name}_calibrated_mean']:.3g} {unit}",
             }
         )
-    return {"summary": rows, "details": s}
+    rows.append(
+        {
+            "metric": "calibration study, wall time",
+            "value": study_wall_s,
+            "unit": "s",
+            "target": "",
+            "ok": None,
+            "note": f"{s['trials']} trials + {2 * params.n_seeds} closed-loop runs"
+            f"{' + 1 calibration' if params.n_seeds else ''} on {workers} dask workers",
+        }
+    )
+    record = rc.to_record(res, saved_by="make bench", wall_s=study_wall_s, workers=workers)
+    return {"summary": rows, "details": s, "record": record}

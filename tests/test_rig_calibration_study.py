@@ -1,0 +1,153 @@
+"""The calibration study (issue 14): dask and serial runs agree, the saved record round-trips,
+and the report's per-coil distribution and closed-loop verdicts come from the numbers."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from magcarrier.experiments import rig_calibration as rc
+
+TINY = rc.Params(n_trials=2, n_seeds=0, protocol=rc.QUICK_PROTOCOL, board="standin")
+
+
+@pytest.fixture(scope="module")
+def serial():
+    return rc.run(TINY, scheduler="serial")
+
+
+def test_dask_run_equals_the_serial_run(serial):
+    """Two threaded workers of an in-process scheduler (its address is passed, as for a
+    remote one): each trial its own board and folder, so the results are bit-equal."""
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
+        par = rc.run(TINY, scheduler=cluster.scheduler_address)
+    for name in ("true", "fitted", "se", "true_latency", "fitted_latency", "rig_time_s"):
+        np.testing.assert_array_equal(getattr(par, name), getattr(serial, name), err_msg=name)
+    assert par.verdicts == serial.verdicts
+    np.testing.assert_array_equal(par.example.measured, serial.example.measured)
+    # the two trials are different plants (independent seeds), not one result twice
+    assert not np.array_equal(serial.true[0], serial.true[1])
+
+
+def test_record_round_trips_and_rechecks_trial_0(serial, tmp_path):
+    rec = json.loads(json.dumps(rc.to_record(serial, saved_by="test")))
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rec}}}))
+    assert rc.bench_record(path) == rec
+    back = rc.obtain(TINY, record=path)  # reads the record, re-runs trial 0
+    np.testing.assert_array_equal(back.fitted, serial.fitted)
+    np.testing.assert_array_equal(back.fitted_latency, serial.fitted_latency)
+    np.testing.assert_array_equal(back.example.measured, serial.example.measured)
+    assert back.record_check == {"max_rel_diff": 0.0, "latency_equal": True}
+    assert "saved record (test)" in back.source
+    _, notes = rc.section(back)
+    assert "trial 0 re-run here reproduces it" in notes
+    assert rc.bench_record(tmp_path / "missing.json") is None
+    (tmp_path / "bad.json").write_text("{not json")
+    assert rc.bench_record(tmp_path / "bad.json") is None
+
+
+def test_record_of_other_parameters_is_refused(serial):
+    rec = rc.to_record(serial)
+    other = rc.Params(n_trials=2, n_seeds=0, protocol=rc.QUICK_PROTOCOL, seed=7, board="standin")
+    with pytest.raises(ValueError, match="other parameters: seed"):
+        rc.from_record(other, rec)
+    with pytest.raises(ValueError, match="version"):
+        rc.from_record(TINY, {**rec, "version": 0})
+
+
+def test_obtain_runs_here_when_the_record_does_not_apply(serial, tmp_path, monkeypatch):
+    calls = []
+
+    def fake_run(params, **kw):
+        calls.append(params)
+        return rc.Result(**{**serial.__dict__, "params": params})
+
+    monkeypatch.setattr(rc, "run", fake_run)
+    one = rc.Params(n_trials=1, n_seeds=0, protocol=rc.QUICK_PROTOCOL, board="standin")
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rc.to_record(serial)}}}))
+    res = rc.obtain(one, record=path)
+    why = "calibration record was made with other parameters: n_trials"
+    assert res.source == f"run here (the saved record does not apply: {why})"
+    assert rc.obtain(one, record=None).source == "run here (asked to run here)"
+    assert rc.obtain(one, record=tmp_path / "none.json").source == "run here (no saved record)"
+    assert calls == [one, one, one]
+
+
+def _fabricated() -> rc.Result:
+    true = np.array([[5.0, 5.5, 4.5, 6.0], [4.8, 5.2, 5.9, 4.4]])
+    fitted = true * np.array([[1.001, 0.999, 1.0, 1.002], [1.0, 1.08, 1.0, 1.0]])
+    t = np.linspace(0, 1, 30)
+    return rc.Result(
+        params=rc.Params(n_trials=2, n_seeds=3),
+        true=true,
+        fitted=fitted,
+        se=np.full_like(true, 0.01),
+        true_latency=np.array([1, 2]),
+        fitted_latency=np.array([1, 2]),
+        rig_time_s=np.array([71.0, 72.0]),
+        verdicts=["good", "fair"],
+        example=SimpleNamespace(t=t, measured=np.zeros((30, 2)), predicted=np.zeros((30, 2))),
+        ise_mm2s={
+            "uncalibrated": np.array([2.0, 2.2, 1.8]),
+            "calibrated": np.array([1.0, 1.1, 0.9]),
+        },
+        sse_um={"uncalibrated": np.array([3.0, 3.0, 3.0]), "calibrated": np.array([3.0, 2.7, 3.3])},
+        outcomes={"uncalibrated": ["reached"] * 3, "calibrated": ["reached", "reached", "timeout"]},
+    )
+
+
+def test_per_coil_distribution_and_verdicts_are_computed():
+    res = _fabricated()
+    s = rc.summary(res)
+    pc = s["per_coil"]
+    assert pc["-x"]["max_abs_error_pct"] == pytest.approx(8.0)
+    assert pc["-x"]["median_abs_error_pct"] == pytest.approx((0.1 + 8.0) / 2)
+    assert pc["-x"]["within_tolerance_fraction"] == 0.5
+    assert pc["+y"]["max_abs_error_pct"] == 0.0
+    z = (res.fitted - res.true) / 0.01
+    assert s["z_abs_max"] == pytest.approx(np.abs(z).max())
+    assert s["z_std"] == pytest.approx(z.std(ddof=1))
+    _, notes = rc.section(res)
+    assert "7 of 8 coil factors are within 5%" in notes
+    assert "σ are too small" in notes  # z spread ≫ 1 here
+    assert "lowers ISE" in notes and "does not change significantly SSE" in notes
+    assert "calibrated 2 reached, 1 timeout" in notes
+    coils = rc.tables(res)["rig_calibration_coils"]
+    assert list(coils["coil"]) == ["+x", "-x", "+y", "-y"]
+    np.testing.assert_allclose(coils["within_tolerance_fraction"], [1, 0.5, 1, 1])
+    assert list(rc.tables(res)["rig_calibration_trials"]["verdict"]) == ["good", "fair"]
+
+
+def test_verdict_raises_when_the_interval_is_above_zero():
+    res = _fabricated()
+    res.ise_mm2s = {
+        "uncalibrated": np.array([1.0, 1.1, 0.9]),
+        "calibrated": np.array([2, 2.2, 1.8]),
+    }
+    assert "raises ISE" in rc.section(res)[1]
+
+
+def test_figure_shows_every_seed_and_every_coil():
+    import matplotlib.pyplot as plt
+
+    res = _fabricated()
+    fig = rc.figures(res)["rig_calibration"]
+    ax_err, ax_z, _, ax_cl = fig.axes
+    assert sum(len(line.get_xdata()) for line in ax_cl.lines if line.get_marker() == "o") == 6
+    heights = [p.get_height() * p.get_width() for p in ax_z.patches]
+    assert sum(heights) == pytest.approx(1.0)  # a density over all 8 normalised errors
+    assert len(ax_err.containers) == 4  # one errorbar set per coil
+    plt.close(fig)
+    res.ise_mm2s, res.sse_um = {}, {}
+    fig = rc.figures(res)["rig_calibration"]
+    assert not fig.axes[3].axison
+    plt.close(fig)
