@@ -664,3 +664,19 @@ def test_the_detector_is_warmed_up_before_the_first_frame(tmp_path):
     cam.read, loop.detector = reading, detector
     assert loop.run().outcome == "reached"
     assert order[:2] == ["warm_up", "read"] and order.count("warm_up") == 1
+
+
+def test_cpu_per_frame_up_to_the_set_is_part_of_the_whole_frames(tmp_path):
+    import time
+
+    def busy(row):  # 2 ms of CPU after the SET, in on_status
+        t = time.thread_time()
+        while time.thread_time() - t < 2e-3:
+            pass
+
+    res = _build(tmp_path, on_status=busy)[0].run()
+    cpu = load(res.path)["cpu_s"]
+    s = res.summary
+    assert s["cpu_frame_p50_s"] >= 2e-3 + np.median(cpu) * 0.5
+    assert s["cpu_frame_p99_s"] >= s["cpu_frame_p50_s"] > 0
+    assert s["cpu_p99_s"] == pytest.approx(np.percentile(cpu, 99))

@@ -328,7 +328,10 @@ class LoopResult:
     path : Path or None
         The dataset folder, if a recorder was given.
     summary : dict
-        Latency (p50/p99/max, s), jitter (s), dropped frames, final error (m).
+        Latency (p50/p99/max, s), jitter (s), dropped frames, final error (m); the
+        control thread's CPU time per frame up to the SET (``cpu_p99_s``) and for the
+        whole frame (``cpu_frame_p50_s``, ``cpu_frame_p99_s``: the SET, the row, the
+        events and ``on_status`` too), s.
     error : str or None
         The error that ended the run, if any.
     exception : BaseException or None
@@ -475,6 +478,7 @@ class ControlLoop:
         self._latency: list[float] = []
         self._compute: list[float] = []
         self._cpu: list[float] = []
+        self._cpu_frame: list[float] = []  # the whole frame's work, the SET and the row too
         self._period: list[float] = []
         self._status = _poller(link)
         self._poller: StatusPoller | None = None
@@ -771,6 +775,7 @@ class ControlLoop:
                     if frame is None:
                         outcome = "camera_ended"
                         break
+                    cpu0 = time.thread_time()
                     row = self._step(frame, run)
                     if self.recorder is not None:
                         self.recorder.write(row, frame.image if self.config.save_frames else None)
@@ -778,6 +783,7 @@ class ControlLoop:
                     self._watch(run)
                     if self.on_status is not None:
                         self.on_status(row)
+                    self._cpu_frame.append(time.thread_time() - cpu0)
                     done = self._finished(run)
                     if done is not None:
                         outcome = done
@@ -798,6 +804,8 @@ class ControlLoop:
             **latency_summary(np.array(self._latency), np.array(self._period)),
             "compute_p99_s": _p99(self._compute),
             "cpu_p99_s": _p99(self._cpu),
+            "cpu_frame_p50_s": float(np.median(self._cpu_frame)) if self._cpu_frame else None,
+            "cpu_frame_p99_s": _p99(self._cpu_frame),
             "dropped_frames": int(self.camera.dropped),
             "frames": frames,
             "events": dict(run.events),

@@ -87,6 +87,7 @@ def _timed_run(duration: float, view: bool = False) -> dict[str, Any]:
         "frames": ds.n_rows,
         "expected": round(duration * 30.0) + 1,
         "outcome": res.outcome,
+        "cpu_frame": (res.summary["cpu_frame_p50_s"] * 1e3, res.summary["cpu_frame_p99_s"] * 1e3),
         "kind": kind,
         "polled": polled,
         "view_frames_served": None if lv is None else lv.frames_served,
@@ -109,7 +110,8 @@ def _view_rows(duration: float) -> tuple[list[dict], dict]:
             )
         rows += [
             {"metric": f"loop CPU per frame p50, {label}", "value": float(u50), "unit": "ms",
-             "target": "", "ok": None, "note": f"p99 {u99:.2f} ms; {note}"},
+             "target": "", "ok": None, "note": f"p99 {u99:.2f} ms, whole frame p50 "
+             f"{r['cpu_frame'][0]:.2f} ms / p99 {r['cpu_frame'][1]:.2f} ms; {note}"},
             {"metric": f"loop latency p99, {label}", "value": p99, "unit": "ms",
              "target": "<= 5", "ok": p99 <= 5.0, "note": note},
             {"metric": f"dropped frames, {label}", "value": r["dropped"], "unit": "frames",
@@ -117,6 +119,7 @@ def _view_rows(duration: float) -> tuple[list[dict], dict]:
         ]  # fmt: skip
         details[label] = {
             "cpu_ms": {"p50": float(u50), "p99": float(u99)},
+            "cpu_frame_ms": {"p50": r["cpu_frame"][0], "p99": r["cpu_frame"][1]},
             "latency_p99_ms": p99,
             "dropped": r["dropped"],
             "frames": r["frames"],
@@ -145,6 +148,15 @@ def run(quick: bool) -> dict:
             "ok": None,
             "note": f"p99 {u99:.2f} ms; the work itself up to the SET, without waiting for a "
             "core (the latency minus this is scheduling and the serial round trip)",
+        },
+        {
+            "metric": "loop CPU time per frame p50, the whole frame (thread_time)",
+            "value": r["cpu_frame"][0],
+            "unit": "ms",
+            "target": "",
+            "ok": None,
+            "note": f"p99 {r['cpu_frame'][1]:.2f} ms; up to the SET, then the SET, the "
+            "tracker's force model, the row, the events and the status callback",
         },
         {
             "metric": "loop latency p50 (arrival → SET acked)",
@@ -199,6 +211,7 @@ def run(quick: bool) -> dict:
     return {
         "summary": summary + view_rows,
         "cpu_ms": {"p50": float(u50), "p99": float(u99)},
+        "cpu_frame_ms": {"p50": r["cpu_frame"][0], "p99": r["cpu_frame"][1]},
         "board": r["kind"],
         "outcome": r["outcome"],
         "latency_ms": {
