@@ -54,7 +54,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magcarrier.validation import ParameterError, require, require_in_range, require_int
-from magcarrier.vision import _subpixel
+from magcarrier.vision import _edges, _subpixel
 from magcarrier.vision.pixel_calibration import require_point
 
 __all__ = [
@@ -81,12 +81,10 @@ blurred fringe of the other polarity *around* it (a slightly defocused transpare
 like the shared real brightfield frames): the core's zero crossing lies inside the
 physical edge and the fringe's minimum outside it, and the radius is taken midway between
 them (``auto`` calls a ring a halo when the core's edge is blurred by more than
-:data:`_HALO_BLUR_PX` σ). ``"rim"``: only a band, the body at the background level: the
+:data:`~magcarrier.vision._edges.HALO_BLUR_PX` σ). ``"rim"``: only a band, the body at the background level: the
 band's outer edge. ``"auto"``: decided per candidate.
 """
 
-_SHARP_PX = 0.6  # 25–75 % width (px) of an unblurred edge sampled at pixel centres
-_HALO_BLUR_PX = 1.1  # core-edge blur σ (px) above which a core with a fringe is a defocused bead
 _BIN = 0.25  # radial-profile bin, px
 _MAX_TRIES = 3  # candidates refined before giving up
 _MEDIAN_MIN_WIDTH = 72  # cv2.medianBlur (5x5, uint8) is vectorised only from ~68 columns
@@ -461,43 +459,13 @@ def _band_centre(
     return cx, cy
 
 
-def _crossing(rr: NDArray, prof: NDArray, level: float, i0: int, step: int) -> float | None:
-    """Radius where ``prof`` first crosses ``level`` from bin ``i0`` in direction ``step``."""
-    seq = prof[i0::step] if step > 0 else prof[i0::-1]
-    rs = rr[i0::step] if step > 0 else rr[i0::-1]
-    above = (seq - level) > 0
-    k = np.flatnonzero(above[1:] != above[0])
-    if k.size == 0:
-        return None
-    k1 = int(k[0]) + 1
-    s0, s1 = seq[k1 - 1] - level, seq[k1] - level
-    f = s0 / (s0 - s1) if s0 != s1 else 0.0
-    return float(rs[k1 - 1] + f * (rs[k1] - rs[k1 - 1]))
-
-
-def _slope(x: NDArray, y: NDArray) -> float:
-    """Least-squares slope of ``y`` against ``x`` (``numpy.polyfit(x, y, 1)[0]``)."""
-    dx = x - x.mean()
-    den = float(dx @ dx)
-    return float(dx @ (y - y.mean())) / den if den > 0 else 0.0
-
-
-def _integral_edge(rr: NDArray, norm: NDArray, r_a: float, r_b: float) -> float | None:
-    """Edge of a blurred step from ``norm = 1`` to 0: ``r_a + ∫_{r_a}^{r_b} norm dr`` (exact
-    for an erf edge, whose derivative is a Gaussian centred on the edge)."""
-    part = (rr >= r_a) & (rr < r_b)
-    if np.count_nonzero(part) < 4:
-        return None
-    x, f = rr[part], norm[part]
-    return float(r_a + (x[0] - r_a) * f[0] + np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(x)))
-
-
 def _edge_radius(
     rr: NDArray, prof: NDArray, wt: NDArray, n: NDArray, r0: float, appearance: str
 ) -> tuple[float, float, str, float, tuple[float, float]] | None:
     """Radius (px), contrast, appearance, and the sign and radial span of the edge band.
 
-    The radius is the particle's edge, measured per appearance (see the module notes):
+    The radius is the particle's edge, measured per appearance (see the module notes;
+    compiled in :func:`magcarrier.vision._edges.edge_radius`):
 
     * ``"dark"`` / ``"bright"`` disk: the edge of the blurred disk (integral of the
       normalised profile, no fit);
@@ -508,86 +476,23 @@ def _edge_radius(
       defocused transparent bead): midway between the core's zero crossing (inside the
       edge) and the fringe's minimum (outside it).
     """
-    inner = rr < max(0.3 * r0, 1.0)
-    ni = n[inner]
-    body = float(prof[inner] @ ni / ni.sum()) if ni.size else float(prof[0])
-    within = rr < r0 + 3.0
-    big = int(np.argmax(np.abs(prof) * within))
-    peak = float(prof[big])
-    tol_bin = 4.0 / wt  # 4 σ of each bin mean
-    sb = 1.0 if body >= 0 else -1.0
-    opp = np.where(within, -sb * prof, -np.inf)
-    i_opp = int(np.argmax(opp))
-    same = np.where(within & (rr > 0.3 * r0), sb * prof, -np.inf)
-    i_same = int(np.argmax(same))
-    lobe_sign = -sb
-    if abs(body) < max(0.3 * abs(peak), 4.0 / wt[0]) or appearance == "rim":
-        kind, lobe_sign = "rim", (1.0 if peak >= 0 else -1.0)
-    elif opp[i_opp] > max(0.15 * abs(body), tol_bin[i_opp]):
-        kind = "ring"  # a band of the other polarity around the core
-    elif same[i_same] > 1.25 * abs(body) + tol_bin[i_same]:
-        kind, lobe_sign = "ring", sb  # a rim of the body's polarity, stronger than the body
-    else:
-        kind = "disk"
-    if appearance in ("dark", "bright"):
-        kind = "disk"
-    elif appearance in ("ring", "halo") and kind == "disk":
-        kind = "ring"
-    if kind == "disk":
-        norm = prof / body
-        r_half = _crossing(rr, norm, 0.5, 0, 1)
-        if r_half is None:
-            return None
-        r_a = max(0.3 * r_half, r_half - 2.5)  # on the plateau, > 3 blur σ inside
-        radius = _integral_edge(rr, norm, r_a, r_half + 3.0)
-        return None if radius is None else (radius, body, "disk", 0.0, (0.0, 0.0))
-    # the outermost lobe: the extreme beyond the core (or the rim itself)
-    z = None
-    if kind == "ring" and lobe_sign != sb:
-        z = _crossing(rr, prof, 0.0, 0, 1)  # core → band
-    start = 0 if z is None else int(np.searchsorted(rr, z))
-    seg = lobe_sign * prof[start:]
-    seg = np.where(rr[start:] < r0 + 3.0, seg, -np.inf)
-    im = start + int(np.argmax(seg))
-    lobe = float(prof[im])
-    if lobe_sign * lobe <= 0:
+    ok, radius, contrast, kind, b_sign, lo, hi = _edges.edge_radius(
+        rr, prof, wt, n, r0, _APPEARANCE_CODES[appearance]
+    )
+    if not ok:
         return None
-    # parabolic vertex of the lobe over ±1.5 px: the fringe's minimum without bin noise
-    near = np.abs(rr - rr[im]) <= 1.5
-    if np.count_nonzero(near) >= 5:
-        _, c2, c1, _ = _subpixel.quadratic_fit(rr[near] - rr[im], prof[near], wt[near])
-        r_m = float(rr[im] - c1 / (2 * c2)) if c2 * lobe_sign < 0 else float(rr[im])
-        r_m = float(np.clip(r_m, rr[im] - 1.5, rr[im] + 1.5))
-    else:
-        r_m = float(rr[im])
-    r_out = _crossing(rr, prof, 0.5 * lobe, im, 1)
-    if r_out is None:
-        return None
-    if z is not None and appearance != "ring":
-        # blur of the core → band edge: its slope at the zero crossing
-        sl = np.abs(rr - z) <= 0.75
-        slope = _slope(rr[sl], prof[sl]) if np.count_nonzero(sl) >= 3 else 0.0
-        blur = (abs(body) + abs(lobe)) / (np.sqrt(2 * np.pi) * abs(slope)) if slope else np.inf
-        if appearance == "halo" or blur > _HALO_BLUR_PX:
-            return 0.5 * (z + r_m), body, "halo", lobe_sign, (z, r_out + 1.0)
-    # the band is the particle's edge zone: its outer edge. A sharp flank (25–75 % in less
-    # than _SHARP_PX) is the edge itself; a blurred one is fitted with a blurred
-    # disk-with-rim, whose edge the half crossing of a narrow band overestimates.
-    q1 = _crossing(rr, prof, 0.75 * lobe, im, 1)
-    q3 = _crossing(rr, prof, 0.25 * lobe, im, 1)
-    r_in = z if z is not None else max(r_m - (r_out - r_m), 0.3 * r_out)
-    contrast = lobe if kind == "rim" else body
-    band = (r_in, r_out + 1.0) if lobe_sign != sb or kind == "rim" else (0.0, 0.0)
-    b_sign = lobe_sign if band[1] > 0 else 0.0
-    if q1 is not None and q3 is not None and q3 - q1 < _SHARP_PX:
-        return r_out, contrast, kind, b_sign, band
-    dom = rr < r_out + 3.5
-    q0 = np.array([lobe, body - lobe, r_out, max(r_out - r_in, 0.5), 0.7])
-    ok, q5 = _subpixel.fit_rim(rr[dom], prof[dom], wt[dom], q0, 6)
-    radius = r_out
-    if ok and abs(q5[2] - r_out) < 0.25 * r_out:
-        radius = float(q5[2])
-    return radius, contrast, kind, b_sign, band
+    return radius, contrast, _KIND_NAMES[kind], b_sign, (lo, hi)
+
+
+_APPEARANCE_CODES = {
+    "auto": _edges.AUTO,
+    "dark": _edges.DARK,
+    "bright": _edges.BRIGHT,
+    "ring": _edges.RING,
+    "halo": _edges.HALO,
+    "rim": _edges.RIM,
+}
+_KIND_NAMES = {_edges.DISK: "disk", _edges.RING: "ring", _edges.HALO: "halo", _edges.RIM: "rim"}
 
 
 def _refine(
