@@ -171,3 +171,9 @@ def test_fit_rim_agrees_with_scipy_least_squares(seed: int) -> None:
     assert got[2] == pytest.approx(q[2], abs=0.3)
     cost = np.sum(((_rim(r, got) - prof) * wt) ** 2)
     assert cost <= 1.01 * np.sum(((_rim(r, ref) - prof) * wt) ** 2)
+
+
+def test_warm_up_runs_every_loop() -> None:
+    sp.warm_up()
+    for f in (sp.profile_core, sp.sector_extremes, sp.kasa_circle, sp.robust_stats):
+        assert f.signatures, f"{f.__name__} not compiled by warm_up"

@@ -31,6 +31,7 @@ __all__ = [
     "robust_stats",
     "sector_extremes",
     "solve3",
+    "warm_up",
 ]
 
 
@@ -613,3 +614,26 @@ def fit_rim(
         else:
             lam *= 10.0
     return True, q
+
+
+def warm_up() -> None:
+    """Load (or, on a cold cache, compile) every loop of this module and of
+    :mod:`magcarrier.vision._edges` now, on tiny inputs.
+
+    numba compiles a function at its first call: a loop that meets its first halo (say)
+    mid-run would pay the load there. Callers with a deadline (the rig loop, through
+    :meth:`magcarrier.vision.tracker.ParticleFollower.warm_up`) call this first.
+    """
+    from magcarrier.vision import _edges
+
+    yy, xx = np.mgrid[0:24, 0:24].astype(np.float64)
+    patch = 100.0 - 40.0 * (np.hypot(xx - 11.5, yy - 11.5) < 5.0)
+    _, cx, cy, res, cnt, sr, sv = profile_core(patch, 0, 0, 11.5, 11.5, 5.0, 2.0, 0.25)
+    px, py, good = sector_extremes(res, 0, 0, cx, cy, -1.0, 3.0, 6, 24)
+    kasa_circle(px, py, good, cx, cy)
+    robust_stats(np.zeros((8, 8), np.uint8), 1)
+    keep = cnt > 0
+    n = cnt[keep].astype(np.float64)
+    rr, prof, wt = sr[keep] / n, sv[keep] / n, np.sqrt(n)
+    for code in (_edges.AUTO, _edges.RING, _edges.HALO, _edges.RIM):
+        _edges.edge_radius(rr, prof, wt, n, 5.0, code)

@@ -569,8 +569,10 @@ class ParticleFollower:
         frame so that no frame pays them (and none is dropped meanwhile). The follower's
         state is unchanged.
         """
+        from magcarrier.vision import _subpixel
         from magcarrier.vision.render import render_frame
 
+        _subpixel.warm_up()  # every compiled loop, also those only rings and halos reach
         frame, truth = render_frame([0.0, 0.0])
         detect_all(frame, self.params)
         detect_all(frame, self.params, prediction=np.asarray(truth.center_px, dtype=float))
