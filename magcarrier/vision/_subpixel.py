@@ -420,7 +420,8 @@ def quadratic_fit(
 
 @numba.njit(cache=True)
 def profile_core(
-    patch: NDArray[np.float64],
+    grey: NDArray,
+    scale: float,
     u0: int,
     v0: int,
     x: float,
@@ -429,19 +430,29 @@ def profile_core(
     sigma: float,
     width: float,
 ) -> tuple[
-    bool, float, float, NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray
+    bool,
+    float,
+    float,
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
 ]:
     """The sub-pixel stage on one patch: background plane, centre, radial profile.
 
     The plane fitted to the annulus ``r0 + 2.5 <= d < r0 + 6.5`` about ``(x, y)``
     (:func:`annulus_plane`, outliers beyond 3σ dropped) is subtracted; the centre is the
     centroid (:func:`centroid`, three iterations within ``r0 + 1.5``) of ``|res| - 2σ``
-    clipped at 0; the profile is binned about it out to ``r0 + 4.5`` (:func:`radial_bins`).
+    clipped at 0; the profile is binned about it out to ``r0 + 4.5`` (:func:`radial_bins`)
+    and its empty bins dropped.
 
     Parameters
     ----------
-    patch : ndarray, shape (H, W)
-        Grey values (8-bit scale), float64.
+    grey : ndarray, shape (H, W)
+        The patch's grey values (any numeric dtype; a view is fine).
+    scale : float
+        Factor to the 8-bit scale.
     u0, v0 : int
         Column and row of the patch's first pixel, px.
     x, y : float
@@ -461,16 +472,20 @@ def profile_core(
         Centre, px.
     res : ndarray, shape (H, W)
         Background-subtracted patch.
-    count, sum_r, sum_v : ndarray, shape (K,)
-        The profile's sums (:func:`radial_bins`).
+    rr, prof, wt, n : ndarray, shape (K,)
+        The non-empty bins' mean radius (px), mean residual, weight ``√n / σ`` (1 / the
+        noise of the mean) and pixel count.
     """
-    h, w = patch.shape
+    h, w = grey.shape
+    patch = np.empty((h, w))
+    for i in range(h):
+        for j in range(w):
+            patch[i, j] = grey[i, j] * scale
     res = np.empty((h, w))
     n_ring, coef = annulus_plane(patch, u0, v0, x, y, r0 + 2.5, r0 + 6.5, 3.0 * sigma)
-    empty_i = np.zeros(1, np.int64)
-    empty_f = np.zeros(1)
+    empty = np.zeros(0)
     if n_ring < 12:
-        return False, x, y, res, empty_i, empty_f, empty_f
+        return False, x, y, res, empty, empty, empty, empty
     mag = np.empty((h, w))
     for i in range(h):
         dv = v0 + i - y
@@ -481,9 +496,19 @@ def profile_core(
             mag[i, j] = m if m > 0.0 else 0.0
     ok, cx, cy = centroid(mag, u0, v0, x, y, r0 + 1.5, 3)
     if not ok:
-        return False, cx, cy, res, empty_i, empty_f, empty_f
+        return False, cx, cy, res, empty, empty, empty, empty
     cnt, sr, sv = radial_bins(res, u0, v0, cx, cy, r0 + 4.5, width)
-    return True, cx, cy, res, cnt, sr, sv
+    k = 0
+    for b in range(cnt.size):
+        k += cnt[b] > 0
+    rr, prof, wt, n = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    k = 0
+    for b in range(cnt.size):
+        if cnt[b] > 0:
+            c = float(cnt[b])
+            rr[k], prof[k], wt[k], n[k] = sr[b] / c, sv[b] / c, math.sqrt(c) / sigma, c
+            k += 1
+    return True, cx, cy, res, rr, prof, wt, n
 
 
 @numba.njit(cache=True)
@@ -627,13 +652,11 @@ def warm_up() -> None:
     from magcarrier.vision import _edges
 
     yy, xx = np.mgrid[0:24, 0:24].astype(np.float64)
-    patch = 100.0 - 40.0 * (np.hypot(xx - 11.5, yy - 11.5) < 5.0)
-    _, cx, cy, res, cnt, sr, sv = profile_core(patch, 0, 0, 11.5, 11.5, 5.0, 2.0, 0.25)
+    patch = (100.0 - 40.0 * (np.hypot(xx - 11.5, yy - 11.5) < 5.0)).astype(np.uint8)
+    _, cx, cy, res, rr, prof, wt, n = profile_core(patch, 1.0, 0, 0, 11.5, 11.5, 5.0, 2.0, 0.25)
+    profile_core(patch.astype(np.uint16)[1:, 1:], 0.5, 1, 1, 11.5, 11.5, 5.0, 2.0, 0.25)
     px, py, good = sector_extremes(res, 0, 0, cx, cy, -1.0, 3.0, 6, 24)
     kasa_circle(px, py, good, cx, cy)
     robust_stats(np.zeros((8, 8), np.uint8), 1)
-    keep = cnt > 0
-    n = cnt[keep].astype(np.float64)
-    rr, prof, wt = sr[keep] / n, sv[keep] / n, np.sqrt(n)
     for code in (_edges.AUTO, _edges.RING, _edges.HALO, _edges.RIM):
         _edges.edge_radius(rr, prof, wt, n, 5.0, code)

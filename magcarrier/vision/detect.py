@@ -414,15 +414,12 @@ def _profile(
     half = int(np.ceil(r0 + 7))
     u0, u1 = max(0, int(x) - half), min(w, int(x) + half + 2)
     v0, v1 = max(0, int(y) - half), min(h, int(y) + half + 2)
-    patch = grey[v0:v1, u0:u1].astype(np.float64)
-    if scale != 1.0:
-        patch *= scale
-    ok, cx, cy, res, cnt, sr, sv = _subpixel.profile_core(patch, u0, v0, x, y, r0, sigma, _BIN)
+    ok, cx, cy, res, rr, prof, wt, n = _subpixel.profile_core(
+        grey[v0:v1, u0:u1], scale, u0, v0, x, y, r0, sigma, _BIN
+    )
     if not ok:
         return None
-    keep = cnt > 0
-    n = cnt[keep].astype(np.float64)
-    return (cx, cy, sr[keep] / n, sv[keep] / n, np.sqrt(n) / sigma, n, (res, u0, v0))
+    return (cx, cy, rr, prof, wt, n, (res, u0, v0))
 
 
 def _band_centre(
