@@ -177,3 +177,17 @@ def test_warm_up_runs_every_loop() -> None:
     sp.warm_up()
     for f in (sp.profile_core, sp.sector_extremes, sp.kasa_circle, sp.robust_stats):
         assert f.signatures, f"{f.__name__} not compiled by warm_up"
+
+
+@given(st.integers(3, 70), st.integers(3, 70), st.integers(0, 2**31 - 1))
+@settings(max_examples=30)
+def test_the_detector_s_widened_median_equals_the_median(h: int, w: int, seed: int) -> None:
+    """Edge replication is medianBlur's own border rule: widening changes no kept pixel."""
+    import cv2
+
+    from magcarrier.vision.detect import _MEDIAN_MIN_WIDTH
+
+    img = np.random.default_rng(seed).integers(0, 256, (h, w), dtype=np.uint8)
+    k = 5 if min(h, w) >= 5 else 3
+    wide = cv2.copyMakeBorder(img, 0, 0, 0, max(_MEDIAN_MIN_WIDTH - w, 0), cv2.BORDER_REPLICATE)
+    np.testing.assert_array_equal(cv2.medianBlur(wide, k)[:, :w], cv2.medianBlur(img, k))

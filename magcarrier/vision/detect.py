@@ -36,13 +36,20 @@ the work):
 :func:`detect` returns one particle (nearest the prediction, else the largest round
 candidate); :func:`detect_all` returns every particle-like candidate with a quality score.
 
-Speed (``tests/bench/bench_vision.py``, side by side with trackpy): the cost no longer
-depends on the frame's source. Foreign frames were ≈ 5× slower because the
-disk-with-rim profile fit (``scipy.optimize.leastsq``) ran to its 100-evaluation limit
-on profiles it does not model (trackpy's Gaussian core inside a sharp ring); the fit is
-now a fixed handful of steps, only for blurred rings, from a start read off the profile,
-and the edge stages are vectorised. Only the search window and the margin of the
-sub-pixel patch are converted to grey and segmented when a prediction is given.
+Speed (``tests/bench/bench_vision.py``, side by side with trackpy): the cost does not
+depend on the frame's source. Foreign frames were up to 5× slower for three reasons,
+each removed: (1) the background's coarse image of a 500-px frame is 62 px wide, and
+``cv2.medianBlur`` (5×5, uint8) is vectorised only from about 68 columns — below that it
+was ≈ 15× slower per pixel (1 ms for a 62×62 image), so the coarse image is widened by
+edge replication first; (2) a non-integer ``INTER_AREA`` factor (250 → 62 px) is ≈ 5×
+slower than an integer one, so every resampling is by integer factors; (3) a halo's or
+ring's refinement (fringe centre per sector, disk-with-rim fit, profile fits) was a few
+hundred numpy calls on arrays of tens of elements; the sub-pixel stage's loops and the
+edge reading are compiled (:mod:`magcarrier.vision._subpixel`,
+:mod:`magcarrier.vision._edges`; numba, cached on disk, loaded by
+:meth:`~magcarrier.vision.tracker.ParticleFollower.warm_up`). Only the search window and
+the margin of the sub-pixel patch are converted to grey and segmented when a prediction
+is given.
 """
 
 from __future__ import annotations
