@@ -25,7 +25,7 @@ are multiplications by their reciprocals, and the meniscus profile uses
 the engines agree to rounding, not bit for bit.
 
 Random numbers are drawn by the caller (numpy, per-run streams) and passed in, so
-both engines consume identical noise. The first call compiles the kernel (several
+both engines consume identical noise. The first call compiles the kernel (tens of
 seconds) and caches the machine code on disk (``cache=True``: ``__pycache__`` beside
 this module, or ``NUMBA_CACHE_DIR``); :func:`compile_seconds` reports the time the
 first call of this process spent compiling or loading it.
