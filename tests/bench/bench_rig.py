@@ -14,25 +14,42 @@ machine; the primary number on a shared machine). Targets: latency p99 <= 5 ms
 The live view (:mod:`magcarrier.rig.live_view`) must not slow the loop: the same
 real-time run (60 s; ``quick``: 10 s) without and with the view, one after the other in
 this benchmark, the view polled like its page does (``/state?since=N`` at 5 Hz and the
-frame at 10 Hz, from another thread); CPU per frame, latency p99 and dropped frames of
-both, against the same targets.
+frame at 10 Hz) by a client in another process, as a browser is; CPU per frame, latency
+p99 and dropped frames of both, against the same targets.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import tempfile
-import threading
-import time
-import urllib.request
 from typing import Any
 
 import numpy as np
 
+_CLIENT = """
+import json, sys, time, urllib.request
+url, frames, states, have, k = sys.argv[1], 0, 0, 0, 0
+while True:  # the page's polling, until the server is gone
+    try:
+        with urllib.request.urlopen(url + "frame.jpg", timeout=5) as r:
+            r.read()
+            frames += 1
+        if k % 2 == 0:
+            with urllib.request.urlopen(f"{url}state?since={have}", timeout=5) as r:
+                have = json.loads(r.read())["history_end"]
+                states += 1
+    except OSError:
+        break
+    k += 1
+    time.sleep(0.1)
+print(json.dumps({"frame": frames, "state": states}))
+"""
+
 
 def _timed_run(duration: float, view: bool = False) -> dict[str, Any]:
     """One real-time simulated run of ``duration`` s; its timing columns (ms) and counts."""
-    import json
-
     from magcarrier.planning.scene import Scene, scene_path
     from magcarrier.rig.dataset import Recorder, load
     from magcarrier.rig.live_view import LiveView, attach
@@ -49,33 +66,21 @@ def _timed_run(duration: float, view: bool = False) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp, SimRig(traj, realtime=True, fps=30.0) as rig:
         rec = Recorder(tmp, "bench", rig.meta())
         loop = rig.build_loop(traj, rig_controller("anpid"), recorder=rec, config=config)
-        done = threading.Event()
+        client = None
         if view:
             lv = LiveView(0)
             attach(loop, lv)
-
-            def client() -> None:  # the page's polling, in another thread
-                k, have = 0, 0
-                while not done.is_set():
-                    with urllib.request.urlopen(lv.url + "frame.jpg", timeout=5) as r:
-                        r.read()
-                        polled["frame"] += 1
-                    if k % 2 == 0:
-                        with urllib.request.urlopen(f"{lv.url}state?since={have}", timeout=5) as r:
-                            have = json.loads(r.read())["history_end"]
-                            polled["state"] += 1
-                    k += 1
-                    time.sleep(0.1)
-
-            th = threading.Thread(target=client, daemon=True)
-            th.start()
+            client = subprocess.Popen(
+                [sys.executable, "-c", _CLIENT, lv.url], stdout=subprocess.PIPE, text=True
+            )
         try:
             res = loop.run()
         finally:
-            done.set()
             if lv is not None:
-                th.join(10)
-                lv.close()
+                lv.close()  # the client then stops and reports its counts
+            if client is not None:
+                out, _ = client.communicate(timeout=30)
+                polled.update(json.loads(out or "{}"))
         ds = load(res.path)
         kind = rig.kind
     return {
