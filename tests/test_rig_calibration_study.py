@@ -27,7 +27,11 @@ def test_dask_run_equals_the_serial_run(serial):
     with LocalCluster(
         n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
     ) as cluster:
-        par = rc.run(TINY, scheduler=cluster.scheduler_address)
+        seen = []
+        par = rc.run(TINY, scheduler=cluster.scheduler_address, on_task=lambda *a: seen.append(a))
+    assert sorted((kind, k) for kind, k, _ in seen) == [("trial", 0), ("trial", 1)]
+    for _, k, value in seen:  # what each task reported is its trial's result
+        np.testing.assert_array_equal(value["fitted"], serial.fitted[k])
     for name in ("true", "fitted", "se", "true_latency", "fitted_latency", "rig_time_s"):
         np.testing.assert_array_equal(getattr(par, name), getattr(serial, name), err_msg=name)
     assert par.verdicts == serial.verdicts

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -320,7 +321,13 @@ def _closed_loop(
 ARMS = ("uncalibrated", "calibrated")
 
 
-def run(params: Params, *, scheduler: str | None = None, n_workers: int | None = None) -> Result:
+def run(
+    params: Params,
+    *,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    on_task: Callable[[str, int, Any], None] | None = None,
+) -> Result:
     """Calibrate ``n_trials`` unseen plants, then compare closed-loop runs (module docstring).
 
     Every trial and closed-loop run is an independent task (its own seed, temporary
@@ -337,32 +344,47 @@ def run(params: Params, *, scheduler: str | None = None, n_workers: int | None =
         runs in this process (a cluster's start-up would cost more than the task).
     n_workers : int, optional
         Workers of the local cluster (default: the machine's cores).
+    on_task : callable, optional
+        Called as each task finishes with ``("trial", k, dict)`` or ``(arm, seed,
+        (ise, sse, outcome))`` (progress, partial results of a long study).
     """
     from magcarrier.sweep.cluster import SERIAL, dask_client
 
     n_tasks = params.n_trials + (1 + 2 * params.n_seeds if params.n_seeds else 0)
     seeds = range(params.n_seeds)
+    note = on_task or (lambda kind, index, value: None)
     if scheduler == SERIAL or n_tasks == 1:
-        trials = [_trial(params, k) for k in range(params.n_trials)]
+        trials = []
+        for k in range(params.n_trials):
+            trials.append(_trial(params, k))
+            note("trial", k, trials[-1])
         loops: dict[str, list[tuple[float, float, str]]] = {a: [] for a in ARMS}
         if params.n_seeds:
             cal = _closed_loop_calibration(params)
-            loops = {
-                arm: [_closed_loop(params, c, s) for s in seeds]
-                for arm, c in (("uncalibrated", None), ("calibrated", cal))
-            }
+            for arm, c in (("uncalibrated", None), ("calibrated", cal)):
+                for s in seeds:
+                    loops[arm].append(_closed_loop(params, c, s))
+                    note(arm, s, loops[arm][-1])
     else:
+        from dask.distributed import as_completed
+
         with dask_client(scheduler, n_workers) as client:
             p = client.scatter(params, broadcast=True)
-            # closed-loop tasks first: they are the longer ones
+            # trials first (higher priority), then the closed-loop runs
+            trial_f = [
+                client.submit(_trial, p, k, pure=False, priority=10) for k in range(params.n_trials)
+            ]
             futs: dict[str, list[Any]] = {a: [] for a in ARMS}
             if params.n_seeds:
-                cal_f = client.submit(_closed_loop_calibration, p, pure=False)
+                cal_f = client.submit(_closed_loop_calibration, p, pure=False, priority=5)
                 futs = {
                     arm: [client.submit(_closed_loop, p, c, s, pure=False) for s in seeds]
                     for arm, c in (("uncalibrated", None), ("calibrated", cal_f))
                 }
-            trial_f = [client.submit(_trial, p, k, pure=False) for k in range(params.n_trials)]
+            which = {f: ("trial", k) for k, f in enumerate(trial_f)}
+            which.update({f: (arm, s) for arm, fs in futs.items() for s, f in enumerate(fs)})
+            for fut in as_completed(list(which)):
+                note(*which[fut], fut.result())
             trials = client.gather(trial_f)
             loops = {arm: client.gather(f) for arm, f in futs.items()}
     return Result(

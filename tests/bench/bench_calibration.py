@@ -5,7 +5,10 @@ true plant (coil factors 0.75-1.1 × the model's, latency 0-3 frames, a drift, m
 and Brownian motion on) calibrated by the default protocol through the ordinary loop
 and fitted; then 20 seeds per arm (``quick``: 0) of a closed-loop A-NPID run on a
 mismatched plant without and with the calibration. Lockstep runs: the numbers do not
-depend on machine load (only the wall time does).
+depend on machine load (only the wall time does). The trials and seeds are independent
+tasks on a dask ``LocalCluster`` of one worker per core; the per-trial and per-seed
+results are saved as ``record`` (:func:`~magcarrier.experiments.rig_calibration.to_record`)
+in ``results.json``, which notebook 11 reads (the full study exceeds a notebook's budget).
 
 Targets: every coil within 5 % and inside its 2σ interval in ≥ 90 % of the trials, the
 latency exact in every trial, the calibration run ≤ 90 s of rig time; the closed-loop
@@ -26,7 +29,7 @@ def run(quick: bool) -> dict:
     params = rc.Params(n_trials=2 if quick else 20, n_seeds=0 if quick else 20)
     workers = os.cpu_count() or 1
     t0 = time.perf_counter()
-    res = rc.run(params, n_workers=workers)  # trials and seeds on a dask LocalCluster
+    res = rc.run(params, n_workers=workers, on_task=_progress)  # on a dask LocalCluster
     study_wall_s = time.perf_counter() - t0
     s = rc.summary(res)
     note = f"{s['trials']} unseen plants, lockstep simulated rig"
@@ -108,3 +111,21 @@ def run(quick: bool) -> dict:
     )
     record = rc.to_record(res, saved_by="make bench", wall_s=study_wall_s, workers=workers)
     return {"summary": rows, "details": s, "record": record}
+
+
+def _progress(kind: str, index: int, value) -> None:
+    """One line per finished task in the log (partial results of a long run)."""
+    import json
+
+    if kind == "trial":
+        t, f, se = (value[k] for k in ("true", "fitted", "se"))
+        line = {
+            "rel_error_pct": [(b - a) / a * 100 for a, b in zip(t, f, strict=True)],
+            "z": [(b - a) / e for a, b, e in zip(t, f, se, strict=True)],
+            "latency": [value["true_latency"], value["fitted_latency"]],
+            "rig_time_s": value["rig_time_s"],
+            "verdict": value["verdict"],
+        }
+    else:
+        line = dict(zip(("ise_mm2s", "sse_um", "outcome"), value, strict=True))
+    print(f"[calibration] {kind} {index} {json.dumps(line, default=float)}", flush=True)
