@@ -173,10 +173,31 @@ def test_fit_rim_agrees_with_scipy_least_squares(seed: int) -> None:
     assert cost <= 1.01 * np.sum(((_rim(r, ref) - prof) * wt) ** 2)
 
 
-def test_warm_up_runs_every_loop() -> None:
-    sp.warm_up()
-    for f in (sp.profile_core, sp.sector_extremes, sp.kasa_circle, sp.robust_stats):
-        assert f.signatures, f"{f.__name__} not compiled by warm_up"
+def test_warm_up_compiles_what_the_detector_calls() -> None:
+    """In a fresh process: after warm_up, detections of every appearance add no signature."""
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np
+from magcarrier.vision import _subpixel as sp, _edges as ed
+from magcarrier.vision.detect import detect, detect_all
+from magcarrier.vision.render import render_frame
+sp.warm_up()
+fns = [sp.profile_core, sp.sector_extremes, sp.kasa_circle, sp.robust_stats, ed.edge_radius]
+before = [len(f.signatures) for f in fns]
+assert all(before), before
+frame, truth = render_frame([0.0, 0.0])
+detect(frame); detect(frame, prediction=truth.center_px + 1.0); detect_all(frame[..., 1])
+from magcarrier.vision.detect import DetectorParams
+for app in ("ring", "halo", "rim", "dark", "bright"):
+    detect_all(frame, DetectorParams(appearance=app))
+detect((frame[..., 1].astype(np.uint16) * 200))
+after = [len(f.signatures) for f in fns]
+assert after == before, (before, after)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
 
 
 @given(st.integers(3, 70), st.integers(3, 70), st.integers(0, 2**31 - 1))

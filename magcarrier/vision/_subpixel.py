@@ -654,6 +654,8 @@ def warm_up() -> None:
     yy, xx = np.mgrid[0:24, 0:24].astype(np.float64)
     patch = (100.0 - 40.0 * (np.hypot(xx - 11.5, yy - 11.5) < 5.0)).astype(np.uint8)
     _, cx, cy, res, rr, prof, wt, n = profile_core(patch, 1.0, 0, 0, 11.5, 11.5, 5.0, 2.0, 0.25)
+    # the detector passes views (slices) of uint8 and uint16 frames: their own signatures
+    profile_core(patch[1:, 1:], 1.0, 1, 1, 11.5, 11.5, 5.0, 2.0, 0.25)
     profile_core(patch.astype(np.uint16)[1:, 1:], 0.5, 1, 1, 11.5, 11.5, 5.0, 2.0, 0.25)
     px, py, good = sector_extremes(res, 0, 0, cx, cy, -1.0, 3.0, 6, 24)
     kasa_circle(px, py, good, cx, cy)

@@ -308,7 +308,8 @@ def _segment(grey8: NDArray[np.uint8], p: DetectorParams) -> _Segmentation:
     ``INTER_AREA`` is ≈ 5× slower): the half-resolution image bins 2×2 pixels (an odd
     last row or column is dropped), and the background bins ``f×f`` of it after
     replicating the edge up to a multiple of ``f`` (by repeated 2×2 binning while ``f``
-    is even: the same means, faster). The coarse image is widened (edge
+    is even: the f×f mean to within the uint8 rounding of each stage, ±1 grey
+    level, faster). The coarse image is widened (edge
     replicated, which is the median filter's own border rule) to at least
     :data:`_MEDIAN_MIN_WIDTH` columns, below which ``cv2.medianBlur`` takes a scalar
     path ≈ 15× slower per pixel; the median of the original columns is unchanged.
@@ -325,7 +326,7 @@ def _segment(grey8: NDArray[np.uint8], p: DetectorParams) -> _Segmentation:
     if f > 1:
         small = cv2.copyMakeBorder(half, 0, sh * f - h2, 0, sw * f - w2, cv2.BORDER_REPLICATE)
         g = f
-        while g % 2 == 0:  # 2×2 means, OpenCV's fastest path; exactly the f×f mean
+        while g % 2 == 0:  # 2×2 means, OpenCV's fastest path (rounded to uint8 each time)
             g //= 2
             small = cv2.resize(
                 small, (small.shape[1] // 2, small.shape[0] // 2), interpolation=cv2.INTER_AREA
