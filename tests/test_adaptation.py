@@ -293,3 +293,78 @@ def test_quick_section_tables_figures(quick):
         "adaptation_ise",
         "adaptation_gains",
     }
+
+
+def test_worst_fixed_seed_is_inf_when_every_fixed_seed_diverged():
+    np.testing.assert_equal(
+        ad._worst(np.array([[np.nan, np.inf], [1.0, np.nan]])), [[np.inf], [1.0]]
+    )
+    p = ad.Params()
+    # row 0: the fixed gains, non-finite on every seed; rows 1-2: adapted runs
+    ise = np.array([[np.nan, np.inf], [1.0, 3.0], [2.0, np.nan]])
+    sse = np.array([[np.nan, np.nan], [5.0, 8.0], [5.0, np.nan]])
+    div = np.array([[True, True], [False, False], [False, True]])
+    for test in ("wall", "fig8"):
+        failed = ad._failed(div, sse, ise, test, p)
+        # no finite reference: only the non-finite runs fail (the fixed ones included)
+        assert failed.tolist() == [[True, True], [False, False], [False, True]]
+    # _choose: on plant b every fixed seed diverges; a γ that stays finite there is not
+    # worse than that (scores 0), one that diverges there too is excluded, and plant a
+    # decides between the finite ones
+    rows = []
+    for seed in (0, 1):
+        for plant, fixed in (("a", 1.0), ("b", np.nan)):
+            rows += [("mit", t, plant, "none", 0.0, seed, fixed, fixed) for t in ad.TESTS]
+        for g, rel, b_val in ((1.0, 0.9, 5.0), (10.0, 0.5, 7.0), (100.0, 0.2, np.nan)):
+            rows += [("mit", t, "a", "gamma1", g, seed, rel, rel) for t in ad.TESTS]
+            rows += [("mit", t, "b", "gamma1", g, seed, b_val, b_val) for t in ad.TESTS]
+    sw = _sweep(rows)
+    assert ad._choose(sw, "mit", "gamma1", np.array([1.0, 10.0, 100.0])) == 10.0
+    assert ad._choose(sw, "mit", "gamma1", np.array([100.0])) == 0.0
+
+
+def test_choose_requires_the_same_seeds_per_cell():
+    rows = [("mit", "wall", "a", "none", 0.0, s, 1.0, 1.0) for s in (0, 1)]
+    rows += [("mit", "wall", "a", "gamma1", 1.0, s, 1.0, 1.0) for s in (0, 2)]  # seed 2, not 1
+    with pytest.raises(ParameterError, match="the same seeds per cell"):
+        ad._choose(_sweep(rows), "mit", "gamma1", np.array([1.0]))
+
+
+@pytest.mark.parametrize("level", [0.8, 0.9, 0.99])
+def test_intervals_follow_the_confidence_level(level):
+    n = 20
+    k = np.arange(n + 1)
+    lo, hi = ad.failure_interval(k, np.full(k.shape, n), confidence=level)
+    for kk in k:
+        ci = stats.binomtest(int(kk), n).proportion_ci(confidence_level=level, method="wilson")
+        assert (lo[kk], hi[kk]) == pytest.approx((ci.low, ci.high), abs=1e-12)
+    x = np.random.default_rng(1).lognormal(size=n)
+    med, mlo, mhi = ad.median_interval(x, confidence=level)
+    ci = stats.quantile_test(x, q=float(med), p=0.5).confidence_interval(level)
+    assert (mlo, mhi) == (ci.low, ci.high)
+
+
+@pytest.mark.parametrize("level", [0.0, 1.0, 1.5, -0.1])
+def test_bad_confidence_raises(level):
+    with pytest.raises(ParameterError, match="confidence"):
+        ad.failure_interval(1, 5, confidence=level)
+    with pytest.raises(ParameterError, match="confidence"):
+        ad.median_interval(np.arange(10.0), confidence=level)
+
+
+def test_report_states_the_confidence_level_it_uses(quick, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setattr(ad, "CONFIDENCE", 0.9)
+    rows, notes = ad.section(quick)
+    text = notes + " ".join(str(r.note) for r in rows)
+    assert "90 % Wilson" in notes and "90 % interval" in text and "90 % CI" in text
+    assert "95 %" not in text
+    figs = ad.figures(quick)
+    try:
+        for stem in ("adaptation_failure", "adaptation_sse", "adaptation_ise"):
+            title = figs[stem]._suptitle.get_text()
+            assert "90 %" in title and "95 %" not in title
+    finally:
+        for f in figs.values():
+            plt.close(f)

@@ -148,3 +148,40 @@ def test_failures_name_every_controller_where_one_fails():
     _, notes = robustness.section(_result(spec, t))
     assert "latency_frames = 3: pid 10/40, anpid 10/40, mpc 40/40" in notes
     assert "noise_std = " not in notes.split("successes per controller")[1].split(".")[0]
+
+
+def test_nominal_ise_counts_only_the_runs_not_stopped():
+    spec = spec_from_mapping(SPEC)
+    t = _table(spec, {"pid": 5.0, "anpid": 4.0, "mpc": 4.5})
+    nominal_pid = (t["controller"] == "pid") & (t["noise_std"] == 1e-6)
+    stop = t.index[nominal_pid & (t["replicate"] < 3)]  # 3 replicates x 2 speeds stopped
+    t.loc[stop, "outcome"] = "escaped"
+    t.loc[stop, "ise_x_mm2s"] = 1e6  # a stopped run's error must not enter the mean
+    rows, _ = robustness.section(_result(spec, t))
+    (row,) = [r for r in rows if r.quantity == "ISE x+y, pid, nominal"]
+    n = 2 * spec.seeds
+    assert f"mean of the {n - 6} of {n} runs not stopped" in row.note
+    kept = t[nominal_pid & (t["outcome"] == "ok")]
+    assert row.ours == pytest.approx(float(kept["ise_x_mm2s"].mean()), rel=5e-3)
+
+
+@pytest.mark.parametrize(
+    ("design", "says"),
+    [("one_at_a_time", "the other axes at their nominal"),
+     ("grid", "pooled over the other axes' values")],
+)  # fmt: skip
+def test_failure_note_says_how_the_other_axes_enter(design, says):
+    spec = spec_from_mapping(
+        {
+            **SPEC,
+            "sweep": {**SPEC["sweep"], "design": design},
+            "disturbances": {"noise_std": [1e-6, 5e-6], "latency_frames": [1, 3]},
+        }
+    )
+    t = _table(spec, {"pid": 1.0, "anpid": 1.0, "mpc": 1.0})
+    t.loc[(t["latency_frames"] == 3) & (t["controller"] == "pid"), "reached"] = False
+    _, notes = robustness.section(_result(spec, t))
+    (para,) = [p for p in notes.split("\n\n") if p.startswith("Where a controller fails")]
+    assert f"(success rate below 1; {says})" in para
+    assert "latency_frames = 3: pid 0/" in para
+    assert ("nominal" in para) == (design == "one_at_a_time")

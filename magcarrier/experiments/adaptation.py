@@ -30,9 +30,10 @@ test's SSE is bimodal over the seeds), and a γ too small to move the gains can 
 seed between them, so a run is only called worse than not adapting when it is worse
 than the fixed gains on every draw. The **paired** criterion (each run against the
 fixed-gain run of its own seed) is computed too and reported beside. Per cell: the failure
-fraction over the seeds with its 95 % Wilson score interval
+fraction over the seeds with its Wilson score interval
 (:func:`magcarrier.sweep.summary.wilson`), and the figures of merit's median with a
-distribution-free 95 % interval (:func:`median_interval`, order statistics).
+distribution-free interval (:func:`median_interval`, order statistics), both at the level
+:data:`CONFIDENCE` (95 %).
 
 **Boundaries** of a rule and gain (:func:`boundaries`), each the smallest swept γ at
 which, in any test and plant,
@@ -109,10 +110,10 @@ PLANTS = ("paper", "full", "force -30 %", "force +30 %", "rig-like")
 """Names of :func:`plant_variants`."""
 
 BOUNDARY_KINDS = ("onset", "all", "single", "paired")
-"""The three boundaries of :func:`boundaries` (see the module docstring)."""
+"""The four boundaries of :func:`boundaries` (see the module docstring)."""
 
 CONFIDENCE = 0.95
-"""Confidence level of every interval."""
+"""Confidence level of every interval (read at call time; the report's text says it)."""
 
 MAX_RUNS = 600
 """Largest batch per :func:`~magcarrier.control.simulator.simulate` call (memory of the logs)."""
@@ -325,31 +326,51 @@ class Result:
 # ---------------------------------------------------------------- statistics over seeds
 
 
-def failure_interval(k: ArrayLike, n: ArrayLike) -> tuple[NDArray, NDArray]:
-    """95 % Wilson score interval of a failure fraction ``k / n``.
+def _confidence(confidence: float | None) -> float:
+    """``confidence``, or :data:`CONFIDENCE` when None; validated to lie in (0, 1)."""
+    c = CONFIDENCE if confidence is None else confidence
+    require(0.0 < c < 1.0, "confidence", c, "in (0, 1)")
+    return float(c)
 
-    :func:`magcarrier.sweep.summary.wilson`, with the bounds set exactly to 0 at
-    ``k = 0`` and 1 at ``k = n`` (the closed form leaves ±1e-17 there).
+
+def _level(confidence: float | None = None) -> str:
+    """The confidence level as the report prints it, e.g. ``"95 %"``."""
+    return f"{_confidence(confidence) * 100:g} %"
+
+
+def failure_interval(
+    k: ArrayLike, n: ArrayLike, confidence: float | None = None
+) -> tuple[NDArray, NDArray]:
+    """Wilson score interval of a failure fraction ``k / n`` at level ``confidence``.
+
+    :func:`magcarrier.sweep.summary.wilson` with ``z`` the standard normal quantile
+    of ``(1 + confidence) / 2``, with the bounds set exactly to 0 at ``k = 0`` and 1 at
+    ``k = n`` (the closed form leaves ±1e-17 there).
 
     Parameters
     ----------
     k, n : array_like of int
         Failed runs and runs (n >= 1), same shape.
+    confidence : float, optional
+        In (0, 1); default :data:`CONFIDENCE`.
 
     Returns
     -------
     lo, hi : ndarray
         The bounds, in [0, 1].
     """
+    from scipy.stats import norm
+
     from magcarrier.sweep.summary import wilson
 
+    z = float(norm.ppf(0.5 + _confidence(confidence) / 2))
     k = np.asarray(k)
     n = np.asarray(n)
-    lo, hi = wilson(k, n)
+    lo, hi = wilson(k, n, z=z)
     return np.where(k == 0, 0.0, np.clip(lo, 0, 1)), np.where(k == n, 1.0, np.clip(hi, 0, 1))
 
 
-def median_interval(x: ArrayLike, confidence: float = CONFIDENCE) -> tuple[NDArray, ...]:
+def median_interval(x: ArrayLike, confidence: float | None = None) -> tuple[NDArray, ...]:
     """Median over the last axis and its distribution-free confidence interval.
 
     The interval is ``[x_(l), x_(n+1-l)]`` (order statistics, 1-based) with ``l`` the
@@ -362,8 +383,8 @@ def median_interval(x: ArrayLike, confidence: float = CONFIDENCE) -> tuple[NDArr
     ----------
     x : array_like, shape (..., n)
         Samples.
-    confidence : float
-        In (0, 1).
+    confidence : float, optional
+        In (0, 1); default :data:`CONFIDENCE`.
 
     Returns
     -------
@@ -371,6 +392,7 @@ def median_interval(x: ArrayLike, confidence: float = CONFIDENCE) -> tuple[NDArr
     """
     from scipy.stats import binom
 
+    confidence = _confidence(confidence)
     x = np.asarray(x, dtype=float)
     x = np.sort(np.where(np.isfinite(x), x, np.inf), axis=-1)
     n = x.shape[-1]
@@ -386,15 +408,19 @@ def median_interval(x: ArrayLike, confidence: float = CONFIDENCE) -> tuple[NDArr
 
 
 def boundaries(cells: dict[str, NDArray], rule: str, gain: str) -> dict[str, float]:
-    """The three boundaries of ``rule`` and ``gain`` (see the module docstring).
+    """The four boundaries of ``rule`` and ``gain`` (see the module docstring).
 
     Parameters
     ----------
     cells : dict of str to ndarray
         Columns ``rule, gain, gamma, n_failed, n_seeds, fail_lo, failed_first,
-        n_failed_paired`` (one row
-        per cell; every test and plant of the rule and gain pooled).
-    rule, gain : str
+        n_failed_paired`` (one row per cell; every test and plant of the rule and gain
+        pooled).
+    rule : str
+        The adaptation rule, one of :data:`RULES`.
+    gain : str
+        The adapted rate, ``"gamma1"``, ``"gamma2"`` or ``"gamma3"`` (adapting ``k_p``,
+        ``k_i``, ``k_d``); the other two rates are 0 in its cells.
 
     Returns
     -------
@@ -575,8 +601,15 @@ def _over_seeds(
 
 
 def _worst(x: NDArray) -> NDArray:
-    """Largest finite value along the last axis, kept as a (..., 1) axis (inf if none)."""
-    return np.max(np.where(np.isfinite(x), x, -np.inf), axis=-1, keepdims=True)
+    """Largest finite value along the last axis, kept as a (..., 1) axis (inf if none).
+
+    With no finite value (every fixed-gain seed diverged) the reference is ``+inf``: no
+    run is then "markedly worse than not adapting", only a non-finite run fails, and a
+    γ that stays finite there scores 0 relative to it (better than diverging)."""
+    x = np.asarray(x, dtype=float)
+    fin = np.isfinite(x)
+    w = np.max(np.where(fin, x, -np.inf), axis=-1, keepdims=True)
+    return np.where(fin.any(axis=-1, keepdims=True), w, np.inf)
 
 
 def _failed(
@@ -836,7 +869,7 @@ def figures(res: Result) -> dict[str, Any]:
     b = res.boundary
     return {
         "adaptation_failure": pl.plot_adaptation_failure(
-            res.cells, b["onset"], b["all"], res.chosen, res.params.n_seeds
+            res.cells, b["onset"], b["all"], res.chosen, res.params.n_seeds, CONFIDENCE
         ),
         "adaptation_sse": pl.plot_adaptation_map(
             res.cells,
@@ -845,6 +878,7 @@ def figures(res: Result) -> dict[str, Any]:
             "wall",
             ("sse_med_um", "sse_lo_um", "sse_hi_um"),
             "SSE on the wall test (µm)",
+            CONFIDENCE,
         ),
         "adaptation_ise": pl.plot_adaptation_map(
             res.cells,
@@ -853,6 +887,7 @@ def figures(res: Result) -> dict[str, Any]:
             "fig8",
             ("ise_med_mm2s", "ise_lo_mm2s", "ise_hi_mm2s"),
             "ISE on the Fig 8 path (mm²·s)",
+            CONFIDENCE,
         ),
         "adaptation_gains": pl.plot_adaptation_gains(
             {k: v for k, v in res.chosen_runs.items() if k[2] == "paper"}, res.scale
@@ -861,7 +896,7 @@ def figures(res: Result) -> dict[str, Any]:
 
 
 def _pct(lo: float, hi: float) -> str:
-    return f"95 % CI {lo * 100:.0f}–{hi * 100:.0f} %"
+    return f"{_level()} CI {lo * 100:.0f}–{hi * 100:.0f} %"
 
 
 def _sel(res: Result, rule: str, gname: str, gamma: float | None = None) -> NDArray:
@@ -963,8 +998,8 @@ def section(res: Result) -> tuple[list[Row], str]:
     Returns
     -------
     rows : list of Row
-        Per rule and gain: the three boundaries (onset and every-seed over the seeds,
-        single seed) and the chosen γ; per rule and test: the chosen set's SSE / ISE
+        Per rule and gain: the four boundaries (onset, every-seed and paired onset over
+        the seeds, single seed) and the chosen γ; per rule and test: the chosen set's SSE / ISE
         (median over the seeds, 95 % interval) against the fixed gains (paper plant)
         and how far the gains moved (%).
     notes : str
@@ -987,7 +1022,7 @@ def section(res: Result) -> tuple[list[Row], str]:
             rows += [
                 Row("Eq 26", f"{what} failure onset over {n} seeds, {RULE_LABELS[rule]}", "not given",
                     val(on), GAMMA_UNITS[rule],
-                    f"smallest swept γ{i} with the failure fraction's 95 % Wilson lower bound > 0 (≥ 1 of {n} seeds "
+                    f"smallest swept γ{i} with the failure fraction's {_level()} Wilson lower bound > 0 (≥ 1 of {n} seeds "
                     f"fails) on any test/plant ({', '.join(p.plants)}); {swept}"
                     + (f"; there {_at(res, rule, g, on)}" if np.isfinite(on) else "")),
                 Row("Eq 26", f"{what} every-seed failure, {RULE_LABELS[rule]}", "not given",
@@ -1024,7 +1059,7 @@ def section(res: Result) -> tuple[list[Row], str]:
                     "—",
                     cm[col],
                     unit,
-                    f"median over {cm['n_seeds']} seeds, 95 % interval {ci} {unit}; fixed gains (all γ = 0) "
+                    f"median over {cm['n_seeds']} seeds, {_level()} interval {ci} {unit}; fixed gains (all γ = 0) "
                     f"median {cm['fixed_' + col]:.3g} {unit}; fails on {cm['n_failed']}/{cm['n_seeds']} seeds; "
                     f"gains moved by at most k_p {cm['change_pct_kp']:.3g} %, k_i {cm['change_pct_ki']:.3g} %, "
                     f"k_d {cm['change_pct_kd']:.3g} %",
@@ -1075,13 +1110,13 @@ def _notes(res: Result, plant: str) -> str:
         f"fixed gains' worst ISE over the seeds, or (wall) its SSE exceeds {p.fail_factor:g}x "
         f"max(fixed gains' worst SSE, {p.sse_floor * 1e6:g} µm); **paired**, each run is instead "
         "compared with the fixed-gain run of its own seed. Boundaries, each the smallest swept γ at "
-        "which on some test/plant: **onset** — the failure fraction's 95 % Wilson lower bound exceeds 0 "
+        f"which on some test/plant: **onset** — the failure fraction's {_level()} Wilson lower bound exceeds 0 "
         f"(at least one seed fails); **every seed** — all {n} seeds fail; **single seed** — seed "
         f"{p.seed} fails, paired (the one-draw boundary of the earlier study); **paired onset** — at "
         f"least one seed fails, paired. {_fixed_spread(res)} Chosen γ: among 0 and the swept values at "
         f"least {p.margin:g}x below the onset, the one minimising, over tests and plants, the worst "
         "seed's SSE (wall) / ISE (Fig 8) relative to the fixed gains' worst seed, 0 = fixed gains. "
-        "Figure `adaptation_failure.png`: failure fraction vs γ with its 95 % Wilson interval per test "
+        f"Figure `adaptation_failure.png`: failure fraction vs γ with its {_level()} Wilson interval per test "
         "and plant.",
         "",
     ]

@@ -147,7 +147,9 @@ def section(result: Result) -> tuple[list[Row], str]:
     for ctrl, g in nom.groupby("controller", sort=False):
         k, n = int(g["success"].sum()), len(g)
         lo, hi = wilson(k, n)
-        m, mlo, mhi = mean_ci(g["ise_mm2s"][g["outcome"] == "ok"])
+        ok = g["ise_mm2s"][g["outcome"] == "ok"].to_numpy(dtype=float)
+        n_ok = int(np.isfinite(ok).sum())  # the runs mean_ci averages
+        m, mlo, mhi = mean_ci(ok)
         rows.append(
             Row(
                 "robustness",
@@ -165,7 +167,7 @@ def section(result: Result) -> tuple[list[Row], str]:
                 "not studied",
                 float(f"{m:.3g}"),
                 "mm²·s",
-                f"mean of {n} runs; 95 % CI [{mlo:.3g}, {mhi:.3g}]",
+                f"mean of the {n_ok} of {n} runs not stopped; 95 % CI [{mlo:.3g}, {mhi:.3g}]",
             )
         )
     s = result.summary
@@ -235,8 +237,13 @@ def _failures(summary: pd.DataFrame, spec: SweepSpec) -> str:
             where.append(f"{axis} = {value}: {runs}")
     if not where:
         return "Every controller succeeded in every run at every value of every disturbance axis."
+    others = (
+        "the other axes at their nominal"
+        if spec.design == "one_at_a_time"
+        else "pooled over the other axes' values"
+    )
     return (
-        "Where a controller fails (success rate below 1; the other axes at their nominal), "
+        f"Where a controller fails (success rate below 1; {others}), "
         "successes per controller: " + "; ".join(where) + "."
     )
 

@@ -43,7 +43,23 @@ def draw_boundaries(
     every: float | None,
     chosen: float,
 ) -> None:
-    """Vertical lines: failure onset (red dashed), every seed fails (red dotted), chosen γ (green)."""
+    """Vertical lines marking γ values: failure onset (red dashed), every seed fails
+    (dark red dotted), chosen γ (green).
+
+    Parameters
+    ----------
+    ax : Axes
+        Axes whose x axis is the adaptation rate γ in loop units (loop units per
+        (m²·s) for the paper's MIT rule, per s for the normalised rule; the same units
+        as the plotted data).
+    onset : float
+        γ of the failure onset (≥ 1 seed fails), same units; not drawn when not finite
+        (inf: no swept γ fails).
+    every : float or None
+        γ at which every seed fails, same units; not drawn when None or not finite.
+    chosen : float
+        The chosen γ, same units; not drawn when <= 0 (0: the fixed gains, not adapted).
+    """
     if np.isfinite(onset):
         ax.axvline(onset, color="red", ls="--", lw=1, label="onset (≥ 1 seed fails)")
     if every is not None and np.isfinite(every):
@@ -58,8 +74,9 @@ def plot_adaptation_failure(
     every: Mapping[tuple[str, str], float],
     chosen: Mapping[str, Mapping[str, float]],
     n_seeds: int,
+    confidence: float = 0.95,
 ) -> Figure:
-    """Failure fraction over the seeds vs γ_i, with its 95 % interval, per rule (rows)
+    """Failure fraction over the seeds vs γ_i, with its Wilson interval, per rule (rows)
     and adapted gain (columns); one colour per plant, marker/line style per test.
 
     Parameters
@@ -72,6 +89,8 @@ def plot_adaptation_failure(
         ``rule → {gain: γ}``.
     n_seeds : int
         Seeds per cell (for the title).
+    confidence : float
+        Level of the ``fail_lo, fail_hi`` interval, in (0, 1) (for the title).
     """
     fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), squeeze=False)
     plants = list(dict.fromkeys(cells["plant"]))
@@ -119,7 +138,8 @@ def plot_adaptation_failure(
                 ax.set_ylabel("failure fraction")
     axes[0, 0].legend(fontsize=6, ncol=2, loc="center left")
     fig.suptitle(
-        f"Failure fraction over {n_seeds} seeds vs adaptation rate (bars: 95 % Wilson interval)",
+        f"Failure fraction over {n_seeds} seeds vs adaptation rate (bars: {confidence * 100:g} % "
+        "Wilson interval)",
         fontsize=10,
     )
     fig.tight_layout()
@@ -133,8 +153,9 @@ def plot_adaptation_map(
     test: str,
     columns: tuple[str, str, str],
     ylabel: str,
+    confidence: float = 0.95,
 ) -> Figure:
-    """A figure of merit's median over the seeds (bars: its 95 % interval) vs γ_i for each
+    """A figure of merit's median over the seeds (bars: its interval) vs γ_i for each
     rule (rows) and adapted gain (columns), one line per plant.
 
     Cells where some seed failed are marked with a red ×; the fixed gains' median
@@ -154,6 +175,8 @@ def plot_adaptation_map(
         Median, lower and upper bound columns (log scale; NaN bounds: no bar).
     ylabel : str
         The axis label.
+    confidence : float
+        Level of the median's interval, in (0, 1) (for the title).
     """
     med_c, lo_c, hi_c = columns
     fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), squeeze=False)
@@ -190,7 +213,8 @@ def plot_adaptation_map(
                 ax.set_ylabel(ylabel)
     axes[0, 0].legend(fontsize=7, loc="best")
     fig.suptitle(
-        f"{ylabel}: median over seeds vs adaptation rate (bars: 95 % interval, × some seed "
+        f"{ylabel}: median over seeds vs adaptation rate (bars: {confidence * 100:g} % interval, "
+        "× some seed "
         "failed, dotted: fixed gains)",
         fontsize=10,
     )
