@@ -203,7 +203,37 @@ def test_state_since_sends_only_new_rows_and_keeps_the_last_900():
             view.offer_row(_row(k))
         part = json.loads(_get(view.url + "state?since=1000")[1])
         assert part["history"]["err_x_um"] == pytest.approx([1000, 1001, 1002])
-        assert part["history_end"] == 1003 and part["fps"] == pytest.approx(30.0)
+        assert part["history_end"] == 1003
+
+
+def test_frame_rate_comes_from_the_whole_history_not_the_rows_sent():
+    """The page polls with ``since`` = what it has: 0-6 new rows each time. The rate must
+    not depend on that (it flickered to "-" when 0-1 rows were new)."""
+    with LiveView(0) as view:
+        for k in range(100):  # 10 frames/s for 2 s, then 30 frames/s for the last 80 rows
+            view.offer_row({**_row(k), "t_s": k / 10 if k < 20 else 1.9 + (k - 19) / 30})
+        for since in (0, 98, 99, 100):  # 2, 1 and 0 rows new: the same rate
+            s = json.loads(_get(view.url + f"state?since={since}")[1])
+            assert len(s["history"]["t_s"]) == 100 - since
+            assert s["fps"] == pytest.approx(30.0)  # the last 60 rows are all at 30/s
+        view.offer_row({**_row(100), "t_s": 1.9 + 81 / 30 + 1.0})  # a 1 s gap in the window
+        s = json.loads(_get(view.url + "state?since=101")[1])
+        assert s["fps"] == pytest.approx(59 / (59 / 30 + 1.0))  # 60 rows over 59/30 s + 1 s
+    with LiveView(0) as view:  # fewer than two rows: no rate
+        assert json.loads(_get(view.url + "state")[1])["fps"] is None
+        view.offer_row(_row(0))
+        assert json.loads(_get(view.url + "state?since=1")[1])["fps"] is None
+
+
+@pytest.mark.parametrize("since", ["%C2%B2", "-1", "1e3", "abc", "1.5", "+3", "9" * 19, "0" * 5000])
+def test_a_malformed_since_is_a_400_and_the_server_keeps_serving(since):
+    with LiveView(0) as view:
+        view.offer_row(_row(0))
+        with pytest.raises(urllib.error.HTTPError) as err:  # "²" is a digit to str.isdigit
+            _get(view.url + f"state?since={since}")
+        assert err.value.code == 400 and b"since" in err.value.read()
+        assert json.loads(_get(view.url + "state?since=")[1])["rows"] == 1  # blank: 0
+        assert len(json.loads(_get(view.url + "state?since=0")[1])["history"]["t_s"]) == 1
 
 
 def test_the_control_thread_only_hands_over_references():

@@ -614,10 +614,11 @@ def test_status_poller_hands_back_answers_and_errors_one_at_a_time():
 
     from magcarrier.rig.loop import StatusPoller
 
-    gate, calls = threading.Event(), []
+    gate, started, calls = threading.Event(), threading.Semaphore(0), []
 
     def poll():
         calls.append(1)
+        started.release()
         gate.wait(5)
         if len(calls) == 2:
             raise OSError("no reply")
@@ -626,10 +627,11 @@ def test_status_poller_hands_back_answers_and_errors_one_at_a_time():
     p = StatusPoller(poll)
     assert p.take() is None and p.request()
     assert not p.request()  # one in flight: not started again
+    assert started.acquire(timeout=5) and p.in_flight and p.take() is None
     gate.set()
-    assert p.close(5) == (1, None) and len(calls) == 1
+    assert p.close(5) == (1, None) and len(calls) == 1  # close waits for the poll in flight
     p2 = StatusPoller(poll)
-    assert p2.request()
+    assert p2.request() and started.acquire(timeout=5)
     answer = p2.close(5)
     assert answer[0] is None and isinstance(answer[1], OSError)
     assert not p2.request()  # closed
@@ -680,3 +682,131 @@ def test_cpu_per_frame_up_to_the_set_is_part_of_the_whole_frames(tmp_path):
     assert s["cpu_frame_p50_s"] >= 2e-3 + np.median(cpu) * 0.5
     assert s["cpu_frame_p99_s"] >= s["cpu_frame_p50_s"] > 0
     assert s["cpu_p99_s"] == pytest.approx(np.percentile(cpu, 99))
+
+
+class LockingStatusLink(FakeLink):
+    """A link with one lock, as :class:`magcarrier.rig.link.FirmwareLink`: SET, STOP and
+    STATUS each hold it for the whole exchange; a STATUS reply takes ``reply_s``.
+
+    ``stop`` notes, before taking the lock, whether a poll was running (holding the lock
+    or about to) and whether a thread that polled is still alive."""
+
+    def __init__(self, reply_s: float = 0.02) -> None:
+        super().__init__()
+        import threading
+
+        self.lock = threading.Lock()
+        self.reply_s, self.timeout = reply_s, 0.5
+        self.in_status, self.polls = False, 0
+        self.poll_threads: set = set()
+        self.ops: list[str] = []
+        self.at_stop: list[tuple[bool, bool]] = []
+
+    def set_duties(self, duties):
+        with self.lock:
+            self.ops.append("SET")
+            super().set_duties(duties)
+
+    def stop(self):
+        import threading
+
+        polling = [t for t in self.poll_threads if t is not threading.current_thread()]
+        self.at_stop.append((self.in_status, any(t.is_alive() for t in polling)))
+        with self.lock:
+            self.ops.append("STOP")
+            super().stop()
+
+    def status(self, *, retries=None):
+        import threading
+        import time
+
+        self.poll_threads.add(threading.current_thread())
+        with self.lock:
+            self.in_status = True
+            self.ops.append("STATUS")
+            self.polls += 1
+            time.sleep(self.reply_s)  # the reply on the wire
+            self.in_status = False
+            return SimpleNamespace(uptime_s=float(self.polls), watchdog_trips=0, bad_frames=0,
+                                   flags=0, reset_cause=1, watchdog_timeout_s=0.2)  # fmt: skip
+
+
+@pytest.mark.parametrize("ending", ["reached", "interrupted", "aborted"])
+def test_stop_never_queues_behind_a_status_poll(tmp_path, monkeypatch, ending):
+    """Polls every frame (each 20 ms on the link's lock, frames lockstep): at STOP no poll
+    runs and the poller's thread has ended, however the run ends; the frame that ended the
+    run asked for no poll; one last poll comes after STOP."""
+    from magcarrier.rig import loop as loop_module
+
+    asked: list[int] = []  # rows recorded when each poll was asked for
+
+    class Poller(loop_module.StatusPoller):
+        def request(self):
+            started = super().request()
+            if started:
+                asked.append(len(rows))
+            return started
+
+    monkeypatch.setattr(loop_module, "StatusPoller", Poller)
+    rows: list[int] = []
+
+    def on_status(row):
+        rows.append(row["frame_index"])
+        if ending == "interrupted" and len(rows) == 30:
+            raise KeyboardInterrupt  # as the live view's Stop button does
+
+    link = LockingStatusLink()
+    cfg = LoopConfig(goal_tolerance=5e-6, settle_s=0.2, timeout_after_end_s=3.0,
+                     status_period_s=1e-3)  # fmt: skip
+    loop = _build(tmp_path, link=link, config=cfg, on_status=on_status)[0]
+    if ending == "aborted":  # the detector fails after 30 rows, a poll possibly in flight
+        detect = loop.detector
+
+        def detector(image, prediction):
+            if len(rows) == 30:
+                raise ValueError("bad frame")
+            return detect(image, prediction)
+
+        loop.detector = detector
+    res = loop.run()
+    assert res.outcome == ending and link.stops == 1
+    assert link.at_stop == [(False, False)]  # no poll running, the poller's thread ended
+    assert asked and any(t.name == "status-poll" for t in link.poll_threads)  # it polled
+    if ending != "aborted":  # the frame that ended the run asked for no poll
+        assert max(asked) < len(rows)
+    last = len(link.ops) - 1 - link.ops[::-1].index("STOP")
+    assert link.ops[last + 1 :] == ["STATUS"]  # the one last poll, after STOP
+    ds = load(res.path)
+    assert ds.meta["coils_off"] == "host" and ds.n_rows == len(rows)
+    assert res.summary["status_polls"] == link.polls - 1  # all but the one before the run
+
+
+def test_closing_the_poller_never_leaves_a_poll_half_started():
+    """``close`` right after ``request``: either the poll ran and its answer is returned,
+    or it never started; in both cases nothing is in flight afterwards."""
+    from magcarrier.rig.loop import StatusPoller
+
+    seen = {"ran": 0, "skipped": 0}
+    for _ in range(40):
+        calls: list[int] = []
+        p = StatusPoller(lambda calls=calls: calls.append(1) or len(calls))
+        assert p.request()
+        answer = p.close(5)
+        assert not p.in_flight and not p.request()
+        assert (answer == (1, None)) if calls else (answer is None)
+        seen["ran" if calls else "skipped"] += 1
+    assert sum(seen.values()) == 40
+
+
+def test_ctrl_c_while_waiting_for_a_poll_at_the_end_still_sends_stop(tmp_path, monkeypatch):
+    from magcarrier.rig import loop as loop_module
+
+    def impatient(self, timeout_s=1.0):
+        raise KeyboardInterrupt  # pressed again while the poll in flight is waited for
+
+    monkeypatch.setattr(loop_module.StatusPoller, "close", impatient)
+    link = LockingStatusLink(reply_s=0.0)
+    res = _build(tmp_path, link=link)[0].run()
+    assert res.outcome == "reached" and link.stops == 1 and np.all(link.duties == 0)
+    assert link.ops[-1] == "STOP"  # no last poll after a wait cut short
+    assert load(res.path).meta["coils_off"] == "host"

@@ -36,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import re
 import sys
 import threading
 from collections import deque
@@ -62,8 +63,14 @@ __all__ = [
 _HISTORY = 900
 """Rows kept for the scrolling plots (30 s at 30 frames/s)."""
 
+_FPS_ROWS = 60
+"""Rows the frame rate in ``/state`` is measured over (2 s at 30 frames/s)."""
+
 SWITCH_INTERVAL_S = 5e-4
 """Thread switch interval while a view is open, s (CPython's default is 5 ms)."""
+
+_SINCE = re.compile("[0-9]{1,18}")
+"""What ``/state?since=`` accepts: a row count in ASCII digits (anything else is a 400)."""
 
 _COLS = ("t_s", "err_x_um", "err_y_um", "i_px_mA", "i_mx_mA", "i_py_mA", "i_my_mA")
 _SOURCES = (
@@ -245,16 +252,34 @@ class LiveView:
         since : int
             Rows the caller already has: the history holds only the later ones (of the
             last :data:`_HISTORY`); ``history_end`` is the count to ask with next time.
+
+        Returns
+        -------
+        dict
+            JSON-ready (no NaN: missing values are ``None``):
+
+            - ``frame`` (int): frames offered so far;
+            - ``rows``, ``history_end`` (int): rows offered so far;
+            - ``fps`` (float or None): frame rate over the last :data:`_FPS_ROWS` rows
+              of the whole history (whatever ``since`` is), frames/s; None with fewer
+              than two rows;
+            - ``latency_ms`` (float or None): the newest row's loop latency, ms;
+            - ``dropped`` (int or None): the camera's dropped frames (newest row);
+            - ``view_drops`` (int): see :attr:`view_drops`;
+            - ``outcome`` (str): the run's outcome, else ``"stopping"`` or ``"running"``;
+            - ``row`` (dict): the newest row as it is (SI units);
+            - ``history`` (dict of list): the rows after ``since``, oldest first, one
+              list per column of :data:`_COLS` (s, µm, mA).
         """
         with self._lock:
             row = dict(self._row or {})
             hist, end = self._history()
             outcome = self._outcome
             frame_no = self._slot[0]
-        hist = hist[max(hist.shape[0] - max(end - max(int(since), 0), 0), 0) :]
-        t = hist[-60:, 0]
+        t = hist[-_FPS_ROWS:, 0]  # the rate from the whole history, not the rows sent
         t = t[np.isfinite(t)]
         fps = (t.size - 1) / (t[-1] - t[0]) if t.size > 1 and t[-1] > t[0] else None
+        hist = hist[max(hist.shape[0] - max(end - max(int(since), 0), 0), 0) :]
 
         def clean(v: Any) -> Any:
             if isinstance(v, float | np.floating):
@@ -361,8 +386,10 @@ class LiveView:
                     self._send(200, view._js, "application/javascript")
                 elif route == "/state":
                     since = parse_qs(query).get("since", ["0"])[0]
-                    n = int(since) if since.isdigit() else 0
-                    body = json.dumps(view.state(n), allow_nan=False).encode()
+                    if _SINCE.fullmatch(since) is None:  # not "²", "-1", "1e3", 5000 digits
+                        self._send(400, b"since: a row count (1 to 18 ASCII digits)", "text/plain")
+                        return
+                    body = json.dumps(view.state(int(since)), allow_nan=False).encode()
                     self._send(200, body, "application/json")
                 elif route == "/frame.jpg":
                     jpg = view.jpeg()

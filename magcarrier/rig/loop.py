@@ -35,10 +35,15 @@ further apart than the firmware's watchdog timeout: two SETs more than that apar
 and every
 ``LoopConfig.status_period_s`` polls the firmware's STATUS: a rise of its
 watchdog-trip or bad-frame counters, or a drop of its uptime (a reset), is an event.
-The poll runs in a thread of its own (:class:`StatusPoller`), asked for right after a
-frame's SET, when the board and the serial line are idle until the next frame; its
-answer is taken at a later frame. The control thread never waits for a STATUS reply
-(at worst a SET queues behind a poll still in flight, for one reply timeout).
+The poll runs in a thread of its own (:class:`StatusPoller`), asked for at the end of
+a frame (its SET sent, its row recorded), when the board and the serial line are idle
+until the next frame; its answer is taken at a later frame. The control thread never
+waits for a STATUS reply (at worst a SET queues behind a poll still in flight, on the
+link's lock, for one reply timeout). STOP does not queue behind a poll: the frame that
+ends the run asks for none, and the poller is closed before STOP is sent (a poll still
+in flight from an earlier frame is waited for, at most the link's reply timeout + 0.5 s,
+as STOP would wait for the link's lock anyway; Ctrl-C during that wait sends STOP at
+once); its answer and one last poll are recorded after STOP.
 Events go to the dataset's events table (:data:`magcarrier.rig.dataset.EVENT_COLUMNS`)
 with the frame's time, and their counts per kind into the summary.
 
@@ -224,7 +229,8 @@ class StatusPoller:
     """Firmware STATUS polls in a thread of their own, off the control path.
 
     The control thread calls :meth:`request` (returns at once; ignored while a poll is in
-    flight) and, at later frames, :meth:`take` (the finished poll's answer, or ``None``).
+    flight) and, at later frames, :meth:`take` (the finished poll's answer, or ``None``);
+    :meth:`close` at the end. Only one thread (the control thread) may call these three.
 
     Parameters
     ----------
@@ -247,7 +253,10 @@ class StatusPoller:
         while True:
             self._wake.wait()
             self._wake.clear()
-            if self._closed:
+            with self._lock:
+                closed = self._closed
+            if closed:  # a poll asked for but not started yet is never started
+                self._idle.set()
                 return
             try:
                 out: tuple[Any, BaseException | None] = (self._poll(), None)
@@ -258,7 +267,15 @@ class StatusPoller:
             self._idle.set()
 
     def request(self) -> bool:
-        """Start a poll unless one is in flight or its answer not yet taken; True if started."""
+        """Start a poll in the poller's thread; returns at once.
+
+        Returns
+        -------
+        bool
+            True if a poll was started; False (nothing started) while a poll is in
+            flight, while the answer of the last one has not been taken, or after
+            :meth:`close`.
+        """
         with self._lock:
             if not self._idle.is_set() or self._result is not None or self._closed:
                 return False
@@ -267,7 +284,15 @@ class StatusPoller:
         return True
 
     def take(self) -> tuple[Any, BaseException | None] | None:
-        """The finished poll's ``(status, None)`` or ``(None, error)``; ``None`` if none."""
+        """The answer of the finished poll, once (a second call returns None).
+
+        Returns
+        -------
+        tuple or None
+            ``(status, None)`` if the poll answered, ``(None, error)`` if it raised
+            ``error`` (an :class:`Exception`); None if no poll finished since the last
+            call (none started, or one still in flight).
+        """
         with self._lock:
             out, self._result = self._result, None
         return out
@@ -278,11 +303,28 @@ class StatusPoller:
         return not self._idle.is_set()
 
     def close(self, timeout_s: float = 1.0) -> tuple[Any, BaseException | None] | None:
-        """Wait up to ``timeout_s`` s for a poll in flight, stop the thread; its answer, if any."""
-        self._idle.wait(timeout_s)
-        self._closed = True
+        """Start no more polls, wait for the one in flight, stop the thread.
+
+        A poll asked for whose thread has not started it yet is not started. When
+        :meth:`close` returns, no poll is running unless one was still in flight after
+        ``timeout_s`` (then :attr:`in_flight` stays True and the thread, a daemon, is
+        left to it).
+
+        Parameters
+        ----------
+        timeout_s : float
+            Longest wait for a poll in flight, s.
+
+        Returns
+        -------
+        tuple or None
+            The answer not taken yet, as :meth:`take` returns it.
+        """
+        with self._lock:
+            self._closed = True
         self._wake.set()
-        self._thread.join(timeout_s)
+        if self._idle.wait(timeout_s):  # a hung poll's thread cannot end: do not wait twice
+            self._thread.join(timeout_s)
         return self.take()
 
 
@@ -646,7 +688,8 @@ class ControlLoop:
             self.recorder.write_event(kind, detail, t_s=t, frame_index=run.frame_index, count=count)
 
     def _watch(self, run: _RunState) -> None:
-        """After a frame: record the link's faults, a host stall, and poll the firmware."""
+        """After a frame: record the link's faults, a host stall, and the answer of a STATUS
+        poll that finished since the last frame."""
         self._drain(run)
         wd = None if run.status is None else run.status.watchdog_timeout_s
         if wd is not None and math.isfinite(run.command_gap) and run.command_gap > wd:
@@ -662,8 +705,17 @@ class ControlLoop:
         answer = poller.take()
         if answer is not None:
             self._polled(run, *answer)
+
+    def _request_status(self, run: _RunState) -> None:
+        """At the end of a frame that does not end the run: ask for a STATUS poll if one is
+        due (``LoopConfig.status_period_s`` since the last)."""
+        poller = self._poller
         now = time.monotonic()
-        if now - run.polled >= self.config.status_period_s and poller.request():
+        if (
+            poller is not None
+            and now - run.polled >= self.config.status_period_s
+            and poller.request()
+        ):
             run.polled = now  # the poll runs while the loop waits for the next frame
 
     def _polled(self, run: _RunState, st: Any, err: BaseException | None) -> None:
@@ -783,8 +835,10 @@ class ControlLoop:
                     self._watch(run)
                     if self.on_status is not None:
                         self.on_status(row)
-                    self._cpu_frame.append(time.thread_time() - cpu0)
                     done = self._finished(run)
+                    if done is None:  # the last frame asks for no poll: STOP comes next
+                        self._request_status(run)
+                    self._cpu_frame.append(time.thread_time() - cpu0)
                     if done is not None:
                         outcome = done
                         break
@@ -796,8 +850,9 @@ class ControlLoop:
             outcome, error = "aborted", err
             if isinstance(err, LinkError):  # the link died (NakError included): on record too
                 self._event(run, "link_error", " ".join(f"run aborted: {err}".split()))
+        answer, hung = self._close_poller()  # STOP must not queue behind a poll
         coils_off = self._coils_off()
-        self._final_status(run)
+        self._final_status(run, answer, hung)
         if outcome == "reached" and run.coils_went_off:
             outcome = "reached_with_faults"
         summary = {
@@ -830,19 +885,27 @@ class ControlLoop:
             raise error
         return result
 
-    def _final_status(self, run: _RunState) -> None:
-        """The poll in flight, then one last poll after STOP, so that trips since the last
-        poll are on record."""
-        if self._poller is not None:
-            poller, self._poller = self._poller, None
+    def _close_poller(self) -> tuple[tuple[Any, BaseException | None] | None, bool]:
+        """Close the poller (before STOP): the answer not taken yet, and whether a poll
+        was still in flight after the link's timeout (the board did not answer)."""
+        if self._poller is None:
+            return None, False
+        poller, self._poller = self._poller, None
+        try:
             answer = poller.close(self._link_timeout_s())
-            if answer is not None:
-                self._polled(run, *answer)
-            if poller.in_flight:  # the board did not answer within the timeout: no more polls
-                self._drain(run)
-                return
+        except KeyboardInterrupt:  # Ctrl-C again while waiting: STOP now, no last poll
+            return None, True
+        return answer, poller.in_flight
+
+    def _final_status(
+        self, run: _RunState, answer: tuple[Any, BaseException | None] | None, hung: bool
+    ) -> None:
+        """After STOP: the last poll's ``answer`` (see :meth:`_close_poller`), then one last
+        poll, so that trips since the last poll are on record (none if a poll ``hung``)."""
+        if answer is not None:
+            self._polled(run, *answer)
         self._drain(run)
-        if self._status is None or run.status is None:
+        if hung or self._status is None or run.status is None:
             return
         try:
             st = self._status()
