@@ -232,3 +232,5 @@ def test_open_camera_dispatch(tmp_path):
         open_camera("nowhere/at/all")
     with pytest.raises(CameraError):
         open_camera("99")  # no such device index
+    with pytest.raises(CameraError, match="no camera, video file"):
+        open_camera("²")  # a digit to str.isdigit, not a device index

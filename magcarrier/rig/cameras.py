@@ -507,7 +507,7 @@ def open_camera(spec: str, *, fps: float | None = None) -> Camera:
     CameraError
         When the device or file cannot be opened.
     """
-    if spec.isdigit():
+    if spec.isascii() and spec.isdigit():  # "²" is a digit to str.isdigit, not to int()
         return OpenCVCamera(int(spec), fps=fps)
     path = Path(spec)
     if path.is_dir() or (path.is_file() and not str(path).startswith("/dev/")):
