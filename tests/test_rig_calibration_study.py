@@ -155,3 +155,93 @@ def test_figure_shows_every_seed_and_every_coil():
     fig = rc.figures(res)["rig_calibration"]
     assert not fig.axes[3].axison
     plt.close(fig)
+
+
+def test_expected_coverages_are_the_normal_ones():
+    """Independent of Φ: P(|Z| <= 2) is the χ²(1) distribution's P(Z² <= 4)."""
+    from scipy import stats
+
+    assert rc.TWO_SE_COVERAGE == pytest.approx(stats.chi2.cdf(4.0, 1), rel=1e-12)
+    assert rc.ALL_FOUR_2SE_COVERAGE == pytest.approx(stats.chi2.cdf(4.0, 1) ** 4, rel=1e-12)
+    assert round(rc.ALL_FOUR_2SE_COVERAGE, 3) == 0.830
+    rows, _ = rc.section(_fabricated())
+    row = next(r for r in rows if r.quantity.startswith("trials with all four"))
+    assert row.note.startswith("≈ 83% expected from exact 2σ intervals alone")
+
+
+def test_tolerance_and_path_length_in_the_text_come_from_the_parameters():
+    res = _fabricated()
+    res.params = rc.Params(n_trials=2, n_seeds=3, tolerance=0.02)
+    rows, notes = rc.section(res)
+    assert rows[0].quantity == "trials with the coil's factor within 2 % and inside 2σ (worst coil)"
+    assert rows[1].quantity == "trials with all four coils within 2 % and inside 2σ"
+    assert "5 %" not in " ".join(r.quantity for r in rows)
+    length = np.hypot(1.6e-3, 0.8e-3)  # the straight reference's end points, ±(0.8, 0.4) mm
+    assert rc.closed_loop_path_length() == pytest.approx(length, rel=1e-12)
+    assert f"straight {length * 1e3:.2f} mm reference" in notes and "1.79 mm" in notes
+
+
+def test_too_small_sigma_note_quotes_the_measured_coverage():
+    res = _fabricated()  # 7 of the 8 normalised errors have |z| <= 2
+    s = rc.summary(res)
+    assert s["within_2se_fraction"] == pytest.approx(7 / 8)
+    notes = rc.section(res)[1]
+    assert "its 2σ intervals hold 88% of the true factors (exact ones 95%)" in notes
+    assert "less than 95" not in notes
+
+
+@pytest.mark.parametrize(
+    ("check", "word"),
+    [
+        ({"max_rel_diff": 0.0, "latency_equal": True}, "reproduces"),
+        ({"max_rel_diff": 1e-3, "latency_equal": True}, "differs from"),
+        ({"max_rel_diff": 0.0, "latency_equal": False}, "differs from"),
+    ],
+)
+def test_record_check_verdict_needs_equal_factors_and_latency(check, word):
+    res = _fabricated()
+    res.record_check, res.record_path = check, "some/results.json"
+    notes = rc.section(res)[1]
+    assert f"trial 0 re-run here {word} it" in notes
+    assert "read from `some/results.json`" in notes
+    res.record_path = None
+    assert "read from a saved record;" in rc.section(res)[1]
+
+
+def test_obtain_names_the_record_file_it_read(tmp_path, monkeypatch):
+    """The report names the given results.json, not the default one (trial 0's re-run is
+    replaced by the record's own trial 0: no simulation here)."""
+    res = _fabricated()
+    params = rc.Params(n_trials=2, n_seeds=3, board="standin")
+    res.params = params
+    rec = json.loads(json.dumps(rc.to_record(res, saved_by="test")))
+    path = tmp_path / "other.json"
+    path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rec}}}))
+
+    def fake_trial(params, k):
+        return {"fitted": res.fitted[k], "fitted_latency": res.fitted_latency[k], "fit": None}
+
+    monkeypatch.setattr(rc, "_trial", fake_trial)
+    back = rc.obtain(params, record=path)
+    assert back.record_path == str(path)
+    assert back.record_check == {"max_rel_diff": 0.0, "latency_equal": True}
+    notes = rc.section(back)[1]
+    assert f"read from `{path}`" in notes and rc.BENCH_RESULTS not in notes
+
+
+def test_paired_change_matches_scipy_paired_t_interval():
+    from scipy import stats
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform(1.0, 2.0, 12)
+    b = a * rng.normal(0.9, 0.05, 12)
+    d = (b - a) / a * 100
+    ci = stats.ttest_1samp(d, 0.0).confidence_interval(0.95)
+    m, lo, hi = rc._paired(a, b)
+    assert (
+        m == pytest.approx(d.mean())
+        and lo == pytest.approx(ci.low)
+        and hi == pytest.approx(ci.high)
+    )
+    m1, lo1, hi1 = rc._paired(a[:1], b[:1])
+    assert m1 == pytest.approx(d[0]) and np.isnan(lo1) and np.isnan(hi1)

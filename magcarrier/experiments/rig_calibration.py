@@ -51,11 +51,16 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
 __all__ = [
+    "ALL_FOUR_2SE_COVERAGE",
+    "CLOSED_LOOP_PATH",
     "LOCKSTEP",
+    "REPRODUCE_RTOL",
+    "TWO_SE_COVERAGE",
     "Params",
     "Result",
     "bench_record",
     "calibrate_sim",
+    "closed_loop_path_length",
     "closed_loop_run",
     "draw_truth",
     "figures",
@@ -73,6 +78,22 @@ LOCKSTEP = {"realtime": False, "watchdog_timeout_s": 2.0, "link_timeout_s": 0.5}
 """Simulated-rig options of the study: lockstep, with the firmware's watchdog and the link's
 timeout long enough that a loaded machine's stalls do not trip them (results independent
 of machine load; :class:`~magcarrier.rig.simulated_rig.SimRigOptions`)."""
+
+TWO_SE_COVERAGE = float(2 * stats.norm.cdf(2.0) - 1)
+"""Coverage of an exact 2σ interval of a normal estimate, 2Φ(2) − 1 = 0.954."""
+
+ALL_FOUR_2SE_COVERAGE = TWO_SE_COVERAGE**4
+"""Probability that four independent exact 2σ intervals all hold their truth,
+(2Φ(2) − 1)⁴ = 0.830 (the 2σ condition alone: also asking each factor to be within the
+tolerance can only lower it)."""
+
+REPRODUCE_RTOL = 1e-9
+"""Largest relative difference of trial 0's fitted factors, re-run against the record,
+for which the re-run is said to reproduce it (a lockstep run is deterministic: 0 is expected)."""
+
+CLOSED_LOOP_PATH = ((-0.8e-3, -0.4e-3), (0.8e-3, 0.4e-3))
+"""The closed-loop comparison's straight reference, (2, 2) points (x, y), m
+(1.789 mm long; :func:`closed_loop_path_length`)."""
 
 QUICK_PROTOCOL = CalibrationProtocol(positions=((0.0, 0.0),), currents=(0.25,), lead_s=0.5)
 """The quick mode's protocol: one position, one current (4 pulses, about 7 s of rig time)."""
@@ -144,7 +165,9 @@ class Result:
     ``true``, ``fitted``, ``se``: (n_trials, 4); ``true_latency``, ``fitted_latency``,
     ``rig_time_s``: (n_trials,); ``verdicts``: list; ``example``: the first trial's fit;
     ``ise_mm2s`` and ``sse_um``: ``{"uncalibrated": (n_seeds,), "calibrated": (n_seeds,)}``
-    from the true positions; ``closed_loop_truth``: the plant of the closed-loop runs.
+    from the true positions; ``closed_loop_truth``: the plant of the closed-loop runs;
+    ``source``: where the trials come from; ``record_check``: trial 0's re-run against a
+    saved record (:func:`from_record`); ``record_path``: that record's file, as given.
     """
 
     params: Params
@@ -162,6 +185,7 @@ class Result:
     outcomes: dict[str, list[str]] = field(default_factory=dict)
     source: str = "run here"
     record_check: dict[str, Any] | None = None
+    record_path: str | None = None
 
     @property
     def rel_error(self) -> NDArray[np.float64]:
@@ -250,7 +274,7 @@ def closed_loop_run(
     from magcarrier.rig.loop import LoopConfig
     from magcarrier.rig.session import rig_controller
 
-    path = np.array([[-0.8e-3, -0.4e-3], [0.8e-3, 0.4e-3]])
+    path = np.array(CLOSED_LOOP_PATH)
     traj = Trajectory.from_path(path, speed=speed)
     config = LoopConfig(settle_s=1.0, timeout_after_end_s=3.0)
     with SimRig(traj, truth=truth, board=board, seed=seed, **LOCKSTEP) as rig:
@@ -265,6 +289,11 @@ def closed_loop_run(
     e = float(ise(t, ref, pos)[0].sum() * M2_TO_MM2)
     s = float(steady_state_error(t, pos, ref[-1], np.array([t[-1]]))[0] * M_TO_UM)
     return e, s, res.outcome
+
+
+def closed_loop_path_length() -> float:
+    """Length of :data:`CLOSED_LOOP_PATH`, m."""
+    return float(np.linalg.norm(np.diff(np.array(CLOSED_LOOP_PATH), axis=0), axis=1).sum())
 
 
 CLOSED_LOOP_TRUTH = PlantCalibration(
@@ -409,7 +438,19 @@ RECORD_VERSION = 1
 
 
 def params_record(params: Params) -> dict[str, Any]:
-    """``params`` as JSON-able values (what a record is checked against)."""
+    """``params`` as JSON-able values (what a record is checked against).
+
+    Parameters
+    ----------
+    params : Params
+
+    Returns
+    -------
+    dict
+        Every field of ``params`` but ``board`` (a record's numbers do not depend on
+        the simulated board), tuples as lists and the protocol as
+        :meth:`CalibrationProtocol.to_dict`.
+    """
     return {
         "n_trials": params.n_trials,
         "n_seeds": params.n_seeds,
@@ -425,7 +466,24 @@ def params_record(params: Params) -> dict[str, Any]:
 
 def to_record(result: Result, **extra: Any) -> dict[str, Any]:
     """The per-trial and per-seed results as JSON-able lists (what the benchmark saves in
-    ``results.json`` for the notebook, :func:`from_record`); ``extra`` is stored too."""
+    ``results.json`` for the notebook, :func:`from_record`).
+
+    Parameters
+    ----------
+    result : Result
+    **extra
+        JSON-able values stored at the record's top level too (e.g. ``saved_by``, shown
+        in :func:`from_record`'s ``source``; the benchmark's ``wall_s``).
+
+    Returns
+    -------
+    dict
+        ``version`` (:data:`RECORD_VERSION`), ``params`` (:func:`params_record`),
+        ``board``, ``trials`` (``true``, ``fitted``, ``se``: n_trials lists of 4;
+        ``true_latency``, ``fitted_latency``: frames; ``rig_time_s``; ``verdicts``) and
+        ``closed_loop`` (``ise_mm2s``, ``sse_um``, ``outcomes``: per arm, n_seeds values),
+        then ``extra``.
+    """
     r = result
     return {
         "version": RECORD_VERSION,
@@ -449,13 +507,30 @@ def to_record(result: Result, **extra: Any) -> dict[str, Any]:
     }
 
 
-def from_record(params: Params, record: dict[str, Any]) -> Result:
+def from_record(params: Params, record: dict[str, Any], path: str | None = None) -> Result:
     """A :class:`Result` from a saved record, with trial 0 re-run here.
 
     Trial 0 is calibrated again in this process (its fit is the figure's residual
     example) and compared with the record's trial 0: the result's
     ``record_check`` holds the largest relative difference of the fitted factors and
     whether the latency agrees (a lockstep run is deterministic, so both should match).
+
+    Parameters
+    ----------
+    params : Params
+        The study's parameters; the record must have been made with them
+        (:func:`params_record`; the board may differ).
+    record : dict
+        A :func:`to_record` dict (as read back from JSON).
+    path : str, optional
+        The file the record was read from, as the report should name it
+        (``record_path`` of the result; None: not named).
+
+    Returns
+    -------
+    Result
+        The record's trials and closed-loop seeds, ``example`` = trial 0's re-run fit,
+        ``record_check`` = ``{"max_rel_diff": float, "latency_equal": bool}``.
 
     Raises
     ------
@@ -494,6 +569,7 @@ def from_record(params: Params, record: dict[str, Any]) -> Result:
         outcomes={k: list(v) for k, v in cl["outcomes"].items()},
         source=f"saved record ({record.get('saved_by', 'benchmark')})",
         record_check=check,
+        record_path=path,
     )
 
 
@@ -542,6 +618,15 @@ def obtain(params: Params, record: str | Path | None = "bench", **run_kw: Any) -
     record : {"bench"} or path or None
         ``"bench"``: :func:`bench_record`'s default file; a path: that ``results.json``;
         None: always run here.
+    **run_kw
+        Keyword arguments of :func:`run` (``scheduler``, ``n_workers``, ``on_task``),
+        used only when the study is run here.
+
+    Returns
+    -------
+    Result
+        :func:`from_record`'s (``record_path``: :data:`BENCH_RESULTS` or the given path)
+        or :func:`run`'s; ``source`` says which, and why it was run here.
     """
     rec = None
     if record is not None:
@@ -549,7 +634,7 @@ def obtain(params: Params, record: str | Path | None = "bench", **run_kw: Any) -
     why = "no saved record" if record is not None else "asked to run here"
     if rec is not None:
         try:
-            return from_record(params, rec)
+            return from_record(params, rec, BENCH_RESULTS if record == "bench" else str(record))
         except ValueError as exc:
             why = f"the saved record does not apply: {exc}"
     res = run(params, **run_kw)
@@ -558,16 +643,34 @@ def obtain(params: Params, record: str | Path | None = "bench", **run_kw: Any) -
 
 
 def _paired(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[float, float, float]:
-    """Mean relative change (b − a)/a in % with a 95 % t-interval over the pairs."""
-    d = (b - a) / a * 100
-    if d.size < 2:
-        return float(d.mean()) if d.size else float("nan"), float("nan"), float("nan")
-    half = stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size)
-    return float(d.mean()), float(d.mean() - half), float(d.mean() + half)
+    """Mean relative change (b − a)/a in % with its 95 % Student-t interval over the pairs
+    (:func:`magcarrier.sweep.summary.mean_ci`: ``(mean, lo, hi)``, NaN interval for < 2)."""
+    from magcarrier.sweep.summary import mean_ci
+
+    return mean_ci((b - a) / a * 100)
 
 
 def summary(result: Result) -> dict[str, Any]:
-    """The headline numbers (also what the benchmark reports)."""
+    """The headline numbers (also what the benchmark reports).
+
+    Parameters
+    ----------
+    result : Result
+
+    Returns
+    -------
+    dict
+        Fractions in [0, 1] (``coil_ok_fraction_min``, ``trials_ok_fraction``,
+        ``within_tolerance_fraction``, ``within_2se_fraction``,
+        ``latency_exact_fraction``), ``max_abs_rel_error`` (a fraction),
+        ``rig_time_max_s`` and ``protocol_duration_s`` (s), ``per_coil`` (per coil label:
+        error percentiles in %, fractions), ``median_abs_error_pct``,
+        ``p90_abs_error_pct``, the normalised errors' ``z_mean``, ``z_std``,
+        ``z_abs_max``, ``source``, ``record_check`` if any, and with closed-loop seeds
+        ``ise_change_pct`` / ``sse_change_pct`` (mean paired relative change, %) with
+        ``*_change_ci95_pct`` ([lo, hi], %), the arms' means (mm²·s, µm) and
+        ``closed_loop_seeds``.
+    """
     r = result
     out: dict[str, Any] = {
         "trials": int(r.true.shape[0]),
@@ -615,15 +718,19 @@ def section(result: Result) -> tuple[list[Row], str]:
     """Report rows and notes (every number from ``result``)."""
     s = summary(result)
     p = result.params
+    tol = f"{p.tolerance * 100:g} %"
     rows = [
-        Row("issue 14", "trials with the coil's factor within 5 % and inside 2σ (worst coil)",
+        Row("issue 14", f"trials with the coil's factor within {tol} and inside 2σ (worst coil)",
             "≥ 90 %", f"{s['coil_ok_fraction_min']:.0%}", "", f"{s['trials']} unseen plants"),
-        Row("issue 14", "trials with all four coils within 5 % and inside 2σ", None,
-            f"{s['trials_ok_fraction']:.0%}", "", "≈ 83 % expected for exact 2σ intervals"),
+        Row("issue 14", f"trials with all four coils within {tol} and inside 2σ", None,
+            f"{s['trials_ok_fraction']:.0%}", "",
+            f"≈ {ALL_FOUR_2SE_COVERAGE:.0%} expected from exact 2σ intervals alone "
+            f"((2Φ(2) − 1)⁴; the {tol} condition can only lower it)"),
         Row("issue 14", "largest |fitted − true| / true", None,
             f"{s['max_abs_rel_error'] * 100:.2f}", "%", ""),
-        Row("issue 14", "coil factors inside their 2σ interval", "≈ 95 %",
-            f"{s['within_2se_fraction']:.0%}", "", "all coils of all trials"),
+        Row("issue 14", "coil factors inside their 2σ interval",
+            f"≈ {TWO_SE_COVERAGE * 100:.0f} %", f"{s['within_2se_fraction']:.0%}", "",
+            "all coils of all trials"),
         Row("issue 14", "latency exact", "100 %", f"{s['latency_exact_fraction']:.0%}", "",
             f"true latency 0-{p.max_latency} frames"),
         Row("issue 14", "calibration run, rig time", "≤ 90", f"{s['rig_time_max_s']:.1f}", "s",
@@ -655,17 +762,20 @@ def section(result: Result) -> tuple[list[Row], str]:
         f"{s['z_mean']:+.2f} and standard deviation {s['z_std']:.2f} (largest |z| "
         f"{s['z_abs_max']:.2f}); honest standard errors give 0 and 1"
         + (
-            ", so the fit's σ are too small by about that factor and its 2σ intervals cover "
-            "less than 95 %."
+            ", so the fit's σ are too small by about that factor: its 2σ intervals hold "
+            f"{s['within_2se_fraction']:.0%} of the true factors (exact ones "
+            f"{TWO_SE_COVERAGE:.0%})."
             if s["z_std"] > 1.5
             else "."
         )
     )
     if result.record_check is not None:
         chk = result.record_check
+        same = chk["latency_equal"] and chk["max_rel_diff"] <= REPRODUCE_RTOL
+        where = f"`{result.record_path}`" if result.record_path else "a saved record"
         notes.append(
-            f"Trials and closed-loop seeds: {result.source}, read from `{BENCH_RESULTS}`; "
-            f"trial 0 re-run here {'reproduces' if chk['latency_equal'] else 'differs from'} "
+            f"Trials and closed-loop seeds: {result.source}, read from {where}; "
+            f"trial 0 re-run here {'reproduces' if same else 'differs from'} "
             f"it (fitted factors agree to a relative {chk['max_rel_diff']:.1g}, latency "
             f"{'equal' if chk['latency_equal'] else 'different'}); the figure's residuals are "
             "that re-run's."
@@ -682,7 +792,8 @@ def section(result: Result) -> tuple[list[Row], str]:
             )  # fmt: skip
         notes.append(
             f"Closed loop on a mismatched plant ({s['closed_loop_seeds']} seeds per arm, A-NPID, "
-            f"straight 1.8 mm reference at {p.speed * 1e6:.0f} µm/s): ISE "
+            f"straight {closed_loop_path_length() * 1e3:.2f} mm reference at "
+            f"{p.speed * 1e6:.0f} µm/s): ISE "
             f"{s['ise_uncalibrated_mean']:.3g} → {s['ise_calibrated_mean']:.3g} mm²·s "
             f"({s['ise_change_pct']:+.1f} %, 95 % CI {s['ise_change_ci95_pct'][0]:+.1f} to "
             f"{s['ise_change_ci95_pct'][1]:+.1f} %), SSE {s['sse_uncalibrated_mean']:.3g} → "
