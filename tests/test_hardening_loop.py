@@ -4,6 +4,8 @@ clean ``reached``."""
 
 from __future__ import annotations
 
+import threading
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -15,17 +17,30 @@ from tests.test_rig_loop import FakeLink, _build
 
 class StatusLink(FakeLink):
     """A fake link with a firmware status: the watchdog trips at ``trip_at`` SETs, the
-    board resets at ``reset_at``; link events (a retry) come with the 5th SET."""
+    board resets at ``reset_at``; link events (a retry) come with the 5th SET.
+
+    The loop polls STATUS in a thread of its own, and this fake's frames cost nothing,
+    so whether a poll falls before the reset would be up to the thread scheduler. With
+    ``reset_at``, the SETs before it take 2 ms each (so polls fall due), and the reset
+    waits until a poll has seen the uptime before it; after the reset the uptime grows
+    so slowly that every later poll (the last one after STOP included) sees it lower.
+    """
 
     def __init__(self, trip_at=(), reset_at=None):
         super().__init__()
         self.trips, self.trip_at, self.reset_at, self.uptime = 0, set(trip_at), reset_at, 0.0
         self.queue = []
         self.polls = 0
+        self.seen_before_reset = threading.Event()
 
     def set_duties(self, duties):
+        if self.reset_at is not None and self.sets < self.reset_at:
+            time.sleep(2e-3)
+            if self.sets + 1 == self.reset_at:
+                assert self.seen_before_reset.wait(10.0), "no STATUS poll before the reset"
         super().set_duties(duties)
-        self.uptime += 0.02
+        reset = self.reset_at is not None and self.sets >= self.reset_at
+        self.uptime += 1e-5 if reset else 0.02
         if self.sets in self.trip_at:
             self.trips += 1
         if self.sets == self.reset_at:
@@ -35,6 +50,8 @@ class StatusLink(FakeLink):
 
     def status(self, *, retries=None):
         self.polls += 1
+        if self.reset_at is not None and 1 <= self.sets < self.reset_at:
+            self.seen_before_reset.set()
         self.retries_asked = retries
         return SimpleNamespace(
             uptime_s=self.uptime,

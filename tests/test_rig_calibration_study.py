@@ -245,3 +245,23 @@ def test_paired_change_matches_scipy_paired_t_interval():
     )
     m1, lo1, hi1 = rc._paired(a[:1], b[:1])
     assert m1 == pytest.approx(d[0]) and np.isnan(lo1) and np.isnan(hi1)
+
+
+def test_a_calibration_run_that_does_not_reach_names_its_outcome(monkeypatch, tmp_path):
+    """A run ended by the link (here: its result rewritten to 'aborted' after recording)
+    is not fitted as if it were a trial: the error names the outcome, the frames and the
+    dataset, instead of a fit's 'too few frames'."""
+    import dataclasses
+
+    from magcarrier.rig import loop
+
+    real_run = loop.ControlLoop.run
+
+    def aborted(self, *a, **k):
+        res = real_run(self, *a, **k)
+        return dataclasses.replace(res, outcome="aborted", error="LinkError: no reply")
+
+    monkeypatch.setattr(loop.ControlLoop, "run", aborted)
+    truth = rc.draw_truth(TINY, 0)
+    with pytest.raises(rc.StudyRunError, match=r"ended 'aborted' after \d+ frames.*no reply"):
+        rc.calibrate_sim(truth, TINY.protocol, seed=0, board="standin", root=str(tmp_path))

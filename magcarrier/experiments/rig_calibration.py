@@ -58,6 +58,7 @@ __all__ = [
     "TWO_SE_COVERAGE",
     "Params",
     "Result",
+    "StudyRunError",
     "bench_record",
     "calibrate_sim",
     "closed_loop_path_length",
@@ -74,10 +75,35 @@ __all__ = [
     "to_record",
 ]
 
-LOCKSTEP = {"realtime": False, "watchdog_timeout_s": 2.0, "link_timeout_s": 0.5}
-"""Simulated-rig options of the study: lockstep, with the firmware's watchdog and the link's
-timeout long enough that a loaded machine's stalls do not trip them (results independent
-of machine load; :class:`~magcarrier.rig.simulated_rig.SimRigOptions`)."""
+LOCKSTEP = {"realtime": False, "watchdog_timeout_s": 5.0, "link_timeout_s": 2.0}
+"""Simulated-rig options of the study: lockstep, with the firmware's watchdog at its
+protocol maximum (5 s) and the link's timeout long enough that a loaded machine's stalls
+do not trip them (results independent of machine load;
+:class:`~magcarrier.rig.simulated_rig.SimRigOptions`). A run that still ends otherwise
+than ``"reached"`` raises :class:`StudyRunError` naming its outcome and events."""
+
+
+class StudyRunError(RuntimeError):
+    """A simulated run of the study ended otherwise than ``"reached"`` (its outcome, error
+    and last events are in the message): its dataset is not a trial of the study."""
+
+
+def _require_reached(res: Any, what: str) -> None:
+    """Raise :class:`StudyRunError` unless the loop result ``res`` of ``what`` reached."""
+    if res.outcome == "reached":
+        return
+    ds = load(res.path)
+    tail = (
+        "; ".join(
+            f"{e['kind']} at frame {int(e['frame_index'])}: {e['detail']}" for e in ds.events[-5:]
+        )
+        or "none"
+    )
+    raise StudyRunError(
+        f"{what} ended {res.outcome!r} after {res.frames} frames "
+        f"(error: {res.error or 'none'}; last events: {tail}); dataset {res.path}"
+    )
+
 
 TWO_SE_COVERAGE = float(2 * stats.norm.cdf(2.0) - 1)
 """Coverage of an exact 2σ interval of a normal estimate, 2Φ(2) − 1 = 0.954."""
@@ -256,6 +282,7 @@ def calibrate_sim(
             config=calibration_loop_config(protocol),
             tracker=DetectionTracker(),
         ).run()
+    _require_reached(res, f"calibration run (seed {seed})")
     ds = load(res.path)
     return fit_plant(ds), float(ds["t_s"][-1])
 
