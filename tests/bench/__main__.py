@@ -21,6 +21,7 @@ import traceback
 from pathlib import Path
 
 import tests.bench as pkg
+from tests.bench.host import HostWatch, describe
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,13 +56,15 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:
         print(f"[bench] {name}", flush=True)
         t0 = time.perf_counter()
-        try:
-            res = importlib.import_module(f"tests.bench.{name}").run(quick=args.quick)
-        except Exception:  # a failing benchmark is reported, the rest still run
-            traceback.print_exc()
-            failed.append(name)
-            res = {"error": traceback.format_exc()}
+        with HostWatch() as host:
+            try:
+                res = importlib.import_module(f"tests.bench.{name}").run(quick=args.quick)
+            except Exception:  # a failing benchmark is reported, the rest still run
+                traceback.print_exc()
+                failed.append(name)
+                res = {"error": traceback.format_exc()}
         res["wall_s"] = time.perf_counter() - t0
+        res["host"] = host.record
         results["benchmarks"][name.removeprefix("bench_")] = res
     (args.out / "results.json").write_text(json.dumps(results, indent=2, default=float))
     lines = [
@@ -71,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
     ]
     for key, res in sorted(results["benchmarks"].items()):
-        lines += [f"## {key}", ""]
+        lines += [f"## {key}", "", f"Host: {describe(res.get('host'))}.", ""]
         if "error" in res:
             lines += ["**failed**:", "", "```", res["error"], "```", ""]
             continue

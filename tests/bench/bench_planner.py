@@ -159,12 +159,19 @@ def run(quick: bool) -> dict:
     paper = Scene.load(scene_path("paper"))
     params = APFParams()
     plan(paper, params)  # warm-up
-    reps = 10 if quick else 50
+    # the plans in blocks 0.5 s apart: a burst of the host's noise (other guests on the
+    # VM's CPUs, tenths of a second long) moves one block's median, not the run's
+    blocks, per_block = (2, 5) if quick else (5, 20)
+    reps = blocks * per_block
     times, cpu = [], []
-    for _ in range(reps):
-        c0 = time.process_time()
-        times.append(plan(paper, params).wall_time_s)
-        cpu.append(time.process_time() - c0)
+    for b in range(blocks):
+        if b:
+            time.sleep(0.5)
+        for _ in range(per_block):
+            c0 = time.process_time()
+            times.append(plan(paper, params).wall_time_s)
+            cpu.append(time.process_time() - c0)
+    block_med = np.median(np.reshape(times, (blocks, per_block)), axis=1) * 1e3
     res = plan(paper, params)
     t_paper = float(np.median(times))
     n = 30 if quick else 200
@@ -183,8 +190,10 @@ def run(quick: bool) -> dict:
             "unit": "ms",
             "target": "<= 5",
             "ok": t_paper <= 5e-3,
-            "note": f"{reps} runs, {res.iterations} iterations, status {res.status}; "
-            f"fastest {min(times) * 1e3:.2f} ms (shared 2-core machine: wall time includes waiting)",
+            "note": f"{reps} runs in {blocks} blocks 0.5 s apart (block medians "
+            f"{block_med.min():.2f}-{block_med.max():.2f} ms), {res.iterations} iterations, "
+            f"status {res.status}; fastest {min(times) * 1e3:.2f} ms (shared 2-core machine: "
+            "wall time includes waiting)",
         },
         {
             "metric": "paper scene planning CPU time (median)",
