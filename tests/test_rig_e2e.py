@@ -26,6 +26,9 @@ from magcarrier.rig.session import plan_reference, rig_controller
 from magcarrier.rig.simulated_rig import SimRig, open_board, simavr_available
 
 SPEED = 300e-6  # m/s
+STALL_PROOF = {"watchdog_timeout_s": 2.0, "link_timeout_s": 0.5}
+"""For tests of something else than the watchdog: a loaded machine can stall the lockstep
+host past the firmware's 200 ms, which trips it and spoils a clean 'reached'."""
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 
@@ -166,7 +169,7 @@ def test_standin_pty_closed_mid_run(tmp_path):
 
 
 def test_dropped_frames_are_coasted(tmp_path):
-    res, ds, _ = _run(tmp_path, "drop", rig_kw={"drop": lambda i: 60 <= i < 66})
+    res, ds, _ = _run(tmp_path, "drop", rig_kw={"drop": lambda i: 60 <= i < 66, **STALL_PROOF})
     assert res.outcome == "reached"
     gap = np.flatnonzero(np.diff(ds["frame_index"]) > 1)
     assert gap.size == 1 and ds["frame_index"][gap[0] + 1] - ds["frame_index"][gap[0]] == 7
@@ -174,7 +177,7 @@ def test_dropped_frames_are_coasted(tmp_path):
 
 
 def test_hidden_particle_is_coasted_then_reacquired(tmp_path):
-    res, ds, _ = _run(tmp_path, "hide", rig_kw={"hide": lambda i: 60 <= i < 70})
+    res, ds, _ = _run(tmp_path, "hide", rig_kw={"hide": lambda i: 60 <= i < 70, **STALL_PROOF})
     assert res.outcome == "reached"
     hidden = (ds["frame_index"] >= 60) & (ds["frame_index"] < 70)
     assert np.all(ds["found"][hidden] == 0) and np.all(ds["found"][~hidden][:100] == 1)
