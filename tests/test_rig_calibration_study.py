@@ -124,6 +124,11 @@ def test_per_coil_distribution_and_verdicts_are_computed():
     assert "7 of 8 coil factors are within 5%" in notes
     assert "σ are too small" in notes  # z spread ≫ 1 here
     assert "lowers ISE" in notes and "does not change significantly SSE" in notes
+    # why not, from the paired differences [0, -0.3, +0.3] µm: sd 0.3, mean 0
+    assert "paired SSE differences range from +0 to +0.3 µm" not in notes
+    assert "paired SSE differences range from -0.3 to +0.3 µm" in notes
+    assert "(standard deviation 0.3 µm), while their mean is 0" in notes
+    assert "paired ISE differences" not in notes  # ISE is resolved: no excuse for it
     assert "calibrated 2 reached, 1 timeout" in notes
     coils = rc.tables(res)["rig_calibration_coils"]
     assert list(coils["coil"]) == ["+x", "-x", "+y", "-y"]

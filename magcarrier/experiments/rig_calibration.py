@@ -828,10 +828,22 @@ def section(result: Result) -> tuple[list[Row], str]:
             f"{s['sse_change_ci95_pct'][0]:+.1f} to {s['sse_change_ci95_pct'][1]:+.1f} %): "
             f"the calibration {_verdict(s, 'ise')} ISE and {_verdict(s, 'sse')} SSE "
             f"(paired seeds; run outcomes {_outcomes(result)})."
+            + "".join(
+                _why_unresolved(d, label, unit)
+                for name, label, unit, d in (
+                    ("ise", "ISE", "mm²·s", result.ise_mm2s),
+                    ("sse", "SSE", "µm", result.sse_um),
+                )
+                if _verdict(s, name) == NOT_RESOLVED
+            )
         )
     else:
         notes.append("Closed-loop comparison not run in this mode (n_seeds = 0).")
     return rows, "\n\n".join(notes)
+
+
+NOT_RESOLVED = "does not change significantly"
+""":func:`_verdict` of a paired change whose 95 % interval holds 0."""
 
 
 def _verdict(s: dict[str, Any], name: str) -> str:
@@ -841,7 +853,35 @@ def _verdict(s: dict[str, Any], name: str) -> str:
         return "lowers"
     if lo > 0:
         return "raises"
-    return "does not change significantly"
+    return NOT_RESOLVED
+
+
+def _why_unresolved(d: dict[str, NDArray[np.float64]], label: str, unit: str) -> str:
+    """Why a paired change is not resolved, from the arms ``d`` (``uncalibrated``,
+    ``calibrated``, per seed, in ``unit``): how far the paired differences spread
+    against their mean."""
+    diff = d["calibrated"] - d["uncalibrated"]
+    if diff.size < 2:
+        return ""
+    mean, sd = float(diff.mean()), float(diff.std(ddof=1))
+    spread = (
+        f"{sd / abs(mean):.0f}× the size of their mean ({mean:+.3g} {unit})"
+        if abs(mean) > 0
+        else "while their mean is 0"
+    )
+    return (
+        f" The paired {label} differences range from {diff.min():+.3g} to {diff.max():+.3g} "
+        f"{unit} across the seeds (standard deviation {sd:.3g} {unit}), {spread}: each "
+        f"seed's own noise (Brownian motion, measurement noise) sets the {label} more than "
+        "the plant model does"
+        + (
+            "; at the goal the loop's integral action removes a constant force mismatch "
+            "with or without the calibration, so a better model has little left to improve "
+            "there."
+            if label == "SSE"
+            else "."
+        )
+    )
 
 
 def _outcomes(result: Result) -> str:
