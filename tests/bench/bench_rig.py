@@ -12,8 +12,10 @@ machine; the primary number on a shared machine). Targets: latency p99 <= 5 ms
 (15 % of a 30 fps frame), no dropped frames.
 
 The live view (:mod:`magcarrier.rig.live_view`) must not slow the loop: the same
-real-time run (60 s; ``quick``: 10 s) without and with the view, one after the other in
-this benchmark, the view polled like its page does (``/state?since=N`` at 5 Hz and the
+real-time run without and with the view, 60 s of each (``quick``: 10 s) in three runs per
+condition, alternated so that both see the host's drift (this project's machines are
+virtual CPUs whose speed moves over minutes; each row says how much CPU time the
+hypervisor stole meanwhile, :mod:`tests.bench.host`), the view polled like its page does (``/state?since=N`` at 5 Hz and the
 frame at 10 Hz) by a client in another process, as a browser is; CPU per frame, latency
 p99 and dropped frames of both, against the same targets.
 """
@@ -27,6 +29,8 @@ import tempfile
 from typing import Any
 
 import numpy as np
+
+from tests.bench.host import HostWatch
 
 _CLIENT = """
 import json, sys, time, urllib.request
@@ -74,7 +78,8 @@ def _timed_run(duration: float, view: bool = False) -> dict[str, Any]:
                 [sys.executable, "-c", _CLIENT, lv.url], stdout=subprocess.PIPE, text=True
             )
         try:
-            res = loop.run()
+            with HostWatch() as host:
+                res = loop.run()
         finally:
             if lv is not None:
                 lv.close()  # the client then stops and reports its counts
@@ -97,17 +102,49 @@ def _timed_run(duration: float, view: bool = False) -> dict[str, Any]:
         "polled": polled,
         "view_frames_served": None if lv is None else lv.frames_served,
         "view_drops": None if lv is None else lv.view_drops,
+        "steal_pct": host.record["steal_pct"],
     }
 
 
-def _view_rows(duration: float) -> tuple[list[dict], dict]:
-    runs = {name: _timed_run(duration, name == "with view") for name in ("without", "with view")}
+def _pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Runs of one condition as one: per-frame arrays joined, counts summed."""
+    out = dict(runs[0])
+    for key in ("latency", "compute", "cpu"):
+        out[key] = np.concatenate([r[key] for r in runs])
+    for key in ("dropped", "frames", "expected"):
+        out[key] = sum(r[key] for r in runs)
+    out["cpu_frame"] = (
+        float(np.median([r["cpu_frame"][0] for r in runs])),
+        float(max(r["cpu_frame"][1] for r in runs)),
+    )
+    out["polled"] = {k: sum(r["polled"][k] for r in runs) for k in ("state", "frame")}
+    for key in ("view_frames_served", "view_drops"):
+        vals = [r[key] for r in runs]
+        out[key] = None if None in vals else sum(vals)
+    steal = [r["steal_pct"] for r in runs]
+    out["steal_pct"] = None if None in steal else float(np.mean(steal))
+    return out
+
+
+def _view_rows(duration: float, pairs: int = 3) -> tuple[list[dict], dict]:
+    """Without and with the view, ``pairs`` runs of each of ``duration / pairs`` s,
+    alternated (the host's speed drifts over minutes: both conditions see the same drift)."""
+    parts: dict[str, list] = {"without": [], "with view": []}
+    for _ in range(pairs):
+        for name in parts:
+            parts[name].append(_timed_run(duration / pairs, name == "with view"))
+    runs = {name: _pooled(rs) for name, rs in parts.items()}
     rows, details = [], {}
     for name, r in runs.items():
         label = "without view" if name == "without" else name
         u50, u99 = np.percentile(r["cpu"], [50, 99])
         p99 = float(np.percentile(r["latency"], 99))
-        note = f"{r['kind']} board, {r['frames']} of {r['expected']} frames in {duration:g} s"
+        note = (
+            f"{r['kind']} board, {r['frames']} of {r['expected']} frames in {pairs} runs of "
+            f"{duration / pairs:.3g} s alternated with the other condition; link round trip "
+            f"(latency − compute) p99 {np.percentile(r['latency'] - r['compute'], 99):.2f} ms; "
+            f"CPU time stolen by the hypervisor {_pct(r['steal_pct'])}"
+        )
         if r["polled"]["frame"]:
             note += (
                 f"; page polled {r['polled']['frame']} frames, {r['polled']['state']} states; "
@@ -131,8 +168,13 @@ def _view_rows(duration: float) -> tuple[list[dict], dict]:
             "polled": r["polled"],
             "view_frames_served": r["view_frames_served"],
             "view_drops": r["view_drops"],
+            "steal_pct": r["steal_pct"],
         }
     return rows, details
+
+
+def _pct(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.1f} %"
 
 
 def run(quick: bool) -> dict:
@@ -177,7 +219,9 @@ def run(quick: bool) -> dict:
             "unit": "ms",
             "target": "<= 5",
             "ok": bool(p99 <= 5.0),
-            "note": "includes the firmware's ACK",
+            "note": "includes the firmware's ACK: link round trip (latency − compute) p50 "
+            f"{np.percentile(lat - comp, 50):.2f} / p99 {np.percentile(lat - comp, 99):.2f} ms; "
+            f"CPU time stolen by the hypervisor during the run {_pct(r['steal_pct'])}",
         },
         {
             "metric": "compute p50 (arrival → SET handed to the link)",
