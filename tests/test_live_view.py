@@ -264,3 +264,39 @@ def test_page_waits_for_first_frame_without_error():
         state = json.loads(_get(view.url + "state")[1])
         assert state["rows"] == 0 and state["history"]["t_s"] == []
         time.sleep(0.05)
+
+
+def test_a_request_is_served_right_after_the_next_row():
+    """/state and /frame.jpg wait for the loop's next row (its frame's SET done) and are
+    answered then, in the idle part of the frame period; with no rows coming (after the
+    run) they are answered anyway after ALIGN_WAIT_S."""
+    from magcarrier.rig.live_view import ALIGN_WAIT_S
+
+    frame = SimpleNamespace(image=np.full((48, 64, 3), 90, np.uint8), index=0)
+    with LiveView(0) as view:
+        view.offer_frame(frame)
+        view.offer_row(_row(0))
+        for route in ("state?since=0", "frame.jpg"):
+            got = {}
+
+            def fetch(route=route, got=got):
+                t0 = time.perf_counter()
+                got["code"] = _get(view.url + route)[0]
+                got["done"] = time.perf_counter()
+                got["t0"] = t0
+
+            th = threading.Thread(target=fetch)
+            th.start()
+            end = time.monotonic() + 5  # until the server's thread waits for the row
+            while not view._new_row._waiters and time.monotonic() < end:
+                time.sleep(0.001)
+            assert view._new_row._waiters and "done" not in got  # no answer before the row
+            offered = time.perf_counter()
+            view.offer_row(_row(1 + len(route)))
+            th.join(5)
+            assert got["code"] == 200 and got["done"] >= offered
+            assert got["done"] - offered < ALIGN_WAIT_S  # served on the row, not the timeout
+        t0 = time.perf_counter()  # no rows coming: served after the bounded wait
+        assert _get(view.url + "state?since=0")[0] == 200
+        assert time.perf_counter() - t0 >= ALIGN_WAIT_S * 0.9
+        assert not view.wait_for_row(0.01)

@@ -18,8 +18,8 @@ are plotly.js served from the ``plotly`` Python package's own bundled
 *Not slowing the loop.* The control thread only hands over references
 (:meth:`LiveView.offer_frame` through :class:`ViewedCamera`, :meth:`LiveView.offer_row`
 through the loop's existing ``on_status`` callback): one attribute store (a one-slot
-handoff, the newest frame replaces the one before) and one ``deque.append`` of the
-row, no lock, no copy, no conversion. Everything else happens in the server's threads
+handoff, the newest frame replaces the one before), one ``deque.append`` of the
+row and a notify of the server threads waiting for it, no copy, no conversion. Everything else happens in the server's threads
 when the browser asks: the plot history is converted from the rows there (only the
 rows new since the last request), ``/state?since=N`` sends only the rows the page does
 not have yet, and drawing and JPEG encoding (``cv2``, which releases the GIL) work on
@@ -29,6 +29,19 @@ afterwards (the loop makes a new row per frame and never writes into a frame).
 While a view is open the interpreter's thread switch interval is lowered to
 :data:`SWITCH_INTERVAL_S`, so that the control thread waits at most that long for
 the GIL while a server thread runs Python code (restored by :meth:`LiveView.close`).
+
+*After the SET, not during it.* A request for the frame or the state waits (at most
+:data:`ALIGN_WAIT_S`) for the next row the loop offers, which the loop does after that
+frame's SET was acknowledged, and is then served at once: the drawing, the JPEG
+encoding, the JSON and the browser's own work on the reply fall in the idle part of the
+frame period instead of wherever the page's timers put them, so they do not compete
+with the loop and the board for the machine's cores between a frame's arrival and its
+SET. (An A/B on the simulated rig, 2 cores, four alternated 15 s runs per mode, page
+polled as in ``tests/bench/bench_rig.py``: with the view, the link's round-trip p99 was
+2.7 ms unaligned and 1.7 ms aligned, 2.3 ms with no view; the loop latency p99 5.6 and
+4.3 ms, 4.9 ms with no view.) The loop's side is one uncontended lock and a notify per
+frame. After the run, when no rows come, a
+request waits the full :data:`ALIGN_WAIT_S` and is served anyway.
 """
 
 from __future__ import annotations
@@ -52,6 +65,7 @@ from numpy.typing import NDArray
 from magcarrier.validation import ParameterError, require_int
 
 __all__ = [
+    "ALIGN_WAIT_S",
     "SWITCH_INTERVAL_S",
     "LiveView",
     "ViewedCamera",
@@ -68,6 +82,9 @@ _FPS_ROWS = 60
 
 SWITCH_INTERVAL_S = 5e-4
 """Thread switch interval while a view is open, s (CPython's default is 5 ms)."""
+
+ALIGN_WAIT_S = 0.1
+"""Longest a frame or state request waits for the next row (the loop's SET done), s."""
 
 _SINCE = re.compile("[0-9]{1,18}")
 """What ``/state?since=`` accepts: a row count in ASCII digits (anything else is a 400)."""
@@ -149,6 +166,7 @@ class LiveView:
         self._slot: tuple[int, Any] = (0, None)  # (frames offered, the newest frame)
         self._row: Mapping[str, Any] | None = None
         self._rows = 0
+        self._new_row = threading.Condition()  # notified after each row (after its SET)
         self._recent: deque[tuple[int, Mapping[str, Any]]] = deque(maxlen=_HISTORY)
         # view threads only, under their lock
         self._lock = threading.Lock()
@@ -195,6 +213,8 @@ class LiveView:
         self._recent.append((self._rows, row))
         self._row = row
         self._rows += 1
+        with self._new_row:  # the requests waiting for it are served now, in the idle time
+            self._new_row.notify_all()
         if self.stop_requested.is_set():
             raise KeyboardInterrupt("stop pressed in the live view")
 
@@ -228,6 +248,23 @@ class LiveView:
             self._outcome = outcome
 
     # -- server side ---------------------------------------------------------------------
+    def wait_for_row(self, timeout_s: float = ALIGN_WAIT_S) -> bool:
+        """Block (a server thread) until the loop offers its next row, at most ``timeout_s``.
+
+        Parameters
+        ----------
+        timeout_s : float
+            Longest wait, s (>= 0).
+
+        Returns
+        -------
+        bool
+            True if a row came (its frame's SET is done), False on timeout.
+        """
+        n0 = self._rows
+        with self._new_row:
+            return self._new_row.wait_for(lambda: self._rows != n0, timeout=timeout_s)
+
     def _history(self) -> tuple[NDArray[np.float64], int]:
         """The plot history (oldest first, at most :data:`_HISTORY` rows, in :data:`_COLS`
         units) and the number of rows it ends at; converts only the rows new since the last
@@ -389,9 +426,11 @@ class LiveView:
                     if _SINCE.fullmatch(since) is None:  # not "²", "-1", "1e3", 5000 digits
                         self._send(400, b"since: a row count (1 to 18 ASCII digits)", "text/plain")
                         return
+                    view.wait_for_row()
                     body = json.dumps(view.state(int(since)), allow_nan=False).encode()
                     self._send(200, body, "application/json")
                 elif route == "/frame.jpg":
+                    view.wait_for_row()
                     jpg = view.jpeg()
                     if jpg is None:
                         self._send(204, b"", "image/jpeg")
