@@ -270,3 +270,25 @@ def test_a_calibration_run_that_does_not_reach_names_its_outcome(monkeypatch, tm
     truth = rc.draw_truth(TINY, 0)
     with pytest.raises(rc.StudyRunError, match=r"ended 'aborted' after \d+ frames.*no reply"):
         rc.calibrate_sim(truth, TINY.protocol, seed=0, board="standin", root=str(tmp_path))
+
+
+def test_worst_coil_pass_probability_against_a_direct_count():
+    """P(all 4 coils hold their truth in >= 90 % of n trials) for exact 2σ intervals,
+    against the binomial sum written out, and by Monte Carlo."""
+    from math import ceil, comb
+
+    p = rc.TWO_SE_COVERAGE
+    for n in (1, 10, 20, 50):
+        need = ceil(0.9 * n)
+        one = sum(comb(n, k) * p**k * (1 - p) ** (n - k) for k in range(need, n + 1))
+        assert rc.worst_coil_pass_probability(n) == pytest.approx(one**4, rel=1e-12)
+    rng = np.random.default_rng(0)
+    inside = rng.random((20_000, 20, 4)) < p  # 20,000 studies of 20 trials × 4 coils
+    mc = np.mean(np.all(inside.sum(axis=1) >= 18, axis=1))
+    assert mc == pytest.approx(rc.worst_coil_pass_probability(20), abs=0.01)
+    assert rc.worst_coil_pass_probability(20) == pytest.approx(0.78, abs=0.005)
+    for bad in (0, 2.5):
+        with pytest.raises(ValueError, match="n_trials"):
+            rc.worst_coil_pass_probability(bad)
+    with pytest.raises(ValueError, match="coils"):
+        rc.worst_coil_pass_probability(20, coils=0)

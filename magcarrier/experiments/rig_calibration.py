@@ -53,6 +53,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "ALL_FOUR_2SE_COVERAGE",
     "CLOSED_LOOP_PATH",
+    "COIL_TARGET_FRACTION",
     "LOCKSTEP",
     "REPRODUCE_RTOL",
     "TWO_SE_COVERAGE",
@@ -73,6 +74,7 @@ __all__ = [
     "summary",
     "tables",
     "to_record",
+    "worst_coil_pass_probability",
 ]
 
 LOCKSTEP = {"realtime": False, "watchdog_timeout_s": 5.0, "link_timeout_s": 2.0}
@@ -112,6 +114,34 @@ ALL_FOUR_2SE_COVERAGE = TWO_SE_COVERAGE**4
 """Probability that four independent exact 2σ intervals all hold their truth,
 (2Φ(2) − 1)⁴ = 0.830 (the 2σ condition alone: also asking each factor to be within the
 tolerance can only lower it)."""
+
+COIL_TARGET_FRACTION = 0.9
+"""Issue 14's target: each coil's factor within the tolerance and inside its 2σ interval
+in at least this fraction of the trials."""
+
+
+def worst_coil_pass_probability(n_trials: int, coils: int = 4) -> float:
+    """Chance that every coil meets :data:`COIL_TARGET_FRACTION` of ``n_trials`` trials
+    when its 2σ intervals are exact (each holds its truth with :data:`TWO_SE_COVERAGE`,
+    independently; the tolerance condition ignored, it can only lower the chance).
+
+    Parameters
+    ----------
+    n_trials : int
+        Trials, >= 1.
+    coils : int
+        Coils, >= 1.
+
+    Returns
+    -------
+    float
+        ``P(Bin(n, 0.954) >= ceil(0.9 n))`` to the power ``coils``, in [0, 1].
+    """
+    require_int("n_trials", n_trials, minimum=1)
+    require_int("coils", coils, minimum=1)
+    need = int(np.ceil(COIL_TARGET_FRACTION * n_trials - 1e-9))
+    return float(stats.binom.sf(need - 1, n_trials, TWO_SE_COVERAGE) ** coils)
+
 
 REPRODUCE_RTOL = 1e-9
 """Largest relative difference of trial 0's fitted factors, re-run against the record,
@@ -748,7 +778,9 @@ def section(result: Result) -> tuple[list[Row], str]:
     tol = f"{p.tolerance * 100:g} %"
     rows = [
         Row("issue 14", f"trials with the coil's factor within {tol} and inside 2σ (worst coil)",
-            "≥ 90 %", f"{s['coil_ok_fraction_min']:.0%}", "", f"{s['trials']} unseen plants"),
+            f"≥ {COIL_TARGET_FRACTION:.0%}", f"{s['coil_ok_fraction_min']:.0%}", "",
+            f"{s['trials']} unseen plants; exact 2σ intervals pass this with probability "
+            f"{worst_coil_pass_probability(s['trials']):.0%} at {s['trials']} trials"),
         Row("issue 14", f"trials with all four coils within {tol} and inside 2σ", None,
             f"{s['trials_ok_fraction']:.0%}", "",
             f"≈ {ALL_FOUR_2SE_COVERAGE:.0%} expected from exact 2σ intervals alone "

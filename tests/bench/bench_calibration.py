@@ -39,8 +39,9 @@ def run(quick: bool) -> dict:
             "value": s["coil_ok_fraction_min"] * 100,
             "unit": "%",
             "target": ">= 90",
-            "ok": s["coil_ok_fraction_min"] >= 0.9,
-            "note": note,
+            "ok": s["coil_ok_fraction_min"] >= rc.COIL_TARGET_FRACTION,
+            "note": f"{note}; exact 2σ intervals pass this with probability "
+            f"{rc.worst_coil_pass_probability(s['trials']):.0%} at {s['trials']} trials",
         },
         {
             "metric": "trials with all four coils within 5 % and inside 2σ",
