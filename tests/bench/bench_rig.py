@@ -15,9 +15,10 @@ The live view (:mod:`magcarrier.rig.live_view`) must not slow the loop: the same
 real-time run without and with the view, 60 s of each (``quick``: 10 s) in three runs per
 condition, alternated so that both see the host's drift (this project's machines are
 virtual CPUs whose speed moves over minutes; each row says how much CPU time the
-hypervisor stole meanwhile, :mod:`tests.bench.host`), the view polled like its page does (``/state?since=N`` at 5 Hz and the
-frame at 10 Hz) by a client in another process, as a browser is; CPU per frame, latency
-p99 and dropped frames of both, against the same targets.
+hypervisor stole meanwhile, :mod:`tests.bench.host`), the view polled like its page
+does (``/state?since=N`` at 5 Hz and the frame at 10 Hz) by a client in another
+process, as a browser is; CPU per frame, latency p99 and dropped frames of both, against
+the same targets.
 """
 
 from __future__ import annotations
