@@ -32,12 +32,13 @@ class StatusLink(FakeLink):
         self.queue = []
         self.polls = 0
         self.seen_before_reset = threading.Event()
+        self.no_poll_before_reset = False  # set (not raised: the loop would catch it)
 
     def set_duties(self, duties):
         if self.reset_at is not None and self.sets < self.reset_at:
             time.sleep(2e-3)
-            if self.sets + 1 == self.reset_at:
-                assert self.seen_before_reset.wait(10.0), "no STATUS poll before the reset"
+            if self.sets + 1 == self.reset_at and not self.seen_before_reset.wait(10.0):
+                self.no_poll_before_reset = True
         super().set_duties(duties)
         reset = self.reset_at is not None and self.sets >= self.reset_at
         self.uptime += 1e-5 if reset else 0.02
@@ -50,10 +51,9 @@ class StatusLink(FakeLink):
 
     def status(self, *, retries=None):
         self.polls += 1
-        if self.reset_at is not None and 1 <= self.sets < self.reset_at:
-            self.seen_before_reset.set()
         self.retries_asked = retries
-        return SimpleNamespace(
+        before_reset = self.reset_at is not None and 1 <= self.sets < self.reset_at
+        st = SimpleNamespace(
             uptime_s=self.uptime,
             watchdog_trips=self.trips,
             bad_frames=0,
@@ -61,6 +61,9 @@ class StatusLink(FakeLink):
             reset_cause=1,
             watchdog_timeout_s=0.2,
         )
+        if before_reset:  # only once this status holds the uptime before the reset
+            self.seen_before_reset.set()
+        return st
 
     def drain_events(self):
         out, self.queue = self.queue, []
@@ -96,6 +99,7 @@ def test_a_watchdog_trip_is_recorded_and_spoils_reached(tmp_path):
 def test_a_firmware_reset_is_recorded(tmp_path):
     link = StatusLink(reset_at=12)
     res = _build(tmp_path, link=link, config=CFG)[0].run()
+    assert not link.no_poll_before_reset, "no STATUS poll before the reset within 10 s"
     ds = load(res.path)
     assert ds.event_counts().get("firmware_reset") == 1 and res.outcome == "reached_with_faults"
     (e,) = [e for e in ds.events if e["kind"] == "firmware_reset"]

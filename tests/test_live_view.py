@@ -268,35 +268,51 @@ def test_page_waits_for_first_frame_without_error():
 
 def test_a_request_is_served_right_after_the_next_row():
     """/state and /frame.jpg wait for the loop's next row (its frame's SET done) and are
-    answered then, in the idle part of the frame period; with no rows coming (after the
-    run) they are answered anyway after ALIGN_WAIT_S."""
-    from magcarrier.rig.live_view import ALIGN_WAIT_S
-
+    answered on it, in the idle part of the frame period; with no rows coming they are
+    answered after ``align_wait_s``, and at once after ``finish``."""
     frame = SimpleNamespace(image=np.full((48, 64, 3), 90, np.uint8), index=0)
-    with LiveView(0) as view:
+    with LiveView(0, align_wait_s=5.0) as view:
+        waiting = threading.Event()
+        real_wait = view.wait_for_row
+
+        def wait_for_row(timeout_s=None):
+            waiting.set()
+            return real_wait(timeout_s)
+
+        view.wait_for_row = wait_for_row
         view.offer_frame(frame)
         view.offer_row(_row(0))
-        for route in ("state?since=0", "frame.jpg"):
+        for k, route in enumerate(("state?since=0", "frame.jpg")):
             got = {}
 
             def fetch(route=route, got=got):
-                t0 = time.perf_counter()
                 got["code"] = _get(view.url + route)[0]
                 got["done"] = time.perf_counter()
-                got["t0"] = t0
 
+            waiting.clear()
             th = threading.Thread(target=fetch)
             th.start()
-            end = time.monotonic() + 5  # until the server's thread waits for the row
-            while not view._new_row._waiters and time.monotonic() < end:
-                time.sleep(0.001)
-            assert view._new_row._waiters and "done" not in got  # no answer before the row
+            assert waiting.wait(5)
+            time.sleep(0.05)  # the handler is in (or about to enter) its 5 s wait
+            assert "done" not in got  # no answer before a row
             offered = time.perf_counter()
-            view.offer_row(_row(1 + len(route)))
-            th.join(5)
+            for j in range(10):  # a row every 0.2 s (a later one if it began waiting late)
+                view.offer_row(_row(10 * k + j + 1))
+                th.join(0.2)
+                if not th.is_alive():
+                    break
+            th.join(10)
             assert got["code"] == 200 and got["done"] >= offered
-            assert got["done"] - offered < ALIGN_WAIT_S  # served on the row, not the timeout
-        t0 = time.perf_counter()  # no rows coming: served after the bounded wait
-        assert _get(view.url + "state?since=0")[0] == 200
-        assert time.perf_counter() - t0 >= ALIGN_WAIT_S * 0.9
-        assert not view.wait_for_row(0.01)
+            assert got["done"] - offered < 2.5  # on a row, far sooner than the 5 s wait
+        assert not view.wait_for_row(0.01)  # no row within 10 ms
+        view.finish("reached")
+        t0 = time.perf_counter()
+        assert not view.wait_for_row(5.0)  # finished: no rows will come, no wait
+        assert time.perf_counter() - t0 < 1.0
+    for bad in (-1.0, 11.0, float("nan")):
+        with pytest.raises(ValueError, match="align_wait_s"):
+            LiveView(0, align_wait_s=bad)
+    with LiveView(0, align_wait_s=0.0) as view:  # 0: serve at once, not aligned
+        assert not view.wait_for_row()
+        with pytest.raises(ValueError, match="timeout_s"):
+            view.wait_for_row(-1.0)

@@ -124,11 +124,10 @@ def test_per_coil_distribution_and_verdicts_are_computed():
     assert "7 of 8 coil factors are within 5%" in notes
     assert "σ are too small" in notes  # z spread ≫ 1 here
     assert "lowers ISE" in notes and "does not change significantly SSE" in notes
-    # why not, from the paired differences [0, -0.3, +0.3] µm: sd 0.3, mean 0
-    assert "paired SSE differences range from +0 to +0.3 µm" not in notes
-    assert "paired SSE differences range from -0.3 to +0.3 µm" in notes
-    assert "(standard deviation 0.3 µm), while their mean is 0" in notes
-    assert "paired ISE differences" not in notes  # ISE is resolved: no excuse for it
+    # why not, from the verdict's own statistic: per-seed relative changes 0, -10, +10 %
+    assert "Per seed, the SSE change ranges from -10 to +10 % (standard deviation 10 %" in notes
+    assert "seeds (here" not in notes  # a zero mean change: no seed count to resolve it
+    assert "the ISE change ranges" not in notes  # ISE is resolved: no excuse for it
     assert "calibrated 2 reached, 1 timeout" in notes
     coils = rc.tables(res)["rig_calibration_coils"]
     assert list(coils["coil"]) == ["+x", "-x", "+y", "-y"]
@@ -292,3 +291,39 @@ def test_worst_coil_pass_probability_against_a_direct_count():
             rc.worst_coil_pass_probability(bad)
     with pytest.raises(ValueError, match="coils"):
         rc.worst_coil_pass_probability(20, coils=0)
+
+
+def test_why_unresolved_uses_the_verdicts_relative_change_and_counts_seeds():
+    """The explanation is on (b − a)/a per seed, as the verdict's interval; the seed count
+    is where 1.96·sd/√n falls below |mean|."""
+    from scipy import stats
+
+    unc = np.array([2.0, 4.0, 1.0, 5.0])
+    cal = np.array([2.1, 3.6, 1.05, 5.5])  # +5, -10, +5, +10 %: mean +2.5, absolute mean +0.0625
+    text = rc._why_unresolved({"uncalibrated": unc, "calibrated": cal}, "SSE")
+    rel = (cal - unc) / unc * 100
+    sd = rel.std(ddof=1)
+    need = int(np.ceil((stats.norm.ppf(0.975) * sd / rel.mean()) ** 2))
+    assert "ranges from -10 to +10 %" in text and f"mean {rel.mean():+.3g} %" in text
+    assert f"about {need} seeds (here 4)" in text and f"{sd / rel.mean():.2g}× the mean" in text
+    assert rc._why_unresolved({"uncalibrated": unc[:1], "calibrated": cal[:1]}, "SSE") == ""
+
+
+def test_a_study_run_error_places_events_before_the_first_frame(monkeypatch):
+    """Events recorded before the run (a failed first STATUS) have no frame: the message
+    says so instead of failing on int(None)."""
+    ds = SimpleNamespace(
+        events=[
+            {"kind": "link_error", "frame_index": None, "detail": "STATUS before the run failed"},
+            {"kind": "retry", "frame_index": 4.0, "detail": "SET: attempt 2 of 3"},
+        ]
+    )
+    monkeypatch.setattr(rc, "load", lambda path: ds)
+    res = SimpleNamespace(outcome="aborted", frames=5, error=None, path="/nowhere")
+    with pytest.raises(rc.StudyRunError) as err:
+        rc._require_reached(res, "calibration run (seed 1)")
+    msg = str(err.value)
+    assert "link_error before the first frame: STATUS before the run failed" in msg
+    assert "retry at frame 4: SET: attempt 2 of 3" in msg and "ended 'aborted' after 5" in msg
+    assert rc._event_place({"frame_index": float("nan")}) == "before the first frame"
+    rc._require_reached(SimpleNamespace(outcome="reached"), "x")  # reached: nothing raised

@@ -18,6 +18,7 @@ from functools import cache
 import numpy as np
 import pytest
 
+from magcarrier.experiments.rig_calibration import LOCKSTEP
 from magcarrier.physics.particle import Particle
 from magcarrier.planning.scene import Scene
 from magcarrier.rig.dataset import RUN_COLUMNS, Recorder, load
@@ -26,7 +27,7 @@ from magcarrier.rig.session import plan_reference, rig_controller
 from magcarrier.rig.simulated_rig import SimRig, open_board, simavr_available
 
 SPEED = 300e-6  # m/s
-STALL_PROOF = {"watchdog_timeout_s": 2.0, "link_timeout_s": 0.5}
+STALL_PROOF = {k: v for k, v in LOCKSTEP.items() if k != "realtime"}
 """For tests of something else than the watchdog: a loaded machine can stall the lockstep
 host past the firmware's 200 ms, which trips it and spoils a clean 'reached'."""
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")

@@ -81,8 +81,19 @@ LOCKSTEP = {"realtime": False, "watchdog_timeout_s": 5.0, "link_timeout_s": 2.0}
 """Simulated-rig options of the study: lockstep, with the firmware's watchdog at its
 protocol maximum (5 s) and the link's timeout long enough that a loaded machine's stalls
 do not trip them (results independent of machine load;
-:class:`~magcarrier.rig.simulated_rig.SimRigOptions`). A run that still ends otherwise
-than ``"reached"`` raises :class:`StudyRunError` naming its outcome and events."""
+:class:`~magcarrier.rig.simulated_rig.SimRigOptions`). A *calibration* run that still
+ends otherwise than ``"reached"`` raises :class:`StudyRunError` naming its outcome and
+events (:func:`calibrate_sim`); a closed-loop run's outcome is returned and reported
+(:func:`closed_loop_run`: ``timeout`` is a legitimate result of a mismatched plant)."""
+
+
+def _event_place(event: dict[str, Any]) -> str:
+    """Where an event of a dataset happened: ``at frame N``, or before the first frame
+    (events recorded before the run, e.g. a failed first STATUS, have no frame)."""
+    k = event.get("frame_index")
+    if k is None or (isinstance(k, float) and not np.isfinite(k)):
+        return "before the first frame"
+    return f"at frame {int(k)}"
 
 
 class StudyRunError(RuntimeError):
@@ -96,10 +107,7 @@ def _require_reached(res: Any, what: str) -> None:
         return
     ds = load(res.path)
     tail = (
-        "; ".join(
-            f"{e['kind']} at frame {int(e['frame_index'])}: {e['detail']}" for e in ds.events[-5:]
-        )
-        or "none"
+        "; ".join(f"{e['kind']} {_event_place(e)}: {e['detail']}" for e in ds.events[-5:]) or "none"
     )
     raise StudyRunError(
         f"{what} ended {res.outcome!r} after {res.frames} frames "
@@ -699,12 +707,17 @@ def obtain(params: Params, record: str | Path | None = "bench", **run_kw: Any) -
     return res
 
 
+def _rel_change(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per-pair relative change (b − a)/a, %: the statistic of :func:`_paired`."""
+    return (b - a) / a * 100
+
+
 def _paired(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[float, float, float]:
     """Mean relative change (b − a)/a in % with its 95 % Student-t interval over the pairs
     (:func:`magcarrier.sweep.summary.mean_ci`: ``(mean, lo, hi)``, NaN interval for < 2)."""
     from magcarrier.sweep.summary import mean_ci
 
-    return mean_ci((b - a) / a * 100)
+    return mean_ci(_rel_change(a, b))
 
 
 def summary(result: Result) -> dict[str, Any]:
@@ -779,8 +792,9 @@ def section(result: Result) -> tuple[list[Row], str]:
     rows = [
         Row("issue 14", f"trials with the coil's factor within {tol} and inside 2σ (worst coil)",
             f"≥ {COIL_TARGET_FRACTION:.0%}", f"{s['coil_ok_fraction_min']:.0%}", "",
-            f"{s['trials']} unseen plants; exact 2σ intervals pass this with probability "
-            f"{worst_coil_pass_probability(s['trials']):.0%} at {s['trials']} trials"),
+            f"{s['trials']} unseen plants; exact 2σ intervals, the coils independent, pass "
+            f"this with probability {worst_coil_pass_probability(s['trials']):.0%} at "
+            f"{s['trials']} trials"),
         Row("issue 14", f"trials with all four coils within {tol} and inside 2σ", None,
             f"{s['trials_ok_fraction']:.0%}", "",
             f"≈ {ALL_FOUR_2SE_COVERAGE:.0%} expected from exact 2σ intervals alone "
@@ -861,10 +875,10 @@ def section(result: Result) -> tuple[list[Row], str]:
             f"the calibration {_verdict(s, 'ise')} ISE and {_verdict(s, 'sse')} SSE "
             f"(paired seeds; run outcomes {_outcomes(result)})."
             + "".join(
-                _why_unresolved(d, label, unit)
-                for name, label, unit, d in (
-                    ("ise", "ISE", "mm²·s", result.ise_mm2s),
-                    ("sse", "SSE", "µm", result.sse_um),
+                _why_unresolved(d, label)
+                for name, label, d in (
+                    ("ise", "ISE", result.ise_mm2s),
+                    ("sse", "SSE", result.sse_um),
                 )
                 if _verdict(s, name) == NOT_RESOLVED
             )
@@ -888,32 +902,30 @@ def _verdict(s: dict[str, Any], name: str) -> str:
     return NOT_RESOLVED
 
 
-def _why_unresolved(d: dict[str, NDArray[np.float64]], label: str, unit: str) -> str:
+def _why_unresolved(d: dict[str, NDArray[np.float64]], label: str) -> str:
     """Why a paired change is not resolved, from the arms ``d`` (``uncalibrated``,
-    ``calibrated``, per seed, in ``unit``): how far the paired differences spread
-    against their mean."""
-    diff = d["calibrated"] - d["uncalibrated"]
-    if diff.size < 2:
+    ``calibrated``, per seed): the per-seed relative changes (the statistic of the verdict,
+    :func:`_rel_change`, %) spread against their mean, and the seeds a 95 % interval that
+    narrow would need."""
+    rel = _rel_change(d["uncalibrated"], d["calibrated"])
+    n = rel.size
+    if n < 2:
         return ""
-    mean, sd = float(diff.mean()), float(diff.std(ddof=1))
-    spread = (
-        f"{sd / abs(mean):.0f}× the size of their mean ({mean:+.3g} {unit})"
-        if abs(mean) > 0
-        else "while their mean is 0"
+    mean, sd = float(rel.mean()), float(rel.std(ddof=1))
+    out = (
+        f" Per seed, the {label} change ranges from {rel.min():+.3g} to {rel.max():+.3g} % "
+        f"(standard deviation {sd:.3g} %, mean {mean:+.3g} %)"
     )
-    return (
-        f" The paired {label} differences range from {diff.min():+.3g} to {diff.max():+.3g} "
-        f"{unit} across the seeds (standard deviation {sd:.3g} {unit}), {spread}: each "
-        f"seed's own noise (Brownian motion, measurement noise) sets the {label} more than "
-        "the plant model does"
-        + (
-            "; at the goal the loop's integral action removes a constant force mismatch "
-            "with or without the calibration, so a better model has little left to improve "
-            "there."
-            if label == "SSE"
-            else "."
+    if sd > 0 and abs(mean) > 1e-9 * sd:  # a mean at rounding level is 0
+        need = int(np.ceil((stats.norm.ppf(0.975) * sd / abs(mean)) ** 2))
+        out += (
+            f": the seed-to-seed spread is {sd / abs(mean):.2g}× the mean change, and a 95 % "
+            f"interval would exclude 0 for a change of that size only with about {need} "
+            f"seeds (here {n})."
         )
-    )
+    else:
+        out += "."
+    return out
 
 
 def _outcomes(result: Result) -> str:

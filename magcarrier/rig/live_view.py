@@ -36,12 +36,13 @@ frame's SET was acknowledged, and is then served at once: the drawing, the JPEG
 encoding, the JSON and the browser's own work on the reply fall in the idle part of the
 frame period instead of wherever the page's timers put them, so they do not compete
 with the loop and the board for the machine's cores between a frame's arrival and its
-SET. (An A/B on the simulated rig, 2 cores, four alternated 15 s runs per mode, page
-polled as in ``tests/bench/bench_rig.py``: with the view, the link's round-trip p99 was
-2.7 ms unaligned and 1.7 ms aligned, 2.3 ms with no view; the loop latency p99 5.6 and
-4.3 ms, 4.9 ms with no view.) The loop's side is one uncontended lock and a notify per
-frame. After the run, when no rows come, a
-request waits the full :data:`ALIGN_WAIT_S` and is served anyway.
+SET. (A/B on the simulated rig, 2 cores, four alternated 15 s runs per mode, the page's
+request rate equal in both, pooled: the link's round-trip p99 with the view was 7.2 ms
+unaligned and 5.9 ms aligned, at 4-22 % of the CPU time stolen by the hypervisor; the
+host's noise is of the size of the effect, so read it as a direction.) The loop's side
+is one uncontended lock and a notify per frame. When no rows come, a request waits at
+most :data:`ALIGN_WAIT_S` (``LiveView(align_wait_s=...)``) and is served anyway; after
+:meth:`LiveView.finish` it does not wait.
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ from urllib.parse import parse_qs
 import numpy as np
 from numpy.typing import NDArray
 
-from magcarrier.validation import ParameterError, require_int
+from magcarrier.validation import ParameterError, require_in_range, require_int
 
 __all__ = [
     "ALIGN_WAIT_S",
@@ -143,6 +144,9 @@ class LiveView:
         Circular obstacles of the scene, m.
     title : str
         Page title.
+    align_wait_s : float
+        Longest time a frame or state request waits for the loop's next row, s, in
+        [0, 10] (default :data:`ALIGN_WAIT_S`; 0: serve at once, not aligned).
     """
 
     def __init__(
@@ -154,9 +158,11 @@ class LiveView:
         path: Any = None,
         obstacles: Any = (),
         title: str = "magcarrier rig",
+        align_wait_s: float = ALIGN_WAIT_S,
     ) -> None:
         if port != 0:
             require_int("port", port, minimum=1024, maximum=65535)
+        self.align_wait_s = require_in_range("align_wait_s", align_wait_s, 0.0, 10.0)
         self.host, self.title = host, title
         self.to_pixels = to_pixels
         self.path = None if path is None else np.asarray(path, dtype=float).reshape(-1, 2)
@@ -248,22 +254,27 @@ class LiveView:
             self._outcome = outcome
 
     # -- server side ---------------------------------------------------------------------
-    def wait_for_row(self, timeout_s: float = ALIGN_WAIT_S) -> bool:
+    def wait_for_row(self, timeout_s: float | None = None) -> bool:
         """Block (a server thread) until the loop offers its next row, at most ``timeout_s``.
 
         Parameters
         ----------
-        timeout_s : float
-            Longest wait, s (>= 0).
+        timeout_s : float, optional
+            Longest wait, s, in [0, 10] (default :attr:`align_wait_s`).
 
         Returns
         -------
         bool
-            True if a row came (its frame's SET is done), False on timeout.
+            True if a row came (its frame's SET is done); False on timeout, at once
+            once the run has finished (:meth:`finish`: no rows will come).
         """
+        t = self.align_wait_s if timeout_s is None else timeout_s
+        t = require_in_range("timeout_s", t, 0.0, 10.0)
+        if self._outcome is not None or t == 0:
+            return False
         n0 = self._rows
         with self._new_row:
-            return self._new_row.wait_for(lambda: self._rows != n0, timeout=timeout_s)
+            return self._new_row.wait_for(lambda: self._rows != n0, timeout=t)
 
     def _history(self) -> tuple[NDArray[np.float64], int]:
         """The plot history (oldest first, at most :data:`_HISTORY` rows, in :data:`_COLS`

@@ -38,9 +38,10 @@ def run(quick: bool) -> dict:
             "metric": "trials with the coil's factor within 5 % and inside 2σ (worst coil)",
             "value": s["coil_ok_fraction_min"] * 100,
             "unit": "%",
-            "target": ">= 90",
+            "target": f">= {rc.COIL_TARGET_FRACTION * 100:g}",
             "ok": s["coil_ok_fraction_min"] >= rc.COIL_TARGET_FRACTION,
-            "note": f"{note}; exact 2σ intervals pass this with probability "
+            "note": f"{note}; exact 2σ intervals, the coils independent, pass this with "
+            "probability "
             f"{rc.worst_coil_pass_probability(s['trials']):.0%} at {s['trials']} trials",
         },
         {

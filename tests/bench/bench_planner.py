@@ -159,8 +159,9 @@ def run(quick: bool) -> dict:
     paper = Scene.load(scene_path("paper"))
     params = APFParams()
     plan(paper, params)  # warm-up
-    # the plans in blocks 0.5 s apart: a burst of the host's noise (other guests on the
-    # VM's CPUs, tenths of a second long) moves one block's median, not the run's
+    # the plans in blocks 0.5 s apart, so that a burst of the host's noise (other guests
+    # on the VM's CPUs, tenths of a second long) covers a part of the sample, not all of
+    # it; the row's value is the median of all plans, the note gives the blocks' medians
     blocks, per_block = (2, 5) if quick else (5, 20)
     reps = blocks * per_block
     times, cpu = [], []

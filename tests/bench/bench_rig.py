@@ -36,7 +36,8 @@ from tests.bench.host import HostWatch
 _CLIENT = """
 import json, sys, time, urllib.request
 url, frames, states, have, k = sys.argv[1], 0, 0, 0, 0
-while True:  # the page's polling, until the server is gone
+due = time.monotonic()
+while True:  # the page's polling (its timers fire on a fixed schedule), until the server is gone
     try:
         with urllib.request.urlopen(url + "frame.jpg", timeout=5) as r:
             r.read()
@@ -48,7 +49,8 @@ while True:  # the page's polling, until the server is gone
     except OSError:
         break
     k += 1
-    time.sleep(0.1)
+    due += 0.1
+    time.sleep(max(0.0, due - time.monotonic()))
 print(json.dumps({"frame": frames, "state": states}))
 """
 
@@ -119,6 +121,7 @@ def _pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
         float(max(r["cpu_frame"][1] for r in runs)),
     )
     out["polled"] = {k: sum(r["polled"][k] for r in runs) for k in ("state", "frame")}
+    out["outcomes"] = [r["outcome"] for r in runs]
     for key in ("view_frames_served", "view_drops"):
         vals = [r[key] for r in runs]
         out[key] = None if None in vals else sum(vals)
@@ -153,8 +156,9 @@ def _view_rows(duration: float, pairs: int = 3) -> tuple[list[dict], dict]:
             )
         rows += [
             {"metric": f"loop CPU per frame p50, {label}", "value": float(u50), "unit": "ms",
-             "target": "", "ok": None, "note": f"p99 {u99:.2f} ms, whole frame p50 "
-             f"{r['cpu_frame'][0]:.2f} ms / p99 {r['cpu_frame'][1]:.2f} ms; {note}"},
+             "target": "", "ok": None, "note": f"p99 {u99:.2f} ms, whole frame: median of "
+             f"the runs' p50 {r['cpu_frame'][0]:.2f} ms, worst run's p99 "
+             f"{r['cpu_frame'][1]:.2f} ms; outcomes {', '.join(r['outcomes'])}; {note}"},
             {"metric": f"loop latency p99, {label}", "value": p99, "unit": "ms",
              "target": "<= 5", "ok": p99 <= 5.0, "note": note},
             {"metric": f"dropped frames, {label}", "value": r["dropped"], "unit": "frames",
