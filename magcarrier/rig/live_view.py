@@ -19,8 +19,8 @@ are plotly.js served from the ``plotly`` Python package's own bundled
 (:meth:`LiveView.offer_frame` through :class:`ViewedCamera`, :meth:`LiveView.offer_row`
 through the loop's existing ``on_status`` callback): one attribute store (a one-slot
 handoff, the newest frame replaces the one before), one ``deque.append`` of the
-row and a notify of the server threads waiting for it, no copy, no conversion. Everything else happens in the server's threads
-when the browser asks: the plot history is converted from the rows there (only the
+row and a notify of the server threads waiting for it, no copy, no conversion.
+Everything else happens in the server's threads when the browser asks: the plot history is converted from the rows there (only the
 rows new since the last request), ``/state?since=N`` sends only the rows the page does
 not have yet, and drawing and JPEG encoding (``cv2``, which releases the GIL) work on
 the newest frame only, so a slow browser simply gets fewer frames (the view's own
@@ -268,8 +268,11 @@ class LiveView:
             True if a row came (its frame's SET is done); False on timeout, at once
             once the run has finished (:meth:`finish`: no rows will come).
         """
-        t = self.align_wait_s if timeout_s is None else timeout_s
-        t = require_in_range("timeout_s", t, 0.0, 10.0)
+        t = (
+            self.align_wait_s
+            if timeout_s is None
+            else require_in_range("timeout_s", timeout_s, 0.0, 10.0)
+        )
         if self._outcome is not None or t == 0:
             return False
         n0 = self._rows

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from tests.bench.host import HostWatch
+from tests.bench.host import HostWatch, steal_text
 
 _CLIENT = """
 import json, sys, time, urllib.request
@@ -147,7 +147,7 @@ def _view_rows(duration: float, pairs: int = 3) -> tuple[list[dict], dict]:
             f"{r['kind']} board, {r['frames']} of {r['expected']} frames in {pairs} runs of "
             f"{duration / pairs:.3g} s alternated with the other condition; link round trip "
             f"(latency − compute) p99 {np.percentile(r['latency'] - r['compute'], 99):.2f} ms; "
-            f"CPU time stolen by the hypervisor {_pct(r['steal_pct'])}"
+            f"CPU time stolen by the hypervisor {steal_text(r['steal_pct'])}"
         )
         if r["polled"]["frame"]:
             note += (
@@ -176,10 +176,6 @@ def _view_rows(duration: float, pairs: int = 3) -> tuple[list[dict], dict]:
             "steal_pct": r["steal_pct"],
         }
     return rows, details
-
-
-def _pct(v: float | None) -> str:
-    return "n/a" if v is None else f"{v:.1f} %"
 
 
 def run(quick: bool) -> dict:
@@ -226,7 +222,7 @@ def run(quick: bool) -> dict:
             "ok": bool(p99 <= 5.0),
             "note": "includes the firmware's ACK: link round trip (latency − compute) p50 "
             f"{np.percentile(lat - comp, 50):.2f} / p99 {np.percentile(lat - comp, 99):.2f} ms; "
-            f"CPU time stolen by the hypervisor during the run {_pct(r['steal_pct'])}",
+            f"CPU time stolen by the hypervisor during the run {steal_text(r['steal_pct'])}",
         },
         {
             "metric": "compute p50 (arrival → SET handed to the link)",

@@ -53,12 +53,16 @@ class HostWatch:
         self.record.update(steal_pct=steal, load_1min_end=os.getloadavg()[0])
 
 
+def steal_text(steal_pct: float | None) -> str:
+    """A steal share as ``BENCH.md`` prints it (``"n/a"`` where unknown)."""
+    return "n/a" if steal_pct is None else f"{steal_pct:.1f} %"
+
+
 def describe(record: dict | None) -> str:
     """One line for ``BENCH.md`` from a :class:`HostWatch` record."""
     if not record:
         return "host conditions not recorded"
-    steal = record.get("steal_pct")
-    s = "n/a" if steal is None else f"{steal:.1f} %"
+    s = steal_text(record.get("steal_pct"))
     return (
         f"started {record.get('started', '?')}; CPU time stolen by the hypervisor {s}; "
         f"load average {record.get('load_1min_start', float('nan')):.2f} → "
