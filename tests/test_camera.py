@@ -114,6 +114,9 @@ def test_replay_folder_in_order(tmp_path):
     np.testing.assert_allclose([f.t for f in got], np.arange(4) / 25)
     assert [int(f.image[0, 0, 0]) for f in got] == [0, 20, 40, 60]
     assert cam.dropped == 0 and cam.info()["kind"] == "replay"
+    assert (
+        cam.info()["realtime"] is False and ReplayCamera(tmp_path, realtime=True).info()["realtime"]
+    )
 
 
 def test_replay_video_file(tmp_path):

@@ -204,6 +204,7 @@ def test_run_sim_then_replay(tmp_path, capsys):
     assert ds.meta["tracker"]["force_driven"] and ds.meta["tracker"]["delay_frames"] == 1
     code, out, _ = _run(["rig", "replay", path, "--plot", str(png)], capsys)
     assert code == 0 and "ISE x" in out and png.stat().st_size > 10_000
+    assert "(lockstep run: not a real-time latency)" in out  # --lockstep: said so
     code, _, err = _run(["rig", "replay", str(tmp_path / "nothing")], capsys)
     assert code != 0 and "no dataset" in _one_line_error(err)
 

@@ -150,9 +150,10 @@ def test_fig15_rejects_no_seeds():
 # --- Fig 13 from data (experiments.rig_tracking) -----------------------------------------
 
 
-def _synthetic_run(root, name, speed, tau, *, close=True, noise=0.0, kick=0.0, seed=0):
+def _synthetic_run(root, name, speed, tau, *, close=True, noise=0.0, kick=0.0, seed=0, camera=None):
     """A fabricated rig dataset: the planned paper path at ``speed`` followed by an exact
-    first-order lag ``tau`` (plus optional noise and a start kick), at 30 frames/s."""
+    first-order lag ``tau`` (plus optional noise and a start kick), at 30 frames/s;
+    ``camera``, if given, is its ``meta.json`` camera record."""
     from magcarrier.experiments.rig_tracking import lag_response
     from magcarrier.planning.trajectory import Trajectory
     from magcarrier.rig.dataset import Recorder
@@ -167,6 +168,8 @@ def _synthetic_run(root, name, speed, tau, *, close=True, noise=0.0, kick=0.0, s
     pos[:, 0] += kick * np.exp(-t / 0.5) * (1 - np.exp(-t / 0.1))
     meta = {"scene": scene.to_dict(), "reference": {"speed_m_s": speed},
             "controller": {"kind": "PID", "params": {}}}  # fmt: skip
+    if camera is not None:
+        meta["camera"] = camera
     rec = Recorder(root, name, meta, fsync_period_s=60.0)
     for k in range(len(t)):
         rec.write({"t_s": t[k], "frame_index": k, "dropped_frames": 0, "latency_s": 1e-3,
@@ -258,6 +261,33 @@ def test_fig13_marks_incomplete_runs_and_finds_a_start_transient(tmp_path):
     assert 1.0 < b.transient < 4.0 and b.ise_start_share > 0.5
     tables = rt.tables(res)
     assert list(tables["fig13_metrics"]["state"]) == ["killed", "complete"]
+
+
+def test_fig13_says_when_a_latency_is_a_lockstep_processing_time(tmp_path):
+    from magcarrier.experiments import rig_tracking as rt
+    from magcarrier.rig import load
+
+    runs = {
+        "live": _synthetic_run(tmp_path, "live-58um", 58e-6, 0.05),  # no camera record: live
+        "paced": _synthetic_run(
+            tmp_path, "paced-44um", 44e-6, 0.05, camera={"kind": "simulated", "realtime": True}
+        ),
+        "lockstep": _synthetic_run(
+            tmp_path, "lock-35um", 35e-6, 0.05, camera={"kind": "replay", "realtime": False}
+        ),
+    }
+    assert {k: rt.paced_in_real_time(load(p)) for k, p in runs.items()} == {
+        "live": True, "paced": True, "lockstep": False,
+    }  # fmt: skip
+    # a replayed camera that did not record "realtime" (older datasets) was not paced
+    old = _synthetic_run(tmp_path, "old-35um", 35e-6, 0.05, camera={"kind": "replay"})
+    assert rt.paced_in_real_time(load(old)) is False
+    assert rt.run_metrics(load(runs["lockstep"]))["paced_in_real_time"] is False
+    rows, _ = rt.section(rt.run(rt.Params(datasets=tuple(runs.values()))))
+    lat = {r.quantity.split(", ")[-1]: r.note for r in rows if "loop latency" in r.quantity}
+    assert set(lat) == {"live", "paced", "lock"}
+    assert "not a real-time latency" in lat["lock"]
+    assert not any("lockstep" in lat[k] for k in ("live", "paced"))
 
 
 def test_fig13_errors():

@@ -734,9 +734,10 @@ def _replay(args: argparse.Namespace) -> int:
     print(f"{mark}ISE x {m['ise_x_mm2s']:.4g} mm²·s, ISE y {m['ise_y_mm2s']:.4g} mm²·s")
     print(f"{mark}steady-state error {m['sse_um']:.3g} µm, max deviation {m['max_dev_um']:.3g} µm")
     if m.get("latency_p99_ms") is not None:
+        lockstep = "" if m["paced_in_real_time"] else " (lockstep run: not a real-time latency)"
         print(
             f"{mark}loop latency p50 {m['latency_p50_ms']:.2f} ms, "
-            f"p99 {m['latency_p99_ms']:.2f} ms, dropped frames {m['dropped_frames']}"
+            f"p99 {m['latency_p99_ms']:.2f} ms{lockstep}, dropped frames {m['dropped_frames']}"
         )
     counts = ds.event_counts()
     if counts:

@@ -69,6 +69,7 @@ __all__ = [
     "fit_lag",
     "lag_ise",
     "lag_response",
+    "paced_in_real_time",
     "replay_figure",
     "run",
     "run_metrics",
@@ -125,6 +126,33 @@ def dataset_state(ds: RigDataset) -> str:
     if ds.outcome not in ("reached", "completed", "timeout"):
         return "interrupted"
     return "complete"
+
+
+def paced_in_real_time(ds: RigDataset) -> bool:
+    """Whether the run's camera handed frames out on its own clock, not when the loop asked.
+
+    Parameters
+    ----------
+    ds : RigDataset
+        A loaded run; its ``meta.json`` ``camera`` record is read.
+
+    Returns
+    -------
+    bool
+        ``camera.realtime`` where recorded (a simulated camera, and a replayed one since
+        it records it); otherwise True, except for a replayed camera (its default is not
+        paced) or no camera record at all (a live camera records none of these and is
+        always paced). False means lockstep: each frame was made when the loop asked for
+        it and the run went as fast as the machine allowed, so its latency column is the
+        time to process a frame on a busy machine (the SET's round trip and the waits
+        for a CPU included), not a real-time latency.
+    """
+    cam = ds.meta.get("camera") or {}
+    if not isinstance(cam, dict):
+        return True
+    if "realtime" in cam:
+        return bool(cam["realtime"])
+    return cam.get("kind") != "replay"
 
 
 def run_group(ds: RigDataset) -> str:
@@ -378,6 +406,7 @@ class RunAnalysis:
     lag: LagFit
     latency_p99: float | None
     dropped_frames: int
+    paced: bool = True
     paper_ise: tuple[float, float] | None = None
     implied_tau: tuple[float, float] | None = None
 
@@ -501,6 +530,7 @@ def analyse(ds: RigDataset, params: Params, scene: Any = None) -> RunAnalysis:
         lag=lag,
         latency_p99=timing["latency_p99_s"],
         dropped_frames=int(drops.max()) if drops.size else 0,
+        paced=paced_in_real_time(ds),
         paper_ise=pise,
         implied_tau=implied,  # type: ignore[arg-type]
     )  # fmt: skip
@@ -611,7 +641,10 @@ def _run_rows(r: RunAnalysis, tag: str, band: float) -> list[Row]:
             "yes" if reached else f"{r.outcome}, collided={r.collided}", "",
             state + "Collision: the measured centre closer than the particle radius to an obstacle or edge."),
         Row(tag, f"loop latency p99, {v}", None, None if r.latency_p99 is None else r.latency_p99 * 1e3, "ms",
-            f"{state}Frame arrival to SET acknowledged; {r.dropped_frames} dropped frames of {r.frames}."),
+            f"{state}Frame arrival to SET acknowledged; {r.dropped_frames} dropped frames of {r.frames}."
+            + ("" if r.paced else " A lockstep run (each frame made when the loop asked for it, not paced in real time): "
+               "the time to process a frame on a busy machine, not a real-time latency; that is "
+               "measured in `make bench`.")),
     ]  # fmt: skip
     return rows
 
@@ -894,7 +927,9 @@ def run_metrics(
         ``ise_x_mm2s``, ``ise_y_mm2s``, ``sse_um``, ``max_dev_um``,
         ``duration_s``, ``collided`` (None without a scene), the same with
         ``_truth`` from the true positions when recorded, and the timing
-        ``latency_p50_ms``, ``latency_p99_ms``, ``dropped_frames``, ``frames``.
+        ``latency_p50_ms``, ``latency_p99_ms``, ``dropped_frames``, ``frames``, and
+        ``paced_in_real_time`` (:func:`paced_in_real_time`: False for a lockstep run,
+        whose latency is a processing time).
     """
     if ds.n_rows < 2:
         raise ValueError(f"dataset {ds.path.name} has {ds.n_rows} rows: too few for metrics")
@@ -932,6 +967,7 @@ def run_metrics(
         )
     drops = ds["dropped_frames"][np.isfinite(ds["dropped_frames"])]
     out["dropped_frames"] = int(drops.max()) if drops.size else 0
+    out["paced_in_real_time"] = paced_in_real_time(ds)
     out["outcome"] = ds.outcome
     return out
 

@@ -321,8 +321,13 @@ class ReplayCamera(Camera):
         return self._count(frame)
 
     def info(self) -> dict[str, Any]:
-        """Source and frame rate, for the metadata."""
-        return {"kind": "replay", "source": str(self.source), "fps": self.fps}
+        """Source, frame rate and whether frames are paced (``realtime``), for the metadata."""
+        return {
+            "kind": "replay",
+            "source": str(self.source),
+            "fps": self.fps,
+            "realtime": self.realtime,
+        }
 
     def close(self) -> None:
         """Release the video file."""

@@ -30,6 +30,13 @@ While a view is open the interpreter's thread switch interval is lowered to
 :data:`SWITCH_INTERVAL_S`, so that the control thread waits at most that long for
 the GIL while a server thread runs Python code (restored by :meth:`LiveView.close`).
 
+What that leaves is measured by ``make bench`` (``tests/bench/bench_rig.py``) against
+no view and against a control (the page's polling served by another process): on a
+virtual machine with heavy steal, the server's threads, sharing the loop's process and
+its interpreter lock, lengthen the loop's latency tail even though the loop's own CPU
+time per frame does not change; serving from a process of its own is the remedy not
+yet built.
+
 *After the SET, not during it.* A request for the frame or the state waits (at most
 :data:`ALIGN_WAIT_S`) for the next row the loop offers, which the loop does after that
 frame's SET was acknowledged, and is then served at once: the drawing, the JPEG

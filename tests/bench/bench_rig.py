@@ -11,52 +11,121 @@ frame up to the SET (``thread_time``: what the loop costs, whatever else runs on
 machine; the primary number on a shared machine). Targets: latency p99 <= 5 ms
 (15 % of a 30 fps frame), no dropped frames.
 
-The live view (:mod:`magcarrier.rig.live_view`) must not slow the loop: the same
-real-time run without and with the view, 60 s of each (``quick``: 10 s) in three runs per
-condition, alternated so that both see the host's drift (this project's machines are
-virtual CPUs whose speed moves over minutes; each row says how much CPU time the
-hypervisor stole meanwhile, :mod:`tests.bench.host`), the view polled like its page
-does (``/state?since=N`` at 5 Hz and the frame at 10 Hz) by a client in another
-process, as a browser is; CPU per frame, latency p99 and dropped frames of both, against
-the same targets.
+The live view (:mod:`magcarrier.rig.live_view`) must not slow the loop. The same
+real-time run is made in three conditions, 24 runs of 6 s each (``quick``: 6 of 3 s),
+one run of each condition per turn, the turns going through all six orders of the three
+(this project's machines are virtual CPUs whose speed drifts over minutes; the orders
+balance a condition's place in its turn and which condition it follows):
+
+- without the view;
+- with it, polled like its page does (``/state?since=N`` at 5 Hz and the frame at
+  10 Hz) by a client in another process, as a browser is;
+- the control: the same client polling a static server in a process of its own
+  (:data:`_STATIC_SERVER`), with replies of about the view's size: the machine-wide
+  cost of a page's polling (two more processes waking 15 times a second, the HTTP
+  traffic) with nothing added to the loop's process. It answers whenever asked, while
+  the view serves each request just after a SET (the loop's idle time), so "the view
+  beyond the control" holds both the view's own work and that timing.
+
+The first two conditions' pooled CPU per frame, latency p99 and dropped frames are rows
+against the same targets. An *effect* is the mean over the turns of one condition's
+per-run statistic minus another's, with its 95 % Student-t interval: the view against
+no view, the control against no view, and the view against the control. The primary
+statistic is the share of frames over the 5 ms budget (a 6 s run's p99 rests on its two
+worst frames); the CPU time stolen is a check on the conditions, not an effect of
+ours alone (a vCPU that wants to run more is counted more steal). These are 12
+intervals without adjustment: about one in 20 excludes 0 by chance alone.
+
+Every run also carries the wake-up lateness of :class:`tests.bench.host.WakeProbe` (a
+10 ms wait in another process): how late a thread that waits gets a CPU back on this
+machine at that time, the run's own load included; one probe also runs with nothing of
+ours running, between the main run and the view runs. A frame's path waits at least
+three times (the loop for the frame, the board's process for the SET, the loop for the
+board's reply): if those wake-ups fare like the probe's, the loop's p99 is not expected
+below the probe's.
 """
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
 import subprocess
 import sys
 import tempfile
+import time
 from typing import Any
 
 import numpy as np
 
-from tests.bench.host import HostWatch, steal_text
+from tests.bench.host import (
+    HostWatch,
+    WakeProbe,
+    read_line,
+    steal_text,
+    wake_summary,
+    wake_text,
+)
 
 _CLIENT = """
-import json, sys, time, urllib.request
-url, frames, states, have, k = sys.argv[1], 0, 0, 0, 0
+import http.client, json, sys, time, urllib.request
+url, frames, states, have, k, size = sys.argv[1], 0, 0, 0, 0, 0
 due = time.monotonic()
 while True:  # the page's polling (its timers fire on a fixed schedule), until the server is gone
     try:
         with urllib.request.urlopen(url + "frame.jpg", timeout=5) as r:
-            r.read()
+            size += len(r.read())
             frames += 1
         if k % 2 == 0:
             with urllib.request.urlopen(f"{url}state?since={have}", timeout=5) as r:
                 have = json.loads(r.read())["history_end"]
                 states += 1
-    except OSError:
+    except (OSError, http.client.HTTPException, ValueError, KeyError):
         break
+    if k == 0:
+        print("ready", flush=True)  # its interpreter is up and one round of polls is done
     k += 1
     due += 0.1
     time.sleep(max(0.0, due - time.monotonic()))
-print(json.dumps({"frame": frames, "state": states}))
+print(json.dumps({"frame": frames, "state": states, "frame_bytes": size}), flush=True)
 """
 
+_STATIC_SERVER = """
+import http.server, os, sys, threading
+frame, state = os.urandom(int(sys.argv[1])), b'{"history_end": 0}'
+class H(http.server.BaseHTTPRequestHandler):
+    def log_message(self, *a):
+        pass
+    def do_GET(self):
+        body = frame if self.path.startswith("/frame") else state
+        self.send_response(200)
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        self.wfile.write(body)
+server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), H)
+server.daemon_threads = True
+threading.Thread(target=server.serve_forever, daemon=True).start()
+print(server.server_address[1], flush=True)
+sys.stdin.read()  # until stdin ends: the parent closed it, or died
+"""
+"""The control condition's server, in a process of its own: fixed replies (the frame's
+size is its argument, bytes) to the page's requests."""
 
-def _timed_run(duration: float, view: bool = False) -> dict[str, Any]:
-    """One real-time simulated run of ``duration`` s; its timing columns (ms) and counts."""
+_STATIC_FRAME_BYTES = 18_000
+"""Size of the control server's frame reply, bytes: about the view's JPEG of a 640×480
+frame (the view runs' client reports the mean it received, in the notes)."""
+
+_START_TIMEOUT_S = 30.0
+"""Longest wait for a helper process (client, control server) to start, s."""
+
+
+def _timed_run(duration: float, view: bool = False, other: bool = False) -> dict[str, Any]:
+    """One real-time simulated run of ``duration`` s; its timing columns (ms) and counts.
+
+    ``view``: with the live view, polled by the page's client; ``other``: without it, the
+    same client polling :data:`_STATIC_SERVER` instead (the control condition). The run
+    starts once the client has made its first round of requests.
+    """
     from magcarrier.planning.scene import Scene, scene_path
     from magcarrier.rig.dataset import Recorder, load
     from magcarrier.rig.live_view import LiveView, attach
@@ -68,29 +137,35 @@ def _timed_run(duration: float, view: bool = False) -> dict[str, Any]:
     config = LoopConfig(
         max_duration_s=duration, settle_s=duration + 1, timeout_after_end_s=duration + 1
     )
-    polled = {"state": 0, "frame": 0}
-    lv = None
+    polled = {"state": 0, "frame": 0, "frame_bytes": 0}
+    helpers: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp, SimRig(traj, realtime=True, fps=30.0) as rig:
         rec = Recorder(tmp, "bench", rig.meta())
         loop = rig.build_loop(traj, rig_controller("anpid"), recorder=rec, config=config)
-        client = None
-        if view:
-            lv = LiveView(0)
-            attach(loop, lv)
-            client = subprocess.Popen(
-                [sys.executable, "-c", _CLIENT, lv.url], stdout=subprocess.PIPE, text=True
-            )
-        try:
-            with HostWatch() as host:
+        with contextlib.ExitStack() as stack:
+            stack.callback(_shutdown, helpers, polled)
+            url = None
+            if view:
+                helpers["view"] = LiveView(0)
+                attach(loop, helpers["view"])
+                url = helpers["view"].url
+            elif other:
+                helpers["server"] = subprocess.Popen(
+                    [sys.executable, "-c", _STATIC_SERVER, str(_STATIC_FRAME_BYTES)],
+                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                )  # fmt: skip
+                port = int(read_line(helpers["server"], _START_TIMEOUT_S, "the control server"))
+                url = f"http://127.0.0.1:{port}/"
+            if url is not None:
+                helpers["client"] = subprocess.Popen(
+                    [sys.executable, "-c", _CLIENT, url], stdout=subprocess.PIPE, text=True
+                )
+                read_line(helpers["client"], _START_TIMEOUT_S, "the page's client")
+            with HostWatch() as host, WakeProbe() as wake:
                 res = loop.run()
-        finally:
-            if lv is not None:
-                lv.close()  # the client then stops and reports its counts
-            if client is not None:
-                out, _ = client.communicate(timeout=30)
-                polled.update(json.loads(out or "{}"))
         ds = load(res.path)
         kind = rig.kind
+    lv = helpers.get("view")
     return {
         "latency": ds["latency_s"] * 1e3,
         "compute": ds["compute_s"] * 1e3,
@@ -106,7 +181,36 @@ def _timed_run(duration: float, view: bool = False) -> dict[str, Any]:
         "view_frames_served": None if lv is None else lv.frames_served,
         "view_drops": None if lv is None else lv.view_drops,
         "steal_pct": host.record["steal_pct"],
+        "wake_late": wake.late_s,
+        "wake": wake.record,
     }
+
+
+def _shutdown(helpers: dict[str, Any], polled: dict[str, int]) -> None:
+    """End a run's helpers: the view or the control server first, then the page's client
+    (which stops once its server is gone), whose counts are added to ``polled``."""
+    try:
+        if "view" in helpers:
+            helpers["view"].close()
+        if "server" in helpers:  # it stops when its stdin ends
+            _wait_or_kill(helpers["server"], 10.0)
+    finally:
+        if "client" in helpers:
+            out = _wait_or_kill(helpers["client"], 30.0)
+            with contextlib.suppress(json.JSONDecodeError, IndexError):
+                polled.update(json.loads(out.strip().splitlines()[-1]))
+
+
+def _wait_or_kill(proc: subprocess.Popen, timeout_s: float) -> str:
+    """Close the process's stdin, wait for it to end (killed after ``timeout_s`` s) and
+    return what it printed (empty when it had to be killed)."""
+    try:
+        out, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        return ""
+    return out or ""
 
 
 def _pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -120,23 +224,106 @@ def _pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
         float(np.median([r["cpu_frame"][0] for r in runs])),
         float(max(r["cpu_frame"][1] for r in runs)),
     )
-    out["polled"] = {k: sum(r["polled"][k] for r in runs) for k in ("state", "frame")}
+    out["polled"] = {k: sum(r["polled"][k] for r in runs) for k in runs[0]["polled"]}
     out["outcomes"] = [r["outcome"] for r in runs]
     for key in ("view_frames_served", "view_drops"):
         vals = [r[key] for r in runs]
         out[key] = None if None in vals else sum(vals)
     steal = [r["steal_pct"] for r in runs]
     out["steal_pct"] = None if None in steal else float(np.mean(steal))
+    out["wake_late"] = np.concatenate([r["wake_late"] for r in runs])
+    out["wake"] = wake_summary(out["wake_late"], runs[0]["wake"]["period_ms"] / 1e3)
     return out
 
 
-def _view_rows(duration: float, pairs: int = 3) -> tuple[list[dict], dict]:
-    """Without and with the view, ``pairs`` runs of each of ``duration / pairs`` s,
-    alternated (the host's speed drifts over minutes: both conditions see the same drift)."""
-    parts: dict[str, list] = {"without": [], "with view": []}
-    for _ in range(pairs):
-        for name in parts:
-            parts[name].append(_timed_run(duration / pairs, name == "with view"))
+_BUDGET_MS = 5.0
+"""The loop latency target, ms (p99; 15 % of a 30 frames/s period)."""
+
+_OVER = f"frames over {_BUDGET_MS:g} ms"
+
+_STATS = ((_OVER, "%-points"), ("latency p99", "ms"), ("CPU per frame p50", "ms"),
+          ("CPU time stolen", "%-points"))  # fmt: skip
+"""The statistics compared between conditions, with the unit of a difference."""
+
+
+def _per_run(r: dict[str, Any]) -> dict[str, float | None]:
+    """One run's statistics of :data:`_STATS`: share of frames over the budget (%),
+    latency p99 (ms), loop CPU per frame p50 (ms), CPU time stolen (%, None unknown)."""
+    return {
+        _OVER: 100.0 * float(np.mean(r["latency"] > _BUDGET_MS)),
+        "latency p99": float(np.percentile(r["latency"], 99)),
+        "CPU per frame p50": float(np.percentile(r["cpu"], 50)),
+        "CPU time stolen": None if r.get("steal_pct") is None else float(r["steal_pct"]),
+    }
+
+
+def _effects(
+    base: list[dict],
+    other: list[dict],
+    what: str,
+    labels: tuple[str, str],
+) -> list[dict[str, Any]]:
+    """Mean [95 % t interval] over the turns of ``other`` − ``base`` (runs of the same
+    turn paired), per statistic of :data:`_STATS`; ``what`` names the comparison,
+    ``labels`` the two conditions. A statistic a run lacks leaves its pair out."""
+    from magcarrier.sweep.summary import mean_ci
+
+    def values(runs: list[dict], key: str) -> np.ndarray:
+        return np.array([np.nan if v is None else v for v in (_per_run(r)[key] for r in runs)])
+
+    out = []
+    for key, unit in _STATS:
+        a, b = values(base, key), values(other, key)
+        d = b - a
+        n = int(np.isfinite(d).sum())
+        m, lo, hi = mean_ci(d)
+        if n < 2:
+            verdict = f"no interval ({n} {'pair' if n == 1 else 'pairs'} with a value)"
+        elif lo > 0:
+            verdict = "higher: the interval excludes 0"
+        elif hi < 0:
+            verdict = "lower: the interval excludes 0"
+        else:
+            verdict = "no difference resolved: the interval includes 0"
+        out.append({
+            "metric": f"{what} on {key}", "value": None if not np.isfinite(m) else float(m),
+            "unit": unit, "target": "", "ok": None,
+            "note": f"95 % interval [{lo:.3g}, {hi:.3g}] over {n} turns; {labels[0]} "
+                    f"{mean_ci(a)[0]:.3g}, {labels[1]} {mean_ci(b)[0]:.3g} "
+                    f"{unit.removesuffix('-points')} (means of the runs); {verdict}",
+        })  # fmt: skip
+    return out
+
+
+_CONDITIONS = ("without", "with view", "control")
+"""The view runs' conditions: no view, the view polled by the page's client, and the
+same client polling :data:`_STATIC_SERVER` (a page's cost to the machine, no view)."""
+
+
+def _orders(turns: int) -> list[tuple[str, ...]]:
+    """The order of :data:`_CONDITIONS` in each of ``turns`` turns: all their orders in
+    turn (six for three), so that over a multiple of six turns each condition has each
+    place, and within a turn follows each other condition, equally often.
+
+    Raises
+    ------
+    ValueError
+        If ``turns`` is not an integer >= 2 (an interval needs two).
+    """
+    if isinstance(turns, bool) or not isinstance(turns, int) or turns < 2:
+        raise ValueError(f"turns must be an integer >= 2, got {turns!r}")
+    perms = list(itertools.permutations(_CONDITIONS))
+    return [perms[k % len(perms)] for k in range(turns)]
+
+
+def _view_rows(run_s: float, turns: int) -> tuple[list[dict], dict]:
+    """The conditions of :data:`_CONDITIONS`, one run of ``run_s`` s each per turn in the
+    orders of :func:`_orders`; pooled rows for no view and the view, then the effect rows:
+    the view against no view, the control against no view, the view against the control."""
+    parts: dict[str, list] = {name: [] for name in _CONDITIONS}
+    for order in _orders(turns):
+        for name in order:
+            parts[name].append(_timed_run(run_s, view=name == "with view", other=name == "control"))
     runs = {name: _pooled(rs) for name, rs in parts.items()}
     rows, details = [], {}
     for name, r in runs.items():
@@ -144,26 +331,20 @@ def _view_rows(duration: float, pairs: int = 3) -> tuple[list[dict], dict]:
         u50, u99 = np.percentile(r["cpu"], [50, 99])
         p99 = float(np.percentile(r["latency"], 99))
         note = (
-            f"{r['kind']} board, {r['frames']} of {r['expected']} frames in {pairs} runs of "
-            f"{duration / pairs:.3g} s alternated with the other condition; link round trip "
+            f"{r['kind']} board, {r['frames']} of {r['expected']} frames in {turns} runs of "
+            f"{run_s:.3g} s in turn with the other conditions; link round trip "
             f"(latency − compute) p99 {np.percentile(r['latency'] - r['compute'], 99):.2f} ms; "
-            f"CPU time stolen by the hypervisor {steal_text(r['steal_pct'])}"
+            f"CPU time stolen by the hypervisor {steal_text(r['steal_pct'])}; "
+            f"{wake_text(r['wake'])}"
         )
         if r["polled"]["frame"]:
             note += (
-                f"; page polled {r['polled']['frame']} frames, {r['polled']['state']} states; "
-                f"view served {r['view_frames_served']}, dropped {r['view_drops']} of its own"
+                f"; page polled {r['polled']['frame']} frames (mean "
+                f"{r['polled']['frame_bytes'] / r['polled']['frame'] / 1e3:.1f} kB), "
+                f"{r['polled']['state']} states"
             )
-        rows += [
-            {"metric": f"loop CPU per frame p50, {label}", "value": float(u50), "unit": "ms",
-             "target": "", "ok": None, "note": f"p99 {u99:.2f} ms, whole frame: median of "
-             f"the runs' p50 {r['cpu_frame'][0]:.2f} ms, worst run's p99 "
-             f"{r['cpu_frame'][1]:.2f} ms; outcomes {', '.join(r['outcomes'])}; {note}"},
-            {"metric": f"loop latency p99, {label}", "value": p99, "unit": "ms",
-             "target": "<= 5", "ok": p99 <= 5.0, "note": note},
-            {"metric": f"dropped frames, {label}", "value": r["dropped"], "unit": "frames",
-             "target": "0", "ok": r["dropped"] == 0, "note": note},
-        ]  # fmt: skip
+        if r["view_frames_served"] is not None:
+            note += f"; view served {r['view_frames_served']}, dropped {r['view_drops']} of its own"
         details[label] = {
             "cpu_ms": {"p50": float(u50), "p99": float(u99)},
             "cpu_frame_ms": {"p50": r["cpu_frame"][0], "p99": r["cpu_frame"][1]},
@@ -174,7 +355,28 @@ def _view_rows(duration: float, pairs: int = 3) -> tuple[list[dict], dict]:
             "view_frames_served": r["view_frames_served"],
             "view_drops": r["view_drops"],
             "steal_pct": r["steal_pct"],
+            "wake": r["wake"],
+            "per_run": [_per_run(x) for x in parts[name]],
         }
+        if name == "control":
+            continue  # the control's rows are the effects below; its numbers in details
+        budget = f"<= {_BUDGET_MS:g}"
+        rows += [
+            {"metric": f"loop CPU per frame p50, {label}", "value": float(u50), "unit": "ms",
+             "target": "", "ok": None, "note": f"p99 {u99:.2f} ms, whole frame: median of "
+             f"the runs' p50 {r['cpu_frame'][0]:.2f} ms, worst run's p99 "
+             f"{r['cpu_frame'][1]:.2f} ms; outcomes {', '.join(r['outcomes'])}; {note}"},
+            {"metric": f"loop latency p99, {label}", "value": p99, "unit": "ms",
+             "target": budget, "ok": p99 <= _BUDGET_MS, "note": note},
+            {"metric": f"dropped frames, {label}", "value": r["dropped"], "unit": "frames",
+             "target": "0", "ok": r["dropped"] == 0, "note": note},
+        ]  # fmt: skip
+    rows += _effects(parts["without"], parts["with view"],
+                     "view − no view", ("without view", "with it"))  # fmt: skip
+    rows += _effects(parts["without"], parts["control"],
+                     "control − no view", ("without view", "control"))  # fmt: skip
+    rows += _effects(parts["control"], parts["with view"],
+                     "view − control", ("control", "view"))  # fmt: skip
     return rows, details
 
 
@@ -218,11 +420,12 @@ def run(quick: bool) -> dict:
             "metric": "loop latency p99 (arrival → SET acked)",
             "value": float(p99),
             "unit": "ms",
-            "target": "<= 5",
-            "ok": bool(p99 <= 5.0),
+            "target": f"<= {_BUDGET_MS:g}",
+            "ok": bool(p99 <= _BUDGET_MS),
             "note": "includes the firmware's ACK: link round trip (latency − compute) p50 "
             f"{np.percentile(lat - comp, 50):.2f} / p99 {np.percentile(lat - comp, 99):.2f} ms; "
-            f"CPU time stolen by the hypervisor during the run {steal_text(r['steal_pct'])}",
+            f"CPU time stolen by the hypervisor during the run {steal_text(r['steal_pct'])}; "
+            f"{wake_text(r['wake'])}",
         },
         {
             "metric": "compute p50 (arrival → SET handed to the link)",
@@ -236,8 +439,8 @@ def run(quick: bool) -> dict:
             "metric": "compute p99 (arrival → SET handed to the link)",
             "value": float(c99),
             "unit": "ms",
-            "target": "<= 5",
-            "ok": bool(c99 <= 5.0),
+            "target": f"<= {_BUDGET_MS:g}",
+            "ok": bool(c99 <= _BUDGET_MS),
             "note": "",
         },
         {
@@ -257,7 +460,19 @@ def run(quick: bool) -> dict:
             "note": f"{r['frames']} of {r['expected']} frames processed",
         },
     ]
-    view_rows, view = _view_rows(10.0 if quick else 60.0)
+    with WakeProbe() as idle:
+        time.sleep(3.0 if quick else 10.0)
+    summary.insert(0, {
+        "metric": "host wake-up lateness p99, machine idle", "value": idle.record["p99_ms"],
+        "unit": "ms", "target": "", "ok": None,
+        "note": f"between the main run and the view runs, nothing of ours running: "
+                f"{wake_text(idle.record)}",
+    })  # fmt: skip
+    summary.insert(1, {
+        "metric": "host wake-up lateness p99, during the main run", "value": r["wake"]["p99_ms"],
+        "unit": "ms", "target": "", "ok": None, "note": wake_text(r["wake"]),
+    })  # fmt: skip
+    view_rows, view = _view_rows(3.0 if quick else 6.0, 6 if quick else 24)
     return {
         "summary": summary + view_rows,
         "cpu_ms": {"p50": float(u50), "p99": float(u99)},
@@ -271,5 +486,7 @@ def run(quick: bool) -> dict:
             "max": float(lat.max()),
         },
         "frames": r["frames"],
+        "wake_idle": idle.record,
+        "wake": r["wake"],
         "view": view,
     }
