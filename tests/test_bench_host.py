@@ -66,6 +66,35 @@ def test_a_wake_probe_ends_when_its_parent_closes_its_stdin():
     assert host.read_line(proc, 30.0, "probe") == "ready"
     proc.stdin.close()  # what a dying parent does to it
     assert proc.wait(timeout=10) == 0
+    proc.stdout.close()
+
+
+def test_the_control_server_and_the_page_client_end_through_one_shutdown():
+    import subprocess
+    import sys
+    import time
+
+    from tests.bench import bench_rig as br
+
+    server = subprocess.Popen(
+        [sys.executable, "-c", br._STATIC_SERVER, "1000"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    helpers = {"server": server}
+    polled = {"state": 0, "frame": 0, "frame_bytes": 0}
+    try:
+        port = host.read_line(server, 30.0, "server")
+        helpers["client"] = subprocess.Popen(
+            [sys.executable, "-c", br._CLIENT, f"http://127.0.0.1:{port}/"],
+            stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert host.read_line(helpers["client"], 30.0, "client") == "ready"
+        time.sleep(0.35)  # a few more rounds at 10 Hz
+    finally:
+        br._shutdown(helpers, polled)  # the server first, then the client reports
+    assert server.returncode == 0 and helpers["client"].returncode == 0
+    assert polled["frame"] >= 2 and polled["frame_bytes"] == 1000 * polled["frame"]
+    assert 1 <= polled["state"] <= polled["frame"]
 
 
 def test_read_line_names_a_child_that_printed_nothing():

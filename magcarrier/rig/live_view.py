@@ -32,10 +32,10 @@ the GIL while a server thread runs Python code (restored by :meth:`LiveView.clos
 
 What that leaves is measured by ``make bench`` (``tests/bench/bench_rig.py``) against
 no view and against a control (the page's polling served by another process): on a
-virtual machine with heavy steal, the server's threads, sharing the loop's process and
-its interpreter lock, lengthen the loop's latency tail even though the loop's own CPU
-time per frame does not change; serving from a process of its own is the remedy not
-yet built.
+virtual machine with heavy steal the view lengthened the loop's latency tail while the
+loop's median CPU time per frame did not change. The control does not separate the
+view's sharing of the loop's process and interpreter lock from its extra work (drawing,
+JPEG, history); serving from a process of its own is a candidate, not built.
 
 *After the SET, not during it.* A request for the frame or the state waits (at most
 :data:`ALIGN_WAIT_S`) for the next row the loop offers, which the loop does after that

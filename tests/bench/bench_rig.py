@@ -21,9 +21,9 @@ balance a condition's place in its turn and which condition it follows):
 - with it, polled like its page does (``/state?since=N`` at 5 Hz and the frame at
   10 Hz) by a client in another process, as a browser is;
 - the control: the same client polling a static server in a process of its own
-  (:data:`_STATIC_SERVER`), with replies of about the view's size: the machine-wide
-  cost of a page's polling (two more processes waking 15 times a second, the HTTP
-  traffic) with nothing added to the loop's process. It answers whenever asked, while
+  (:data:`_STATIC_SERVER`), with frame replies of about the view's JPEG size (its state
+  reply is a short fixed JSON): the machine-wide cost of a page's polling (two more
+  processes, 15 requests a second) with nothing added to the loop's process. It answers whenever asked, while
   the view serves each request just after a SET (the loop's idle time), so "the view
   beyond the control" holds both the view's own work and that timing.
 
@@ -32,7 +32,7 @@ against the same targets. An *effect* is the mean over the turns of one conditio
 per-run statistic minus another's, with its 95 % Student-t interval: the view against
 no view, the control against no view, and the view against the control. The primary
 statistic is the share of frames over the 5 ms budget (a 6 s run's p99 rests on its two
-worst frames); the CPU time stolen is a check on the conditions, not an effect of
+worst frames; where most frames are over the budget it measures the bulk, not the tail); the CPU time stolen is a check on the conditions, not an effect of
 ours alone (a vCPU that wants to run more is counted more steal). These are 12
 intervals without adjustment: about one in 20 excludes 0 by chance alone.
 
@@ -154,13 +154,17 @@ def _timed_run(duration: float, view: bool = False, other: bool = False) -> dict
                     [sys.executable, "-c", _STATIC_SERVER, str(_STATIC_FRAME_BYTES)],
                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                 )  # fmt: skip
-                port = int(read_line(helpers["server"], _START_TIMEOUT_S, "the control server"))
-                url = f"http://127.0.0.1:{port}/"
+                line = read_line(helpers["server"], _START_TIMEOUT_S, "the control server")
+                if not line.isdigit():
+                    raise RuntimeError(f"the control server printed {line!r}, not a port")
+                url = f"http://127.0.0.1:{line}/"
             if url is not None:
                 helpers["client"] = subprocess.Popen(
                     [sys.executable, "-c", _CLIENT, url], stdout=subprocess.PIPE, text=True
                 )
-                read_line(helpers["client"], _START_TIMEOUT_S, "the page's client")
+                line = read_line(helpers["client"], _START_TIMEOUT_S, "the page's client")
+                if line != "ready":  # its first round of polls failed: it printed its counts
+                    raise RuntimeError(f"the page's client did not start polling: {line!r}")
             with HostWatch() as host, WakeProbe() as wake:
                 res = loop.run()
         ds = load(res.path)
@@ -202,8 +206,8 @@ def _shutdown(helpers: dict[str, Any], polled: dict[str, int]) -> None:
 
 
 def _wait_or_kill(proc: subprocess.Popen, timeout_s: float) -> str:
-    """Close the process's stdin, wait for it to end (killed after ``timeout_s`` s) and
-    return what it printed (empty when it had to be killed)."""
+    """Close the process's stdin (where it has a pipe), wait for it to end (killed after
+    ``timeout_s`` s) and return what it printed (empty when it had to be killed)."""
     try:
         out, _ = proc.communicate(timeout=timeout_s)
     except subprocess.TimeoutExpired:

@@ -17,6 +17,7 @@ lateness at each wake-up, if its wake-ups fare like the probe's.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import selectors
@@ -96,8 +97,11 @@ print(json.dumps(late), flush=True)
 """
 
 
-def read_line(proc: subprocess.Popen, timeout_s: float, what: str) -> str:
+def read_line(proc: subprocess.Popen[str], timeout_s: float, what: str) -> str:
     """The next line a child process prints on its stdout (a text pipe), stripped.
+
+    For a line the child prints first (``ready``, a port): read it once, before any
+    ``communicate``, which reads the pipe itself and would miss what this buffered.
 
     Parameters
     ----------
@@ -125,8 +129,15 @@ def read_line(proc: subprocess.Popen, timeout_s: float, what: str) -> str:
         ready = sel.select(timeout_s)
     line = proc.stdout.readline() if ready else ""
     if not line:
+        if ready:  # its output ended: it is exiting
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=1.0)
         code = proc.poll()
-        why = f"it exited with code {code}" if code is not None else f"nothing in {timeout_s:g} s"
+        why = (
+            f"it exited with code {code}"
+            if code is not None
+            else ("it closed its output" if ready else f"nothing in {timeout_s:g} s")
+        )
         raise RuntimeError(f"{what} printed no line: {why}")
     return line.strip()
 
