@@ -77,7 +77,7 @@ def test_the_control_server_and_the_page_client_end_through_one_shutdown():
     from tests.bench import bench_rig as br
 
     server = subprocess.Popen(
-        [sys.executable, "-c", br._STATIC_SERVER, "1000"],
+        [sys.executable, "-m", "tests.bench.static_server", "1000"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     helpers = {"server": server}
@@ -181,15 +181,43 @@ def test_an_effect_is_the_mean_difference_over_the_turns_with_its_interval():
 def test_the_turns_go_through_every_order_of_the_conditions():
     from tests.bench.bench_rig import _CONDITIONS, _orders
 
+    n = len(_CONDITIONS)
     orders = _orders(24)
     assert len(orders) == 24 and all(sorted(o) == sorted(_CONDITIONS) for o in orders)
     for c in _CONDITIONS:  # each place equally often
-        assert [sum(o[k] == c for o in orders) for k in range(3)] == [8, 8, 8]
+        assert [sum(o[k] == c for o in orders) for k in range(n)] == [24 // n] * n
     follows = {}
     for o in orders:
         for x, y in itertools.pairwise(o):
             follows[x, y] = follows.get((x, y), 0) + 1
-    assert len(follows) == 6 and len(set(follows.values())) == 1  # each after each equally
+    assert len(follows) == n * (n - 1) and len(set(follows.values())) == 1  # each after each
     for bad in (1, 0, -3, 2.0, True, "4"):
         with pytest.raises(ValueError, match=r"turns must be an integer >= 2"):
             _orders(bad)
+
+
+def test_an_unknown_condition_is_refused_before_anything_starts():
+    from tests.bench.bench_rig import _timed_run
+
+    with pytest.raises(ValueError, match=r"condition must be one of .*got 'with views'"):
+        _timed_run(1.0, "with views")
+
+
+def test_the_in_process_static_server_answers_the_page_and_stops():
+    import urllib.request
+
+    from tests.bench import static_server
+
+    server = static_server.start(123)
+    try:
+        url = f"http://127.0.0.1:{server.server_address[1]}/"
+        with urllib.request.urlopen(url + "frame.jpg", timeout=5) as r:
+            assert len(r.read()) == 123
+        with urllib.request.urlopen(url + "state?since=0", timeout=5) as r:
+            assert r.read() == b'{"history_end": 0}'
+    finally:
+        server.shutdown()
+        server.server_close()
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match=r"frame_bytes must be an integer >= 0"):
+            static_server.start(bad)

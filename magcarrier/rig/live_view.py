@@ -31,11 +31,10 @@ While a view is open the interpreter's thread switch interval is lowered to
 the GIL while a server thread runs Python code (restored by :meth:`LiveView.close`).
 
 What that leaves is measured by ``make bench`` (``tests/bench/bench_rig.py``) against
-no view and against a control (the page's polling served by another process): on a
-virtual machine with heavy steal the view lengthened the loop's latency tail while the
-loop's median CPU time per frame did not change. The control does not separate the
-view's sharing of the loop's process and interpreter lock from its extra work (drawing,
-JPEG, history); serving from a process of its own is a candidate, not built.
+no view and against two controls (the page's polling served by a static server in
+another process, and in a thread of the loop's process): on a virtual machine with
+heavy steal (about 30 %) the view lengthened the loop's latency tail while the loop's
+median CPU time per frame did not change; at about 6 % steal no difference was resolved.
 
 *After the SET, not during it.* A request for the frame or the state waits (at most
 :data:`ALIGN_WAIT_S`) for the next row the loop offers, which the loop does after that

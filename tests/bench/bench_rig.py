@@ -12,29 +12,36 @@ machine; the primary number on a shared machine). Targets: latency p99 <= 5 ms
 (15 % of a 30 fps frame), no dropped frames.
 
 The live view (:mod:`magcarrier.rig.live_view`) must not slow the loop. The same
-real-time run is made in three conditions, 24 runs of 6 s each (``quick``: 6 of 3 s),
-one run of each condition per turn, the turns going through all six orders of the three
+real-time run is made in four conditions, 24 runs of 6 s each (``quick``: 4 of 3 s),
+one run of each condition per turn, the turns going through all 24 orders of the four
 (this project's machines are virtual CPUs whose speed drifts over minutes; the orders
 balance a condition's place in its turn and which condition it follows):
 
 - without the view;
 - with it, polled like its page does (``/state?since=N`` at 5 Hz and the frame at
   10 Hz) by a client in another process, as a browser is;
-- the control: the same client polling a static server in a process of its own
-  (:data:`_STATIC_SERVER`), with frame replies of about the view's JPEG size (its state
-  reply is a short fixed JSON): the machine-wide cost of a page's polling (two more
-  processes, 15 requests a second) with nothing added to the loop's process. It answers whenever asked, while
-  the view serves each request just after a SET (the loop's idle time), so "the view
-  beyond the control" holds both the view's own work and that timing.
+- control, other process: the same client polling a static server
+  (:mod:`tests.bench.static_server`) in a process of its own, with frame replies of
+  about the view's JPEG size (its state reply is a short fixed JSON): the machine-wide
+  cost of a page's polling (two more processes, 15 requests a second) with nothing
+  added to the loop's process;
+- control, in process: the same static server in a thread of the loop's process, with
+  the thread switch interval the view sets: what sharing the loop's process and
+  interpreter lock with an HTTP server costs, without the view's drawing, JPEG and
+  history. Both controls answer whenever asked, while the view serves each request just
+  after a SET (the loop's idle time).
 
 The first two conditions' pooled CPU per frame, latency p99 and dropped frames are rows
 against the same targets. An *effect* is the mean over the turns of one condition's
 per-run statistic minus another's, with its 95 % Student-t interval: the view against
-no view, the control against no view, and the view against the control. The primary
+no view; the other-process control against no view (a page's machine-wide cost); the
+in-process control against the other-process one (sharing the loop's process); the view
+against the in-process control (the view's own work and timing). The primary
 statistic is the share of frames over the 5 ms budget (a 6 s run's p99 rests on its two
-worst frames; where most frames are over the budget it measures the bulk, not the tail); the CPU time stolen is a check on the conditions, not an effect of
-ours alone (a vCPU that wants to run more is counted more steal). These are 12
-intervals without adjustment: about one in 20 excludes 0 by chance alone.
+worst frames; where most frames are over the budget it measures the bulk, not the tail);
+the CPU time stolen is a check on the conditions, not an effect of ours alone (a vCPU
+that wants to run more is counted more steal). These are 16 intervals without
+adjustment: about one in 20 excludes 0 by chance alone.
 
 Every run also carries the wake-up lateness of :class:`tests.bench.host.WakeProbe` (a
 10 ms wait in another process): how late a thread that waits gets a CPU back on this
@@ -58,6 +65,7 @@ from typing import Any
 
 import numpy as np
 
+from tests.bench import static_server
 from tests.bench.host import (
     HostWatch,
     WakeProbe,
@@ -90,27 +98,6 @@ while True:  # the page's polling (its timers fire on a fixed schedule), until t
 print(json.dumps({"frame": frames, "state": states, "frame_bytes": size}), flush=True)
 """
 
-_STATIC_SERVER = """
-import http.server, os, sys, threading
-frame, state = os.urandom(int(sys.argv[1])), b'{"history_end": 0}'
-class H(http.server.BaseHTTPRequestHandler):
-    def log_message(self, *a):
-        pass
-    def do_GET(self):
-        body = frame if self.path.startswith("/frame") else state
-        self.send_response(200)
-        self.send_header("Content-Length", str(len(body)))
-        self.end_headers()
-        self.wfile.write(body)
-server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), H)
-server.daemon_threads = True
-threading.Thread(target=server.serve_forever, daemon=True).start()
-print(server.server_address[1], flush=True)
-sys.stdin.read()  # until stdin ends: the parent closed it, or died
-"""
-"""The control condition's server, in a process of its own: fixed replies (the frame's
-size is its argument, bytes) to the page's requests."""
-
 _STATIC_FRAME_BYTES = 18_000
 """Size of the control server's frame reply, bytes: about the view's JPEG of a 640×480
 frame (the view runs' client reports the mean it received, in the notes)."""
@@ -119,16 +106,29 @@ _START_TIMEOUT_S = 30.0
 """Longest wait for a helper process (client, control server) to start, s."""
 
 
-def _timed_run(duration: float, view: bool = False, other: bool = False) -> dict[str, Any]:
+def _timed_run(duration: float, condition: str = "without") -> dict[str, Any]:
     """One real-time simulated run of ``duration`` s; its timing columns (ms) and counts.
 
-    ``view``: with the live view, polled by the page's client; ``other``: without it, the
-    same client polling :data:`_STATIC_SERVER` instead (the control condition). The run
-    starts once the client has made its first round of requests.
+    Parameters
+    ----------
+    duration : float
+        Run length, s.
+    condition : str
+        One of :data:`_CONDITIONS`. With a page (every condition but ``"without"``) the
+        run starts once the page's client has made its first round of requests.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``condition``.
+    RuntimeError
+        If a helper process (client, server) does not start.
     """
+    if condition not in _CONDITIONS:
+        raise ValueError(f"condition must be one of {_CONDITIONS}, got {condition!r}")
     from magcarrier.planning.scene import Scene, scene_path
     from magcarrier.rig.dataset import Recorder, load
-    from magcarrier.rig.live_view import LiveView, attach
+    from magcarrier.rig.live_view import SWITCH_INTERVAL_S, LiveView, attach
     from magcarrier.rig.loop import LoopConfig
     from magcarrier.rig.session import plan_reference, rig_controller
     from magcarrier.rig.simulated_rig import SimRig
@@ -145,19 +145,24 @@ def _timed_run(duration: float, view: bool = False, other: bool = False) -> dict
         with contextlib.ExitStack() as stack:
             stack.callback(_shutdown, helpers, polled)
             url = None
-            if view:
+            if condition == "with view":
                 helpers["view"] = LiveView(0)
                 attach(loop, helpers["view"])
                 url = helpers["view"].url
-            elif other:
+            elif condition == "control, other process":
                 helpers["server"] = subprocess.Popen(
-                    [sys.executable, "-c", _STATIC_SERVER, str(_STATIC_FRAME_BYTES)],
+                    [sys.executable, "-m", "tests.bench.static_server", str(_STATIC_FRAME_BYTES)],
                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                 )  # fmt: skip
                 line = read_line(helpers["server"], _START_TIMEOUT_S, "the control server")
                 if not line.isdigit():
                     raise RuntimeError(f"the control server printed {line!r}, not a port")
                 url = f"http://127.0.0.1:{line}/"
+            elif condition == "control, in process":
+                helpers["switch"] = sys.getswitchinterval()
+                sys.setswitchinterval(min(helpers["switch"], SWITCH_INTERVAL_S))  # as the view
+                helpers["local"] = static_server.start(_STATIC_FRAME_BYTES)
+                url = f"http://127.0.0.1:{helpers['local'].server_address[1]}/"
             if url is not None:
                 helpers["client"] = subprocess.Popen(
                     [sys.executable, "-c", _CLIENT, url], stdout=subprocess.PIPE, text=True
@@ -191,13 +196,19 @@ def _timed_run(duration: float, view: bool = False, other: bool = False) -> dict
 
 
 def _shutdown(helpers: dict[str, Any], polled: dict[str, int]) -> None:
-    """End a run's helpers: the view or the control server first, then the page's client
-    (which stops once its server is gone), whose counts are added to ``polled``."""
+    """End a run's helpers: the view or a control server first (and the switch interval
+    restored), then the page's client (which stops once its server is gone), whose
+    counts are added to ``polled``."""
     try:
         if "view" in helpers:
             helpers["view"].close()
         if "server" in helpers:  # it stops when its stdin ends
             _wait_or_kill(helpers["server"], 10.0)
+        if "local" in helpers:
+            helpers["local"].shutdown()
+            helpers["local"].server_close()
+        if "switch" in helpers:
+            sys.setswitchinterval(helpers["switch"])
     finally:
         if "client" in helpers:
             out = _wait_or_kill(helpers["client"], 30.0)
@@ -299,15 +310,16 @@ def _effects(
     return out
 
 
-_CONDITIONS = ("without", "with view", "control")
-"""The view runs' conditions: no view, the view polled by the page's client, and the
-same client polling :data:`_STATIC_SERVER` (a page's cost to the machine, no view)."""
+_CONDITIONS = ("without", "with view", "control, other process", "control, in process")
+"""The view runs' conditions (see the module's docstring): no view, the view polled by
+the page's client, and the same client polling a static server in a process of its own
+or in a thread of the loop's process."""
 
 
 def _orders(turns: int) -> list[tuple[str, ...]]:
     """The order of :data:`_CONDITIONS` in each of ``turns`` turns: all their orders in
-    turn (six for three), so that over a multiple of six turns each condition has each
-    place, and within a turn follows each other condition, equally often.
+    turn (24 for four), so that over a multiple of that many turns each condition has
+    each place, and within a turn follows each other condition, equally often.
 
     Raises
     ------
@@ -322,12 +334,12 @@ def _orders(turns: int) -> list[tuple[str, ...]]:
 
 def _view_rows(run_s: float, turns: int) -> tuple[list[dict], dict]:
     """The conditions of :data:`_CONDITIONS`, one run of ``run_s`` s each per turn in the
-    orders of :func:`_orders`; pooled rows for no view and the view, then the effect rows:
-    the view against no view, the control against no view, the view against the control."""
+    orders of :func:`_orders`; pooled rows for no view and the view, then the effect rows
+    of the comparisons the module's docstring lists."""
     parts: dict[str, list] = {name: [] for name in _CONDITIONS}
     for order in _orders(turns):
         for name in order:
-            parts[name].append(_timed_run(run_s, view=name == "with view", other=name == "control"))
+            parts[name].append(_timed_run(run_s, name))
     runs = {name: _pooled(rs) for name, rs in parts.items()}
     rows, details = [], {}
     for name, r in runs.items():
@@ -362,7 +374,7 @@ def _view_rows(run_s: float, turns: int) -> tuple[list[dict], dict]:
             "wake": r["wake"],
             "per_run": [_per_run(x) for x in parts[name]],
         }
-        if name == "control":
+        if name.startswith("control"):
             continue  # the control's rows are the effects below; its numbers in details
         budget = f"<= {_BUDGET_MS:g}"
         rows += [
@@ -375,12 +387,14 @@ def _view_rows(run_s: float, turns: int) -> tuple[list[dict], dict]:
             {"metric": f"dropped frames, {label}", "value": r["dropped"], "unit": "frames",
              "target": "0", "ok": r["dropped"] == 0, "note": note},
         ]  # fmt: skip
-    rows += _effects(parts["without"], parts["with view"],
-                     "view − no view", ("without view", "with it"))  # fmt: skip
-    rows += _effects(parts["without"], parts["control"],
-                     "control − no view", ("without view", "control"))  # fmt: skip
-    rows += _effects(parts["control"], parts["with view"],
-                     "view − control", ("control", "view"))  # fmt: skip
+    comparisons = (
+        ("without", "with view", "view − no view"),
+        ("without", "control, other process", "control in another process − no view"),
+        ("control, other process", "control, in process", "control in process − in another"),
+        ("control, in process", "with view", "view − control in process"),
+    )
+    for base, other, what in comparisons:
+        rows += _effects(parts[base], parts[other], what, (base, other))
     return rows, details
 
 
@@ -476,7 +490,7 @@ def run(quick: bool) -> dict:
         "metric": "host wake-up lateness p99, during the main run", "value": r["wake"]["p99_ms"],
         "unit": "ms", "target": "", "ok": None, "note": wake_text(r["wake"]),
     })  # fmt: skip
-    view_rows, view = _view_rows(3.0 if quick else 6.0, 6 if quick else 24)
+    view_rows, view = _view_rows(3.0 if quick else 6.0, 4 if quick else 24)
     return {
         "summary": summary + view_rows,
         "cpu_ms": {"p50": float(u50), "p99": float(u99)},
