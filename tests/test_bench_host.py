@@ -221,3 +221,15 @@ def test_the_in_process_static_server_answers_the_page_and_stops():
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match=r"frame_bytes must be an integer >= 0"):
             static_server.start(bad)
+
+
+def test_end_process_returns_the_output_or_kills_a_child_that_does_not_end():
+    import subprocess
+    import sys
+
+    talk = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read(); print('bye')"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert host.end_process(talk, 30.0).strip() == "bye" and talk.returncode == 0
+    stuck = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                             stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert host.end_process(stuck, 0.0) == "" and stuck.returncode != 0

@@ -142,10 +142,10 @@ def paced_in_real_time(ds: RigDataset) -> bool:
         ``camera.realtime`` where recorded (a simulated camera, and a replayed one since
         it records it); otherwise False for a replayed camera (its default is not paced)
         and True for anything else, no camera record included (a live camera records no
-        ``realtime`` and is always paced). False means lockstep: each frame was made when the loop asked for
-        it and the run went as fast as the machine allowed, so its latency column is the
-        time to process a frame on a busy machine (the SET's round trip and the waits
-        for a CPU included), not a real-time latency.
+        ``realtime`` and is always paced). False means lockstep: each frame was made when
+        the loop asked for it and the run went as fast as the machine allowed, so its
+        latency column is the time to process a frame on a busy machine (the SET's round
+        trip and the waits for a CPU included), not a real-time latency.
     """
     cam = ds.meta.get("camera") or {}
     if not isinstance(cam, dict):

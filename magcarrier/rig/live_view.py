@@ -20,8 +20,9 @@ are plotly.js served from the ``plotly`` Python package's own bundled
 through the loop's existing ``on_status`` callback): one attribute store (a one-slot
 handoff, the newest frame replaces the one before), one ``deque.append`` of the
 row and a notify of the server threads waiting for it, no copy, no conversion.
-Everything else happens in the server's threads when the browser asks: the plot history is converted from the rows there (only the
-rows new since the last request), ``/state?since=N`` sends only the rows the page does
+Everything else happens in the server's threads when the browser asks: the plot
+history is converted from the rows there (only the rows new since the last request),
+``/state?since=N`` sends only the rows the page does
 not have yet, and drawing and JPEG encoding (``cv2``, which releases the GIL) work on
 the newest frame only, so a slow browser simply gets fewer frames (the view's own
 drops, counted in ``/state``). The frame and the row offered must not be changed

@@ -69,6 +69,7 @@ from tests.bench import static_server
 from tests.bench.host import (
     HostWatch,
     WakeProbe,
+    end_process,
     read_line,
     steal_text,
     wake_summary,
@@ -203,7 +204,7 @@ def _shutdown(helpers: dict[str, Any], polled: dict[str, int]) -> None:
         if "view" in helpers:
             helpers["view"].close()
         if "server" in helpers:  # it stops when its stdin ends
-            _wait_or_kill(helpers["server"], 10.0)
+            end_process(helpers["server"], 10.0)
         if "local" in helpers:
             helpers["local"].shutdown()
             helpers["local"].server_close()
@@ -211,21 +212,9 @@ def _shutdown(helpers: dict[str, Any], polled: dict[str, int]) -> None:
             sys.setswitchinterval(helpers["switch"])
     finally:
         if "client" in helpers:
-            out = _wait_or_kill(helpers["client"], 30.0)
+            out = end_process(helpers["client"], 30.0)
             with contextlib.suppress(json.JSONDecodeError, IndexError):
                 polled.update(json.loads(out.strip().splitlines()[-1]))
-
-
-def _wait_or_kill(proc: subprocess.Popen, timeout_s: float) -> str:
-    """Close the process's stdin (where it has a pipe), wait for it to end (killed after
-    ``timeout_s`` s) and return what it printed (empty when it had to be killed)."""
-    try:
-        out, _ = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        return ""
-    return out or ""
 
 
 def _pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:

@@ -142,6 +142,33 @@ def read_line(proc: subprocess.Popen[str], timeout_s: float, what: str) -> str:
     return line.strip()
 
 
+def end_process(proc: subprocess.Popen[str], timeout_s: float) -> str:
+    """Close a child's stdin (where it has a pipe), wait for it to end, killed after
+    ``timeout_s`` s, and return what it printed since (empty when it had to be killed).
+
+    Parameters
+    ----------
+    proc : subprocess.Popen
+        Started with ``stdout=subprocess.PIPE, text=True``.
+    timeout_s : float
+        Longest wait before the kill, s (0: kill at once).
+
+    Returns
+    -------
+    str
+        Its remaining standard output.
+    """
+    try:
+        if timeout_s <= 0:
+            raise subprocess.TimeoutExpired(proc.args, timeout_s)
+        out, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        return ""
+    return out or ""
+
+
 class WakeProbe:
     """Wake-up lateness of a waiting process while a block runs (``cyclictest``-style).
 
@@ -189,20 +216,16 @@ class WakeProbe:
         try:
             read_line(self._proc, 30.0, "the wake-up probe")  # "ready": up and waiting
         except RuntimeError:
-            self._proc.kill()
-            self._proc.communicate()
+            end_process(self._proc, 0.0)
             raise
         return self
 
     def __exit__(self, *exc: object) -> None:
         if self._proc is None:
             return
-        try:
-            out, _ = self._proc.communicate(timeout=10 + 2 * self.period_s)  # closes stdin
-            self.late_s = np.asarray(json.loads(out or "[]"), dtype=float)
-        except (subprocess.TimeoutExpired, json.JSONDecodeError):
-            self._proc.kill()
-            self._proc.communicate()
+        out = end_process(self._proc, 10 + 2 * self.period_s)  # closing stdin stops it
+        with contextlib.suppress(json.JSONDecodeError):
+            self.late_s = np.asarray(json.loads(out.splitlines()[-1] if out else "[]"), float)
         self._proc = None
         self.record = wake_summary(self.late_s, self.period_s)
 
