@@ -57,9 +57,11 @@ def link(board):
         ln.stop()
 
 
-def _wait_pins(board: SimBoard, pwm, timeout: float = 1.0) -> PinState:
-    st = board.wait_for(lambda s: s.pwm == tuple(pwm), timeout)
-    assert st is not None, f"pins never became {pwm}; last {board.pins()}"
+def _wait_pins(board: SimBoard, pwm, timeout: float = 1.0, since: int | None = None) -> PinState:
+    """The first state with these PWM values (from ``since``, a :meth:`SimBoard.log_length`
+    taken before the command, so a state the firmware left again is still seen)."""
+    st = board.wait_for(lambda s: s.pwm == tuple(pwm), timeout, since=since)
+    assert st is not None, f"pins never became {pwm}; changes {board.pin_log()[since or 0 :]}"
     return st
 
 
@@ -73,8 +75,9 @@ def test_power_up_outputs_off_until_first_set():
         assert st.reset_cause & 1  # power-on reset
         assert st.watchdog_timeout_s == SPEC.limits["watchdog_timeout_ms_default"] / 1000
         assert st.max_duty == pytest.approx(HARD)
+        mark = b.log_length()
         ln.set_duties([0.25, 0, 0, 0])
-        _wait_pins(b, (_pwm(round(0.25 * FULL)), 0, 0, 0))
+        _wait_pins(b, (_pwm(round(0.25 * FULL)), 0, 0, 0), since=mark)
         assert ln.status().flag("armed")
 
 
@@ -108,20 +111,28 @@ def test_set_shows_on_pins_within_one_frame(board, link):
 
 
 def test_stop_switches_all_off(board, link):
+    link.config(watchdog_timeout_s=2.0)  # only STOP may switch them off here
+    trips = link.status().watchdog_trips
+    mark = board.log_length()
     link.set_duties([0.3, 0.3, 0.3, 0.3])
-    _wait_pins(board, (_pwm(round(0.3 * FULL)),) * 4)
+    _wait_pins(board, (_pwm(round(0.3 * FULL)),) * 4, since=mark)
+    assert board.pins().pwm == (_pwm(round(0.3 * FULL)),) * 4  # still on before the STOP
     link.stop()
     assert board.pins().pwm == (0, 0, 0, 0)
-    assert not link.status().flag("outputs_on")
+    st = link.status()
+    assert not st.flag("outputs_on") and st.watchdog_trips == trips
 
 
 @pytest.mark.parametrize("timeout_s", [0.2, 0.05])
 def test_host_silence_watchdog(board, link, timeout_s):
     link.config(watchdog_timeout_s=timeout_s)
     trips = link.status().watchdog_trips
+    mark = board.log_length()
     link.set_duties([0.5, 0.5, 0.5, 0.5])
-    _wait_pins(board, (_pwm(round(0.5 * FULL)),) * 4)
-    off = board.wait_for(lambda s: not s.any_on, timeout=timeout_s * 5 + 1.0)
+    on = _wait_pins(board, (_pwm(round(0.5 * FULL)),) * 4, since=mark)
+    off = board.wait_for(
+        lambda s: not s.any_on and s.t > on.t, timeout=timeout_s * 5 + 1.0, since=mark
+    )
     assert off is not None, "watchdog never switched the coils off"
     rx = board.rx_times()
     t_last = rx[rx < off.t].max()  # the last frame the board received before going off
@@ -130,17 +141,19 @@ def test_host_silence_watchdog(board, link, timeout_s):
     st = link.status()
     assert st.watchdog_trips == trips + 1
     assert st.flag("watchdog_tripped")
+    mark = board.log_length()
     link.set_duties([0.2, 0, 0, 0])
-    _wait_pins(board, (_pwm(round(0.2 * FULL)), 0, 0, 0))
+    _wait_pins(board, (_pwm(round(0.2 * FULL)), 0, 0, 0), since=mark)
     assert not link.status().flag("watchdog_tripped")
 
 
 def test_valid_frames_keep_the_watchdog_fed(board, link):
     trips = link.status().watchdog_trips
     link.config(watchdog_timeout_s=0.25)  # 5x the ping period: robust to a loaded machine
+    mark = board.log_length()
     link.set_duties([0, 0.4, 0, 0])
     want = (0, _pwm(round(0.4 * FULL)), 0, 0)
-    _wait_pins(board, want)
+    _wait_pins(board, want, since=mark)
     n_events = len(board.pin_log())
     for _ in range(12):  # 0.6 s of 50 ms pings
         time.sleep(0.05)
@@ -152,17 +165,20 @@ def test_valid_frames_keep_the_watchdog_fed(board, link):
 
 def test_set_above_max_duty_is_clamped(board, link):
     link.config(max_duty=0.3)
+    mark = board.log_length()
     link.set_duties([0.9, 0.1, 1.0, 0.3])
     cap = round(0.3 * FULL)
     want = (_pwm(cap), _pwm(round(0.1 * FULL)), _pwm(cap), _pwm(cap))
-    _wait_pins(board, want)
+    _wait_pins(board, want, since=mark)
     np.testing.assert_allclose(link.status().duties, [0.3, 0.1, 0.3, 0.3], atol=1 / FULL)
+    mark = board.log_length()
     link.config(max_duty=0.05)  # lowering the cap re-clamps what is on
-    _wait_pins(board, (_pwm(round(0.05 * FULL)),) * 4)
+    _wait_pins(board, (_pwm(round(0.05 * FULL)),) * 4, since=mark)
     # the hardware cap holds by default: full duty never reaches the pins
     link.config(max_duty=HARD)
+    mark = board.log_length()
     link.set_duties([1, 1, 1, 1])
-    assert max(_wait_pins(board, (_pwm(SPEC.hard_max_duty),) * 4).pwm) < 255
+    assert max(_wait_pins(board, (_pwm(SPEC.hard_max_duty),) * 4, since=mark).pwm) < 255
 
 
 @pytest.mark.parametrize(
@@ -185,15 +201,19 @@ def test_config_out_of_range_is_refused(link, timeout_s, max_duty):
 
 def test_set_directions(board, link):
     link.set_duties([0.2, 0.2, 0.2, 0.2])
+    mark = board.log_length()
     link.set_directions([True, False, True, False])
-    st = board.wait_for(lambda s: s.directions == ("reverse", "forward", "reverse", "forward"))
-    assert st is not None
+    swapped = ("reverse", "forward", "reverse", "forward")
+    on = (_pwm(round(0.2 * FULL)),) * 4
+    # the duties survive the swap: one state with both
+    st = board.wait_for(lambda s: s.directions == swapped and s.pwm == on, since=mark)
+    assert st is not None, f"changes {board.pin_log()[mark:]}"
     assert link.status().reverse_mask == 0b0101
-    _wait_pins(board, (_pwm(round(0.2 * FULL)),) * 4)  # duties survive the swap
     with pytest.raises(NakError, match="range"):
         link.set_directions(0x10)
+    mark = board.log_length()
     link.set_directions(0)
-    assert board.wait_for(lambda s: s.directions == FWD) is not None
+    assert board.wait_for(lambda s: s.directions == FWD, since=mark) is not None
 
 
 def _read_replies(port, decoder: FrameDecoder, until, timeout: float = 3.0) -> list:
@@ -380,10 +400,11 @@ def test_hardware_watchdog_resets_a_hung_firmware():
     with SimBoard(build=False) as b:
         with b.open_link(timeout=0.2) as ln:
             ln.config(watchdog_timeout_s=5.0)  # only the hardware watchdog can act here
+            mark = b.log_length()
             ln.set_duties([0.5, 0.5, 0.5, 0.5])
-            _wait_pins(b, (_pwm(round(0.5 * FULL)),) * 4)
+            _wait_pins(b, (_pwm(round(0.5 * FULL)),) * 4, since=mark)
             t_hang = b.hang()
-            off = b.wait_for(lambda s: not s.any_on, timeout=2.0)
+            off = b.wait_for(lambda s: not s.any_on, timeout=2.0, since=mark)
             assert off is not None
             hw_ms = SPEC.limits["hardware_watchdog_ms"]
             # the AVR watchdog oscillator is nominal; allow simavr's rounding

@@ -215,7 +215,7 @@ def test_record_check_verdict_needs_equal_factors_and_latency(check, word):
 def test_obtain_names_the_record_file_it_read(tmp_path, monkeypatch):
     """The report names the given results.json, not the default one (trial 0's re-run is
     replaced by the record's own trial 0: no simulation here)."""
-    res = _fabricated()
+    res = _with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7])
     params = rc.Params(n_trials=2, n_seeds=3, board="standin")
     res.params = params
     rec = json.loads(json.dumps(rc.to_record(res, saved_by="test")))
@@ -231,6 +231,18 @@ def test_obtain_names_the_record_file_it_read(tmp_path, monkeypatch):
     assert back.record_check == {"max_rel_diff": 0.0, "latency_equal": True}
     notes = rc.section(back)[1]
     assert f"read from `{path}`" in notes and rc.BENCH_RESULTS not in notes
+    for arm in rc.ARMS:  # all three arms come back
+        np.testing.assert_array_equal(back.ise_mm2s[arm], res.ise_mm2s[arm])
+        np.testing.assert_array_equal(back.sse_um[arm], res.sse_um[arm])
+        assert back.outcomes[arm] == res.outcomes[arm]
+    # a record of the study before the oracle arm, or one that lost an arm, is refused
+    with pytest.raises(ValueError, match="version 1, expected 2"):
+        rc.from_record(params, {**rec, "version": rc.RECORD_VERSION - 1})
+    cl = {k: {a: v for a, v in d.items() if a != "oracle"} for k, d in rec["closed_loop"].items()}
+    with pytest.raises(
+        ValueError, match="arm 'oracle' has 0 ise_mm2s values, expected n_seeds = 3"
+    ):
+        rc.from_record(params, {**rec, "closed_loop": cl})
 
 
 def test_paired_change_matches_scipy_paired_t_interval():
@@ -327,3 +339,185 @@ def test_a_study_run_error_places_events_before_the_first_frame(monkeypatch):
     assert "retry at frame 4: SET: attempt 2 of 3" in msg and "ended 'aborted' after 5" in msg
     assert rc._event_place({"frame_index": float("nan")}) == "before the first frame"
     rc._require_reached(SimpleNamespace(outcome="reached"), "x")  # reached: nothing raised
+
+
+def _with_oracle(ise_oracle, sse_oracle) -> rc.Result:
+    res = _fabricated()
+    res.ise_mm2s["oracle"] = np.asarray(ise_oracle, dtype=float)
+    res.sse_um["oracle"] = np.asarray(sse_oracle, dtype=float)
+    res.outcomes["oracle"] = ["reached"] * 3
+    return res
+
+
+def test_oracle_arm_explains_an_unresolved_change_no_calibration_could_make():
+    """ISE: calibrated 2.0/2.2/1.8 → 1.0/1.1/0.9, oracle → 0.8/0.9/0.7: the calibration
+    makes (2 − 1)/(2 − 0.8) = 83 % of the oracle's change. SSE: the oracle's change
+    (0, +10, -10 %) is not resolved either, so the text says no calibration could."""
+    res = _with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7])
+    s = rc.summary(res)
+    unc, cal, ora = (res.ise_mm2s[a] for a in rc.ARMS)
+    assert s["ise_oracle_change_pct"] == pytest.approx(np.mean((ora - unc) / unc) * 100)
+    assert s["ise_oracle_mean"] == pytest.approx(0.8)
+    assert s["ise_calibrated_vs_oracle_pct"] == pytest.approx(np.mean((cal - ora) / ora) * 100)
+    assert s["ise_share_of_oracle"] == pytest.approx((2.0 - 1.0) / (2.0 - 0.8))
+    assert s["sse_share_of_oracle"] is None and s["sse_share_of_oracle_ci95"] == [None, None]
+    rows, notes = rc.section(res)
+    row = next(r for r in rows if r.quantity == "closed loop ISE, oracle (true plant) vs not")
+    assert (
+        row.ours == f"{s['ise_oracle_change_pct']:+.1f}" and "reference, not a target" in row.note
+    )
+    assert "knowing the plant lowers ISE and does not change significantly SSE" in notes
+    assert (
+        "The calibration makes 83% of the oracle's change of the mean ISE (95 % bootstrap" in notes
+    )
+    lo, hi = s["sse_oracle_change_ci95_pct"]
+    assert (
+        "does not resolve a change of SSE either at 3 seeds (for the true plant, mean per-seed "
+        f"changes beyond {lo:+.1f} to {hi:+.1f} % are excluded at 95 %" in notes
+    )
+    assert "is not shown to miss a change of SSE" in notes
+    assert "oracle 3 reached" in notes
+    table = rc.tables(res)["rig_calibration_closed_loop"]
+    np.testing.assert_array_equal(table["sse_oracle_um"], [3.0, 3.3, 2.7])
+
+
+def test_oracle_arm_names_what_the_calibration_leaves_wrong():
+    res = _with_oracle([0.8, 0.88, 0.72], [1.5, 1.6, 1.4])  # the oracle halves SSE
+    notes = rc.section(res)[1]
+    assert "Knowing the plant lowers SSE, the calibration does not resolve a change" in notes
+    cal, ora = res.sse_um["calibrated"], res.sse_um["oracle"]
+    vs = np.mean((cal - ora) / ora) * 100
+    assert f"the calibrated arm's SSE differs from the oracle's ({vs:+.1f} %, 95 % CI" in notes
+    assert "shows in SSE" in notes and "of SSE either" not in notes
+
+
+def test_oracle_arm_says_when_the_seeds_cannot_tell_the_calibration_from_its_target():
+    """The oracle lowers SSE, but the calibrated arm's difference from it is not resolved:
+    the text does not claim a shortfall."""
+    res = _with_oracle([0.8, 0.88, 0.72], [1.5, 1.6, 1.4])
+    res.sse_um["calibrated"] = np.array([3.0, 1.0, 2.0])  # vs oracle: +100, -37.5, +43 %
+    s = rc.summary(res)
+    assert rc._verdict(s, "sse") == rc.NOT_RESOLVED
+    assert rc._verdict(s, "sse_oracle") == "lowers"
+    lo, hi = s["sse_calibrated_vs_oracle_ci95_pct"]
+    assert lo < 0 < hi
+    notes = rc.section(res)[1]
+    assert "its difference from the oracle is not resolved either" in notes
+    assert (
+        "do not tell whether the calibration falls short" in notes and "shows in SSE" not in notes
+    )
+
+
+def test_one_closed_loop_seed_gives_no_interval_and_no_verdict():
+    res = _with_oracle([0.8], [3.0])
+    for d in (res.ise_mm2s, res.sse_um):
+        for arm in ("uncalibrated", "calibrated"):
+            d[arm] = d[arm][:1]
+    res.outcomes = {a: ["reached"] for a in rc.ARMS}
+    s = rc.summary(res)
+    assert s["closed_loop_seeds"] == 1 and s["ise_share_of_oracle"] is None
+    notes = rc.section(res)[1]
+    assert "With 1 seed there is no interval: nothing is resolved." in notes
+    assert "Knowing the plant" not in notes and "interval holds 0" not in notes
+
+
+def test_a_record_without_the_oracle_arm_is_reported_without_it():
+    """Results of two arms (an older study's, or an oracle not run) give no oracle keys,
+    rows or paragraph, and the figure's two columns."""
+    import matplotlib.pyplot as plt
+
+    res = _fabricated()
+    s = rc.summary(res)
+    assert not any("oracle" in k for k in s)
+    rows, notes = rc.section(res)
+    assert "oracle" not in notes and not any("oracle" in r.quantity for r in rows)
+    fig = rc.figures(res)["rig_calibration"]
+    assert [t.get_text() for t in fig.axes[3].get_xticklabels()] == [
+        "ISE, calibrated", "SSE, calibrated"
+    ]  # fmt: skip
+    plt.close(fig)
+    fig = rc.figures(_with_oracle([0.8, 0.88, 0.72], [3.0, 3.3, 2.7]))["rig_calibration"]
+    ticks = [t.get_text() for t in fig.axes[3].get_xticklabels()]
+    assert ticks == ["ISE, calibrated", "ISE, oracle", "SSE, calibrated", "SSE, oracle"]
+    plt.close(fig)
+
+
+def test_no_bootstrap_interval_is_said(monkeypatch):
+    monkeypatch.setattr(rc, "share_of_oracle", lambda d: (0.83, float("nan"), float("nan")))
+    s = rc.summary(_with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7]))
+    assert s["ise_share_of_oracle"] == 0.83 and s["ise_share_of_oracle_ci95"] == [None, None]
+    notes = rc.section(_with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7]))[1]
+    assert "of the oracle's change of the mean ISE (no bootstrap interval could be formed)" in notes
+
+
+def test_share_of_oracle_against_a_direct_bootstrap():
+    """The point is the ratio of mean changes; the interval holds it and agrees with a
+    paired percentile bootstrap written out (BCa differs from it by a skew correction)."""
+    rng = np.random.default_rng(5)
+    unc = rng.uniform(1.0, 2.0, 20)
+    d = {"uncalibrated": unc, "calibrated": unc * 0.8 + rng.normal(0, 0.01, 20),
+         "oracle": unc * 0.6 + rng.normal(0, 0.01, 20)}  # fmt: skip
+    share, lo, hi = rc.share_of_oracle(d)
+    assert share == pytest.approx(
+        (unc.mean() - d["calibrated"].mean()) / (unc.mean() - d["oracle"].mean())
+    )
+    assert lo < share < hi and share == pytest.approx(0.5, abs=0.05)
+    idx = rng.integers(0, 20, (4000, 20))
+    u, c, o = (d[a][idx] for a in rc.ARMS)
+    boot = (u.mean(1) - c.mean(1)) / (u.mean(1) - o.mean(1))
+    p_lo, p_hi = np.percentile(boot, [2.5, 97.5])
+    width = hi - lo
+    assert abs(lo - p_lo) < 0.25 * width and abs(hi - p_hi) < 0.25 * width
+    # unpaired resampling would give a far wider interval: the arms' seed-to-seed spread
+    # (unc uniform in 1-2) cancels only in pairs
+    assert width < 0.1
+    assert rc.share_of_oracle(d) == (share, lo, hi)  # a fixed seed: the same interval
+    with pytest.raises(ValueError, match="seeds"):
+        rc.share_of_oracle({**d, "oracle": d["oracle"][:5]})
+    with pytest.raises(ValueError, match="seeds"):
+        rc.share_of_oracle({a: v[:1] for a, v in d.items()})
+    with pytest.raises(ValueError, match="arms"):
+        rc.share_of_oracle({"uncalibrated": unc, "calibrated": unc})
+    with pytest.raises(ValueError, match="values"):
+        rc.share_of_oracle({**d, "oracle": np.r_[np.nan, d["oracle"][1:]]})
+
+
+@pytest.mark.parametrize("scheduler", ["serial", "dask"])
+def test_each_arm_gives_the_host_its_own_calibration(scheduler, monkeypatch):
+    """The uncalibrated arm runs with no calibration, the calibrated arm with the fitted
+    one, the oracle with the true plant; every arm over the same seeds. (Each fake run
+    returns which calibration and seed it was given as its ISE: a dask task's
+    side effects happen on a copy.)"""
+    from dask.distributed import LocalCluster
+
+    fitted = rc.PlantCalibration(core_factors=(1.0, 1.0, 1.0, 1.0), model_core_factor=1.0)
+    known = (None, fitted, rc.CLOSED_LOOP_TRUTH)
+
+    def fake_loop(params, calibration, seed):
+        which = next(k for k, c in enumerate(known) if c == calibration)
+        return (10.0 * which + seed, 0.5, "reached")
+
+    monkeypatch.setattr(rc, "_closed_loop", fake_loop)
+    monkeypatch.setattr(rc, "_closed_loop_calibration", lambda params: fitted)
+    monkeypatch.setattr(rc, "_trial", lambda params, k: _fake_trial())
+    params = rc.Params(n_trials=1, n_seeds=2, protocol=rc.QUICK_PROTOCOL, board="standin")
+    if scheduler == "serial":
+        res = rc.run(params, scheduler="serial")
+    else:
+        with LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        ) as cluster:
+            res = rc.run(params, scheduler=cluster.scheduler_address)
+    assert list(res.ise_mm2s) == list(rc.ARMS)
+    for k, arm in enumerate(rc.ARMS):
+        np.testing.assert_array_equal(res.ise_mm2s[arm], [10.0 * k, 10.0 * k + 1], err_msg=arm)
+        assert res.outcomes[arm] == ["reached", "reached"]
+
+
+def _fake_trial() -> dict:
+    t = np.linspace(0, 1, 5)
+    return {
+        "true": (5.0, 5.0, 5.0, 5.0), "fitted": (5.0, 5.0, 5.0, 5.0), "se": (0.1,) * 4,
+        "true_latency": 1, "fitted_latency": 1, "rig_time_s": 70.0, "verdict": "good",
+        "fit": SimpleNamespace(t=t, measured=np.zeros((5, 2)), predicted=np.zeros((5, 2))),
+    }  # fmt: skip

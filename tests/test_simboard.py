@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 
@@ -72,3 +74,63 @@ def test_build_failure_is_reported(monkeypatch):
     )
     with pytest.raises(SimBoardError, match=r"harness\.c: error"):
         SimBoard.build_all()
+
+
+def _fed(lines: bytes) -> tuple[SimBoard, int]:
+    """A board whose harness output is a pipe fed here (no harness process): the pipe's
+    write end is returned."""
+    import os
+
+    board = SimBoard(build=False)
+    r, w = os.pipe()
+    os.set_blocking(r, False)
+    board._fd = r
+    os.write(w, lines)
+    return board, w
+
+
+def test_wait_for_sees_a_transient_logged_before_it_looked():
+    """Coils on at 1 ms, off again (a watchdog) at 201 ms, both logged before the waiter
+    looks: from a mark taken before, the on state is found (the first matching one, not the
+    latest); without a mark only the latest state at the call and later ones count."""
+    import os
+
+    board, w = _fed(b"@PINS 1000 0 0 0 0 55\n")
+    try:
+        mark = board.log_length()
+        assert mark == 1
+        os.write(w, b"@PINS 1000000 76 76 76 76 55\n@PINS 201000000 0 0 0 0 55\n")
+        st = board.wait_for(lambda s: s.pwm == (76,) * 4, timeout=0.05, since=mark)
+        assert st is not None and st.t == pytest.approx(1e-3)
+        assert board.wait_for(lambda s: s.pwm == (76,) * 4, timeout=0.05) is None
+        off = board.wait_for(lambda s: not s.any_on, timeout=0.05, since=mark)
+        assert off is not None and off.t == pytest.approx(0.201)  # the first off from the mark
+        # a change written while the waiter waits is seen too (no reader thread here to
+        # notify it: the waiter drains the pipe when its wait ends, at the 0.2 s timeout)
+        mark = board.log_length()
+        later = threading.Timer(0.02, os.write, (w, b"@PINS 400000000 1 2 3 4 55\n"))
+        later.start()
+        st = board.wait_for(lambda s: s.pwm == (1, 2, 3, 4), timeout=0.2, since=mark)
+        later.join()
+        assert st is not None and st.t == pytest.approx(0.4)
+        for bad in (-1, board.log_length() + 1, 1.5):
+            with pytest.raises(ValueError, match="since"):
+                board.wait_for(lambda s: True, since=bad)
+    finally:
+        os.close(w)
+        os.close(board._fd)
+
+
+def test_wait_for_on_an_empty_log_tests_the_idle_state():
+    import os
+
+    board, w = _fed(b"")
+    try:
+        idle = board.wait_for(lambda s: not s.any_on, timeout=0.05)
+        assert idle is not None and idle.t == 0.0 and idle.pwm == (0, 0, 0, 0)
+        os.write(w, b"@PINS 5000000 9 0 0 0 55\n")
+        st = board.wait_for(lambda s: s.any_on, timeout=0.05)
+        assert st is not None and st.pwm == (9, 0, 0, 0)
+    finally:
+        os.close(w)
+        os.close(board._fd)

@@ -15,13 +15,17 @@ protocol ≤ 90 s of rig time.
 Then the closed-loop benefit: on one mismatched plant, ``n_seeds`` seeded runs of a
 straight reference with the rig's A-NPID, without and with the calibration
 (``rig run --calibration``), compared by the ISE and steady-state error of the *true*
-positions (mean and 95 % interval of the paired differences).
+positions (mean and 95 % interval of the paired differences). A third arm, the *oracle*,
+gives the host the true plant itself as its calibration: the calibration's target (the
+true coil factors and latency), so a change the calibration misses can be told apart from
+one that knowing the plant exactly does not make either (:data:`ARMS`).
 """
 
 from __future__ import annotations
 
 import json
 import tempfile
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +56,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "ALL_FOUR_2SE_COVERAGE",
+    "ARMS",
     "CLOSED_LOOP_PATH",
     "COIL_TARGET_FRACTION",
     "LOCKSTEP",
@@ -172,7 +177,7 @@ class Params:
     n_trials : int
         Unseen true plants calibrated, >= 1.
     n_seeds : int
-        Closed-loop seeds per arm (uncalibrated, calibrated), >= 0 (0: skip).
+        Closed-loop seeds per arm of :data:`ARMS`, >= 0 (0: skip).
     seed : int
         Seed of the drawn plants (trial ``k`` uses ``seed + k``).
     factor_range : tuple of 2 floats
@@ -228,8 +233,9 @@ class Result:
 
     ``true``, ``fitted``, ``se``: (n_trials, 4); ``true_latency``, ``fitted_latency``,
     ``rig_time_s``: (n_trials,); ``verdicts``: list; ``example``: the first trial's fit;
-    ``ise_mm2s`` and ``sse_um``: ``{"uncalibrated": (n_seeds,), "calibrated": (n_seeds,)}``
-    from the true positions; ``closed_loop_truth``: the plant of the closed-loop runs;
+    ``ise_mm2s`` and ``sse_um``: ``{arm: (n_seeds,)}`` per arm of :data:`ARMS` (a result
+    without the oracle arm, e.g. built by hand, is reported without it), from the true
+    positions; ``closed_loop_truth``: the plant of the closed-loop runs;
     ``source``: where the trials come from; ``record_check``: trial 0's re-run against a
     saved record (:func:`from_record`); ``record_path``: that record's file, as given.
     """
@@ -412,7 +418,11 @@ def _closed_loop(
         )  # fmt: skip
 
 
-ARMS = ("uncalibrated", "calibrated")
+ARMS = ("uncalibrated", "calibrated", "oracle")
+"""The closed-loop arms, the same seeds in each: the host with the model's constants, with
+the calibration of :data:`CLOSED_LOOP_TRUTH` (``rig run --calibration``), and with
+:data:`CLOSED_LOOP_TRUTH` itself as its calibration (the oracle: the true coil factors and
+latency; the host does not use the drift)."""
 
 
 def run(
@@ -441,10 +451,15 @@ def run(
     on_task : callable, optional
         Called as each task finishes with ``("trial", k, dict)`` or ``(arm, seed,
         (ise, sse, outcome))`` (progress, partial results of a long study).
+
+    Returns
+    -------
+    Result
+        With ``n_seeds``, every arm of :data:`ARMS` over seeds ``0..n_seeds-1``.
     """
     from magcarrier.sweep.cluster import SERIAL, dask_client
 
-    n_tasks = params.n_trials + (1 + 2 * params.n_seeds if params.n_seeds else 0)
+    n_tasks = params.n_trials + (1 + len(ARMS) * params.n_seeds if params.n_seeds else 0)
     seeds = range(params.n_seeds)
     note = on_task or (lambda kind, index, value: None)
     if scheduler == SERIAL or n_tasks == 1:
@@ -455,7 +470,7 @@ def run(
         loops: dict[str, list[tuple[float, float, str]]] = {a: [] for a in ARMS}
         if params.n_seeds:
             cal = _closed_loop_calibration(params)
-            for arm, c in (("uncalibrated", None), ("calibrated", cal)):
+            for arm, c in zip(ARMS, (None, cal, CLOSED_LOOP_TRUTH), strict=True):
                 for s in seeds:
                     loops[arm].append(_closed_loop(params, c, s))
                     note(arm, s, loops[arm][-1])
@@ -473,7 +488,7 @@ def run(
                 cal_f = client.submit(_closed_loop_calibration, p, pure=False, priority=5)
                 futs = {
                     arm: [client.submit(_closed_loop, p, c, s, pure=False) for s in seeds]
-                    for arm, c in (("uncalibrated", None), ("calibrated", cal_f))
+                    for arm, c in zip(ARMS, (None, cal_f, CLOSED_LOOP_TRUTH), strict=True)
                 }
             which = {f: ("trial", k) for k, f in enumerate(trial_f)}
             which.update({f: (arm, s) for arm, fs in futs.items() for s, f in enumerate(fs)})
@@ -491,15 +506,16 @@ def run(
         rig_time_s=np.array([t["rig_time_s"] for t in trials]),
         verdicts=[t["verdict"] for t in trials],
         example=trials[0]["fit"],
-        ise_mm2s={a: np.array([r[0] for r in loops[a]]) for a in ARMS},
-        sse_um={a: np.array([r[1] for r in loops[a]]) for a in ARMS},
+        ise_mm2s={a: np.array([r[0] for r in loops[a]]) for a in loops},
+        sse_um={a: np.array([r[1] for r in loops[a]]) for a in loops},
         closed_loop_truth=CLOSED_LOOP_TRUTH if params.n_seeds else None,
-        outcomes={a: [r[2] for r in loops[a]] for a in ARMS},
+        outcomes={a: [r[2] for r in loops[a]] for a in loops},
     )
 
 
-RECORD_VERSION = 1
-"""Version of :func:`to_record`'s layout."""
+RECORD_VERSION = 2
+"""Version of :func:`to_record`'s layout (2: the closed loop has the oracle arm; a
+version-1 record, without it, is refused and the study is run again)."""
 
 
 def params_record(params: Params) -> dict[str, Any]:
@@ -546,8 +562,8 @@ def to_record(result: Result, **extra: Any) -> dict[str, Any]:
         ``version`` (:data:`RECORD_VERSION`), ``params`` (:func:`params_record`),
         ``board``, ``trials`` (``true``, ``fitted``, ``se``: n_trials lists of 4;
         ``true_latency``, ``fitted_latency``: frames; ``rig_time_s``; ``verdicts``) and
-        ``closed_loop`` (``ise_mm2s``, ``sse_um``, ``outcomes``: per arm, n_seeds values),
-        then ``extra``.
+        ``closed_loop`` (``ise_mm2s``, ``sse_um``, ``outcomes``: per arm of the result,
+        n_seeds values), then ``extra``.
     """
     r = result
     return {
@@ -612,6 +628,15 @@ def from_record(params: Params, record: dict[str, Any], path: str | None = None)
         diff = sorted(k for k in want if record.get("params", {}).get(k) != want[k])
         raise ValueError(f"calibration record was made with other parameters: {', '.join(diff)}")
     tr, cl = record["trials"], record["closed_loop"]
+    if params.n_seeds:
+        for arm in ARMS:
+            for key in ("ise_mm2s", "sse_um", "outcomes"):
+                n = len(cl.get(key, {}).get(arm, ()))
+                if n != params.n_seeds:
+                    raise ValueError(
+                        f"calibration record's closed-loop arm {arm!r} has {n} {key} values, "
+                        f"expected n_seeds = {params.n_seeds}"
+                    )
     first = _trial(params, 0)
     fitted = np.array(tr["fitted"], dtype=float)
     check = {
@@ -673,7 +698,7 @@ def obtain(params: Params, record: str | Path | None = "bench", **run_kw: Any) -
     """The study's result: from the benchmark's saved record when it is of ``params``,
     else run here (:func:`run` with ``run_kw``).
 
-    The full study (20 trials, 2 × 20 closed-loop runs) takes longer than a notebook's
+    The full study (20 trials, 3 × 20 closed-loop runs) takes longer than a notebook's
     budget, so the notebook reads the per-trial and per-seed results ``make bench``
     saved and re-runs trial 0 (:func:`from_record`). The result's ``source`` says which.
 
@@ -739,7 +764,12 @@ def summary(result: Result) -> dict[str, Any]:
         ``z_abs_max``, ``source``, ``record_check`` if any, and with closed-loop seeds
         ``ise_change_pct`` / ``sse_change_pct`` (mean paired relative change, %) with
         ``*_change_ci95_pct`` ([lo, hi], %), the arms' means (mm²·s, µm) and
-        ``closed_loop_seeds``.
+        ``closed_loop_seeds``; with the oracle arm also, per metric, the oracle's change
+        ``*_oracle_change_pct`` (with ``*_oracle_change_ci95_pct``), its mean
+        ``*_oracle_mean``, the calibrated arm against the oracle
+        ``*_calibrated_vs_oracle_pct`` (with ``*_calibrated_vs_oracle_ci95_pct``) and
+        ``*_share_of_oracle`` (:func:`share_of_oracle`, None unless the oracle's change
+        is resolved) with ``*_share_of_oracle_ci95`` ([lo, hi]).
     """
     r = result
     out: dict[str, Any] = {
@@ -773,15 +803,91 @@ def summary(result: Result) -> dict[str, Any]:
     out["z_abs_max"] = float(np.abs(z).max())
     if r.record_check is not None:
         out["record_check"] = dict(r.record_check)
-    if r.ise_mm2s.get("calibrated") is not None and r.ise_mm2s["calibrated"].size:
+    if _has_arm(r, "calibrated") and _has_arm(r, "uncalibrated"):
         for name, d in (("ise", r.ise_mm2s), ("sse", r.sse_um)):
             m, lo, hi = _paired(d["uncalibrated"], d["calibrated"])
             out[f"{name}_change_pct"] = m
             out[f"{name}_change_ci95_pct"] = [lo, hi]
             out[f"{name}_uncalibrated_mean"] = float(d["uncalibrated"].mean())
             out[f"{name}_calibrated_mean"] = float(d["calibrated"].mean())
+            if not _has_arm(r, "oracle"):
+                continue
+            m, lo, hi = _paired(d["uncalibrated"], d["oracle"])
+            out[f"{name}_oracle_change_pct"] = m
+            out[f"{name}_oracle_change_ci95_pct"] = [lo, hi]
+            out[f"{name}_oracle_mean"] = float(d["oracle"].mean())
+            m, lo, hi = _paired(d["oracle"], d["calibrated"])
+            out[f"{name}_calibrated_vs_oracle_pct"] = m
+            out[f"{name}_calibrated_vs_oracle_ci95_pct"] = [lo, hi]
+            resolved = _verdict(out, f"{name}_oracle") != NOT_RESOLVED
+            finite = all(np.isfinite(d[a]).all() for a in ARMS)
+            share = share_of_oracle(d) if resolved and finite else (None, None, None)
+            share = [v if v is not None and np.isfinite(v) else None for v in share]
+            out[f"{name}_share_of_oracle"] = share[0]
+            out[f"{name}_share_of_oracle_ci95"] = share[1:]
         out["closed_loop_seeds"] = int(r.ise_mm2s["calibrated"].size)
     return out
+
+
+def _has_arm(result: Result, arm: str) -> bool:
+    """Whether ``result`` holds closed-loop seeds of ``arm``."""
+    d = result.ise_mm2s.get(arm)
+    return d is not None and d.size > 0
+
+
+SHARE_RESAMPLES = 9999
+"""Bootstrap resamples of :func:`share_of_oracle`'s interval."""
+
+
+def share_of_oracle(d: dict[str, NDArray[np.float64]]) -> tuple[float, float, float]:
+    """The part of the oracle's change the calibration makes, with a 95 % interval.
+
+    ``(mean(uncalibrated) − mean(calibrated)) / (mean(uncalibrated) − mean(oracle))``:
+    1 when the calibration does as well as knowing the plant, 0 when it does nothing.
+    The interval is scipy's paired BCa bootstrap over the seeds (resampled together,
+    :data:`SHARE_RESAMPLES` resamples, a fixed seed: the same data give the same interval).
+
+    Parameters
+    ----------
+    d : dict
+        ``{"uncalibrated", "calibrated", "oracle"}``: per-seed values, (n_seeds,) each,
+        n_seeds >= 2, the same seed at the same index.
+
+    Returns
+    -------
+    tuple of 3 floats
+        ``(share, lo, hi)``, fractions (NaN interval if the bootstrap cannot form one).
+
+    Raises
+    ------
+    ValueError
+        If an arm is missing, the arms' counts differ or are < 2, or a value is not finite.
+    """
+    missing = [a for a in ("uncalibrated", "calibrated", "oracle") if a not in d]
+    require(not missing, "arms", sorted(d), "uncalibrated, calibrated and oracle")
+    arms = (
+        np.asarray(d["uncalibrated"], dtype=float),
+        np.asarray(d["calibrated"], dtype=float),
+        np.asarray(d["oracle"], dtype=float),
+    )
+    n = arms[0].size
+    require(n >= 2 and all(a.size == n for a in arms), "seeds", [a.size for a in arms],
+            "the three arms' equal counts, >= 2")  # fmt: skip
+    require(all(np.isfinite(a).all() for a in arms), "values", "non-finite", "finite")
+
+    def share(u: NDArray[np.float64], c: NDArray[np.float64], o: NDArray[np.float64],
+              axis: int = -1) -> NDArray[np.float64]:  # fmt: skip
+        mu = u.mean(axis=axis)
+        return (mu - c.mean(axis=axis)) / (mu - o.mean(axis=axis))
+
+    point = float(share(*arms))
+    with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)  # NaN: said so
+        ci = stats.bootstrap(
+            arms, share, paired=True, vectorized=True, n_resamples=SHARE_RESAMPLES,
+            method="BCa", rng=np.random.default_rng(0),
+        ).confidence_interval  # fmt: skip
+    return point, float(ci.low), float(ci.high)
 
 
 def section(result: Result) -> tuple[list[Row], str]:
@@ -866,12 +972,11 @@ def section(result: Result) -> tuple[list[Row], str]:
         notes.append(
             f"Closed loop on a mismatched plant ({s['closed_loop_seeds']} seeds per arm, A-NPID, "
             f"straight {closed_loop_path_length() * 1e3:.2f} mm reference at "
-            f"{p.speed * 1e6:.0f} µm/s): ISE "
-            f"{s['ise_uncalibrated_mean']:.3g} → {s['ise_calibrated_mean']:.3g} mm²·s "
-            f"({s['ise_change_pct']:+.1f} %, 95 % CI {s['ise_change_ci95_pct'][0]:+.1f} to "
-            f"{s['ise_change_ci95_pct'][1]:+.1f} %), SSE {s['sse_uncalibrated_mean']:.3g} → "
-            f"{s['sse_calibrated_mean']:.3g} µm ({s['sse_change_pct']:+.1f} %, 95 % CI "
-            f"{s['sse_change_ci95_pct'][0]:+.1f} to {s['sse_change_ci95_pct'][1]:+.1f} %): "
+            f"{p.speed * 1e6:.0f} µm/s): mean ISE "
+            f"{s['ise_uncalibrated_mean']:#.3g} → {s['ise_calibrated_mean']:#.3g} mm²·s "
+            f"(mean per-seed change {_change(s, 'ise_change')}), mean SSE "
+            f"{s['sse_uncalibrated_mean']:#.3g} → {s['sse_calibrated_mean']:#.3g} µm "
+            f"({_change(s, 'sse_change')}): "
             f"the calibration {_verdict(s, 'ise')} ISE and {_verdict(s, 'sse')} SSE "
             f"(paired seeds; run outcomes {_outcomes(result)})."
             + "".join(
@@ -883,9 +988,86 @@ def section(result: Result) -> tuple[list[Row], str]:
                 if _verdict(s, name) == NOT_RESOLVED
             )
         )
+        if "ise_oracle_change_pct" in s:
+            for name, label in (("ise", "ISE"), ("sse", "SSE")):
+                lo, hi = s[f"{name}_oracle_change_ci95_pct"]
+                rows.append(
+                    Row("issue 14", f"closed loop {label}, oracle (true plant) vs not", None,
+                        f"{s[f'{name}_oracle_change_pct']:+.1f}", "%",
+                        f"95 % CI [{lo:+.1f}, {hi:+.1f}] %, {s['closed_loop_seeds']} seeds; "
+                        "the host given the true plant: a reference, not a target")
+                )  # fmt: skip
+            notes.append(_oracle_note(s))
     else:
         notes.append("Closed-loop comparison not run in this mode (n_seeds = 0).")
     return rows, "\n\n".join(notes)
+
+
+def _change(s: dict[str, Any], key: str) -> str:
+    """``"+1.0 %, 95 % CI -2.0 to +4.0 %"`` of ``s[key + "_pct"]`` and its interval."""
+    lo, hi = s[f"{key}_ci95_pct"]
+    return f"{s[f'{key}_pct']:+.1f} %, 95 % CI {lo:+.1f} to {hi:+.1f} %"
+
+
+def _oracle_note(s: dict[str, Any]) -> str:
+    """The oracle arm's paragraph (:func:`summary`'s oracle keys): what knowing the plant
+    changes, how near the calibration comes, and, per metric the calibration does not
+    resolve, whether knowing the plant resolves it (changes are mean per-seed relative
+    changes, :func:`_paired`; the share is of the arms' means, :func:`share_of_oracle`)."""
+    n = s["closed_loop_seeds"]
+    text = (
+        "With the true plant itself as the host's calibration (the oracle arm: the "
+        "calibration's target, the true coil factors and latency, over the same seeds): mean "
+        f"ISE {s['ise_uncalibrated_mean']:#.3g} → {s['ise_oracle_mean']:#.3g} mm²·s (mean "
+        f"per-seed change {_change(s, 'ise_oracle_change')}), mean SSE "
+        f"{s['sse_uncalibrated_mean']:#.3g} → {s['sse_oracle_mean']:#.3g} µm "
+        f"({_change(s, 'sse_oracle_change')})"
+    )
+    if n < 2:
+        return text + f". With {n} seed there is no interval: nothing is resolved."
+    text += (
+        f": knowing the plant {_verdict(s, 'ise_oracle')} ISE and {_verdict(s, 'sse_oracle')} "
+        "SSE. The calibrated arm against the oracle, mean per-seed change: ISE "
+        f"{_change(s, 'ise_calibrated_vs_oracle')}, SSE {_change(s, 'sse_calibrated_vs_oracle')}."
+    )
+    for name, label in (("ise", "ISE"), ("sse", "SSE")):
+        share, (lo, hi) = s[f"{name}_share_of_oracle"], s[f"{name}_share_of_oracle_ci95"]
+        if share is not None:
+            text += (
+                f" The calibration makes {share:.0%} of the oracle's change of the mean {label}"
+                + (
+                    f" (95 % bootstrap interval {lo:.0%} to {hi:.0%}, seeds resampled in pairs)."
+                    if lo is not None and hi is not None
+                    else " (no bootstrap interval could be formed)."
+                )
+            )
+        if _verdict(s, name) != NOT_RESOLVED:
+            continue
+        oracle = _verdict(s, f"{name}_oracle")
+        if oracle == NOT_RESOLVED:
+            lo, hi = s[f"{name}_oracle_change_ci95_pct"]
+            text += (
+                f" Knowing the plant exactly does not resolve a change of {label} either at {n} "
+                f"seeds (for the true plant, mean per-seed changes beyond {lo:+.1f} to "
+                f"{hi:+.1f} % are excluded at 95 %; smaller ones are not resolved): the "
+                f"calibration is not shown to miss a change of {label} that knowing the plant "
+                "would make."
+            )
+            continue
+        vs = _verdict_of(*s[f"{name}_calibrated_vs_oracle_ci95_pct"])
+        text += (
+            f" Knowing the plant {oracle} {label}, the calibration does not resolve a change"
+            + (
+                f", and its difference from the oracle is not resolved either "
+                f"({_change(s, f'{name}_calibrated_vs_oracle')}): these seeds do not tell whether "
+                "the calibration falls short of its target there."
+                if vs == NOT_RESOLVED
+                else f", and the calibrated arm's {label} differs from the oracle's "
+                f"({_change(s, f'{name}_calibrated_vs_oracle')}): what the calibration leaves "
+                f"different from the true plant shows in {label}."
+            )
+        )
+    return text
 
 
 NOT_RESOLVED = "does not change significantly"
@@ -893,8 +1075,13 @@ NOT_RESOLVED = "does not change significantly"
 
 
 def _verdict(s: dict[str, Any], name: str) -> str:
-    """What the 95 % interval of a paired change says."""
-    lo, hi = s[f"{name}_change_ci95_pct"]
+    """What the 95 % interval ``s[name + "_change_ci95_pct"]`` of a paired change says."""
+    return _verdict_of(*s[f"{name}_change_ci95_pct"])
+
+
+def _verdict_of(lo: float, hi: float) -> str:
+    """``"lowers"`` / ``"raises"`` when the interval [lo, hi] excludes 0, else
+    :data:`NOT_RESOLVED` (also for a NaN interval)."""
     if hi < 0:
         return "lowers"
     if lo > 0:
@@ -960,7 +1147,7 @@ def tables(result: Result) -> dict[str, dict[str, Any]]:
             "z_std": r.z_scores.std(axis=0, ddof=1) if n > 1 else np.full(4, np.nan),
         },
     }
-    if r.ise_mm2s.get("calibrated") is not None and r.ise_mm2s["calibrated"].size:
+    if _has_arm(r, "calibrated"):
         out["rig_calibration_closed_loop"] = {
             "seed": np.arange(r.ise_mm2s["calibrated"].size),
             "ise_uncalibrated_mm2s": r.ise_mm2s["uncalibrated"],
@@ -968,6 +1155,11 @@ def tables(result: Result) -> dict[str, dict[str, Any]]:
             "sse_uncalibrated_um": r.sse_um["uncalibrated"],
             "sse_calibrated_um": r.sse_um["calibrated"],
         }
+        if _has_arm(r, "oracle"):
+            out["rig_calibration_closed_loop"] |= {
+                "ise_oracle_mm2s": r.ise_mm2s["oracle"],
+                "sse_oracle_um": r.sse_um["oracle"],
+            }
     return out
 
 
@@ -984,9 +1176,10 @@ def figures(result: Result) -> dict[str, Figure]:
             r.example,
             r.params.tolerance,
             closed_loop={
-                label: (d["uncalibrated"], d["calibrated"])
+                f"{label}, {arm}": (d["uncalibrated"], d[arm])
                 for label, d in (("ISE", r.ise_mm2s), ("SSE", r.sse_um))
-                if d.get("calibrated") is not None and d["calibrated"].size
+                for arm in ARMS[1:]
+                if _has_arm(r, arm)
             },
         )
     }

@@ -153,13 +153,13 @@ def draw_normalised_errors(ax: Axes, true: ArrayLike, fitted: ArrayLike, se: Arr
 
 
 def draw_paired_change(ax: Axes, metrics: dict[str, tuple[ArrayLike, ArrayLike]]) -> None:
-    """Per-seed relative change (%) of each metric, calibrated against uncalibrated.
+    """Per-seed relative change (%) of each metric and arm against the uncalibrated arm.
 
     Parameters
     ----------
     metrics : dict
-        ``{label: (uncalibrated (n,), calibrated (n,))}``; one column of points per label,
-        its mean marked.
+        ``{label: (uncalibrated (n,), arm (n,))}`` (e.g. ``"ISE, calibrated"``); one
+        column of points per label, its mean marked.
     """
     for k, (a, b) in enumerate(metrics.values()):
         a = np.asarray(a, dtype=float)
@@ -170,7 +170,7 @@ def draw_paired_change(ax: Axes, metrics: dict[str, tuple[ArrayLike, ArrayLike]]
             ax.plot([k - 0.35, k + 0.35], [d.mean()] * 2, "k-", lw=2)
     ax.axhline(0, color="0.5", lw=0.8)
     ax.set_xticks(range(len(metrics)), list(metrics))
-    ax.set_ylabel("calibrated vs uncalibrated, per seed (%)")
+    ax.set_ylabel("change vs uncalibrated, per seed (%)")
 
 
 def plot_rig_calibration(
@@ -182,8 +182,8 @@ def plot_rig_calibration(
     closed_loop: dict[str, tuple[ArrayLike, ArrayLike]] | None = None,
 ) -> Figure:
     """Fitted against true factors over seeded trials, their normalised errors, one
-    trial's residuals and (if given, ``{label: (uncalibrated, calibrated)}``) the
-    closed-loop change per seed."""
+    trial's residuals and (if given, ``{label: (uncalibrated, arm)}``,
+    :func:`draw_paired_change`) the closed-loop change per seed."""
     fig, axes = plt.subplots(2, 2, figsize=(13, 8.4), constrained_layout=True)
     ax = axes.ravel()
     draw_factor_errors(ax[0], true, fitted, se, tolerance)

@@ -35,7 +35,8 @@ What that leaves is measured by ``make bench`` (``tests/bench/bench_rig.py``) ag
 no view and against two controls (the page's polling served by a static server in
 another process, and in a thread of the loop's process): on a virtual machine with
 heavy steal (about 30 %) the view lengthened the loop's latency tail while the loop's
-median CPU time per frame did not change; at about 6 % steal no difference was resolved.
+median CPU time per frame did not change; at about 6 % and at 0.3 % steal no difference
+was resolved (at 0.3 % the loop met its latency and drop targets with the view open).
 
 *After the SET, not during it.* A request for the frame or the state waits (at most
 :data:`ALIGN_WAIT_S`) for the next row the loop offers, which the loop does after that

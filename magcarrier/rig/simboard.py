@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from magcarrier.resources import source_root
 from magcarrier.rig.link import FirmwareLink
 from magcarrier.rig.protocol import SPEC
-from magcarrier.validation import require_positive
+from magcarrier.validation import require_int, require_positive
 
 __all__ = ["PinState", "SimBoard", "SimBoardError"]
 
@@ -325,6 +325,18 @@ class SimBoard:
                 return PinState(0.0, (0,) * _CHANNELS, 0)
             return self._log[-1]
 
+    def log_length(self) -> int:
+        """How many output changes have been logged.
+
+        Returns
+        -------
+        int
+            The length of :meth:`pin_log` now, >= 0: a mark for :meth:`wait_for`'s ``since``.
+        """
+        with self._cond:
+            self._drain()
+            return len(self._log)
+
     def pin_log(self) -> list[PinState]:
         """Every output change since start, in simulated-time order."""
         with self._cond:
@@ -385,21 +397,62 @@ class SimBoard:
             return self._slip
 
     def wait_for(
-        self, predicate: Callable[[PinState], bool], timeout: float = 1.0
+        self,
+        predicate: Callable[[PinState], bool],
+        timeout: float = 1.0,
+        *,
+        since: int | None = None,
     ) -> PinState | None:
-        """Wait (wall-clock ``timeout`` s) until the latest :class:`PinState` satisfies
-        ``predicate``; return it, or ``None`` on timeout."""
+        """Wait (wall-clock ``timeout`` s) until a :class:`PinState` satisfies ``predicate``.
+
+        Every state from ``since`` on is tested, not only the newest, and the first that
+        satisfies it is returned: with ``since`` taken before a command, a transient it
+        caused (coils on, then off by the firmware's watchdog) is seen however late the
+        waiting thread runs.
+
+        Parameters
+        ----------
+        predicate : callable
+            ``predicate(PinState) -> bool``.
+        timeout : float
+            Longest wait, wall-clock s.
+        since : int, optional
+            Index into :meth:`pin_log` of the first state to test, 0 to the log's length:
+            :meth:`log_length` taken before the command whose effect is awaited. Default: the
+            latest state at the call (the idle state if none was logged yet), and every one
+            logged after it.
+
+        Returns
+        -------
+        PinState or None
+            The first state from ``since`` on that satisfies ``predicate``; ``None`` on
+            timeout or when the harness has exited.
+
+        Raises
+        ------
+        ValueError
+            If ``since`` is not an integer in [0, :meth:`log_length`].
+        """
         deadline = time.monotonic() + timeout
         with self._cond:
+            self._drain()
+            if since is not None:
+                since = require_int("since", since, minimum=0, maximum=len(self._log))
+            if since is None and not self._log:
+                idle = PinState(0.0, (0,) * _CHANNELS, 0)
+                if predicate(idle):
+                    return idle
+            i = max(len(self._log) - 1, 0) if since is None else since
             while True:
-                self._drain()
-                st = self._log[-1] if self._log else PinState(0.0, (0,) * _CHANNELS, 0)
-                if predicate(st):
-                    return st
+                for st in self._log[i:]:
+                    if predicate(st):
+                        return st
+                i = len(self._log)
                 left = deadline - time.monotonic()
                 if left <= 0 or self._exit is not None:
                     return None
                 self._cond.wait(timeout=left)
+                self._drain()
 
     def wait_sim_time(self, t: float, timeout: float = 5.0) -> bool:
         """Wait until the simulated clock reaches ``t`` s; False on (wall-clock) timeout."""

@@ -21,6 +21,7 @@ import traceback
 from pathlib import Path
 
 import tests.bench as pkg
+from magcarrier.artifacts import write_json_atomic
 from tests.bench.host import HostWatch, describe
 
 
@@ -66,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         res["wall_s"] = time.perf_counter() - t0
         res["host"] = host.record
         results["benchmarks"][name.removeprefix("bench_")] = res
-    (args.out / "results.json").write_text(json.dumps(results, indent=2, default=float))
+    write_json_atomic(args.out / "results.json", results)  # NaN written as null
     lines = [
         "# magcarrier benchmarks",
         "",

@@ -4,7 +4,8 @@
 true plant (coil factors 0.75-1.1 × the model's, latency 0-3 frames, a drift, meniscus
 and Brownian motion on) calibrated by the default protocol through the ordinary loop
 and fitted; then 20 seeds per arm (``quick``: 0) of a closed-loop A-NPID run on a
-mismatched plant without and with the calibration. Lockstep runs: the numbers do not
+mismatched plant without the calibration, with it, and with the true plant given to the
+host (the oracle: what knowing the plant would change). Lockstep runs: the numbers do not
 depend on machine load (only the wall time does). The trials and seeds are independent
 tasks on a dask ``LocalCluster`` of one worker per core; the per-trial and per-seed
 results are saved as ``record`` (:func:`~magcarrier.experiments.rig_calibration.to_record`)
@@ -12,7 +13,8 @@ in ``results.json``, which notebook 11 reads (the full study exceeds a notebook'
 
 Targets: every coil within 5 % and inside its 2σ interval in ≥ 90 % of the trials, the
 latency exact in every trial, the calibration run ≤ 90 s of rig time; the closed-loop
-change of ISE and SSE with its 95 % interval over the paired seeds (improvement = < 0).
+change of ISE and SSE with its 95 % interval over the paired seeds (improvement = < 0);
+the oracle's change is a reference beside it, not a target.
 
 The live view's benchmark (the loop with and without it) is in :mod:`tests.bench.bench_rig`.
 """
@@ -86,20 +88,23 @@ def run(quick: bool) -> dict:
         },
     ]
     for name, label, unit in (("ise", "ISE", "mm²·s"), ("sse", "SSE", "µm")):
-        if f"{name}_change_pct" not in s:
-            continue
-        lo, hi = s[f"{name}_change_ci95_pct"]
-        rows.append(
-            {
-                "metric": f"closed-loop {label} change with the calibration",
-                "value": s[f"{name}_change_pct"],
-                "unit": "%",
-                "target": "< 0 (improves)",
-                "ok": hi < 0,
-                "note": f"95 % CI [{lo:+.1f}, {hi:+.1f}] %, {s['closed_loop_seeds']} seeds; "
-                f"{s[f'{name}_uncalibrated_mean']:.3g} → {s[f'{name}_calibrated_mean']:.3g} {unit}",
-            }
-        )
+        for arm, what in (("", "the calibration"), ("oracle_", "the true plant (oracle)")):
+            if f"{name}_{arm}change_pct" not in s:
+                continue
+            lo, hi = s[f"{name}_{arm}change_ci95_pct"]
+            mean = s[f"{name}_{arm or 'calibrated_'}mean"]
+            rows.append(
+                {
+                    "metric": f"closed-loop {label} change with {what}",
+                    "value": s[f"{name}_{arm}change_pct"],
+                    "unit": "%",
+                    "target": "" if arm else "< 0 (improves)",
+                    "ok": None if arm else hi < 0,
+                    "note": f"95 % CI [{lo:+.1f}, {hi:+.1f}] %, {s['closed_loop_seeds']} "
+                    f"seeds; {s[f'{name}_uncalibrated_mean']:.3g} → {mean:.3g} {unit}"
+                    + ("; a reference: what knowing the plant changes" if arm else ""),
+                }
+            )
     rows.append(
         {
             "metric": "calibration study, wall time",
@@ -107,7 +112,7 @@ def run(quick: bool) -> dict:
             "unit": "s",
             "target": "",
             "ok": None,
-            "note": f"{s['trials']} trials + {2 * params.n_seeds} closed-loop runs"
+            "note": f"{s['trials']} trials + {len(rc.ARMS) * params.n_seeds} closed-loop runs"
             f"{' + 1 calibration' if params.n_seeds else ''} on {workers} dask workers",
         }
     )
