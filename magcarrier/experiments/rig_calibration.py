@@ -962,13 +962,7 @@ def section(result: Result) -> tuple[list[Row], str]:
     else:
         notes.append(f"Trials and closed-loop seeds: {result.source}.")
     if "ise_change_pct" in s:
-        for name, label in (("ise", "ISE"), ("sse", "SSE")):
-            lo, hi = s[f"{name}_change_ci95_pct"]
-            rows.append(
-                Row("issue 14", f"closed loop {label}, calibrated vs not", None,
-                    f"{s[f'{name}_change_pct']:+.1f}", "%",
-                    f"95 % CI [{lo:+.1f}, {hi:+.1f}] %, {s['closed_loop_seeds']} seeds")
-            )  # fmt: skip
+        rows += _change_rows(s, "change", "calibrated vs not")
         notes.append(
             f"Closed loop on a mismatched plant ({s['closed_loop_seeds']} seeds per arm, A-NPID, "
             f"straight {closed_loop_path_length() * 1e3:.2f} mm reference at "
@@ -989,18 +983,27 @@ def section(result: Result) -> tuple[list[Row], str]:
             )
         )
         if "ise_oracle_change_pct" in s:
-            for name, label in (("ise", "ISE"), ("sse", "SSE")):
-                lo, hi = s[f"{name}_oracle_change_ci95_pct"]
-                rows.append(
-                    Row("issue 14", f"closed loop {label}, oracle (true plant) vs not", None,
-                        f"{s[f'{name}_oracle_change_pct']:+.1f}", "%",
-                        f"95 % CI [{lo:+.1f}, {hi:+.1f}] %, {s['closed_loop_seeds']} seeds; "
-                        "the host given the true plant: a reference, not a target")
-                )  # fmt: skip
+            rows += _change_rows(
+                s, "oracle_change", "oracle (true plant) vs not",
+                "; the host given the true plant: a reference, not a target",
+            )  # fmt: skip
             notes.append(_oracle_note(s))
     else:
         notes.append("Closed-loop comparison not run in this mode (n_seeds = 0).")
     return rows, "\n\n".join(notes)
+
+
+def _change_rows(s: dict[str, Any], key: str, what: str, note: str = "") -> list[Row]:
+    """One report row per metric (ISE, SSE) of the paired change ``s[metric_key_pct]``
+    with its interval and the seed count, ``note`` appended."""
+    rows = []
+    for name, label in (("ise", "ISE"), ("sse", "SSE")):
+        lo, hi = s[f"{name}_{key}_ci95_pct"]
+        rows.append(
+            Row("issue 14", f"closed loop {label}, {what}", None, f"{s[f'{name}_{key}_pct']:+.1f}",
+                "%", f"95 % CI [{lo:+.1f}, {hi:+.1f}] %, {s['closed_loop_seeds']} seeds{note}")
+        )  # fmt: skip
+    return rows
 
 
 def _change(s: dict[str, Any], key: str) -> str:
