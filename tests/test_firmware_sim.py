@@ -402,9 +402,9 @@ def test_hardware_watchdog_resets_a_hung_firmware():
             ln.config(watchdog_timeout_s=5.0)  # only the hardware watchdog can act here
             mark = b.log_length()
             ln.set_duties([0.5, 0.5, 0.5, 0.5])
-            _wait_pins(b, (_pwm(round(0.5 * FULL)),) * 4, since=mark)
+            on = _wait_pins(b, (_pwm(round(0.5 * FULL)),) * 4, since=mark)
             t_hang = b.hang()
-            off = b.wait_for(lambda s: not s.any_on, timeout=2.0, since=mark)
+            off = b.wait_for(lambda s: not s.any_on and s.t > on.t, timeout=2.0, since=mark)
             assert off is not None
             hw_ms = SPEC.limits["hardware_watchdog_ms"]
             # the AVR watchdog oscillator is nominal; allow simavr's rounding

@@ -368,7 +368,7 @@ def test_oracle_arm_explains_an_unresolved_change_no_calibration_could_make():
     )
     assert "knowing the plant lowers ISE and does not change significantly SSE" in notes
     assert (
-        "The calibration makes 83% of the oracle's change of the mean ISE (95 % bootstrap" in notes
+        "The calibration makes 83 % of the oracle's change of the mean ISE (95 % bootstrap" in notes
     )
     lo, hi = s["sse_oracle_change_ci95_pct"]
     assert (
@@ -384,7 +384,7 @@ def test_oracle_arm_explains_an_unresolved_change_no_calibration_could_make():
 def test_oracle_arm_names_what_the_calibration_leaves_wrong():
     res = _with_oracle([0.8, 0.88, 0.72], [1.5, 1.6, 1.4])  # the oracle halves SSE
     notes = rc.section(res)[1]
-    assert "Knowing the plant lowers SSE, the calibration does not resolve a change" in notes
+    assert "While knowing the plant lowers SSE, the calibration does not resolve a change" in notes
     cal, ora = res.sse_um["calibrated"], res.sse_um["oracle"]
     vs = np.mean((cal - ora) / ora) * 100
     assert f"the calibrated arm's SSE differs from the oracle's ({vs:+.1f} %, 95 % CI" in notes
@@ -478,8 +478,33 @@ def test_share_of_oracle_against_a_direct_bootstrap():
         rc.share_of_oracle({a: v[:1] for a, v in d.items()})
     with pytest.raises(ValueError, match="arms"):
         rc.share_of_oracle({"uncalibrated": unc, "calibrated": unc})
-    with pytest.raises(ValueError, match="values"):
+    with pytest.raises(ValueError, match=r"oracle'.*finite values"):
         rc.share_of_oracle({**d, "oracle": np.r_[np.nan, d["oracle"][1:]]})
+    with pytest.raises(ValueError, match="oracle mean different"):
+        rc.share_of_oracle({**d, "oracle": unc.copy()})  # the same mean: no change
+
+
+def test_no_share_when_the_means_and_the_per_seed_changes_disagree():
+    """Per seed the oracle lowers SSE by 10 % on nine seeds and raises it by 10 % on one
+    large seed: the mean per-seed change is resolved (about -8 %), but the arms' mean rises
+    (1.90 → 1.91 µm), so a share of the change of the means would have the wrong sign and
+    none is given; with the large seed removed it is."""
+    res = _with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7])
+    unc = np.r_[np.ones(9), 10.0]
+    res.sse_um = {
+        "uncalibrated": unc,
+        "calibrated": unc * 0.95,
+        "oracle": np.r_[0.9 * np.ones(9), 11.0],
+    }
+    res.ise_mm2s = {arm: np.r_[v, v, v, v[:1]] for arm, v in res.ise_mm2s.items()}
+    res.outcomes = {arm: ["reached"] * 10 for arm in rc.ARMS}
+    s = rc.summary(res)
+    assert rc._verdict(s, "sse_oracle") == "lowers"
+    assert res.sse_um["oracle"].mean() > unc.mean()
+    assert s["sse_share_of_oracle"] is None and s["ise_share_of_oracle"] is not None
+    res.sse_um = {arm: v[:9] for arm, v in res.sse_um.items()}
+    res.ise_mm2s = {arm: v[:9] for arm, v in res.ise_mm2s.items()}
+    assert rc.summary(res)["sse_share_of_oracle"] == pytest.approx(0.5)
 
 
 @pytest.mark.parametrize("scheduler", ["serial", "dask"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -752,6 +753,12 @@ def test_stop_never_queues_behind_a_status_poll(tmp_path, monkeypatch, ending):
 
     def on_status(row):
         rows.append(row["frame_index"])
+        if len(rows) == 20:  # lockstep frames are fast: let the poller's thread get a core
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline and not any(
+                t.name == "status-poll" for t in set(link.poll_threads)
+            ):
+                time.sleep(0.001)
         if ending == "interrupted" and len(rows) == 30:
             raise KeyboardInterrupt  # as the live view's Stop button does
 

@@ -105,12 +105,18 @@ def test_wait_for_sees_a_transient_logged_before_it_looked():
         assert board.wait_for(lambda s: s.pwm == (76,) * 4, timeout=0.05) is None
         off = board.wait_for(lambda s: not s.any_on, timeout=0.05, since=mark)
         assert off is not None and off.t == pytest.approx(0.201)  # the first off from the mark
-        # a change written while the waiter waits is seen too (no reader thread here to
-        # notify it: the waiter drains the pipe when its wait ends, at the 0.2 s timeout)
+        # a change written while the waiter waits is seen too: the writer notifies the
+        # condition as the reader thread would, and the waiter drains the pipe on waking
         mark = board.log_length()
-        later = threading.Timer(0.02, os.write, (w, b"@PINS 400000000 1 2 3 4 55\n"))
+
+        def write_later() -> None:
+            os.write(w, b"@PINS 400000000 1 2 3 4 55\n")
+            with board._cond:
+                board._cond.notify_all()
+
+        later = threading.Timer(0.02, write_later)
         later.start()
-        st = board.wait_for(lambda s: s.pwm == (1, 2, 3, 4), timeout=0.2, since=mark)
+        st = board.wait_for(lambda s: s.pwm == (1, 2, 3, 4), timeout=5.0, since=mark)
         later.join()
         assert st is not None and st.t == pytest.approx(0.4)
         for bad in (-1, board.log_length() + 1, 1.5):

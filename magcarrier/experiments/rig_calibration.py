@@ -617,7 +617,8 @@ def from_record(params: Params, record: dict[str, Any], path: str | None = None)
     ------
     ValueError
         If the record's version or parameters differ from ``params`` (the record is
-        then of another study: re-run the benchmark).
+        then of another study: re-run the benchmark), or a closed-loop arm of
+        :data:`ARMS` does not hold ``n_seeds`` values of each metric and outcome.
     """
     if record.get("version") != RECORD_VERSION:
         raise ValueError(
@@ -631,7 +632,9 @@ def from_record(params: Params, record: dict[str, Any], path: str | None = None)
     if params.n_seeds:
         for arm in ARMS:
             for key in ("ise_mm2s", "sse_um", "outcomes"):
-                n = len(cl.get(key, {}).get(arm, ()))
+                values = cl.get(key) if isinstance(cl, dict) else None
+                values = values.get(arm) if isinstance(values, dict) else None
+                n = len(values) if isinstance(values, list) else 0
                 if n != params.n_seeds:
                     raise ValueError(
                         f"calibration record's closed-loop arm {arm!r} has {n} {key} values, "
@@ -687,8 +690,8 @@ def bench_record(path: str | Path | None = None) -> dict[str, Any] | None:
     if not path.is_file():
         return None
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError):
         return None
     record = data.get("benchmarks", {}).get("calibration", {}).get("record")
     return record if isinstance(record, dict) else None
@@ -769,7 +772,8 @@ def summary(result: Result) -> dict[str, Any]:
         ``*_oracle_mean``, the calibrated arm against the oracle
         ``*_calibrated_vs_oracle_pct`` (with ``*_calibrated_vs_oracle_ci95_pct``) and
         ``*_share_of_oracle`` (:func:`share_of_oracle`, None unless the oracle's change
-        is resolved) with ``*_share_of_oracle_ci95`` ([lo, hi]).
+        is resolved, its change of the means has the same sign, and every run is finite)
+        with ``*_share_of_oracle_ci95`` ([lo, hi]).
     """
     r = result
     out: dict[str, Any] = {
@@ -819,9 +823,13 @@ def summary(result: Result) -> dict[str, Any]:
             m, lo, hi = _paired(d["oracle"], d["calibrated"])
             out[f"{name}_calibrated_vs_oracle_pct"] = m
             out[f"{name}_calibrated_vs_oracle_ci95_pct"] = [lo, hi]
-            resolved = _verdict(out, f"{name}_oracle") != NOT_RESOLVED
+            # a share only of a change the oracle resolves, and whose change of the means has
+            # the same sign as its mean per-seed change (the two statistics can disagree)
+            verdict = _verdict(out, f"{name}_oracle")
+            gap = float(d["uncalibrated"].mean() - d["oracle"].mean())
+            agree = (verdict == "lowers" and gap > 0) or (verdict == "raises" and gap < 0)
             finite = all(np.isfinite(d[a]).all() for a in ARMS)
-            share = share_of_oracle(d) if resolved and finite else (None, None, None)
+            share = share_of_oracle(d) if agree and finite else (None, None, None)
             share = [v if v is not None and np.isfinite(v) else None for v in share]
             out[f"{name}_share_of_oracle"] = share[0]
             out[f"{name}_share_of_oracle_ci95"] = share[1:]
@@ -861,19 +869,23 @@ def share_of_oracle(d: dict[str, NDArray[np.float64]]) -> tuple[float, float, fl
     Raises
     ------
     ValueError
-        If an arm is missing, the arms' counts differ or are < 2, or a value is not finite.
+        If an arm is missing, the arms' counts differ or are < 2, a value is not finite, or
+        the uncalibrated and oracle means are equal (no change to take a share of).
     """
     missing = [a for a in ("uncalibrated", "calibrated", "oracle") if a not in d]
-    require(not missing, "arms", sorted(d), "uncalibrated, calibrated and oracle")
+    require(not missing, "d", sorted(d), "the arms uncalibrated, calibrated and oracle")
     arms = (
         np.asarray(d["uncalibrated"], dtype=float),
         np.asarray(d["calibrated"], dtype=float),
         np.asarray(d["oracle"], dtype=float),
     )
     n = arms[0].size
-    require(n >= 2 and all(a.size == n for a in arms), "seeds", [a.size for a in arms],
-            "the three arms' equal counts, >= 2")  # fmt: skip
-    require(all(np.isfinite(a).all() for a in arms), "values", "non-finite", "finite")
+    require(n >= 2 and all(a.size == n for a in arms), "d (seeds per arm)",
+            [a.size for a in arms], "the three arms' equal counts, >= 2")  # fmt: skip
+    for name, a in zip(("uncalibrated", "calibrated", "oracle"), arms, strict=True):
+        require(bool(np.isfinite(a).all()), f"d[{name!r}]", a.tolist(), "finite values")
+    require(arms[0].mean() != arms[2].mean(), "d (means)", float(arms[0].mean()),
+            "an oracle mean different from the uncalibrated mean")  # fmt: skip
 
     def share(u: NDArray[np.float64], c: NDArray[np.float64], o: NDArray[np.float64],
               axis: int = -1) -> NDArray[np.float64]:  # fmt: skip
@@ -1037,9 +1049,11 @@ def _oracle_note(s: dict[str, Any]) -> str:
         share, (lo, hi) = s[f"{name}_share_of_oracle"], s[f"{name}_share_of_oracle_ci95"]
         if share is not None:
             text += (
-                f" The calibration makes {share:.0%} of the oracle's change of the mean {label}"
+                f" The calibration makes {share * 100:.0f} % of the oracle's change of the "
+                f"mean {label}"
                 + (
-                    f" (95 % bootstrap interval {lo:.0%} to {hi:.0%}, seeds resampled in pairs)."
+                    f" (95 % bootstrap interval {lo * 100:.0f} to {hi * 100:.0f} %, seeds "
+                    "resampled in pairs)."
                     if lo is not None and hi is not None
                     else " (no bootstrap interval could be formed)."
                 )
@@ -1059,7 +1073,7 @@ def _oracle_note(s: dict[str, Any]) -> str:
             continue
         vs = _verdict_of(*s[f"{name}_calibrated_vs_oracle_ci95_pct"])
         text += (
-            f" Knowing the plant {oracle} {label}, the calibration does not resolve a change"
+            f" While knowing the plant {oracle} {label}, the calibration does not resolve a change"
             + (
                 f", and its difference from the oracle is not resolved either "
                 f"({_change(s, f'{name}_calibrated_vs_oracle')}): these seeds do not tell whether "
@@ -1150,7 +1164,7 @@ def tables(result: Result) -> dict[str, dict[str, Any]]:
             "z_std": r.z_scores.std(axis=0, ddof=1) if n > 1 else np.full(4, np.nan),
         },
     }
-    if _has_arm(r, "calibrated"):
+    if _has_arm(r, "calibrated") and _has_arm(r, "uncalibrated"):
         out["rig_calibration_closed_loop"] = {
             "seed": np.arange(r.ise_mm2s["calibrated"].size),
             "ise_uncalibrated_mm2s": r.ise_mm2s["uncalibrated"],

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import pkgutil
 import platform
@@ -49,8 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     previous = args.out / "results.json"
     if args.only and previous.is_file():
         try:
-            kept = json.loads(previous.read_text()).get("benchmarks", {})
-        except (json.JSONDecodeError, AttributeError):
+            kept = json.loads(previous.read_text(encoding="utf-8")).get("benchmarks", {})
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
             kept = {}
         results["benchmarks"].update({k: v for k, v in kept.items() if isinstance(v, dict)})
     failed = []
@@ -82,15 +83,23 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["| metric | value | unit | target | met | note |", "|---|---|---|---|---|---|"]
         for r in res.get("summary", []):
             v = r.get("value")
-            vs = f"{v:.4g}" if isinstance(v, int | float) else str(v)
+            vs = _value_text(v)
             ok = {True: "yes", False: "**no**", None: "—"}[r.get("ok")]
             lines.append(
                 f"| {r['metric']} | {vs} | {r.get('unit', '')} | {r.get('target', '')} | {ok} | {r.get('note', '')} |"
             )
         lines.append("")
-    (args.out / "BENCH.md").write_text("\n".join(lines))
+    (args.out / "BENCH.md").write_text("\n".join(lines), encoding="utf-8")
     print(f"[bench] wrote {args.out / 'results.json'} and {args.out / 'BENCH.md'}")
     return 1 if failed else 0
+
+
+def _value_text(v: object) -> str:
+    """A row's value in BENCH.md: 4 significant digits; ``n/a`` for a missing or non-finite
+    one (NaN in this run, ``null`` in a kept ``results.json``)."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return f"{v:.4g}" if isinstance(v, int | float) else str(v)
 
 
 if __name__ == "__main__":
