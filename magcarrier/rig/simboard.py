@@ -85,6 +85,10 @@ class PinState:
         return any(self.pwm)
 
 
+_IDLE = PinState(0.0, (0,) * _CHANNELS, 0)
+"""The outputs before the harness logged any change: all off, at t = 0."""
+
+
 def _have_toolchain() -> bool:
     tools = ("make", "avr-gcc", "cc")
     headers = Path("/usr/include/simavr/sim_avr.h").exists()
@@ -321,9 +325,7 @@ class SimBoard:
         """The latest output state."""
         with self._cond:
             self._drain()
-            if not self._log:
-                return PinState(0.0, (0,) * _CHANNELS, 0)
-            return self._log[-1]
+            return self._log[-1] if self._log else _IDLE
 
     def log_length(self) -> int:
         """How many output changes have been logged.
@@ -438,10 +440,8 @@ class SimBoard:
             self._drain()
             if since is not None:
                 since = require_int("since", since, minimum=0, maximum=len(self._log))
-            if since is None and not self._log:
-                idle = PinState(0.0, (0,) * _CHANNELS, 0)
-                if predicate(idle):
-                    return idle
+            if since is None and not self._log and predicate(_IDLE):
+                return _IDLE
             i = max(len(self._log) - 1, 0) if since is None else since
             while True:
                 for st in self._log[i:]:
