@@ -7,13 +7,14 @@ PY     := $(VENV)/bin/python
 KERNEL ?= magcarrier
 FIGURES ?= figures
 STAMP  := $(VENV)/.magcarrier-installed
+DOCS_STAMP := $(VENV)/.magcarrier-docs-installed
 SHELL  := /bin/bash
 .SHELLFLAGS := -o pipefail -ec
 # pip on this workplace prints a warning per package about absent local indexes; keep errors only
 PIPQUIET := 2>&1 | { grep -v -e 'is ignored: it is neither' -e '^  ' -e '^$$' || true; }
 APT_PACKAGES := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config make gcc chromium
 
-.PHONY: all venv figures test lint pytest notebooks-quick lab bench tune firmware harness apt-deps clean
+.PHONY: all venv figures docs test check lint pytest notebooks-quick lab bench tune firmware harness apt-deps clean
 
 all: figures
 
@@ -44,19 +45,42 @@ harness: apt-deps
 	$(MAKE) -C rig/simavr
 
 figures: $(STAMP)
-	$(PY) -m magcarrier.reporting.pipeline --kernel $(KERNEL) --out $(FIGURES)
+	$(PY) -m magcarrier.cli.figures --kernel $(KERNEL) --out $(FIGURES)
+
+# the documentation site, from what `make figures` produced (build/notebooks, figures/claims.csv;
+# the build says "run make figures first" without them); warnings are errors. The docs extra
+# is installed here and for `make test` (its browser test builds the site), not for `make figures`.
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install --quiet -e '.[docs]' $(PIPQUIET)
+	touch $@
+
+# build/docs/complete marks a build without a warning. An incremental build re-reads only
+# what changed and does not repeat the warnings of the pages it keeps: after a failed build
+# everything is read again. tests/test_docs_site.py starts from a complete build's doctrees.
+docs: $(DOCS_STAMP)
+	test -f build/docs/complete || rm -rf build/docs/doctrees
+	rm -f build/docs/complete
+	$(VENV)/bin/sphinx-build -W --keep-going -q -b html -d build/docs/doctrees docs build/docs/html
+	touch build/docs/complete
+	@echo "[magcarrier] site: build/docs/html/index.html"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check magcarrier tests
 	$(VENV)/bin/ruff format --check magcarrier tests
 
-# tests/ (incl. the walls test and the wheel test), then the docstrings' Examples
-pytest: $(STAMP) firmware harness
-	$(PY) -m pytest -q
+# the quick tier (about a minute on 2 cores): ruff, then every test not marked slow or e2e,
+# in two processes (pytest-xdist; a test file stays on one, so module fixtures run once)
+check: lint
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow and not e2e"
+
+# tests/ (incl. the walls test, the wheel test and the browser tests of the live view, the site
+# and a notebook in JupyterLab) in two processes, then the docstrings' Examples
+pytest: $(DOCS_STAMP) firmware harness
+	$(PY) -m pytest -q -n 2 --dist loadfile
 	$(PY) -m pytest -q --doctest-modules magcarrier
 
 notebooks-quick: $(STAMP)
-	$(PY) -m magcarrier.reporting.pipeline --kernel $(KERNEL) --quick --out build/test-figures
+	$(PY) -m magcarrier.cli.figures --kernel $(KERNEL) --quick --out build/test-figures
 
 test: lint pytest notebooks-quick
 
@@ -70,9 +94,9 @@ bench: $(STAMP) firmware harness
 	$(PY) -m tests.bench --out $(FIGURES)/bench
 
 tune: $(STAMP)
-	$(PY) -m magcarrier.control.tuning --out data/gains
+	$(PY) -m magcarrier.cli.tune --out data/gains
 
 clean:
-	rm -rf build .pytest_cache .ruff_cache
+	rm -rf build .pytest_cache .ruff_cache docs/generated docs/notebooks docs/api/generated
 	-$(MAKE) -C rig/firmware clean
 	-$(MAKE) -C rig/simavr clean

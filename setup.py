@@ -13,7 +13,8 @@ from setuptools.command.build_py import build_py
 
 HERE = Path(__file__).resolve().parent
 SHIPPED = {"scenes": ("data/scenes", "*.toml"), "gains": ("data/gains", "*.json"),
-           "protocol": ("rig/protocol", "*.*"), "sweeps": ("data/sweeps", "*.toml")}
+           "protocol": ("rig/protocol", "*.*"), "sweeps": ("data/sweeps", "*.toml"),
+           "brightfield": ("data/brightfield", "*.*")}
 
 
 class BuildPyWithData(build_py):

@@ -37,9 +37,10 @@ True
 
 from __future__ import annotations
 
-import importlib
 from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING
+
+from magcarrier.lazy import lazy_exports
 
 try:
     __version__ = version("magcarrier")
@@ -96,15 +97,4 @@ if TYPE_CHECKING:  # the same names, for type checkers and IDEs
     from magcarrier.vision.tracker import Tracker
 
 
-def __getattr__(name: str) -> object:
-    """Import an everyday name from its module on first access."""
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'magcarrier' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later accesses skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_LAZY})
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY)

@@ -23,6 +23,7 @@ DATA_KINDS: dict[str, str] = {
     "scenes": "data/scenes",
     "gains": "data/gains",
     "protocol": "rig/protocol",
+    "brightfield": "data/brightfield",
 }
 
 
@@ -52,7 +53,7 @@ def data_dir(kind: str) -> Path:
 
     Parameters
     ----------
-    kind : {"scenes", "gains", "protocol"}
+    kind : {"scenes", "gains", "protocol", "brightfield"}
         Which data.
 
     Returns

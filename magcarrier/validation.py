@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from magcarrier.exceptions import ParameterError
+
 __all__ = [
     "ParameterError",
     "require",
@@ -24,34 +26,6 @@ __all__ = [
     "require_positive",
     "require_positive_array",
 ]
-
-
-class ParameterError(ValueError):
-    """A parameter is outside its valid range.
-
-    Parameters
-    ----------
-    name : str
-        Name of the parameter, as the caller spells it.
-    value : object
-        The value that was rejected.
-    valid : str
-        Human-readable description of the valid range (e.g. ``"> 0"``).
-    """
-
-    def __init__(self, name: str, value: Any, valid: str) -> None:
-        self.name = name
-        self.value = value
-        self.valid = valid
-        super().__init__(f"{name} = {_short(value)} is out of range: must be {valid}")
-
-
-def _short(value: Any) -> str:
-    if isinstance(value, np.ndarray):
-        if value.size <= 6:
-            return np.array2string(value, separator=", ")
-        return f"array of shape {value.shape}"
-    return repr(value)
 
 
 def require(condition: bool, name: str, value: Any, valid: str) -> None:

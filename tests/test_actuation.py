@@ -54,6 +54,7 @@ def test_interpolates_the_samples_at_the_nodes():
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("n", "tol_b", "tol_j"), [(26, 3e-7, 2e-6), (51, 2e-8, 1e-7)])
 def test_error_against_the_exact_field_off_the_grid(n, tol_b, tol_j):
     """Max error at random off-grid points relative to the channel's max; O(Δ⁴) for B.

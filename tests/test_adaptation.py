@@ -1,19 +1,26 @@
-"""Adaptation study: parameters, the batched plant variants and seeds, the statistics over
-seeds (against scipy), the boundary criteria, the γ choice, the quick run."""
+"""Adaptation study: parameters (a grid of at most half a decade), the statistics over seeds
+(against scipy), the quick run, its report section, the saved sweep (its record matches its
+spec and one cell re-run reproduces it), the paper's three-gain A-NPID and the ``adapt``
+command. The sweep's engines are tested in ``test_gain_sweep`` and ``test_adaptation_sweep``."""
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from magcarrier.control.disturbances import Disturbances, Mismatch
-from magcarrier.control.metrics import M2_TO_MM2, M_TO_UM
+from magcarrier.analysis import paper_anpid as pan
+from magcarrier.analysis import records
+from magcarrier.analysis.statistics import failure_interval, median_interval
+from magcarrier.control.disturbances import Disturbances
+from magcarrier.control.gain_sweep import RAW
+from magcarrier.control.gains import controller_from_gains, load_gains
 from magcarrier.control.simulator import System, simulate
-from magcarrier.control.tuning import controller_from_gains
 from magcarrier.experiments import adaptation as ad
-from magcarrier.experiments._common import planned
-from magcarrier.planning.trajectory import Trajectory
+from magcarrier.reporting.sections import adaptation as shown
+from magcarrier.resources import data_dir
 from magcarrier.validation import ParameterError
 
 
@@ -33,11 +40,24 @@ from magcarrier.validation import ParameterError
         ({"n_seeds": 0, "quick": True}, "n_seeds"),
         ({"n_seeds": 2.5, "quick": True}, "n_seeds"),
         ({"seed": -1}, "seed"),
+        ({"gammas_mit": (1e3, 1e4, 1e5)}, "gammas_mit"),  # a decade apart: too coarse
+        ({"gammas_normalized": (0.1, 0.5)}, "gammas_normalized"),  # 5x apart
+        ({"n_draws": 9}, "n_draws"),
     ],
 )
 def test_bad_params_raise(kw, name):
     with pytest.raises(ParameterError, match=name):
         ad.Params(**kw)
+
+
+def test_full_grid_is_at_most_half_a_decade_and_quick_may_be_coarser():
+    p = ad.Params()
+    for rule in ad.RULES:
+        g = np.asarray(p.gammas(rule))
+        assert np.all(g[1:] / g[:-1] <= np.sqrt(10) * (1 + 1e-9))
+    # the decades are on the grid (the shipped choices are decades)
+    assert {1e7, 1e8} <= {float(f"{v:.6g}") for v in p.gammas_mit}
+    assert ad.Params.quick_params().gammas_mit == (1e5, 1e7, 1e9)
 
 
 def test_seeds_are_consecutive_from_seed():
@@ -51,63 +71,17 @@ def test_unknown_plant_variant_raises():
         ad.plant_variants(("paper", "venus"))
 
 
-def _own_system(v):
-    return System.build("paper", mismatch=Mismatch(core_factor=np.sqrt(1 + v.force_error) - 1))
-
-
-def test_grouped_force_variants_equal_their_own_systems():
-    # the three paper-model variants run as one batch with a (B,) force scale; each slice
-    # must equal the run on the variant's own System.build(mismatch=...) bit for bit
-    _, path = planned("paper")
-    traj = Trajectory.from_path(path[:40], speed=1e-3)
-    variants = ad.plant_variants(("paper", "force -30 %", "force +30 %"))
-    (group,) = ad._groups(variants)
-    gains = {**ad._base_gains("mit"), "gamma2": np.array([0.0, 1e7])}
-    p = ad.Params(settle_time=0.5)
-    res, _ = ad._simulate(gains, traj, group, False, p, 2)
-    for q, v in enumerate(variants):
-        system = _own_system(v)
-        ctrl = controller_from_gains("anpid", gains, system)
-        one = simulate(
-            traj, ctrl, system, disturbances=Disturbances(noise_std=1e-6), seed=0, settle_time=0.5
-        )
-        np.testing.assert_allclose(res.pos[:, 2 * q : 2 * q + 2], one.pos, rtol=1e-12, atol=1e-15)
-
-
-def test_seed_batch_equals_the_seeds_one_by_one(monkeypatch):
-    # γ × seeds × plants in batches split over the seeds (MAX_RUNS small so the split
-    # happens) must equal one simulate() per (plant, γ, seed) on the plant's own system
-    monkeypatch.setattr(ad, "MAX_RUNS", 5)  # 2 plants x 2 γ: one seed per batch
-    scene, path = planned("paper")
-    traj = Trajectory.from_path(path[:40], speed=1e-3)
-    group = ad.plant_variants(("paper", "force +30 %"))
-    seeds = np.array([3, 4, 5])
-    gam = np.array([0.0, 1e7])
-    gammas = {"gamma1": np.zeros(2), "gamma2": gam, "gamma3": np.zeros(2)}
-    p = ad.Params(settle_time=0.5)
-    out, first = ad._over_seeds(gammas, "mit", (scene, traj, False), group, p, seeds, True)
-    assert out["sse"].shape == (2, 2, 3)
-    for q, v in enumerate(group):
-        system = _own_system(v)
-        for i, g in enumerate(gam):
-            for j, s in enumerate(seeds):
-                gains = {**ad._base_gains("mit"), "gamma2": float(g)}
-                ctrl = controller_from_gains("anpid", gains, system)
-                one = simulate(traj, ctrl, system, disturbances=Disturbances(noise_std=1e-6),
-                               seed=int(s), settle_time=0.5)  # fmt: skip
-                m = one.metrics(scene)
-                assert out["sse"][q, i, j] == pytest.approx(m.sse[0] * M_TO_UM, rel=1e-10)
-                assert out["ise"][q, i, j] == pytest.approx(m.ise[0].sum() * M2_TO_MM2, rel=1e-10)
-                if i == 0 and j == 0:  # the kept run: plant q, gain set 0, first seed
-                    np.testing.assert_allclose(first[q].pos, one.pos, rtol=1e-12, atol=1e-15)
-    # the seeds matter (the noise is per seed), so the test above can fail
-    assert np.ptp(out["ise"][0, 0]) > 0
+def test_the_study_judges_with_its_parameters():
+    p = ad.Params(fail_factor=3.0, sse_floor=2e-6)
+    c = p.criterion
+    assert (c.fail_factor, c.sse_floor, c.confidence) == (3.0, 2e-6, ad.CONFIDENCE)
+    assert dict(c.merit) == {"wall": "sse", "fig8": "ise"} and set(c.merit) == set(ad.TESTS)
 
 
 @pytest.mark.parametrize("n", [1, 3, 20, 37])
 def test_failure_interval_is_scipys_wilson(n):
     k = np.arange(n + 1)
-    lo, hi = ad.failure_interval(k, np.full(k.shape, n))
+    lo, hi = failure_interval(k, np.full(k.shape, n))
     for kk in k:
         ci = stats.binomtest(int(kk), n).proportion_ci(confidence_level=0.95, method="wilson")
         assert lo[kk] == pytest.approx(ci.low, abs=1e-12)
@@ -119,7 +93,7 @@ def test_failure_interval_is_scipys_wilson(n):
 @pytest.mark.parametrize("n", [*range(1, 12), 20, 21, 40])
 def test_median_interval_is_scipys_quantile_test(n):
     x = np.random.default_rng(n).lognormal(size=(3, n))
-    med, lo, hi = ad.median_interval(x)
+    med, lo, hi = median_interval(x)
     np.testing.assert_allclose(med, np.median(x, axis=1))
     for r in range(3):
         ci = stats.quantile_test(x[r], q=float(med[r]), p=0.5).confidence_interval(0.95)
@@ -128,103 +102,8 @@ def test_median_interval_is_scipys_quantile_test(n):
 
 def test_median_interval_counts_non_finite_as_worst():
     x = np.array([1.0, 2.0, np.nan, 4.0, np.inf, 3.0])
-    med, _, hi = ad.median_interval(x)
+    med, _, hi = median_interval(x)
     assert med == pytest.approx(3.5) and hi == np.inf
-
-
-def _cells(rows):
-    """rows: (rule, gain, gamma, n_failed, first_failed[, n_failed_paired]) with 20 seeds."""
-    k = np.array([r[3] for r in rows])
-    lo, _ = ad.failure_interval(k, np.full(k.shape, 20))
-    return {
-        "rule": np.array([r[0] for r in rows]),
-        "gain": np.array([r[1] for r in rows]),
-        "gamma": np.array([r[2] for r in rows], dtype=float),
-        "n_failed": k,
-        "n_seeds": np.full(k.shape, 20),
-        "fail_lo": lo,
-        "failed_first": np.array([r[4] for r in rows]),
-        "n_failed_paired": np.array([r[5] if len(r) > 5 else r[3] for r in rows]),
-    }
-
-
-def test_boundaries_on_a_synthetic_table():
-    rows = []
-    # two test/plant cells per γ; the boundary pools them (any cell meeting the criterion)
-    for g, (ka, fa), (kb, fb) in (
-        (1.0, (0, False), (0, False)),
-        (3.0, (0, False), (0, False)),
-        (10.0, (1, False), (0, False)),  # one seed of 20 fails: the onset
-        (100.0, (7, True), (2, False)),  # the first seed fails: the single-seed boundary
-        (1000.0, (19, True), (20, True)),  # every seed fails (second cell)
-    ):
-        rows += [("mit", "gamma2", g, ka, fa), ("mit", "gamma2", g, kb, fb)]
-    rows[2] = ("mit", "gamma2", 3.0, 0, False, 2)  # paired: 2 seeds fail against their own run
-    rows += [("mit", "gamma1", 1.0, 20, True), ("normalized", "gamma2", 0.1, 20, True)]  # others
-    rows += [("mit", "gamma3", 1.0, 0, False), ("mit", "gamma3", 10.0, 0, False)]
-    cells = _cells(rows)
-    assert ad.boundaries(cells, "mit", "gamma2") == {
-        "onset": 10.0,
-        "all": 1000.0,
-        "single": 100.0,
-        "paired": 3.0,
-    }
-    assert ad.boundaries(cells, "mit", "gamma1") == dict.fromkeys(ad.BOUNDARY_KINDS, 1.0)
-    b3 = ad.boundaries(cells, "mit", "gamma3")
-    assert all(np.isinf(v) for v in b3.values())
-
-
-def _sweep(rows):
-    cols = ("rule", "test", "plant", "gain", "gamma", "seed", "sse_um", "ise_mm2s")
-    return {c: np.array([r[i] for r in rows]) for i, c in enumerate(cols)}
-
-
-def test_choice_minimises_the_worst_relative_merit_and_may_be_zero():
-    rows = []
-    for plant, f in (("a", 1.0), ("b", 3.0)):
-        for seed in (0, 1):
-            rows += [
-                ("mit", "wall", plant, "none", 0.0, seed, 10.0 * f, 1.0),
-                ("mit", "fig8", plant, "none", 0.0, seed, 1.0, 2.0 * f),
-            ]
-            for g, rel_sse, rel_ise in ((1.0, 0.5, 0.9), (10.0, 0.2, 1.5), (100.0, 0.1, 0.95)):
-                rows += [("mit", "wall", plant, "gamma2", g, seed, 10.0 * f * rel_sse, 1.0),
-                         ("mit", "fig8", plant, "gamma2", g, seed, 1.0, 2.0 * f * rel_ise)]  # fmt: skip
-    sw = _sweep(rows)
-    # worst cases: γ=1 → 0.9, γ=10 → 1.5, γ=100 → 0.95
-    assert ad._choose(sw, "mit", "gamma2", np.array([1.0, 10.0, 100.0])) == 1.0
-    assert ad._choose(sw, "mit", "gamma2", np.array([10.0, 100.0])) == 100.0
-    assert ad._choose(sw, "mit", "gamma2", np.array([10.0])) == 0.0  # worse than fixed
-    assert ad._choose(sw, "mit", "gamma2", np.array([])) == 0.0
-    # one seed of plant b makes γ=1 worse than the fixed gains' worst seed: excluded
-    bad = (sw["plant"] == "b") & (sw["seed"] == 1) & (sw["test"] == "fig8") & (sw["gamma"] == 1.0)
-    sw["ise_mm2s"] = np.where(bad, 2.0 * 3.0 * 1.2, sw["ise_mm2s"])
-    assert ad._choose(sw, "mit", "gamma2", np.array([1.0, 10.0, 100.0])) == 100.0
-    # the reference is the fixed gains' worst seed: a worse fixed-gain seed allows it again
-    sw["ise_mm2s"] = np.where(
-        (sw["plant"] == "b") & (sw["seed"] == 1) & (sw["test"] == "fig8") & (sw["gain"] == "none"),
-        2.0 * 3.0 * 2.0, sw["ise_mm2s"])  # fmt: skip
-    assert ad._choose(sw, "mit", "gamma2", np.array([1.0, 10.0, 100.0])) == 1.0
-
-
-def test_failure_against_the_worst_fixed_seed_or_paired():
-    p = ad.Params()
-    # row 0: fixed gains on seeds 0, 1; row 1: an adapted run on the same seeds
-    sse = np.array([[10.0, 40.0], [30.0, 30.0]])
-    ise = np.array([[1.0, 1.0], [1.5, np.nan]])
-    div = np.zeros((2, 2), bool)
-    worst = ad._failed(div, sse, ise, "wall", p)
-    paired = ad._failed(div, sse, ise, "wall", p, paired=True)
-    # 30 µm < 2 x 40 µm (worst fixed seed) but > 2 x 10 µm (its own seed's); NaN ISE fails
-    assert worst.tolist() == [[False, False], [False, True]]
-    assert paired.tolist() == [[False, False], [True, True]]
-    # the SSE floor: 1.5 µm is not "2x worse" than a fixed 0.1 µm (floor 1 µm) ...
-    small = np.array([[0.1, 0.1], [1.5, 2.5]])
-    assert ad._failed(div, small, np.ones((2, 2)), "wall", p).tolist()[1] == [False, True]
-    # ... and the Fig 8 test has no SSE criterion; a diverged run always fails
-    assert not ad._failed(div, small, np.ones((2, 2)), "fig8", p).any()
-    div[1, 0] = True
-    assert ad._failed(div, small, np.ones((2, 2)), "fig8", p).tolist()[1] == [True, False]
 
 
 @pytest.fixture(scope="module")
@@ -252,17 +131,26 @@ def test_quick_study_is_consistent(quick):
         assert sorted(sw["seed"][sel].tolist()) == p.seeds.tolist()
         assert c["n_failed"][j] == sw["failed"][sel].sum()
         assert c["sse_med_um"][j] == pytest.approx(np.median(sw["sse_um"][sel]))
-        assert c["n_failed_paired"][j] == sw["failed_paired"][sel].sum()
-        first = sel & (sw["seed"] == p.seed)
-        assert c["failed_first"][j] == sw["failed_paired"][first][0]
+        fixed = (
+            (sw["rule"] == c["rule"][j])
+            & (sw["test"] == c["test"][j])
+            & (sw["plant"] == c["plant"][j])
+            & (sw["gain"] == "none")
+        )
+        failed, fixed_failed = sw["failed_paired"][sel], sw["fixed_failed_paired"][sel]
+        new = failed & ~fixed_failed
+        assert c["n_failed_paired"][j] == new.sum()
+        assert c["n_fixed_failed"][j] == (~sw["ok"][fixed]).sum()
+        assert c["excess"][j] == pytest.approx(failed.mean() - fixed_failed.mean())
+        assert c["failed_first"][j] == new[0]
+        # the fixed run counts as failed exactly when it is not ok and this run is not worse
+        assert np.all(fixed_failed <= ~sw["ok"][fixed])
     for rule in ad.RULES:
         for g, ch in quick.chosen[rule].items():
             b = quick.boundary
             assert b["onset"][rule, g] <= b["all"][rule, g]
             assert b["paired"][rule, g] <= b["single"][rule, g]
-            assert (
-                b["paired"][rule, g] <= b["onset"][rule, g]
-            )  # worse than the worst seed: worse than its own
+            assert b["paired"][rule, g] <= b["excess"][rule, g]  # an excess needs a failure
             assert ch == 0.0 or ch <= b["onset"][rule, g] / p.margin * (1 + 1e-9)
         for test in ad.TESTS:
             cm = quick.chosen_metrics[rule, test, "paper"]
@@ -277,16 +165,19 @@ def test_quick_study_is_consistent(quick):
     assert np.all(np.diff(c["change_pct_max"][sel]) > 0)
 
 
+@pytest.mark.slow
 def test_quick_section_tables_figures(quick):
-    rows, notes = ad.section(quick)
-    assert len(rows) == 2 * 3 * 5 + 2 * 2 + 2  # boundaries x4 + chosen, merits, shipped files
+    rows, notes = shown.section(quick)
+    sweep_rows = 2 * 3 * 6 + 2 * 2 + 2  # boundaries x5 + chosen, merits, shipped files
+    assert [r.item for r in rows[:sweep_rows]].count("Eq 26") == sweep_rows
     assert "Chosen γ1, γ2, γ3" in notes and quick.b_label in notes
+    assert "**boundary**" in notes and "Sweep: run here" in notes
     assert f"{quick.params.n_seeds} noise seeds" in notes
     t = ad.tables(quick)
     assert set(t) == {"adaptation_sweep", "adaptation_cells", "adaptation_chosen"}
     for tab in t.values():
         assert len({len(v) for v in tab.values()}) == 1  # rectangular
-    figs = ad.figures(quick)
+    figs = shown.figures(quick)
     assert set(figs) == {
         "adaptation_failure",
         "adaptation_sse",
@@ -295,51 +186,16 @@ def test_quick_section_tables_figures(quick):
     }
 
 
-def test_worst_fixed_seed_is_inf_when_every_fixed_seed_diverged():
-    np.testing.assert_equal(
-        ad._worst(np.array([[np.nan, np.inf], [1.0, np.nan]])), [[np.inf], [1.0]]
-    )
-    p = ad.Params()
-    # row 0: the fixed gains, non-finite on every seed; rows 1-2: adapted runs
-    ise = np.array([[np.nan, np.inf], [1.0, 3.0], [2.0, np.nan]])
-    sse = np.array([[np.nan, np.nan], [5.0, 8.0], [5.0, np.nan]])
-    div = np.array([[True, True], [False, False], [False, True]])
-    for test in ("wall", "fig8"):
-        failed = ad._failed(div, sse, ise, test, p)
-        # no finite reference: only the non-finite runs fail (the fixed ones included)
-        assert failed.tolist() == [[True, True], [False, False], [False, True]]
-    # _choose: on plant b every fixed seed diverges; a γ that stays finite there is not
-    # worse than that (scores 0), one that diverges there too is excluded, and plant a
-    # decides between the finite ones
-    rows = []
-    for seed in (0, 1):
-        for plant, fixed in (("a", 1.0), ("b", np.nan)):
-            rows += [("mit", t, plant, "none", 0.0, seed, fixed, fixed) for t in ad.TESTS]
-        for g, rel, b_val in ((1.0, 0.9, 5.0), (10.0, 0.5, 7.0), (100.0, 0.2, np.nan)):
-            rows += [("mit", t, "a", "gamma1", g, seed, rel, rel) for t in ad.TESTS]
-            rows += [("mit", t, "b", "gamma1", g, seed, b_val, b_val) for t in ad.TESTS]
-    sw = _sweep(rows)
-    assert ad._choose(sw, "mit", "gamma1", np.array([1.0, 10.0, 100.0])) == 10.0
-    assert ad._choose(sw, "mit", "gamma1", np.array([100.0])) == 0.0
-
-
-def test_choose_requires_the_same_seeds_per_cell():
-    rows = [("mit", "wall", "a", "none", 0.0, s, 1.0, 1.0) for s in (0, 1)]
-    rows += [("mit", "wall", "a", "gamma1", 1.0, s, 1.0, 1.0) for s in (0, 2)]  # seed 2, not 1
-    with pytest.raises(ParameterError, match="the same seeds per cell"):
-        ad._choose(_sweep(rows), "mit", "gamma1", np.array([1.0]))
-
-
 @pytest.mark.parametrize("level", [0.8, 0.9, 0.99])
 def test_intervals_follow_the_confidence_level(level):
     n = 20
     k = np.arange(n + 1)
-    lo, hi = ad.failure_interval(k, np.full(k.shape, n), confidence=level)
+    lo, hi = failure_interval(k, np.full(k.shape, n), confidence=level)
     for kk in k:
         ci = stats.binomtest(int(kk), n).proportion_ci(confidence_level=level, method="wilson")
         assert (lo[kk], hi[kk]) == pytest.approx((ci.low, ci.high), abs=1e-12)
     x = np.random.default_rng(1).lognormal(size=n)
-    med, mlo, mhi = ad.median_interval(x, confidence=level)
+    med, mlo, mhi = median_interval(x, confidence=level)
     ci = stats.quantile_test(x, q=float(med), p=0.5).confidence_interval(level)
     assert (mlo, mhi) == (ci.low, ci.high)
 
@@ -347,20 +203,21 @@ def test_intervals_follow_the_confidence_level(level):
 @pytest.mark.parametrize("level", [0.0, 1.0, 1.5, -0.1])
 def test_bad_confidence_raises(level):
     with pytest.raises(ParameterError, match="confidence"):
-        ad.failure_interval(1, 5, confidence=level)
+        failure_interval(1, 5, confidence=level)
     with pytest.raises(ParameterError, match="confidence"):
-        ad.median_interval(np.arange(10.0), confidence=level)
+        median_interval(np.arange(10.0), confidence=level)
 
 
+@pytest.mark.slow
 def test_report_states_the_confidence_level_it_uses(quick, monkeypatch):
     import matplotlib.pyplot as plt
 
     monkeypatch.setattr(ad, "CONFIDENCE", 0.9)
-    rows, notes = ad.section(quick)
+    rows, notes = shown.section(quick)
     text = notes + " ".join(str(r.note) for r in rows)
     assert "90 % Wilson" in notes and "90 % interval" in text and "90 % CI" in text
     assert "95 %" not in text
-    figs = ad.figures(quick)
+    figs = shown.figures(quick)
     try:
         for stem in ("adaptation_failure", "adaptation_sse", "adaptation_ise"):
             title = figs[stem]._suptitle.get_text()
@@ -368,3 +225,190 @@ def test_report_states_the_confidence_level_it_uses(quick, monkeypatch):
     finally:
         for f in figs.values():
             plt.close(f)
+
+
+def test_fixed_spread_is_the_widest_fixed_gain_spread_over_the_seeds(quick):
+    test, plant, col, lo, hi = ad.fixed_spread(quick)
+    sw = quick.sweep
+    fixed = (sw["rule"] == "mit") & (sw["gain"] == "none")
+
+    def values(t, pl, c):
+        v = sw[c][fixed & (sw["test"] == t) & (sw["plant"] == pl)]
+        return v[np.isfinite(v)]
+
+    v = values(test, plant, col)
+    assert (lo, hi) == (v.min(), v.max())
+    for t, c in (("wall", "sse_um"), ("fig8", "ise_mm2s")):
+        for pl in quick.params.plants:
+            w = values(t, pl, c)
+            assert w.max() / w.min() <= hi / lo
+    _, notes = shown.section(quick)
+    assert f"most on {test}/{plant}" in notes and f"(max/min {hi / lo:.3g})" in notes
+
+
+def test_adapt_command_writes_the_chosen_gains(tmp_path, capsys):
+    from magcarrier.cli import adapt
+
+    record = tmp_path / "studies" / "adaptation.json"
+    assert adapt.main(["--quick", "--write-gains", str(tmp_path), "--write", str(record)]) == 0
+    out = capsys.readouterr().out
+    res = ad.run(ad.Params.quick_params())
+    assert str(record) in out
+    back = ad.from_record(res.params, json.loads(record.read_text()), record)
+    _assert_same_result(res, back)
+    for rule in ad.RULES:
+        assert rule in out
+        path = tmp_path / f"anpid_adapted_{rule}.json"
+        kind, g = load_gains(path)
+        assert kind == "anpid" and g["adaptation"] == rule
+        assert {k: g[k] for k in ("gamma1", "gamma2", "gamma3")} == res.chosen[rule]
+        meta = json.loads(path.read_text())
+        assert meta["note"] == shown.gain_note(rule, res.params)
+        assert "python -m magcarrier.cli.adapt --write-gains data/gains" in meta["note"]
+        onset = {k: res.boundary["onset"][rule, k] for k in ("gamma1", "gamma2", "gamma3")}
+        assert meta["boundary"] == {k: (b if np.isfinite(b) else None) for k, b in onset.items()}
+
+
+def test_shipped_gain_notes_are_the_notes_the_command_writes():
+    for rule in ad.RULES:
+        meta = json.loads((data_dir("gains") / f"anpid_adapted_{rule}.json").read_text())
+        assert meta["note"] == shown.gain_note(rule, ad.Params())
+
+
+def _assert_same_result(a, b):
+    for k, v in a.cells.items():
+        if np.asarray(v).dtype.kind == "f":
+            np.testing.assert_allclose(b.cells[k], v, rtol=0, atol=0, equal_nan=True, err_msg=k)
+        else:
+            np.testing.assert_array_equal(b.cells[k], v, err_msg=k)
+    assert b.boundary == a.boundary and b.chosen == a.chosen
+    assert set(b.chosen_metrics) == set(a.chosen_metrics)
+    for key, m in a.chosen_metrics.items():
+        np.testing.assert_equal(b.chosen_metrics[key], m)
+
+
+def test_record_round_trip_gives_the_same_result(quick, tmp_path):
+
+    path = records.write(tmp_path / "adaptation.json", ad.to_record(quick, wall_time_s=1.0))
+    back = ad.obtain(quick.params, path=path)
+    assert back.source.startswith("read from") and ad.RECORD_COMMAND in back.source
+    _assert_same_result(quick, back)
+    # the first seed of every chosen set was run again, not read
+    for key, run in back.chosen_runs.items():
+        np.testing.assert_allclose(run.pos, quick.chosen_runs[key].pos, rtol=1e-12, atol=1e-15)
+
+
+def test_a_record_of_other_parameters_or_other_code_is_refused(quick, tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    rec = json.loads(json.dumps(ad.to_record(quick)))
+    with pytest.raises(ValueError, match="fail_factor"):
+        ad.from_record(replace(quick.params, fail_factor=3.0), rec)
+    # a stored number the re-run first seed does not reproduce: the code changed since
+    bad = json.loads(json.dumps(rec))
+    first = bad["chosen_blocks"][0]["sse"].split()
+    bad["chosen_blocks"][0]["sse"] = " ".join([repr(float(first[0]) * 1.01), *first[1:]])
+    with pytest.raises(ValueError, match="re-run"):
+        ad.from_record(quick.params, bad)
+    short = json.loads(json.dumps(rec))
+    short["blocks"][0]["sse"] = short["blocks"][0]["sse"][:1]
+    with pytest.raises(ValueError, match="shape"):
+        ad.from_record(quick.params, short)
+    # obtain() then runs the study, and says why
+    path = records.write(tmp_path / "bad.json", bad)
+    monkeypatch.setattr(ad, "run", lambda p: quick)
+    res = ad.obtain(quick.params, path=path)
+    assert res.source.startswith("run here (the saved record does not apply:")
+    assert (
+        ad.obtain(quick.params, recompute=True, path=path).source == "run here (asked to recompute)"
+    )
+
+
+def test_shipped_record_is_the_full_study_and_one_cell_reproduces_it():
+
+    rec = records.read(ad.STUDY_RECORD)
+    assert rec is not None, f"no {ad.STUDY_RECORD}: regenerate with {ad.RECORD_COMMAND}"
+    p = ad.Params()
+    assert rec["version"] == ad.RECORD_VERSION and rec["command"] == ad.RECORD_COMMAND
+    assert rec["params"] == ad._params_record(p)
+    assert rec["seeds"] == p.seeds.tolist()
+    keys = {(b["rule"], b["test"], b["plant"]) for b in rec["blocks"]}
+    assert keys == {(r, t, pl) for r in ad.RULES for t in ad.TESTS for pl in p.plants}
+    # one cell, run on its own (not in the batch of the force variants it was swept in)
+    rule, test, plant, gain = "mit", "fig8", "force +30 %", "gamma2"
+    block = next(
+        b for b in rec["blocks"] if (b["rule"], b["test"], b["plant"]) == (rule, test, plant)
+    )
+    gains, gammas = block["gain"].split(), records.decode_rows(block["gamma"])
+    row = next(i for i, (g, v) in enumerate(zip(gains, gammas, strict=True))
+               if g == gain and np.isclose(v, 1e7))  # fmt: skip
+    got = ad.rerun_cell(p, rule, test, plant, gain, float(gammas[row]))
+    for k in RAW:
+        stored = records.decode_rows(block[k], bool if k in ("diverged", "ok") else float)[[0, row]]
+        if stored.dtype == bool:
+            np.testing.assert_array_equal(got[k], stored, err_msg=k)
+        else:
+            np.testing.assert_allclose(got[k], stored, rtol=1e-9, atol=0, err_msg=k)
+
+
+@pytest.mark.slow
+def test_shipped_record_rebuilds_the_full_study():
+    res = ad.obtain(ad.Params())
+    assert res.source.startswith("read from"), res.source
+    assert res.params == ad.Params() and res.paper is not None
+    for kind in ad.BOUNDARY_KINDS:
+        assert set(res.boundary[kind]) == {
+            (r, g) for r in ad.RULES for g in ("gamma1", "gamma2", "gamma3")
+        }
+
+
+def test_the_paper_anpid_is_evaluated(quick):
+    pa = quick.paper
+    assert pa is not None, "data/gains/anpid_paper.json is shipped"
+    assert {"paper", "k_i only"} <= set(pa.sets)
+    n = quick.params.n_seeds
+    for name in pa.sets:
+        for test in ad.TESTS:
+            assert all(pa.motion[name][test][k].shape == (n,) for k in ("kp", "ki", "kd"))
+        assert pa.fig8_ise_axes[name].shape == (n, 2)
+    assert len(pa.draws) == quick.params.n_draws
+    assert all(v.shape == (len(pa.draws),) for v in pa.objective.values())
+    for gname, k in (("gamma1", "kp"), ("gamma2", "ki"), ("gamma3", "kd")):
+        moved = max(pa.motion["paper"][t][k].max() for t in ad.TESTS)
+        assert pa.still[gname] == (moved < pan.STILL_PCT)
+    assert pa.missing == tuple(
+        pan.FORCED_NAMES[g] for g in pan.FORCED_GAIN_FILES
+        if pa.still[g] and pan.FORCED_NAMES[g] not in pa.sets
+    )  # fmt: skip
+    d = pa.compared["paper", "fixed"]
+    assert d.mean == pytest.approx(np.mean(pa.objective["paper"] - pa.objective["fixed"]))
+    # the motion is the simulator's gain log: the paper set run directly on the Fig 8 path
+    from magcarrier.control.tuning import fig8_case, gain_motion_pct
+
+    case = fig8_case(quick.params.fig8_speed)
+    system = System.build("paper")
+    ctrl = controller_from_gains("anpid", pa.sets["paper"], system)
+    one = simulate(case.trajectory, ctrl, system, disturbances=Disturbances(noise_std=1e-6),
+                   seed=int(quick.params.seed), settle_time=quick.params.settle_time)  # fmt: skip
+    for k in ("kp", "ki", "kd"):
+        assert pa.motion["paper"]["fig8"][k][0] == pytest.approx(gain_motion_pct(one.gains, k)[0])
+
+
+@pytest.mark.slow
+def test_the_report_judges_the_paper_anpid(quick):
+    rows, notes = shown.section(quick)
+    pa = quick.paper
+    (three,) = [r for r in rows if r.quantity.startswith("gains the three-gain A-NPID adapts")]
+    adapted = [k for k in ("kp", "ki", "kd")
+               if all(np.median(pa.motion["paper"][t][k]) >= pan.STILL_PCT for t in ad.TESTS)]  # fmt: skip
+    assert three.ours == len(adapted) and three.paper == 3
+    assert three.claim.status == ("reproduced" if len(adapted) == 3 else "not reproduced")
+    claims = [r for r in rows if r.claim is not None]
+    assert {r.item for r in claims} == {"Eq 32–34", "Fig 8C", "Fig 15"}
+    assert all(r.claim.evidence == "model" for r in claims)
+    assert "The paper's A-NPID (three MIT-rule gains" in notes
+    if any(pa.still.values()):
+        assert "effectively fixed" in notes
+    for name in pan.FORCED_NAMES.values():
+        if name in pa.sets:
+            assert f"tuning objective, {name} − paper" in " ".join(r.quantity for r in rows)

@@ -1,8 +1,8 @@
-"""Plant calibration (issue 14): protocol, fit, calibration file, gaussmeter path, CLI.
+"""Plant calibration: protocol, fit, calibration file, gaussmeter path, CLI.
 
 The fit is checked against datasets made by an independent forward simulation: the
 particle integrated with the exact first-order step (mass and drag, sub-steps) under a
-true plant whose coils differ (:class:`~magcarrier.rig.simulated_rig.CoilGainPlant`),
+true plant whose coils differ (:class:`~magcarrier.rig.boards.simulated_rig.CoilGainPlant`),
 a drift, detector noise and a camera latency, the currents quantised like the
 firmware's PWM; the fit must return the gains, the latency exactly and the drift.
 """
@@ -17,22 +17,27 @@ import pytest
 from magcarrier.cli import main
 from magcarrier.control.plant import exact_step
 from magcarrier.control.simulator import System, physical_core_factor
-from magcarrier.rig.calibration_protocol import (
+from magcarrier.rig.boards.simulated_rig import CoilGainPlant, SimRig, SimRigOptions
+from magcarrier.rig.calibration.calibration_protocol import (
     CalibrationProtocol,
     DetectionTracker,
     ProtocolController,
     calibration_loop_config,
 )
-from magcarrier.rig.coil_calibration import CoilCalibration
-from magcarrier.rig.dataset import Recorder, load
-from magcarrier.rig.field_fit import fit_field, read_field_csv
-from magcarrier.rig.plant_calibration import (
+from magcarrier.rig.calibration.field_fit import fit_field, read_field_csv
+from magcarrier.rig.calibration.plant_calibration import (
     CalibratedCoils,
     PlantCalibration,
     load_calibration,
 )
-from magcarrier.rig.plant_fit import CalibrationDataError, FitOptions, applied_duties, fit_plant
-from magcarrier.rig.simulated_rig import CoilGainPlant, SimRig, SimRigOptions
+from magcarrier.rig.calibration.plant_fit import (
+    CalibrationDataError,
+    FitOptions,
+    applied_duties,
+    fit_plant,
+)
+from magcarrier.rig.link.coil_calibration import CoilCalibration
+from magcarrier.rig.run.dataset import Recorder, load
 from magcarrier.validation import ParameterError
 
 CF = physical_core_factor()
@@ -108,6 +113,7 @@ def _synthetic(
     return rec.close("reached")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("latency", [0, 3])
 def test_fit_recovers_gains_latency_and_drift(tmp_path, latency):
     fit = fit_plant(_synthetic(tmp_path, latency=latency, seed=latency, glitch=700))
@@ -128,6 +134,7 @@ def test_fit_recovers_gains_latency_and_drift(tmp_path, latency):
     assert fit.rms_residual < 3 * np.sqrt(2) * 0.35e-6 * 30  # differenced detector noise
 
 
+@pytest.mark.slow
 def test_fit_errors_name_what_is_missing(tmp_path):
     n = 600
     with pytest.raises(CalibrationDataError, match="never moved"):
@@ -277,6 +284,7 @@ def test_simrig_rejects_unknown_options():
         SimRig(Trajectory.hold((0.0, 0.0)), latency=2)
 
 
+@pytest.mark.e2e
 def test_simrig_calibration_run_recovers_its_truth(tmp_path):
     """The whole path: protocol through the loop on a simulated rig with an unseen truth."""
     truth = PlantCalibration(
@@ -309,6 +317,7 @@ def test_simrig_calibration_run_recovers_its_truth(tmp_path):
     np.testing.assert_allclose(c.core_factors, truth.core_factors, rtol=0.02)
 
 
+@pytest.mark.slow
 def test_cli_calibrate_dataset_and_errors(tmp_path, capsys):
     path = _synthetic(tmp_path, latency=1)
     out = tmp_path / "cal.json"
@@ -381,6 +390,7 @@ def test_experiment_params_and_report_from_a_result():
     from types import SimpleNamespace
 
     from magcarrier.experiments import rig_calibration as rc
+    from magcarrier.reporting.sections import rig_calibration as shown
 
     with pytest.raises(ParameterError, match="factor_range"):
         rc.Params(factor_range=(1.1, 0.9))
@@ -416,7 +426,7 @@ def test_experiment_params_and_report_from_a_result():
     assert s["ise_change_pct"] == pytest.approx(-50.0)
     lo, hi = s["ise_change_ci95_pct"]
     assert lo <= -50.0 <= hi
-    rows, notes = rc.section(res)
+    rows, notes = shown.section(res)
     assert rows[0].ours == "50%" and "-50.0" in notes
     tab = rc.tables(res)
     assert tab["rig_calibration_trials"]["fitted_-x"][1] == pytest.approx(5.2 * 1.08)

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from magcarrier.rig.cameras import (
+from magcarrier.rig.run.cameras import (
     CameraError,
     OpenCVCamera,
     ReplayCamera,

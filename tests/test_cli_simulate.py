@@ -52,7 +52,7 @@ def test_text_output_and_model_switches(capsys):
 
 
 def test_gains_from_another_kind_are_accepted(capsys, tmp_path):
-    from magcarrier.control.tuning import GAINS_DIR
+    from magcarrier.control.gains import GAINS_DIR
 
     code, out, _ = _run(
         capsys,

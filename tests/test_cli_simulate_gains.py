@@ -1,4 +1,4 @@
-"""``magcarrier simulate --json`` gains summary and ``--trace`` CSV (issue 12)."""
+"""``magcarrier simulate --json`` gains summary and ``--trace`` CSV."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from magcarrier.cli import main
-from magcarrier.control.tuning import GAINS_DIR, load_gains
+from magcarrier.control.gains import GAINS_DIR, load_gains
 from magcarrier.planning.scene import scene_path
 
 

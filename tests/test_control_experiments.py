@@ -1,23 +1,15 @@
-"""Control experiment pieces: Fig 15 (meniscus stiffness, wall analysis, batched
-configurations) and Fig 13 from data (lag fit, start transient, generated text)."""
+"""Control experiment pieces: Fig 15 (meniscus stiffness, the study's rows) and Fig 13
+from data (lag fit, start transient, generated text)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from magcarrier.control.controllers import PID
-from magcarrier.control.disturbances import Disturbances, Meniscus, apparent_weight
-from magcarrier.control.simulator import System, simulate
-from magcarrier.experiments._common import gain_set, planned
-from magcarrier.experiments.steady_state import (
-    Fig15Scenario,
-    fig15,
-    run_configs,
-    wall_meniscus,
-)
+from magcarrier.control.disturbances import Meniscus, apparent_weight
+from magcarrier.experiments._common import planned
+from magcarrier.experiments.steady_state import Fig15Scenario, fig15
 from magcarrier.physics.particle import Particle
-from magcarrier.planning.trajectory import Trajectory
 from magcarrier.validation import ParameterError
 
 W = apparent_weight(Particle())
@@ -42,65 +34,6 @@ def test_meniscus_is_a_restoring_spring_that_stiffens_toward_the_wall():
     assert k.shape == (4, 2, 2)
     assert np.all(np.diff(k[:, 0, 0]) > 0) and np.all(k[:, 0, 0] > 0)
     np.testing.assert_allclose(m.stiffness(-xs, W), k)  # mirror symmetry
-
-
-def test_wall_meniscus_quantities_are_consistent():
-    w = wall_meniscus()
-    assert w.wall_distance == pytest.approx(0.6e-3)
-    np.testing.assert_allclose(w.force, Meniscus().force(w.goal, W))
-    assert w.drift_speed == pytest.approx(np.linalg.norm(w.force) / w.drag)
-    assert w.stiffness_rate == pytest.approx(w.stiffness[0, 0] / w.drag)
-    # the load grows toward the wall; near the goal d|F|/ds is about the x stiffness
-    assert 0.3 * w.stiffness[0, 0] < w.force_gradient_along_path < 1.5 * w.stiffness[0, 0]
-    with pytest.raises(ParameterError, match="ki"):
-        w.ramp_lag(35e-6, 0.0)
-
-
-def test_ramp_lag_matches_a_pi_loop_facing_a_ramping_load():
-    # x' = u + d(t) with d = -ρ t (loop units), PI on the error: e → ρ/k_i
-    w = wall_meniscus()
-    v, kp, ki = 58e-6, 2.0, 0.2
-    rho = v * w.force_gradient_along_path / w.drag
-    pid = PID(kp=kp, ki=ki)
-    s = pid.init_state(())
-    x, dt = 0.0, 1e-3
-    for k in range(200_000):
-        s, u = pid.step(s, 0.0, x, dt)
-        x += (float(u) - rho * k * dt) * dt
-    assert -x == pytest.approx(float(w.ramp_lag(v, ki)), rel=1e-2)
-
-
-def test_run_configs_batch_equals_separate_runs_and_shares_identical_ones():
-    _, path = fig15_path()
-    trajs = [Trajectory.from_path(path, speed=v) for v in (58e-6, 80e-6)]
-    system = System.build("paper")
-    dist = Disturbances(meniscus=Meniscus(), noise_std=1e-6)
-    tuned = gain_set("tuned")
-    configs = {
-        ("hand", "anpid"): gain_set("hand"),
-        ("tuned", "anpid"): tuned,
-        ("hand", "pid"): gain_set("hand", "pid"),
-        ("again", "pid"): gain_set("hand", "pid"),
-    }
-    out = run_configs(configs, trajs, system, None, dist, [0, 1], 0.5)
-    assert out["hand", "pid"] is out["again", "pid"]
-    from magcarrier.control.tuning import controller_from_gains
-
-    one = simulate(
-        trajs,
-        controller_from_gains("anpid", tuned, system),
-        system,
-        disturbances=dist,
-        seed=[0, 1],
-        settle_time=0.5,
-    )
-    np.testing.assert_allclose(out["tuned", "anpid"].pos, one.pos, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(out["tuned", "anpid"].gains["ki"], one.gains["ki"], rtol=1e-12)
-    assert out["tuned", "anpid"].batch == 2
-
-
-def fig15_path():
-    return planned("wall_goal")
 
 
 def test_fig15_pid_is_the_linear_part_and_rows_average_the_seeds():
@@ -154,9 +87,9 @@ def _synthetic_run(root, name, speed, tau, *, close=True, noise=0.0, kick=0.0, s
     """A fabricated rig dataset: the planned paper path at ``speed`` followed by an exact
     first-order lag ``tau`` (plus optional noise and a start kick), at 30 frames/s;
     ``camera``, if given, is its ``meta.json`` camera record."""
-    from magcarrier.experiments.rig_tracking import lag_response
+    from magcarrier.analysis.lag import lag_response
     from magcarrier.planning.trajectory import Trajectory
-    from magcarrier.rig.dataset import Recorder
+    from magcarrier.rig.run.dataset import Recorder
 
     scene, path = planned("paper")
     traj = Trajectory.from_path(path, speed=speed)
@@ -191,7 +124,9 @@ def synthetic_runs(tmp_path_factory):
 
 
 def test_fig13_fit_gives_back_a_known_lag_and_the_text_follows(synthetic_runs):
+    from magcarrier.analysis.lag import lag_ise
     from magcarrier.experiments import rig_tracking as rt
+    from magcarrier.reporting.sections import rig_tracking as shown
 
     slow, fast = synthetic_runs
     res = rt.run(rt.Params(datasets=tuple(slow + fast)))
@@ -206,17 +141,23 @@ def test_fig13_fit_gives_back_a_known_lag_and_the_text_follows(synthetic_runs):
     r58 = by["slowlag-58um"]
     for k in (0, 1):
         tau_k = r58.implied_tau[k]
-        ise_k = rt.lag_ise(r58.t, r58.ref, tau_k)[k] * 1e6
+        ise_k = lag_ise(r58.t, r58.ref, tau_k)[k] * 1e6
         assert ise_k == pytest.approx(rt.paper.FIG13_PAPER_ISE[58e-6][k], rel=1e-4)
-    rows, notes = rt.section(res)
+    rows, notes = shown.section(res)
     q = {r.quantity: r for r in rows}
     assert q["first-order-lag τ, 58 µm/s, slowlag"].ours == pytest.approx(2.0, rel=0.02)
     assert q["ISE x, 58 µm/s, slowlag"].paper == 0.43
     assert "A first-order lag fits with τ = 2 s" in notes
     assert "A first-order lag fits with τ = 0.05 s" in notes
-    # the slow lag is the one near the paper's implied τ
-    assert "Of the loops here, the runs 'slowlag'" in notes
-    assert "the paper's rig most likely had a loop of that kind" in notes
+    # the slow lag is the one inside the range of rates the paper's ISEs imply; nothing
+    # is concluded about the paper's loop from that
+    assert "The runs 'slowlag' runs at 0.5 /s (τ = 2 s), inside that range" in notes
+    assert "The runs 'fastlag' runs at 20 /s (τ = 0.05 s), outside that range" in notes
+    assert "most likely" not in notes and "within a factor" not in notes
+    assert q["closed-loop rate 1/τ, slowlag"].claim.status == "reproduced"
+    assert q["closed-loop rate 1/τ, fastlag"].claim.status == "not reproduced"
+    # a synthetic dataset records no simulated rig: it counts as a hardware dataset
+    assert q["ISE x, 58 µm/s, slowlag"].claim.evidence == "hardware dataset"
     # the ISE quoted is the data's (rectangle rule on the 30 fps frames), slowest run first
     from magcarrier.rig import load
 
@@ -228,20 +169,21 @@ def test_fig13_fit_gives_back_a_known_lag_and_the_text_follows(synthetic_runs):
     # a fixed lag τ lags by v·τ for a time L/v: ISE ≈ v τ² L ∝ v¹, like the paper's rise
     n = np.polyfit(np.log([35, 44, 58]), np.log(tot), 1)[0]
     assert 0.9 < n < 1.3
-    assert f"(ISE ∝ v^{n:.2f})" in notes
+    assert f"(ISE ∝ v^{n:.2f}" in notes
     pv = sorted(rt.paper.FIG13_PAPER_ISE)
     n_paper = np.polyfit(np.log(pv), np.log([sum(rt.paper.FIG13_PAPER_ISE[v]) for v in pv]), 1)[0]
-    assert f"rising with the speed (v^{n:.2f} against the paper's v^{n_paper:.2f})" in notes
-    assert "the trend's direction is reproduced" in notes
+    trend = q["speed exponent n of ISE x + y ∝ v^n, slowlag"]
+    assert trend.ours == pytest.approx(n) and trend.paper == pytest.approx(n_paper)
     # a fixed lag: τ does not depend on the speed, and the lag alone predicts ISE ∝ v¹
     assert "τ ∝ v^0.00, so the lag alone predicts ISE ∝ v^1.00" in notes
     only_fast = rt.run(rt.Params(datasets=tuple(fast)))
-    _, notes_fast = rt.section(only_fast)
-    assert "none of these loops is the paper's" in notes_fast and "slowlag" not in notes_fast
+    _, notes_fast = shown.section(only_fast)
+    assert "outside that range" in notes_fast and "slowlag" not in notes_fast
 
 
 def test_fig13_marks_incomplete_runs_and_finds_a_start_transient(tmp_path):
     from magcarrier.experiments import rig_tracking as rt
+    from magcarrier.reporting.sections import rig_tracking as shown
 
     killed = _synthetic_run(tmp_path, "cut-58um", 58e-6, 0.05, close=False)
     kicked = _synthetic_run(tmp_path, "kick-44um", 44e-6, 0.05, kick=200e-6)
@@ -251,7 +193,7 @@ def test_fig13_marks_incomplete_runs_and_finds_a_start_transient(tmp_path):
     a, b = res.runs
     assert [(n, st) for n, st, _ in res.unreadable] == [(broken.name, "corrupt")]
     assert a.state == "killed" and not a.complete
-    rows, notes = rt.section(res)
+    rows, notes = shown.section(res)
     cut = [r for r in rows if "cut" in r.quantity]
     assert cut and all("[killed]" in r.quantity for r in cut)
     assert "**Incomplete runs**" in notes and a.name in notes
@@ -265,7 +207,9 @@ def test_fig13_marks_incomplete_runs_and_finds_a_start_transient(tmp_path):
 
 def test_fig13_says_when_a_latency_is_a_lockstep_processing_time(tmp_path):
     from magcarrier.experiments import rig_tracking as rt
+    from magcarrier.reporting.sections import rig_tracking as shown
     from magcarrier.rig import load
+    from magcarrier.rig.run import run_info as ri
 
     runs = {
         "live": _synthetic_run(tmp_path, "live-58um", 58e-6, 0.05),  # no camera record: live
@@ -276,14 +220,14 @@ def test_fig13_says_when_a_latency_is_a_lockstep_processing_time(tmp_path):
             tmp_path, "lock-35um", 35e-6, 0.05, camera={"kind": "replay", "realtime": False}
         ),
     }
-    assert {k: rt.paced_in_real_time(load(p)) for k, p in runs.items()} == {
+    assert {k: ri.paced_in_real_time(load(p)) for k, p in runs.items()} == {
         "live": True, "paced": True, "lockstep": False,
     }  # fmt: skip
     # a replayed camera that did not record "realtime" (older datasets) was not paced
     old = _synthetic_run(tmp_path, "old-35um", 35e-6, 0.05, camera={"kind": "replay"})
-    assert rt.paced_in_real_time(load(old)) is False
-    assert rt.run_metrics(load(runs["lockstep"]))["paced_in_real_time"] is False
-    rows, _ = rt.section(rt.run(rt.Params(datasets=tuple(runs.values()))))
+    assert ri.paced_in_real_time(load(old)) is False
+    assert ri.run_metrics(load(runs["lockstep"]))["paced_in_real_time"] is False
+    rows, _ = shown.section(rt.run(rt.Params(datasets=tuple(runs.values()))))
     lat = {r.quantity.split(", ")[-1]: r.note for r in rows if "loop latency" in r.quantity}
     assert set(lat) == {"live", "paced", "lock"}
     assert "not a real-time latency" in lat["lock"]
@@ -292,15 +236,14 @@ def test_fig13_says_when_a_latency_is_a_lockstep_processing_time(tmp_path):
 
 def test_fig13_errors():
     from magcarrier.experiments import rig_tracking as rt
+    from magcarrier.reporting.sections import rig_tracking as shown
 
     for kw, name in (({"window": 0.0}, "window"), ({"settle_factor": 1.0}, "settle_factor"),
                      ({"smooth_s": -1.0}, "smooth_s"), ({"table_step": 0}, "table_step")):  # fmt: skip
         with pytest.raises(ParameterError, match=name):
             rt.Params(**kw)
-    with pytest.raises(ParameterError, match="tau"):
-        rt.lag_response(np.arange(3.0), np.zeros((3, 2)), np.zeros(2), 0.0)
     with pytest.raises(ParameterError, match=r"res\.runs"):
-        rt.section(rt.Result(rt.Params(), []))
+        shown.section(rt.Result(rt.Params(), []))
 
 
 def test_fig13_shipped_runs_and_plot_errors():
@@ -320,12 +263,12 @@ def test_fig13_says_when_an_adaptive_controller_acts_as_a_fixed_gain_pi():
     """The Fig 13 text calls the A-NPID static only when its gains stay within 5 %."""
     from types import SimpleNamespace
 
-    from magcarrier.experiments.rig_tracking import _gain_sentence
+    from magcarrier.reporting.sections.rig_tracking import gain_sentence
 
     t = np.linspace(0, 1, 50)
     still = SimpleNamespace(controller="ANPID", rms_after=2e-6,
                             gains={"kp": np.c_[1 + 0.01 * t, 1 + 0 * t]})  # fmt: skip
     moving = SimpleNamespace(controller="ANPID", rms_after=2e-6,
                              gains={"kp": np.c_[1 + 0.5 * t, 1 + 0 * t]})  # fmt: skip
-    assert "fixed-gain PI" in _gain_sentence([still]) and "2 µm RMS" in _gain_sentence([still])
-    assert "fixed-gain PI" not in _gain_sentence([moving]) and "+50 %" in _gain_sentence([moving])
+    assert "fixed-gain PI" in gain_sentence([still]) and "2 µm RMS" in gain_sentence([still])
+    assert "fixed-gain PI" not in gain_sentence([moving]) and "+50 %" in gain_sentence([moving])

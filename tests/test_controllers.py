@@ -74,6 +74,7 @@ def _discrete_ex52(t_end: float, dt: float) -> np.ndarray:
     return np.array(out, dtype=float)
 
 
+@pytest.mark.slow
 def test_mit_rule_reproduces_astrom_wittenmark_example_5_2():
     t_end = 100.0
     ref = _reference_ex52(t_end)
@@ -230,6 +231,7 @@ def _anpid_run(ctrl, n, dt, plant_gain=1.0, tau=0.05):
     return np.array(ems), np.array(kps)
 
 
+@pytest.mark.slow
 def test_anpid_model_error_shrinks_and_gains_are_logged():
     dt = 1 / 30
     ctrl = ANPID(kp=0.3, gamma1=20.0, tm=0.3, v1=0, v2=0, v3=0)
@@ -342,6 +344,7 @@ def test_plain_mit_rule_stability_depends_on_amplitude_as_routh_predicts(u0, sta
         assert len(th) < 15000 or abs(th[-1]) > 50  # grows without bound
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("u0", [0.5, 3.0, 30.0])
 def test_normalised_mit_rule_is_stable_for_large_amplitudes(u0):
     # normalised: the loop gain is γ·u0²/(α + u0²) < γ = 0.5 < 1 for every u0
@@ -350,6 +353,7 @@ def test_normalised_mit_rule_is_stable_for_large_amplitudes(u0):
     assert abs(th[-1] - FF_K0 / FF_K) < 0.02
 
 
+@pytest.mark.slow
 def test_normalised_mit_rule_is_amplitude_invariant():
     a = _feedforward_mras(3.0, 0.5, 1e-12)
     b = _feedforward_mras(300.0, 0.5, 1e-12)

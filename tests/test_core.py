@@ -23,6 +23,7 @@ def test_mutual_inductance_is_the_flux_of_one_loop_through_the_other(a, b, s):
     assert float(coaxial_mutual_inductance(a, b, s)) == pytest.approx(flux, rel=1e-7)
 
 
+@pytest.mark.slow
 def test_demagnetising_factor_matches_a_direct_volume_average():
     """Mean B_z of a uniformly magnetised cylinder (ring stack), midpoint rule."""
     a, length = 0.5, 1.0

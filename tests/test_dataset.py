@@ -16,7 +16,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import magcarrier.rig
-from magcarrier.rig.dataset import (
+from magcarrier.rig.run.dataset import (
     RUN_COLUMNS,
     Column,
     DatasetError,
@@ -45,6 +45,7 @@ def test_round_trip_with_missing_values(tmp_path):
     assert magcarrier.rig.load(rec.path / "data.csv").n_rows == 3
 
 
+@pytest.mark.slow
 @given(
     st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=1, max_size=30)
 )
@@ -179,7 +180,7 @@ def test_frames_saved_when_asked(tmp_path):
 CHILD = textwrap.dedent(
     """
     import sys
-    from magcarrier.rig.dataset import Recorder
+    from magcarrier.rig.run.dataset import Recorder
     rec = Recorder(sys.argv[1], "killed", {"scene": "paper"}, fsync_period_s=3600)
     k = 0
     while True:

@@ -235,7 +235,7 @@ def test_config_variants_are_frozen():
 
 
 def test_detection_errors_over_seeded_positions():
-    from magcarrier.experiments.vision import detection_errors
+    from magcarrier.vision.accuracy import detection_errors
 
     res = detection_errors(RenderConfig(), n=8, seed=3)
     assert res.errors_px.shape == (8, 2) and res.found.all()
@@ -247,6 +247,7 @@ def test_detection_errors_over_seeded_positions():
         detection_errors(n=1, half_width=0.0)
 
 
+@pytest.mark.slow
 @settings(max_examples=20)
 @given(dx=st.integers(0, 40), dy=st.integers(0, 40), seed=st.integers(0, 3))
 def test_translation_equivariance(dx, dy, seed):

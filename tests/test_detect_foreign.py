@@ -1,26 +1,25 @@
 """Detector on frames we did not draw: trackpy's artificial brightfield particles and the
-shared real brightfield frames (skipped when ``../shared`` is absent)."""
+real brightfield frames shipped in ``data/brightfield`` (skipped when absent)."""
 
 import warnings
 
 import numpy as np
 import pytest
 
-from magcarrier.experiments.vision import (
+from magcarrier.validation import ParameterError
+from magcarrier.vision.detect import APPEARANCES, DetectorParams, detect, detect_all
+from magcarrier.vision.real_frames import (
     REAL_NOMINAL_RADIUS_PX,
     default_frames_dir,
     load_frames,
+    match_tracks,
     real_frames_study,
 )
-from magcarrier.validation import ParameterError
-from magcarrier.vision.detect import APPEARANCES, DetectorParams, detect, detect_all
 
 trackpy_artificial = pytest.importorskip("trackpy.artificial")
 
 FRAMES = default_frames_dir()
-needs_real = pytest.mark.skipif(
-    FRAMES is None or not FRAMES.is_dir(), reason="../shared/data/brightfield absent"
-)
+needs_real = pytest.mark.skipif(not FRAMES.is_dir(), reason=f"{FRAMES} absent")
 
 
 def _tp_frames(n, radius, seed, k=1, shape=(480, 640)):
@@ -120,6 +119,7 @@ def real():
     return real_frames_study(FRAMES, reference=True)
 
 
+@pytest.mark.slow
 @needs_real
 def test_real_frames_every_particle_in_every_frame(real):
     n_t, n_f = real.tracks.shape[:2]
@@ -130,13 +130,30 @@ def test_real_frames_every_particle_in_every_frame(real):
     assert set(real.appearance) == {"halo"}
 
 
+@pytest.mark.slow
 @needs_real
-def test_real_frames_agree_with_trackpy_ring_fit(real):
-    off = real.centre_offsets()
-    assert off.size == 125
-    assert np.median(off) <= 0.3
+def test_real_frames_trackpy_reference_finds_the_same_particles(real):
+    """trackpy's own locate + link (nothing of ours as a seed): the same five particles,
+    paired one to one with ours, within a particle radius in every frame."""
+    assert real.trackpy.shape == (5, 25, 2) and np.all(np.isfinite(real.trackpy))
+    assert sorted(real.pairs.tolist()) == [0, 1, 2, 3, 4]
+    dist = np.linalg.norm(real.offsets(), axis=-1)
+    assert dist.shape == (5, 25) and dist.max() < REAL_NOMINAL_RADIUS_PX / 2
+    assert real.trackpy_ms.shape == (25,)
 
 
+def test_match_tracks_pairs_each_once_and_leaves_the_far_alone():
+    a = np.zeros((3, 4, 2))
+    a[:, :, 0] = np.array([[0.0], [50.0], [100.0]])
+    b = a[[2, 0]] + 0.5  # a's tracks 2 and 0, shifted; none near track 1
+    b[0, 1] = np.nan
+    assert match_tracks(a, b, 3.0).tolist() == [1, -1, 0]
+    assert match_tracks(a, b, 0.1).tolist() == [-1, -1, -1]
+    with pytest.raises(ParameterError, match="max_distance"):
+        match_tracks(a, b, 0.0)
+
+
+@pytest.mark.slow
 @needs_real
 def test_real_frames_radius_near_nominal_and_steady(real):
     """The population's median radius within 10 % of the nominal; each particle steady.

@@ -45,7 +45,7 @@ def public_objects() -> dict[str, object]:
 
 OBJECTS = public_objects()
 
-#: Known gaps, in files owned elsewhere (issue 10 report); strict, so a fixed one fails
+#: Known gaps (none today); strict, so a fixed one fails
 #: here until it is removed from this list.
 KNOWN_GAPS: frozenset[str] = frozenset()
 

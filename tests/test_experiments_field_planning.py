@@ -1,5 +1,5 @@
 """Experiments of Figs 3, 4, 4b and 6 (``magcarrier.experiments``): the shape
-(Params → run → Result; section, tables, figures), rows carry the paper's values,
+(Params → run → Result, tables; the section's rows and figures), rows carry the paper's values,
 numbers in the notes follow the inputs, bad input is rejected."""
 
 from __future__ import annotations
@@ -20,6 +20,10 @@ from magcarrier.physics.eq9_fit import FitRange, axial_db2_dx
 from magcarrier.physics.particle import Particle
 from magcarrier.planning.scene import scene_path
 from magcarrier.reporting.publish import publish
+from magcarrier.reporting.sections import coil_field as coil_section
+from magcarrier.reporting.sections import curve_fit as fit_section
+from magcarrier.reporting.sections import force_maps as maps_section
+from magcarrier.reporting.sections import planning as plan_section
 from magcarrier.validation import ParameterError
 from tests._report_helpers import by_quantity, check_tables
 
@@ -32,7 +36,7 @@ def coil_res():
 
 
 def test_coil_field_rows_follow_eq8_and_scale_with_current_squared(coil_res):
-    rows, notes = coil_field.section(coil_res)
+    rows, notes = coil_section.section(coil_res)
     q = by_quantity(rows)
     coil = Coil()
     b15 = float(coil.axial_field(np.array([paper.B_DISTANCE]), 0.8)[0])
@@ -56,7 +60,7 @@ def test_coil_field_notes_follow_the_coil():
     """A different winding changes the numbers the text quotes (nothing is hard-coded)."""
     coil = Coil(turns=700, winding_length=35e-3, core_factor=50.0)
     res = coil_field.run(coil_field.Params(coil=coil, current=1.2, n_axis=11, n_grid=5))
-    rows, notes = coil_field.section(res)
+    rows, notes = coil_section.section(res)
     assert "μr = 50" in notes and "700 loops" in notes and f"i = 1…{coil.n_axial}" in notes
     assert "B at 15 mm, 1.2 A" in by_quantity(rows)
     assert "1.44 × the 1 A value" in by_quantity(rows)["∂(B²)/∂x at 15 mm, 1.2 A"].note
@@ -71,7 +75,7 @@ def test_coil_field_table_units_and_figure(coil_res, tmp_path):
     paths = save_tables(tmp_path, coil_field.tables(coil_res))
     assert [p.name for p in paths] == ["fig03_axial_field.csv"]
     assert paths[0].read_text().splitlines()[0].startswith("x_mm")
-    figs = coil_field.figures(coil_res)
+    figs = coil_section.figures(coil_res)
     assert list(figs) == ["fig03_axial_field"] and isinstance(figs["fig03_axial_field"], Figure)
 
 
@@ -100,7 +104,7 @@ def fit_res():
 
 def test_curve_fit_rows_carry_the_papers_coefficients_and_b(fit_res):
     fit = fit_res.fit
-    rows, notes = curve_fit.section(fit_res)
+    rows, notes = fit_section.section(fit_res)
     coeff = [r for r in rows if r.quantity.startswith("coefficient")]
     assert [r.paper for r in coeff] == [float(c) for c in paper.EQ9_COEFFS_PAPER]
     np.testing.assert_allclose([r.ours for r in coeff], fit.coeffs_paper_units)
@@ -114,7 +118,7 @@ def test_curve_fit_rows_carry_the_papers_coefficients_and_b(fit_res):
     t = curve_fit.tables(fit_res)
     check_tables(t)
     np.testing.assert_allclose(t["fig04_samples"]["residual_T2_per_m"], t["fig04_samples"]["dB2_dx_T2_per_m"] - t["fig04_samples"]["fit_T2_per_m"], atol=1e-9)  # fmt: skip
-    assert list(curve_fit.figures(fit_res)) == ["fig04_curve_fit"]
+    assert list(fit_section.figures(fit_res)) == ["fig04_curve_fit"]
 
 
 def test_curve_fit_b_is_the_mean_of_eq9_over_10_to_20_mm(fit_res):
@@ -122,7 +126,7 @@ def test_curve_fit_b_is_the_mean_of_eq9_over_10_to_20_mm(fit_res):
     c = np.polyint(paper.EQ9_COEFFS_PAPER)
     mean = (np.polyval(c, 20.0) - np.polyval(c, 10.0)) / 10.0 * paper.EQ9_UNIT_SI
     assert fit_res.eq9_mean == pytest.approx(mean, rel=1e-6)
-    row = by_quantity(curve_fit.section(fit_res)[0])["b vs the mean of Eq 9 over 10–20 mm"]
+    row = by_quantity(fit_section.section(fit_res)[0])["b vs the mean of Eq 9 over 10–20 mm"]
     assert row.ours == pytest.approx(27.32, abs=0.01) and row.paper == 28.0
     # the root of Eq 9 closes the fitted range
     assert np.polyval(paper.EQ9_COEFFS_PAPER, fit_res.eq9_root * 1e3) == pytest.approx(0, abs=1e-6)
@@ -148,7 +152,7 @@ def test_force_maps_core_rows_obey_stokes_and_the_square_of_the_current(maps_res
         one, two = by[(core, 1.0)], by[(core, 2.0)]
         assert two.force == pytest.approx(4 * one.force)  # F ∝ I²
         assert one.speed == pytest.approx(float(particle.terminal_velocity(one.force)))
-    rows, notes = force_maps.section(maps_res)
+    rows, notes = maps_section.section(maps_res)
     speed_rows = [r for r in rows if r.quantity.startswith("terminal speed")]
     assert {r.paper for r in speed_rows} == {paper.SPEED_BOUND * 1e3}
     assert all(r.unit == "mm/s" for r in speed_rows)
@@ -181,7 +185,7 @@ def test_force_maps_symmetry_and_departure(maps_res):
     t = force_maps.tables(maps_res)
     check_tables(t)
     assert len(t["fig04b_maps_roi"]["x_mm"]) == 81
-    assert set(force_maps.figures(maps_res)) == {
+    assert set(maps_section.figures(maps_res)) == {
         "fig04b_maps_reservoir", "fig04b_maps_roi", "fig04b_model_departure", "fig04b_core_factor"
     }  # fmt: skip
 
@@ -212,7 +216,7 @@ def plan_res():
 
 
 def test_planning_rows(plan_res):
-    rows, notes = planning.section(plan_res)
+    rows, notes = plan_section.section(plan_res)
     q = by_quantity(rows)
     assert q["status"].ours == "reached"
     assert not any("duration ratio" in k for k in q)  # no input reported as a result
@@ -228,7 +232,7 @@ def test_planning_rows(plan_res):
 
 def test_planning_takes_a_scene_file_and_tables(plan_res):
     res = planning.run(planning.Params(scene=scene_path("straight"), repeats=1, n_grid=5))
-    assert res.scene.name == "straight" and "`straight`" in planning.section(res)[1]
+    assert res.scene.name == "straight" and "`straight`" in plan_section.section(res)[1]
     t = planning.tables(plan_res)
     check_tables(t)
     assert len(t["fig06a_repulsive_potential"]["x_mm"]) == 25
@@ -241,7 +245,7 @@ def test_planning_takes_a_scene_file_and_tables(plan_res):
     np.testing.assert_allclose(
         ref["duration_by_period_s"], (n - 1) * np.array(ref["sample_period_s"]), rtol=1e-9
     )
-    assert list(planning.figures(plan_res)) == ["fig06_planning"]
+    assert list(plan_section.figures(plan_res)) == ["fig06_planning"]
 
 
 @pytest.mark.parametrize(("kw", "name"), [({"repeats": 0}, "repeats"), ({"n_grid": 1}, "n_grid"),

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from magcarrier.rig.link import NakError, Status
-from magcarrier.rig.protocol import SPEC, Frame, FrameDecoder, ProtocolError, crc16, encode
-from magcarrier.rig.simboard import PinState, SimBoard, SimBoardError
+from magcarrier.rig.boards.simboard import PinState, SimBoard, SimBoardError
+from magcarrier.rig.link.link import NakError, Status
+from magcarrier.rig.link.protocol import SPEC, Frame, FrameDecoder, ProtocolError, crc16, encode
 
-pytestmark = pytest.mark.simavr
+pytestmark = [pytest.mark.simavr, pytest.mark.e2e]
 
 ROOT = Path(__file__).resolve().parents[1]
 VECTORS = json.loads((ROOT / "rig" / "protocol" / "vectors.json").read_text())

@@ -102,6 +102,7 @@ def test_batch_shapes():
     assert d.shape == (4, 3, 2) and g.shape == (4, 3, 2, 2)
 
 
+@pytest.mark.slow
 @given(point, point, point, point)
 def test_segment_segment_distance_matches_brute_force(p0, p1, q0, q1):
     d = segment_segment_distance(p0, p1, q0, q1)[0, 0]

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import serial
 
-from magcarrier.rig.link import FirmwareLink, LinkError, NakError, Status, duty_to_wire
-from magcarrier.rig.protocol import SPEC, FrameDecoder, encode
+from magcarrier.rig.link.link import FirmwareLink, LinkError, NakError, Status, duty_to_wire
+from magcarrier.rig.link.protocol import SPEC, FrameDecoder, encode
 from magcarrier.validation import ParameterError
 
 FULL = SPEC.limits["duty_full_scale"]

@@ -1,4 +1,4 @@
-"""The live view of a rig run (issue 14): server, Stop through the Ctrl-C path, a real browser.
+"""The live view of a rig run: server, Stop through the Ctrl-C path, a real browser.
 
 The browser test drives the Debian ``chromium`` (``make apt-deps`` installs it) with
 Playwright's Python API (no browser download); it skips, saying why, only where
@@ -19,7 +19,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from magcarrier.rig.live_view import (
+from magcarrier.rig.run.live_view import (
     LiveView,
     ViewedCamera,
     attach,
@@ -83,6 +83,7 @@ def test_view_counts_its_own_drops_and_validates_the_port():
         LiveView(a.port)
 
 
+@pytest.mark.e2e
 def test_viewed_camera_passes_frames_through():
     class Cam:
         fps, dropped = 30.0, 0
@@ -100,10 +101,10 @@ def _sim_run(tmp_path: Path, view: LiveView, on_status=None):
     """A lockstep simulated run of the paper scene, its loop attached to ``view``; it ends
     only by the view's Stop (no time limit within the test's reach)."""
     from magcarrier.planning.scene import Scene, scene_path
-    from magcarrier.rig.dataset import Recorder
-    from magcarrier.rig.loop import LoopConfig
-    from magcarrier.rig.session import plan_reference, rig_controller
-    from magcarrier.rig.simulated_rig import SimRig
+    from magcarrier.rig.boards.simulated_rig import SimRig
+    from magcarrier.rig.run.dataset import Recorder
+    from magcarrier.rig.run.loop import LoopConfig
+    from magcarrier.rig.run.session import plan_reference, rig_controller
 
     scene = Scene.load(scene_path("paper"))
     _, traj = plan_reference(scene, 58e-6)
@@ -117,8 +118,9 @@ def _sim_run(tmp_path: Path, view: LiveView, on_status=None):
     return rig, attach(loop, view)
 
 
+@pytest.mark.e2e
 def test_stop_in_the_view_ends_a_simulated_run_as_interrupted(tmp_path):
-    from magcarrier.rig.dataset import load
+    from magcarrier.rig.run.dataset import load
 
     with LiveView(0) as view:
 
@@ -137,16 +139,17 @@ def test_stop_in_the_view_ends_a_simulated_run_as_interrupted(tmp_path):
 
 
 def test_simrig_watchdog_option_is_validated():
-    from magcarrier.rig.simulated_rig import SimRigOptions
+    from magcarrier.rig.boards.simulated_rig import SimRigOptions
 
     with pytest.raises(ParameterError, match="watchdog_timeout_s"):
         SimRigOptions(watchdog_timeout_s=10.0)
 
 
+@pytest.mark.e2e
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian chromium is not installed (make apt-deps)")
 def test_browser_sees_frames_and_plots_update_and_stops_the_run(tmp_path):
     pw = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
-    from magcarrier.rig.dataset import load
+    from magcarrier.rig.run.dataset import load
 
     with LiveView(0) as view:
         rig, loop = _sim_run(tmp_path, view)

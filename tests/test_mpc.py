@@ -1,10 +1,12 @@
-"""MPC: QP against independent solvers, observer poles, bounds, fallback, closed loop."""
+"""MPC: QP against independent solvers, observer poles, start-up, bounds, fallback, closed loop."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-from magcarrier.control.disturbances import Disturbances, Meniscus, Sampling
+from magcarrier.control.disturbances import Disturbances, Meniscus, Sampling, apparent_weight
 from magcarrier.control.mpc import MPC, observer_gains
 from magcarrier.control.simulator import System, simulate
 from magcarrier.planning.trajectory import Trajectory
@@ -56,6 +58,108 @@ def test_observer_poles_are_the_double_pole_asked_for():
     l1, l2 = observer_gains(DT, 0.3)
     m = np.array([[1 - l1, DT], [-l2 / DT, 1.0]])
     np.testing.assert_allclose(np.linalg.eigvals(m), np.exp(-DT / 0.3), rtol=1e-6)
+
+
+def _open_loop(mpc: MPC, d: float, frames: int, noise: float = 0.0, seed: int = 0):
+    """The MPC on a bare integrator ``p += h·(g·u + d)`` with a camera ``L`` frames late
+    (the first frame shown until then, as in the simulator); the states after each step."""
+    rng = np.random.default_rng(seed)
+    lag, p, shown, states = mpc.latency_frames, 0.0, [], []
+    st = mpc.init_state(())
+    for k in range(frames):
+        shown.append(p + noise * rng.standard_normal())
+        st, u = mpc.step(st, 0.0, shown[max(k - lag, 0)], DT)
+        states.append(st)
+        p += DT * (mpc.gain * u + d)
+    return states
+
+
+@pytest.mark.parametrize("lag", [0, 1, 3])
+def test_frames_startup_recovers_a_constant_disturbance_from_two_frames(lag):
+    """Without noise the fit's line through two frames is the disturbance exactly; the
+    observer alone, started from zero, is still far from it."""
+    d = 250e-6  # m/s, the meniscus's pull at the wall test's start
+    mpc = MPC(gain=1.0, u_max=1.0, latency_frames=lag, time_limit=np.inf, tolerance=1e-8)
+    states = _open_loop(mpc, d, lag + 4)
+    assert states[lag].dist == 0.0  # one frame: the prior
+    for st in states[lag + 1 :]:
+        assert st.dist == pytest.approx(d, rel=1e-9)
+    zero = _open_loop(replace(mpc, startup="zero"), d, lag + 4)
+    assert zero[-1].dist < 0.5 * d
+
+
+def test_frames_startup_spread_falls_with_the_frames_and_hands_over():
+    """With 1 µm noise the fit's spread after n frames is σ·sqrt(12/(n(n²-1)))/h (a line's
+    slope); after the window the observer continues from the fit."""
+    d, sigma, n = 100e-6, 1e-6, 9
+    mpc = MPC(gain=1.0, u_max=1.0, time_limit=np.inf, startup_frames=n)
+    ends = np.array([_open_loop(mpc, d, n + 1, sigma, seed)[n].dist for seed in range(200)])
+    want = sigma * np.sqrt(12.0 / (n * (n * n - 1))) / DT
+    assert np.std(ends) == pytest.approx(want, rel=0.2)
+    assert np.mean(ends) == pytest.approx(d, abs=3 * want / np.sqrt(ends.size))
+    after = _open_loop(mpc, d, n + 10, sigma)
+    assert all(st.dist == pytest.approx(d, abs=5 * want) for st in after[n:])
+
+
+def test_model_startup_starts_from_the_meniscus_velocity():
+    men = Meniscus()
+    mpc = MPC.for_system(PAPER, startup="model", meniscus=men, time_limit=np.inf)
+    assert mpc.particle is PAPER.model_particle
+    y = np.array([1.5e-3, -1.0e-3])  # the wall test's start
+    st, _ = mpc.step(mpc.init_state((2,)), y, y, DT)
+    c = PAPER.model_particle.drag_coefficient
+    want = men.force(y, apparent_weight(PAPER.model_particle)) / c
+    np.testing.assert_allclose(st.dist, want, rtol=1e-12)
+    assert np.hypot(*want) > 200e-6  # the pull the estimate would otherwise learn slowly
+
+
+@pytest.mark.parametrize(
+    ("kw", "name"),
+    [
+        ({"startup": "guess"}, "startup"),
+        ({"startup": "model"}, "meniscus"),
+        ({"startup": "model+frames"}, "meniscus"),
+        ({"startup_frames": 1}, "startup_frames"),
+        ({"meniscus": Meniscus()}, "particle"),
+    ],
+)
+def test_startup_options_are_validated(kw, name):
+    with pytest.raises(ParameterError, match=name):
+        MPC(gain=1.0, **kw)
+
+
+def _start_deviation(controller, seeds=(0, 1, 2)):
+    """Largest distance to the reference in the first second of the wall test (58 µm/s,
+    meniscus on, 1 µm noise, nominal paper plant), per seed."""
+    from magcarrier.experiments._common import planned
+
+    _, path = planned("wall_goal")
+    full = Trajectory.from_path(path, speed=58e-6)
+    keep = full.t <= 1.5
+    traj = Trajectory(full.t[keep], full.pos[keep], full.vel[keep])
+    dist = Disturbances(meniscus=Meniscus(), noise_std=1e-6)
+    res = simulate(traj, controller, PAPER, disturbances=dist, seed=list(seeds), settle_time=0.0)
+    err = np.hypot(*np.moveaxis(res.pos - res.ref, -1, 0))  # (n, B)
+    return err[res.t <= 1.0].max(axis=0)
+
+
+def test_wall_start_is_no_worse_than_the_pid():
+    """Started from zero the MPC's estimate lets the meniscus pull the particle ~44 µm away
+    (2.5× the PID); the frames fit brings it to the PID's, the meniscus model below it."""
+    from magcarrier.control.gains import controller_from_gains
+    from magcarrier.experiments._common import gain_set
+
+    pid = _start_deviation(controller_from_gains("pid", gain_set("tuned", "pid"), PAPER))
+    mpc = {
+        s: _start_deviation(
+            MPC.for_system(PAPER, time_limit=np.inf, startup=s,
+                           **({"meniscus": Meniscus()} if s.startswith("model") else {}))
+        )
+        for s in ("zero", "frames", "model+frames")
+    }  # fmt: skip
+    assert np.all(mpc["zero"] > 2.0 * pid)
+    assert np.mean(mpc["frames"]) <= np.mean(pid)
+    assert np.all(mpc["model+frames"] < 0.5 * pid)
 
 
 def test_for_system_uses_the_models_gain():
@@ -117,8 +221,6 @@ def test_time_limit_falls_back_to_the_shifted_plan_and_counts_it():
 def _wall_run(mpc, force_scale=1.0, latency=1):
     system = System.build("paper")
     if force_scale != 1.0:
-        from dataclasses import replace
-
         system = replace(system, plant=replace(system.plant, force_scale=force_scale))
     path = np.array([[0.0, 0.0], [0.3e-3, 0.0]])
     traj = Trajectory.from_path(path, speed=100e-6)
@@ -177,6 +279,7 @@ def test_bumpless_holds_the_output():
     mpc = MPC.for_system(PAPER, time_limit=np.inf)
     st = mpc.bumpless(mpc.init_state((2,)), [0.0, 0.0], [0.0, 0.0], [0.3, -0.2])
     assert st.dist.tolist() == pytest.approx([-0.3 * mpc.gain, 0.2 * mpc.gain])
+    assert np.all(st.steps >= mpc.latency_frames + mpc.startup_frames)  # no start-up fit
     st, u = mpc.step(st, [0.0, 0.0], [0.0, 0.0], DT)
     np.testing.assert_allclose(u, [0.3, -0.2], atol=0.05)  # keeps cancelling d
 
@@ -248,7 +351,7 @@ def test_cli_simulate_with_mpc(capsys):
 
 
 def test_rig_controller_builds_the_mpc():
-    from magcarrier.rig.session import rig_controller
+    from magcarrier.rig.run.session import rig_controller
 
     mpc = rig_controller("mpc", i_max=0.5)
     assert isinstance(mpc, MPC)

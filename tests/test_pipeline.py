@@ -1,5 +1,7 @@
 """The notebook pipeline executes with an explicit kernel and fails loudly."""
 
+import sys
+
 import nbformat
 import pytest
 
@@ -19,6 +21,7 @@ def _notebook(path, body):
     nbformat.write(nb, path)
 
 
+@pytest.mark.e2e
 @pytest.mark.slow
 def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
     books = tmp_path / "nb"
@@ -39,6 +42,7 @@ def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
     assert (tmp_path / "out" / "01_ok" / "report.json").exists()
 
 
+@pytest.mark.e2e
 @pytest.mark.slow
 def test_notebooks_run_in_their_own_folder_and_relative_outputs_land_in_the_repo(tmp_path):
     """As in JupyterLab, the kernel starts in the notebook's folder; ``publish`` anchors a
@@ -68,8 +72,12 @@ def test_publish_anchors_relative_out_dir_at_the_repository_root(tmp_path, monke
 
     monkeypatch.setattr(pub, "source_root", lambda: tmp_path)
     monkeypatch.chdir(tmp_path / ".." if (tmp_path / "..").exists() else tmp_path)
-    exp = types.SimpleNamespace(figures=lambda r: {}, tables=lambda r: {"t": {"a": [1, 2]}},
-                                section=lambda r: ([], "notes"))  # fmt: skip
+    # an experiment module (tables) and its section module (figures, section), as publish finds them
+    exp = types.ModuleType("magcarrier.experiments.fake_study")
+    exp.tables = lambda r: {"t": {"a": [1, 2]}}
+    shown = types.ModuleType("magcarrier.reporting.sections.fake_study")
+    shown.figures, shown.section = (lambda r: {}), (lambda r: ([], "notes"))
+    monkeypatch.setitem(sys.modules, shown.__name__, shown)
     out = pub.publish(exp, None, "figures/xx", "k", "title")
     assert out["section"] == tmp_path / "figures" / "xx" / "report.json"
     assert (tmp_path / "figures" / "xx" / "t.csv").is_file()
@@ -84,3 +92,36 @@ def test_report_preamble_keeps_the_times_of_notebooks_not_rerun(tmp_path):
     assert _merge_times(tmp_path, {"01_a": 1.0, "02_b": 2.0}, False) == {"01_a": 1.0, "02_b": 2.0}
     assert _merge_times(tmp_path, {"02_b": 5.0}, False) == {"01_a": 1.0, "02_b": 5.0}
     assert _merge_times(tmp_path, {"02_b": 0.5}, True) == {"02_b": 0.5}  # quick never mixes
+
+
+def test_figures_command_passes_its_options_to_run_all(tmp_path, monkeypatch):
+    """``python -m magcarrier.cli.figures`` and ``magcarrier figures``: one set of options."""
+    from magcarrier.cli import figures, main
+    from magcarrier.reporting.pipeline import DEFAULT_TIMEOUT_S, ROOT
+
+    calls, readmes = [], []
+    monkeypatch.setattr(figures, "run_all", lambda out, **kw: calls.append({"out": out, **kw}))
+    monkeypatch.setattr(figures, "update_readme", lambda *a: readmes.append(a))
+    argv = ["--kernel", "k", "--out", str(tmp_path), "--quick", "--only", "01", "--timeout", "5"]
+    assert figures.main(argv) == 0
+    assert main(["figures", *argv]) == 0
+    want = {"out": tmp_path, "kernel": "k", "quick": True, "only": ["01"], "timeout_s": 5}
+    assert calls == [want, want]
+    assert figures.main(["--kernel", "k"]) == 0  # the defaults of the old entry point
+    assert calls[-1] == {
+        "out": ROOT / "figures",
+        "kernel": "k",
+        "quick": False,
+        "only": None,
+        "timeout_s": DEFAULT_TIMEOUT_S,
+    }
+    # only the full run into the checkout's figures/ rewrites the README's results table
+    assert readmes == [(ROOT / "README.md", ROOT / "figures" / "claims.json")]
+    with pytest.raises(SystemExit):
+        figures.main([])  # --kernel is required (papermill needs an explicit kernel)
+
+
+def test_report_preamble_names_the_command():
+    from magcarrier.reporting.pipeline import _preamble
+
+    assert "`python -m magcarrier.cli.figures`" in _preamble({}, False)

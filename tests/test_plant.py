@@ -42,6 +42,7 @@ def test_step_response_matches_first_order_closed_form():
     assert vel[0, 1] == 0.0
 
 
+@pytest.mark.slow
 @given(
     force=st.floats(-1e-8, 1e-8),
     v0=st.floats(-1e-2, 1e-2),

@@ -16,9 +16,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from magcarrier.rig import protocol
-from magcarrier.rig.protocol import SPEC, FrameDecoder, ProtocolError, crc16, decode, encode
-from magcarrier.rig.protocol_spec import c_header, load_spec
+from magcarrier.rig.link import protocol
+from magcarrier.rig.link.protocol import SPEC, FrameDecoder, ProtocolError, crc16, decode, encode
+from magcarrier.rig.link.protocol_spec import c_header, load_spec
 from magcarrier.validation import ParameterError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,5 @@
-"""The calibration study (issue 14): dask and serial runs agree, the saved record round-trips,
+"""The calibration study: dask and serial runs agree, the saved record round-trips (and is
+refused, naming the file, when it is of another version, other parameters or lacks an arm),
 and the report's per-coil distribution and closed-loop verdicts come from the numbers."""
 
 from __future__ import annotations
@@ -9,7 +10,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from magcarrier.analysis import records
+from magcarrier.analysis.statistics import UNRESOLVED, change_verdict
 from magcarrier.experiments import rig_calibration as rc
+from magcarrier.experiments import rig_calibration_record as rcr
+from magcarrier.reporting.sections import rig_calibration as shown
 
 TINY = rc.Params(n_trials=2, n_seeds=0, protocol=rc.QUICK_PROTOCOL, board="standin")
 
@@ -19,6 +24,7 @@ def serial():
     return rc.run(TINY, scheduler="serial")
 
 
+@pytest.mark.slow
 def test_dask_run_equals_the_serial_run(serial):
     """Two threaded workers of an in-process scheduler (its address is passed, as for a
     remote one): each trial its own board and folder, so the results are bit-equal."""
@@ -40,33 +46,36 @@ def test_dask_run_equals_the_serial_run(serial):
     assert not np.array_equal(serial.true[0], serial.true[1])
 
 
+@pytest.mark.slow
 def test_record_round_trips_and_rechecks_trial_0(serial, tmp_path):
-    rec = json.loads(json.dumps(rc.to_record(serial, saved_by="test")))
+    rec = json.loads(json.dumps(rcr.to_record(serial, saved_by="test")))
     path = tmp_path / "results.json"
     path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rec}}}))
-    assert rc.bench_record(path) == rec
+    assert rcr.bench_record(path) == rec
     back = rc.obtain(TINY, record=path)  # reads the record, re-runs trial 0
     np.testing.assert_array_equal(back.fitted, serial.fitted)
     np.testing.assert_array_equal(back.fitted_latency, serial.fitted_latency)
     np.testing.assert_array_equal(back.example.measured, serial.example.measured)
     assert back.record_check == {"max_rel_diff": 0.0, "latency_equal": True}
     assert "saved record (test)" in back.source
-    _, notes = rc.section(back)
+    _, notes = shown.section(back)
     assert "trial 0 re-run here reproduces it" in notes
-    assert rc.bench_record(tmp_path / "missing.json") is None
+    assert rcr.bench_record(tmp_path / "missing.json") is None
     (tmp_path / "bad.json").write_text("{not json")
-    assert rc.bench_record(tmp_path / "bad.json") is None
+    assert rcr.bench_record(tmp_path / "bad.json") is None
 
 
+@pytest.mark.slow
 def test_record_of_other_parameters_is_refused(serial):
-    rec = rc.to_record(serial)
+    rec = rcr.to_record(serial)
     other = rc.Params(n_trials=2, n_seeds=0, protocol=rc.QUICK_PROTOCOL, seed=7, board="standin")
     with pytest.raises(ValueError, match="other parameters: seed"):
-        rc.from_record(other, rec)
+        rcr.from_record(other, rec)
     with pytest.raises(ValueError, match="version"):
-        rc.from_record(TINY, {**rec, "version": 0})
+        rcr.from_record(TINY, {**rec, "version": 0})
 
 
+@pytest.mark.slow
 def test_obtain_runs_here_when_the_record_does_not_apply(serial, tmp_path, monkeypatch):
     calls = []
 
@@ -77,7 +86,7 @@ def test_obtain_runs_here_when_the_record_does_not_apply(serial, tmp_path, monke
     monkeypatch.setattr(rc, "run", fake_run)
     one = rc.Params(n_trials=1, n_seeds=0, protocol=rc.QUICK_PROTOCOL, board="standin")
     path = tmp_path / "results.json"
-    path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rc.to_record(serial)}}}))
+    path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rcr.to_record(serial)}}}))
     res = rc.obtain(one, record=path)
     why = "calibration record was made with other parameters: n_trials"
     assert res.source == f"run here (the saved record does not apply: {why})"
@@ -120,7 +129,7 @@ def test_per_coil_distribution_and_verdicts_are_computed():
     z = (res.fitted - res.true) / 0.01
     assert s["z_abs_max"] == pytest.approx(np.abs(z).max())
     assert s["z_std"] == pytest.approx(z.std(ddof=1))
-    _, notes = rc.section(res)
+    _, notes = shown.section(res)
     assert "7 of 8 coil factors are within 5%" in notes
     assert "σ are too small" in notes  # z spread ≫ 1 here
     assert "lowers ISE" in notes and "does not change significantly SSE" in notes
@@ -141,14 +150,14 @@ def test_verdict_raises_when_the_interval_is_above_zero():
         "uncalibrated": np.array([1.0, 1.1, 0.9]),
         "calibrated": np.array([2, 2.2, 1.8]),
     }
-    assert "raises ISE" in rc.section(res)[1]
+    assert "raises ISE" in shown.section(res)[1]
 
 
 def test_figure_shows_every_seed_and_every_coil():
     import matplotlib.pyplot as plt
 
     res = _fabricated()
-    fig = rc.figures(res)["rig_calibration"]
+    fig = shown.figures(res)["rig_calibration"]
     ax_err, ax_z, _, ax_cl = fig.axes
     assert sum(len(line.get_xdata()) for line in ax_cl.lines if line.get_marker() == "o") == 6
     heights = [p.get_height() * p.get_width() for p in ax_z.patches]
@@ -156,7 +165,7 @@ def test_figure_shows_every_seed_and_every_coil():
     assert len(ax_err.containers) == 4  # one errorbar set per coil
     plt.close(fig)
     res.ise_mm2s, res.sse_um = {}, {}
-    fig = rc.figures(res)["rig_calibration"]
+    fig = shown.figures(res)["rig_calibration"]
     assert not fig.axes[3].axison
     plt.close(fig)
 
@@ -168,7 +177,7 @@ def test_expected_coverages_are_the_normal_ones():
     assert rc.TWO_SE_COVERAGE == pytest.approx(stats.chi2.cdf(4.0, 1), rel=1e-12)
     assert rc.ALL_FOUR_2SE_COVERAGE == pytest.approx(stats.chi2.cdf(4.0, 1) ** 4, rel=1e-12)
     assert round(rc.ALL_FOUR_2SE_COVERAGE, 3) == 0.830
-    rows, _ = rc.section(_fabricated())
+    rows, _ = shown.section(_fabricated())
     row = next(r for r in rows if r.quantity.startswith("trials with all four"))
     assert row.note.startswith("≈ 83% expected from exact 2σ intervals alone")
 
@@ -176,7 +185,7 @@ def test_expected_coverages_are_the_normal_ones():
 def test_tolerance_and_path_length_in_the_text_come_from_the_parameters():
     res = _fabricated()
     res.params = rc.Params(n_trials=2, n_seeds=3, tolerance=0.02)
-    rows, notes = rc.section(res)
+    rows, notes = shown.section(res)
     assert rows[0].quantity == "trials with the coil's factor within 2 % and inside 2σ (worst coil)"
     assert rows[1].quantity == "trials with all four coils within 2 % and inside 2σ"
     assert "5 %" not in " ".join(r.quantity for r in rows)
@@ -189,7 +198,7 @@ def test_too_small_sigma_note_quotes_the_measured_coverage():
     res = _fabricated()  # 7 of the 8 normalised errors have |z| <= 2
     s = rc.summary(res)
     assert s["within_2se_fraction"] == pytest.approx(7 / 8)
-    notes = rc.section(res)[1]
+    notes = shown.section(res)[1]
     assert "its 2σ intervals hold 88% of the true factors (exact ones 95%)" in notes
     assert "less than 95" not in notes
 
@@ -205,11 +214,11 @@ def test_too_small_sigma_note_quotes_the_measured_coverage():
 def test_record_check_verdict_needs_equal_factors_and_latency(check, word):
     res = _fabricated()
     res.record_check, res.record_path = check, "some/results.json"
-    notes = rc.section(res)[1]
+    notes = shown.section(res)[1]
     assert f"trial 0 re-run here {word} it" in notes
     assert "read from `some/results.json`" in notes
     res.record_path = None
-    assert "read from a saved record;" in rc.section(res)[1]
+    assert "read from a saved record;" in shown.section(res)[1]
 
 
 def test_obtain_names_the_record_file_it_read(tmp_path, monkeypatch):
@@ -218,49 +227,31 @@ def test_obtain_names_the_record_file_it_read(tmp_path, monkeypatch):
     res = _with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7])
     params = rc.Params(n_trials=2, n_seeds=3, board="standin")
     res.params = params
-    rec = json.loads(json.dumps(rc.to_record(res, saved_by="test")))
+    rec = json.loads(json.dumps(rcr.to_record(res, saved_by="test")))
     path = tmp_path / "other.json"
     path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rec}}}))
 
     def fake_trial(params, k):
         return {"fitted": res.fitted[k], "fitted_latency": res.fitted_latency[k], "fit": None}
 
-    monkeypatch.setattr(rc, "_trial", fake_trial)
+    monkeypatch.setattr(rc, "run_trial", fake_trial)
     back = rc.obtain(params, record=path)
     assert back.record_path == str(path)
     assert back.record_check == {"max_rel_diff": 0.0, "latency_equal": True}
-    notes = rc.section(back)[1]
-    assert f"read from `{path}`" in notes and rc.BENCH_RESULTS not in notes
+    notes = shown.section(back)[1]
+    assert f"read from `{path}`" in notes and rcr.BENCH_RESULTS not in notes
     for arm in rc.ARMS:  # all three arms come back
         np.testing.assert_array_equal(back.ise_mm2s[arm], res.ise_mm2s[arm])
         np.testing.assert_array_equal(back.sse_um[arm], res.sse_um[arm])
         assert back.outcomes[arm] == res.outcomes[arm]
     # a record of the study before the oracle arm, or one that lost an arm, is refused
-    with pytest.raises(ValueError, match="version 1, expected 2"):
-        rc.from_record(params, {**rec, "version": rc.RECORD_VERSION - 1})
+    with pytest.raises(ValueError, match=f"^{path}: calibration record version 1, expected 2$"):
+        rcr.from_record(params, {**rec, "version": rcr.RECORD_VERSION - 1}, str(path))
     cl = {k: {a: v for a, v in d.items() if a != "oracle"} for k, d in rec["closed_loop"].items()}
     with pytest.raises(
         ValueError, match="arm 'oracle' has 0 ise_mm2s values, expected n_seeds = 3"
     ):
-        rc.from_record(params, {**rec, "closed_loop": cl})
-
-
-def test_paired_change_matches_scipy_paired_t_interval():
-    from scipy import stats
-
-    rng = np.random.default_rng(3)
-    a = rng.uniform(1.0, 2.0, 12)
-    b = a * rng.normal(0.9, 0.05, 12)
-    d = (b - a) / a * 100
-    ci = stats.ttest_1samp(d, 0.0).confidence_interval(0.95)
-    m, lo, hi = rc._paired(a, b)
-    assert (
-        m == pytest.approx(d.mean())
-        and lo == pytest.approx(ci.low)
-        and hi == pytest.approx(ci.high)
-    )
-    m1, lo1, hi1 = rc._paired(a[:1], b[:1])
-    assert m1 == pytest.approx(d[0]) and np.isnan(lo1) and np.isnan(hi1)
+        rcr.from_record(params, {**rec, "closed_loop": cl})
 
 
 def test_a_calibration_run_that_does_not_reach_names_its_outcome(monkeypatch, tmp_path):
@@ -269,7 +260,7 @@ def test_a_calibration_run_that_does_not_reach_names_its_outcome(monkeypatch, tm
     dataset, instead of a fit's 'too few frames'."""
     import dataclasses
 
-    from magcarrier.rig import loop
+    from magcarrier.rig.run import loop
 
     real_run = loop.ControlLoop.run
 
@@ -312,13 +303,13 @@ def test_why_unresolved_uses_the_verdicts_relative_change_and_counts_seeds():
 
     unc = np.array([2.0, 4.0, 1.0, 5.0])
     cal = np.array([2.1, 3.6, 1.05, 5.5])  # +5, -10, +5, +10 %: mean +2.5, absolute mean +0.0625
-    text = rc._why_unresolved({"uncalibrated": unc, "calibrated": cal}, "SSE")
+    text = shown.why_unresolved({"uncalibrated": unc, "calibrated": cal}, "SSE")
     rel = (cal - unc) / unc * 100
     sd = rel.std(ddof=1)
     need = int(np.ceil((stats.norm.ppf(0.975) * sd / rel.mean()) ** 2))
     assert "ranges from -10 to +10 %" in text and f"mean {rel.mean():+.3g} %" in text
     assert f"about {need} seeds (here 4)" in text and f"{sd / rel.mean():.2g}× the mean" in text
-    assert rc._why_unresolved({"uncalibrated": unc[:1], "calibrated": cal[:1]}, "SSE") == ""
+    assert shown.why_unresolved({"uncalibrated": unc[:1], "calibrated": cal[:1]}, "SSE") == ""
 
 
 def test_a_study_run_error_places_events_before_the_first_frame(monkeypatch):
@@ -330,15 +321,17 @@ def test_a_study_run_error_places_events_before_the_first_frame(monkeypatch):
             {"kind": "retry", "frame_index": 4.0, "detail": "SET: attempt 2 of 3"},
         ]
     )
-    monkeypatch.setattr(rc, "load", lambda path: ds)
+    from magcarrier.rig.boards import calibration_trials as ct
+
+    monkeypatch.setattr(ct, "load", lambda path: ds)
     res = SimpleNamespace(outcome="aborted", frames=5, error=None, path="/nowhere")
     with pytest.raises(rc.StudyRunError) as err:
-        rc._require_reached(res, "calibration run (seed 1)")
+        ct._require_reached(res, "calibration run (seed 1)")
     msg = str(err.value)
     assert "link_error before the first frame: STATUS before the run failed" in msg
     assert "retry at frame 4: SET: attempt 2 of 3" in msg and "ended 'aborted' after 5" in msg
-    assert rc._event_place({"frame_index": float("nan")}) == "before the first frame"
-    rc._require_reached(SimpleNamespace(outcome="reached"), "x")  # reached: nothing raised
+    assert ct._event_place({"frame_index": float("nan")}) == "before the first frame"
+    ct._require_reached(SimpleNamespace(outcome="reached"), "x")  # reached: nothing raised
 
 
 def _with_oracle(ise_oracle, sse_oracle) -> rc.Result:
@@ -361,7 +354,7 @@ def test_oracle_arm_explains_an_unresolved_change_no_calibration_could_make():
     assert s["ise_calibrated_vs_oracle_pct"] == pytest.approx(np.mean((cal - ora) / ora) * 100)
     assert s["ise_share_of_oracle"] == pytest.approx((2.0 - 1.0) / (2.0 - 0.8))
     assert s["sse_share_of_oracle"] is None and s["sse_share_of_oracle_ci95"] == [None, None]
-    rows, notes = rc.section(res)
+    rows, notes = shown.section(res)
     row = next(r for r in rows if r.quantity == "closed loop ISE, oracle (true plant) vs not")
     assert (
         row.ours == f"{s['ise_oracle_change_pct']:+.1f}" and "reference, not a target" in row.note
@@ -383,7 +376,7 @@ def test_oracle_arm_explains_an_unresolved_change_no_calibration_could_make():
 
 def test_oracle_arm_names_what_the_calibration_leaves_wrong():
     res = _with_oracle([0.8, 0.88, 0.72], [1.5, 1.6, 1.4])  # the oracle halves SSE
-    notes = rc.section(res)[1]
+    notes = shown.section(res)[1]
     assert "While knowing the plant lowers SSE, the calibration does not resolve a change" in notes
     cal, ora = res.sse_um["calibrated"], res.sse_um["oracle"]
     vs = np.mean((cal - ora) / ora) * 100
@@ -397,11 +390,11 @@ def test_oracle_arm_says_when_the_seeds_cannot_tell_the_calibration_from_its_tar
     res = _with_oracle([0.8, 0.88, 0.72], [1.5, 1.6, 1.4])
     res.sse_um["calibrated"] = np.array([3.0, 1.0, 2.0])  # vs oracle: +100, -37.5, +43 %
     s = rc.summary(res)
-    assert rc._verdict(s, "sse") == rc.NOT_RESOLVED
-    assert rc._verdict(s, "sse_oracle") == "lowers"
+    assert change_verdict(*s["sse_change_ci95_pct"]) == UNRESOLVED
+    assert change_verdict(*s["sse_oracle_change_ci95_pct"]) == "lowers"
     lo, hi = s["sse_calibrated_vs_oracle_ci95_pct"]
     assert lo < 0 < hi
-    notes = rc.section(res)[1]
+    notes = shown.section(res)[1]
     assert "its difference from the oracle is not resolved either" in notes
     assert (
         "do not tell whether the calibration falls short" in notes and "shows in SSE" not in notes
@@ -416,7 +409,7 @@ def test_one_closed_loop_seed_gives_no_interval_and_no_verdict():
     res.outcomes = {a: ["reached"] for a in rc.ARMS}
     s = rc.summary(res)
     assert s["closed_loop_seeds"] == 1 and s["ise_share_of_oracle"] is None
-    notes = rc.section(res)[1]
+    notes = shown.section(res)[1]
     assert "With 1 seed there is no interval: nothing is resolved." in notes
     assert "Knowing the plant" not in notes and "interval holds 0" not in notes
 
@@ -429,14 +422,14 @@ def test_a_record_without_the_oracle_arm_is_reported_without_it():
     res = _fabricated()
     s = rc.summary(res)
     assert not any("oracle" in k for k in s)
-    rows, notes = rc.section(res)
+    rows, notes = shown.section(res)
     assert "oracle" not in notes and not any("oracle" in r.quantity for r in rows)
-    fig = rc.figures(res)["rig_calibration"]
+    fig = shown.figures(res)["rig_calibration"]
     assert [t.get_text() for t in fig.axes[3].get_xticklabels()] == [
         "ISE, calibrated", "SSE, calibrated"
     ]  # fmt: skip
     plt.close(fig)
-    fig = rc.figures(_with_oracle([0.8, 0.88, 0.72], [3.0, 3.3, 2.7]))["rig_calibration"]
+    fig = shown.figures(_with_oracle([0.8, 0.88, 0.72], [3.0, 3.3, 2.7]))["rig_calibration"]
     ticks = [t.get_text() for t in fig.axes[3].get_xticklabels()]
     assert ticks == ["ISE, calibrated", "ISE, oracle", "SSE, calibrated", "SSE, oracle"]
     plt.close(fig)
@@ -446,42 +439,8 @@ def test_no_bootstrap_interval_is_said(monkeypatch):
     monkeypatch.setattr(rc, "share_of_oracle", lambda d: (0.83, float("nan"), float("nan")))
     s = rc.summary(_with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7]))
     assert s["ise_share_of_oracle"] == 0.83 and s["ise_share_of_oracle_ci95"] == [None, None]
-    notes = rc.section(_with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7]))[1]
+    notes = shown.section(_with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7]))[1]
     assert "of the oracle's change of the mean ISE (no bootstrap interval could be formed)" in notes
-
-
-def test_share_of_oracle_against_a_direct_bootstrap():
-    """The point is the ratio of mean changes; the interval holds it and agrees with a
-    paired percentile bootstrap written out (BCa differs from it by a skew correction)."""
-    rng = np.random.default_rng(5)
-    unc = rng.uniform(1.0, 2.0, 20)
-    d = {"uncalibrated": unc, "calibrated": unc * 0.8 + rng.normal(0, 0.01, 20),
-         "oracle": unc * 0.6 + rng.normal(0, 0.01, 20)}  # fmt: skip
-    share, lo, hi = rc.share_of_oracle(d)
-    assert share == pytest.approx(
-        (unc.mean() - d["calibrated"].mean()) / (unc.mean() - d["oracle"].mean())
-    )
-    assert lo < share < hi and share == pytest.approx(0.5, abs=0.05)
-    idx = rng.integers(0, 20, (4000, 20))
-    u, c, o = (d[a][idx] for a in rc.ARMS)
-    boot = (u.mean(1) - c.mean(1)) / (u.mean(1) - o.mean(1))
-    p_lo, p_hi = np.percentile(boot, [2.5, 97.5])
-    width = hi - lo
-    assert abs(lo - p_lo) < 0.25 * width and abs(hi - p_hi) < 0.25 * width
-    # unpaired resampling would give a far wider interval: the arms' seed-to-seed spread
-    # (unc uniform in 1-2) cancels only in pairs
-    assert width < 0.1
-    assert rc.share_of_oracle(d) == (share, lo, hi)  # a fixed seed: the same interval
-    with pytest.raises(ValueError, match="seeds"):
-        rc.share_of_oracle({**d, "oracle": d["oracle"][:5]})
-    with pytest.raises(ValueError, match="seeds"):
-        rc.share_of_oracle({a: v[:1] for a, v in d.items()})
-    with pytest.raises(ValueError, match="arms"):
-        rc.share_of_oracle({"uncalibrated": unc, "calibrated": unc})
-    with pytest.raises(ValueError, match=r"oracle'.*finite values"):
-        rc.share_of_oracle({**d, "oracle": np.r_[np.nan, d["oracle"][1:]]})
-    with pytest.raises(ValueError, match="oracle mean different"):
-        rc.share_of_oracle({**d, "oracle": unc.copy()})  # the same mean: no change
 
 
 def test_no_share_when_the_means_and_the_per_seed_changes_disagree():
@@ -499,7 +458,7 @@ def test_no_share_when_the_means_and_the_per_seed_changes_disagree():
     res.ise_mm2s = {arm: np.r_[v, v, v, v[:1]] for arm, v in res.ise_mm2s.items()}
     res.outcomes = {arm: ["reached"] * 10 for arm in rc.ARMS}
     s = rc.summary(res)
-    assert rc._verdict(s, "sse_oracle") == "lowers"
+    assert change_verdict(*s["sse_oracle_change_ci95_pct"]) == "lowers"
     assert res.sse_um["oracle"].mean() > unc.mean()
     assert s["sse_share_of_oracle"] is None and s["ise_share_of_oracle"] is not None
     res.sse_um = {arm: v[:9] for arm, v in res.sse_um.items()}
@@ -524,7 +483,7 @@ def test_each_arm_gives_the_host_its_own_calibration(scheduler, monkeypatch):
 
     monkeypatch.setattr(rc, "_closed_loop", fake_loop)
     monkeypatch.setattr(rc, "_closed_loop_calibration", lambda params: fitted)
-    monkeypatch.setattr(rc, "_trial", lambda params, k: _fake_trial())
+    monkeypatch.setattr(rc, "run_trial", lambda params, k: _fake_trial())
     params = rc.Params(n_trials=1, n_seeds=2, protocol=rc.QUICK_PROTOCOL, board="standin")
     if scheduler == "serial":
         res = rc.run(params, scheduler="serial")
@@ -546,3 +505,90 @@ def _fake_trial() -> dict:
         "true_latency": 1, "fitted_latency": 1, "rig_time_s": 70.0, "verdict": "good",
         "fit": SimpleNamespace(t=t, measured=np.zeros((5, 2)), predicted=np.zeros((5, 2))),
     }  # fmt: skip
+
+
+def test_the_saved_bench_record_loads_unchanged(monkeypatch):
+    """The record ``make bench`` saved (read by notebook 11) is of the default parameters
+    and maps back to the same JSON: the layout on disk has not changed. (Trial 0's re-run
+    is replaced by the record's own trial 0: no simulation here.)"""
+    from magcarrier.resources import source_root
+
+    root = source_root()
+    if root is None or not (root / rcr.BENCH_RESULTS).is_file():
+        pytest.skip("no saved bench results in this checkout")
+    raw = json.loads((root / rcr.BENCH_RESULTS).read_text(encoding="utf-8"))
+    saved = raw["benchmarks"]["calibration"]["record"]
+    assert rcr.bench_record() == saved
+    params = rc.Params.for_mode(False)
+    assert rcr.record_problem(params, saved) is None
+    tr = saved["trials"]
+
+    def fake_trial(params, k):
+        return {"fitted": tr["fitted"][k], "fitted_latency": tr["fitted_latency"][k], "fit": None}
+
+    monkeypatch.setattr(rc, "run_trial", fake_trial)
+    back = rc.obtain(params)
+    assert back.source == "saved record (make bench)" and back.record_path == rcr.BENCH_RESULTS
+    extra = {
+        k: saved[k]
+        for k in saved
+        if k not in ("version", "params", "board", "trials", "closed_loop")
+    }
+    again = json.loads(json.dumps(rcr.to_record(_with_board(back, saved["board"]), **extra)))
+    assert again == saved
+
+
+def _with_board(res: rc.Result, board: str) -> rc.Result:
+    """``res`` with its parameters' board set to ``board`` (a record does not check it)."""
+    import dataclasses
+
+    return dataclasses.replace(res, params=dataclasses.replace(res.params, board=board))
+
+
+def test_records_write_read_and_refuse_naming_the_file(tmp_path):
+    rec = {"version": 3, "params": {"n": 2, "k": 1.5}, "data": {"x": [1.0, 2.0]}}
+    path = records.write(tmp_path / "rec.json", {**rec, "nan": float("nan")})
+    assert json.loads(path.read_text(encoding="utf-8"))["nan"] is None  # strict JSON
+    assert records.read(path) == {**rec, "nan": None}
+    nested = tmp_path / "results.json"
+    records.write(nested, {"version": 1, "benchmarks": {"study": {"record": rec}}})
+    assert records.read(nested, at=("benchmarks", "study", "record")) == rec
+    assert records.read(nested, at=("benchmarks", "other", "record")) is None
+    assert records.read(tmp_path / "missing.json") is None
+    (tmp_path / "latin1.json").write_bytes(b'{"a": "\xe9"}')  # not UTF-8: no record
+    assert records.read(tmp_path / "latin1.json") is None
+    (tmp_path / "list.json").write_text("[1, 2]")
+    assert records.read(tmp_path / "list.json") is None
+    with pytest.raises(ValueError, match="needs a 'version'"):
+        records.write(tmp_path / "x.json", {"params": {}})
+
+    series = (records.Series("data", ("x",), 2, "n"),)
+    layout = {"what": "test record", "version": 3, "params": {"n": 2, "k": 1.5}, "series": series}
+    records.check(rec, path, **layout)  # of the layout: nothing raised
+    cases = [
+        ({**rec, "version": 2}, "test record version 2, expected 3"),
+        ({**rec, "params": {"n": 2, "k": 1.5, "new": 0}}, "other parameters: new"),
+        ({**rec, "params": {"n": 3, "k": 1.5}}, "other parameters: n"),
+        ({k: v for k, v in rec.items() if k != "data"}, "test record has no 'data'"),
+        ({**rec, "data": {"x": [1.0]}}, "test record's data 'x' has 1 values, expected n = 2"),
+        ([rec], "test record is not a JSON object"),
+    ]
+    for bad, why in cases:
+        assert why in records.problem(bad, **layout)
+        with pytest.raises(ValueError) as err:
+            records.check(bad, path, **layout)
+        msg = str(err.value)
+        assert msg.startswith(f"{path}: ") and why in msg and "\n" not in msg
+
+
+@pytest.mark.slow
+def test_a_calibration_record_without_a_trial_field_is_refused(serial, tmp_path):
+    rec = json.loads(json.dumps(rcr.to_record(serial)))
+    del rec["trials"]["se"]
+    why = "calibration record's trials 'se' has 0 values, expected n_trials = 2"
+    assert rcr.record_problem(TINY, rec) == why
+    with pytest.raises(ValueError, match=f"^results.json: {why}$"):
+        rcr.from_record(TINY, rec, "results.json")
+    path = tmp_path / "results.json"
+    records.write(path, {"version": 1, "benchmarks": {"calibration": {"record": rec}}})
+    assert rcr.bench_record(path) == rec

@@ -1,7 +1,7 @@
 """The simulated rig end to end: the host loop, the firmware (simavr, or the stand-in), plant, camera.
 
 In CI (``CI=true``) the board is the real firmware in the AVR simulator; the
-stand-in is refused there (see :func:`magcarrier.rig.simulated_rig.open_board`).
+stand-in is refused there (see :func:`magcarrier.rig.boards.simulated_rig.open_board`).
 Runs use a faster reference (300 µm/s instead of the paper's 35-58) to keep
 the suite short; the paper's speeds are the shipped datasets.
 """
@@ -18,13 +18,15 @@ from functools import cache
 import numpy as np
 import pytest
 
-from magcarrier.experiments.rig_calibration import LOCKSTEP
 from magcarrier.physics.particle import Particle
 from magcarrier.planning.scene import Scene
-from magcarrier.rig.dataset import RUN_COLUMNS, Recorder, load
-from magcarrier.rig.loop import LoopConfig
-from magcarrier.rig.session import plan_reference, rig_controller
-from magcarrier.rig.simulated_rig import SimRig, open_board, simavr_available
+from magcarrier.rig.boards.calibration_trials import LOCKSTEP
+from magcarrier.rig.boards.simulated_rig import SimRig, open_board, simavr_available
+from magcarrier.rig.run.dataset import RUN_COLUMNS, Recorder, load
+from magcarrier.rig.run.loop import LoopConfig
+from magcarrier.rig.run.session import plan_reference, rig_controller
+
+pytestmark = pytest.mark.e2e
 
 SPEED = 300e-6  # m/s
 STALL_PROOF = {k: v for k, v in LOCKSTEP.items() if k != "realtime"}
@@ -69,7 +71,7 @@ def test_board_choice_follows_the_environment():
 def test_paper_scene_reaches_the_goal_without_collision(tmp_path):
     scene, _ = _paper()
     res, ds, _ = _run(tmp_path, "e2e")
-    # issue 11: coils off unexpectedly is not a clean "reached"; on a loaded machine the
+    # coils off unexpectedly is not a clean "reached"; on a loaded machine the
     # host can stall past the firmware's watchdog, and then the events must say so
     stalled = res.summary["latency_max_s"] > ds.meta["firmware_status_end"]["watchdog_timeout_s"]
     faults = (
@@ -239,7 +241,7 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_dataset(tmp_path):
 
 def _protocol_script(board):
     """The same command sequence against a board; what it answered."""
-    from magcarrier.rig.link import FirmwareLink, NakError
+    from magcarrier.rig.link.link import FirmwareLink, NakError
 
     out = {}
     with FirmwareLink.open(board.port) as link:
@@ -268,7 +270,7 @@ def _protocol_script(board):
 
 
 def test_standin_answers_like_the_firmware():
-    from magcarrier.rig.standin import StandInBoard
+    from magcarrier.rig.boards.standin import StandInBoard
 
     with StandInBoard() as stand_in:
         got = _protocol_script(stand_in)

@@ -13,10 +13,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from magcarrier.control.controllers import PID
-from magcarrier.rig.cameras import SimulatedCamera
-from magcarrier.rig.coil_calibration import CoilCalibration
-from magcarrier.rig.dataset import RUN_COLUMNS, Recorder, load
-from magcarrier.rig.loop import ControlLoop, Estimate, LoopConfig, latency_summary
+from magcarrier.rig.link.coil_calibration import CoilCalibration
+from magcarrier.rig.run.cameras import SimulatedCamera
+from magcarrier.rig.run.dataset import RUN_COLUMNS, Recorder, load
+from magcarrier.rig.run.loop import ControlLoop, Estimate, LoopConfig, latency_summary
 from magcarrier.validation import ParameterError
 
 # -- coil calibration --------------------------------------------------------------------
@@ -322,8 +322,8 @@ def test_latency_summary_matches_numpy():
 
 
 def test_run_metrics_closed_form(tmp_path):
-    from magcarrier.experiments.rig_tracking import run_metrics
     from magcarrier.planning.scene import Scene
+    from magcarrier.rig.run.run_info import run_metrics
 
     scene = Scene.load("data/scenes/paper.toml")
     n, d = 90, 10e-6
@@ -370,7 +370,7 @@ def test_run_metrics_closed_form(tmp_path):
 def test_sim_plant_drift_matches_stokes_and_stops_at_the_wall():
     from magcarrier.control.disturbances import Disturbances, Meniscus, apparent_weight
     from magcarrier.control.simulator import System
-    from magcarrier.rig.simulated_rig import SimPlant, sim_coils
+    from magcarrier.rig.boards.simulated_rig import SimPlant, sim_coils
 
     system = System.build("full", "paper")
     coils = sim_coils()
@@ -440,7 +440,7 @@ def test_divergence_switches_coils_off(tmp_path):
 
 def _rig_like_system():
     from magcarrier.control.simulator import System, physical_core_factor
-    from magcarrier.rig.simulated_rig import RIG_MISMATCH
+    from magcarrier.rig.boards.simulated_rig import RIG_MISMATCH
 
     return System.build("full", "paper", core_factor=physical_core_factor(), mismatch=RIG_MISMATCH)
 
@@ -452,7 +452,7 @@ def _track_steps(adapter, system, *, outlier_at=None, offset=30e-6, frames=120, 
     ~0.4 mm/s within a frame, its time constant m/c being < 1 ms); the loop's part is
     played here: after each frame the adapter is told the currents sent.
     """
-    from magcarrier.rig.simulated_rig import SimPlant, sim_coils
+    from magcarrier.rig.boards.simulated_rig import SimPlant, sim_coils
 
     coils = sim_coils()
     pattern = np.array(
@@ -478,7 +478,7 @@ def _track_steps(adapter, system, *, outlier_at=None, offset=30e-6, frames=120, 
 
 
 def test_force_driven_tracker_follows_the_real_motion_and_rejects_an_outlier():
-    from magcarrier.rig.session import TrackerAdapter, rig_tracker, rig_tracker_params
+    from magcarrier.rig.run.session import TrackerAdapter, rig_tracker, rig_tracker_params
     from magcarrier.vision.tracker import Tracker
 
     system = _rig_like_system()
@@ -497,7 +497,7 @@ def test_force_driven_tracker_follows_the_real_motion_and_rejects_an_outlier():
 
 
 def test_tracker_adapter_delays_the_commanded_force():
-    from magcarrier.rig.session import TrackerAdapter, model_force, rig_tracker_params
+    from magcarrier.rig.run.session import TrackerAdapter, model_force, rig_tracker_params
     from magcarrier.vision.tracker import Tracker
 
     system = _rig_like_system()
@@ -521,7 +521,7 @@ def test_tracker_adapter_delays_the_commanded_force():
 def test_model_force_is_the_controllers_model():
     from magcarrier.control.simulator import System
     from magcarrier.paper import b_constant
-    from magcarrier.rig.session import model_force
+    from magcarrier.rig.run.session import model_force
 
     xy = np.array([[3e-4, -1e-3]])
     cur = np.array([0.2, 0.0, 0.0, 0.5])
@@ -539,9 +539,9 @@ def test_model_force_is_the_controllers_model():
 
 
 def test_rig_tracker_params_from_physics_and_the_detectors_noise():
-    from magcarrier.experiments.vision import detection_errors
     from magcarrier.physics.particle import Particle
-    from magcarrier.rig.session import DETECTOR_RMS_PX, rig_tracker_params
+    from magcarrier.rig.run.session import DETECTOR_RMS_PX, rig_tracker_params
+    from magcarrier.vision.accuracy import detection_errors
 
     p = rig_tracker_params(fps=25.0, pixel_size=5e-6)
     assert p.accel_std == pytest.approx(0.3 * 2e-4 * 25.0)
@@ -557,7 +557,7 @@ def test_simulated_rig_defaults_are_the_physical_rig():
     import tomllib
 
     from magcarrier.control.simulator import physical_core_factor
-    from magcarrier.rig.simulated_rig import sim_coils
+    from magcarrier.rig.boards.simulated_rig import sim_coils
 
     with open("rig/protocol/protocol.toml", "rb") as f:
         spec = tomllib.load(f)
@@ -613,7 +613,7 @@ def test_a_hung_status_poll_never_holds_the_control_thread(tmp_path):
 def test_status_poller_hands_back_answers_and_errors_one_at_a_time():
     import threading
 
-    from magcarrier.rig.loop import StatusPoller
+    from magcarrier.rig.run.loop import StatusPoller
 
     gate, started, calls = threading.Event(), threading.Semaphore(0), []
 
@@ -639,7 +639,7 @@ def test_status_poller_hands_back_answers_and_errors_one_at_a_time():
 
 
 def test_status_answers_are_recorded_at_a_later_frame(tmp_path):
-    from tests.test_hardening_loop import StatusLink
+    from tests.test_loop_fault_events import StatusLink
 
     link = StatusLink(trip_at=(10,))
     cfg = LoopConfig(goal_tolerance=5e-6, settle_s=0.2, timeout_after_end_s=3.0,
@@ -686,7 +686,7 @@ def test_cpu_per_frame_up_to_the_set_is_part_of_the_whole_frames(tmp_path):
 
 
 class LockingStatusLink(FakeLink):
-    """A link with one lock, as :class:`magcarrier.rig.link.FirmwareLink`: SET, STOP and
+    """A link with one lock, as :class:`magcarrier.rig.link.link.FirmwareLink`: SET, STOP and
     STATUS each hold it for the whole exchange; a STATUS reply takes ``reply_s``.
 
     ``stop`` notes, before taking the lock, whether a poll was running (holding the lock
@@ -737,7 +737,7 @@ def test_stop_never_queues_behind_a_status_poll(tmp_path, monkeypatch, ending):
     """Polls every frame (each 20 ms on the link's lock, frames lockstep): at STOP no poll
     runs and the poller's thread has ended, however the run ends; the frame that ended the
     run asked for no poll; one last poll comes after STOP."""
-    from magcarrier.rig import loop as loop_module
+    from magcarrier.rig.run import loop as loop_module
 
     asked: list[int] = []  # rows recorded when each poll was asked for
 
@@ -791,7 +791,7 @@ def test_stop_never_queues_behind_a_status_poll(tmp_path, monkeypatch, ending):
 def test_closing_the_poller_never_leaves_a_poll_half_started():
     """``close`` right after ``request``: either the poll ran and its answer is returned,
     or it never started; in both cases nothing is in flight afterwards."""
-    from magcarrier.rig.loop import StatusPoller
+    from magcarrier.rig.run.loop import StatusPoller
 
     seen = {"ran": 0, "skipped": 0}
     for _ in range(40):
@@ -806,7 +806,7 @@ def test_closing_the_poller_never_leaves_a_poll_half_started():
 
 
 def test_ctrl_c_while_waiting_for_a_poll_at_the_end_still_sends_stop(tmp_path, monkeypatch):
-    from magcarrier.rig import loop as loop_module
+    from magcarrier.rig.run import loop as loop_module
 
     def impatient(self, timeout_s=1.0):
         raise KeyboardInterrupt  # pressed again while the poll in flight is waited for

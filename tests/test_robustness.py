@@ -14,8 +14,9 @@ import pytest
 from scipy import stats
 
 from magcarrier.experiments import robustness
+from magcarrier.reporting.sections import robustness as shown
 from magcarrier.sweep import load_spec, summarize
-from magcarrier.sweep.spec import AXES, spec_from_mapping
+from magcarrier.sweep.spec import AXES, find_spec, spec_from_mapping
 
 SPEC = {
     "sweep": {"name": "t", "model": "paper", "design": "one_at_a_time", "seeds": 20},
@@ -63,11 +64,11 @@ def _result(spec, table) -> robustness.Result:
 
 
 def test_the_default_spec_runs_the_mpc_with_at_least_20_seeds():
-    spec = load_spec(robustness.find_spec(robustness.Params().spec))
+    spec = load_spec(find_spec(robustness.Params().spec))
     kinds = [c.kind for c in spec.controllers]
     assert {"pid", "anpid", "mpc"} <= set(kinds)
     assert spec.seeds >= robustness.MIN_SEEDS == 20
-    assert "mpc" in [c.kind for c in load_spec(robustness.find_spec("quick")).controllers]
+    assert "mpc" in [c.kind for c in load_spec(find_spec("quick")).controllers]
 
 
 def test_paired_difference_matches_scipy_ttest_rel():
@@ -75,7 +76,7 @@ def test_paired_difference_matches_scipy_ttest_rel():
     t = _table(spec, {"pid": 5.0, "anpid": 4.0, "mpc": 4.5})
     t["ise_mm2s"] = t["ise_x_mm2s"] + t["ise_y_mm2s"]
     nom = t[t["noise_std"] == 1e-6]
-    n, m, lo, hi = robustness._paired(nom, "mpc", "pid")
+    n, m, lo, hi = robustness.paired_difference(nom, "mpc", "pid")
     a = nom[nom["controller"] == "mpc"].sort_values(["speed_m_s", "replicate"])["ise_mm2s"]
     b = nom[nom["controller"] == "pid"].sort_values(["speed_m_s", "replicate"])["ise_mm2s"]
     ref = stats.ttest_rel(a.to_numpy(), b.to_numpy()).confidence_interval(0.95)
@@ -93,7 +94,7 @@ def test_pairs_skip_stopped_runs_and_unmatched_seeds():
     nom = t[t["noise_std"] == 1e-6].copy()
     stop = nom.index[(nom["controller"] == "mpc") & (nom["replicate"] < 3)]
     nom.loc[stop, "outcome"] = "escaped"
-    n, *_ = robustness._paired(nom, "mpc", "pid")
+    n, *_ = robustness.paired_difference(nom, "mpc", "pid")
     assert n == 2 * spec.seeds - 2 * 3
 
 
@@ -107,7 +108,7 @@ def test_pairs_skip_stopped_runs_and_unmatched_seeds():
 )
 def test_section_reports_the_mpc_comparison_from_the_table(ise, verdicts):
     spec = spec_from_mapping(SPEC)
-    rows, notes = robustness.section(_result(spec, _table(spec, ise, sd=0.05)))
+    rows, notes = shown.section(_result(spec, _table(spec, ise, sd=0.05)))
     pairs = [r for r in rows if "(paired)" in r.quantity]
     assert [r.quantity for r in pairs] == [
         "ISE x+y, mpc minus pid, nominal (paired)",
@@ -129,10 +130,10 @@ def test_section_reports_the_mpc_comparison_from_the_table(ise, verdicts):
 
 def test_few_seeds_are_flagged_and_no_mpc_means_no_mpc_notes():
     few = spec_from_mapping({**SPEC, "sweep": {**SPEC["sweep"], "seeds": 3}})
-    _, notes = robustness.section(_result(few, _table(few, {"pid": 1, "anpid": 1, "mpc": 1})))
+    _, notes = shown.section(_result(few, _table(few, {"pid": 1, "anpid": 1, "mpc": 1})))
     assert "Only 3 seeds per cell (fewer than the 20" in notes
     plain = spec_from_mapping({**SPEC, "controllers": SPEC["controllers"][:2]})
-    rows, notes = robustness.section(_result(plain, _table(plain, {"pid": 1, "anpid": 2})))
+    rows, notes = shown.section(_result(plain, _table(plain, {"pid": 1, "anpid": 2})))
     assert not [r for r in rows if "(paired)" in r.quantity] and "MPC" not in notes
 
 
@@ -141,11 +142,11 @@ def test_failures_name_every_controller_where_one_fails():
         {**SPEC, "disturbances": {"noise_std": [1e-6, 5e-6], "latency_frames": [1, 3]}}
     )
     t = _table(spec, {"pid": 1.0, "anpid": 1.0, "mpc": 1.0})
-    _, notes = robustness.section(_result(spec, t))
+    _, notes = shown.section(_result(spec, t))
     assert "Every controller succeeded in every run" in notes
     bad = (t["latency_frames"] == 3) & (t["controller"] != "mpc") & (t["replicate"] < 15)
     t.loc[bad, "reached"] = False
-    _, notes = robustness.section(_result(spec, t))
+    _, notes = shown.section(_result(spec, t))
     assert "latency_frames = 3: pid 10/40, anpid 10/40, mpc 40/40" in notes
     assert "noise_std = " not in notes.split("successes per controller")[1].split(".")[0]
 
@@ -157,7 +158,7 @@ def test_nominal_ise_counts_only_the_runs_not_stopped():
     stop = t.index[nominal_pid & (t["replicate"] < 3)]  # 3 replicates x 2 speeds stopped
     t.loc[stop, "outcome"] = "escaped"
     t.loc[stop, "ise_x_mm2s"] = 1e6  # a stopped run's error must not enter the mean
-    rows, _ = robustness.section(_result(spec, t))
+    rows, _ = shown.section(_result(spec, t))
     (row,) = [r for r in rows if r.quantity == "ISE x+y, pid, nominal"]
     n = 2 * spec.seeds
     assert f"mean of the {n - 6} of {n} runs not stopped" in row.note
@@ -180,7 +181,7 @@ def test_failure_note_says_how_the_other_axes_enter(design, says):
     )
     t = _table(spec, {"pid": 1.0, "anpid": 1.0, "mpc": 1.0})
     t.loc[(t["latency_frames"] == 3) & (t["controller"] == "pid"), "reached"] = False
-    _, notes = robustness.section(_result(spec, t))
+    _, notes = shown.section(_result(spec, t))
     (para,) = [p for p in notes.split("\n\n") if p.startswith("Where a controller fails")]
     assert f"(success rate below 1; {says})" in para
     assert "latency_frames = 3: pid 0/" in para

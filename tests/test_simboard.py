@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from magcarrier.rig.simboard import PinState, SimBoard, SimBoardError
+from magcarrier.rig.boards.simboard import PinState, SimBoard, SimBoardError
 from magcarrier.validation import ParameterError
 
 
@@ -54,7 +54,7 @@ def test_harness_that_exits_at_once(tmp_path):
 
 
 def test_build_without_toolchain(monkeypatch):
-    import magcarrier.rig.simboard as sb
+    import magcarrier.rig.boards.simboard as sb
 
     monkeypatch.setattr(sb, "_have_toolchain", lambda: False)
     with pytest.raises(SimBoardError, match="toolchain missing"):
@@ -64,7 +64,7 @@ def test_build_without_toolchain(monkeypatch):
 def test_build_failure_is_reported(monkeypatch):
     import subprocess
 
-    import magcarrier.rig.simboard as sb
+    import magcarrier.rig.boards.simboard as sb
 
     monkeypatch.setattr(sb, "_have_toolchain", lambda: True)
     monkeypatch.setattr(

@@ -277,7 +277,7 @@ ROUGH = Disturbances(meniscus=Meniscus(), noise_std=2e-6, brownian=True, current
 
 
 def _tuned(kind: str, system: System, file: str | None = None):
-    from magcarrier.control.tuning import GAINS_DIR, KINDS, controller_from_gains, load_gains
+    from magcarrier.control.gains import GAINS_DIR, KINDS, controller_from_gains, load_gains
 
     file = file or f"{'anpid' if kind == 'npid' else kind}_tuned"
     _, gains = load_gains(GAINS_DIR / f"{file}.json")
@@ -366,6 +366,22 @@ def test_engine_selection_and_unsupported_loops():
         simulate(TRAJ, odd, PAPER, settle_time=0.1, engine="numba")
     with pytest.raises(ParameterError, match="engine"):
         simulate(TRAJ, PID_PAPER, PAPER, settle_time=0.1, engine="fortran")
+
+
+def test_warm_up_compiles_the_kernel_which_imports_no_simulator():
+    """The simulator imports the kernel, never the reverse (not even inside a function)."""
+    import ast
+    from pathlib import Path
+
+    from magcarrier.control import kernel
+    from magcarrier.control.simulator import warm_up
+
+    tree = ast.parse(Path(kernel.__file__).read_text(encoding="utf-8"))
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | {
+        a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+    }
+    assert not {m for m in imported if m and m.startswith("magcarrier")}
+    assert warm_up() > 0 and kernel.compile_seconds() is not None
 
 
 def test_random_streams_are_the_spawned_children_of_each_seed():

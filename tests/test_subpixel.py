@@ -1,4 +1,4 @@
-"""The detector's compiled sub-pixel loops against numpy / scipy formulations of the same sums."""
+"""The detector's compiled sub-pixel loops and fits against numpy / scipy formulations."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from magcarrier.vision import _fits as fits
 from magcarrier.vision import _subpixel as sp
 
 
@@ -22,13 +23,13 @@ def test_solve3_matches_numpy(seed: int) -> None:
     m = rng.normal(size=(3, 3))
     a = m @ m.T + 0.1 * np.eye(3)
     b = rng.normal(size=3)
-    ok, x = sp.solve3(a, b)
+    ok, x = fits.solve3(a, b)
     assert ok
     np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=1e-8, atol=1e-10)
 
 
 def test_solve3_reports_a_singular_matrix() -> None:
-    ok, x = sp.solve3(np.ones((3, 3)), np.ones(3))
+    ok, x = fits.solve3(np.ones((3, 3)), np.ones(3))
     assert not ok and np.all(x == 0)
 
 
@@ -103,7 +104,7 @@ def test_quadratic_fit_matches_numpy_polyfit(seed: int) -> None:
     x = np.sort(rng.uniform(-2, 2, 9))
     y = rng.normal(size=9)
     w = rng.uniform(0.5, 3.0, 9)
-    ok, c2, c1, c0 = sp.quadratic_fit(x, y, w)
+    ok, c2, c1, c0 = fits.quadratic_fit(x, y, w)
     assert ok
     np.testing.assert_allclose([c2, c1, c0], np.polyfit(x, y, 2, w=w), rtol=1e-7, atol=1e-9)
 
@@ -165,7 +166,7 @@ def test_fit_rim_agrees_with_scipy_least_squares(seed: int) -> None:
     prof = _rim(r, q) + rng.normal(0, 1.0, r.size)
     wt = np.full(r.size, 2.0)
     q0 = q * rng.uniform(0.95, 1.05, 5)
-    ok, got = sp.fit_rim(r, prof, wt, q0, 12)
+    ok, got = fits.fit_rim(r, prof, wt, q0, 12)
     ref = least_squares(lambda p: (_rim(r, p) - prof) * wt, q0, method="lm").x
     assert ok
     assert got[2] == pytest.approx(q[2], abs=0.3)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -203,13 +205,15 @@ def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
     assert "--workers" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_runs_the_quick_spec_and_writes_table_dictionary_summary_figures(tmp_path, capsys):
     from magcarrier.cli import main
-    from magcarrier.experiments.robustness import find_spec
+    from magcarrier.sweep.spec import find_spec
 
     out = tmp_path / "quick"
-    assert main(["sweep", str(find_spec("quick")), "--out", str(out), "--scheduler", "serial",
-                 "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(["sweep", "quick", "--out", str(out), "--scheduler", "serial", "--quiet"]) == 0
+    )  # fmt: skip  (a shipped spec, by name)
     assert "chunks computed, 0 reused" in capsys.readouterr().out
     for name in ("runs.parquet", "runs.dictionary.json", "summary.csv", "manifest.json",
                  "robustness_success.png", "robustness_error.png"):  # fmt: skip
@@ -245,7 +249,7 @@ def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path):
 
 
 def test_mpc_runs_in_a_sweep_without_a_gain_file(tmp_path):
-    """Issue 16: the sweep takes ``kind = "mpc"`` (its documented defaults, no gain file);
+    """The sweep takes ``kind = "mpc"`` (its documented defaults, no gain file);
     every MPC run of the straight scene reaches the goal."""
     spec = spec_from_mapping(
         {
@@ -260,3 +264,201 @@ def test_mpc_runs_in_a_sweep_without_a_gain_file(tmp_path):
     assert len(res.table) == spec.n_runs and res.table["reached"].all()
     with pytest.raises(ParameterError, match="kind"):
         spec_from_mapping({**SPEC, "controllers": [{"name": "x", "kind": "lqr"}]})
+
+
+# -- bounds, types and inputs, checked before any chunk ----------------------------------
+
+
+@pytest.mark.parametrize(
+    ("change", "text"),
+    [
+        ({"sweep": {**SPEC["sweep"], "seeds": 100_000_000}}, "sweep.seeds = 100000000"),
+        ({"sweep": {**SPEC["sweep"], "seeds": [3, 4]}}, "not a list"),
+        ({"sweep": {**SPEC["sweep"], "base_seed": 2**63 - 2}}, "sweep.base_seed"),
+        ({"sweep": {**SPEC["sweep"], "settle_time": 1e308}}, "sweep.settle_time"),
+        ({"sweep": {**SPEC["sweep"], "metrics": "reached"}}, "sweep.metrics"),
+        ({"sweep": 5}, "sweep = 5"),
+        ({"controllers": {"name": "p"}}, "controllers"),
+        ({"controllers": [{"name": "m", "kind": "mpc", "gains": "pid_tuned.json"}]}, "MPC"),
+        ({"disturbances": {"fps": [1e308]}}, "disturbances.fps"),
+        ({"disturbances": {"latency_frames": [11]}}, "disturbances.latency_frames"),
+        ({"disturbances": {"brownian": [2]}}, "disturbances.brownian"),
+        ({"disturbances": {"noise_std": [float("inf")]}}, "disturbances.noise_std"),
+        ({"scenes": {"names": ["straight"], "random": {"count": 2, "sed": 1}}}, "scenes.random"),
+        ({"sweep": {**SPEC["sweep"], "name": 5}}, "sweep.name = 5"),
+        ({"sweep": {**SPEC["sweep"], "chunk_size": 0.5}}, "sweep.chunk_size = 0.5"),
+        # 10^9 cells on a grid: refused from the counts, without expanding them
+        ({"sweep": {**SPEC["sweep"], "design": "grid"},
+          "disturbances": {a: [0.0 + k * 1e-7 for k in range(20)]
+                           for a in ("noise_std", "meniscus_strength", "core_factor_mismatch",
+                                     "susceptibility_mismatch", "diameter_mismatch")}},
+         "number of runs"),
+    ],
+)  # fmt: skip
+def test_specs_out_of_bounds_or_of_the_wrong_type_are_refused_at_once(change, text):
+    t0 = time.perf_counter()
+    with pytest.raises(ParameterError, match=re.escape(text)):
+        spec_from_mapping({**SPEC, **change})
+    assert time.perf_counter() - t0 < 1.0
+
+
+@pytest.mark.parametrize(
+    ("controllers", "scenes", "speeds", "text"),
+    [
+        ([{"name": "pid", "kind": "pid", "gains": "{bad}"}], ["straight"], [1e-3], "gains.kpp"),
+        ([{"name": "pid", "kind": "pid", "gains": "none.json"}], ["straight"], [1e-3], "not found"),
+        ([{"name": "pid", "kind": "pid"}], ["nowhere"], [1e-3], "scene 'nowhere'"),
+        ([{"name": "pid", "kind": "pid"}], ["straight"], [1e-9], "max_duration_s"),
+    ],
+)
+def test_the_files_a_spec_names_and_its_run_sizes_are_checked_before_the_first_chunk(
+    tmp_path, controllers, scenes, speeds, text
+):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"controller": "pid", "gains": {"kpp": 25, "ki": 1, "kd": 0}}')
+    for c in controllers:
+        c["gains"] = c.get("gains", "pid_tuned.json").format(bad=bad)
+    spec = spec_from_mapping(
+        {
+            **SPEC,
+            "controllers": controllers,
+            "scenes": {"names": scenes},
+            "speeds": {"values": speeds},
+        }
+    )
+    with pytest.raises(SweepError, match=re.escape(text)):
+        run_sweep(spec, tmp_path / "out", scheduler="serial", progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+TINY = {
+    **SPEC,
+    "speeds": {"values": [2e-3]},
+    "disturbances": {},
+    "controllers": SPEC["controllers"][:1],
+}
+
+
+def test_a_changed_spec_is_refused_naming_only_what_differs(tmp_path):
+    spec = spec_from_mapping(TINY)
+    run_sweep(spec, tmp_path / "o", scheduler="serial", progress=False)
+    other = spec_from_mapping({**TINY, "sweep": {**TINY["sweep"], "base_seed": 7}})
+    with pytest.raises(SweepError, match=r"\(changed: base_seed\);"):
+        run_sweep(other, tmp_path / "o", scheduler="serial", progress=False)
+    noisier = spec_from_mapping({**TINY, "disturbances": {"noise_std": [2e-6]}})
+    with pytest.raises(SweepError, match=r"\(changed: axes\.noise_std\);"):
+        run_sweep(noisier, tmp_path / "o", scheduler="serial", progress=False)
+
+
+def test_a_chunk_from_another_sweep_is_refused(tmp_path):
+    """A chunk copied in from another sweep (another fingerprint, or an index beyond the
+    sweep's chunks) is refused; one written before chunks carried the fingerprint is
+    judged by its run ids."""
+    import pyarrow.parquet as pq
+
+    spec = spec_from_mapping(TINY)  # 3 seeds, chunks of 2: 2 chunks of the one cell
+    other = spec_from_mapping({**TINY, "sweep": {**TINY["sweep"], "seeds": 2}})
+    a, b = tmp_path / "a", tmp_path / "b"
+    ref = run_sweep(spec, a, scheduler="serial", progress=False)
+    run_sweep(other, b, scheduler="serial", progress=False)
+    chunk0 = a / "chunks" / "chunk-000000.parquet"
+    assert (
+        pq.read_schema(chunk0).metadata[b"magcarrier.sweep.fingerprint"]
+        == spec.fingerprint.encode()
+    )
+    shutil.copy(b / "chunks" / "chunk-000000.parquet", chunk0)
+    with pytest.raises(SweepError, match=r"chunk-000000\.parquet is not a chunk of this sweep"):
+        run_sweep(spec, a, scheduler="serial", progress=False)
+    chunk0.unlink()
+    extra = a / "chunks" / "chunk-000007.parquet"
+    shutil.copy(a / "chunks" / "chunk-000001.parquet", extra)
+    with pytest.raises(SweepError, match="the sweep has chunks 0 to 1"):
+        run_sweep(spec, a, scheduler="serial", progress=False)
+    extra.unlink()
+    # without the fingerprint (an older chunk): accepted when its runs are the chunk's ...
+    ref.table[ref.table["chunk"] == 0].to_parquet(chunk0, index=False)
+    again = run_sweep(spec, a, scheduler="serial", progress=False)
+    assert again.reused_chunks == 2 and len(again.table) == spec.n_runs
+    # ... and refused when they are not
+    ref.table[ref.table["chunk"] == 1].to_parquet(chunk0, index=False)
+    with pytest.raises(SweepError, match="its runs are not runs 0-1 of chunk 0"):
+        run_sweep(spec, a, scheduler="serial", progress=False)
+    chunk0.write_bytes(b"not parquet")  # a damaged file
+    with pytest.raises(SweepError, match=r"chunk-000000\.parquet: unreadable chunk"):
+        run_sweep(spec, a, scheduler="serial", progress=False)
+
+
+def test_a_folder_holding_other_files_or_a_broken_manifest_is_refused(tmp_path):
+    spec = spec_from_mapping(TINY)
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("x")
+    with pytest.raises(SweepError, match="holds no sweep"):
+        run_sweep(spec, tmp_path / "mine", scheduler="serial", progress=False)
+    (tmp_path / "m").mkdir()
+    (tmp_path / "m" / "manifest.json").write_text("[1]")
+    with pytest.raises(SweepError, match="not a sweep manifest"):
+        run_sweep(spec, tmp_path / "m", scheduler="serial", progress=False)
+
+
+_HOLD = """
+import sys, time
+from pathlib import Path
+from magcarrier.sweep.runner import _locked
+out = Path(sys.argv[1]); out.mkdir(parents=True, exist_ok=True)
+with _locked(out):
+    print("locked", flush=True)
+    time.sleep(600)
+"""
+
+
+def test_a_second_sweep_on_a_folder_in_use_is_refused_naming_the_holder(tmp_path):
+    import socket
+
+    spec = spec_from_mapping(TINY)
+    out = tmp_path / "o"
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE,
+                              text=True)  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        t0 = time.perf_counter()
+        with pytest.raises(SweepError, match=rf"in use by another sweep \(pid {holder.pid} on "
+                           rf"{re.escape(socket.gethostname())}, started 20"):  # fmt: skip
+            run_sweep(spec, out, scheduler="serial", progress=False)
+        assert time.perf_counter() - t0 < 5  # at once, not after the chunks
+        assert not list(out.glob("chunks/chunk-*"))
+    finally:
+        os.kill(holder.pid, signal.SIGKILL)  # the lock dies with its holder ...
+        holder.wait()
+    res = run_sweep(spec, out, scheduler="serial", progress=False)  # ... and blocks nothing
+    assert res.computed_chunks == len(chunks(spec))
+
+
+def test_worker_counts_are_bounded_by_the_machine(capsys, tmp_path):
+    from magcarrier.cli import main
+    from magcarrier.sweep.cluster import MAX_WORKERS_PER_CPU, check_workers, max_workers
+
+    assert max_workers() == MAX_WORKERS_PER_CPU * (os.cpu_count() or 1)
+    assert check_workers("n", max_workers()) == max_workers()
+    for bad in (0, max_workers() + 1, 1000, 2.0):
+        with pytest.raises(ParameterError, match=r"per CPU|an integer"):
+            check_workers("n", bad)
+    with pytest.raises(ParameterError, match="n_workers"):
+        run_sweep(spec_from_mapping(TINY), tmp_path / "o", n_workers=1000, progress=False)
+    t0 = time.perf_counter()
+    assert main(["sweep", "quick", "--out", str(tmp_path / "w"), "--workers", "1000"]) == 2
+    err = capsys.readouterr().err
+    assert "--workers = 1000" in err and "per CPU" in err and time.perf_counter() - t0 < 5
+    assert main(["sweep", "quick", "--out", str(tmp_path / "w"), "--workers", "2",
+                 "--scheduler", "serial"]) == 2  # fmt: skip
+    assert "sizes the local cluster" in capsys.readouterr().err
+    assert not (tmp_path / "w").exists()
+
+
+def test_a_path_to_a_spec_is_never_taken_for_a_shipped_name(capsys, tmp_path):
+    from magcarrier.cli import main
+
+    assert main(["sweep", str(tmp_path / "sub" / "quick.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "sub/quick.toml" in err and "readable TOML file" in err
+    assert main(["sweep", "no_such_spec", "--out", str(tmp_path / "o")]) == 2
+    assert "shipped sweep name" in capsys.readouterr().err

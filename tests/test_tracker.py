@@ -205,7 +205,7 @@ def test_bad_inputs():
 
 
 def test_simulated_run_through_detector_and_tracker():
-    from magcarrier.experiments.vision import simulated_track
+    from magcarrier.vision.accuracy import simulated_track
 
     run = simulated_track(duration=3.0, seed=1, drop_probability=0.1)
     n = run.t.size

@@ -104,6 +104,7 @@ def _frame(particles, debris=(), shape=(480, 640), seed=0):
     return (img + rng.normal(0, 2.0, shape)).clip(0, 255).astype(np.uint8)
 
 
+@pytest.mark.slow
 def test_follower_keeps_to_its_particle_when_a_second_bead_enters_the_view():
     follow = ParticleFollower(DetectorParams(search_radius_px=30.0))
     trk = Tracker(TrackerParams(measurement_std=0.2 * PX, accel_std=1e-3))

@@ -4,7 +4,11 @@ A wheel is built from the repository (``pip wheel --no-deps``, with build isolat
 the build backend comes from PyPI, as for a user), installed into a fresh venv in a
 temporary folder, and the ``magcarrier`` command of that venv plans and simulates the
 paper scene from a directory that is not the checkout. Scenes and gains then come from
-the wheel's package data (``magcarrier/_data``), never from ``data/``.
+the wheel's package data (``magcarrier/_data``), never from ``data/``. What differs for a
+user outside a checkout is run too: ``rig run --sim`` with the default ``--board auto``
+falls back to the stand-in board (the simavr harness cannot be built without the source
+tree) with a one-line notice and writes its dataset to the user data folder, saying where;
+``sweep quick`` finds the shipped spec by name.
 
 Where the dependencies come from: the fresh venv is made ``--without-pip`` and a
 ``.pth`` file puts the test environment's site-packages after its own. Installing the
@@ -43,6 +47,7 @@ def _requirement_name(req: str) -> str:
     return name.strip().lower().replace("_", "-")
 
 
+@pytest.mark.slow
 def test_every_third_party_import_is_declared():
     """Each third-party module imported anywhere in ``magcarrier`` is a declared dependency."""
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
@@ -189,3 +194,36 @@ def test_installed_command_simulates_the_paper_scene(installed, tmp_path):
     assert got["reached"] is True
     assert got["collided"] is False
     assert 0 < got["ise_x_mm2s"] < 1 and 0 < got["ise_y_mm2s"] < 1
+
+
+@pytest.mark.slow
+def test_installed_rig_run_uses_the_stand_in_and_the_user_data_folder(installed, tmp_path):
+    env = _clean_env()
+    env.pop("CI", None)  # CI refuses the stand-in on purpose; here it is what a user gets
+    env["XDG_DATA_HOME"] = str(tmp_path / "xdg")
+    cwd = tmp_path / "work"
+    cwd.mkdir()
+    out = subprocess.run(
+        [str(installed / "magcarrier"), "rig", "run", "--sim", "--scene", "straight",
+         "--speed", "6e-4", "--lockstep", "--max-duration", "2", "--quiet"],
+        cwd=cwd, env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert out.returncode == 3, out.stderr  # stopped by --max-duration: "timeout"
+    assert "Traceback" not in out.stderr
+    notices = [line for line in out.stderr.splitlines() if "stand-in board" in line]
+    assert len(notices) == 1, out.stderr
+    user_dir = tmp_path / "xdg" / "magcarrier" / "rig"
+    assert f"datasets go to {user_dir}" in out.stderr
+    dataset = Path(out.stdout.strip().splitlines()[-1])
+    assert dataset.parent == user_dir and (dataset / "meta.json").is_file()
+    assert json.loads((dataset / "meta.json").read_text())["board"]["kind"] == "standin"
+    assert not (cwd / "data").exists()  # nothing written where the user stands
+
+
+@pytest.mark.slow
+def test_installed_sweep_finds_a_shipped_spec_by_name(installed, tmp_path):
+    out = _run(installed, tmp_path, "magcarrier", "sweep", "quick", "--out", "q",
+               "--scheduler", "serial", "--quiet", "--no-figures")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("sweep quick: 27 runs")
+    assert (tmp_path / "q" / "runs.parquet").is_file()

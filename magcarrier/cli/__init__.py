@@ -2,9 +2,13 @@
 
 Sub-commands live in :mod:`magcarrier.cli`, one module each, every one
 exposing ``register(subparsers)`` that adds its parser and sets
-``func(args) -> int`` as the handler. Errors a user can fix (bad arguments,
-missing devices, invalid files) are reported as one line on stderr with a
-non-zero exit code and no traceback.
+``func(args) -> int`` as the handler; what several of them share (argument types,
+the rig commands' options and plumbing) is in :mod:`magcarrier.cli.common`, which is
+not a sub-command, nor is :mod:`magcarrier.cli.paths` (where commands write), nor are the
+modules whose name starts with ``_``. Errors a user can fix (bad arguments, missing
+devices, invalid files) are reported as one line on stderr with an exit code of
+:data:`EXIT_CODES` and no traceback; usage errors too (the parser's message and where the
+help is, exit code 2, no usage block).
 """
 
 from __future__ import annotations
@@ -14,9 +18,11 @@ import importlib
 import pkgutil
 import re
 import sys
-from collections.abc import Callable
+from typing import NoReturn
 
 from magcarrier import __version__
+from magcarrier.cli.common import non_negative_int, one_line
+from magcarrier.exceptions import CommandError, MagcarrierError
 
 __all__ = [
     "EXIT_CODES",
@@ -27,14 +33,6 @@ __all__ = [
     "non_negative_int",
     "plain",
 ]
-
-
-class CommandError(Exception):
-    """A failure to report to the user as one line, with an exit code."""
-
-    def __init__(self, message: str, code: int = 2) -> None:
-        super().__init__(message)
-        self.code = code
 
 
 EXIT_CODES = {
@@ -53,39 +51,8 @@ EXIT_CODES = {
 
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
 _ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
-
-
-def non_negative_int(flag: str) -> Callable[[str], int]:
-    """An argparse ``type`` for an integer >= 0, naming ``flag`` in its message.
-
-    Parameters
-    ----------
-    flag : str
-        The option as the user types it (``"--seed"``), quoted in the error message.
-
-    Returns
-    -------
-    callable
-        ``str -> int``, raising :class:`argparse.ArgumentTypeError` for anything else.
-
-    Examples
-    --------
-    >>> non_negative_int("--seed")("3")
-    3
-    """
-
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{flag} must be an integer >= 0, got {text!r}"
-            ) from None
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"{flag} must be an integer >= 0, got {text!r}")
-        return v
-
-    return parse
+_NOT_COMMANDS = frozenset({"common", "paths"})
+"""Modules of :mod:`magcarrier.cli` without a leading underscore that are not sub-commands."""
 
 
 def plain(text: str | None) -> str | None:
@@ -107,6 +74,14 @@ def plain(text: str | None) -> str | None:
         lambda m: m.group(1).rsplit(".", 1)[-1] if "~" in m.group(0) else m.group(1), text
     )
     return text.replace("``", "").replace("`", "")
+
+
+class _Parser(argparse.ArgumentParser):
+    """A parser whose usage errors are one line: ``PROG: error: MESSAGE (see PROG --help)``,
+    exit code 2 (its sub-parsers are of the same class)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
 
 
 class _Formatter(argparse.RawDescriptionHelpFormatter):
@@ -174,7 +149,7 @@ def join_negative_values(argv: list[str]) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     """Return the top-level parser with every sub-command registered."""
 
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="magcarrier",
         description="Magnetic microcarrier toolkit.",
         epilog="exit codes: "
@@ -183,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"magcarrier {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
+        if info.name.startswith("_") or info.name in _NOT_COMMANDS:
             continue
         module = importlib.import_module(f"magcarrier.cli.{info.name}")
         module.register(sub)
@@ -204,10 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except CommandError as err:
-        print(f"magcarrier {args.command}: error: {err}", file=sys.stderr)
+        print(f"magcarrier {args.command}: error: {one_line(err)}", file=sys.stderr)
         return err.code
-    except (ValueError, OSError) as err:
-        print(f"magcarrier {args.command}: error: {err}", file=sys.stderr)
+    except (MagcarrierError, ValueError, OSError) as err:  # bad input the library refused
+        print(f"magcarrier {args.command}: error: {one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"magcarrier {args.command}: interrupted", file=sys.stderr)

@@ -1,11 +1,15 @@
-"""``magcarrier plan SCENE.toml [--json] [--plot out.png]``: plan a path with APF.
+"""``magcarrier plan SCENE [--planner {apf,fmm,grid}] [--json] [--plot out.png]``: plan a path.
 
-Prints the status, number of points, path length (mm) and minimum clearance (µm);
-with ``--json`` one JSON object instead (SI units: metres, seconds) holding those
-fields and the path as a list of ``[x, y]`` in metres. The exit code is 0 when the
-goal was reached, 1 otherwise, 2 on a bad scene file or argument. ``SCENE`` is a
-file, or the name of a shipped scene (``paper``, ``straight``, ``blocked``) looked up
-by :func:`magcarrier.planning.scene.scene_path` (``$MAGCARRIER_SCENES``, then ``data/scenes``).
+The planners (:func:`magcarrier.planning.planners.plan`): ``apf``, the paper's artificial
+potential field (Eq 15-22, the default), ``fmm``, fast marching, and ``grid``, Dijkstra on
+a grid with clearance. Prints the status, number of points, path length (mm) and minimum
+clearance (µm); with ``--json`` one JSON object instead (SI units: metres, seconds) holding
+those fields and the path as a list of ``[x, y]`` in metres. The exit code is 0 when the
+goal was reached, 1 otherwise, 2 on a bad scene file or argument. ``--plot`` writes a
+figure (``.png``, ``.pdf`` or ``.svg``; a folder there is an error) and says where on
+stderr. ``SCENE`` is a file, or the name of a shipped scene (``paper``, ``straight``,
+``blocked``) looked up by :func:`magcarrier.planning.scene.scene_path`
+(``$MAGCARRIER_SCENES``, then ``data/scenes``).
 """
 
 from __future__ import annotations
@@ -16,7 +20,10 @@ import sys
 import warnings
 from pathlib import Path
 
-from magcarrier.cli import CommandError, non_negative_int
+from magcarrier.cli.common import load_scene, non_negative_int
+from magcarrier.cli.paths import PLOT, check_output_file, prepare_parent, report_written
+from magcarrier.control.run_limits import MAX_SEED
+from magcarrier.exceptions import CommandError
 
 __all__ = ["handler", "register"]
 
@@ -25,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``plan`` sub-command to ``subparsers``."""
     ap = subparsers.add_parser(
         "plan",
-        help="plan a collision-free path through a scene (APF, paper Eq 15-22)",
+        help="plan a collision-free path through a scene (APF of paper Eq 15-22, FMM or grid)",
         description=__doc__.split("\n\n")[0],
     )
     ap.add_argument(
@@ -47,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     ap.add_argument(
         "--seed",
-        type=non_negative_int("--seed"),
+        type=non_negative_int("--seed", MAX_SEED),
         default=None,
         help="seed of the escape strategy, integer >= 0 (default: the planner's)",
     )
@@ -60,15 +67,15 @@ def handler(args: argparse.Namespace) -> int:
 
     from magcarrier.planning.apf import APFParams
     from magcarrier.planning.planners import plan
-    from magcarrier.planning.scene import Scene, find_scene
 
-    try:
-        file = find_scene(args.scene)
-    except FileNotFoundError as err:
-        raise CommandError(str(err), 2) from None
-    scene = Scene.load(file)  # ValueError -> one-line error, exit 2 (cli.main)
     planner = getattr(args, "planner", "apf")
-    params = APFParams() if planner == "apf" else None  # --escape/--seed: APF only
+    for flag, value in (("--escape", args.escape), ("--seed", args.seed)):
+        if planner != "apf" and value is not None:
+            raise CommandError(f"{flag} {value}: applies to --planner apf only, not {planner}")
+    if args.plot is not None:
+        check_output_file("--plot", args.plot, PLOT)
+    scene = load_scene(args.scene)  # a bad file: ValueError, one line and exit 2 (cli.main)
+    params = APFParams() if planner == "apf" else None
     if params is not None and args.escape is not None:
         params = replace(params, escape=args.escape)
     if params is not None and args.seed is not None:
@@ -84,9 +91,10 @@ def handler(args: argparse.Namespace) -> int:
 
         fig, ax = plt.subplots(figsize=(5, 5))
         draw_scene(ax, scene, result.path)
-        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        created = prepare_parent(args.plot)
         fig.savefig(args.plot, dpi=DPI, bbox_inches="tight")
         plt.close(fig)
+        report_written("figure", args.plot, created)
     if args.json:
         out = {"scene": scene.name, **result.to_dict()}
         print(json.dumps(out, allow_nan=False))

@@ -1,27 +1,33 @@
 """``magcarrier simulate``: plan a scene, track the path in closed loop, print the metrics.
 
-``magcarrier simulate --scene SCENE.toml --controller {pid,npid,anpid} --speed M_PER_S
-[--gains FILE] [--model {paper,full}] [--meniscus/--no-meniscus] [--seed N] [--json]``
+``magcarrier simulate --scene SCENE.toml --controller {pid,npid,anpid,mpc} --speed M_PER_S
+[--planner {apf,fmm,grid}] [--gains FILE] [--model {paper,full}] [--meniscus/--no-meniscus]
+[--seed N] [--json]``
 
-The path is planned with APF (:func:`magcarrier.planning.apf.plan`), timed at the average
-speed (m/s), and tracked by the chosen controller at 30 frames/s with one frame of
-camera latency. Gains come from a gain file (loop units, see
-:mod:`magcarrier.control.tuning`); by default ``data/gains/<controller>_tuned.json`` (NPID: the
-A-NPID file's non-adaptive part). A file for another controller kind contributes the
-parameters the chosen controller has. With ``--json`` one JSON object is printed with
-``ise_x_mm2s, ise_y_mm2s, sse_um, max_dev_um, reached, collided, duration_s, outcome,
-message`` (non-finite numbers as ``null``) and ``gains``: for each axis (``x``, ``y``) and
+The path is planned with ``--planner`` (APF by default,
+:func:`magcarrier.planning.planners.plan`), timed at the average speed (m/s), and tracked
+by the chosen controller at 30 frames/s with one frame of camera latency. Gains come from
+a gain file (loop units, see :mod:`magcarrier.control.gains`); by default
+``data/gains/<controller>_tuned.json`` (NPID: the A-NPID file's non-adaptive part). A file
+for another controller kind contributes the parameters the chosen controller has. Every
+gain file is checked against the gain-file schema
+(:func:`magcarrier.control.gains.load_gains`) before the run: an unknown or missing gain,
+or a bad value, is a one-line error naming the file, the field and the value. With
+``--json`` one JSON object is printed with ``ise_x_mm2s, ise_y_mm2s, sse_um, max_dev_um,
+reached, collided, duration_s, outcome, message`` (non-finite numbers as ``null``) and ``gains``: for each axis (``x``, ``y``) and
 gain (``kp, ki, kd``: linear/adapted; ``kp_eff, ki_eff, kd_eff``: with the Eq 24 τ terms)
 its ``initial, final, min, max`` in loop units (as in the gain files). ``--trace FILE.csv``
 writes the run per frame: time, true/measured position and reference (m), the four coil
-currents (A) and the gains (loop units).
+currents (A) and the gains (loop units); the line ``trace: FILE`` on stderr says where.
 
 ``outcome`` is ``reached``, ``not_reached``, ``collided``, or, for a run the simulator
 stopped (:mod:`magcarrier.control.run_limits`), ``left_reservoir``, ``non_finite`` or
 ``runaway``; ``message`` says what happened. Exit code 0 when reached without collision,
 1 not reached or collided, 2 on bad input (including a run over ``--max-duration`` /
-``--max-memory-mb``, refused before it starts), 3 for a stopped run.
-``SCENE`` is a file or the name of a shipped scene (:func:`magcarrier.planning.scene.find_scene`).
+``--max-memory-mb``, refused before it starts, and sizes outside the bounds of
+:mod:`magcarrier.control.run_limits`: speed, settle time, durations, seed), 3 for a
+stopped run. ``SCENE`` is a file or the name of a shipped scene
+(:func:`magcarrier.planning.scene.find_scene`).
 """
 
 from __future__ import annotations
@@ -33,7 +39,10 @@ import sys
 import warnings
 from pathlib import Path
 
-from magcarrier.cli import CommandError, non_negative_int
+from magcarrier.cli import CommandError
+from magcarrier.cli.common import load_scene, non_negative_int, one_line
+from magcarrier.cli.paths import CSV, check_output_file, prepare_parent, report_written
+from magcarrier.control.run_limits import MAX_SEED
 
 __all__ = ["handler", "register"]
 
@@ -53,7 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=("pid", "npid", "anpid", "mpc"),
         default="anpid",
         help="controller: PID, non-linear PID or adaptive NPID (paper Eq 23-34), or MPC "
-        "(magcarrier.control.mpc; --gains ignored)",
+        "(magcarrier.control.mpc, its defaults: no --gains)",
     )
     ap.add_argument(
         "--planner",
@@ -81,7 +90,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ap.add_argument("--settle", type=float, default=3.0, help="time held at the goal, s")
     ap.add_argument(
         "--seed",
-        type=non_negative_int("--seed"),
+        type=non_negative_int("--seed", MAX_SEED),
         default=0,
         help="seed of the measurement noise and Brownian motion (integer >= 0)",
     )
@@ -113,7 +122,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _gains(controller: str, path: Path | None) -> dict:
-    from magcarrier.control.tuning import GAINS_DIR, KINDS, load_gains
+    """The chosen controller's loop-unit gains from ``--gains`` (or the shipped default)."""
+    from magcarrier.control.gains import GAINS_DIR, KINDS, load_gains
+    from magcarrier.exceptions import GainFileError
 
     if path is None:
         name = "anpid" if controller == "npid" else controller
@@ -131,37 +142,53 @@ def _gains(controller: str, path: Path | None) -> dict:
         )
     try:
         _, gains = load_gains(path)
-    except (ValueError, KeyError, TypeError) as err:  # JSON or content errors
-        msg = " ".join(str(err).split())
-        raise CommandError(f"--gains {path}: {msg} (expected a JSON gain file)", 2) from None
+    except GainFileError as err:  # names the file, the field and the value as written
+        raise CommandError(f"--gains {one_line(err)}", 2) from None
     allowed = set(KINDS[controller].__dataclass_fields__)
     return {k: v for k, v in gains.items() if k in allowed}
+
+
+def _check_sizes(args: argparse.Namespace) -> None:
+    """Every size of the run within the bounds of :mod:`magcarrier.control.run_limits`
+    (the same as ``rig run``'s and a sweep spec's), before any work."""
+    from magcarrier.control.run_limits import check_duration, check_speed
+    from magcarrier.validation import ParameterError
+
+    try:  # (the seed is bounded by its parser type)
+        check_speed("--speed", args.speed)
+        check_duration("--settle", args.settle, allow_zero=True)
+        if args.max_duration is not None:
+            check_duration("--max-duration", args.max_duration)
+    except ParameterError as err:
+        raise CommandError(one_line(err), 2) from None
+    if not (math.isfinite(args.noise_um) and args.noise_um >= 0):
+        raise CommandError(f"--noise-um = {args.noise_um!r}: must be finite and >= 0", 2)
+    v = args.max_memory_mb
+    if v is not None and not (v > 0 and math.isfinite(v)):
+        raise CommandError(f"--max-memory-mb = {v!r}: must be finite and > 0", 2)
 
 
 def handler(args: argparse.Namespace) -> int:
     """Run the ``simulate`` sub-command; return the exit code."""
     from magcarrier.control.disturbances import Disturbances, Meniscus
+    from magcarrier.control.gains import controller_from_gains
     from magcarrier.control.run_limits import RunLimits
     from magcarrier.control.simulator import System, simulate
-    from magcarrier.control.tuning import controller_from_gains
     from magcarrier.planning.planners import plan
-    from magcarrier.planning.scene import Scene, find_scene
     from magcarrier.planning.trajectory import Trajectory
 
-    if not (args.speed > 0 and args.speed < 0.1):
-        raise CommandError(f"--speed = {args.speed!r} m/s: must be in (0, 0.1)", 2)
-    if not args.noise_um >= 0:
-        raise CommandError(f"--noise-um = {args.noise_um!r}: must be >= 0", 2)
-    if not (args.settle >= 0 and math.isfinite(args.settle)):
-        raise CommandError(f"--settle = {args.settle!r} s: must be finite and >= 0", 2)
-    for flag, v in (("--max-duration", args.max_duration), ("--max-memory-mb", args.max_memory_mb)):
-        if v is not None and not (v > 0 and math.isfinite(v)):
-            raise CommandError(f"{flag} = {v!r}: must be finite and > 0", 2)
-    try:
-        file = find_scene(args.scene)
-    except FileNotFoundError as err:
-        raise CommandError(str(err), 2) from None
-    scene = Scene.load(file)
+    _check_sizes(args)
+    trace_path = getattr(args, "trace", None)
+    if trace_path is not None:
+        trace_path = check_output_file("--trace", trace_path, CSV)
+    if args.controller == "mpc" and args.gains is not None:
+        raise CommandError(
+            f"--gains {args.gains}: the MPC takes no gain file (it runs on the defaults of "
+            "magcarrier.control.mpc)",
+            2,
+        )
+    gains = None if args.controller == "mpc" else _gains(args.controller, args.gains)
+    scene = load_scene(args.scene)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         planned = plan(scene, getattr(args, "planner", "apf"))
@@ -176,7 +203,7 @@ def handler(args: argparse.Namespace) -> int:
 
         ctrl = MPC.for_system(system, time_limit=math.inf)  # offline: no wall-clock limit
     else:
-        ctrl = controller_from_gains(args.controller, _gains(args.controller, args.gains), system)
+        ctrl = controller_from_gains(args.controller, gains, system)
     dist = Disturbances(
         meniscus=Meniscus() if args.meniscus else None, noise_std=args.noise_um * 1e-6
     )
@@ -196,9 +223,9 @@ def handler(args: argparse.Namespace) -> int:
     summary = res.metrics(scene).summary(0)
     outcome, message, code = _outcome(res.info, summary)
     summary = {**summary, "outcome": outcome, "message": message}
-    trace_path = getattr(args, "trace", None)
     if trace_path is not None:
-        _write_trace(trace_path, res, system.output_scale)
+        created = prepare_parent(trace_path)
+        report_written("trace", _write_trace(trace_path, res, system.output_scale), created)
     if args.json and res.gains:
         summary["gains"] = _gains_summary(res, system.output_scale)
     if args.json:
@@ -259,9 +286,8 @@ def _write_trace(path: Path, res: object, scale: float) -> Path:
         if name in res.gains:  # type: ignore[attr-defined]
             for k, axis in enumerate("xy"):
                 cols[f"{name}_{axis}_loop"] = res.gains[name][:, 0, k] / scale  # type: ignore[attr-defined]
-    path = Path(path)
-    stem = path.name[:-4] if path.name.endswith(".csv") else path.name
-    return save_table(path.parent, stem, cols)
+    path = Path(path)  # checked to end in .csv (check_output_file): written exactly there
+    return save_table(path.parent, path.stem, cols)
 
 
 def _json_value(v: object) -> object:

@@ -1,13 +1,18 @@
-"""``magcarrier sweep SPEC.toml --out DIR``: a Monte-Carlo robustness sweep on dask.
+"""``magcarrier sweep SPEC --out DIR``: a Monte-Carlo robustness sweep on dask.
 
-Runs the spec (:mod:`magcarrier.sweep.spec`; example: ``data/sweeps/example.toml``)
+Runs the spec (:mod:`magcarrier.sweep.spec`; a TOML file, or the name of a shipped spec:
+``quick``, ``small``, ``example``, from ``data/sweeps`` or the installed package's copy)
 in chunks on a ``dask.distributed`` LocalCluster sized to the machine, or on a running
 scheduler with ``--scheduler ADDRESS`` (start one with ``dask scheduler`` and workers
 with ``dask worker ADDRESS``), with a progress bar (chunks done, ETA). Writes
 ``DIR/runs.parquet`` (one row per run), ``DIR/runs.dictionary.json``,
 ``DIR/summary.csv`` and the figures ``DIR/robustness_*.png``. Run again with the same spec
 to resume an interrupted sweep (only missing chunks are computed); a changed spec in
-the same DIR is refused. Exit code 0 on success, 2 on bad input or a refused DIR.
+the same DIR is refused, naming what changed, and so is a chunk from another sweep, a
+second sweep on a DIR in use (naming the holder) and more ``--workers`` than
+:func:`magcarrier.sweep.cluster.max_workers` (4 per CPU). The spec, its files and its
+sizes are checked before any chunk runs. Exit code 0 on success, 2 on bad input or a
+refused DIR.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ import argparse
 from pathlib import Path
 
 from magcarrier.cli import CommandError
+from magcarrier.cli.common import one_line
+from magcarrier.cli.paths import check_output_folder
 
 __all__ = ["handler", "register"]
 
@@ -28,7 +35,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.split("\n\n")[0].replace("``", ""),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    ap.add_argument("spec", type=Path, help="sweep spec TOML file (e.g. data/sweeps/example.toml)")
+    ap.add_argument(
+        "spec",
+        help="sweep spec TOML file (e.g. data/sweeps/example.toml) or a shipped name (quick)",
+    )
     ap.add_argument("--out", type=Path, required=True, help="output folder (resumed if it exists)")
     ap.add_argument(
         "--scheduler",
@@ -38,7 +48,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "'serial': no dask, in this process",
     )
     ap.add_argument(
-        "--workers", type=int, default=None, help="LocalCluster workers (default: CPU count)"
+        "--workers",
+        type=int,
+        default=None,
+        help="LocalCluster workers, at most 4 per CPU (default: CPU count)",
     )
     ap.add_argument(
         "--no-figures", action="store_true", help="write the tables only, not the figures"
@@ -50,14 +63,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def handler(args: argparse.Namespace) -> int:
     """Run the ``sweep`` sub-command; return the exit code."""
     from magcarrier.sweep import SweepError, load_spec, run_sweep
+    from magcarrier.sweep.cluster import SERIAL, check_workers
+    from magcarrier.sweep.spec import find_spec
     from magcarrier.validation import ParameterError
 
-    if args.workers is not None and args.workers < 1:
-        raise CommandError(f"--workers = {args.workers}: must be >= 1", 2)
     if args.out.exists() and not args.out.is_dir():
         raise CommandError(f"--out {args.out}: exists and is not a folder", 2)
+    check_output_folder("--out", args.out)
     try:
-        spec = load_spec(args.spec)
+        if args.workers is not None:
+            check_workers("--workers", args.workers)
+    except ParameterError as err:
+        raise CommandError(one_line(err), 2) from None
+    if args.workers is not None and args.scheduler is not None:
+        where = "in this process" if args.scheduler == SERIAL else f"on {args.scheduler}"
+        raise CommandError(
+            f"--workers sizes the local cluster; with --scheduler {args.scheduler} the sweep "
+            f"runs {where} (start the workers there)",
+            2,
+        )
+    given = Path(args.spec)
+    # a bare name is a shipped spec; a path is only ever that file (never a shipped one)
+    named = not given.exists() and not given.suffix and len(given.parts) == 1
+    try:
+        spec = load_spec(find_spec(args.spec) if named else given)
         res = run_sweep(
             spec,
             args.out,
@@ -66,9 +95,9 @@ def handler(args: argparse.Namespace) -> int:
             progress=not args.quiet,
         )
     except (SweepError, ParameterError) as err:
-        raise CommandError(str(err), 2) from None
+        raise CommandError(one_line(err), 2) from None
     if not args.no_figures:
-        from magcarrier.experiments.robustness import save_sweep_figures
+        from magcarrier.reporting.sections.robustness import save_sweep_figures
 
         save_sweep_figures(res.table, args.out)
     print(

@@ -4,7 +4,7 @@
 driven by a :class:`PID`, :class:`NPID` or :class:`ANPID`, with optional
 :class:`Disturbances`, and returns a :class:`SimResult` whose :class:`Metrics` hold the
 ISE and steady-state errors. Gain tuning lives in :mod:`magcarrier.control.tuning`
-(not imported here: it is also ``python -m magcarrier.control.tuning``).
+(not imported here; its command is ``python -m magcarrier.cli.tune``).
 """
 
 from magcarrier.control.allocation import I_MAX, allocate

@@ -31,7 +31,7 @@ Choices the paper leaves open (documented and tested in ``tests/test_controllers
   the matching gain) is a parameter: ``v_i = 1`` reproduces Eq 24, smaller values keep
   the idea (a gain growing with ``|e|`` as ``v_i·w_i²e²/2``) at our units. The terms only
   matter where ``w_i·|e|`` is of order 1: with the gain files' ``w ≈ 10³/m`` and
-  :func:`magcarrier.control.tuning.controller_from_gains`'s default ``v = 0.01`` they add
+  :func:`magcarrier.control.gains.controller_from_gains`'s default ``v = 0.01`` they add
   ≈ 0.5 % to the gains at 100 µm. :mod:`magcarrier.experiments.ablation` sets them from
   the errors that occur (``w_i = x/e95``, ``v_i = s·k_i/cosh(x)``: the share ``s`` of the
   gain at the 95th-percentile error) and reports what they do.

@@ -175,24 +175,30 @@ class Mismatch:
     ----------
     core_factor, susceptibility, diameter : float
         Fractions, each > -1 (0: no mismatch).
+    viscosity : float
+        Fraction of the fluid's viscosity, > -1: the drag alone (water's viscosity falls
+        by about 2.4 % per kelvin near 20 °C, so a rig a few kelvin off its nominal
+        temperature has a drag error of that size that no force calibration sees).
     """
 
     core_factor: float = 0.0
     susceptibility: float = 0.0
     diameter: float = 0.0
+    viscosity: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("core_factor", "susceptibility", "diameter"):
+        for name in ("core_factor", "susceptibility", "diameter", "viscosity"):
             require_in_range(name, getattr(self, name), -1.0, None, lo_open=True)
 
     def true_particle(self, particle: Particle) -> Particle:
-        """The particle with the mismatched diameter and susceptibility."""
+        """The particle with the mismatched diameter, susceptibility and fluid viscosity."""
         from dataclasses import replace
 
         return replace(
             particle,
             diameter=particle.diameter * (1.0 + self.diameter),
             susceptibility=particle.susceptibility * (1.0 + self.susceptibility),
+            viscosity=particle.viscosity * (1.0 + self.viscosity),
         )
 
     @property
@@ -203,7 +209,12 @@ class Mismatch:
     @property
     def is_zero(self) -> bool:
         """True when every fraction is 0."""
-        return self.core_factor == 0 and self.susceptibility == 0 and self.diameter == 0
+        return (
+            self.core_factor == 0
+            and self.susceptibility == 0
+            and self.diameter == 0
+            and self.viscosity == 0
+        )
 
 
 @dataclass(frozen=True)

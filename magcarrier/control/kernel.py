@@ -24,16 +24,21 @@ are multiplications by their reciprocals, and the meniscus profile uses
 ``e^{-(w∓p)/ℓc} = e^{-w/ℓc}·e^{±p/ℓc}`` (one exponential per axis instead of two); so
 the engines agree to rounding, not bit for bit.
 
+Everything the loop reads and writes is one :class:`KernelArgs` (a named tuple of
+arrays and scalars, which numba passes as one argument without copying its arrays).
 Random numbers are drawn by the caller (numpy, per-run streams) and passed in, so
 both engines consume identical noise. The first call compiles the kernel (tens of
 seconds) and caches the machine code on disk (``cache=True``: ``__pycache__`` beside
 this module, or ``NUMBA_CACHE_DIR``); :func:`compile_seconds` reports the time the
-first call of this process spent compiling or loading it.
+first call of this process spent compiling or loading it, and
+:func:`magcarrier.control.simulator.warm_up` compiles it ahead of a timed run.
 """
 
 from __future__ import annotations
 
+import sys
 import time
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -49,6 +54,7 @@ __all__ = [
     "PLANT_FULL",
     "PLANT_PAPER",
     "STOP_CODES",
+    "KernelArgs",
     "compile_seconds",
     "run_batch",
 ]
@@ -61,6 +67,61 @@ PLANT_PAPER, PLANT_FULL = 0, 1
 """Plant kinds."""
 STOP_CODES = {1: "non_finite", 2: "left_reservoir", 3: "runaway"}
 """Kernel stop codes → :data:`magcarrier.control.run_limits.STOP_OUTCOMES` (0: not stopped)."""
+
+Array = NDArray[np.float64]
+
+
+class KernelArgs(NamedTuple):
+    """The compiled loop's inputs and logs for a batch of ``B`` runs of ``n`` ticks.
+
+    SI units. Per-run arrays are C-ordered with the run on the leading axis, so each
+    run's rows are contiguous (the logs are the simulator's run-major storage, filled in
+    place). An unused map is a read-only ``(1, 1, 4, 4, 24)`` dummy and an absent log or
+    kick array a small zero array, so that every call has one of a few compiled
+    signatures.
+    """
+
+    # sampling
+    n: int  # ticks (camera frames) per run
+    substeps: int  # plant sub-steps per tick
+    latency: int  # ticks between taking a frame and the controller reading it
+    dt: float  # camera period, s
+    # the runs
+    ref: Array  # (B, n, 2) reference at the ticks, m
+    start: Array  # (B, 2) initial positions, m
+    noise: Array  # (B, n, 2) measurement noise, m
+    kicks: Array  # (B, n, substeps, 2) Brownian displacements, m; (1, 1, 1, 2) if none
+    has_kicks: bool  # whether ``kicks`` holds Brownian displacements
+    # controller, in physical units (output per m of error)
+    ctrl_kind: int  # CTRL_PID, CTRL_NPID or CTRL_ANPID
+    gains: Array  # (12, B, 2) kp ki kd w1 w2 w3 v1 v2 v3 gamma1 gamma2 gamma3
+    ctrl_scalars: Array  # (11,) tf u_min u_max d_on_meas km tm K gain_min gain_max normed alpha
+    # allocation: what the controller believes
+    alloc_kind: int  # ALLOC_PAPER, ALLOC_FORCE_CONST or ALLOC_FORCE_MAP
+    model_coeffs: Array  # (cells, cells, 4, 4, 24) the model map's bicubic coefficients
+    model_geom: Array  # (3,) the model map's half width (m), cells per m, cells per axis
+    model_a: float  # the model particle's magnetic coefficient ``a`` (Eq 27)
+    ab_const: float  # ``a·b`` of the model, N/A² (ALLOC_FORCE_CONST)
+    i_max: float  # drivers' current limit, A
+    quantum: float  # drivers' current step, A (0: continuous)
+    newton_iterations: int  # Newton steps of the two-coil refinement (ALLOC_FORCE_MAP)
+    # plant: the truth
+    plant_kind: int  # PLANT_PAPER or PLANT_FULL
+    plant_coeffs: Array  # (cells, cells, 4, 4, 24) the true map's coefficients
+    plant_geom: Array  # (3,) as model_geom, of the true map
+    plant_gain: Array  # (B,) force_scale·a·b (N/A, paper plant) or force_scale·a (full)
+    meniscus: Array  # (6,) on (1/0), ℓc (m), half width (m), h0 (m), strength, weight (N)
+    step: Array  # (4,) ExactStep's c (N·s/m), lag (s), decay, and the sub-step h (s)
+    monitor: Array  # (2,) reservoir half width (m), runaway output limit
+    # logs, filled in place
+    log_pos: Array  # (B, n, 2) true position, m
+    log_vel: Array  # (B, n, 2) true velocity, m/s
+    log_meas: Array  # (B, n, 2) measurement the controller used, m
+    log_cmd: Array  # (B, n, 2) controller output (A or N)
+    log_cur: Array  # (B, n, 4) coil currents (+x, -x, +y, -y), A
+    log_gains: Array  # (6, B, n, 2) kp ki kd (before adaptation), kp_eff ki_eff kd_eff
+    log_em: Array  # (B, n, 2) A-NPID's model error e_m, m; (1, 1, 2) otherwise
+
 
 _compile_s: float | None = None
 
@@ -135,58 +196,37 @@ def _superpose(coeffs, cx, cy, c0, c1, c2, c3, comb):  # pragma: no cover - comp
 
 
 @numba.njit(cache=True, fastmath={"contract"})
-def _one_run(  # pragma: no cover - compiled
-    j,
-    n,
-    substeps,
-    lat,
-    dt,
-    ref,
-    start,
-    noise,
-    kicks,
-    has_kicks,
-    ctrl_kind,
-    g,
-    cs,
-    alloc_kind,
-    model_coeffs,
-    map_geom,
-    model_a,
-    ab_const,
-    i_max,
-    quantum,
-    plant_kind,
-    plant_coeffs,
-    plant_geom,
-    plant_gain,
-    men,
-    step,
-    mon,
-    log_pos,
-    log_vel,
-    log_meas,
-    log_cmd,
-    log_cur,
-    log_gains,
-    log_em,
-    res_i,
-):
-    """Simulate run ``j`` of the batch over all ``n`` ticks (see :func:`run_batch`)."""
-    # controller scalars
+def _one_run(j, args):  # pragma: no cover - compiled
+    """Simulate run ``j`` of the batch ``args`` (:class:`KernelArgs`) over its ``n`` ticks.
+
+    Returns ``(stop tick, stop code, first diverged tick)`` (see :func:`run_batch`). A
+    tick runs the numpy engine's stages in its order, each consuming what the one before
+    produced in that tick: the camera's frame is taken before the plant moves, the
+    controller acts on the (delayed) frame, the allocation turns its command into
+    currents held while the plant moves, and the monitor judges the state reached.
+    """
+    n, substeps, lat, dt = args.n, args.substeps, args.latency, args.dt
+    ref, noise, kicks, has_kicks = args.ref, args.noise, args.kicks, args.has_kicks
+    g, cs, ctrl_kind = args.gains, args.ctrl_scalars, args.ctrl_kind
+    alloc_kind, model_coeffs, plant_coeffs = args.alloc_kind, args.model_coeffs, args.plant_coeffs
+    i_max, quantum, plant_kind = args.i_max, args.quantum, args.plant_kind
+    # the controller's constants, out of the tick loop
     tf, u_min, u_max, d_meas = cs[0], cs[1], cs[2], cs[3] > 0.5
     km, tm, kgain, gmin, gmax, normed, alpha = cs[4], cs[5], cs[6], cs[7], cs[8], cs[9], cs[10]
+    # the derivative's low-pass 1/(T_f s + 1), exact for a held input (T_f = 0: none)
     falpha = 1.0 if tf == 0 else -np.expm1(-dt / tf)
+    # on the measurement, D = -k_d·dy_f/dt: no kick when the reference jumps
     sign = -1.0 if d_meas else 1.0
-    k2 = kgain**2
-    a_tm = np.exp(-dt / tm)
-    if normed > 0.5:
+    k2 = kgain**2  # K² of the sensitivity filter σ_p = K²/(T_m s + 1)·e (Eq 31)
+    a_tm = np.exp(-dt / tm)  # one tick of the reference model and of σ_p (both lag T_m)
+    if normed > 0.5:  # normalised MIT rule: α in σ_p² units, carried to σ_i, σ_d by T_m
         a_p, a_i, a_d = alpha, alpha * tm**2, alpha / tm**2
     else:
         a_p = a_i = a_d = 0.0
-    # step, monitor, meniscus
-    c_drag, lag, decay, h = step[0], step[1], step[2], step[3]
-    mon_hw, mon_max = mon[0], mon[1]
+    # exact step coefficients, monitor limits, meniscus profile
+    c_drag, lag, decay, h = args.step[0], args.step[1], args.step[2], args.step[3]
+    mon_hw, mon_max = args.monitor[0], args.monitor[1]
+    men = args.meniscus
     men_on = men[0] > 0.5
     men_lc, men_w, men_h0 = men[1], men[2], men[3]
     men_k = -men[4] * men[5]  # -strength · apparent weight
@@ -194,10 +234,11 @@ def _one_run(  # pragma: no cover - compiled
     men_ew = np.exp(-men_w / men_lc)
     inv_lc = 1.0 / men_lc
     inv_c = 1.0 / c_drag
-    m_hw, m_scale, m_ncell = map_geom[0], map_geom[1], int(map_geom[2])
-    p_hw, p_scale, p_ncell = plant_geom[0], plant_geom[1], int(plant_geom[2])
-    a2 = 2.0 * model_a
-    pg = plant_gain[j]
+    m_hw, m_scale, m_ncell = args.model_geom[0], args.model_geom[1], int(args.model_geom[2])
+    p_hw, p_scale, p_ncell = args.plant_geom[0], args.plant_geom[1], int(args.plant_geom[2])
+    a2 = 2.0 * args.model_a  # F = a∇|B|² = 2a·JᵀB (Eq 10 with the map's field)
+    pg = args.plant_gain[j]
+    # scratch arrays: allocated once per run, not per tick
     comb = np.empty((16, 6))
     chp = np.empty(6)
     chq = np.empty(6)
@@ -207,10 +248,11 @@ def _one_run(  # pragma: no cover - compiled
     y = np.empty(2)
     mag = np.empty(2)
     # the plant state as scalars (kept in registers over the sub-steps)
-    px, py = start[j, 0], start[j, 1]
+    px, py = args.start[j, 0], args.start[j, 1]
     vx = vy = 0.0
     last_x, last_y = px, py
-    # controller state per axis
+    # controller state per axis: integral, filtered derivative signal, the adapted
+    # gains, the reference model y_m and the sensitivities σ_p, σ_i (A-NPID)
     integ = np.zeros(2)
     filt = np.zeros(2)
     kp = np.empty(2)
@@ -228,11 +270,14 @@ def _one_run(  # pragma: no cover - compiled
     stop_tick = -1
     stop_code = 0
     for k in range(n):
-        # 1. camera: log the state, take a frame, read the delayed one
-        log_pos[j, k, 0] = px
-        log_pos[j, k, 1] = py
-        log_vel[j, k, 0] = vx
-        log_vel[j, k, 1] = vy
+        # 1. camera: the state is logged as the frame sees it, before this tick's plant
+        # steps. Frames go into a ring of lat + 1 slots, so the one taken lat ticks ago
+        # is still there (with lat = 0 the slot read is the one just written); until lat
+        # frames exist the controller gets the first frame, as in the numpy engine.
+        args.log_pos[j, k, 0] = px
+        args.log_pos[j, k, 1] = py
+        args.log_vel[j, k, 0] = vx
+        args.log_vel[j, k, 1] = vy
         fx = px + noise[j, k, 0]
         fy = py + noise[j, k, 1]
         slot = k % (lat + 1)
@@ -243,16 +288,19 @@ def _one_run(  # pragma: no cover - compiled
             frame0[1] = fy
         for ax in range(2):
             y[ax] = ring[(k - lat) % (lat + 1), ax] if k >= lat else frame0[ax]
-        # 2. controller, per axis
+        # 2. controller per axis (magcarrier.control.controllers): Eq 23, the gains plus
+        # the non-linear terms τ_ni = v_i·cosh(w_i·e) of Eq 24 (NPID, A-NPID). The
+        # linear gains logged are those this tick's output uses, before adaptation.
         bad_any = False
         for ax in range(2):
-            log_gains[0, j, k, ax] = kp[ax]
-            log_gains[1, j, k, ax] = ki[ax]
-            log_gains[2, j, k, ax] = kd[ax]
+            args.log_gains[0, j, k, ax] = kp[ax]
+            args.log_gains[1, j, k, ax] = ki[ax]
+            args.log_gains[2, j, k, ax] = kd[ax]
             r = ref[j, k, ax]
             yy = y[ax]
             e = r - yy
             sig = yy if d_meas else e
+            # the filter starts at the first signal: no derivative kick at the start
             prev_f = filt[ax] if started else sig
             fnew = prev_f + falpha * (sig - prev_f)
             deriv = sign * (fnew - prev_f) / dt
@@ -265,11 +313,19 @@ def _one_run(  # pragma: no cover - compiled
             kie = ki[ax] + t2
             kde = kd[ax] + t3
             base = kpe * e + kde * deriv
+            # clamping anti-windup: the integral is frozen while the output with the new
+            # integral would saturate and the error pushes further into saturation
             z_new = integ[ax] + e * dt
             u_try = base + kie * z_new
             wind = (u_try > u_max and e > 0) or (u_try < u_min and e < 0)
+            # the output uses the integral before this sample (rectangle rule, causal)
             uu = min(max(base + kie * integ[ax], u_min), u_max)
             if ctrl_kind == CTRL_ANPID:
+                # MIT rule (Eq 26, 30-34): e_m = y - y_m; each gain steps by forward
+                # Euler along its sensitivity at the start of the tick (σ_p, σ_i and
+                # σ_d = (K²e - σ_p)/T_m, the filter's exact derivative) and is projected
+                # on [gain_min, gain_max]; the normalised rule divides by α + σ². The
+                # model and filters start at the first measurement (no initial e_m).
                 ymo = ym[ax] if started else yy
                 spo = sp[ax] if started else 0.0
                 sio = si[ax] if started else 0.0
@@ -285,26 +341,35 @@ def _one_run(  # pragma: no cover - compiled
                 kp[ax] = min(max(kp[ax] - g[9, j, ax] * dt * gp, gmin), gmax)
                 ki[ax] = min(max(ki[ax] - g[10, j, ax] * dt * gi, gmin), gmax)
                 kd[ax] = min(max(kd[ax] - g[11, j, ax] * dt * gd, gmin), gmax)
+                # then y_m (Eq 29) and σ_p advance exactly over the held tick, and σ_i
+                # integrates σ_p's exact path over it: no numerical differentiation
                 target = k2 * e
                 si[ax] = sio + target * dt + (spo - target) * tm * (1.0 - a_tm)
                 sp[ax] = target + (spo - target) * a_tm
                 tr = km * r
                 ym[ax] = tr + (ymo - tr) * a_tm
-                log_em[j, k, ax] = em
+                args.log_em[j, k, ax] = em
             if not wind:
                 integ[ax] = z_new
             filt[ax] = fnew
+            # a diverging controller (e.g. runaway adaptation) commands nothing; the
+            # monitor stops the run as a runaway
             if not np.isfinite(uu):
                 bad_any = True
                 uu = 0.0
             u[ax] = uu
-            log_gains[3, j, k, ax] = kpe
-            log_gains[4, j, k, ax] = kie
-            log_gains[5, j, k, ax] = kde
+            args.log_gains[3, j, k, ax] = kpe
+            args.log_gains[4, j, k, ax] = kie
+            args.log_gains[5, j, k, ax] = kde
         started = True
         if bad_any and diverged_at < 0:
             diverged_at = k
-        # 3. allocation
+        # 3. allocation (magcarrier.control.allocation.allocate): a coil only pulls, so
+        # per axis the coil on the command's side is driven (p: +x or -x, q: +y or -y)
+        # and its opposite is off. Paper mode: the output is the current. Force modes:
+        # I = sqrt(|F|/f) with f the coil's pull per A² along its axis, the constant a·b
+        # or, on the model's map at the *measured* position (all the controller knows),
+        # 2a·JᵀB of that coil alone; a coil that does not pull there stays off.
         mag[0] = 0.0
         mag[1] = 0.0
         if alloc_kind == ALLOC_PAPER:
@@ -314,8 +379,8 @@ def _one_run(  # pragma: no cover - compiled
             kp_coil = 0 if u[0] >= 0 else 1
             kq_coil = 2 if u[1] >= 0 else 3
             if alloc_kind == ALLOC_FORCE_CONST:
-                per0 = ab_const
-                per1 = ab_const
+                per0 = args.ab_const
+                per1 = args.ab_const
             else:
                 cx, ux = _cell(y[0], m_hw, m_scale, m_ncell)
                 cy, uy = _cell(y[1], m_hw, m_scale, m_ncell)
@@ -330,8 +395,11 @@ def _one_run(  # pragma: no cover - compiled
                     per1 = -per1
             mag[0] = np.sqrt(abs(u[0]) / per0) if per0 > 0 else 0.0
             mag[1] = np.sqrt(abs(u[1]) / per1) if per1 > 0 else 0.0
+            # with both axes driven the two coils' fields add before squaring, and the
+            # cross term is as large as the single-coil ones: Newton on the exact force
             if alloc_kind == ALLOC_FORCE_MAP and u[0] != 0 and u[1] != 0:
-                _refine(u, mag, chp, chq, a2, res_i)
+                _refine(u, mag, chp, chq, a2, args.newton_iterations)
+        # the drivers' limit, the coil of the command's sign, the drivers' current steps
         m0c = min(mag[0], i_max)
         m1c = min(mag[1], i_max)
         c0 = m0c if u[0] > 0 else 0.0
@@ -344,14 +412,19 @@ def _one_run(  # pragma: no cover - compiled
             c2 = np.rint(c2 / quantum) * quantum
             c3 = np.rint(c3 / quantum) * quantum
         for ax in range(2):
-            log_meas[j, k, ax] = y[ax]
-            log_cmd[j, k, ax] = u[ax]
-        log_cur[j, k, 0] = c0
-        log_cur[j, k, 1] = c1
-        log_cur[j, k, 2] = c2
-        log_cur[j, k, 3] = c3
-        # 4. plant sub-steps (the currents are held: the superposed field's coefficients
-        # are formed once per cell visited in this frame)
+            args.log_meas[j, k, ax] = y[ax]
+            args.log_cmd[j, k, ax] = u[ax]
+        args.log_cur[j, k, 0] = c0
+        args.log_cur[j, k, 1] = c1
+        args.log_cur[j, k, 2] = c2
+        args.log_cur[j, k, 3] = c3
+        # 4. plant sub-steps: the currents are held over the frame (the drivers are set
+        # once per frame) and the force is evaluated at the true position at the start
+        # of each sub-step and held over it. Paper plant (Eq 27-28): per axis
+        # F = force_scale·a·b·(I+ - I-). Full plant: F = force_scale·a∇|B|²
+        # with B = Σ_k I_k B_k; the field is linear in the held currents, so the coils'
+        # bicubic coefficients are superposed once per cell visited in this frame and a
+        # sub-step evaluates one 6-channel polynomial instead of one per coil.
         pcx = pcy = -1
         for s in range(substeps):
             if plant_kind == PLANT_PAPER:
@@ -369,9 +442,14 @@ def _one_run(  # pragma: no cover - compiled
                 m3 = _horner(comb, 3, ux, uy)
                 m4 = _horner(comb, 4, ux, uy)
                 m5 = _horner(comb, 5, ux, uy)
+                # ∇|B|² = 2 Σ_c B_c ∂B_c/∂x_j, channels (B_x, B_y, ∂xB_x, ∂yB_x, ∂xB_y, ∂yB_y)
                 f0 = pg * (2.0 * (m0 * m2 + m1 * m4))
                 f1 = pg * (2.0 * (m0 * m3 + m1 * m5))
-            if men_on:  # e^{-(w∓p)/ℓc} = e^{-w/ℓc}·e^{±p/ℓc}: one exp per axis
+            # the meniscus pulls down its slope, -strength·W·∇h/sqrt(1 + |∇h|²), with
+            # h = h0·Σ_axes (e^{-(w-p)/ℓc} + e^{-(w+p)/ℓc}) (Meniscus.force); it is held
+            # over the sub-step like the coil force.
+            # e^{-(w∓p)/ℓc} = e^{-w/ℓc}·e^{±p/ℓc}: one exp per axis instead of two
+            if men_on:
                 e0 = np.exp(px * inv_lc)
                 e1 = np.exp(py * inv_lc)
                 g0 = men_slope * (men_ew * e0 - men_ew * (1.0 / e0))
@@ -379,6 +457,8 @@ def _one_run(  # pragma: no cover - compiled
                 kn = men_k / np.sqrt(1.0 + (g0 * g0 + g1 * g1))
                 f0 += kn * g0
                 f1 += kn * g1
+            # exact step of m·dv/dt = F - c·v for the held force (Eq 13, ExactStep):
+            # v∞ = F/c, x += v∞·h + (v - v∞)·T(1 - e^{-h/T}), v = v∞ + (v - v∞)·e^{-h/T}
             v_inf = f0 * inv_c
             dv = vx - v_inf
             px = px + v_inf * h + dv * lag
@@ -387,10 +467,18 @@ def _one_run(  # pragma: no cover - compiled
             dv = vy - v_inf
             py = py + v_inf * h + dv * lag
             vy = v_inf + dv * decay
+            # Brownian motion as the overdamped displacement sqrt(2Dh)·ξ on the position
+            # only (drawn by the caller): valid as m/c ≪ h, the thermal velocity relaxes
+            # within a sub-step and carries nothing to the next one
             if has_kicks:
                 px += kicks[j, k, s, 0]
                 py += kicks[j, k, s, 1]
-        # 5. run monitor (magcarrier.control.run_limits.RunMonitor.check)
+        # 5. run monitor (RunMonitor.check) on the state the tick reached, in its order:
+        # non-finite state, outside the reservoir, controller run away (non-finite output
+        # now or before, or beyond the runaway limit). A stopped run is still stepped,
+        # as the numpy engine steps the whole batch, but put back where it was last valid
+        # with zero velocity after every tick; the simulator's RunMonitor.fill overwrites
+        # the ticks after the one at which every run of the batch had stopped.
         if stop_tick < 0:
             finite = np.isfinite(px) and np.isfinite(py) and np.isfinite(vx) and np.isfinite(vy)
             if not finite:
@@ -427,7 +515,7 @@ def _refine(u, mag, chp, chq, a2, iterations):  # pragma: no cover - compiled
     tol = 1e-10 * np.sqrt(u[0] * u[0] + u[1] * u[1])
     rx, ry = r0x, r0y
     active = rn0 > tol
-    for _ in range(iterations[0]):
+    for _ in range(iterations):
         if not active:
             break
         c1x = 2 * ip * fp0 + iq * g0
@@ -452,117 +540,63 @@ def _refine(u, mag, chp, chq, a2, iterations):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, parallel=True)
-def _run_all(  # pragma: no cover - compiled
-    n,
-    substeps,
-    lat,
-    dt,
-    ref,
-    start,
-    noise,
-    kicks,
-    has_kicks,
-    ctrl_kind,
-    g,
-    cs,
-    alloc_kind,
-    model_coeffs,
-    map_geom,
-    model_a,
-    ab_const,
-    i_max,
-    quantum,
-    plant_kind,
-    plant_coeffs,
-    plant_geom,
-    plant_gain,
-    men,
-    step,
-    mon,
-    log_pos,
-    log_vel,
-    log_meas,
-    log_cmd,
-    log_cur,
-    log_gains,
-    log_em,
-    res_i,
-    out_stop,
-):
-    bsz = start.shape[0]
-    for j in numba.prange(bsz):
-        st, code, div = _one_run(
-            j,
-            n,
-            substeps,
-            lat,
-            dt,
-            ref,
-            start,
-            noise,
-            kicks,
-            has_kicks,
-            ctrl_kind,
-            g,
-            cs,
-            alloc_kind,
-            model_coeffs,
-            map_geom,
-            model_a,
-            ab_const,
-            i_max,
-            quantum,
-            plant_kind,
-            plant_coeffs,
-            plant_geom,
-            plant_gain,
-            men,
-            step,
-            mon,
-            log_pos,
-            log_vel,
-            log_meas,
-            log_cmd,
-            log_cur,
-            log_gains,
-            log_em,
-            res_i,
-        )
+def _run_all(args, out_stop):  # pragma: no cover - compiled
+    """Every run of the batch on numba's threads; ``out_stop`` (B, 3) receives the stops.
+
+    The runs share nothing but read-only inputs (each writes only its own log rows), so
+    a run's result does not depend on the thread or the batch it is computed in.
+    """
+    for j in numba.prange(args.start.shape[0]):
+        st, code, div = _one_run(j, args)
         out_stop[j, 0] = st
         out_stop[j, 1] = code
         out_stop[j, 2] = div
 
 
-def run_batch(**kw: object) -> NDArray[np.int64]:
-    """Run the compiled kernel (arguments of ``_run_all`` by name); return ``(B, 3)`` ints.
+def run_batch(args: KernelArgs) -> NDArray[np.int64]:
+    """Run the compiled kernel on ``args``; return ``(B, 3)`` ints.
 
     The columns are, per run: the tick at which the run monitor stopped it (-1: never),
     the stop code (:data:`STOP_CODES`, 0: none) and the first tick with a non-finite
-    controller output (-1: none). The logs passed in are filled in place.
+    controller output (-1: none). The logs of ``args`` are filled in place.
     """
     global _compile_s
-    bsz = kw["start"].shape[0]  # type: ignore[union-attr]
-    out = np.full((bsz, 3), -1, dtype=np.int64)
+    out = np.full((args.start.shape[0], 3), -1, dtype=np.int64)
+    if not _run_all.signatures and not machine_code_cached():
+        # numba compiles for 30-50 s on a first run; say so instead of sitting silent
+        print(COMPILE_NOTICE, file=sys.stderr, flush=True)
     t0 = time.perf_counter()
-    _run_all(**kw, out_stop=out)
+    _run_all(args, out)
     if _compile_s is None:
         _compile_s = time.perf_counter() - t0
     return out
+
+
+COMPILE_NOTICE = (
+    "magcarrier: compiling the simulation kernel (first run only, about 30-50 s; "
+    "later runs load it from the cache)"
+)
+"""The one line :func:`run_batch` prints on stderr before it compiles the kernel."""
+
+
+def machine_code_cached() -> bool:
+    """Whether numba's on-disk cache holds the kernel compiled from this source.
+
+    numba's cache index is keyed on the source file's stamp, so an index that loads
+    empty means the machine code is missing or stale and the next call compiles.
+
+    Returns
+    -------
+    bool
+        False also when the cache cannot be read (the notice is then shown).
+    """
+    try:
+        return bool(_run_all._cache._cache_file._load_index())
+    except Exception:  # numba's cache internals differ between versions: assume absent
+        return False
 
 
 def compile_seconds() -> float | None:
     """Wall seconds of this process's first kernel call (compiling or loading the cached
     machine code, plus that call's run); None before the first call."""
     return _compile_s
-
-
-def warm_up() -> float:
-    """Compile (or load from the cache) the kernel with a tiny batch; return its wall s."""
-    t0 = time.perf_counter()
-    from magcarrier.control.controllers import PID
-    from magcarrier.control.simulator import System, simulate
-    from magcarrier.planning.trajectory import Trajectory
-
-    tr = Trajectory.from_path(np.array([[0.0, 0.0], [1e-4, 0.0]]), speed=1e-3)
-    simulate(tr, PID(), System.build("paper"), settle_time=0.0, engine="numba")
-    return time.perf_counter() - t0

@@ -35,6 +35,37 @@ Observer: a two-state predictor-form Luenberger observer on ``(position, d)`` wi
 poles at ``ρ = exp(-h/T_obs)`` (gains ``l_1 = 2(1-ρ)``, ``l_2 = (1-ρ)²``) gives
 offset-free tracking under constant disturbances (Pannocchia & Rawlings 2003).
 
+Start-up (``startup``): the observer needs about ``T_obs`` to learn ``d``, and a disturbance
+that is there from the first frame (the wall meniscus pulls the particle at ~250 µm/s
+where the Fig 15 wall test starts) then drives the particle away for that long: started
+from ``d = 0`` the MPC deviates 44 µm there, peaking at ``t ≈ T_obs``, against 1.5 µm with
+the meniscus off. So the estimate is initialised:
+
+* ``"frames"`` (default): over the first ``startup_frames`` measured frames ``d`` is the
+  least-squares slope of the measured positions minus the displacement the model
+  predicts from the commands sent, ``y_f - h·g·Σ_{j<f} u_j = p_0 + d·t_f`` (a line with
+  intercept through the residuals; the position estimate is its value at the frame).
+  For a constant ``d`` and white noise this is the minimum-variance unbiased estimate
+  from those frames (its spread falls as ``n^{-3/2}``, where the fixed-gain observer's
+  error decays only as ``ρ^n``); the observer then continues from it. The control runs
+  meanwhile (no held command); the frames shown during the first ``L`` steps are from
+  before the first command (in the simulator, repeats of the first frame) and are left
+  out, and until two frames are in, ``d`` is the prior below (0 without a model). So it
+  cannot act on ``d`` during the first ``L + 1`` frames: at the wall start the meniscus
+  moves the particle ~16 µm meanwhile, about the PID's deviation there. Its price is the
+  noise of a line through few frames (~40 µm/s from two frames with 1 µm noise): with
+  the meniscus off the deviation in the first second is 2.3 µm, 1.0 µm from ``d = 0``
+  (nominal paper plant, 5 seeds);
+* ``"model"``: ``d`` starts at the model's meniscus velocity at the first measured
+  position, ``F_men(y)/c`` (``meniscus`` and ``particle``: its apparent weight and drag),
+  then the observer runs as usual; exact only when the model's meniscus is;
+* ``"model+frames"``: that prior until the fit has two frames, then the fit;
+* ``"zero"``: ``d = 0`` at the start (the observer alone).
+
+``"frames"`` is the default because it needs no model of the disturbance; the MPC
+comparison (:mod:`magcarrier.experiments.mpc_comparison`) measures the four at the wall
+start over plant draws and uses ``"model+frames"`` there.
+
 Optimal-control problem (one per run and axis, solved every frame)
 ------------------------------------------------------------------
 With the reference extrapolated at its current velocity, ``r_{k+i} = r_k + i·h·v_r``,
@@ -94,12 +125,12 @@ from magcarrier.validation import (
 )
 
 if TYPE_CHECKING:  # pragma: no cover
-    from magcarrier.control.disturbances import Sampling
+    from magcarrier.control.disturbances import Meniscus, Sampling
     from magcarrier.control.simulator import System
     from magcarrier.physics.actuation import ActuationMap
     from magcarrier.physics.particle import Particle
 
-__all__ = ["DEFAULT_WEIGHTS", "MPC", "MPCState", "observer_gains"]
+__all__ = ["DEFAULT_WEIGHTS", "MPC", "STARTUPS", "MPCState", "observer_gains"]
 
 Array = NDArray[np.float64]
 
@@ -110,6 +141,10 @@ path at 1 mm/s and 250 µm/s, Fig 15 wall path at 250 µm/s, 3 seeds) among
 0.42–0.54 µm for all of them (the noise floor), the ISE grows with ``λ_Δ``; (1, 3)
 keeps the ISE within 20 % of the smallest while smoothing the commands. An observer
 time of 1 s instead of 0.3 s raised the steady-state error to 9–35 µm."""
+
+
+STARTUPS = ("frames", "model", "model+frames", "zero")
+"""How the disturbance estimate starts (see the module docstring, *Start-up*)."""
 
 
 def observer_gains(dt: float, time_constant: float) -> tuple[float, float]:
@@ -179,6 +214,10 @@ class MPCState(NamedTuple):
     ``kp … kd_eff`` are NaN (see the module docstring); ``started`` is False until the
     first sample; ``est`` the observer's position estimate of the frame the next
     measurement will show (m); ``dist`` the estimated velocity disturbance ``d`` (m/s);
+    ``steps`` the steps taken since the start; ``fit`` the start-up fit's running values,
+    shape ``(6, *batch_shape)``: the time of the last frame it used (s), the model's
+    displacement from the commands up to the next frame (m), and the sums ``Σt, Σt², Σr,
+    Σt·r`` over its frames (s, s², m, m·s);
     ``past`` the last ``L`` commands, oldest first, shape ``(L, *batch_shape)``; ``ref``
     the last reference (m); ``plan`` the last plan (output unit), shape
     ``(N, *batch_shape)``; ``output`` the last command; ``fallback`` whether this
@@ -196,6 +235,8 @@ class MPCState(NamedTuple):
     started: NDArray[np.bool_]
     est: Array
     dist: Array
+    steps: NDArray[np.int64]
+    fit: Array
     past: Array
     ref: Array
     plan: Array
@@ -236,12 +277,23 @@ class MPC:
         the rig's processing delay).
     observer_time : float
         ``T_obs``: time constant of the disturbance observer, s (> 0); default 0.3 s.
+    startup : {"frames", "model", "model+frames", "zero"}
+        How the disturbance estimate starts (module docstring, *Start-up*); default
+        ``"frames"``: needs no model of the disturbance.
+    startup_frames : int
+        Measured frames of the start-up fit (2–1000); default 9 (0.3 s at 30 fps, the
+        default ``T_obs``: by then the fit's spread from 1 µm noise is ~4 µm/s).
+    meniscus : Meniscus, optional
+        The model's meniscus, for the ``"model"`` start-ups (with ``particle``: the
+        meniscus force on it over its drag is the velocity disturbance; the batch's
+        last axis must be the x/y axis, size 2).
     actuation : ActuationMap, optional
         Per-coil force map; with ``particle``, the per-axis bounds are the single-coil
         pulls at the predicted position (``"force"`` mode; the batch's last axis must be
         the x/y axis, size 2).
     particle : Particle, optional
-        The model particle (its ``magnetic_coefficient``), with ``actuation``.
+        The model particle (its ``magnetic_coefficient``; its apparent weight and drag
+        for ``meniscus``), with ``actuation`` or ``meniscus``.
     i_max : float
         Drivers' current limit, A (> 0); default 2 A.
     current_output : bool
@@ -269,6 +321,9 @@ class MPC:
     rate_weight: float = DEFAULT_WEIGHTS[1]
     latency_frames: int = 1
     observer_time: float = 0.3
+    startup: str = "frames"
+    startup_frames: int = 9
+    meniscus: Meniscus | None = None
     actuation: ActuationMap | None = field(default=None, repr=False)
     particle: Particle | None = field(default=None, repr=False)
     i_max: float = 2.0
@@ -288,11 +343,20 @@ class MPC:
         require_positive("rate_weight", self.rate_weight, allow_zero=True)
         require_int("latency_frames", self.latency_frames, minimum=0, maximum=10)
         require_positive("observer_time", self.observer_time)
+        require(self.startup in STARTUPS, "startup", self.startup, f"one of {STARTUPS}")
+        require_int("startup_frames", self.startup_frames, minimum=2, maximum=1000)
         require(
-            (self.actuation is None) == (self.particle is None),
+            self.meniscus is not None or not self.startup.startswith("model"),
+            "meniscus",
+            self.meniscus,
+            f"a Meniscus for startup={self.startup!r}",
+        )
+        require(
+            (self.particle is not None)
+            == (self.actuation is not None or self.meniscus is not None),
             "particle",
             self.particle,
-            "given together with actuation (both or neither)",
+            "given together with actuation or meniscus (with one of them, not without)",
         )
         require_positive("i_max", self.i_max)
         require_in_range("max_duty", self.max_duty, 0.0, 1.0, lo_open=True)
@@ -327,7 +391,8 @@ class MPC:
         sampling : Sampling, optional
             Its ``latency_frames`` becomes the model's latency (default 1 frame).
         **params
-            Any other :class:`MPC` field (horizon, weights, ``max_duty`` …).
+            Any other :class:`MPC` field (horizon, weights, ``max_duty`` …); with a
+            ``meniscus``, the particle is the system's model particle.
 
         Returns
         -------
@@ -340,6 +405,8 @@ class MPC:
         duty = float(kw.get("max_duty", 1.0))
         kw.setdefault("gain", 1.0 / system.output_scale)
         kw.setdefault("u_max", system.output_limit * (duty if system.mode == "paper" else duty**2))
+        if kw.get("meniscus") is not None:
+            kw.setdefault("particle", system.model_particle)
         if system.actuation is not None and (
             system.mode == "force" or kw.get("current_output", True)
         ):
@@ -357,12 +424,12 @@ class MPC:
     def init_state(self, batch_shape: int | tuple[int, ...] = ()) -> MPCState:
         """Initial state for ``batch_shape`` runs (not started, no plan, no solver yet)."""
         shape = (batch_shape,) if isinstance(batch_shape, int | np.integer) else tuple(batch_shape)
-        if self.actuation is not None:
+        if self.actuation is not None or self.meniscus is not None:
             require(
                 len(shape) >= 1 and shape[-1] == 2,
                 "batch_shape",
                 shape,
-                "a shape ending in the x/y axis (size 2) when an actuation map is given",
+                "a shape ending in the x/y axis (size 2) with an actuation map or a meniscus",
             )
         z = np.zeros(shape)
         nan = np.full(shape, np.nan)
@@ -371,6 +438,8 @@ class MPC:
             started=np.zeros(shape, bool),
             est=z.copy(),
             dist=z.copy(),
+            steps=np.zeros(shape, np.int64),
+            fit=np.zeros((6, *shape)),
             past=np.zeros((self.latency_frames, *shape)),
             ref=z.copy(),
             plan=np.zeros((self.horizon, *shape)),
@@ -437,17 +506,25 @@ class MPC:
             qp = _QP(self, int(np.prod(shape, dtype=int)), dt)
         started = state.started
         est = np.where(started, state.est, y)
-        dist = np.where(started, state.dist, 0.0)
+        dist = np.where(started, state.dist, self._prior(y))
+        steps = np.where(started, state.steps, 0)
+        fit = np.where(started, state.fit, 0.0)
         past = np.where(started, state.past, 0.0)
         ref_prev = np.where(started, state.ref, r)
         u_prev = np.where(started, state.output, 0.0)
         l1, l2 = observer_gains(dt, self.observer_time)
         innov = y - est
+        seen = est + l1 * innov  # position of the frame y shows
         dist_new = dist + l2 * innov / dt
+        dist_seen = dist  # d over the frame since then (predictor form: the previous estimate)
+        if self.startup.endswith("frames"):
+            fit, seen, dist_new, dist_seen = self._startup_fit(
+                fit, steps, y, seen, dist, dist_new, dt
+            )
         if lag:
-            p_now = est + l1 * innov + dt * (g * past.sum(axis=0) + lag * dist_new)
+            p_now = seen + dt * (g * past.sum(axis=0) + lag * dist_new)
         else:
-            p_now = est + l1 * innov
+            p_now = seen
         v_ref = (r - ref_prev) / dt
         lower, upper = self.bounds(p_now)
         lo_n, hi_n = lower / qp.u_ref, upper / qp.u_ref
@@ -481,12 +558,18 @@ class MPC:
         u = plan[0]
         # predictor-form observer: estimate of the frame the next measurement shows
         applied = past[0] if lag else u
-        est_next = est + l1 * innov + dt * (g * applied + dist)
+        est_next = seen + dt * (g * applied + dist_seen)
         past_next = np.concatenate([past[1:], u[None]], axis=0) if lag else past
+        if self.startup.endswith("frames"):
+            # the model's displacement up to the next frame: this one's plus the command
+            # applied between them (0 until the first frame of the fit)
+            fit[1] = np.where(steps >= lag, fit[1] + dt * g * applied, 0.0)
         new = state._replace(
             started=np.ones(shape, bool),
             est=est_next,
             dist=dist_new,
+            steps=steps + 1,
+            fit=fit,
             past=past_next,
             ref=r.copy(),
             plan=plan,
@@ -504,13 +587,64 @@ class MPC:
             return new, np.sign(u) * np.minimum(mag, self.i_max * self.max_duty)
         return new, u
 
+    def _prior(self, y: Array) -> Array | float:
+        """The disturbance estimate before any frame says more: the model's meniscus
+        velocity at ``y`` (``"model"`` start-ups), else 0 (m/s)."""
+        if not self.startup.startswith("model"):
+            return 0.0
+        from magcarrier.control.disturbances import apparent_weight
+
+        assert self.meniscus is not None and self.particle is not None  # validated
+        force = self.meniscus.force(y, apparent_weight(self.particle))
+        return force / self.particle.drag_coefficient
+
+    def _startup_fit(
+        self,
+        fit: Array,
+        steps: NDArray[np.int64],
+        y: Array,
+        seen: Array,
+        dist: Array,
+        dist_new: Array,
+        dt: float,
+    ) -> tuple[Array, Array, Array, Array]:
+        """The start-up fit (module docstring, *Start-up*) in place of the observer's
+        estimates while it lasts.
+
+        Returns the updated ``fit`` and the position of the frame ``y`` shows, ``d`` from
+        now on and ``d`` over the frame since then (the fit's line for all three once it
+        has two frames; the measurement and the prior before).
+        """
+        fit = fit.copy()
+        # frames of the fit with this one: the frames shown during the first L steps are
+        # from before the first command (repeats of the first frame in the simulator)
+        n = steps - self.latency_frames + 1
+        t_f = np.where(n > 1, fit[0] + dt, 0.0)
+        r = y - fit[1]  # the measurement less the model's displacement from the commands
+        window = (n >= 1) & (n <= self.startup_frames)
+        for row, v in zip(range(2, 6), (t_f, t_f * t_f, r, t_f * r), strict=True):
+            fit[row] = np.where(window, fit[row] + v, fit[row])
+        fit[0] = np.where(window, t_f, fit[0])
+        st, stt, sr, str_ = fit[2:]
+        nn = np.maximum(n, 1).astype(float)
+        den = nn * stt - st * st
+        line = window & (n >= 2) & (den > 0)
+        slope = np.where(line, (nn * str_ - st * sr) / np.where(line, den, 1.0), 0.0)
+        at_frame = (sr - slope * st) / nn + slope * t_f + fit[1]
+        early = n < 2  # nothing to fit yet: the measurement and the prior
+        seen = np.where(line, at_frame, np.where(early, y, seen))
+        d_now = np.where(line, slope, np.where(early, dist, dist_new))
+        d_seen = np.where(line, slope, dist)
+        return fit, seen, d_now, d_seen
+
     def bumpless(
         self, state: MPCState, reference: ArrayLike, measurement: ArrayLike, output: ArrayLike
     ) -> MPCState:
         """Restart the observer at ``measurement`` and continue from ``output``.
 
         The disturbance estimate is set so that ``output`` holds the particle still
-        (``d = -g·u``), the past commands and the plan to ``output``.
+        (``d = -g·u``), the past commands and the plan to ``output``; the start-up is
+        over (``d`` is given).
         """
         y = np.broadcast_to(np.asarray(measurement, dtype=float), state.est.shape).copy()
         u0 = np.broadcast_to(np.asarray(output, dtype=float), y.shape).astype(float)
@@ -518,6 +652,7 @@ class MPC:
             started=np.ones(y.shape, bool),
             est=y,
             dist=-self.gain * u0,
+            steps=np.full(y.shape, self.latency_frames + self.startup_frames, np.int64),
             past=np.broadcast_to(u0, state.past.shape).copy(),
             ref=np.broadcast_to(np.asarray(reference, dtype=float), y.shape).copy(),
             plan=np.broadcast_to(u0, state.plan.shape).copy(),

@@ -32,10 +32,19 @@ from numpy.typing import NDArray
 from magcarrier.validation import ParameterError, require_positive
 
 __all__ = [
+    "MAX_DURATION_S",
+    "MAX_REPLICATES",
+    "MAX_SEED",
+    "MAX_SPEED",
+    "MAX_SWEEP_RUNS",
     "STOP_OUTCOMES",
     "RunLimits",
     "RunMonitor",
     "check_budget",
+    "check_duration",
+    "check_replicates",
+    "check_seed",
+    "check_speed",
     "log_bytes_per_tick",
 ]
 
@@ -56,6 +65,119 @@ class _Text(str):
 
     def __repr__(self) -> str:
         return str(self)
+
+
+# -- sizes a command or a spec may ask for -----------------------------------------------
+
+MAX_SPEED = 0.1
+"""Average reference speed, m/s, exclusive upper bound. At 0.1 m/s the particle would cross
+the 10 mm reservoir in 0.1 s, three camera frames at 30 frames/s: no closed loop follows
+that (the paper's runs are at 35-58 µm/s)."""
+
+MAX_DURATION_S = 86400.0
+"""Longest duration any command or spec accepts, s (one day): settling time, ``--max-duration``,
+``--lost-limit``. A simulated run is further held to :attr:`RunLimits.max_duration_s`; this
+bound keeps every duration a finite number of camera ticks (``1e308 s`` overflows)."""
+
+MAX_SEED = 2**63 - 1
+"""Largest seed: the seeds are stored in int64 columns (sweep tables)."""
+
+MAX_REPLICATES = 10_000
+"""Most replicates (seeds) per sweep cell. A success rate from 10 000 runs has a 95 %
+interval of about ±1 %; more would add time, not information."""
+
+MAX_SWEEP_RUNS = 1_000_000
+"""Most runs in one sweep (cells × scenes × speeds × seeds): hours on a workstation."""
+
+
+def _as_number(name: str, value: Any) -> float:
+    """``float(value)``, refusing booleans, text and non-finite numbers."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ParameterError(name, value, "a number")
+    x = float(value)
+    if not np.isfinite(x):
+        raise ParameterError(name, value, "a finite number")
+    return x
+
+
+def check_speed(name: str, value: Any) -> float:
+    """Return the speed ``value`` (m/s) as float; raise unless in ``(0, MAX_SPEED)``.
+
+    Parameters
+    ----------
+    name : str
+        The parameter as the user spells it (``"--speed"``, ``"speeds.values"``).
+    value : float
+        Average reference speed, m/s.
+
+    Examples
+    --------
+    >>> check_speed("--speed", 2.5e-4)
+    0.00025
+    """
+    x = _as_number(name, value)
+    if not 0 < x < MAX_SPEED:
+        raise ParameterError(name, value, f"in (0, {MAX_SPEED:g}) m/s (run_limits.MAX_SPEED)")
+    return x
+
+
+def check_duration(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    """Return the duration ``value`` (s) as float; raise unless in ``(0, MAX_DURATION_S]``.
+
+    Parameters
+    ----------
+    name : str
+        The parameter as the user spells it (``"--settle"``, ``"sweep.settle_time"``).
+    value : float
+        Duration, s.
+    allow_zero : bool
+        Accept 0 (a settling time may be zero).
+
+    Examples
+    --------
+    >>> check_duration("--settle", 0, allow_zero=True)
+    0.0
+    """
+    x = _as_number(name, value)
+    low_ok = x >= 0 if allow_zero else x > 0
+    if not (low_ok and x <= MAX_DURATION_S):
+        left = "[0" if allow_zero else "(0"
+        raise ParameterError(
+            name, value, f"in {left}, {MAX_DURATION_S:g}] s (run_limits.MAX_DURATION_S)"
+        )
+    return x
+
+
+def _integer_in(name: str, value: Any, lo: int, hi: int, shown: str, bound: str) -> int:
+    """``int(value)``; raise unless an integer (not a bool) in ``[lo, hi]``, naming the
+    constant ``bound`` (``hi`` written as ``shown``)."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ParameterError(name, value, "an integer")
+    if not lo <= value <= hi:
+        raise ParameterError(name, value, f"an integer in [{lo}, {shown}] (run_limits.{bound})")
+    return int(value)
+
+
+def check_seed(name: str, value: Any) -> int:
+    """Return the seed ``value`` as int; raise unless an integer in ``[0, MAX_SEED]``.
+
+    Examples
+    --------
+    >>> check_seed("--seed", 7)
+    7
+    """
+    return _integer_in(name, value, 0, MAX_SEED, "2**63 - 1", "MAX_SEED")
+
+
+def check_replicates(name: str, value: Any) -> int:
+    """Return the replicate count ``value``; raise unless an integer in ``[1, MAX_REPLICATES]``.
+
+    Examples
+    --------
+    >>> check_replicates("sweep.seeds", 20)
+    20
+    """
+    return _integer_in(name, value, 1, MAX_REPLICATES, f"{MAX_REPLICATES}", "MAX_REPLICATES")
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,10 @@ Stages of :func:`simulate`: ``_prepare_batch`` (validate, size the batch, sample
 references at the ticks), ``_draw_random`` (the per-run random streams), ``_Logs``
 (the logs, stored run by run), the tick loop in one of two *engines* — ``_loop_numpy``,
 the numpy reference, or ``_loop_kernel``, the compiled kernel of
-:mod:`magcarrier.control.kernel` (``engine=``; they agree to rounding, ≤ 1 nm) — and
-the run monitor (:mod:`magcarrier.control.run_limits`) that stops runs leaving the
-reservoir or running away.
+:mod:`magcarrier.control.kernel` (``engine=``; they agree to rounding, ≤ 1 nm), both
+reading one ``_Loop`` — and the run monitor (:mod:`magcarrier.control.run_limits`) that
+stops runs leaving the reservoir or running away. :func:`warm_up` compiles the kernel
+(or loads it from numba's cache) before anything is timed.
 
 Random numbers: run ``j`` draws its measurement noise and its Brownian steps from two
 streams spawned from ``numpy.random.SeedSequence(seeds[j])``, tick by tick, so a batch
@@ -34,6 +35,7 @@ compared on the same noise). Deterministic for fixed seeds.
 from __future__ import annotations
 
 import functools
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any, Literal
@@ -63,6 +65,7 @@ __all__ = [
     "kernel_supports",
     "physical_core_factor",
     "simulate",
+    "warm_up",
 ]
 
 Array = NDArray[np.float64]
@@ -443,8 +446,10 @@ def _prepare_batch(
     dt = sampling.dt
     ends = np.array([tr.t[-1] for tr in trajs], dtype=float)
     t_end = ends + settle_time
+    # the tick at t_end counts even when t_end/dt rounds to just below an integer
     n = int(np.floor(t_end.max() / dt + 1e-9)) + 1
     brownian = dist.stochastic and dist.diffusion(system.plant.drag) > 0
+    # refused before any log or random array is allocated
     check_budget(float(t_end.max()), n, bsz, sampling.substeps, brownian, limits)
     t = np.arange(n) * dt
     sampled: dict[int, Array] = {}  # one evaluation per distinct trajectory object
@@ -543,19 +548,24 @@ class _Logs:
                 *self.gains.values()]  # fmt: skip
 
 
-def _loop_numpy(
-    batch: _Batch,
-    ctrl: Controller,
-    system: System,
-    sampling: Sampling,
-    dist: Disturbances,
-    noise: Array,
-    kicks: Array | None,
-    logs: _Logs,
-    monitor: RunMonitor,
-) -> NDArray[np.bool_]:
+@dataclass(frozen=True, eq=False)
+class _Loop:
+    """What an engine of stage 4 reads: the batch, its random numbers and the settings."""
+
+    batch: _Batch
+    ctrl: Controller  # per axis (_per_axis)
+    system: System
+    sampling: Sampling
+    dist: Disturbances
+    noise: Array  # (n, B, 2), m
+    kicks: Array | None  # (n, substeps, B, 2), m
+
+
+def _loop_numpy(loop: _Loop, logs: _Logs, monitor: RunMonitor) -> NDArray[np.bool_]:
     """Stage 4 (reference engine): the tick loop in numpy, batch on the leading axis.
     Fills ``logs``; returns ``diverged`` (B,)."""
+    batch, ctrl, system, sampling = loop.batch, loop.ctrl, loop.system, loop.sampling
+    dist, noise, kicks = loop.dist, loop.noise, loop.kicks
     n, bsz = batch.n, batch.size
     dt = sampling.dt
     h = dt / sampling.substeps
@@ -578,10 +588,13 @@ def _loop_numpy(
     log_em = logs.model_error
     substeps = range(sampling.substeps)
     for k in range(n):
+        # camera: the state as the frame sees it (before this tick's plant steps); the
+        # controller reads the frame taken lat ticks ago, the first one until then
         logs.pos[k] = pos
         logs.vel[k] = vel
         np.add(pos, noise[k], out=frames[k])
         y = frames[max(k - lat, 0)]
+        # the linear gains this tick's output uses (A-NPID adapts them in step)
         log_kp[k], log_ki[k], log_kd[k] = state.kp, state.ki, state.kd
         state, u = ctrl.step(state, ref[k], y, dt)
         bad = ~np.isfinite(u)
@@ -591,6 +604,7 @@ def _loop_numpy(
         log_kp_eff[k], log_ki_eff[k], log_kd_eff[k] = state.kp_eff, state.ki_eff, state.kd_eff
         if log_em is not None:
             log_em[k] = state.model_error
+        # the allocation knows only the measured position, not the true one
         cur = allocate(
             u,
             y,
@@ -605,6 +619,9 @@ def _loop_numpy(
         logs.meas[k] = y
         logs.cmd[k] = u
         logs.cur[k] = cur
+        # the currents are held over the frame; the force is evaluated at the true
+        # position at each sub-step and held over it (exact step for a held force), and
+        # Brownian motion adds the overdamped displacement sqrt(2Dh)·ξ (m/c ≪ h)
         for s in substeps:
             f = force(pos, cur)
             if meniscus is not None:
@@ -646,23 +663,15 @@ def _map_geometry(act: ActuationMap | None) -> tuple[Array, Array]:
     return act.coeffs, np.array([act.half_width, ncell / (2.0 * act.half_width), float(ncell)])
 
 
-def _loop_kernel(
-    batch: _Batch,
-    ctrl: Controller,
-    system: System,
-    sampling: Sampling,
-    dist: Disturbances,
-    noise: Array,
-    kicks: Array | None,
-    logs: _Logs,
-    monitor: RunMonitor,
-) -> NDArray[np.bool_]:
+def _loop_kernel(loop: _Loop, logs: _Logs, monitor: RunMonitor) -> NDArray[np.bool_]:
     """Stage 4 (compiled engine): pack the loop for :func:`magcarrier.control.kernel.run_batch`,
     run it, and replay its stops into ``monitor``. Fills ``logs``; returns ``diverged``."""
     from magcarrier.control import kernel
     from magcarrier.control.controllers import NPID
     from magcarrier.control.plant import _step_coefficients
 
+    batch, ctrl, system, sampling = loop.batch, loop.ctrl, loop.system, loop.sampling
+    dist = loop.dist
     bsz, dt = batch.size, sampling.dt
     shape = (bsz, 2)
 
@@ -675,7 +684,7 @@ def _loop_kernel(
         if is_anpid
         else (kernel.CTRL_NPID if isinstance(ctrl, NPID) else kernel.CTRL_PID)
     )
-    zero = 0.0
+    zero = 0.0  # a PID has no τ terms and an NPID no adaptation: their rows are 0
     names = ("kp", "ki", "kd", "w1", "w2", "w3", "v1", "v2", "v3", "gamma1", "gamma2", "gamma3")
     g = np.ascontiguousarray(np.stack([per_run(getattr(ctrl, a, zero)) for a in names]))
     cs = np.array(
@@ -736,33 +745,35 @@ def _loop_kernel(
     )
     lim = monitor.limits
     quantum = system.i_max / dist.current_levels if dist.current_levels else 0.0
-    stops = kernel.run_batch(
+    kicks = loop.kicks
+    args = kernel.KernelArgs(
         n=batch.n,
         substeps=sampling.substeps,
-        lat=sampling.latency_frames,
+        latency=sampling.latency_frames,
         dt=dt,
         ref=_runs_first(batch.ref),
         start=np.ascontiguousarray(batch.start),
-        noise=_runs_first(noise),
+        noise=_runs_first(loop.noise),
         kicks=np.moveaxis(kicks, 2, 0) if kicks is not None else np.zeros((1, 1, 1, 2)),
         has_kicks=kicks is not None,
         ctrl_kind=kind,
-        g=g,
-        cs=cs,
+        gains=g,
+        ctrl_scalars=cs,
         alloc_kind=alloc,
         model_coeffs=model_coeffs,
-        map_geom=model_geom,
+        model_geom=model_geom,
         model_a=float(model_a),
         ab_const=float(ab),
         i_max=float(system.i_max),
         quantum=float(quantum),
+        newton_iterations=8,  # allocation._refine's default
         plant_kind=plant_kind,
         plant_coeffs=plant_coeffs,
         plant_geom=plant_geom,
         plant_gain=np.array(gain, dtype=float),  # a writeable copy: one compiled signature
-        men=men_arr,
+        meniscus=men_arr,
         step=np.array([c, lag, decay, h]),
-        mon=np.array([lim.half_width, monitor.max_output]),
+        monitor=np.array([lim.half_width, monitor.max_output]),
         log_pos=_runs_first(logs.pos),
         log_vel=_runs_first(logs.vel),
         log_meas=_runs_first(logs.meas),
@@ -772,9 +783,8 @@ def _loop_kernel(
         log_em=_runs_first(logs.model_error)
         if logs.model_error is not None
         else np.zeros((1, 1, 2)),
-        res_i=np.array([8], dtype=np.int64),
     )
-    return _replay_stops(stops, batch.n, monitor)
+    return _replay_stops(kernel.run_batch(args), batch.n, monitor)
 
 
 def _replay_stops(stops: NDArray[np.int64], n: int, monitor: RunMonitor) -> NDArray[np.bool_]:
@@ -871,6 +881,7 @@ def simulate(
         trajectory, controller, system, seed, settle_time, start, sampling, dist, limits
     )
     noise, kicks = _draw_random(batch, dist, system, sampling)
+    # x and y are two more batch entries of one per-axis controller: state (B, 2)
     ctrl = _per_axis(controller)
     is_anpid = isinstance(ctrl, ANPID)
     logs = _Logs.allocate(batch.n, batch.size, is_anpid)
@@ -881,8 +892,10 @@ def simulate(
             "engine", engine, "'numpy' or 'auto' for this loop (see kernel_supports)"
         )
     use_kernel = engine == "numba" or (engine == "auto" and supported)
-    loop = _loop_kernel if use_kernel else _loop_numpy
-    diverged = loop(batch, ctrl, system, sampling, dist, noise, kicks, logs, monitor)
+    run_loop = _loop_kernel if use_kernel else _loop_numpy
+    loop = _Loop(batch, ctrl, system, sampling, dist, noise, kicks)
+    diverged = run_loop(loop, logs, monitor)
+    # the ticks after every run stopped were not simulated: they repeat the last one
     monitor.fill(logs.arrays())
     return SimResult(
         batch.t,
@@ -906,3 +919,20 @@ def simulate(
             **monitor.info(),
         },
     )
+
+
+def warm_up() -> float:
+    """Compile the simulator's kernel (:mod:`magcarrier.control.kernel`), or load it from
+    numba's cache, with a one-run batch; return the wall seconds that took.
+
+    The imports are done before the clock starts, so the time is that of compiling or
+    loading the machine code (and the tiny run).
+    """
+    from magcarrier.control import kernel  # noqa: F401  (imports numba before the clock)
+    from magcarrier.control.controllers import PID
+    from magcarrier.planning.trajectory import Trajectory
+
+    t0 = time.perf_counter()
+    tr = Trajectory.from_path(np.array([[0.0, 0.0], [1e-4, 0.0]]), speed=1e-3)
+    simulate(tr, PID(), System.build("paper"), settle_time=0.0, engine="numba")
+    return time.perf_counter() - t0

@@ -6,12 +6,22 @@ Each ``magcarrier.experiments.<name>`` module holds
   construction (:class:`magcarrier.validation.ParameterError` naming the parameter);
 * ``Result`` — a dataclass of what was computed;
 * ``run(params) -> Result`` — the computation, calling the layers (physics, planning,
-  control, vision, rig); the only place an experiment's logic lives;
-* ``section(result) -> (rows, notes)`` — the report rows (:class:`~magcarrier.reporting.report.Row`)
-  and the Markdown notes, every number in the notes formatted from ``result``;
-* ``tables(result) -> {name: {column: array}}`` — CSV tables, units in the column names;
-* ``figures(result) -> {stem: Figure}`` — the figures, drawn by the plotting module of
-  the same name (:mod:`magcarrier.plotting`), saved as ``<stem>.png``.
+  control, vision, rig, analysis); the only place an experiment's logic lives;
+* ``tables(result) -> {name: {column: array}}`` — CSV tables, units in the column names.
+
+What a reader sees is presented apart from the computation: its report section
+``magcarrier.reporting.sections.<name>`` holds ``section(result) -> (rows, notes)`` (the
+report rows, :class:`~magcarrier.reporting.report.Row`, and the Markdown notes, every
+number formatted from ``result``) and ``figures(result) -> {stem: Figure}`` (drawn by the
+plotting module of the same name, :mod:`magcarrier.plotting`, saved as ``<stem>.png``).
+
+Shared by the experiments: :mod:`magcarrier.experiments._common` (the shipped scenes'
+planned paths, the gain sets), :mod:`magcarrier.experiments.params` (the repeated
+``Params`` checks) and :mod:`magcarrier.experiments.rig_calibration_record` (the saved
+record of the calibration study). Analysis that is not one study's — statistics, study
+records, the tracking-lag model — lives in :mod:`magcarrier.analysis`, and the tools an
+experiment calls live in their layers (e.g. :mod:`magcarrier.vision.accuracy`,
+:mod:`magcarrier.control.gain_batches`, :mod:`magcarrier.planning.curvature`).
 
 A notebook is its ``parameters`` cell plus
 ``res = <name>.run(<name>.Params(...))`` and

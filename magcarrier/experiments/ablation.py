@@ -1,4 +1,4 @@
-"""Ablation of the A-NPID with statistics (issue 12): which part of the controller helps, where.
+"""Ablation of the A-NPID over plant draws: which part of the controller helps, where.
 
 Cells (one controller each, all from the same initial ``k_p, k_i, k_d``):
 
@@ -7,79 +7,129 @@ Cells (one controller each, all from the same initial ``k_p, k_i, k_d``):
 * ``A-PID (<rule>)`` — adaptation (Eq 26) without the τ terms;
 * ``A-NPID (<rule>)`` — both;
 
-for ``rule`` = the paper's MIT rule and the normalised rule. Tests: Fig 8's A (hand gains,
+for ``rule`` = the paper's MIT rule and the normalised rule, plus NPID at the τ shares
+:attr:`Params.tau_shares` and :data:`EQUIVALENT_PID`. Tests: Fig 8's A (hand gains,
 1 mm/s), B (hand gains, 250 µm/s) and C (tuned gains, 1 mm/s) on the paper scene's path
 without the meniscus, and Fig 15's wall test (``wall_goal``, meniscus on, hand gains,
-:attr:`Params.wall_speed`). Every cell runs :attr:`Params.n_seeds` seeds (1 µm
-measurement noise and Brownian motion, seeds ``0 … n-1``, the same for every cell); the
-metrics are the ISE (x + y, mm²·s), the steady-state error (SSE, µm) and the maximum
-deviation (µm), reported as mean ± 95 % confidence interval (Student t,
-:func:`scipy.stats.t.interval`). A difference between two cells is *claimed only where
-their intervals do not overlap*; the generated text says which pairs separate.
+:attr:`Params.wall_speed`). Metrics: the ISE (x + y, mm²·s), the steady-state error (SSE,
+µm) and the maximum deviation (µm).
 
-**Eq 24 scaling** (stated rule, computed per test from the PID cell): with ``e95`` the
-95th percentile of ``|e|`` over the PID runs (both axes, all seeds), ``w_i = x/e95`` and
-``v_i = s·k_i/cosh(x)`` (:attr:`Params.tau_arg` ``x``, :attr:`Params.tau_share` ``s``):
-at ``|e| = e95`` the τ term adds the share ``s`` to its linear gain, at ``e = 0``
-``s/cosh(x)`` (Eq 24's constant part). NPID is also run at the shares
-:attr:`Params.tau_shares` to show whether any sensible setting matters.
+**Plant draws, paired** (:mod:`magcarrier.analysis.draws`). Every cell runs on the *same*
+:attr:`Params.n_draws` plants drawn from :attr:`Params.prior`, draw ``j`` with noise seed
+``j`` (1 µm measurement noise and Brownian motion); the controllers know only the nominal
+model. Two cells are compared by the per-draw relative difference ``(a − b)/b`` (BCa
+bootstrap) on the draws where neither failed; "lower" or "higher" needs the interval to
+exclude 0, and an interval of zero width (the same difference on every draw) is marked,
+not taken as evidence. A cell's summary is the mean over its non-failed draws with a
+bootstrap interval, beside its failure count and Wilson interval.
 
-**Adaptation rates**: the adaptation study's chosen γ (``data/gains/anpid_adapted_<rule>.json``,
-written by ``python -m magcarrier.experiments.adaptation --write-gains data/gains``;
-falling back to ``anpid_hand*.json``); the projection bound of the adapted gains is
-raised to at least :attr:`Params.gain_headroom` times the largest initial gain (the tuned
-k_p is above the normalised file's bound).
+**Failures** (per draw): a run fails when it was stopped (left the reservoir, ran away,
+non-finite output), when its ISE or SSE is more than 10× the PID's on the same draw, and,
+on the goal tests :attr:`Params.goal_tests` (the wall test: its measure is the error at the
+goal), when it does not reach the goal (within 50 µm) or touches an edge or obstacle. On
+Fig 8's tracking tests, measured by the ISE along the path, reaching and collisions are
+reported beside, not as failures: there the hand-gain PID, the reference of every
+comparison, is not meant to settle at the goal (the paper: "neither the position tracking
+nor the steady-state error are satisfying"), and the planned path passes within 37 µm of
+touching an obstacle (its clearance is 87 µm, the particle's radius 50 µm).
+
+**Eq 24 scaling** (:class:`~magcarrier.control.tau_scaling.TauScaling`, computed per test
+from the PID on the *nominal* plant, the model a designer has, over the draws' noise
+seeds): ``w_i = x/e95``, ``v_i = s·k_i/cosh(x)`` (:attr:`Params.tau_arg` ``x``,
+:attr:`Params.tau_share` ``s``), so the τ term adds the share ``s`` to its linear gain at
+``|e| = e95`` and ``s/cosh(x)`` at ``e = 0``.
+
+**Adaptation rates**: the adaptation study's chosen γ
+(:func:`~magcarrier.control.gain_sweep.chosen_gains`), the projection bound of the adapted
+gains raised to at least :attr:`Params.gain_headroom` times the largest initial gain.
+**Cache.** The full study (4 tests × 30 draws × 10 controllers) is saved as a record,
+:data:`CACHE` (``magcarrier ablate --write data/studies``); :func:`obtain` reads it when it
+was made with the same parameters and gain files, re-runs draw 0 here (the gains' figure,
+and a check that it reproduces the stored numbers) and otherwise runs the study.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
 
+from magcarrier.analysis import records
+from magcarrier.analysis.draws import (
+    CellSummary,
+    Comparison,
+    GainTrace,
+    by_latency,
+    compare,
+    comparison_columns,
+    draw_columns,
+    draw_setup,
+    failed_draws,
+    outcomes,
+    rerun_difference,
+    simulate_configs,
+    stack,
+    summarise,
+    summary_columns,
+)
 from magcarrier.control.disturbances import Disturbances, Meniscus
-from magcarrier.control.metrics import M2_TO_MM2, M_TO_UM
-from magcarrier.control.simulator import System, simulate
-from magcarrier.control.tuning import controller_from_gains, load_gains
-from magcarrier.reporting.report import Row
+from magcarrier.control.gain_sweep import RULES
+from magcarrier.control.gain_sweep import chosen_gains as adaptation_gains
+from magcarrier.control.gains import ANPID_GAIN_MAX, load_gains
+from magcarrier.control.plant_draws import PlantDraw, PlantPrior, draw_plants
+from magcarrier.control.simulator import System
+from magcarrier.control.tau_scaling import TauScaling
+from magcarrier.experiments.params import check_fields
 from magcarrier.resources import data_dir
-from magcarrier.validation import require, require_int, require_positive
+from magcarrier.validation import require, require_int
 
 __all__ = [
+    "CACHE",
     "CELLS",
     "EQUIVALENT_PID",
+    "MAIN_METRIC",
     "METRICS",
+    "PAIRS",
+    "RECORD_VERSION",
     "TESTS",
     "Params",
     "Result",
-    "Stat",
     "adaptation_gains",
-    "ci95",
-    "figures",
+    "cache_path",
+    "failures_by_latency",
+    "from_record",
+    "obtain",
+    "params_record",
+    "record_problem",
     "run",
-    "section",
-    "separated",
+    "run_draw",
+    "share_cell",
     "tables",
+    "to_record",
+    "write_cache",
 ]
 
-RULES = ("mit", "normalized")
-RULE_SHORT = {"mit": "MIT", "normalized": "normalised"}
-CELLS = (
-    "PID",
-    "NPID",
-    "A-PID (MIT)",
-    "A-NPID (MIT)",
-    "A-PID (normalised)",
-    "A-NPID (normalised)",
-)
+CELLS = ("PID", "NPID", "A-PID (MIT)", "A-NPID (MIT)", "A-PID (normalised)",
+         "A-NPID (normalised)")  # fmt: skip
 """The ablation cells, in report order."""
 
 EQUIVALENT_PID = "PID, gains x (1 + τ share at the median |e|)"
 """A fixed-gain PID as strong as the NPID at its typical error: does the non-linearity
 matter, or only the extra gain?"""
+
+PAIRS = (
+    ("NPID", "PID"), ("NPID", EQUIVALENT_PID),
+    ("A-PID (MIT)", "PID"), ("A-NPID (MIT)", "PID"),
+    ("A-NPID (MIT)", "A-PID (MIT)"), ("A-NPID (MIT)", "NPID"),
+    ("A-PID (normalised)", "PID"), ("A-NPID (normalised)", "PID"),
+    ("A-NPID (normalised)", "A-PID (normalised)"), ("A-NPID (normalised)", "NPID"),
+)  # fmt: skip
+"""The compared pairs ``(a, b)``: each part of the controller against the controller
+without it (plus the NPID share sweep against the PID, see :func:`share_cell`)."""
 
 TESTS = ("A", "B", "C", "wall")
 """Fig 8 tests A, B, C and Fig 15's wall test."""
@@ -93,7 +143,28 @@ _TEST_SETUP = {  # scene, speed (None: Params.wall_speed), initial gains, menisc
     "C": ("paper", 1e-3, "tuned", False),
     "wall": ("wall_goal", None, "hand", True),
 }
-_MAIN_METRIC = {"A": "ise_mm2s", "B": "ise_mm2s", "C": "ise_mm2s", "wall": "sse_um"}
+MAIN_METRIC = {"A": "ise_mm2s", "B": "ise_mm2s", "C": "ise_mm2s", "wall": "sse_um"}
+"""Test → the metric its cells are compared on (ISE on the Fig 8 path, SSE at the wall)."""
+
+_RUN_KEYS = ("ise_mm2s", "sse_um", "max_dev_um", "reached", "collided", "status")
+"""What a run leaves per draw (the record's lists; :data:`~magcarrier.analysis.draws.OUTCOMES`)."""
+
+_DTYPES = {"reached": bool, "collided": bool, "status": str}
+"""The record's lists that are not metrics (a non-finite metric was written as null)."""
+
+RECORD_VERSION = 1
+"""Version of :func:`to_record`'s layout."""
+
+CACHE = "data/studies/ablation.json"
+"""The full study's record, relative to the source checkout."""
+
+REGENERATE = "magcarrier ablate --write data/studies"
+"""The command that writes :data:`CACHE`."""
+
+
+def share_cell(share: float) -> str:
+    """Name of the NPID cell at τ share ``share`` (e.g. ``"NPID@0.5"``)."""
+    return f"NPID@{share:g}"
 
 
 @dataclass(frozen=True)
@@ -103,11 +174,17 @@ class Params:
     Parameters
     ----------
     quick : bool
-        Small sizes for tests (tests A and wall, 4 seeds, 1 s settling, 200 µm/s).
-    n_seeds : int
-        Seeds per cell (>= 2; the issue asks for >= 20).
+        Small sizes for tests (tests A and wall, 4 draws, 1 s settling, 200 µm/s).
+    n_draws : int
+        Plant draws every cell runs on (>= 2; the report's intervals want >= 20).
+    prior : PlantPrior
+        Priors the plants are drawn from.
+    draw_seed : int
+        Seed of :func:`~magcarrier.control.plant_draws.draw_plants` (>= 0).
     tests : tuple of str
         Subset of :data:`TESTS`.
+    goal_tests : tuple of str
+        Tests on which not reaching the goal or a collision counts as a failure.
     wall_speed : float
         Speed of the wall test, m/s (> 0).
     settle_time : float
@@ -122,11 +199,16 @@ class Params:
         Shares of the NPID side sweep (each > 0).
     gain_headroom : float
         Adapted-gain bound at least this times the largest initial gain (>= 1).
+    n_resamples : int
+        Bootstrap resamples of every interval (>= 100).
     """
 
     quick: bool = False
-    n_seeds: int = 20
+    n_draws: int = 30
+    prior: PlantPrior = field(default_factory=PlantPrior)
+    draw_seed: int = 0
     tests: tuple[str, ...] = TESTS
+    goal_tests: tuple[str, ...] = ("wall",)
     wall_speed: float = 44e-6
     settle_time: float = 3.0
     noise_std: float = 1e-6
@@ -134,90 +216,42 @@ class Params:
     tau_share: float = 0.5
     tau_shares: tuple[float, ...] = field(default_factory=lambda: (0.1, 0.5, 1.0, 2.0))
     gain_headroom: float = 1.5
+    n_resamples: int = 9999
 
     def __post_init__(self) -> None:
-        require_int("n_seeds", self.n_seeds, minimum=2, maximum=10_000)
-        require(
-            len(self.tests) >= 1 and all(t in TESTS for t in self.tests),
-            "tests",
-            self.tests,
-            f"a non-empty subset of {TESTS}",
-        )
-        for name in ("wall_speed", "settle_time", "tau_arg", "tau_share"):
-            require_positive(name, getattr(self, name))
-        require_positive("noise_std", self.noise_std, allow_zero=True)
-        require(
-            len(self.tau_shares) >= 1 and all(s > 0 for s in self.tau_shares),
-            "tau_shares",
-            self.tau_shares,
-            "a non-empty tuple of shares > 0",
-        )
+        check_fields(self, counts={"n_draws": (2, 10_000), "draw_seed": 0})
+        require(isinstance(self.prior, PlantPrior), "prior", self.prior, "a PlantPrior")
+        require(len(self.tests) >= 1 and all(t in TESTS for t in self.tests), "tests",
+                self.tests, f"a non-empty subset of {TESTS}")  # fmt: skip
+        require(all(t in TESTS for t in self.goal_tests), "goal_tests", self.goal_tests,
+                f"a subset of {TESTS}")  # fmt: skip
+        check_fields(self, positive=("wall_speed", "settle_time", "tau_arg", "tau_share"),
+                     nonnegative=("noise_std",))  # fmt: skip
+        require(len(self.tau_shares) >= 1 and all(s > 0 for s in self.tau_shares),
+                "tau_shares", self.tau_shares, "a non-empty tuple of shares > 0")  # fmt: skip
         require(self.gain_headroom >= 1, "gain_headroom", self.gain_headroom, ">= 1")
+        check_fields(self, counts={"n_resamples": (100, 1_000_000)})
 
     @classmethod
     def quick_params(cls) -> Params:
-        """Seconds: tests A and wall, 4 seeds, 1 s settling, 200 µm/s, two NPID shares."""
-        return cls(
-            quick=True,
-            n_seeds=4,
-            tests=("A", "wall"),
-            wall_speed=200e-6,
-            settle_time=1.0,
-            tau_shares=(0.5, 1.0),
-        )
+        """Seconds: tests A and wall, 4 draws, 1 s settling, 200 µm/s, two NPID shares."""
+        return cls(quick=True, n_draws=4, tests=("A", "wall"), wall_speed=200e-6,
+                   settle_time=1.0, tau_shares=(0.5, 1.0))  # fmt: skip
 
     @classmethod
-    def of(cls, quick: bool, n_seeds: int = 20) -> Params:
-        """:meth:`quick_params` when ``quick``, else ``Params(n_seeds=n_seeds)``."""
-        return cls.quick_params() if quick else cls(n_seeds=n_seeds)
+    def of(cls, quick: bool) -> Params:
+        """:meth:`quick_params` when ``quick``, else ``Params()``."""
+        return cls.quick_params() if quick else cls()
 
+    @property
+    def shares(self) -> tuple[float, ...]:
+        """The NPID shares run: :attr:`tau_shares` and :attr:`tau_share`, ascending."""
+        return tuple(sorted({*self.tau_shares, self.tau_share}))
 
-@dataclass(frozen=True)
-class Stat:
-    """Mean and 95 % confidence interval (Student t) of one metric over the seeds."""
-
-    mean: float
-    lo: float
-    hi: float
-    n: int
-
-    def text(self, digits: int = 3) -> str:
-        """``"mean [lo, hi]"`` with ``digits`` significant digits."""
-        return f"{self.mean:.{digits}g} [{self.lo:.{digits}g}, {self.hi:.{digits}g}]"
-
-
-def ci95(values: Any) -> Stat:
-    """Mean and 95 % t interval of ``values`` (1-D, >= 2 finite values; non-finite → NaN stat).
-
-    Parameters
-    ----------
-    values : array_like, shape (n,)
-
-    Returns
-    -------
-    Stat
-    """
-    v = np.asarray(values, dtype=float).ravel()
-    require(v.size >= 2, "values", v.size, ">= 2 samples")
-    if not np.all(np.isfinite(v)):
-        return Stat(float("nan"), float("nan"), float("nan"), int(v.size))
-    m = float(v.mean())
-    sem = float(stats.sem(v))
-    if sem == 0.0:
-        return Stat(m, m, m, int(v.size))
-    lo, hi = stats.t.interval(0.95, v.size - 1, loc=m, scale=sem)
-    return Stat(m, float(lo), float(hi), int(v.size))
-
-
-def separated(a: Stat, b: Stat) -> int:
-    """-1 if ``a``'s interval lies wholly below ``b``'s, +1 above, 0 if they overlap (or NaN)."""
-    if not all(np.isfinite(x) for x in (a.lo, a.hi, b.lo, b.hi)):
-        return 0
-    if a.hi < b.lo:
-        return -1
-    if a.lo > b.hi:
-        return 1
-    return 0
+    @property
+    def cells(self) -> tuple[str, ...]:
+        """Every cell run on each test: :data:`CELLS`, :data:`EQUIVALENT_PID`, the shares."""
+        return (*CELLS, EQUIVALENT_PID, *(share_cell(s) for s in self.shares))
 
 
 @dataclass(frozen=True, eq=False)
@@ -227,56 +261,43 @@ class Result:
     Attributes
     ----------
     params : Params
-    values : dict of (test, cell, metric) to ndarray, shape (n_seeds,)
-        Per-seed metrics (mm²·s, µm).
-    stats : dict of (test, cell, metric) to Stat
-    diverged : dict of (test, cell) to int
-        Runs (of n_seeds) whose output became non-finite.
+    draws : tuple of PlantDraw
+        The plants every cell ran on (draw ``j``: noise seed ``j``).
+    runs : dict of (test, cell) to dict of str to ndarray, shape (n_draws,)
+        Per draw: the metrics of :data:`METRICS` (mm²·s, µm), ``reached``, ``collided``
+        and ``status`` (``"ok"``, a stop outcome of the run monitor, or ``"non-finite"``).
+    failed : dict of (test, cell) to ndarray of bool, shape (n_draws,)
+        The failure rule (module docstring) per draw.
+    summaries : dict of (test, cell, metric) to CellSummary
+    comparisons : dict of (test, a, b) to Comparison
+        :data:`PAIRS` and each NPID share against the PID, on the test's main metric.
     tau : dict of str to dict
-        Per test: ``e95_um``, ``median_um``, ``w`` (1/m, per gain), ``v_loop`` (loop units)
+        Per test: ``e95_um``, ``median_um``, ``w_per_m`` (1/m), ``v_loop`` (loop units)
         and the τ share of each gain at e = 0, the median ``|e|`` and ``e95``.
-    share_sweep : dict of (test, share) to Stat
-        NPID's main metric at each of :attr:`Params.tau_shares`.
-    gamma : dict of str to dict of str to float
+    gamma : dict of str to dict
         The γ (loop units) and source file of each rule.
-    gains_runs : dict of (test, cell) to object
-        One run (seed 0) of each adaptive cell, for the gains' trajectories.
+    traces : dict of (test, cell) to GainTrace
+        The adaptive cells' gains on draw 0 (:class:`~magcarrier.analysis.draws.GainTrace`).
     scale : float
         Output scale of the paper system (A per loop unit).
     b_label : str
         The paper model's ``b``.
+    source : str
+        Where the per-draw numbers come from (run here, or the cache and its check).
     """
 
     params: Params
-    values: dict[tuple[str, str, str], NDArray]
-    stats: dict[tuple[str, str, str], Stat]
-    diverged: dict[tuple[str, str], int]
+    draws: tuple[PlantDraw, ...]
+    runs: dict[tuple[str, str], dict[str, NDArray]]
+    failed: dict[tuple[str, str], NDArray]
+    summaries: dict[tuple[str, str, str], CellSummary]
+    comparisons: dict[tuple[str, str, str], Comparison]
     tau: dict[str, dict[str, Any]]
-    share_sweep: dict[tuple[str, float], Stat]
     gamma: dict[str, dict[str, Any]]
-    gains_runs: dict[tuple[str, str], Any]
+    traces: dict[tuple[str, str], GainTrace]
     scale: float
     b_label: str
-
-
-def adaptation_gains(rule: str) -> tuple[dict[str, Any], str]:
-    """The adaptive part (γ_i, rule, α, bound) of ``rule`` and the file it came from.
-
-    ``data/gains/anpid_adapted_<rule>.json`` when present (the adaptation study's chosen
-    γ), else ``anpid_hand.json`` / ``anpid_hand_normalized.json``.
-    """
-    require(rule in RULES, "rule", rule, f"one of {RULES}")
-    d = data_dir("gains")
-    name = f"anpid_adapted_{rule}.json"
-    if not (d / name).is_file():
-        name = "anpid_hand.json" if rule == "mit" else "anpid_hand_normalized.json"
-    _, g = load_gains(d / name)
-    keep = ("gamma1", "gamma2", "gamma3", "alpha", "gain_max", "tm")
-    out = {k: g[k] for k in keep if k in g}
-    out["adaptation"] = rule
-    for i in (1, 2, 3):
-        out.setdefault(f"gamma{i}", 0.0)
-    return out, name
+    source: str = "run here"
 
 
 def _initial(gain_set: str) -> dict[str, Any]:
@@ -290,312 +311,320 @@ def _trajectory(test: str, p: Params) -> tuple[Any, Any, bool, str]:
 
     scene_name, speed, gain_set, men = _TEST_SETUP[test]
     scene, path = planned(scene_name)
-    v = p.wall_speed if speed is None else speed
-    return scene, Trajectory.from_path(path, speed=v), men, gain_set
+    traj = Trajectory.from_path(path, speed=p.wall_speed if speed is None else speed)
+    return scene, traj, men, gain_set
 
 
-def _metrics(res: Any, scene: Any) -> dict[str, NDArray]:
-    m = res.metrics(scene)
-    return {
-        "ise_mm2s": m.ise.sum(axis=1) * M2_TO_MM2,
-        "sse_um": m.sse * M_TO_UM,
-        "max_dev_um": m.max_dev * M_TO_UM,
-    }
+def _simulate(configs: list[dict[str, Any]], traj: Any, system: System, p: Params,
+              seeds: list[int], **setup: Any) -> Any:  # fmt: skip
+    # built on the nominal model's output scale: the controller does not know the draw
+    return simulate_configs(configs, traj, system, seeds, model=System.build("paper"),
+                            settle_time=p.settle_time, **setup)  # fmt: skip
 
 
-def _batch(
-    configs: list[dict[str, Any]], traj: Any, system: System, dist: Disturbances, p: Params
-) -> Any:
-    """Simulate A-NPID configurations (same non-batchable fields) x seeds in one batch."""
-    n = p.n_seeds
-    keys = sorted(set().union(*configs))
-    gains: dict[str, Any] = {}
-    for k in keys:
-        vals = [c.get(k, 0.0) for c in configs]
-        if isinstance(vals[0], str) or k in ("tf", "tm", "alpha", "gain_max"):
-            gains[k] = vals[0]
-        else:
-            gains[k] = np.repeat(np.asarray(vals, dtype=float), n)
-    ctrl = controller_from_gains("anpid", gains, system)
-    with np.errstate(all="ignore"):
-        return simulate(
-            traj,
-            ctrl,
-            system,
-            disturbances=dist,
-            seed=list(range(n)) * len(configs),
-            settle_time=p.settle_time,
-        )
+@dataclass(frozen=True, eq=False)
+class _Test:
+    """One test's set-up: its path, the controllers of each batch (of (cell, config)
+    pairs), the τ scaling."""
+
+    name: str
+    scene: Any
+    traj: Any
+    meniscus: bool
+    groups: tuple[tuple[tuple[str, dict[str, Any]], ...], ...]
+    tau: dict[str, Any]
 
 
-def run(params: Params | None = None) -> Result:
-    """Run every cell on every test with ``n_seeds`` seeds.
+def _adaptive(part: Mapping[str, Any], base: Mapping[str, Any], bound: float) -> dict[str, Any]:
+    """A rule's adaptive part on a test: its projection bound raised to at least
+    ``bound``, and the test's reference-model time constant ``tm``."""
+    gain_max = max(float(part.get("gain_max", ANPID_GAIN_MAX)), bound)
+    return {**part, "gain_max": gain_max, "tm": base.get("tm", part.get("tm", 0.5))}
 
-    Parameters
-    ----------
-    params : Params, optional
-        Default ``Params()``.
 
-    Returns
-    -------
-    Result
-    """
+def _setup(test: str, p: Params, adapt: Mapping[str, tuple[dict[str, Any], str]]) -> _Test:
+    """The test's controllers, with the Eq 24 scaling from the PID on the nominal plant."""
+    scene, traj, men, gain_set = _trajectory(test, p)
+    base = _initial(gain_set)
+    bound = p.gain_headroom * max(base["kp"], base["ki"], base["kd"])
+    mit, norm = (_adaptive(adapt[r][0], base, bound) for r in RULES)
+    # the PID, NPID and the equivalent PID are the MIT batch's A-NPID with γ = 0 (and
+    # v = 0): one batch; the bound only clips adapted gains, so it does not touch them
+    fixed = {**base, **mit, **{f"gamma{i}": 0.0 for i in (1, 2, 3)}}
+    pid = {**fixed, "v1": 0.0, "v2": 0.0, "v3": 0.0}
+    dist = Disturbances(meniscus=Meniscus() if men else None, noise_std=p.noise_std, brownian=True)
+    nominal = _simulate([pid], traj, System.build("paper"), p, list(range(p.n_draws)),
+                        disturbances=dist)  # fmt: skip
+    e = (nominal.ref - nominal.pos)[nominal.t <= nominal.t_end.min()]  # every run's window
+    scaling = TauScaling.of_errors(e, base, p.tau_arg)
+    taus, t_main = scaling.terms, scaling.terms(p.tau_share)
+    tau = scaling.summary(p.tau_share)
+    k_eq = 1.0 + tau["share_at_median"]
+    mit_batch = [
+        ("PID", pid),
+        ("A-PID (MIT)", {**base, **mit, "v1": 0.0, "v2": 0.0, "v3": 0.0}),
+        ("A-NPID (MIT)", {**base, **mit, **t_main}),
+        (EQUIVALENT_PID, {**pid, **{g: base[g] * k_eq for g in ("kp", "ki", "kd")}}),
+        *((share_cell(s), {**fixed, **taus(s)}) for s in p.shares),
+    ]
+    norm_batch = [
+        ("A-PID (normalised)", {**base, **norm, "v1": 0.0, "v2": 0.0, "v3": 0.0}),
+        ("A-NPID (normalised)", {**base, **norm, **t_main}),
+    ]
+    return _Test(test, scene, traj, men, (tuple(mit_batch), tuple(norm_batch)), tau)
+
+
+def _run_draw(
+    t: _Test, draw: PlantDraw, p: Params, *, keep: bool = False
+) -> tuple[dict[str, dict[str, Any]], dict[str, GainTrace]]:
+    """Every cell of test ``t`` on plant ``draw`` (noise seed ``draw.index``): per cell
+    :data:`_RUN_KEYS` → the run's value, and with ``keep`` the adaptive cells' gains."""
+    system = draw.system()
+    setup = draw_setup(draw, meniscus=t.meniscus, noise_std=p.noise_std, brownian=True)
+    out: dict[str, dict[str, Any]] = {}
+    traces: dict[str, GainTrace] = {}
+    for group in t.groups:
+        res = _simulate([cfg for _, cfg in group], t.traj, system, p, [draw.index], **setup)
+        vals = outcomes(res, t.scene, edge=True)
+        for q, (cell, _) in enumerate(group):
+            out[cell] = {k: v[q] for k, v in vals.items()}
+            if keep and cell.startswith("A-"):
+                traces[cell] = GainTrace.of(res, q)
+    out["NPID"] = out[share_cell(p.tau_share)]  # the NPID cell is the sweep's main share
+    return out, traces
+
+
+def run_draw(params: Params, test: str, index: int) -> dict[str, dict[str, Any]]:
+    """Every cell of ``test`` (one of ``params.tests``) on draw ``index`` of ``params``'
+    plants, as :func:`run` does: cell → ``ise_mm2s, sse_um, max_dev_um`` (mm²·s, µm),
+    ``reached``, ``collided``, ``status``."""
+    require(test in params.tests, "test", test, f"one of {params.tests}")
+    require_int("index", index, minimum=0, maximum=params.n_draws - 1)
+    adapt = {r: adaptation_gains(r) for r in RULES}
+    draw = draw_plants(params.prior, params.n_draws, params.draw_seed)[index]
+    return _run_draw(_setup(test, params, adapt), draw, params)[0]
+
+
+def _assemble(
+    p: Params,
+    draws: tuple[PlantDraw, ...],
+    runs: dict[tuple[str, str], dict[str, NDArray]],
+    tau: dict[str, dict[str, Any]],
+    traces: dict[tuple[str, str], GainTrace],
+    gamma: dict[str, dict[str, Any]],
+    source: str,
+) -> Result:
+    """Failures, summaries and paired comparisons from the per-draw runs."""
     from magcarrier.paper import b_label
 
-    p = params or Params()
-    n = p.n_seeds
-    system = System.build("paper")
-    scale = system.output_scale
-    adapt = {r: adaptation_gains(r) for r in RULES}
-    values: dict[tuple[str, str, str], NDArray] = {}
-    diverged: dict[tuple[str, str], int] = {}
-    tau: dict[str, dict[str, Any]] = {}
-    share_sweep: dict[tuple[str, float], Stat] = {}
-    gains_runs: dict[tuple[str, str], Any] = {}
+    failed: dict[tuple[str, str], NDArray] = {}
+    summaries: dict[tuple[str, str, str], CellSummary] = {}
+    comparisons: dict[tuple[str, str, str], Comparison] = {}
     for test in p.tests:
-        scene, traj, men, gain_set = _trajectory(test, p)
-        dist = Disturbances(
-            meniscus=Meniscus() if men else None, noise_std=p.noise_std, brownian=True
-        )
-        base = _initial(gain_set)
-        bound = p.gain_headroom * max(base["kp"], base["ki"], base["kd"])
+        on = {c: runs[test, c] for c in p.cells}
+        goal = test in p.goal_tests
+        fails = {c: failed_draws(r, on["PID"], keys=("ise_mm2s", "sse_um"), goal=goal)
+                 for c, r in on.items()}  # fmt: skip
+        for cell, r in on.items():
+            failed[test, cell] = fails[cell]
+            for m in METRICS:
+                summaries[test, cell, m] = summarise(r[m], fails[cell], r, p.n_resamples)
+        for a, b in (*PAIRS, *((share_cell(s), "PID") for s in p.tau_shares)):
+            comparisons[test, a, b] = compare(a, b, on, fails, MAIN_METRIC[test], relative=True,
+                                              n_resamples=p.n_resamples)  # fmt: skip
+    scale = System.build("paper").output_scale
+    return Result(p, draws, runs, failed, summaries, comparisons, tau, gamma, traces, scale,
+                  b_label(), source)  # fmt: skip
 
-        def record(res: Any, cells: list[str], test: str = test, scene: Any = scene) -> None:
-            met = _metrics(res, scene)
-            for q, cell in enumerate(cells):
-                sl = slice(q * n, (q + 1) * n)
-                for k, v in met.items():
-                    values[test, cell, k] = v[sl]
-                diverged[test, cell] = int(res.info["diverged"][sl].sum())
 
-        pid = {**base, "gain_max": bound * 10, "v1": 0.0, "v2": 0.0, "v3": 0.0}
-        res = _batch([pid], traj, system, dist, p)
-        record(res, ["PID"])
-        e = np.abs(res.ref - res.pos)  # (n_t, B, 2), every run inside its window
-        e = e[res.t <= res.t_end.min()].ravel()
-        e95, med = float(np.percentile(e, 95)), float(np.median(e))
-        w = p.tau_arg / e95
-        lin = {"1": base["kp"], "2": base["ki"], "3": base["kd"]}
-
-        def taus(share: float, lin: dict = lin, w: float = w) -> dict[str, float]:
-            return {
-                **{f"w{i}": w for i in lin},
-                **{f"v{i}": share * lin[i] / np.cosh(p.tau_arg) for i in lin},
-            }
-
-        t_main = taus(p.tau_share)
-        tau[test] = {
-            "e95_um": e95 * 1e6,
-            "median_um": med * 1e6,
-            "w_per_m": w,
-            "v_loop": {f"v{i}": t_main[f"v{i}"] for i in lin},
-            "share_at_0": p.tau_share / np.cosh(p.tau_arg),
-            "share_at_median": p.tau_share * np.cosh(w * med) / np.cosh(p.tau_arg),
-            "share_at_e95": p.tau_share,
-        }
-        npids = [{**pid, **taus(s)} for s in p.tau_shares]
-        for rule in RULES:
-            ad, _ = adapt[rule]
-            ad = {**ad, "gain_max": max(float(ad.get("gain_max", 60.0)), bound)}
-            ad = {k: v for k, v in ad.items() if k != "tm"} | {
-                "tm": base.get("tm", ad.get("tm", 0.5))
-            }
-            cfgs = [
-                {**base, **ad, "v1": 0.0, "v2": 0.0, "v3": 0.0},
-                {**base, **ad, **t_main},
-            ]
-            cells = [f"A-PID ({RULE_SHORT[rule]})", f"A-NPID ({RULE_SHORT[rule]})"]
-            if rule == "mit":  # the NPID share sweep and the equivalent PID ride along (γ = 0)
-                fixed = {"adaptation": "mit", **{f"gamma{i}": 0.0 for i in (1, 2, 3)},
-                         "gain_max": cfgs[0]["gain_max"], "tm": cfgs[0]["tm"]}  # fmt: skip
-                cfgs += [{**c, **fixed} for c in npids]
-                cells += [f"NPID@{s:g}" for s in p.tau_shares]
-                k_eq = 1.0 + tau[test]["share_at_median"]
-                cfgs.append({**pid, **fixed, **{g: base[g] * k_eq for g in ("kp", "ki", "kd")}})
-                cells.append(EQUIVALENT_PID)
-            res = _batch(cfgs, traj, system, dist, p)
-            record(res, cells)
-            for q, cell in enumerate(cells[:2]):
-                gains_runs[test, cell] = res.run(q * n)
-        for s in p.tau_shares:
-            share_sweep[test, s] = ci95(values[test, f"NPID@{s:g}", _MAIN_METRIC[test]])
-        main = f"NPID@{p.tau_share:g}"
-        if main in {c for (t, c, _) in values if t == test}:
-            for k in METRICS:
-                values[test, "NPID", k] = values[test, main, k]
-            diverged[test, "NPID"] = diverged[test, main]
-        else:  # the main share is not in the sweep: run it
-            res = _batch([{**npids[0], **t_main}], traj, system, dist, p)
-            record(res, ["NPID"])
-    st = {k: ci95(v) for k, v in values.items()}
-    gamma = {
+def _gamma(adapt: Mapping[str, tuple[dict[str, Any], str]]) -> dict[str, dict[str, Any]]:
+    return {
         r: {**{k: v for k, v in adapt[r][0].items() if k.startswith("gamma")}, "file": adapt[r][1]}
         for r in RULES
     }
-    return Result(p, values, st, diverged, tau, share_sweep, gamma, gains_runs, scale, b_label())
+
+
+def _run_tests(
+    p: Params, adapt: Mapping[str, tuple[dict[str, Any], str]], draws: tuple[PlantDraw, ...]
+) -> tuple[dict[str, list[dict[str, dict[str, Any]]]], dict, dict]:
+    """Every test on ``draws``: per test the per-draw cells (:func:`_run_draw`), the τ
+    scaling per test and the adaptive cells' gains on draw 0."""
+    per_test, tau, traces = {}, {}, {}
+    for test in p.tests:
+        t = _setup(test, p, adapt)
+        tau[test], per_test[test] = t.tau, []
+        for d in draws:
+            out, tr = _run_draw(t, d, p, keep=d.index == 0)
+            per_test[test].append(out)
+            traces.update({(test, c): g for c, g in tr.items()})
+    return per_test, tau, traces
+
+
+def run(params: Params | None = None) -> Result:
+    """Run every cell of every test on the same ``n_draws`` plant draws (default
+    ``Params()``)."""
+    p = params or Params()
+    adapt = {r: adaptation_gains(r) for r in RULES}
+    draws = draw_plants(p.prior, p.n_draws, p.draw_seed)
+    per_test, tau, traces = _run_tests(p, adapt, draws)
+    runs = {(test, c): v for test, per_draw in per_test.items()
+            for c, v in stack(per_draw, p.cells, _RUN_KEYS).items()}  # fmt: skip
+    return _assemble(p, draws, runs, tau, traces, _gamma(adapt), "run here")
+
+
+def failures_by_latency(res: Result, test: str, cell: str) -> dict[int, tuple[int, int]]:
+    """Failed draws of ``cell`` on ``test`` per latency (:func:`~magcarrier.analysis.draws.by_latency`)."""
+    return by_latency(res.draws, res.failed[test, cell])
+
+
+# --- the saved record ----------------------------------------------------------------------
+
+
+def params_record(params: Params) -> dict[str, Any]:
+    """``params`` as JSON-able values (the prior as a dict, tuples as lists) with ``gains``:
+    the initial gains of each gain set and each rule's adaptive part and file. A record is
+    of a study only when both agree: a changed gain file (e.g. new γ from the adaptation
+    study) makes the cache stale."""
+    adapt = {r: adaptation_gains(r) for r in RULES}
+    gains = {
+        "initial": {g: _initial(g) for g in sorted({s[2] for s in _TEST_SETUP.values()})},
+        "adaptation": {r: {**adapt[r][0], "file": adapt[r][1]} for r in RULES},
+    }
+    return records.plain({**asdict(params), "gains": gains})
+
+
+def _layout(params: Params) -> dict[str, Any]:
+    return {
+        "what": "ablation record",
+        "version": RECORD_VERSION,
+        "params": params_record(params),
+        "series": tuple(
+            records.Series(f"test_{t}", _RUN_KEYS, params.n_draws, "n_draws", params.cells)
+            for t in params.tests
+        ),
+    }
+
+
+def record_problem(params: Params, record: Any) -> str | None:
+    """Why ``record`` is not a record of this study with ``params`` (one clause: version,
+    parameters or gain files, a missing cell or list), or None."""
+    return records.problem(record, **_layout(params))
+
+
+def to_record(result: Result, **extra: Any) -> dict[str, Any]:
+    """The per-draw runs as a JSON-able record (:func:`write_cache`): ``version``,
+    ``params`` (:func:`params_record`), ``saved_by``, ``draws`` (the plants, for a reader),
+    per test ``test_<name>``: for each of ``ise_mm2s``, ``sse_um``, ``max_dev_um``,
+    ``reached``, ``collided``, ``status`` a list of ``n_draws`` values per cell; then
+    ``extra``."""
+    p = result.params
+    out: dict[str, Any] = {
+        "version": RECORD_VERSION,
+        "params": params_record(p),
+        "saved_by": REGENERATE,
+        "draws": [asdict(d) for d in result.draws],
+    }
+    for t in p.tests:
+        out[f"test_{t}"] = {
+            k: {c: np.asarray(result.runs[t, c][k]).tolist() for c in p.cells} for k in _RUN_KEYS
+        }
+    return {**out, **extra}
+
+
+def write_cache(result: Result, out_dir: str | Path) -> Path:
+    """Write ``result``'s record as ``out_dir/ablation.json`` (atomically); the path."""
+    return records.write(Path(out_dir) / Path(CACHE).name, to_record(result))
+
+
+def from_record(params: Params, record: dict[str, Any], path: str | None = None) -> Result:
+    """The study's result from a saved record of ``params`` (read from ``path``, as the
+    report names it), with draw 0 of every test re-run here: the adaptive cells' gains for
+    the figure, and the result's ``source`` states the largest relative difference of its
+    metrics from the record's and whether every run ended the same way.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``path`` and what is wrong, if the record is not of ``params``.
+    """
+    records.check(record, path, **_layout(params))
+    p = params
+    adapt = {r: adaptation_gains(r) for r in RULES}
+    draws = draw_plants(p.prior, p.n_draws, p.draw_seed)
+    runs = {
+        (t, c): {k: np.asarray(record[f"test_{t}"][k][c], dtype=_DTYPES.get(k, float))
+                 for k in _RUN_KEYS}
+        for t in p.tests
+        for c in p.cells
+    }  # fmt: skip
+    per_test, tau, traces = _run_tests(p, adapt, draws[:1])
+    checks = [rerun_difference({c: runs[t, c] for c in p.cells}, per_test[t][0], METRICS)
+              for t in p.tests]  # fmt: skip
+    worst, same = max(w for w, _ in checks), all(s for _, s in checks)
+    name = path or "the saved record"
+    source = (
+        f"the saved record `{name}` (written by `{record.get('saved_by', REGENERATE)}`); draw 0 "
+        f"re-run here reproduces its metrics to a relative {worst:.1g}"
+        + ("" if same else ", but not every run ends as stored")
+    )
+    return _assemble(p, draws, runs, tau, traces, _gamma(adapt), source)
+
+
+def cache_path() -> Path | None:
+    """:data:`CACHE` in the source checkout (None when the package is installed)."""
+    return records.checkout_path(CACHE)
+
+
+def obtain(
+    params: Params | None = None, *, recompute: bool = False, path: str | Path | None = None
+) -> Result:
+    """The study's result (default ``Params()``): from the saved record when it is of
+    ``params`` (default :func:`cache_path`, not read for quick parameters: it is of the full
+    study), else run here (also with ``recompute``); ``source`` says where the numbers come
+    from, and why the study was run here."""
+    p = params or Params()
+    skip = "asked to recompute" if recompute else None
+    if p.quick and path is None:  # the saved record is of the full study
+        skip = "quick mode, a small version"
+    return records.obtain(
+        cache_path() if path is None else Path(path),
+        skip=skip,
+        problem=lambda rec: record_problem(p, rec),
+        load=lambda rec: from_record(p, rec, CACHE if path is None else str(path)),
+        run=lambda: run(p),
+    )
 
 
 def tables(res: Result) -> dict[str, dict[str, NDArray]]:
-    """CSV tables: per-cell statistics and the τ scaling.
-
-    Returns
-    -------
-    dict
-        ``ablation_stats`` (test, cell, metric, mean, ci_lo, ci_hi, n, diverged) and
-        ``ablation_tau`` (per test: e95 µm, median |e| µm, w 1/m, v in loop units, shares).
-    """
-    keys = [k for k in res.stats if not k[1].startswith("NPID@")]
-    out = {
-        "ablation_stats": {
-            "test": np.array([k[0] for k in keys]),
-            "cell": np.array([k[1] for k in keys]),
-            "metric": np.array([k[2] for k in keys]),
-            "mean": np.array([res.stats[k].mean for k in keys]),
-            "ci95_lo": np.array([res.stats[k].lo for k in keys]),
-            "ci95_hi": np.array([res.stats[k].hi for k in keys]),
-            "n_seeds": np.array([res.stats[k].n for k in keys]),
-            "diverged_runs": np.array([res.diverged[k[0], k[1]] for k in keys]),
-        }
+    """CSV tables: ``ablation_stats`` (test, cell, metric: mean and interval over the
+    non-failed draws, blank where every draw gives the same value; failures with their
+    Wilson interval; reached, collided), ``ablation_paired`` (test, a, b, metric: mean
+    relative difference ``(a − b)/b`` and interval over the draws neither failed),
+    ``ablation_tau`` (per test: e95 µm, median ``|e|`` µm, w 1/m, v in loop units, shares)
+    and ``ablation_draws`` (the plants)."""
+    keys = [k for k in res.summaries if not k[1].startswith("NPID@")]
+    stats = {
+        "test": np.array([k[0] for k in keys]),
+        "cell": np.array([k[1] for k in keys]),
+        "metric": np.array([k[2] for k in keys]),
+        **summary_columns([res.summaries[k] for k in keys]),
+    }
+    paired = {
+        "test": np.array([k[0] for k in res.comparisons]),
+        **comparison_columns(list(res.comparisons.values()), mean="mean_rel_diff"),
     }
     tests = list(res.tau)
-    out["ablation_tau"] = {
+    tau = {
         "test": np.array(tests),
         "e95_um": np.array([res.tau[t]["e95_um"] for t in tests]),
         "median_abs_error_um": np.array([res.tau[t]["median_um"] for t in tests]),
         "w_per_m": np.array([res.tau[t]["w_per_m"] for t in tests]),
         **{f"{v}_loop_units": np.array([res.tau[t]["v_loop"][v] for t in tests]) for v in ("v1", "v2", "v3")},
-        "share_at_0": np.array([res.tau[t]["share_at_0"] for t in tests]),
-        "share_at_median": np.array([res.tau[t]["share_at_median"] for t in tests]),
-        "share_at_e95": np.array([res.tau[t]["share_at_e95"] for t in tests]),
+        **{s: np.array([res.tau[t][s] for t in tests]) for s in ("share_at_0", "share_at_median", "share_at_e95")},
     }  # fmt: skip
-    sw = list(res.share_sweep)
-    out["ablation_npid_shares"] = {
-        "test": np.array([k[0] for k in sw]),
-        "share_at_e95": np.array([k[1] for k in sw]),
-        "mean": np.array([res.share_sweep[k].mean for k in sw]),
-        "ci95_lo": np.array([res.share_sweep[k].lo for k in sw]),
-        "ci95_hi": np.array([res.share_sweep[k].hi for k in sw]),
-    }
-    return out
-
-
-def figures(res: Result) -> dict[str, Any]:
-    """Cell means with 95 % intervals per test, and the adaptive cells' gains (seed 0)."""
-    from magcarrier.plotting import ablation as pl
-
-    tests = list(res.tau)
-    cells = [c for c in CELLS if (tests[0], c, "sse_um") in res.stats]
     return {
-        "ablation_ci": pl.plot_ablation_ci(
-            {(t, c): res.stats[t, c, _MAIN_METRIC[t]] for t in tests for c in cells},
-            tests,
-            cells,
-            {t: f"{'SSE (µm)' if _MAIN_METRIC[t] == 'sse_um' else 'ISE (mm²·s)'}" for t in tests},
-        ),
-        "ablation_gains": pl.plot_ablation_gains(res.gains_runs),
+        "ablation_stats": stats,
+        "ablation_paired": paired,
+        "ablation_tau": tau,
+        "ablation_draws": draw_columns(res.draws),
     }
-
-
-def _compare(res: Result, test: str, a: str, b: str, metric: str) -> str:
-    sa, sb = res.stats[test, a, metric], res.stats[test, b, metric]
-    s = separated(sa, sb)
-    verdict = {-1: "lower (intervals separate)", 1: "higher (intervals separate)", 0: "no difference resolved (intervals overlap)"}[s]  # fmt: skip
-    return f"{a} {sa.text()} vs {b} {sb.text()} {METRICS[metric]}: {verdict}"
-
-
-_PAIRS = (
-    ("NPID", "PID", "the τ terms alone"),
-    ("NPID", EQUIVALENT_PID, "the τ terms against a PID with the gain they add at the median |e|"),
-    ("A-PID (MIT)", "PID", "the paper's MIT adaptation alone"),
-    ("A-NPID (MIT)", "PID", "the paper's A-NPID against its PID"),
-    ("A-NPID (MIT)", "A-PID (MIT)", "the τ terms on top of the MIT adaptation"),
-    ("A-PID (normalised)", "PID", "the normalised adaptation alone"),
-    ("A-NPID (normalised)", "PID", "the normalised A-NPID against the PID"),
-)
-
-
-def section(res: Result) -> tuple[list[Row], str]:
-    """Report rows (mean [95 % CI] per test and cell, main metric) and generated notes.
-
-    Parameters
-    ----------
-    res : Result
-
-    Returns
-    -------
-    rows : list of Row
-    notes : str
-        Which differences the intervals support, the τ scaling and shares, the NPID share
-        sweep; every number formatted from ``res``.
-    """
-    rows: list[Row] = []
-    paper_claim = {"wall": "A-NPID ≈ 4 vs PID ≈ 150 µm", "A": "—", "B": "—", "C": "—"}
-    for test in res.tau:
-        met = _MAIN_METRIC[test]
-        for cell in CELLS:
-            st = res.stats[test, cell, met]
-            rows.append(
-                Row(
-                    "§3.2" if test == "wall" else f"Fig 8{test}",
-                    f"{cell}, {'wall test' if test == 'wall' else 'test ' + test}: {met.split('_')[0].upper()} mean [95 % CI]",
-                    paper_claim[test] if cell in ("PID", "A-NPID (MIT)") else "—",
-                    st.text(),
-                    METRICS[met],
-                    f"{st.n} seeds; {res.diverged[test, cell]} diverged",
-                )
-            )
-    return rows, _notes(res)
-
-
-def _notes(res: Result) -> str:
-    p = res.params
-    g = res.gamma
-    out = [
-        f"**Set-up.** Paper model ({res.b_label}), 30 fps, one frame latency, {p.noise_std * 1e6:g} µm "
-        f"noise and Brownian motion, {p.n_seeds} seeds per cell (the same seeds for every cell); wall test at "
-        f"{p.wall_speed * 1e6:.0f} µm/s. Mean [95 % t interval]; a difference is claimed only where the intervals "
-        f"do not overlap. Adaptation: paper's MIT rule γ = {g['mit']['gamma1']:.3g} / {g['mit']['gamma2']:.3g} / "
-        f"{g['mit']['gamma3']:.3g}, normalised γ = {g['normalized']['gamma1']:.3g} / {g['normalized']['gamma2']:.3g} / "
-        f"{g['normalized']['gamma3']:.3g} (k_p / k_i / k_d; from `{g['mit']['file']}`, `{g['normalized']['file']}`).",
-        "",
-        f"**Eq 24 scaling.** w_i = {p.tau_arg:g}/e95 and v_i = {p.tau_share:g}·k_i/cosh({p.tau_arg:g}), e95 = the 95th "
-        "percentile of |e| of the PID runs: "
-        + "; ".join(
-            f"test {t}: e95 = {d['e95_um']:.3g} µm (median |e| {d['median_um']:.3g} µm), w = {d['w_per_m']:.3g} /m; "
-            f"τ adds {d['share_at_0']:.0%} of each gain at e = 0, {d['share_at_median']:.0%} at the median |e|, "
-            f"{d['share_at_e95']:.0%} at e95"
-            for t, d in res.tau.items()
-        ) + ".",
-        "",
-    ]  # fmt: skip
-    for test in res.tau:
-        met = _MAIN_METRIC[test]
-        name = "wall test" if test == "wall" else f"Fig 8 test {test}"
-        lines = [f"- {what}: {_compare(res, test, a, b, met)}" for a, b, what in _PAIRS]
-        sweep = ", ".join(f"share {s:g}: {res.share_sweep[test, s].text()}" for s in p.tau_shares)
-        sp = [
-            separated(res.share_sweep[test, s], res.stats[test, "PID", met]) for s in p.tau_shares
-        ]
-        nothing = all(v == 0 for v in sp)
-        lower = [f"{s:g}" for s, v in zip(p.tau_shares, sp, strict=True) if v < 0]
-        higher = [f"{s:g}" for s, v in zip(p.tau_shares, sp, strict=True) if v > 0]
-        verdict = (
-            "the τ terms make no resolved difference at any share tried."
-            if nothing
-            else "; ".join(
-                part
-                for part in (
-                    f"lower than the PID at share(s) {', '.join(lower)}" if lower else "",
-                    f"higher than the PID at share(s) {', '.join(higher)}" if higher else "",
-                )
-                if part
-            )
-            + "."
-        )
-        lines.append(
-            f"- NPID at other τ shares ({METRICS[met]}): {sweep}; PID "
-            f"{res.stats[test, 'PID', met].text()}: {verdict}"
-        )
-        out.append(f"**{name}** ({met.split('_')[0].upper()}):\n" + "\n".join(lines))
-        out.append("")
-    return "\n".join(out).strip()

@@ -1,42 +1,25 @@
 """Fig 3: the field of one coil on its axis (Eq 8).
 
-:func:`run` evaluates Eq 8 and the exact loop model on the axis and the
-current-sheet option over the reservoir; :func:`section`, :func:`tables` and
-:func:`figures` give the report rows, the CSV columns and the figure of the
-``01_coil_field`` notebook (the shape of :mod:`magcarrier.experiments`).
+:func:`run` evaluates Eq 8 and the exact loop model on the axis, at the coil face and at
+the paper's 15 mm, and the current-sheet option over the reservoir; :func:`tables` gives
+the CSV columns of the ``01_coil_field`` notebook (the shape of
+:mod:`magcarrier.experiments`). Its report rows, notes and figure are
+:mod:`magcarrier.reporting.sections.coil_field`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
+from magcarrier.experiments.params import check_fields
 from magcarrier.paper import B_DISTANCE, FIG3_CURRENT
 from magcarrier.physics.coil import Coil
 from magcarrier.physics.coil_array import CoilArray, plane_grid
-from magcarrier.reporting.report import Row
-from magcarrier.validation import require_int, require_positive
 
-if TYPE_CHECKING:  # pragma: no cover
-    from matplotlib.figure import Figure
-
-__all__ = ["Params", "Result", "figures", "run", "section", "tables"]
-
-
-def _notes(coil: Coil) -> str:
-    """Markdown notes of the section, with the winding's numbers taken from ``coil``."""
-    r, d = coil.loop_radii, coil.loop_depths
-    return (
-        "Eq 8 is implemented exactly as printed: r_s = r_i and i, j counted from 1, i.e. loops of radius r_i + j·d_w "
-        f"(j = 1…{coil.n_radial}, {r[0] * 1e3:.1f}–{r[-1] * 1e3:.1f} mm) at depths i·d_w (i = 1…{coil.n_axial}, "
-        f"{d[0] * 1e3:.1f}–{d[-1] * 1e3:.0f} mm) behind the face, each the on-axis field μ0 I R²/(2 (R² + z²)^{{3/2}}) of "
-        f"one loop, times μr = {coil.core_factor:g}: the per-loop factor is right, nothing is missing. The paper states "
-        "no values for Fig 3, so the rows give ours only. Off the axis `Coil.field` sums the exact elliptic-integral "
-        f"fields of the same {coil.turns:,} loops (scipy.special.ellipk/ellipe) times the same core factor."
-    )
+__all__ = ["Params", "Result", "run", "tables"]
 
 
 @dataclass(frozen=True)
@@ -72,11 +55,11 @@ class Params:
     reservoir_half: float = 5e-3
 
     def __post_init__(self) -> None:
-        require_positive("current", self.current)
-        require_positive("z_max", self.z_max)
-        require_int("n_axis", self.n_axis, minimum=2)
-        require_int("n_grid", self.n_grid, minimum=2)
-        require_positive("reservoir_half", self.reservoir_half)
+        check_fields(
+            self,
+            positive=("current", "z_max", "reservoir_half"),
+            counts={"n_axis": 2, "n_grid": 2},
+        )
 
 
 @dataclass(frozen=True)
@@ -98,11 +81,19 @@ class Result:
     b_eq8 : ndarray, shape (n,)
         Eq 8 as printed, T.
     axis_dev : float
-        max |B_exact − B_eq8| / B_eq8 on the axis (dimensionless).
+        ``max |B_exact − B_eq8| / B_eq8`` on the axis (dimensionless).
     sheet_dev : float
-        max |B_sheets − B_loops| / |B_loops| over the reservoir (dimensionless).
+        ``max |B_sheets − B_loops| / |B_loops|`` over the reservoir (dimensionless).
     reservoir_half : float
         Half-width of the reservoir grid that ``sheet_dev`` covers, m.
+    b_face : float
+        Axial field at the coil face (exact loop model), T.
+    b_at_distance : float
+        The same at :data:`magcarrier.paper.B_DISTANCE` from the face, T.
+    dbz_dz_at_distance : float
+        Its derivative along the axis there, away from the coil, T/m.
+    db2_dz_at_distance : float
+        ``∂(B²)/∂x = 2 B ∂B/∂x`` there, T²/m.
     """
 
     coil: Coil
@@ -114,6 +105,10 @@ class Result:
     axis_dev: float
     sheet_dev: float
     reservoir_half: float
+    b_face: float
+    b_at_distance: float
+    dbz_dz_at_distance: float
+    db2_dz_at_distance: float
 
 
 def run(params: Params | None = None) -> Result:
@@ -150,8 +145,23 @@ def run(params: Params | None = None) -> Result:
             / np.linalg.norm(b_loops, axis=-1)
         )
     )
+    # the face and the paper's 15 mm (where Fig 3's values are read) exactly, not from the
+    # sampled axis, which need not contain them
+    at = coil.field_cyl(np.zeros(2), np.array([0.0, B_DISTANCE]), current)
     return Result(
-        coil, float(current), z, f.b_z, f.dbz_dz, b_eq8, axis_dev, sheet_dev, float(reservoir_half)
+        coil,
+        float(current),
+        z,
+        f.b_z,
+        f.dbz_dz,
+        b_eq8,
+        axis_dev,
+        sheet_dev,
+        float(reservoir_half),
+        b_face=float(at.b_z[0]),
+        b_at_distance=float(at.b_z[1]),
+        dbz_dz_at_distance=float(at.dbz_dz[1]),
+        db2_dz_at_distance=float(2 * at.b_z[1] * at.dbz_dz[1]),
     )
 
 
@@ -175,92 +185,4 @@ def tables(res: Result) -> dict[str, dict[str, NDArray[np.float64]]]:
             "dB_dx_T_per_m": res.dbz_dz,
             "dB2_dx_T2_per_m": 2 * res.b_exact * res.dbz_dz,
         }
-    }
-
-
-def section(res: Result) -> tuple[list[Row], str]:
-    """Report rows and notes of Fig 3.
-
-    Parameters
-    ----------
-    res : Result
-
-    Returns
-    -------
-    rows : list of Row
-        Field at the face and at 15 mm (mT), its gradients (T/m, T²/m), the deviations.
-    notes : str
-        Markdown notes.
-    """
-    current = res.current
-    at = res.coil.field_cyl(np.zeros(2), np.array([0.0, B_DISTANCE]), current)
-    rows = [
-        Row(
-            "Fig 3A",
-            f"B at the coil face, {current:g} A",
-            "read from figure only",
-            float(at.b_z[0] * 1e3),
-            "mT",
-            f"Eq 8 with μr = {res.coil.core_factor:g}; compare what a steel-cored coil of this size makes (fig04b core table).",
-        ),
-        Row(
-            "Fig 3A",
-            f"B at {B_DISTANCE * 1e3:g} mm, {current:g} A",
-            "read from figure only",
-            float(at.b_z[1] * 1e3),
-            "mT",
-            f"Eq 8, μr = {res.coil.core_factor:g}.",
-        ),
-        Row(
-            "Fig 3B",
-            f"∂B/∂x at {B_DISTANCE * 1e3:g} mm, {current:g} A",
-            "read from figure only",
-            float(at.dbz_dz[1]),
-            "T/m",
-            "negative: B falls away from the coil.",
-        ),
-        Row(
-            "Fig 3C",
-            f"∂(B²)/∂x at {B_DISTANCE * 1e3:g} mm, {current:g} A",
-            "read from figure only",
-            float(2 * at.b_z[1] * at.dbz_dz[1]),
-            "T²/m",
-            f"= {current**2:.3g} × the 1 A value of fig04 (B² ∝ I²).",
-        ),
-        Row(
-            "Eq 8",
-            "max |Coil.field − Eq 8| / Eq 8 on the axis",
-            0.0,
-            res.axis_dev,
-            "",
-            "the exact off-axis loop model reduces to Eq 8 on the axis; vs magpylib ≤ 1e-6 (tests, bench).",
-        ),
-        Row(
-            "option",
-            f"max |B_sheets − B_loops| / |B_loops| over the {2 * res.reservoir_half * 1e3:g}×{2 * res.reservoir_half * 1e3:g} mm reservoir",
-            "—",
-            res.sheet_dev,
-            "",
-            f"continuous winding pack (one thin-solenoid closed form per layer, `Coil.field_sheets`) vs the {res.coil.turns:,} discrete loops.",
-        ),
-    ]
-    return rows, _notes(res.coil)
-
-
-def figures(res: Result) -> dict[str, Figure]:
-    """Fig 3 A–C.
-
-    Parameters
-    ----------
-    res : Result
-
-    Returns
-    -------
-    dict of str to Figure
-        ``{"fig03_axial_field": Figure}``.
-    """
-    from magcarrier.plotting.coil_field import plot_fig03_axial_field
-
-    return {
-        "fig03_axial_field": plot_fig03_axial_field(res.z, res.b_exact, res.dbz_dz, res.current)
     }

@@ -2,19 +2,19 @@
 
 :func:`run` computes everything the ``03_force_maps`` notebook shows (from
 :mod:`magcarrier.physics.coil_array`, :mod:`magcarrier.physics.actuation` and
-:mod:`magcarrier.physics.iron_core`); :func:`section`, :func:`tables` and
-:func:`figures` give the report rows and notes, the CSV columns and the figures.
+:mod:`magcarrier.physics.iron_core`); :func:`tables` gives its CSV columns. Its report
+rows, notes and figures are :mod:`magcarrier.reporting.sections.force_maps`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from magcarrier import paper
+from magcarrier.experiments.params import check_fields
 from magcarrier.physics.actuation import paper_model_force
 from magcarrier.physics.coil import Coil
 from magcarrier.physics.coil_array import CoilArray, plane_grid
@@ -22,11 +22,7 @@ from magcarrier.physics.eq9_fit import axial_db2_dx
 from magcarrier.physics.iron_core import CoreModel
 from magcarrier.physics.loops import grad_b2_from
 from magcarrier.physics.particle import Particle
-from magcarrier.reporting.report import Row
-from magcarrier.validation import require, require_int, require_positive
-
-if TYPE_CHECKING:  # pragma: no cover
-    from matplotlib.figure import Figure
+from magcarrier.validation import require
 
 __all__ = [
     "CASES",
@@ -35,9 +31,7 @@ __all__ = [
     "Params",
     "PlaneMap",
     "Result",
-    "figures",
     "run",
-    "section",
     "tables",
 ]
 
@@ -85,7 +79,7 @@ class CoreRow:
     current : float
         Coil current, A.
     db2_dx : float
-        |∂B̃²/∂x| at 15 mm per A², T²/(m·A²).
+        ``|∂B̃²/∂x|`` at 15 mm per A², T²/(m·A²).
     force : float
         Force on the particle, N.
     speed : float
@@ -136,17 +130,17 @@ class Params:
     core_z_max: float = 40e-3
 
     def __post_init__(self) -> None:
-        require_positive("reservoir_half", self.reservoir_half)
-        require_positive("roi_half", self.roi_half)
+        check_fields(
+            self,
+            positive=("reservoir_half", "roi_half", "core_z_max"),
+            counts={"n": 2, "n_core": 2},
+        )
         require(
             self.roi_half <= self.reservoir_half,
             "roi_half",
             self.roi_half,
             f"<= reservoir_half ({self.reservoir_half:g})",
         )
-        require_int("n", self.n, minimum=2)
-        require_int("n_core", self.n_core, minimum=2)
-        require_positive("core_z_max", self.core_z_max)
 
 
 @dataclass(frozen=True)
@@ -160,7 +154,7 @@ class Result:
     maps : dict of str to PlaneMap
         ``"reservoir"`` and ``"roi"`` maps of :data:`MAP_CASE`.
     departure : dict of (str, str) to (float, float)
-        (region, case) → (max, median) of |F − F_paper| / max|F_paper|.
+        (region, case) → (max, median) of ``|F − F_paper| / max|F_paper|``.
     exact_force, paper_force : ndarray, shape (n_cases, n, n, 2)
         Exact and Eq 10 forces over the reservoir, per case of :data:`CASES`, N.
     z_core : ndarray, shape (m,)
@@ -171,6 +165,11 @@ class Result:
     core : CoreModel
     core_factor_15 : float
         The estimate's B / B_air at 15 mm.
+    equivalent_core_factor : float
+        The scalar core factor that gives the estimate's ``|∂B̃²/∂x|`` at 15 mm.
+    plant_gain : dict of str to float
+        K = a·b/c of Eq 28 with the paper's ``b`` (``"paper"``) and Eq 8's (``"si"``),
+        m/(s·A²).
     """
 
     params: Params
@@ -184,6 +183,8 @@ class Result:
     core_rows: list[CoreRow]
     core: CoreModel
     core_factor_15: float
+    equivalent_core_factor: float
+    plant_gain: dict[str, float]
 
 
 def _grad_b2(cur: NDArray, ub: NDArray, uj: NDArray) -> tuple[NDArray, NDArray]:
@@ -238,6 +239,8 @@ def run(params: Params | None = None) -> Result:
                 array.face_distance,
                 particle,
             )
+            # relative to the largest Eq 10 force over the region, not point by point, so
+            # the points where the force nearly vanishes do not dominate the departure
             rel = np.linalg.norm(f_ex - f_pp, axis=-1) / np.linalg.norm(f_pp, axis=-1).max()
             departure[(label, name)] = (float(rel.max()), float(np.median(rel)))
             if label == "reservoir":
@@ -270,6 +273,8 @@ def run(params: Params | None = None) -> Result:
         core_rows=core_rows,
         core=core,
         core_factor_15=float(core.factor(x15)[0]),
+        equivalent_core_factor=core.equivalent_core_factor(),
+        plant_gain={k: particle.plant_gain(paper.b_constant(k)) for k in ("paper", "si")},
     )
 
 
@@ -314,102 +319,4 @@ def tables(res: Result) -> dict[str, dict[str, NDArray | list]]:
         "speed_mm_per_s": [r.speed * 1e3 for r in t],
         "reynolds": [r.reynolds for r in t],
     }
-    return out
-
-
-def section(res: Result) -> tuple[list[Row], str]:
-    """Report rows and notes of the force-map section.
-
-    Parameters
-    ----------
-    res : Result
-
-    Returns
-    -------
-    rows : list of Row
-        Eq 10 departures, force (nN) and terminal speed (mm/s, against the paper's
-        1 mm/s bound) per core model, the core factor at 15 mm, K (mm/(s·A²)) and T (ms).
-    notes : str
-        Markdown notes.
-    """
-    particle, core = res.particle, res.core
-    rows = []
-    for (label, name), (mx, med) in res.departure.items():
-        rows.append(Row("Eq 10", f"max |F − F_paper| / max|F_paper|, {name}, {label}", 0.0, mx, "",
-                        f"median {med:.3g}; paper model: each coil's on-axis Eq 8 profile at the distance along its axis, no transverse force, no cross terms."))  # fmt: skip
-    for r in res.core_rows:
-        rows.append(Row("Eq 10", f"force at the centre, one coil at {r.current:g} A, {r.core}", "—", r.force * 1e9, "nN", f"|∂B̃²/∂x| = {r.db2_dx:.4g} T²/(m·A²) at 15 mm."))  # fmt: skip
-        rows.append(Row("Eq 13", f"terminal speed, one coil at {r.current:g} A, {r.core}", paper.SPEED_BOUND * 1e3, r.speed * 1e3, "mm/s",
-                        f'paper: "v will not exceed 1 mm/s"; Re = {r.reynolds:.3g} (paper: < 0.1).'))  # fmt: skip
-    rows += [
-        Row("§2.1", "core factor B/B_air at 15 mm", 100.0, res.core_factor_15, "", f"demagnetising factor N = {core.demagnetising_factor:.4f} (L/D = 4); "
-            f"χ_app = {core.apparent_susceptibility:.3g}; force-equivalent scalar core factor at 15 mm {core.equivalent_core_factor():.3g}."),
-        Row("Eq 28", "K = a·b/c (b from Eq 8, μr = 100)", particle.plant_gain(paper.b_constant("paper")) * 1e3, particle.plant_gain(paper.b_constant("si")) * 1e3, "mm/(s·A²)",
-            "paper column: the printed b read as mT²/mm; K multiplies I², not I."),
-        Row("Eq 28", "T = m/c", "—", particle.time_constant * 1e3, "ms", f"particle density {particle.density:g} kg/m³ (PLA/iron oxide, our choice)."),
-    ]  # fmt: skip
-    return rows, _notes(res)
-
-
-def _notes(res: Result) -> str:
-    """Markdown notes, every number from ``res``."""
-    core, arr = res.core, res.params.array
-    rod = core.coil
-    mu = next(r for r in res.core_rows if r.core.startswith("μr") and r.current == 1.0)
-    est = next(r for r in res.core_rows if not r.core.startswith("μr") and r.current == 1.0)
-    side_roi = 2 * res.params.roi_half * 1e3
-    side_res = 2 * res.params.reservoir_half * 1e3
-    return (
-        f'The "+x coil" sits on +x, {arr.face_distance * 1e3:g} mm from the centre, and pulls toward +x; a positive '
-        'current makes each coil\'s field at its face point into the reservoir ("same direction in all coils"), so '
-        "opposite coils' fields oppose at the centre. The paper's model (Eq 10) takes one coil at a time on its axis; "
-        "off the axis the true force has a transverse component, and with two coils on, the cross term "
-        "2 I_1 I_2 ∇(B_1·B_2) is large: the table rows give how far the paper's model departs over the ROI "
-        f"({side_roi:g}×{side_roi:g} mm) and the reservoir ({side_res:g}×{side_res:g} mm).\n\n"
-        f"**Core.** The paper multiplies the air-core field by μr = {rod.core_factor:g}. A steel rod "
-        f"({rod.core_length * 1e3:g} mm × {2 * rod.inner_radius * 1e3:g} mm, L/D = {rod.core_length / (2 * rod.inner_radius):g}) "
-        f"has a magnetometric demagnetising factor N = {core.demagnetising_factor:.3f} (computed exactly from Maxwell's "
-        f"mutual inductance), so its apparent susceptibility is (μr−1)/(1+N(μr−1)) = {core.apparent_susceptibility:.3g} "
-        f"(≈ 1/N = {1 / core.demagnetising_factor:.3g} whatever μr); modelled as a uniformly magnetised rod (a "
-        "surface-current solenoid, the loops of `magcarrier.physics.loops`, front flush with the face) it raises B by "
-        f"{res.core_factor_15:.2g}× at {paper.B_DISTANCE * 1e3:g} mm, and the force by {mu.db2_dx / est.db2_dx:.0f}× less "
-        f"than μr = {rod.core_factor:g} does. With μr = {rod.core_factor:g} a {2 * res.particle.radius * 1e6:.0f} µm particle "
-        f"would reach {mu.speed:.2g} m/s at 1 A (Re = {mu.reynolds:.3g}, Stokes drag invalid), against the paper's "
-        f'"< {paper.SPEED_BOUND * 1e3:g} mm/s"; the estimate gives {est.speed * 1e3:.2g} mm/s (Re = {est.reynolds:.2g}). '
-        f"The paper's value stays the default for reproduction (`Coil(core_factor={rod.core_factor:g})`); "
-        f"`CoreModel().equivalent_core_factor()` = {core.equivalent_core_factor():.3g} is a scalar to use instead."
-    )
-
-
-def figures(res: Result) -> dict[str, Figure]:
-    """The plane maps (reservoir and ROI), the departure of Eq 10 and the core factor.
-
-    Parameters
-    ----------
-    res : Result
-
-    Returns
-    -------
-    dict of str to Figure
-        ``fig04b_maps_reservoir``, ``fig04b_maps_roi``, ``fig04b_model_departure``,
-        ``fig04b_core_factor``.
-    """
-    from magcarrier.plotting.force_maps import (
-        plot_fig04b_core_factor,
-        plot_fig04b_maps,
-        plot_fig04b_model_departure,
-    )
-
-    mu = res.params.array.coil.core_factor
-    out = {}
-    for label, m in res.maps.items():
-        roi = 2 * res.params.roi_half if label == "reservoir" else None
-        title = f"{MAP_CASE.replace(' at ', ' coils at ')}, {label} (μr = {mu:g})"
-        out[f"fig04b_maps_{label}"] = plot_fig04b_maps(
-            m.grid, m.b, m.grad_b2, m.speed, title, roi=roi
-        )
-    out["fig04b_model_departure"] = plot_fig04b_model_departure(
-        res.maps["reservoir"].grid, res.exact_force, res.paper_force, list(CASES)
-    )
-    out["fig04b_core_factor"] = plot_fig04b_core_factor(res.z_core, res.core_factor, mu)
     return out

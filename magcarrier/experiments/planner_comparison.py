@@ -1,4 +1,4 @@
-"""Planner comparison (issue 16): APF vs fast marching vs grid search, open and closed loop.
+"""Planner comparison: APF vs fast marching vs grid search, open and closed loop.
 
 :func:`run` plans ``n_scenes`` seeded random vessel scenes
 (:func:`magcarrier.planning.scene.random_scene`, all solvable by construction) plus the
@@ -6,14 +6,18 @@ paper scene with every planner and measures, per scene and planner: success (sta
 ``"reached"``, the path checked collision-free), path length against the shortest
 feasible path (grid search with zero clearance weight and zero margin, within ~3 % of
 the true shortest path: ``tests/test_planners_grid_fmm.py``), minimum clearance beyond
-the particle radius, curvature (total turning angle, and the peak ``|Δθ|/Δs`` on the
-path resampled every 20 µm: a polyline's corner counts as its angle over 20 µm), and
-planning time (wall clock and thread CPU time of one plan, this machine). Then the closed loop: the paths of the first ``closed_loop_scenes``
-scenes (the paper scene first) are timed at ``speed`` and tracked by A-NPID (tuned gains)
-and by the MPC on the paper plant with the wall meniscus and 1 µm measurement noise (one
-seed per scene); success = goal reached without touching a clot or wall.
+the particle radius, curvature (:func:`magcarrier.planning.curvature.path_curvature`: total
+turning angle, and the peak ``|Δθ|/Δs`` on the path resampled every 20 µm, a polyline's
+corner counting as its angle over 20 µm), and planning time (wall clock and thread CPU
+time of one plan, this machine). Then the closed
+loop: the paths of the first ``closed_loop_scenes`` scenes (the paper scene first) are
+timed at ``speed`` and tracked by A-NPID (tuned gains) and by the MPC on the paper plant
+with the wall meniscus and 1 µm measurement noise (one seed per scene); success = goal
+reached without touching a clot or wall.
 
-:func:`section` states which planner to use when, computed from these numbers.
+:func:`stats` and :func:`loop_stats` summarise them per planner, :func:`meeting_targets`
+and :func:`recommend` decide from them which planner meets the targets and which to use
+when; :mod:`magcarrier.reporting.sections.planner_comparison` says so in the report.
 """
 
 from __future__ import annotations
@@ -22,20 +26,30 @@ import math
 import time
 import warnings
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from magcarrier.planning.curvature import path_curvature
 from magcarrier.planning.planners import PLANNERS, plan
 from magcarrier.planning.scene import Scene, random_scene, scene_path
-from magcarrier.reporting.report import Row
 from magcarrier.validation import require, require_int, require_positive
 
-if TYPE_CHECKING:  # pragma: no cover
-    from matplotlib.figure import Figure
-
-__all__ = ["Params", "Result", "figures", "run", "section", "tables"]
+__all__ = [
+    "CONTROLLERS",
+    "CPU_TARGET_MS",
+    "SUCCESS_TARGET",
+    "Params",
+    "Recommendation",
+    "Result",
+    "loop_stats",
+    "meeting_targets",
+    "recommend",
+    "run",
+    "stats",
+    "tables",
+]
 
 CONTROLLERS = ("anpid", "mpc")
 """Controllers of the closed-loop part."""
@@ -48,7 +62,7 @@ class Params:
     Parameters
     ----------
     n_scenes : int
-        Random scenes (seeds ``0 .. n_scenes-1``), >= 1; the issue asks for >= 200.
+        Random scenes (seeds ``0 .. n_scenes-1``), >= 1; the report's success rates use 200.
     quick : bool
         Test mode: 1 random scene; the paper scene alone in closed loop, at 1 mm/s with
         1.5 s settling.
@@ -111,23 +125,6 @@ class Result:
     loop: dict[tuple[str, str], dict[str, NDArray]]
 
 
-def _curvature(path: NDArray[np.float64]) -> tuple[float, float]:
-    """Total turning (rad) and the peak |Δθ|/Δs (1/m) at 20 µm spacing."""
-    from magcarrier.planning.trajectory import arc_length, resample_path
-
-    total = float(arc_length(path)[-1])
-    if path.shape[0] < 3 or total <= 0:
-        return 0.0, 0.0
-    n = max(3, math.ceil(total / 20e-6) + 1)
-    p = resample_path(path, n)
-    d = np.diff(p, axis=0)
-    th = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    dth = np.abs(np.diff(th))
-    ds = np.hypot(d[:, 0], d[:, 1])
-    kappa = dth / np.maximum(0.5 * (ds[1:] + ds[:-1]), 1e-12)
-    return float(dth.sum()), float(kappa.max())
-
-
 def _closed_loop(
     scenes: list[Scene],
     paths: list[NDArray[np.float64]],
@@ -136,9 +133,9 @@ def _closed_loop(
     settle: float = 3.0,
 ) -> dict[str, NDArray]:
     from magcarrier.control.disturbances import Disturbances, Meniscus
+    from magcarrier.control.gains import controller_from_gains
     from magcarrier.control.mpc import MPC
     from magcarrier.control.simulator import System, simulate
-    from magcarrier.control.tuning import controller_from_gains
     from magcarrier.experiments._common import gain_set
     from magcarrier.planning.trajectory import Trajectory
 
@@ -191,7 +188,7 @@ def run(params: Params) -> Result:
                 if r.reached:
                     length[i, k] = r.length
                     clear[i, k] = r.min_clearance - sc.particle_radius
-                    turn[i, k], kap[i, k] = _curvature(r.path)
+                    turn[i, k], kap[i, k] = path_curvature(r.path)
     loop = {}
     n_loop = min(params.loop_used, len(scenes))
     speed, settle = (1e-3, 1.5) if params.quick else (params.speed, 3.0)
@@ -203,172 +200,6 @@ def run(params: Params) -> Result:
     return Result(
         params, scenes, paths, reached, length, shortest, clear, tsec, tcpu, turn, kap, loop
     )
-
-
-# ---------------------------------------------------------------------- report
-def _stats(result: Result) -> dict[str, dict[str, float]]:
-    """Per planner: success rate and CI, medians of ratio, clearance, time, curvature."""
-    from magcarrier.sweep.summary import wilson
-
-    out = {}
-    n = result.reached.shape[1]
-    for i, name in enumerate(result.params.planners):
-        k = int(result.reached[i].sum())
-        lo, hi = wilson(k, n)
-        ratio = result.length[i] / result.shortest
-        out[name] = {
-            "success": k / n,
-            "success_lo": float(lo),
-            "success_hi": float(hi),
-            "ratio_med": float(np.nanmedian(ratio)),
-            "ratio_p95": float(np.nanpercentile(ratio, 95)),
-            "clear_med_um": float(np.nanmedian(result.clearance[i]) * 1e6),
-            "clear_min_um": float(np.nanmin(result.clearance[i]) * 1e6),
-            "time_med_ms": float(np.median(result.time_s[i]) * 1e3),
-            "time_p95_ms": float(np.percentile(result.time_s[i], 95) * 1e3),
-            "cpu_med_ms": float(np.median(result.cpu_s[i]) * 1e3),
-            "turn_med": float(np.nanmedian(result.turning[i])),
-            "kappa_med_per_mm": float(np.nanmedian(result.curvature_peak[i]) * 1e-3),
-            "paper_ms": float(result.time_s[i, 0] * 1e3),
-        }
-    return out
-
-
-def _loop_stats(result: Result) -> dict[tuple[str, str], dict[str, float]]:
-    from magcarrier.sweep.summary import mean_ci, wilson
-
-    out = {}
-    for key, d in result.loop.items():
-        if not d:
-            out[key] = {"n": 0}
-            continue
-        ok = d["reached"] & ~d["collided"]
-        lo, hi = wilson(int(ok.sum()), ok.size)
-        m, mlo, mhi = mean_ci(d["max_dev_m"] * 1e6)
-        out[key] = {
-            "n": int(ok.size),
-            "success": float(ok.mean()),
-            "success_lo": float(lo),
-            "success_hi": float(hi),
-            "maxdev_um": m,
-            "maxdev_lo": mlo,
-            "maxdev_hi": mhi,
-            "collisions": int(d["collided"].sum()),
-        }
-    return out
-
-
-def recommendation(result: Result) -> list[str]:
-    """Sentences saying which planner to use when, chosen from the measured numbers."""
-    st = _stats(result)
-    lp = _loop_stats(result)
-    names = list(st)
-    fast = min(names, key=lambda p: st[p]["time_med_ms"])
-    short = min(names, key=lambda p: st[p]["ratio_med"])
-    safe = max(names, key=lambda p: st[p]["clear_med_um"])
-    smooth = min(names, key=lambda p: st[p]["kappa_med_per_mm"])
-    reliable = max(names, key=lambda p: (st[p]["success"], -st[p]["time_med_ms"]))
-    out = [
-        f"Fastest: **{fast}** (median {st[fast]['time_med_ms']:.1f} ms per scene) — for "
-        "replanning inside the control loop.",
-        f"Shortest paths: **{short}** (median {st[short]['ratio_med']:.3f} × the shortest "
-        "feasible path) — when time to goal matters more than margin.",
-        f"Largest clearance: **{safe}** (median {st[safe]['clear_med_um']:.0f} µm beyond the "
-        "particle radius) — for rigs with large tracking errors or uncertain walls.",
-        f"Smoothest: **{smooth}** (median peak curvature {st[smooth]['kappa_med_per_mm']:.1f} "
-        "1/mm).",
-        f"Most reliable: **{reliable}** ({st[reliable]['success'] * 100:.1f} % of "
-        f"{result.reached.shape[1]} scenes).",
-    ]
-    for c in CONTROLLERS:
-        have = [p for p in names if lp.get((p, c), {}).get("n", 0)]
-        if have:
-            best = max(have, key=lambda p: (lp[p, c]["success"], -lp[p, c]["maxdev_um"]))
-            out.append(
-                f"Tracked by {c}: **{best}**'s paths are followed best "
-                f"({lp[best, c]['success'] * 100:.0f} % success, mean max deviation "
-                f"{lp[best, c]['maxdev_um']:.1f} µm over {lp[best, c]['n']} scenes)."
-            )
-    return out
-
-
-def section(result: Result) -> tuple[list[Row], str]:
-    """Report rows per planner and the notes (targets, recommendation)."""
-    st = _stats(result)
-    lp = _loop_stats(result)
-    n = result.reached.shape[1]
-    rows: list[Row] = []
-    for p, s in st.items():
-        rows += [
-            Row(
-                "issue 16",
-                f"{p}: success on {n} scenes",
-                "—",
-                s["success"] * 100,
-                "%",
-                f"95 % CI {s['success_lo'] * 100:.1f}–{s['success_hi'] * 100:.1f} %; target >= 99 %",
-            ),
-            Row(
-                "issue 16",
-                f"{p}: planning time, median",
-                "—",
-                s["time_med_ms"],
-                "ms",
-                f"p95 {s['time_p95_ms']:.1f} ms; CPU median {s['cpu_med_ms']:.1f} ms; paper scene "
-                f"{s['paper_ms']:.1f} ms; target <= 50 ms"
-                + (" (APF <= 5 ms)" if p == "apf" else ""),
-            ),
-            Row(
-                "issue 16",
-                f"{p}: path length / shortest feasible, median",
-                "—",
-                s["ratio_med"],
-                "",
-                f"p95 {s['ratio_p95']:.3f}",
-            ),
-            Row(
-                "issue 16",
-                f"{p}: min clearance beyond the particle radius, median",
-                "—",
-                s["clear_med_um"],
-                "µm",
-                f"smallest {s['clear_min_um']:.1f} µm",
-            ),
-            Row(
-                "issue 16",
-                f"{p}: peak curvature, median over scenes",
-                "—",
-                s["kappa_med_per_mm"],
-                "1/mm",
-                f"median total turning {s['turn_med']:.2f} rad",
-            ),
-        ]
-    for (p, c), s in lp.items():
-        if s.get("n", 0):
-            rows.append(
-                Row(
-                    "issue 16",
-                    f"{p} path tracked by {c}: success",
-                    "—",
-                    s["success"] * 100,
-                    "%",
-                    f"{s['n']} scenes, 95 % CI {s['success_lo'] * 100:.0f}–{s['success_hi'] * 100:.0f} %; "
-                    f"max deviation {s['maxdev_um']:.1f} µm (95 % CI {s['maxdev_lo']:.1f}–{s['maxdev_hi']:.1f})",
-                )
-            )
-    # the time target is judged on CPU time: the wall clock also counts waiting for a core
-    met = [p for p, s in st.items() if s["success"] >= 0.99 and s["cpu_med_ms"] <= 50.0]
-    notes = [
-        f"{n} scenes: the paper scene and {n - 1} seeded random vessel scenes, every one "
-        "solvable by construction. Times are wall-clock on this machine (2 cores shared "
-        "with the rest of `make figures`); the CPU medians are the planner's own work.",
-        "Planners meeting both targets (>= 99 % success, <= 50 ms median CPU time): "
-        + (", ".join(met) if met else "none")
-        + ".",
-        "Which planner to use when (from the numbers above):",
-        *[f"- {s}" for s in recommendation(result)],
-    ]
-    return rows, "\n".join(notes)
 
 
 def tables(result: Result) -> dict[str, dict[str, Any]]:
@@ -408,28 +239,128 @@ def tables(result: Result) -> dict[str, dict[str, Any]]:
     return {"planners": per, "closed_loop": {k2: np.asarray(v) for k2, v in rows.items()}}
 
 
-def figures(result: Result) -> dict[str, Figure]:
-    """The paper scene with each planner's path; distributions; closed-loop outcome."""
-    from magcarrier.plotting import planner_comparison as pl
+# ---------------------------------------------------------------------- statistics
+def stats(result: Result) -> dict[str, dict[str, float]]:
+    """Per planner: success rate and CI, medians of ratio, clearance, time, curvature.
 
-    names = list(result.params.planners)
-    lp = _loop_stats(result)
-    return {
-        "planners_paths": pl.plot_planners_paths(
-            result.scenes[0], {p: result.paths[p][0] for p in names}
-        ),
-        "planners_stats": pl.plot_planners_stats(
-            names,
-            {
-                "planning time (ms)": result.time_s * 1e3,
-                "length / shortest feasible": result.length / result.shortest[None, :],
-                "min clearance beyond radius (µm)": result.clearance * 1e6,
-                "peak curvature (1/mm)": result.curvature_peak * 1e-3,
-            },
-        ),
-        "planners_closed_loop": pl.plot_planners_closed_loop(
-            names,
-            list(CONTROLLERS),
-            {k: v for k, v in lp.items() if v.get("n", 0)},
-        ),
-    }
+    Times in ms, clearances in µm, curvature in 1/mm (the report's units).
+    """
+    from magcarrier.sweep.summary import wilson
+
+    out = {}
+    n = result.reached.shape[1]
+    for i, name in enumerate(result.params.planners):
+        k = int(result.reached[i].sum())
+        lo, hi = wilson(k, n)
+        ratio = result.length[i] / result.shortest
+        out[name] = {
+            "success": k / n,
+            "success_lo": float(lo),
+            "success_hi": float(hi),
+            "ratio_med": float(np.nanmedian(ratio)),
+            "ratio_p95": float(np.nanpercentile(ratio, 95)),
+            "clear_med_um": float(np.nanmedian(result.clearance[i]) * 1e6),
+            "clear_min_um": float(np.nanmin(result.clearance[i]) * 1e6),
+            "time_med_ms": float(np.median(result.time_s[i]) * 1e3),
+            "time_p95_ms": float(np.percentile(result.time_s[i], 95) * 1e3),
+            "cpu_med_ms": float(np.median(result.cpu_s[i]) * 1e3),
+            "turn_med": float(np.nanmedian(result.turning[i])),
+            "kappa_med_per_mm": float(np.nanmedian(result.curvature_peak[i]) * 1e-3),
+            "paper_ms": float(result.time_s[i, 0] * 1e3),
+        }
+    return out
+
+
+def loop_stats(result: Result) -> dict[tuple[str, str], dict[str, float]]:
+    """Per (planner, controller): closed-loop success rate and CI, mean max deviation and CI (µm).
+
+    ``{"n": 0}`` where the planner reached none of the tracked scenes.
+    """
+    from magcarrier.sweep.summary import mean_ci, wilson
+
+    out = {}
+    for key, d in result.loop.items():
+        if not d:
+            out[key] = {"n": 0}
+            continue
+        ok = d["reached"] & ~d["collided"]
+        lo, hi = wilson(int(ok.sum()), ok.size)
+        m, mlo, mhi = mean_ci(d["max_dev_m"] * 1e6)
+        out[key] = {
+            "n": int(ok.size),
+            "success": float(ok.mean()),
+            "success_lo": float(lo),
+            "success_hi": float(hi),
+            "maxdev_um": m,
+            "maxdev_lo": mlo,
+            "maxdev_hi": mhi,
+            "collisions": int(d["collided"].sum()),
+        }
+    return out
+
+
+SUCCESS_TARGET = 0.99
+"""Success rate over the scenes a planner must reach."""
+
+CPU_TARGET_MS = 50.0
+"""Median planning CPU time a planner must stay within, ms."""
+
+
+def meeting_targets(result: Result) -> list[str]:
+    """Planners meeting both targets (:data:`SUCCESS_TARGET`, :data:`CPU_TARGET_MS`)."""
+    # the time target is judged on CPU time: the wall clock also counts waiting for a core
+    st = stats(result)
+    return [
+        p
+        for p, s in st.items()
+        if s["success"] >= SUCCESS_TARGET and s["cpu_med_ms"] <= CPU_TARGET_MS
+    ]
+
+
+@dataclass(frozen=True)
+class Recommendation:
+    """Which planner is best by each criterion, chosen from the measured numbers.
+
+    Parameters
+    ----------
+    fastest : str
+        Lowest median planning time.
+    shortest : str
+        Lowest median ratio of path length to the shortest feasible path.
+    clearest : str
+        Largest median clearance beyond the particle radius.
+    smoothest : str
+        Lowest median peak curvature.
+    most_reliable : str
+        Highest success rate (ties: the faster).
+    tracked : dict of str to str
+        Per controller with closed-loop runs: the planner whose paths it follows best
+        (highest success, ties: the lower mean max deviation).
+    """
+
+    fastest: str
+    shortest: str
+    clearest: str
+    smoothest: str
+    most_reliable: str
+    tracked: dict[str, str]
+
+
+def recommend(result: Result) -> Recommendation:
+    """The best planner by each criterion (see :class:`Recommendation`)."""
+    st = stats(result)
+    lp = loop_stats(result)
+    names = list(st)
+    tracked = {}
+    for c in CONTROLLERS:
+        have = [p for p in names if lp.get((p, c), {}).get("n", 0)]
+        if have:
+            tracked[c] = max(have, key=lambda p: (lp[p, c]["success"], -lp[p, c]["maxdev_um"]))
+    return Recommendation(
+        fastest=min(names, key=lambda p: st[p]["time_med_ms"]),
+        shortest=min(names, key=lambda p: st[p]["ratio_med"]),
+        clearest=max(names, key=lambda p: st[p]["clear_med_um"]),
+        smoothest=min(names, key=lambda p: st[p]["kappa_med_per_mm"]),
+        most_reliable=max(names, key=lambda p: (st[p]["success"], -st[p]["time_med_ms"])),
+        tracked=tracked,
+    )

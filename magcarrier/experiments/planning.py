@@ -2,9 +2,10 @@
 
 :func:`run` plans the scene (with and without the escape strategy), times the
 planner, builds the reference trajectories at :data:`magcarrier.paper.PAPER_SPEEDS`
-and the repulsive potential on a grid; :func:`section`, :func:`tables` and
-:func:`figures` give the report rows and notes, the CSV columns and Fig 6 of the
-``04_planning`` notebook.
+and the repulsive potential on a grid
+(:func:`magcarrier.planning.potential_map.potential_grid`); :func:`tables` gives the CSV
+columns of the ``04_planning`` notebook, :mod:`magcarrier.reporting.sections.planning` its
+report rows, notes and Fig 6.
 """
 
 from __future__ import annotations
@@ -12,65 +13,18 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from magcarrier.paper import PAPER_SPEEDS, ROI_SIZE
-from magcarrier.planning.apf import APFParams, PlannerWarning, PlanResult, plan, repulsive_potential
+from magcarrier.planning.apf import APFParams, PlannerWarning, PlanResult, plan
+from magcarrier.planning.potential_map import potential_grid
 from magcarrier.planning.scene import Scene, find_scene
 from magcarrier.planning.trajectory import Trajectory
-from magcarrier.reporting.report import Row
 from magcarrier.validation import require, require_int, require_positive
 
-if TYPE_CHECKING:  # pragma: no cover
-    from matplotlib.figure import Figure
-
-__all__ = ["Params", "Result", "figures", "potential_grid", "run", "section", "tables"]
-
-
-def potential_grid(
-    scene: Scene,
-    params: APFParams,
-    half_width: float = ROI_SIZE / 2,
-    n: int = 121,
-    cap: float | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Repulsive potential (Eq 18 summed as in Eq 21) on a square grid around the origin.
-
-    Parameters
-    ----------
-    scene : Scene
-    params : APFParams
-    half_width : float
-        Half side of the square, m (default: half the paper's ROI).
-    n : int
-        Grid points per side.
-    cap : float, optional
-        Upper clip of the potential (dimensionless) for display; default: the
-        potential at D = Q*/4 of a single item, ``½ η (3/Q*)²``.
-
-    Returns
-    -------
-    x, y : ndarray, shape (n, n)
-        Grid coordinates, m.
-    u : ndarray, shape (n, n)
-        Clipped repulsive potential (dimensionless).
-
-    Examples
-    --------
-    >>> from magcarrier.planning.scene import Scene, scene_path
-    >>> x, y, u = potential_grid(Scene.load(scene_path("paper")), APFParams(), n=5)
-    >>> u.shape
-    (5, 5)
-    """
-    g = np.linspace(-half_width, half_width, n)
-    x, y = np.meshgrid(g, g)
-    u = repulsive_potential(scene, np.stack([x, y], axis=-1), params)
-    if cap is None:
-        cap = 0.5 * params.eta * (3.0 / params.q_star) ** 2
-    return x, y, np.minimum(u, cap)
+__all__ = ["Params", "Result", "run", "tables"]
 
 
 @dataclass(frozen=True)
@@ -135,7 +89,8 @@ class Result:
     by_period : dict of str to Trajectory
         The paper's way: one resampled point per sampling period.
     potential : tuple of 3 ndarray, each shape (n_grid, n_grid)
-        ``(x, y, u)`` of :func:`potential_grid`, m and dimensionless.
+        ``(x, y, u)`` of :func:`~magcarrier.planning.potential_map.potential_grid`, m and
+        dimensionless.
     """
 
     params: Params
@@ -227,71 +182,4 @@ def tables(res: Result) -> dict[str, dict]:
             "vx_mm_s": vel[:, 0] * 1e3,
             "vy_mm_s": vel[:, 1] * 1e3,
         },
-    }
-
-
-def section(res: Result) -> tuple[list[Row], str]:
-    """Report rows and notes of Fig 6 and the reference trajectories.
-
-    Parameters
-    ----------
-    res : Result
-
-    Returns
-    -------
-    rows : list of Row
-        Status, length (mm), clearance (µm), iterations, planning time (ms), the plain
-        APF status and each trajectory's duration (s).
-    notes : str
-        Markdown notes with the APF parameters.
-    """
-    result, p, times, traj = res.result, res.apf, res.times, res.trajectories
-    scene = res.scene
-    rows = [
-        Row("Fig 6C", "status", "reached", result.status, "",
-            "Goal reached with the default parameters." if result.status == "reached" else f"The planner ended with {result.status!r}."),
-        Row("Fig 6C", "path length", None, result.length * 1e3, "mm", f"The paper gives no number; scene `{scene.name}`: {scene.description or 'no description'}"),
-        Row("Fig 6C", "minimum clearance (surface to particle centre)", None, result.min_clearance * 1e6, "µm",
-            f"Every segment checked; must be >= particle radius {scene.particle_radius * 1e6:.0f} µm: "
-            + ("met." if result.min_clearance >= scene.particle_radius else "NOT met.")),
-        Row("Fig 6C", "iterations (Eq 22 steps)", None, result.iterations, "", f"α = {p.alpha:g} m², steps clipped to {p.max_step * 1e6:.0f} µm and D/2."),
-        Row("Fig 6C", "planning time (median)", None, float(np.median(times) * 1e3), "ms",
-            f"The paper gives no time; our target is <= 5 ms (see make bench); {times.size} runs in the notebook kernel (fastest {times.min() * 1e3:.2f} ms)."),
-        Row("Fig 6C", "plain APF (no escapes) status", "reached", res.plain.status, "", "Same scene without the escape strategy."),
-    ]  # fmt: skip
-    for key, v in PAPER_SPEEDS.items():
-        rows.append(Row("Fig 8/13", f"trajectory duration at {v * 1e6:g} µm/s ({key})", None, traj[key].duration, "s",
-                        f"Sampling period of the reference giving that speed: {res.periods[key] * 1e3:.1f} ms per point."))  # fmt: skip
-    n_edges, n_clots = len(scene.edges), len(scene.obstacles)
-    notes = (
-        f"The paper gives no coordinates for Fig 6; scene `{scene.name}` ({n_edges} edges, {n_clots} clots) is ours: "
-        f"{scene.description or 'no description.'} Eq 15–22 are implemented as written with D(p) the exact distance from the "
-        "particle centre to the nearest surface point **minus the particle radius** (obstacles inflated), U dimensionless, "
-        f"ξ = {p.xi:g} 1/m², η = {p.eta:g} m², Q* = {p.q_star * 1e6:g} µm, α = {p.alpha:g} m², per-axis threshold "
-        f"{p.threshold * 1e6:g} µm (the paper gives none of these values). Each step is clipped to {p.max_step * 1e6:g} µm and to "
-        "half the current clearance, so the path is collision-free by construction (and checked segment-wise); the cap is halved when a step reverses the previous one (zig-zag damping). "
-        "Panel A is clipped for display at ½η(3/Q*)². Stalls and oscillations are escaped by a seeded boundary walk "
-        "(see `magcarrier.planning.apf`); the benchmark (`make bench`) reports the success rate over 200 random scenes."
-    )
-    return rows, notes
-
-
-def figures(res: Result) -> dict[str, Figure]:
-    """Fig 6 A–C.
-
-    Parameters
-    ----------
-    res : Result
-
-    Returns
-    -------
-    dict of str to Figure
-        ``{"fig06_planning": Figure}``.
-    """
-    from magcarrier.plotting.planning import plot_fig06_planning
-
-    return {
-        "fig06_planning": plot_fig06_planning(
-            res.scene, res.result, res.potential, res.params.half_width
-        )
     }

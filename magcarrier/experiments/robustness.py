@@ -4,14 +4,16 @@ The sweep (:mod:`magcarrier.sweep`) runs a TOML spec (default ``data/sweeps/smal
 PID and A-NPID with their tuned gains and the MPC (:mod:`magcarrier.control.mpc`) with
 its defaults, on the full four-coil model, one axis at a time around a nominal:
 meniscus strength, measurement noise, camera latency, core-factor mismatch; 20 seeds
-per cell) on dask.distributed; this module turns its run table into the report:
+per cell) on dask.distributed; this module turns its run table into the statistics:
 success rates with 95 % Wilson intervals and mean errors with 95 % t intervals against
-each varied axis, per controller, and for an MPC the paired difference of its ISE
-from each other controller's at the nominal (runs matched on scene, speed and seed).
-Every number in the notes is read from the table.
+each varied axis, per controller (:func:`nominal_stats`, :func:`lowest_success` and the
+sweep's summary), and for an MPC the paired difference of its ISE and SSE from each
+other controller's at the nominal (:func:`paired_difference`: runs matched on scene,
+speed and seed).
 
-:func:`run` (``Params`` → :class:`Result`); :func:`section`, :func:`tables`,
-:func:`figures` report it.
+:func:`run` (``Params`` → :class:`Result`) and :func:`tables`;
+:mod:`magcarrier.reporting.sections.robustness` writes the report, every number in its
+notes read from the table.
 """
 
 from __future__ import annotations
@@ -19,46 +21,30 @@ from __future__ import annotations
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from magcarrier.reporting.report import Row
 from magcarrier.resources import source_root
 from magcarrier.sweep import SweepSpec, load_spec, run_sweep, summarize
+from magcarrier.sweep.spec import find_spec
 from magcarrier.sweep.summary import success
-from magcarrier.validation import ParameterError, require
-
-if TYPE_CHECKING:  # pragma: no cover
-    from matplotlib.figure import Figure
+from magcarrier.validation import require
 
 __all__ = [
     "MIN_SEEDS",
-    "PAIRED_METRICS",
     "Params",
     "Result",
-    "figures",
-    "find_spec",
+    "lowest_success",
+    "mpc_names",
+    "nominal",
+    "nominal_stats",
+    "paired_difference",
     "run",
-    "save_sweep_figures",
-    "section",
+    "run_table",
     "tables",
 ]
-
-
-def find_spec(spec: str | Path) -> Path:
-    """A spec file: a path, or the name of a shipped spec (``data/sweeps/<name>.toml``)."""
-    p = Path(spec)
-    if p.is_file():
-        return p
-    root = source_root()
-    here = Path(__file__).resolve().parents[1]
-    for folder in [*([root / "data" / "sweeps"] if root else []), here / "_data" / "sweeps"]:
-        cand = folder / f"{p.stem if p.suffix == '.toml' else p.name}.toml"
-        if cand.is_file():
-            return cand
-    raise ParameterError("spec", str(spec), "a TOML file or a shipped sweep name (data/sweeps)")
 
 
 @dataclass(frozen=True)
@@ -126,7 +112,21 @@ def run(params: Params) -> Result:
     return Result(spec, res.table, summarize(res.table, spec), res.wall_s, store, sched)
 
 
-def _nominal(table: pd.DataFrame, spec: SweepSpec) -> pd.DataFrame:
+MIN_SEEDS = 20
+"""Seeds per cell below which the notes say the controllers are not compared."""
+
+_PAIR_KEYS = ["scene", "speed_m_s", "replicate"]
+
+
+def run_table(result: Result) -> pd.DataFrame:
+    """The run table with each run's ``success`` and its ISE x+y (``ise_mm2s``) added."""
+    t = result.table.copy()
+    t["success"] = success(t)
+    t["ise_mm2s"] = t["ise_x_mm2s"] + t["ise_y_mm2s"]
+    return t
+
+
+def nominal(table: pd.DataFrame, spec: SweepSpec) -> pd.DataFrame:
     """Runs at the nominal value (first listed) of every disturbance axis."""
     mask = np.ones(len(table), dtype=bool)
     for axis, values in spec.axes.items():
@@ -134,43 +134,49 @@ def _nominal(table: pd.DataFrame, spec: SweepSpec) -> pd.DataFrame:
     return table[mask]
 
 
-def section(result: Result) -> tuple[list[Row], str]:
-    """Report rows (success and ISE per controller at the nominal and at each axis's
-    worst value) and notes; every number is read from the run table."""
+def nominal_stats(nom: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """Per controller at the nominal (``nom``: :func:`nominal` of :func:`run_table`).
+
+    Returns
+    -------
+    dict of str to dict
+        ``successes`` and ``runs`` (counts), ``success_lo``, ``success_hi`` (95 % Wilson
+        interval of the rate), ``ise_runs`` (runs not stopped, the ones averaged) and
+        ``ise``, ``ise_lo``, ``ise_hi`` (their mean ISE x+y with its 95 % t interval,
+        mm²·s).
+    """
     from magcarrier.sweep.summary import mean_ci, wilson
 
-    t = result.table.copy()
-    t["success"] = success(t)
-    t["ise_mm2s"] = t["ise_x_mm2s"] + t["ise_y_mm2s"]
-    nom = _nominal(t, result.spec)
-    rows: list[Row] = []
+    out = {}
     for ctrl, g in nom.groupby("controller", sort=False):
         k, n = int(g["success"].sum()), len(g)
         lo, hi = wilson(k, n)
         ok = g["ise_mm2s"][g["outcome"] == "ok"].to_numpy(dtype=float)
-        n_ok = int(np.isfinite(ok).sum())  # the runs mean_ci averages
         m, mlo, mhi = mean_ci(ok)
-        rows.append(
-            Row(
-                "robustness",
-                f"success rate, {ctrl}, nominal",
-                "not studied",
-                round(k / n, 3),
-                "fraction",
-                f"{k}/{n} runs; 95 % CI [{lo:.2f}, {hi:.2f}]",
-            )
-        )
-        rows.append(
-            Row(
-                "robustness",
-                f"ISE x+y, {ctrl}, nominal",
-                "not studied",
-                float(f"{m:.3g}"),
-                "mm²·s",
-                f"mean of the {n_ok} of {n} runs not stopped; 95 % CI [{mlo:.3g}, {mhi:.3g}]",
-            )
-        )
+        out[ctrl] = {
+            "successes": k,
+            "runs": n,
+            "success_lo": lo,
+            "success_hi": hi,
+            "ise_runs": int(np.isfinite(ok).sum()),  # the runs mean_ci averages
+            "ise": m,
+            "ise_lo": mlo,
+            "ise_hi": mhi,
+        }
+    return out
+
+
+def lowest_success(result: Result) -> list[tuple[str, str, pd.Series, bool]]:
+    """Per varied axis and controller, the summary row of its lowest success rate.
+
+    Returns
+    -------
+    list of (axis, controller, row, tie)
+        ``row`` is the summary row (``value``, ``success_rate``, ``n``, ``success_lo``,
+        ``success_hi``); ``tie`` is True when the rate is the same at every value.
+    """
     s = result.summary
+    out = []
     for axis in result.spec.axes:
         part = s[s["axis"] == axis]
         if part.empty:
@@ -178,93 +184,17 @@ def section(result: Result) -> tuple[list[Row], str]:
         for ctrl, g in part.groupby("controller", sort=False):
             worst = g.loc[g["success_rate"].idxmin()]
             tie = bool(np.all(g["success_rate"] == worst["success_rate"]))
-            where = "at every value" if tie else f"at {axis} = {worst['value']}"
-            rows.append(
-                Row(
-                    "robustness",
-                    f"lowest success over {axis}, {ctrl}",
-                    "not studied",
-                    round(float(worst["success_rate"]), 3),
-                    "fraction",
-                    f"{where} ({int(worst['n'])} runs); 95 % CI "
-                    f"[{worst['success_lo']:.2f}, {worst['success_hi']:.2f}]",
-                )
-            )
-    rows += _mpc_rows(nom, result.spec)
-    spec = result.spec
-    paragraphs = [
-        f"Sweep `{spec.name}` ({spec.design} design, {spec.model} model): {len(t)} runs = "
-        f"{len(spec.cells())} cells × {len(spec.scene_keys)} scene(s) × {len(spec.speeds)} "
-        f"speed(s) × {spec.seeds} seeds, simulated in {result.wall_s:.1f} s wall "
-        + (
-            "in one process (serial scheduler)"
-            if result.scheduler == "serial"
-            else "on a dask.distributed LocalCluster"
-            if result.scheduler is None
-            else f"on the dask scheduler {result.scheduler}"
-        )
-        + "; replicate r uses seed base_seed + r in every cell, so the controllers are "
-        "compared on the same noise.",
-        "A run succeeds when it reaches the goal without collision and is not stopped by "
-        f"the run monitor; overall {int(t['success'].sum())}/{len(t)} runs succeeded, "
-        f"{int((t['outcome'] != 'ok').sum())} were stopped "
-        f"({', '.join(f'{k}: {v}' for k, v in t['outcome'].value_counts().items())}).",
-        "Intervals: success rate 95 % Wilson score; error means 95 % Student t over the runs "
-        "that were not stopped. Values on one axis pool the runs at that value over the "
-        "other axes (in a one-at-a-time design the other axes stay at their nominal).",
-        _failures(result.summary, spec),
-        *_mpc_notes(nom, spec),
-    ]
-    if spec.seeds < MIN_SEEDS:
-        paragraphs.append(
-            f"Only {spec.seeds} seeds per cell (fewer than the {MIN_SEEDS} a comparison of "
-            "controllers needs here): the intervals above check the pipeline, they do not "
-            "rank the controllers."
-        )
-    return rows, "\n\n".join(paragraphs)
+            out.append((axis, ctrl, worst, tie))
+    return out
 
 
-def _failures(summary: pd.DataFrame, spec: SweepSpec) -> str:
-    """Every disturbance value at which some controller's success rate is below 1,
-    with every controller's successes there (from the summary)."""
-    s = summary[summary["axis"].isin(list(spec.axes))]
-    where = []
-    for (axis, value), g in s.groupby(["axis", "value"], sort=False):
-        if (g["success_rate"] < 1).any():
-            runs = ", ".join(
-                f"{r.controller} {round(r.success_rate * r.n)}/{r.n}" for r in g.itertuples()
-            )
-            where.append(f"{axis} = {value}: {runs}")
-    if not where:
-        return "Every controller succeeded in every run at every value of every disturbance axis."
-    others = (
-        "the other axes at their nominal"
-        if spec.design == "one_at_a_time"
-        else "pooled over the other axes' values"
-    )
-    return (
-        f"Where a controller fails (success rate below 1; {others}), "
-        "successes per controller: " + "; ".join(where) + "."
-    )
-
-
-MIN_SEEDS = 20
-"""Seeds per cell below which the notes say the controllers are not compared."""
-
-_PAIR_KEYS = ["scene", "speed_m_s", "replicate"]
-
-
-def _mpc_names(spec: SweepSpec) -> tuple[list[str], list[str]]:
+def mpc_names(spec: SweepSpec) -> tuple[list[str], list[str]]:
     """Names of the MPC-kind controllers and of the others, in spec order."""
     mpc = [c.name for c in spec.controllers if c.kind == "mpc"]
     return mpc, [c.name for c in spec.controllers if c.kind != "mpc"]
 
 
-PAIRED_METRICS = {"ise_mm2s": ("ISE x+y", "mm²·s"), "sse_um": ("SSE", "µm")}
-"""Errors compared run by run between an MPC and the other controllers (label, unit)."""
-
-
-def _paired(
+def paired_difference(
     nom: pd.DataFrame, a: str, b: str, metric: str = "ise_mm2s"
 ) -> tuple[int, float, float, float]:
     """``metric`` of ``a`` minus ``b`` over nominal runs matched on scene, speed and seed,
@@ -279,101 +209,7 @@ def _paired(
     return len(d), m, lo, hi
 
 
-def _mpc_rows(nom: pd.DataFrame, spec: SweepSpec) -> list[Row]:
-    """Paired ISE and SSE differences at the nominal, each MPC against each other controller."""
-    mpc, others = _mpc_names(spec)
-    rows = []
-    for metric, (label, unit) in PAIRED_METRICS.items():
-        for a in mpc:
-            for b in others:
-                n, m, lo, hi = _paired(nom, a, b, metric)
-                rows.append(
-                    Row(
-                        "robustness",
-                        f"{label}, {a} minus {b}, nominal (paired)",
-                        "not studied",
-                        float(f"{m:.3g}"),
-                        unit,
-                        f"mean of {n} runs matched on scene, speed and seed; 95 % CI "
-                        f"[{lo:.3g}, {hi:.3g}]",
-                    )
-                )
-    return rows
-
-
-def _mpc_notes(nom: pd.DataFrame, spec: SweepSpec) -> list[str]:
-    """What the MPC is given, and its paired comparison at the nominal, from the table."""
-    from dataclasses import fields
-
-    from magcarrier.control.mpc import MPC
-
-    mpc, others = _mpc_names(spec)
-    if not mpc:
-        return []
-    d = {f.name: f.default for f in fields(MPC)}
-    notes = [
-        f"The MPC ({', '.join(f'`{n}`' for n in mpc)}) runs with its defaults: horizon "
-        f"{d['horizon']} frames, weights λ_u = {d['input_weight']:g} and λ_Δ = "
-        f"{d['rate_weight']:g}, disturbance observer T_obs = {d['observer_time']:g} s, and "
-        "no solver time limit (offline: a time-limited solve would depend on the machine's "
-        f"load; the rig loop uses its default {d['time_limit'] * 1e3:g} ms limit with a "
-        "fallback). Its prediction model is given each cell's camera latency "
-        "(latency_frames), which the PID-family controllers do not use. It runs the same "
-        f"{spec.seeds} seeds per cell as the others."
-    ]
-    for metric, (label, unit) in PAIRED_METRICS.items():
-        parts = []
-        for a in mpc:
-            for b in others:
-                n, m, lo, hi = _paired(nom, a, b, metric)
-                if not np.isfinite(lo):
-                    verdict = "too few pairs for an interval"
-                elif hi < 0:
-                    verdict = f"{a} lower"
-                elif lo > 0:
-                    verdict = f"{b} lower"
-                else:
-                    verdict = "no difference resolved"
-                parts.append(
-                    f"{a} − {b}: {m:.3g} {unit}, 95 % CI [{lo:.3g}, {hi:.3g}] over {n} pairs "
-                    f"({verdict})"
-                )
-        notes.append(f"Nominal {label}, paired differences: " + "; ".join(parts) + ".")
-    return notes
-
-
 def tables(result: Result) -> dict[str, dict[str, Any]]:
     """The summary table (CSV); the run table itself is the sweep's Parquet file."""
     s = result.summary
     return {"robustness_summary": {c: s[c].to_numpy() for c in s.columns}}
-
-
-def figures(result: Result) -> dict[str, Figure]:
-    """Success rate and ISE against each varied axis, per controller (95 % CIs)."""
-    from magcarrier.plotting.robustness import plot_robustness_error, plot_robustness_success
-
-    return {
-        "robustness_success": plot_robustness_success(result.summary),
-        "robustness_error": plot_robustness_error(result.summary, "ise_mm2s"),
-    }
-
-
-def save_sweep_figures(table: pd.DataFrame, out_dir: str | Path) -> list[Path]:
-    """Draw and save the two figures of a run table into ``out_dir`` (the CLI's figures)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from magcarrier.artifacts import save_figure
-    from magcarrier.plotting.robustness import plot_robustness_error, plot_robustness_success
-
-    summ = summarize(table)
-    paths = []
-    for stem, fig in {
-        "robustness_success": plot_robustness_success(summ),
-        "robustness_error": plot_robustness_error(summ, "ise_mm2s"),
-    }.items():
-        paths.append(save_figure(fig, out_dir, stem))
-        plt.close(fig)
-    return paths

@@ -15,7 +15,7 @@ The Jacobian channels are interpolated from the exact Jacobian, not differentiat
 from the field channels; the two agree to the interpolation error (about 1e-6 of the
 Jacobian's maximum at 0.2 mm spacing). In that plane ``B_z`` and its in-plane
 derivatives vanish by the mirror symmetry ``z → −z`` of the array (the coil axes lie
-in it), so the in-plane force needs nothing else. The force is the exact bilinear form
+in it), so the in-plane force needs nothing else. The force is the exact bilinear form::
 
     F = a ∇_xy |Σ_k I_k B_k|² = 2a (Σ_k I_k J_k)ᵀ (Σ_k I_k B_k),
 

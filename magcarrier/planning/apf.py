@@ -66,6 +66,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from magcarrier.exceptions import PlannerWarning
 from magcarrier.planning.geometry import (
     point_segment_distance,
     segment_circle_clearance,
@@ -92,10 +93,6 @@ __all__ = [
 
 STATUSES = ("reached", "local_minimum", "oscillation", "max_iterations")
 ESCAPES = ("none", "wall_follow", "random_walk")
-
-
-class PlannerWarning(UserWarning):
-    """A planning parameter is likely to cause a local minimum (e.g. Q* too wide)."""
 
 
 @dataclass(frozen=True)
@@ -751,16 +748,21 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
     notes = _passage_notes(_narrow_gaps(scene, params.q_star), params.q_star)
     for msg in notes:
         warnings.warn(msg, PlannerWarning, stacklevel=2)
+    # one generator for the whole plan (side choices and random walks in the order they
+    # happen): the same scene and seed give the same path
     run = _Run(scene, params, t0, [scene.start.copy()], rng=np.random.default_rng(params.seed))
     escapes: list[Escape] = []
     status, message = "max_iterations", ""
-    visits: dict[tuple[int, int], int] = {}
+    visits: dict[tuple[int, int], int] = {}  # stalls per leave_margin-sized cell
+    # Descend (Eq 22 on the gradient of Eq 21) until the per-axis goal test holds or the
+    # descent stalls; each stall gets one escape, then the descent resumes from where the
+    # escape left the particle.
     while True:
-        if run.at_goal(run.p):
+        if run.at_goal(run.p):  # the start, or where an escape ended
             status, message = "reached", "goal reached"
             break
         kind = run.descend()
-        if kind is None:
+        if kind is None:  # descend stops without a stall only at the goal or out of budget
             if run.at_goal(run.p):
                 status, message = "reached", "goal reached"
             else:
@@ -772,6 +774,8 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
             status = kind
             message = f"{kind} at ({pos[0]:.6g}, {pos[1]:.6g}) m after {len(escapes)} escapes"
             break
+        # near the goal, a stall is the goal's pull balanced by a nearby item's push:
+        # finish along the straight segment when it is clear
         if run.shortcut():
             escapes.append(
                 Escape(stall_it, kind, pos, "shortcut", 0, True, run.iterations - stall_it)
@@ -783,13 +787,19 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
                 Escape(stall_it, kind, pos, "random_walk", 0, True, run.iterations - stall_it)
             )
             continue
+        # Bug-style boundary walk: leave the wall only once closer to the goal than at the
+        # stall. A descent that falls back into the same minimum (same cell) must get one
+        # more leave_margin closer each time, so that walk and descent do not cycle between
+        # the same minimum and the same stretch of wall.
         cell = (round(pos[0] / params.leave_margin), round(pos[1] / params.leave_margin))
         count = visits.get(cell, 0)
         visits[cell] = count + 1
         d_leave = math.dist(stall_at, scene.goal) - params.leave_margin * (1 + count)
+        # walk at the stall's own clearance (known to be free), at most follow_clearance:
+        # the walk hugs the blocking item instead of circling it wide
         _, d_min = run.items.gradient(stall_at)
         level = min(d_min, params.follow_clearance)
-        first = 1 if run.rng.random() < 0.5 else -1
+        first = 1 if run.rng.random() < 0.5 else -1  # no side is better a priori: seeded draw
         ok, side = False, first
         for side in (first, -first):
             keep = len(run.pts)
@@ -797,7 +807,7 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
             escapes.append(
                 Escape(stall_it, kind, pos, "wall_follow", side, ok, len(run.pts) - keep)
             )
-            if ok or run.stop:
+            if ok or run.stop:  # escaped, or out of budget (no other walk can run)
                 break
             del run.pts[keep:]  # undo the failed walk (the budget it used stays spent)
         if not ok:

@@ -33,8 +33,9 @@ _TEST_STYLE = {"wall": ("o", "-"), "fig8": ("s", "--")}
 
 
 def _offset(k: int, n: int) -> float:
-    """Multiplicative x offset of series ``k`` of ``n`` (log axis), so error bars do not overlap."""
-    return float(10 ** (0.05 * (k - (n - 1) / 2)))
+    """Multiplicative x offset of series ``k`` of ``n`` (log axis), so error bars do not overlap;
+    the series span a fifth of a decade, well inside the half-decade grid step."""
+    return float(10 ** (0.2 / max(n - 1, 1) * (k - (n - 1) / 2)))
 
 
 def draw_boundaries(
@@ -42,9 +43,11 @@ def draw_boundaries(
     onset: float,
     every: float | None,
     chosen: float,
+    excess: float | None = None,
 ) -> None:
     """Vertical lines marking γ values: failure onset (red dashed), every seed fails
-    (dark red dotted), chosen γ (green).
+    (dark red dotted), the paired failure excess boundary (purple dash-dot), chosen γ
+    (green).
 
     Parameters
     ----------
@@ -59,11 +62,16 @@ def draw_boundaries(
         γ at which every seed fails, same units; not drawn when None or not finite.
     chosen : float
         The chosen γ, same units; not drawn when <= 0 (0: the fixed gains, not adapted).
+    excess : float or None
+        γ of the boundary by the paired failure excess, same units; not drawn when None or
+        not finite.
     """
     if np.isfinite(onset):
         ax.axvline(onset, color="red", ls="--", lw=1, label="onset (≥ 1 seed fails)")
     if every is not None and np.isfinite(every):
         ax.axvline(every, color="darkred", ls=":", lw=1.5, label="every seed fails")
+    if excess is not None and np.isfinite(excess):
+        ax.axvline(excess, color="purple", ls="-.", lw=1, label="paired excess boundary")
     if chosen > 0:
         ax.axvline(chosen, color="green", lw=1.5, label="chosen")
 
@@ -75,6 +83,7 @@ def plot_adaptation_failure(
     chosen: Mapping[str, Mapping[str, float]],
     n_seeds: int,
     confidence: float = 0.95,
+    excess: Mapping[tuple[str, str], float] | None = None,
 ) -> Figure:
     """Failure fraction over the seeds vs γ_i, with its Wilson interval, per rule (rows)
     and adapted gain (columns); one colour per plant, marker/line style per test.
@@ -91,6 +100,8 @@ def plot_adaptation_failure(
         Seeds per cell (for the title).
     confidence : float
         Level of the ``fail_lo, fail_hi`` interval, in (0, 1) (for the title).
+    excess : mapping, optional
+        ``(rule, gain) → γ`` of the paired failure excess boundary (inf: none).
     """
     fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), squeeze=False)
     plants = list(dict.fromkeys(cells["plant"]))
@@ -129,6 +140,7 @@ def plot_adaptation_failure(
                 onset.get((rule, gname), np.inf),
                 every.get((rule, gname), np.inf),
                 chosen.get(rule, {}).get(gname, 0.0),
+                (excess or {}).get((rule, gname)),
             )
             ax.set_xscale("log")
             ax.set_ylim(-0.05, 1.05)

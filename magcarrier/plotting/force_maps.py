@@ -23,7 +23,7 @@ def plot_fig04b_maps(
     title: str,
     roi: float | None = None,
 ) -> Figure:
-    """|B|, ∇|B|² (colour = magnitude, arrows = direction) and terminal speed over a square.
+    """``|B|``, ``∇|B|²`` (colour = magnitude, arrows = direction) and terminal speed over a square.
 
     Parameters
     ----------

@@ -1,4 +1,5 @@
-"""MPC comparison figures (issue 16): metrics with 95 % intervals, tracking error over time.
+"""MPC comparison figures: metrics with 95 % intervals, the distance to the reference at
+the wall start.
 
 Inputs are plain dicts of numbers and arrays (no experiment objects).
 """
@@ -13,7 +14,7 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["COLORS", "plot_mpc_comparison", "plot_mpc_tracking_error"]
+__all__ = ["COLORS", "plot_mpc_comparison", "plot_wall_start"]
 
 COLORS = {"pid": "tab:gray", "anpid": "tab:blue", "mpc": "tab:red"}
 
@@ -57,21 +58,33 @@ def plot_mpc_comparison(
     return fig
 
 
-def plot_mpc_tracking_error(
-    traces: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]],
-) -> Figure:
-    """Distance to the reference (m, drawn in µm) over time, one panel per test."""
+def plot_wall_start(t: np.ndarray, distances: Mapping[str, np.ndarray], window: float) -> Figure:
+    """Distance to the reference at the wall start (m, drawn in µm), one panel per arm.
+
+    ``distances[arm]`` has shape (draws, len(t)): the median over the draws as a line, the
+    range as a band, on a log scale (a draw on which a loop loses stability reaches
+    millimetres); the dashed line ends the window the deviation is taken over (s).
+    """
     import matplotlib.pyplot as plt
 
-    n = len(traces)
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n), squeeze=False)
-    for ax, (label, by) in zip(axes[:, 0], traces.items(), strict=True):
-        for c, (t, e) in by.items():
-            ax.plot(t, np.asarray(e) * 1e6, color=COLORS.get(c), lw=0.8, label=c)
+    n = len(distances)
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), sharex=True, sharey=True,
+                             squeeze=False)  # fmt: skip
+    for ax, (arm, e) in zip(axes.flat, distances.items(), strict=False):
+        um = np.asarray(e) * 1e6
+        color = COLORS.get(arm.split()[0])
+        ax.fill_between(t, um.min(axis=0), um.max(axis=0), color=color, alpha=0.25, lw=0)
+        ax.plot(t, np.median(um, axis=0), color=color, lw=1.2)
+        ax.axvline(window, color="k", ls="--", lw=0.6)
         ax.set_yscale("log")
-        ax.set_ylabel("error (µm)")
-        ax.set_title(label, fontsize=9)
-    axes[0, 0].legend(ncol=3)
-    axes[-1, 0].set_xlabel("time (s)")
+        ax.set_title(arm, fontsize=9)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("distance (µm)")
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
     fig.tight_layout()
     return fig

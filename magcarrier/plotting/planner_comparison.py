@@ -1,4 +1,4 @@
-"""Planner comparison figures (issue 16): paths on the paper scene, distributions, closed loop.
+"""Planner comparison figures: paths on the paper scene, distributions, closed loop.
 
 Inputs are plain arrays and dicts (no experiment objects); lengths in m are drawn in mm.
 """

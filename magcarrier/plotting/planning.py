@@ -1,7 +1,7 @@
 """Fig 6: repulsive potential surface, channel and clots, planned path.
 
 Inputs are SI (m); axes are in mm. The potential is computed by
-:func:`magcarrier.experiments.planning.potential_grid` and passed in as arrays.
+:func:`magcarrier.planning.potential_map.potential_grid` and passed in as arrays.
 """
 
 from __future__ import annotations

@@ -1,4 +1,6 @@
-"""Figures of the rig's plant calibration (:mod:`magcarrier.experiments.rig_calibration`).
+"""Figures of the rig's plant calibration: the study's figure
+(:mod:`magcarrier.experiments.rig_calibration`, drawn for its report section
+:mod:`magcarrier.reporting.sections.rig_calibration`) and ``rig calibrate``'s fit figures.
 
 Duck-typed on plain results (no rig or experiment import): a plant fit has
 ``calibration.core_factors``/``core_factors_se``/``model_core_factor``, ``t``,

@@ -1,5 +1,7 @@
 """Figures of rig runs (Fig 13): path among the obstacles, x(t)/y(t) against the reference
-with a fitted lag model, and the controller's gains over time.
+with a fitted lag model, the controller's gains over time, and the ISE against the speed
+of the counterfactual loops beside the paper's runs and ours (drawn for
+:mod:`magcarrier.reporting.sections.rig_tracking`, and one run's for ``rig replay --plot``).
 
 Takes plain arrays or duck-typed run results (anything with the attributes named
 below, e.g. :class:`magcarrier.experiments.rig_tracking.RunAnalysis`); imports no
@@ -24,6 +26,7 @@ __all__ = [
     "draw_gains",
     "draw_path",
     "plot_fig13_gains",
+    "plot_fig13_mechanism",
     "plot_fig13_rig_tracking",
     "plot_run",
 ]
@@ -139,6 +142,66 @@ def plot_fig13_gains(runs: Sequence[Any]) -> Figure:
     fig, axes = plt.subplots(1, n, figsize=(4.4 * n, 3.4), layout="constrained", squeeze=False)
     for ax, r in zip(axes[0], runs, strict=True):
         draw_gains(ax, r.gains_t, r.gains, f"{r.group}, {r.speed * 1e6:.0f} µm/s")
+    return fig
+
+
+_LOOP_STYLE = {"square": ("tab:orange", "o", "square law (force ∝ I²)"),
+               "linear": ("tab:blue", "s", "linear (force ∝ output)")}  # fmt: skip
+
+
+def plot_fig13_mechanism(mech: Any, rig: Sequence[tuple[str, Sequence[Any]]] = ()) -> Figure:
+    """ISE x + y against the speed, log-log: (A) over the run, (B) over a fixed duration.
+
+    Parameters
+    ----------
+    mech : object
+        The counterfactual runs, like :class:`magcarrier.experiments.fig13_mechanism.Result`:
+        ``speeds`` (S,) m/s, ``durations`` (S,) s, ``ise[loop]`` (S, K, 2) m²·s,
+        ``predicted[loop]`` (S,) m²·s, ``exponents[(loop, measure)].value``,
+        ``params.fixed_duration`` s, ``fixed(loop)`` (S, K) m²·s, and ``paper`` with
+        ``speeds`` (n,) m/s and ``total`` (n,) m²·s.
+    rig : sequence of (str, sequence)
+        Labelled groups of rig runs, each with ``speed`` m/s, ``ise`` (2,) m²·s and
+        ``duration`` s.
+
+    Returns
+    -------
+    Figure
+        Seed means with their range, the loop equations' prediction (line), the paper's runs
+        (panel A: the paper gives run totals only) and the rig runs (both panels).
+    """
+    t0 = mech.params.fixed_duration
+    v = np.asarray(mech.speeds) * 1e6
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), layout="constrained")
+    for ax, measure in zip(axes, ("total", "fixed"), strict=True):
+        scale = 1.0 if measure == "total" else t0 / np.asarray(mech.durations)
+        for loop, (color, marker, label) in _LOOP_STYLE.items():
+            vals = (
+                np.sum(mech.ise[loop], axis=-1) if measure == "total" else mech.fixed(loop)
+            ) * MM**2
+            mean = vals.mean(axis=1)
+            err = np.vstack([mean - vals.min(axis=1), vals.max(axis=1) - mean])
+            n = mech.exponents[(loop, measure)].value
+            ax.errorbar(
+                v, mean, yerr=err, fmt=marker, color=color, ms=5, label=f"{label}: v^{n:.2f}"
+            )
+            ax.plot(v, np.asarray(mech.predicted[loop]) * scale * MM**2, "--", color=color, lw=1)
+        for (name, runs), marker in zip(rig, "^vD<>", strict=False):
+            rv = np.array([r.speed for r in runs]) * 1e6
+            tot = np.array([float(np.sum(r.ise)) for r in runs]) * MM**2
+            if measure == "fixed":
+                tot = tot * t0 / np.array([r.duration for r in runs])
+            ax.plot(rv, tot, marker, color="tab:green", mfc="none", label=f"simulated rig: {name}")
+        if measure == "total":
+            ax.plot(np.asarray(mech.paper.speeds) * 1e6, np.asarray(mech.paper.total) * MM**2,
+                    "k*", ms=9, label="paper (Fig 13D-F)")  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("average reference speed (µm/s)")
+        ax.set_ylabel("ISE x + y (mm²·s)")
+        title = "over the run (duration ∝ 1/v)" if measure == "total" else f"over a fixed {t0:g} s"
+        ax.set_title(f"({'AB'[measure == 'fixed']}) {title}; dashed: loop equations", fontsize=9)
+        ax.legend(fontsize=7)
     return fig
 
 

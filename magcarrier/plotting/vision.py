@@ -1,5 +1,5 @@
 """Vision figures: Fig 11 stages, detection-error histograms, raw vs filtered track, and
-the real brightfield frames (detections, tracks, radii).
+the real brightfield frames (detections, tracks, radii, mean squared displacement).
 
 Inputs are pixels (images, detector output) or SI metres; axes show px, µm or mm.
 """
@@ -23,6 +23,7 @@ __all__ = [
     "plot_detection_errors",
     "plot_fig11_stages",
     "plot_real_detections",
+    "plot_real_msd",
     "plot_real_radii",
     "plot_real_tracks",
     "plot_track",
@@ -208,7 +209,7 @@ def draw_detections(ax, detections: ArrayLike, reference: ArrayLike | None = Non
     ax.plot(d[:, 0], d[:, 1], "+", color="tab:cyan", ms=6, label="ours (detect_all)")
     if reference is not None:
         ref = np.asarray(reference, dtype=float).reshape(-1, np.shape(reference)[-1])
-        ax.plot(ref[:, 0], ref[:, 1], "x", color="tab:orange", ms=6, label="trackpy ring fit")
+        ax.plot(ref[:, 0], ref[:, 1], "x", color="tab:orange", ms=6, label="trackpy locate")
 
 
 def plot_real_detections(
@@ -222,8 +223,8 @@ def plot_real_detections(
         Grey frame.
     detections : array_like, shape (n, >= 3)
         ``(x, y, radius, ...)``, px.
-    reference : array_like, shape (n, >= 2), optional
-        trackpy's ring-fit centres, px.
+    reference : array_like, shape (m, >= 2), optional
+        A reference's centres (trackpy's ``locate``), px.
 
     Returns
     -------
@@ -286,8 +287,8 @@ def plot_real_tracks(tracks: ArrayLike, frame: ArrayLike | None = None) -> Figur
     return fig
 
 
-def plot_real_radii(radii: ArrayLike, nominal: float, reference: ArrayLike | None = None) -> Figure:
-    """Distribution of the detected radii against the nominal radius (and trackpy's ring).
+def plot_real_radii(radii: ArrayLike, nominal: float) -> Figure:
+    """Distribution of the detected radii against the nominal radius.
 
     Parameters
     ----------
@@ -295,8 +296,6 @@ def plot_real_radii(radii: ArrayLike, nominal: float, reference: ArrayLike | Non
         Detected radii, px (NaN ignored).
     nominal : float
         Nominal particle radius, px.
-    reference : array_like, shape (m,), optional
-        trackpy's ring radii, px.
 
     Returns
     -------
@@ -307,17 +306,77 @@ def plot_real_radii(radii: ArrayLike, nominal: float, reference: ArrayLike | Non
     fig, ax = plt.subplots(figsize=(6.5, 3.8), layout="constrained")
     lo = min([r.min(initial=nominal), nominal * 0.85])
     hi = max([r.max(initial=nominal), nominal * 1.15])
-    if reference is not None:
-        ref = np.asarray(reference, dtype=float)
-        ref = ref[np.isfinite(ref)]
-        hi = max(hi, ref.max(initial=hi))
-        ax.hist(
-            ref, bins=np.linspace(lo, hi, 50), color="tab:orange", alpha=0.6, label="trackpy ring r"
-        )
     ax.hist(r, bins=np.linspace(lo, hi, 50), color="tab:blue", alpha=0.8, label="ours (edge)")
     ax.axvline(nominal, color="k", lw=1.2, label=f"nominal {nominal:.2f} px")
     ax.axvspan(nominal * 0.9, nominal * 1.1, color="k", alpha=0.08, label="±10 %")
     ax.set_xlabel("radius [px]")
     ax.set_ylabel("detections")
     ax.legend(fontsize=8)
+    return fig
+
+
+def plot_real_msd(
+    lag_s: ArrayLike,
+    msds: dict[str, ArrayLike],
+    fits: dict[str, tuple[float, float]],
+    max_lag_fit: int,
+    per_particle: dict[str, ArrayLike],
+    intervals: dict[str, tuple[float, float, float]],
+) -> Figure:
+    """Real tracks' mean squared displacement and the static error read off its intercept.
+
+    Parameters
+    ----------
+    lag_s : array_like, shape (L,)
+        Lag times, s.
+    msds : dict of str to array_like, shape (n_tracks, L)
+        Per detector (legend label): each track's 2-D MSD, px².
+    fits : dict of str to (float, float)
+        Per detector: the fitted ``(σ², D)``, px² per axis and px²/s (the line 4Dτ + 4σ²).
+    max_lag_fit : int
+        Lags 1 … ``max_lag_fit`` were fitted (shaded).
+    per_particle : dict of str to array_like, shape (n,)
+        Per detector: σ² per axis of each particle, px², the same particle at the same index
+        in every detector (NaN: not fitted); detectors absent from ``msds`` are skipped.
+    intervals : dict of str to (float, float, float)
+        Per detector: mean σ² and its interval ``(mean, lo, hi)``, px².
+
+    Returns
+    -------
+    Figure
+        Left: MSD against lag (thin: each track; markers: their mean; line: the fit, down
+        to its intercept 4σ² at τ = 0). Right: each particle's σ², paired across detectors,
+        with the mean and its interval.
+    """
+    lag = np.asarray(lag_s, dtype=float)
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
+    labels = list(msds)
+    colours = dict(zip(labels, ("tab:blue", "tab:orange", "tab:green"), strict=False))
+    tau = np.linspace(0.0, lag[min(max_lag_fit, lag.size) - 1], 50)
+    for k in labels:
+        m = np.asarray(msds[k], dtype=float)
+        a0.plot(lag, m.T, "-", lw=0.6, alpha=0.35, color=colours[k])
+        a0.plot(
+            lag, np.nanmean(m, axis=0), "o", ms=4, color=colours[k], label=f"{k}: mean of tracks"
+        )
+        s2, d = fits[k]
+        a0.plot(tau, 4 * d * tau + 4 * s2, "--", lw=1.2, color=colours[k],
+                label=f"{k}: fit, 4σ² = {4 * s2:+.3f} px²")  # fmt: skip
+    a0.axvspan(0, lag[min(max_lag_fit, lag.size) - 1], color="k", alpha=0.06, label="lags fitted")
+    a0.set_xlabel("lag τ [s]")
+    a0.set_ylabel("MSD [px²]")
+    a0.set_xlim(left=0)
+    a0.legend(fontsize=7)
+    pp = np.array([np.asarray(per_particle[k], dtype=float) for k in labels])
+    x = np.arange(len(labels))
+    a1.plot(x, pp, "-", color="0.6", lw=0.8)
+    for i, k in enumerate(labels):
+        a1.plot(np.full(pp.shape[1], i), pp[i], "o", ms=5, color=colours[k], alpha=0.7)
+        m, lo, hi = intervals[k]
+        a1.errorbar(i + 0.15, m, yerr=[[m - lo], [hi - m]], fmt="s", color="k", capsize=4)
+    a1.axhline(0, color="k", lw=0.8)
+    a1.set_xticks(x, labels)
+    a1.set_xlim(-0.5, len(labels) - 0.5)
+    a1.set_ylabel("σ² per axis [px²]")
+    a1.set_title("per particle (lines pair them); mean and 95 % interval", fontsize=9)
     return fig

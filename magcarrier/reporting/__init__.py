@@ -3,7 +3,7 @@
 An experiment's result is written by :func:`publish` (figures, tables, its report
 section through :func:`write_section`); :func:`build_report` joins the sections into
 ``REPORT.md``. The notebook runner is :mod:`magcarrier.reporting.pipeline` (not
-imported here: it is also ``python -m magcarrier.reporting.pipeline``).
+imported here; its command line is ``python -m magcarrier.cli.figures``).
 """
 
 from magcarrier.reporting.publish import Published, publish

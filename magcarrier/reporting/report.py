@@ -16,8 +16,17 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from magcarrier.artifacts import write_json_atomic
+from magcarrier.reporting.claims import STATUSES, Claim, ledger_rows, write_ledger
 
-__all__ = ["Row", "Section", "build_report", "load_sections", "write_section"]
+__all__ = [
+    "Row",
+    "Section",
+    "build_report",
+    "claims_summary",
+    "format_value",
+    "load_sections",
+    "write_section",
+]
 
 SECTION_FILE = "report.json"
 
@@ -40,6 +49,10 @@ class Row:
         Unit of both values (e.g. ``"mm²·s"``).
     note : str
         Why they differ, what was chosen, what is left open.
+    claim : Claim, optional
+        What the comparison rests on (:mod:`magcarrier.reporting.claims`: status,
+        evidence, basis), computed by the study; None for a row that states a value
+        without making a claim about the paper (a parameter, a set-up).
     """
 
     item: str
@@ -48,6 +61,7 @@ class Row:
     ours: float | str | None
     unit: str = ""
     note: str = ""
+    claim: Claim | None = None
 
     @property
     def ratio(self) -> float | None:
@@ -126,6 +140,12 @@ def write_section(
     return write_json_atomic(out / SECTION_FILE, payload)
 
 
+def _row(d: dict) -> Row:
+    """A :class:`Row` from its JSON form (the claim, when present, as a nested object)."""
+    claim = d.get("claim")
+    return Row(**{**d, "claim": None if claim is None else Claim(**claim)})
+
+
 def load_sections(figures_dir: str | Path) -> list[tuple[Path, Section]]:
     """Read every ``*/report.json`` under ``figures_dir``, sorted by key.
 
@@ -142,14 +162,30 @@ def load_sections(figures_dir: str | Path) -> list[tuple[Path, Section]]:
     found = []
     for path in sorted(Path(figures_dir).glob(f"*/{SECTION_FILE}")):
         d = json.loads(path.read_text())
-        rows = tuple(Row(**r) for r in d.get("rows", []))
+        rows = tuple(_row(r) for r in d.get("rows", []))
         sec = Section(d["key"], d["title"], rows, d.get("notes", ""), tuple(d.get("figures", [])))
         found.append((path.parent, sec))
     found.sort(key=lambda t: (t[1].key, t[0].name))
     return found
 
 
-def _fmt(v: float | str | None) -> str:
+def format_value(v: float | str | None) -> str:
+    """A value as the report prints it: 4 significant digits, 3 in scientific notation.
+
+    Parameters
+    ----------
+    v : float or str or None
+        A row's paper or our value (a string passes unchanged, None prints as "—").
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> format_value(0.2134), format_value(1.5e-4), format_value(None)
+    ('0.2134', '0.00015', '—')
+    """
     if v is None:
         return "—"
     if isinstance(v, str):
@@ -160,6 +196,44 @@ def _fmt(v: float | str | None) -> str:
     if a >= 1e5 or a < 1e-3:
         return f"{v:.3g}"
     return f"{v:.4g}"
+
+
+def claims_summary(records: list[dict]) -> list[str]:
+    """The report's opening: counts by status and evidence, then one line per claim.
+
+    Parameters
+    ----------
+    records : list of dict
+        :func:`magcarrier.reporting.claims.ledger_rows`.
+
+    Returns
+    -------
+    list of str
+        Markdown lines (none when there is no claim).
+    """
+    if not records:
+        return []
+    counts = {s: sum(r["status"] == s for r in records) for s in STATUSES}
+    evidence = sorted({r["evidence"] for r in records})
+    lines = [
+        "## Claims",
+        "",
+        f"{len(records)} claims (`claims.csv`, `claims.json`): "
+        + ", ".join(f"{n} {s}" for s, n in counts.items())
+        + "; evidence: "
+        + ", ".join(f"{sum(r['evidence'] == e for r in records)} {e}" for e in evidence)
+        + ".",
+        "",
+        "| item | claim | paper | ours | unit | status | evidence | basis |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in records:
+        lines.append(
+            f"| {r['item']} | {r['statement']} | {format_value(r['paper'])} | "
+            f"{format_value(r['ours'])} | {r['unit']} | {r['status']} | {r['evidence']} | "
+            f"{r['basis']} |"
+        )
+    return [*lines, ""]
 
 
 def build_report(
@@ -187,19 +261,23 @@ def build_report(
     if preamble:
         lines += [preamble.strip(), ""]
     sections = load_sections(figures_dir)
+    records = ledger_rows(sections)
+    write_ledger(records, figures_dir)
+    lines += claims_summary(records)
     for folder, sec in sections:
         rel = folder.relative_to(figures_dir)
         lines += [f"## {sec.title}", ""]
         if sec.rows:
             lines += [
-                "| item | quantity | paper | ours | unit | ours/paper | note |",
-                "|---|---|---|---|---|---|---|",
+                "| item | quantity | paper | ours | unit | ours/paper | status | note |",
+                "|---|---|---|---|---|---|---|---|",
             ]
             for r in sec.rows:
                 ratio = r.ratio
+                status = "—" if r.claim is None else f"{r.claim.status} ({r.claim.evidence})"
                 lines.append(
-                    f"| {r.item} | {r.quantity} | {_fmt(r.paper)} | {_fmt(r.ours)} | {r.unit} | "
-                    f"{'—' if ratio is None else f'{ratio:.3g}'} | {r.note} |"
+                    f"| {r.item} | {r.quantity} | {format_value(r.paper)} | {format_value(r.ours)} | {r.unit} | "
+                    f"{'—' if ratio is None else f'{ratio:.3g}'} | {status} | {r.note} |"
                 )
             lines.append("")
         if sec.notes:

@@ -1,12 +1,35 @@
-"""The lab rig: serial link to the firmware, cameras, the control loop, datasets.
+"""The lab rig: serial link to the firmware, boards, the control loop, calibration, datasets.
+
+The rig is four rooms, one task each; this module is their public face.
+
+=====================  ==================================================================
+subpackage             holds
+=====================  ==================================================================
+``rig.link``           the wire: ``protocol_spec`` (``rig/protocol/protocol.toml``),
+                       ``protocol`` (frame codec), ``link`` (pyserial), and
+                       ``coil_calibration`` (the current → duty map a SET frame carries)
+``rig.run``            a run: ``cameras``, ``loop`` (the camera-paced control loop),
+                       ``session`` (wires a run), ``dataset`` (recorder, ``load``,
+                       states), ``live_view`` (the browser page)
+``rig.calibration``    calibrating the plant from the particle's motion:
+                       ``calibration_protocol``, ``plant_calibration``, ``plant_fit``,
+                       ``field_fit``
+``rig.boards``         boards without hardware: ``simboard`` (the real firmware in simavr),
+                       ``standin`` (a Python stand-in), ``simulated_rig`` (either board with
+                       a simulated plant and camera)
+=====================  ==================================================================
+
+Imports run one way between the rooms, ``link`` → ``run`` → ``calibration`` →
+``boards`` (a later room may import an earlier one, never the reverse; the layout test
+checks it), so a change to the wire never depends on how a calibration is run.
 
 ``magcarrier.rig.load(path)`` reads a recorded run (a :class:`RigDataset`, see
-:mod:`magcarrier.rig.dataset`); :class:`Recorder` writes one. The hardware side —
+:mod:`magcarrier.rig.run.dataset`); :class:`Recorder` writes one. The hardware side —
 :class:`FirmwareLink` (serial link), :class:`ControlLoop` / :class:`LoopConfig` (the
 camera-paced loop), :class:`SimRig` (firmware in simavr with a simulated plant and
 camera) and :class:`CoilCalibration` (current → duty) — is imported on first access:
 those modules pull in pyserial, OpenCV and the control layer, which reading a dataset
-(or ``magcarrier.rig.protocol`` for the firmware tools) does not need.
+(or ``magcarrier.rig.link.protocol`` for the firmware tools) does not need.
 
 Examples
 --------
@@ -20,18 +43,18 @@ Examples
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
-from magcarrier.rig.dataset import DatasetError, Recorder, RigDataset, load
+from magcarrier.lazy import lazy_exports
+from magcarrier.rig.run.dataset import DatasetError, Recorder, RigDataset, load
 
 #: Hardware-side name → its module, imported on first access (see the module docstring).
 _LAZY: dict[str, str] = {
-    "CoilCalibration": "magcarrier.rig.coil_calibration",
-    "ControlLoop": "magcarrier.rig.loop",
-    "FirmwareLink": "magcarrier.rig.link",
-    "LoopConfig": "magcarrier.rig.loop",
-    "SimRig": "magcarrier.rig.simulated_rig",
+    "CoilCalibration": "magcarrier.rig.link.coil_calibration",
+    "ControlLoop": "magcarrier.rig.run.loop",
+    "FirmwareLink": "magcarrier.rig.link.link",
+    "LoopConfig": "magcarrier.rig.run.loop",
+    "SimRig": "magcarrier.rig.boards.simulated_rig",
 }
 
 __all__ = [
@@ -47,21 +70,9 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:  # the lazy names, for type checkers and IDEs
-    from magcarrier.rig.coil_calibration import CoilCalibration
-    from magcarrier.rig.link import FirmwareLink
-    from magcarrier.rig.loop import ControlLoop, LoopConfig
-    from magcarrier.rig.simulated_rig import SimRig
+    from magcarrier.rig.boards.simulated_rig import SimRig
+    from magcarrier.rig.link.coil_calibration import CoilCalibration
+    from magcarrier.rig.link.link import FirmwareLink
+    from magcarrier.rig.run.loop import ControlLoop, LoopConfig
 
-
-def __getattr__(name: str) -> object:
-    """Import a hardware-side name from its module on first access."""
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'magcarrier.rig' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_LAZY})
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY)

@@ -9,23 +9,43 @@ order chunks finish in, and equal bit for bit to a serial run (``scheduler="seri
 
 Storage in ``out_dir``: ``manifest.json`` (spec, fingerprint, chunk count),
 ``chunks/chunk-NNNNNN.parquet`` (each written to a temporary file and renamed, so a
-chunk file is complete or absent), and when every chunk is there ``runs.parquet``
-(one row per run, sorted by ``run``), ``runs.dictionary.json`` (column → unit and
-meaning) and ``summary.csv``. Running again with the same spec skips the chunks on disk
-(a killed client or worker loses at most the chunks in flight); a different spec in the
-same folder is refused with :class:`SweepError`.
+chunk file is complete or absent; each carries the spec's fingerprint in its Parquet
+metadata), and when every chunk is there ``runs.parquet`` (one row per run, sorted by
+``run``), ``runs.dictionary.json`` (column → unit and meaning) and ``summary.csv``.
+Running again with the same spec skips the chunks on disk (a killed client or worker
+loses at most the chunks in flight); a different spec in the same folder is refused with
+:class:`SweepError` naming the entries that differ, and so is a chunk that is not this
+sweep's (another fingerprint, other run ids, or an index beyond the sweep's chunks: one
+copied in from another sweep).
+
+One sweep at a time per folder: the runner holds an OS lock (``fcntl.flock``) on
+``out_dir/.lock`` while it runs, and the file names the holder (pid, host, start time). A
+second sweep on the same folder is refused at once, naming the holder; the lock dies with
+its process, so a killed sweep never blocks the re-run that resumes it. (``flock`` is
+local to a machine: two hosts sharing the folder over NFS are not kept apart.)
+
+Before the first chunk, :func:`check_inputs` reads every gain file and scene the spec
+names and checks each chunk's simulated duration and log memory against
+:class:`~magcarrier.control.run_limits.RunLimits`, so a bad input is refused before any
+work starts rather than on a worker.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import functools
 import json
 import math
 import os
+import re
+import socket
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -33,12 +53,14 @@ import numpy as np
 import pandas as pd
 
 from magcarrier.artifacts import write_json_atomic
+from magcarrier.exceptions import SweepError
 from magcarrier.sweep.spec import AXES, METRICS, Cell, SweepSpec
 
 __all__ = [
     "Chunk",
     "SweepError",
     "SweepResult",
+    "check_inputs",
     "chunks",
     "data_dictionary",
     "run_chunk",
@@ -47,10 +69,13 @@ __all__ = [
 
 MANIFEST = "manifest.json"
 TABLE = "runs.parquet"
+LOCK = ".lock"
+"""The lock file of a sweep folder (see the module docstring)."""
 
+_FINGERPRINT_KEY = b"magcarrier.sweep.fingerprint"
+"""Parquet metadata key of a chunk file: the fingerprint of the spec that wrote it."""
 
-class SweepError(Exception):
-    """A sweep that cannot proceed (e.g. a spec that changed since a partial run)."""
+_CHUNK_NAME = re.compile(r"^chunk-(\d{6,})\.parquet$")
 
 
 @dataclass(frozen=True)
@@ -104,17 +129,66 @@ def _scene_and_path(key: str) -> tuple[Any, np.ndarray]:
 
 @functools.lru_cache(maxsize=16)
 def _gains(kind: str, gains: str) -> dict[str, Any]:
-    from magcarrier.control.controllers import ANPID, NPID, PID
-    from magcarrier.control.tuning import GAINS_DIR, load_gains
+    from magcarrier.control.gains import GAINS_DIR, KINDS, load_gains
+    from magcarrier.exceptions import GainFileError
 
     path = Path(gains)
     if not path.is_file():
         path = GAINS_DIR / gains
     if not path.is_file():
         raise SweepError(f"gain file not found: {gains} (nor {GAINS_DIR / gains})")
-    _, g = load_gains(path)
-    cls = {"pid": PID, "npid": NPID, "anpid": ANPID}[kind]
-    return {k: v for k, v in g.items() if k in cls.__dataclass_fields__}
+    try:
+        _, g = load_gains(path)
+    except GainFileError as err:
+        raise SweepError(f"gain file of a {kind} controller: {err}") from None
+    return {k: v for k, v in g.items() if k in KINDS[kind].__dataclass_fields__}
+
+
+def check_inputs(spec: SweepSpec) -> None:
+    """Check what the spec names before any chunk runs: every gain file (the gain-file
+    schema, :func:`magcarrier.control.gains.load_gains`), every scene (found, loaded and
+    solved by the planner), and every chunk's duration and log memory against the default
+    :class:`~magcarrier.control.run_limits.RunLimits` (what the simulator would refuse).
+
+    Parameters
+    ----------
+    spec : SweepSpec
+
+    Raises
+    ------
+    SweepError
+        Naming the controller, scene or limit.
+    """
+    from magcarrier.control.disturbances import Sampling
+    from magcarrier.control.run_limits import RunLimits, check_budget
+    from magcarrier.planning.trajectory import Trajectory
+    from magcarrier.validation import ParameterError
+
+    for c in spec.controllers:
+        if c.kind != "mpc":
+            try:
+                _gains(c.kind, c.gains)
+            except SweepError as err:
+                raise SweepError(f"controller {c.name!r}: {err}") from None
+    values = spec.axis_values()
+    fps = max(values["fps"])
+    substeps = Sampling(fps=fps).substeps
+    brownian = any(values["brownian"])
+    batch = min(spec.seeds, spec.chunk_size)
+    for key in spec.scene_keys:
+        try:
+            _, path = _scene_and_path(key)
+        except (OSError, ValueError) as err:  # not found, not a scene
+            raise SweepError(f"scene {key!r}: {' '.join(str(err).split())}") from None
+        for v in spec.speeds:
+            duration = Trajectory.from_path(path, speed=v).duration + spec.settle_time
+            ticks = math.floor(duration * fps + 1e-9) + 1
+            try:
+                check_budget(duration, ticks, batch, substeps, brownian, RunLimits())
+            except ParameterError as err:
+                raise SweepError(
+                    f"scene {key!r} at {v:g} m/s: {' '.join(str(err).split())}"
+                ) from None
 
 
 def _system(spec_model: str, cell: Cell) -> Any:
@@ -132,8 +206,8 @@ def _system(spec_model: str, cell: Cell) -> Any:
 def run_chunk(spec: SweepSpec, chunk: Chunk) -> pd.DataFrame:
     """Simulate one chunk as one batch; return its rows (see :func:`data_dictionary`)."""
     from magcarrier.control.disturbances import Disturbances, Meniscus, Sampling
+    from magcarrier.control.gains import controller_from_gains
     from magcarrier.control.simulator import simulate
-    from magcarrier.control.tuning import controller_from_gains
     from magcarrier.planning.trajectory import Trajectory
 
     cell = spec.cells()[chunk.cell_index]
@@ -228,35 +302,90 @@ def _chunk_path(out: Path, index: int) -> Path:
     return out / "chunks" / f"chunk-{index:06d}.parquet"
 
 
-def _write_chunk(out: Path, index: int, df: pd.DataFrame) -> Path:
-    """Write a chunk atomically (temporary file in the same folder, then rename)."""
+def _write_chunk(out: Path, index: int, df: pd.DataFrame, fingerprint: str) -> Path:
+    """Write a chunk atomically (temporary file in the same folder, then rename), with the
+    spec's fingerprint in its metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     path = _chunk_path(out, index)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    df.to_parquet(tmp, index=False)
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    meta = {**(table.schema.metadata or {}), _FINGERPRINT_KEY: fingerprint.encode()}
+    pq.write_table(table.replace_schema_metadata(meta), tmp)
     with open(tmp, "rb") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, path)
     return path
 
 
+@contextlib.contextmanager
+def _locked(out: Path) -> Iterator[None]:
+    """Hold the folder's lock (module docstring) for the block, or refuse at once."""
+    path = out / LOCK
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            if err.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise
+            raise SweepError(
+                f"{out} is in use by another sweep ({_holder(path)}): wait for it to end, "
+                "or use another --out"
+            ) from None
+        holder = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "start_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        }
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(holder) + "\n").encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock; the OS releases it too if this process dies
+
+
+def _holder(path: Path) -> str:
+    """The holder a lock file names, in words."""
+    try:
+        h = json.loads(path.read_text(encoding="utf-8"))
+        return f"pid {h['pid']} on {h['host']}, started {h['start_utc']}"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "holder not recorded yet"
+
+
+def _check_folder(out: Path) -> None:
+    """Refuse a file, or a folder holding other things than a sweep (no manifest)."""
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"{out}: exists and is not a folder")
+    if out.is_dir() and not (out / MANIFEST).is_file():
+        others = sorted(p.name for p in out.iterdir() if p.name not in (LOCK, "chunks"))
+        if others:
+            shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+            raise SweepError(
+                f"{out} is not empty and holds no sweep (no {MANIFEST}; it has {shown}): "
+                "use a new or empty folder"
+            )
+
+
 def _prepare_out(out: Path, spec: SweepSpec, n_chunks: int) -> None:
-    """Create ``out`` and its manifest, or check that it belongs to ``spec``."""
+    """Create ``out``'s manifest, or check that it belongs to ``spec``."""
     man = out / MANIFEST
     if man.is_file():
         try:
-            old = json.loads(man.read_text())
-        except (OSError, json.JSONDecodeError) as err:
+            old = json.loads(man.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
             raise SweepError(f"{man}: unreadable manifest ({err}); use a new --out") from None
+        if not isinstance(old, dict) or not isinstance(old.get("spec", {}), dict):
+            raise SweepError(f"{man}: not a sweep manifest; use a new --out")
         if old.get("fingerprint") != spec.fingerprint:
-            changed = sorted(
-                k
-                for k in set(old.get("spec", {})) | set(spec.to_dict())
-                if old.get("spec", {}).get(k) != spec.to_dict().get(k)
-            )
+            changed = spec.differences(old.get("spec", {}))
             raise SweepError(
                 f"{out} holds a sweep of a different spec (changed: {', '.join(changed) or '?'}); "
                 "refusing to mix results: rerun with the original spec to resume, or use a new --out"
             )
+        (out / "chunks").mkdir(exist_ok=True)
         return
     (out / "chunks").mkdir(parents=True, exist_ok=True)
     write_json_atomic(
@@ -265,8 +394,47 @@ def _prepare_out(out: Path, spec: SweepSpec, n_chunks: int) -> None:
     )
 
 
-def _done(out: Path, n_chunks: int) -> set[int]:
-    return {i for i in range(n_chunks) if _chunk_path(out, i).is_file()}
+def _foreign(path: Path, why: str) -> SweepError:
+    return SweepError(
+        f"{path} is not a chunk of this sweep ({why}): it was copied in from another sweep "
+        "or altered; remove it (it is recomputed) or use a new --out"
+    )
+
+
+def _done(out: Path, todo: list[Chunk], fingerprint: str) -> set[int]:
+    """The chunks already on disk, each checked to be this sweep's (module docstring)."""
+    import pyarrow.parquet as pq
+
+    for f in (out / "chunks").iterdir():
+        m = _CHUNK_NAME.match(f.name)
+        if m and int(m.group(1)) >= len(todo):
+            raise _foreign(f, f"the sweep has chunks 0 to {len(todo) - 1}")
+    done = set()
+    for c in todo:
+        path = _chunk_path(out, c.index)
+        if not path.is_file():
+            continue
+        try:
+            meta = pq.read_schema(path).metadata or {}
+            cols = pq.read_table(path, columns=["run", "chunk"]).to_pydict()
+        except (OSError, ValueError, KeyError) as err:  # pyarrow's errors derive from these
+            raise SweepError(
+                f"{path}: unreadable chunk ({' '.join(str(err).split())}); remove it "
+                "(it is recomputed)"
+            ) from None
+        mark = meta.get(_FINGERPRINT_KEY)
+        mark = None if mark is None else mark.decode(errors="replace")
+        # chunks written before they carried the fingerprint are judged by their rows
+        if mark is not None and mark != fingerprint:
+            raise _foreign(
+                path,
+                f"spec fingerprint {mark[:12]}…, not this sweep's {fingerprint[:12]}…",
+            )
+        runs = list(range(c.first_run, c.first_run + len(c.items)))
+        if cols["run"] != runs or set(cols["chunk"]) != {c.index}:
+            raise _foreign(path, f"its runs are not runs {runs[0]}-{runs[-1]} of chunk {c.index}")
+        done.add(c.index)
+    return done
 
 
 @dataclass(frozen=True)
@@ -323,37 +491,52 @@ def run_sweep(
     Raises
     ------
     SweepError
-        If ``out_dir`` holds a different spec, or a scene or gain file is unusable.
+        If ``out_dir`` holds a different spec or a foreign chunk, is in use by another
+        sweep, or a scene or gain file is unusable (all before the first chunk runs).
     """
     from tqdm.auto import tqdm
 
+    from magcarrier.sweep.cluster import check_workers
+
     t0 = time.perf_counter()
     out = Path(out_dir)
-    todo_all = chunks(spec)
-    _prepare_out(out, spec, len(todo_all))
-    done = _done(out, len(todo_all))
-    todo = [c for c in todo_all if c.index not in done]
-    bar = tqdm(
-        total=len(todo_all), initial=len(done), unit="chunk", disable=not progress,
-        desc=f"sweep {spec.name}",
-    )  # fmt: skip
+    if n_workers is not None:
+        check_workers("n_workers", n_workers)
+    _check_folder(out)
+    with contextlib.ExitStack() as held:
+        if out.is_dir():  # a sweep may be running here: refuse before checking anything else
+            held.enter_context(_locked(out))
+        check_inputs(spec)
+        todo_all = chunks(spec)
+        if not out.is_dir():  # made only once the inputs are good
+            out.mkdir(parents=True, exist_ok=True)  # (or by a sweep started meanwhile)
+            held.enter_context(_locked(out))
+        _prepare_out(out, spec, len(todo_all))
+        done = _done(out, todo_all, spec.fingerprint)
+        todo = [c for c in todo_all if c.index not in done]
+        bar = tqdm(
+            total=len(todo_all), initial=len(done), unit="chunk", disable=not progress,
+            desc=f"sweep {spec.name}",
+        )  # fmt: skip
 
-    def store(index: int, df: pd.DataFrame) -> None:
-        _write_chunk(out, index, df)
-        bar.update(1)
-        if on_chunk is not None:
-            on_chunk(index)
+        def store(index: int, df: pd.DataFrame) -> None:
+            _write_chunk(out, index, df, spec.fingerprint)
+            bar.update(1)
+            if on_chunk is not None:
+                on_chunk(index)
 
-    try:
-        if todo and scheduler == "serial":
-            for c in todo:
-                store(c.index, run_chunk(spec, c))
-        elif todo:
-            _run_dask(spec, todo, store, scheduler, n_workers)
-    finally:
-        bar.close()
-    table = _assemble(out, len(todo_all))
-    _write_outputs(out, spec, table)
+        try:
+            if todo and scheduler == "serial":
+                for c in todo:
+                    store(c.index, run_chunk(spec, c))
+            elif todo:
+                _run_dask(spec, todo, store, scheduler, n_workers)
+        finally:
+            bar.close()
+        table = _assemble(out, len(todo_all))
+        if len(table) != spec.n_runs:  # every chunk was checked: this is a bug, not input
+            raise SweepError(f"{out}: {len(table)} runs assembled, the spec has {spec.n_runs}")
+        _write_outputs(out, spec, table)
     return SweepResult(spec, table, out, len(todo), len(done), time.perf_counter() - t0)
 
 

@@ -37,6 +37,14 @@ stay at their first value (the nominal); ``"grid"`` takes every combination.
 ``[sweep] metrics`` (optional) selects the metric columns (default: all of
 :data:`METRICS`). The spec's *fingerprint* (SHA-256 of its canonical JSON) identifies
 a sweep: a partial sweep is resumed only by the identical spec.
+
+Every entry is checked when the spec is read, before any run: unknown tables and keys,
+types (a list where a number is expected, a number where a table is), the sizes
+bounded by :mod:`magcarrier.control.run_limits` (speeds, settle time, seeds, at most
+:data:`~magcarrier.control.run_limits.MAX_SWEEP_RUNS` runs, counted without expanding the
+cells) and every disturbance value against the simulator's own checks (``fps`` in
+[1, 1000], ``latency_frames`` in 0-10, ...). The files it names (gains, scenes) are
+checked by :func:`magcarrier.sweep.runner.check_inputs` before the first chunk.
 """
 
 from __future__ import annotations
@@ -44,12 +52,22 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from magcarrier.control.run_limits import (
+    MAX_SEED,
+    MAX_SWEEP_RUNS,
+    check_duration,
+    check_replicates,
+    check_seed,
+    check_speed,
+)
+from magcarrier.resources import source_root
 from magcarrier.validation import ParameterError, require
 
 __all__ = [
@@ -58,6 +76,7 @@ __all__ = [
     "Cell",
     "ControllerSpec",
     "SweepSpec",
+    "find_spec",
     "load_spec",
 ]
 
@@ -162,9 +181,22 @@ class SweepSpec:
             self.design,
             "'grid' or 'one_at_a_time'",
         )
-        require(self.seeds >= 1, "sweep.seeds", self.seeds, ">= 1")
-        require(self.chunk_size >= 1, "sweep.chunk_size", self.chunk_size, ">= 1")
-        require(self.settle_time >= 0, "sweep.settle_time", self.settle_time, ">= 0 (s)")
+        check_replicates("sweep.seeds", self.seeds)
+        check_seed("sweep.base_seed", self.base_seed)
+        # replicate r runs with seed base_seed + r: the last one must still be a seed
+        require(
+            self.base_seed + self.seeds - 1 <= MAX_SEED,
+            "sweep.base_seed",
+            self.base_seed,
+            f"<= {MAX_SEED - self.seeds + 1} (base_seed + seeds - 1 <= 2**63 - 1)",
+        )
+        require(
+            isinstance(self.chunk_size, int) and self.chunk_size >= 1,
+            "sweep.chunk_size",
+            self.chunk_size,
+            ">= 1",
+        )
+        check_duration("sweep.settle_time", self.settle_time, allow_zero=True)
         require(
             len(self.scenes) + len(self.random_scenes) >= 1,
             "scenes",
@@ -173,7 +205,7 @@ class SweepSpec:
         )
         require(len(self.speeds) >= 1, "speeds.values", self.speeds, "at least one speed")
         for v in self.speeds:
-            require(0 < v < 0.1, "speeds.values", v, "in (0, 0.1) m/s")
+            check_speed("speeds.values", v)
         require(len(self.controllers) >= 1, "controllers", (), "at least one [[controllers]]")
         names = [c.name for c in self.controllers]
         require(len(set(names)) == len(names), "controllers.name", names, "distinct names")
@@ -184,18 +216,57 @@ class SweepSpec:
                 c.kind,
                 "pid, npid, anpid or mpc",
             )
+            require(
+                c.kind != "mpc" or c.gains == "",
+                f"controllers.{c.name}.gains",
+                c.gains,
+                "absent: the MPC takes no gain file (it runs on its defaults)",
+            )
         for axis, values in self.axes.items():
             require(axis in AXES, "disturbances", axis, f"one of {sorted(AXES)}")
             require(len(values) >= 1, f"disturbances.{axis}", values, "a non-empty list")
+            for v in values:
+                _check_axis_value(axis, v)
         for m in self.metrics:
             require(m in METRICS, "sweep.metrics", m, f"one of {sorted(METRICS)}")
+        require(
+            self.n_runs <= MAX_SWEEP_RUNS,
+            "number of runs (cells x scenes x speeds x seeds)",
+            self.n_runs,
+            f"<= {MAX_SWEEP_RUNS} (run_limits.MAX_SWEEP_RUNS): fewer seeds, values or cells",
+        )
 
     # -- identity -----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """Canonical plain form (the fingerprint's input)."""
+        """Canonical plain form (the fingerprint's input; what ``manifest.json`` stores)."""
         d = asdict(self)
         d["axes"] = {k: list(v) for k, v in sorted(self.axes.items())}
         return d
+
+    def differences(self, stored: Mapping[str, Any]) -> list[str]:
+        """The entries in which this spec differs from ``stored`` (a :meth:`to_dict` read
+        back from JSON), one level into the disturbance axes (``axes.noise_std``).
+
+        Parameters
+        ----------
+        stored : mapping
+            A spec's canonical form, as ``manifest.json`` holds it.
+
+        Returns
+        -------
+        list of str
+            Sorted names; empty when the two are the same spec.
+        """
+        # the stored form went through JSON: compare the same form (tuples become lists)
+        mine = json.loads(json.dumps(self.to_dict()))
+        out = []
+        for k in sorted(set(stored) | set(mine)):
+            a, b = stored.get(k), mine.get(k)
+            if k == "axes" and isinstance(a, dict) and isinstance(b, dict):
+                out += [f"axes.{x}" for x in sorted(set(a) | set(b)) if a.get(x) != b.get(x)]
+            elif a != b:
+                out.append(k)
+        return out
 
     @property
     def fingerprint(self) -> str:
@@ -236,12 +307,44 @@ class SweepSpec:
     @property
     def runs_per_cell(self) -> int:
         """Scenes × speeds × seeds."""
-        return len(self.scene_keys) * len(self.speeds) * self.seeds
+        return (len(self.scenes) + len(self.random_scenes)) * len(self.speeds) * self.seeds
+
+    @property
+    def n_cells(self) -> int:
+        """Number of cells, counted without expanding them (:meth:`cells`)."""
+        sizes = [len(self.axes.get(a, (0,))) for a in AXES]
+        if self.design == "grid":
+            combos = math.prod(sizes)
+        else:
+            combos = 1 + sum(n - 1 for n in sizes)
+        return len(self.controllers) * combos
 
     @property
     def n_runs(self) -> int:
         """Total number of runs."""
-        return len(self.cells()) * self.runs_per_cell
+        return self.n_cells * self.runs_per_cell
+
+
+def _check_axis_value(axis: str, value: float | int) -> None:
+    """A disturbance value checked by the simulator's own parameter classes (the same bounds
+    a run would meet), naming the spec entry."""
+    from magcarrier.control.disturbances import Disturbances, Meniscus, Mismatch, Sampling
+
+    build = {
+        "meniscus_strength": lambda v: Meniscus(strength=v),
+        "noise_std": lambda v: Disturbances(noise_std=v),
+        "latency_frames": lambda v: Sampling(latency_frames=v),
+        "fps": lambda v: Sampling(fps=v),
+        "core_factor_mismatch": lambda v: Mismatch(core_factor=v),
+        "susceptibility_mismatch": lambda v: Mismatch(susceptibility=v),
+        "diameter_mismatch": lambda v: Mismatch(diameter=v),
+        "current_levels": lambda v: Disturbances(current_levels=v),
+        "brownian": lambda v: require(v in (0, 1), "brownian", v, "0 or 1"),
+    }[axis]
+    try:
+        build(value)
+    except ParameterError as err:
+        raise ParameterError(f"disturbances.{axis}", value, err.valid) from None
 
 
 def _as_tuple(entry: str, v: Any, kind: type) -> tuple:
@@ -250,10 +353,33 @@ def _as_tuple(entry: str, v: Any, kind: type) -> tuple:
     for x in values:
         if isinstance(x, bool) or not isinstance(x, int | float):
             raise ParameterError(entry, x, f"a number ({kind.__name__})")
-        if kind is int and float(x) != int(x):
-            raise ParameterError(entry, x, "an integer")
-        out.append(kind(x))
+        if kind is int:
+            if isinstance(x, float) and not x.is_integer():  # 1.5, inf and nan
+                raise ParameterError(entry, x, "an integer")
+            out.append(int(x))
+        elif isinstance(x, int) and abs(x) > 2**1023:  # TOML integers are unbounded here
+            raise ParameterError(entry, x, "a finite number")
+        else:
+            out.append(float(x))
     return tuple(out)
+
+
+def _scalar(entry: str, v: Any, kind: type) -> Any:
+    """One number of ``kind`` (not a list of them)."""
+    if isinstance(v, list):
+        raise ParameterError(entry, v, f"one number ({kind.__name__}), not a list")
+    return _as_tuple(entry, v, kind)[0]
+
+
+def _table(entry: str, v: Any) -> dict[str, Any]:
+    """A TOML table (a mapping), refused in one line when it is anything else."""
+    require(isinstance(v, Mapping), entry, v, "a table")
+    return dict(v)
+
+
+def _text(entry: str, v: Any) -> str:
+    require(isinstance(v, str), entry, v, "a string")
+    return v
 
 
 def spec_from_mapping(d: Mapping[str, Any]) -> SweepSpec:
@@ -267,20 +393,24 @@ def spec_from_mapping(d: Mapping[str, Any]) -> SweepSpec:
     known = {"sweep", "scenes", "speeds", "controllers", "disturbances"}
     for k in d:
         require(k in known, "spec table", k, f"one of {sorted(known)}")
-    sw = dict(d.get("sweep", {}))
+    sw = _table("sweep", d.get("sweep", {}))
     sw_keys = {"name", "model", "design", "seeds", "base_seed", "settle_time", "chunk_size",
                "metrics"}  # fmt: skip
     for k in sw:
         require(k in sw_keys, "sweep", k, f"one of {sorted(sw_keys)}")
-    sc = dict(d.get("scenes", {}))
+    sc = _table("scenes", d.get("scenes", {}))
     for k in sc:
         require(k in ("names", "random"), "scenes", k, "'names' or 'random'")
     rnd = sc.get("random")
     random_seeds: tuple[int, ...] = ()
     if rnd is not None:
         require(isinstance(rnd, Mapping), "scenes.random", rnd, "{ count = N, seed = S }")
-        count = int(_as_tuple("scenes.random.count", rnd.get("count", 0), int)[0])
-        seed0 = int(_as_tuple("scenes.random.seed", rnd.get("seed", 0), int)[0])
+        for k in rnd:
+            require(k in ("count", "seed"), "scenes.random", k, "'count' or 'seed'")
+        count = int(_scalar("scenes.random.count", rnd.get("count", 0), int))
+        seed0 = check_seed(
+            "scenes.random.seed", _scalar("scenes.random.seed", rnd.get("seed", 0), int)
+        )
         require(0 <= count <= 1000, "scenes.random.count", count, "in [0, 1000]")
         random_seeds = tuple(seed0 + i for i in range(count))
     names = sc.get("names", [])
@@ -290,40 +420,52 @@ def spec_from_mapping(d: Mapping[str, Any]) -> SweepSpec:
         names,
         "a list of scene names or paths",
     )
-    sp = dict(d.get("speeds", {}))
+    sp = _table("speeds", d.get("speeds", {}))
     for k in sp:
         require(k == "values", "speeds", k, "'values' (m/s)")
     ctrls = []
-    for i, c in enumerate(d.get("controllers", [])):
-        require(isinstance(c, Mapping), f"controllers[{i}]", c, "a table")
+    listed = d.get("controllers", [])
+    require(isinstance(listed, list), "controllers", listed, "a list of [[controllers]] tables")
+    for i, c in enumerate(listed):
+        c = _table(f"controllers[{i}]", c)
         for k in c:
             require(k in ("name", "kind", "gains"), f"controllers[{i}]", k, "name, kind, gains")
-        kind = str(c.get("kind", ""))
+        kind = _text(f"controllers[{i}].kind", c.get("kind", ""))
         ctrls.append(
             ControllerSpec(
-                str(c.get("name", kind)),
+                _text(f"controllers[{i}].name", c.get("name", kind)),
                 kind,
-                str(c.get("gains", "" if kind == "mpc" else f"{kind}_tuned.json")),
+                _text(
+                    f"controllers[{i}].gains",
+                    c.get("gains", "" if kind == "mpc" else f"{kind}_tuned.json"),
+                ),
             )
         )
     axes = {}
-    for k, v in dict(d.get("disturbances", {})).items():
+    for k, v in _table("disturbances", d.get("disturbances", {})).items():
         require(k in AXES, "disturbances", k, f"one of {sorted(AXES)}")
         axes[k] = _as_tuple(f"disturbances.{k}", v, AXES[k][0])
+    metrics = sw.get("metrics", list(METRICS))
+    require(
+        isinstance(metrics, list) and all(isinstance(m, str) for m in metrics),
+        "sweep.metrics",
+        metrics,
+        f"a list of metric names ({', '.join(METRICS)})",
+    )
     return SweepSpec(
-        name=str(sw.get("name", "sweep")),
-        model=str(sw.get("model", "full")),
-        design=str(sw.get("design", "grid")),
-        seeds=int(_as_tuple("sweep.seeds", sw.get("seeds", 4), int)[0]),
-        base_seed=int(_as_tuple("sweep.base_seed", sw.get("base_seed", 0), int)[0]),
-        settle_time=float(_as_tuple("sweep.settle_time", sw.get("settle_time", 3.0), float)[0]),
-        chunk_size=int(_as_tuple("sweep.chunk_size", sw.get("chunk_size", 64), int)[0]),
+        name=_text("sweep.name", sw.get("name", "sweep")),
+        model=_text("sweep.model", sw.get("model", "full")),
+        design=_text("sweep.design", sw.get("design", "grid")),
+        seeds=int(_scalar("sweep.seeds", sw.get("seeds", 4), int)),
+        base_seed=int(_scalar("sweep.base_seed", sw.get("base_seed", 0), int)),
+        settle_time=float(_scalar("sweep.settle_time", sw.get("settle_time", 3.0), float)),
+        chunk_size=int(_scalar("sweep.chunk_size", sw.get("chunk_size", 64), int)),
         scenes=tuple(names),
         random_scenes=random_seeds,
         speeds=_as_tuple("speeds.values", sp.get("values", []), float),
         controllers=tuple(ctrls),
         axes=axes,
-        metrics=tuple(sw.get("metrics", tuple(METRICS))),
+        metrics=tuple(metrics),
     )
 
 
@@ -343,3 +485,17 @@ def load_spec(path: str | Path) -> SweepSpec:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ParameterError("spec", str(p), f"valid TOML ({err})") from None
     return spec_from_mapping(d)
+
+
+def find_spec(spec: str | Path) -> Path:
+    """A spec file: a path, or the name of a shipped spec (``data/sweeps/<name>.toml``)."""
+    p = Path(spec)
+    if p.is_file():
+        return p
+    root = source_root()
+    here = Path(__file__).resolve().parents[1]
+    for folder in [*([root / "data" / "sweeps"] if root else []), here / "_data" / "sweeps"]:
+        cand = folder / f"{p.stem if p.suffix == '.toml' else p.name}.toml"
+        if cand.is_file():
+            return cand
+    raise ParameterError("spec", str(spec), "a TOML file or a shipped sweep name (data/sweeps)")

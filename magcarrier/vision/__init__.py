@@ -4,8 +4,9 @@
 ``y`` and ``radius`` in px); :class:`Tracker` filters the detections (constant-velocity
 Kalman filter, filterpy); :class:`Renderer` renders frames with ground truth (also the
 simulated rig's camera); :class:`Calibration` maps pixels to metres in the reservoir
-frame; :mod:`magcarrier.experiments.vision` measures detector and tracker errors
-against the rendered ground truth.
+frame; :mod:`magcarrier.vision.accuracy` measures detector and tracker errors
+against the rendered ground truth, :mod:`magcarrier.vision.real_frames` runs both on a
+folder of real frames.
 
 Note: the package attribute ``magcarrier.vision.detect`` is the function (the
 contract's spelling), so ``import magcarrier.vision.detect as m`` (an attribute lookup)

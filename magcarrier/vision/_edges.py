@@ -20,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from magcarrier.vision._subpixel import fit_rim, quadratic_fit
+from magcarrier.vision._fits import fit_rim, quadratic_fit
 
 __all__ = ["AUTO", "BRIGHT", "DARK", "DISK", "HALO", "RIM", "RING", "crossing", "edge_radius"]
 
@@ -134,6 +134,8 @@ def edge_radius(
     """
     fail = (False, 0.0, 0.0, DISK, 0.0, 0.0, 0.0)
     k_n = rr.size
+    # the body level: the mean of the pixels of the inner 30 % (bins weighted by their pixel
+    # counts), well inside any edge band or blur
     lim_in = max(0.3 * r0, 1.0)
     s_n, s_pn = 0.0, 0.0
     for k in range(k_n):
@@ -141,7 +143,7 @@ def edge_radius(
             s_n += n[k]
             s_pn += prof[k] * n[k]
     body = s_pn / s_n if s_n > 0 else prof[0]
-    within = rr < r0 + 3.0
+    within = rr < r0 + 3.0  # the candidate's own profile; farther out: neighbours, debris
     big = 0
     best = -1.0
     for k in range(k_n):  # argmax of |prof|·within (zeros outside count as candidates)
@@ -150,9 +152,13 @@ def edge_radius(
             best, big = v, k
     peak = prof[big]
     sb = 1.0 if body >= 0 else -1.0
+    # the strongest excursion of the other polarity, and of the body's own beyond the core
     i_opp, opp = _argmax_masked(-sb * prof, within)
     i_same, same = _argmax_masked(sb * prof, within & (rr > 0.3 * r0))
     lobe_sign = -sb
+    # Classify the appearance. Each test weighs a level against 4 noise σ of its bin (wt is
+    # 1 / the noise of a bin's mean): a body within 4σ of zero counts as absent, a band must
+    # exceed 4σ. A body weaker than 30 % of the peak is at the background level: a rim.
     if abs(body) < max(0.3 * abs(peak), 4.0 / wt[0]) or appearance == RIM:
         kind = RIM
         lobe_sign = 1.0 if peak >= 0 else -1.0
@@ -163,6 +169,8 @@ def edge_radius(
         lobe_sign = sb
     else:
         kind = DISK
+    # a requested appearance overrides the classification (a ring or halo is measured on its
+    # band even where the band is too weak to pass the tests above)
     if appearance == DARK or appearance == BRIGHT:
         kind = DISK
     elif (appearance == RING or appearance == HALO) and kind == DISK:
@@ -177,7 +185,8 @@ def edge_radius(
         if math.isnan(radius):
             return fail
         return True, radius, body, DISK, 0.0, 0.0, 0.0
-    # the outermost lobe: the extreme beyond the core (or the rim itself)
+    # the outermost lobe: the extreme beyond the core (or the rim itself); a band of the
+    # other polarity lies beyond the profile's zero crossing, and is sought from there
     z = np.nan
     if kind == RING and lobe_sign != sb:
         z = crossing(rr, prof, 0.0, 0)  # core → band
@@ -196,7 +205,7 @@ def edge_radius(
         _, c2, c1, _ = quadratic_fit(rr[near] - rr[im], prof[near], wt[near])
         if c2 * lobe_sign < 0:
             r_m = min(max(rr[im] - c1 / (2 * c2), rr[im] - 1.5), rr[im] + 1.5)
-    r_out = crossing(rr, prof, 0.5 * lobe, im)
+    r_out = crossing(rr, prof, 0.5 * lobe, im)  # the band's outer half-level crossing
     if math.isnan(r_out):
         return fail
     if not math.isnan(z) and appearance != RING:
@@ -208,18 +217,24 @@ def edge_radius(
             dx = x - x.mean()
             den = dx @ dx
             slope = (dx @ (y - y.mean())) / den if den > 0 else 0.0
+        # a step of height h blurred by a Gaussian of σ has the largest slope h / (√(2π) σ),
+        # at its middle: σ from the step body → lobe and the slope at the zero crossing
+        # (near that middle)
         blur = (
             (abs(body) + abs(lobe)) / (math.sqrt(2 * math.pi) * abs(slope))
             if slope != 0
             else np.inf
         )
         if appearance == HALO or blur > HALO_BLUR_PX:
+            # defocused: the zero crossing lies inside the physical edge and the fringe's
+            # extreme outside it; the radius is midway
             return True, 0.5 * (z + r_m), body, HALO, lobe_sign, z, r_out + 1.0
     # the band is the particle's edge zone: its outer edge. A sharp flank (25–75 % in less
     # than SHARP_PX) is the edge itself; a blurred one is fitted with a blurred
     # disk-with-rim, whose edge the half crossing of a narrow band overestimates.
     q1 = crossing(rr, prof, 0.75 * lobe, im)
     q3 = crossing(rr, prof, 0.25 * lobe, im)
+    # the band's inner edge: the zero crossing, else the outer flank mirrored about the lobe
     r_in = z if not math.isnan(z) else max(r_m - (r_out - r_m), 0.3 * r_out)
     contrast = lobe if kind == RIM else body
     has_band = lobe_sign != sb or kind == RIM
@@ -227,6 +242,9 @@ def edge_radius(
     b_sign = lobe_sign if band_hi > 0 else 0.0
     if not math.isnan(q1) and not math.isnan(q3) and q3 - q1 < SHARP_PX:
         return True, r_out, contrast, kind, b_sign, band_lo, band_hi
+    # the fit starts at the crossings (rim and inner contrasts, outer radius, band width,
+    # blur σ) and only removes the blur's bias: a radius it moved by 25 % or more is not
+    # trusted, and the crossing is kept
     dom = rr < r_out + 3.5
     q0 = np.array([lobe, body - lobe, r_out, max(r_out - r_in, 0.5), 0.7])
     ok, q5 = fit_rim(rr[dom], prof[dom], wt[dom], q0, 6)

@@ -6,7 +6,8 @@ for a defocused bead, a fringe's extreme per angular sector. In numpy each step 
 dozen calls on a thousand pixels, so the cost is the calls' overhead (≈ 1 ms per
 candidate); here each is one pass over the patch's pixels (tens of µs). The arithmetic is
 that of the numpy formulation it replaces (same selections, same normal equations); only
-the order of summation differs (round-off).
+the order of summation differs (round-off). The normal equations are solved by
+:func:`magcarrier.vision._fits.solve3`.
 
 Compiled on first use (a few seconds once per machine: ``cache=True`` keeps the machine
 code in ``__pycache__``; later processes load it in milliseconds).
@@ -20,57 +21,18 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from magcarrier.vision._fits import solve3
+
 __all__ = [
     "annulus_plane",
     "centroid",
-    "fit_rim",
     "kasa_circle",
     "profile_core",
-    "quadratic_fit",
     "radial_bins",
     "robust_stats",
     "sector_extremes",
-    "solve3",
     "warm_up",
 ]
-
-
-@numba.njit(cache=True)
-def solve3(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[bool, NDArray[np.float64]]:
-    """Solve the 3×3 system ``a x = b`` by Cramer's rule.
-
-    Parameters
-    ----------
-    a : ndarray, shape (3, 3)
-        Matrix (symmetric normal equations here).
-    b : ndarray, shape (3,)
-        Right-hand side.
-
-    Returns
-    -------
-    ok : bool
-        ``False`` when ``a`` is singular (relative determinant below 1e-14).
-    x : ndarray, shape (3,)
-        The solution (zeros when singular).
-    """
-    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
-    scale = abs(a[0, 0] * a[1, 1] * a[2, 2]) + 1e-300
-    x = np.zeros(3)
-    if not abs(det) > 1e-14 * scale:
-        return False, x
-    c10 = a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]
-    c11 = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
-    c12 = a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]
-    c20 = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
-    c21 = a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
-    c22 = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-    x[0] = (c00 * b[0] + c10 * b[1] + c20 * b[2]) / det
-    x[1] = (c01 * b[0] + c11 * b[1] + c21 * b[2]) / det
-    x[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
-    return True, x
 
 
 @numba.njit(cache=True)
@@ -379,46 +341,6 @@ def kasa_circle(
 
 
 @numba.njit(cache=True)
-def quadratic_fit(
-    x: NDArray[np.float64], y: NDArray[np.float64], w: NDArray[np.float64]
-) -> tuple[bool, float, float, float]:
-    """Weighted least-squares parabola ``c2 x² + c1 x + c0`` (``numpy.polyfit(x, y, 2, w=w)``).
-
-    Minimises ``Σ (w_k (y_k - p(x_k)))²``, so ``w`` is 1 / the noise of each point.
-
-    Parameters
-    ----------
-    x, y, w : ndarray, shape (N,)
-        Abscissae, values and weights (N >= 3).
-
-    Returns
-    -------
-    ok : bool
-        ``False`` when the points do not determine a parabola.
-    c2, c1, c0 : float
-        Coefficients, highest power first.
-    """
-    a = np.zeros((3, 3))
-    b = np.zeros(3)
-    for k in range(x.size):
-        q = w[k] * w[k]
-        xk = x[k]
-        x2 = xk * xk
-        a[0, 0] += q * x2 * x2
-        a[0, 1] += q * x2 * xk
-        a[0, 2] += q * x2
-        a[1, 2] += q * xk
-        a[2, 2] += q
-        b[0] += q * x2 * y[k]
-        b[1] += q * xk * y[k]
-        b[2] += q * y[k]
-    a[1, 1] = a[0, 2]
-    a[1, 0], a[2, 0], a[2, 1] = a[0, 1], a[0, 2], a[1, 2]
-    ok, sol = solve3(a, b)
-    return ok, sol[0], sol[1], sol[2]
-
-
-@numba.njit(cache=True)
 def profile_core(
     grey: NDArray,
     scale: float,
@@ -558,92 +480,10 @@ def robust_stats(img: NDArray[np.uint8], row_step: int) -> tuple[float, float]:
     return float(med), max(1.4826 * d, 1.0)
 
 
-@numba.njit(cache=True)
-def _rim_model(
-    r: NDArray[np.float64], prof: NDArray[np.float64], wt: NDArray[np.float64], q: NDArray
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Weighted residuals (N,) and Jacobian (5, N) of the blurred disk-with-rim model."""
-    n = r.size
-    s = abs(q[4]) + 0.1
-    sw = 1.0 if q[3] > 0 else (-1.0 if q[3] < 0 else 0.0)
-    ss = 1.0 if q[4] > 0 else (-1.0 if q[4] < 0 else 0.0)
-    r_in = q[2] - abs(q[3])
-    res = np.empty(n)
-    jac = np.empty((5, n))
-    c = 1.0 / (math.sqrt(2.0 * math.pi) * s)
-    for k in range(n):
-        z1 = (r[k] - q[2]) / s
-        z2 = (r[k] - r_in) / s
-        e1 = 0.5 * math.erfc(z1 / math.sqrt(2.0))
-        e2 = 0.5 * math.erfc(z2 / math.sqrt(2.0))
-        g1 = math.exp(-0.5 * z1 * z1) * c
-        g2 = math.exp(-0.5 * z2 * z2) * c
-        w = wt[k]
-        res[k] = (q[0] * e1 + q[1] * e2 - prof[k]) * w
-        jac[0, k] = e1 * w
-        jac[1, k] = e2 * w
-        jac[2, k] = (q[0] * g1 + q[1] * g2) * w
-        jac[3, k] = -q[1] * g2 * sw * w
-        jac[4, k] = (q[0] * g1 * z1 + q[1] * g2 * z2) * ss * w
-    return res, jac
-
-
-@numba.njit(cache=True)
-def fit_rim(
-    r: NDArray[np.float64],
-    prof: NDArray[np.float64],
-    wt: NDArray[np.float64],
-    q0: NDArray[np.float64],
-    iterations: int,
-) -> tuple[bool, NDArray[np.float64]]:
-    """Fit ``d_rim·E(r; R) + d_in·E(r; R - w)`` to a radial profile (``q = d_rim, d_in, R, w, s``).
-
-    ``E(r; R) = Φ(-(r - R) / s)`` is a straight edge at ``R`` blurred by a Gaussian of σ
-    ``s' = |s| + 0.1`` px. A fixed number of damped Gauss–Newton (Levenberg–Marquardt)
-    steps from ``q0`` (the profile's crossings, close to the optimum: the fit only removes
-    the blur's bias), so the cost is fixed and small.
-
-    Parameters
-    ----------
-    r, prof, wt : ndarray, shape (N,)
-        Bin radii (px), mean residuals (grey levels) and weights (1 / noise of the mean).
-    q0 : ndarray, shape (5,)
-        Start: rim and inner contrasts (grey levels), outer radius, rim width, blur (px).
-    iterations : int
-        Steps tried.
-
-    Returns
-    -------
-    ok : bool
-        ``False`` when the normal equations became singular.
-    q : ndarray, shape (5,)
-        The fitted parameters.
-    """
-    q = q0.copy()
-    lam = 1e-3
-    res, jac = _rim_model(r, prof, wt, q)
-    sse = res @ res
-    for _ in range(iterations):
-        a = jac @ jac.T
-        g = jac @ res
-        damped = a.copy()
-        for i in range(5):
-            damped[i, i] += lam * (a[i, i] + 1e-12)
-        if not np.all(np.isfinite(damped)) or abs(np.linalg.det(damped)) < 1e-300:
-            return False, q
-        step = np.linalg.solve(damped, -g)
-        res2, jac2 = _rim_model(r, prof, wt, q + step)
-        sse2 = res2 @ res2
-        if sse2 < sse:
-            q, res, jac, sse, lam = q + step, res2, jac2, sse2, lam * 0.3
-        else:
-            lam *= 10.0
-    return True, q
-
-
 def warm_up() -> None:
-    """Load (or, on a cold cache, compile) every loop of this module and of
-    :mod:`magcarrier.vision._edges` now, on tiny inputs.
+    """Load (or, on a cold cache, compile) every loop of this module, of
+    :mod:`magcarrier.vision._edges` and of the fits they call
+    (:mod:`magcarrier.vision._fits`) now, on tiny inputs.
 
     numba compiles a function at its first call: a loop that meets its first halo (say)
     mid-run would pay the load there. Callers with a deadline (the rig loop, through

@@ -22,7 +22,7 @@ the work):
    (``cv2.moments``); with several candidates the one nearest the prediction,
    else the largest;
 6. **sub-pixel**: the local background (a plane fitted on an annulus) is
-   subtracted, the centre is the |residual|-weighted centroid (iterated), and
+   subtracted, the centre is the ``|residual|``-weighted centroid (iterated), and
    the radius comes from the radial profile (0.25 px bins), measured at the edge
    that is the particle's physical edge for its appearance (:data:`APPEARANCES`,
    option ``appearance``; ``"auto"`` reads it from the profile): a disk's

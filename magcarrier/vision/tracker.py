@@ -111,7 +111,7 @@ class TrackerParams:
         ----------
         rms_px : float
             Detector's RMS centre error (both axes together), px, e.g.
-            ``magcarrier.experiments.vision.detection_errors(...).rms_px``.
+            ``magcarrier.vision.accuracy.detection_errors(...).rms_px``.
         pixel_size : float
             m/px.
         **kwargs
@@ -533,7 +533,7 @@ class ParticleFollower:
     """Detector for the tracking loop that keeps to one particle among several.
 
     Called as ``follower(image, prediction_px)`` (the signature of
-    :data:`magcarrier.rig.loop.Detector`). It runs :func:`~magcarrier.vision.detect.detect_all`
+    :data:`magcarrier.rig.run.loop.Detector`). It runs :func:`~magcarrier.vision.detect.detect_all`
     in the window around the prediction only (so a bead elsewhere in the view is never
     returned while the track is held), keeps the candidates that look like the particle it
     acquired (same appearance and contrast sign, radius within ``radius_tolerance``) and

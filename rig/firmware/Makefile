@@ -32,7 +32,7 @@ APP_OBJ  := $(B)/frame.o $(B)/magcarrier_rig.o
 .PHONY: all clean flash size host
 all: $(B)/magcarrier_rig.hex size
 
-$(B)/protocol.h: $(SPEC) $(GEN) $(ROOT)/magcarrier/rig/protocol_spec.py
+$(B)/protocol.h: $(SPEC) $(GEN) $(ROOT)/magcarrier/rig/link/protocol_spec.py
 	$(PYTHON) $(GEN) $@
 
 $(B)/core/%.o: $(CORE)/%.c | $(B)/core

@@ -1,6 +1,6 @@
 """Write the C header of the rig protocol: ``python3 gen_header.py OUT.h``.
 
-Loads ``magcarrier/rig/protocol_spec.py`` by path (standard library only), so the firmware build
+Loads ``magcarrier/rig/link/protocol_spec.py`` by path (standard library only), so the firmware build
 needs no installed package, only Python >= 3.11.
 """
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location(
-    "_protocol_spec", ROOT / "magcarrier" / "rig" / "protocol_spec.py"
+    "_protocol_spec", ROOT / "magcarrier" / "rig" / "link" / "protocol_spec.py"
 )
 mod = importlib.util.module_from_spec(_spec)
 sys.modules["_protocol_spec"] = mod

@@ -1,4 +1,4 @@
-"""Plant calibration targets (issue 14) on lockstep simulated rigs with unseen true plants.
+"""Plant calibration targets on lockstep simulated rigs with unseen true plants.
 
 :mod:`magcarrier.experiments.rig_calibration`: 20 trials (``quick``: 2), each an unseen
 true plant (coil factors 0.75-1.1 × the model's, latency 0-3 frames, a drift, meniscus
@@ -8,7 +8,7 @@ mismatched plant without the calibration, with it, and with the true plant given
 host (the oracle: what knowing the plant would change). Lockstep runs: the numbers do not
 depend on machine load (only the wall time does). The trials and seeds are independent
 tasks on a dask ``LocalCluster`` of one worker per core; the per-trial and per-seed
-results are saved as ``record`` (:func:`~magcarrier.experiments.rig_calibration.to_record`)
+results are saved as ``record`` (:func:`~magcarrier.experiments.rig_calibration_record.to_record`)
 in ``results.json``, which notebook 11 reads (the full study exceeds a notebook's budget).
 
 Targets: every coil within 5 % and inside its 2σ interval in ≥ 90 % of the trials, the
@@ -116,7 +116,9 @@ def run(quick: bool) -> dict:
             f"{' + 1 calibration' if params.n_seeds else ''} on {workers} dask workers",
         }
     )
-    record = rc.to_record(res, saved_by="make bench", wall_s=study_wall_s, workers=workers)
+    from magcarrier.experiments.rig_calibration_record import to_record
+
+    record = to_record(res, saved_by="make bench", wall_s=study_wall_s, workers=workers)
     return {"summary": rows, "details": s, "record": record}
 
 

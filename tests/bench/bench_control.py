@@ -17,7 +17,7 @@
    beside it, as is the share of the reference's time spent in the shared physics.
    Times are the best of two runs (wall; CPU in the note), python-control imported
    before timing. "Ours" is the compiled kernel (:mod:`magcarrier.control.kernel`); the
-   numpy reference engine is timed beside it (issue 15 targets: a 30 s run <= 50 ms and
+   numpy reference engine is timed beside it (targets: a 30 s run <= 50 ms and
    >= 15x python-control; batch of 1,024 >= 50,000 simulated s per wall s; a 10,000-run
    sweep on a 2-worker LocalCluster <= 60 s; JIT compile reported apart).
 2. The same for a batch of 32 runs (32 gain sets): python-control runs them one by one.
@@ -183,7 +183,7 @@ def _jit_times() -> dict:
     import sys
     import tempfile
 
-    code = "from magcarrier.control import kernel; print(kernel.warm_up())"
+    code = "from magcarrier.control.simulator import warm_up; print(warm_up())"
     out = {}
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}

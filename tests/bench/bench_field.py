@@ -20,7 +20,8 @@
   winding layer (a current sheet K = I/d_w ≡ uniformly magnetised cylinder,
   polarisation μ0 K), 56 magnets on the whole grid; its difference from the loop
   sum is reported, not targeted.
-* the wall time of this issue's three notebooks (``python -m magcarrier.reporting.pipeline``), full mode only.
+* the wall time of the three field notebooks (coil field, curve fit, force maps;
+  ``python -m magcarrier.cli.figures``), full mode only.
 """
 
 from __future__ import annotations
@@ -126,7 +127,7 @@ def _notebook_times() -> dict[str, float]:
         cmd = [
             sys.executable,
             "-m",
-            "magcarrier.reporting.pipeline",
+            "magcarrier.cli.figures",
             "--kernel",
             "magcarrier",
             "--out",

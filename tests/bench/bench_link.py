@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from magcarrier.rig.protocol import SPEC, encode
-from magcarrier.rig.simboard import SimBoard
+from magcarrier.rig.boards.simboard import SimBoard
+from magcarrier.rig.link.protocol import SPEC, encode
 
 TARGET_P99_S = 5e-3
 

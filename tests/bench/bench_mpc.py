@@ -1,4 +1,4 @@
-"""MPC timing (issue 16): the controller alone and inside the rig loop, beside PID and A-NPID.
+"""MPC timing: the controller alone and inside the rig loop, beside PID and A-NPID.
 
 * **Controller step**: one rig frame's controller call (batch shape (2,): x and y) on
   the paper scene's reference at 58 µm/s with 1 µm noise, 900 frames; thread CPU time
@@ -19,14 +19,14 @@ import numpy as np
 
 
 def _controllers():
-    from magcarrier.rig.session import rig_controller
+    from magcarrier.rig.run.session import rig_controller
 
     return {k: rig_controller(k) for k in ("pid", "anpid", "mpc")}
 
 
 def _step_times(ctrl, frames: int) -> tuple[np.ndarray, int]:
     from magcarrier.planning.scene import Scene, scene_path
-    from magcarrier.rig.session import plan_reference
+    from magcarrier.rig.run.session import plan_reference
 
     _, traj = plan_reference(Scene.load(scene_path("paper")), 58e-6)
     dt = 1.0 / 30.0
@@ -45,10 +45,10 @@ def _step_times(ctrl, frames: int) -> tuple[np.ndarray, int]:
 
 def _loop(ctrl, duration: float) -> dict:
     from magcarrier.planning.scene import Scene, scene_path
-    from magcarrier.rig.dataset import Recorder, load
-    from magcarrier.rig.loop import LoopConfig
-    from magcarrier.rig.session import plan_reference
-    from magcarrier.rig.simulated_rig import SimRig
+    from magcarrier.rig.boards.simulated_rig import SimRig
+    from magcarrier.rig.run.dataset import Recorder, load
+    from magcarrier.rig.run.loop import LoopConfig
+    from magcarrier.rig.run.session import plan_reference
 
     _, traj = plan_reference(Scene.load(scene_path("paper")), 58e-6)
     config = LoopConfig(

@@ -11,7 +11,7 @@ frame up to the SET (``thread_time``: what the loop costs, whatever else runs on
 machine; the primary number on a shared machine). Targets: latency p99 <= 5 ms
 (15 % of a 30 fps frame), no dropped frames.
 
-The live view (:mod:`magcarrier.rig.live_view`) must not slow the loop. The same
+The live view (:mod:`magcarrier.rig.run.live_view`) must not slow the loop. The same
 real-time run is made in four conditions, 24 runs of 6 s each (``quick``: 4 of 3 s),
 one run of each condition per turn, the turns going through all 24 orders of the four
 (this project's machines are virtual CPUs whose speed drifts over minutes; the orders
@@ -128,11 +128,11 @@ def _timed_run(duration: float, condition: str = "without") -> dict[str, Any]:
     if condition not in _CONDITIONS:
         raise ValueError(f"condition must be one of {_CONDITIONS}, got {condition!r}")
     from magcarrier.planning.scene import Scene, scene_path
-    from magcarrier.rig.dataset import Recorder, load
-    from magcarrier.rig.live_view import SWITCH_INTERVAL_S, LiveView, attach
-    from magcarrier.rig.loop import LoopConfig
-    from magcarrier.rig.session import plan_reference, rig_controller
-    from magcarrier.rig.simulated_rig import SimRig
+    from magcarrier.rig.boards.simulated_rig import SimRig
+    from magcarrier.rig.run.dataset import Recorder, load
+    from magcarrier.rig.run.live_view import SWITCH_INTERVAL_S, LiveView, attach
+    from magcarrier.rig.run.loop import LoopConfig
+    from magcarrier.rig.run.session import plan_reference, rig_controller
 
     _, traj = plan_reference(Scene.load(scene_path("paper")), 58e-6)
     config = LoopConfig(

@@ -12,13 +12,13 @@ Frames: default :class:`RenderConfig` (moderate noise σ = 3 grey levels, 25 deb
 meniscus shadows, uneven illumination), particle at seeded positions in the 3 mm ROI
 (accuracy set), and along a smooth curve at 30 fps (tracking set).
 
-Frames we did not draw (issue 13), side by side with trackpy in the same run:
+Frames we did not draw, side by side with trackpy in the same run:
 
 * trackpy-drawn brightfield particles (``trackpy.artificial.draw_features_brightfield``,
   640×480, radius 10.6 px, noise 5–30 levels): our whole-frame and windowed time, centre
   RMS and radius error against the drawn truth; trackpy's ``locate_brightfield_ring``
   (started 1 px from the truth) on the same frames;
-* the shared real brightfield frames (``../shared/data/brightfield``, skipped when absent):
+* the real brightfield frames shipped in ``data/brightfield`` (skipped when absent):
   time, every particle found, centres against trackpy's ring fit, radius against the
   nominal 6.98 px and its frame-to-frame spread.
 """
@@ -57,12 +57,12 @@ def _foreign(quick: bool) -> list[dict]:
     import pandas as pd
     from trackpy.artificial import draw_features_brightfield
 
-    from magcarrier.experiments.vision import (
+    from magcarrier.vision.detect import detect_all
+    from magcarrier.vision.real_frames import (
         REAL_NOMINAL_RADIUS_PX,
         default_frames_dir,
         real_frames_study,
     )
-    from magcarrier.vision.detect import detect_all
 
     n, radius = (15 if quick else 100), 10.6
     rng = np.random.default_rng(13)
@@ -124,7 +124,7 @@ def _foreign(quick: bool) -> list[dict]:
         rows.append({"metric": "real brightfield frames", "value": "skipped", "unit": "", "target": "",
                      "ok": None, "note": real.message})  # fmt: skip
         return rows
-    from magcarrier.experiments.vision import load_frames
+    from magcarrier.vision.real_frames import load_frames
 
     _, imgs = load_frames(folder, 5 if quick else 0)
     detect(imgs[0])
@@ -132,7 +132,8 @@ def _foreign(quick: bool) -> list[dict]:
     r_all, _ = _median_ms(detect_all, imgs)
     pred = real.tracks[0]
     r_win, _ = _median_ms(lambda k: detect(imgs[k], prediction=pred[k] + 1.0), range(len(imgs)))
-    off = real.centre_offsets()
+    off = np.linalg.norm(real.offsets(), axis=-1)  # ours − trackpy's own tracks, px
+    off = off[np.isfinite(off)]
     rad = real.radii[np.isfinite(real.radii)]
     spread = float(np.nanmax(real.radius_spread()))
     med_rel = float(np.median(rad) / REAL_NOMINAL_RADIUS_PX - 1)
@@ -145,13 +146,15 @@ def _foreign(quick: bool) -> list[dict]:
          "unit": "bool", "target": "1", "ok": real.found_all,
          "note": f"{real.tracks.shape[0]} tracks x {real.tracks.shape[1]} frames; {real.losses} losses, "
                  f"{real.switches} switches"},
-        {"metric": "real brightfield: centre vs trackpy ring fit (median)", "value": float(np.median(off)),
-         "unit": "px", "target": "<= 0.3", "ok": float(np.median(off)) <= 0.3,
-         "note": f"95th percentile {np.percentile(off, 95):.2f} px over {off.size} track-frames"},
+        {"metric": "real brightfield: centre vs trackpy locate (median distance)", "value": float(np.median(off)),
+         "unit": "px", "target": "", "ok": None,
+         "note": f"95th percentile {np.percentile(off, 95):.2f} px over {off.size} track-frames; an offset "
+                 "between two detectors, not an accuracy (the static error is the vision report's "
+                 "MSD-intercept row)"},
         {"metric": "real brightfield: median radius vs nominal 6.98 px", "value": med_rel * 100, "unit": "%",
          "target": "within ±10", "ok": abs(med_rel) <= 0.10,
          "note": f"per particle {', '.join(f'{v:.2f}' for v in np.nanmedian(real.radii, axis=1))} px; "
-                 f"trackpy ring r {np.nanmedian(real.reference[..., 2]):.2f} px"},
+                 "(nominal from the frames' provenance)"},
         {"metric": "real brightfield: radius frame-to-frame spread (worst particle)", "value": spread * 100,
          "unit": "%", "target": "<= 3", "ok": spread <= 0.03, "note": "std / mean over the frames"},
     ]  # fmt: skip

@@ -1,0 +1,247 @@
+"""Report section of the robustness sweep: rows, notes and the two figures.
+
+Presents :class:`magcarrier.experiments.robustness.Result`: success and ISE per
+controller at the nominal and at each axis's worst value, where controllers fail, and
+the MPC's paired comparison; :func:`save_sweep_figures` draws the same figures for the
+``magcarrier sweep`` command from a bare run table.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+
+from magcarrier.experiments.robustness import (
+    MIN_SEEDS,
+    Result,
+    lowest_success,
+    mpc_names,
+    nominal,
+    nominal_stats,
+    paired_difference,
+    run_table,
+)
+from magcarrier.reporting.claims import judge
+from magcarrier.reporting.report import Row
+from magcarrier.sweep import SweepSpec, summarize
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
+
+__all__ = ["PAIRED_METRICS", "figures", "save_sweep_figures", "section"]
+
+PAIRED_METRICS = {"ise_mm2s": ("ISE x+y", "mm²·s"), "sse_um": ("SSE", "µm")}
+"""Errors compared run by run between an MPC and the other controllers (label, unit)."""
+
+
+def section(result: Result) -> tuple[list[Row], str]:
+    """Report rows (success and ISE per controller at the nominal and at each axis's
+    worst value) and notes; every number is read from the run table."""
+    t = run_table(result)
+    nom = nominal(t, result.spec)
+    rows: list[Row] = []
+    for ctrl, st in nominal_stats(nom).items():
+        k, n = st["successes"], st["runs"]
+        rows.append(
+            Row(
+                "robustness",
+                f"success rate, {ctrl}, nominal",
+                "not studied",
+                round(k / n, 3),
+                "fraction",
+                f"{k}/{n} runs; 95 % CI [{st['success_lo']:.2f}, {st['success_hi']:.2f}]",
+                judge(None, round(k / n, 3)),
+            )
+        )
+        rows.append(
+            Row(
+                "robustness",
+                f"ISE x+y, {ctrl}, nominal",
+                "not studied",
+                float(f"{st['ise']:.3g}"),
+                "mm²·s",
+                f"mean of the {st['ise_runs']} of {n} runs not stopped; 95 % CI "
+                f"[{st['ise_lo']:.3g}, {st['ise_hi']:.3g}]",
+                judge(None, float(f"{st['ise']:.3g}")),
+            )
+        )
+    for axis, ctrl, worst, tie in lowest_success(result):
+        where = "at every value" if tie else f"at {axis} = {worst['value']}"
+        rows.append(
+            Row(
+                "robustness",
+                f"lowest success over {axis}, {ctrl}",
+                "not studied",
+                round(float(worst["success_rate"]), 3),
+                "fraction",
+                f"{where} ({int(worst['n'])} runs); 95 % CI "
+                f"[{worst['success_lo']:.2f}, {worst['success_hi']:.2f}]",
+                judge(None, round(float(worst["success_rate"]), 3)),
+            )
+        )
+    rows += _mpc_rows(nom, result.spec)
+    spec = result.spec
+    paragraphs = [
+        f"Sweep `{spec.name}` ({spec.design} design, {spec.model} model): {len(t)} runs = "
+        f"{len(spec.cells())} cells × {len(spec.scene_keys)} scene(s) × {len(spec.speeds)} "
+        f"speed(s) × {spec.seeds} seeds, simulated in {result.wall_s:.1f} s wall "
+        + (
+            "in one process (serial scheduler)"
+            if result.scheduler == "serial"
+            else "on a dask.distributed LocalCluster"
+            if result.scheduler is None
+            else f"on the dask scheduler {result.scheduler}"
+        )
+        + "; replicate r uses seed base_seed + r in every cell, so the controllers are "
+        "compared on the same noise.",
+        "A run succeeds when it reaches the goal without collision and is not stopped by "
+        f"the run monitor; overall {int(t['success'].sum())}/{len(t)} runs succeeded, "
+        f"{int((t['outcome'] != 'ok').sum())} were stopped "
+        f"({', '.join(f'{k}: {v}' for k, v in t['outcome'].value_counts().items())}).",
+        "Intervals: success rate 95 % Wilson score; error means 95 % Student t over the runs "
+        "that were not stopped. Values on one axis pool the runs at that value over the "
+        "other axes (in a one-at-a-time design the other axes stay at their nominal).",
+        _failures(result.summary, spec),
+        *_mpc_notes(nom, spec),
+    ]
+    if spec.seeds < MIN_SEEDS:
+        paragraphs.append(
+            f"Only {spec.seeds} seeds per cell (fewer than the {MIN_SEEDS} a comparison of "
+            "controllers needs here): the intervals above check the pipeline, they do not "
+            "rank the controllers."
+        )
+    return rows, "\n\n".join(paragraphs)
+
+
+def _failures(summary: pd.DataFrame, spec: SweepSpec) -> str:
+    """Every disturbance value at which some controller's success rate is below 1,
+    with every controller's successes there (from the summary)."""
+    s = summary[summary["axis"].isin(list(spec.axes))]
+    where = []
+    for (axis, value), g in s.groupby(["axis", "value"], sort=False):
+        if (g["success_rate"] < 1).any():
+            runs = ", ".join(
+                f"{r.controller} {round(r.success_rate * r.n)}/{r.n}" for r in g.itertuples()
+            )
+            where.append(f"{axis} = {value}: {runs}")
+    if not where:
+        return "Every controller succeeded in every run at every value of every disturbance axis."
+    others = (
+        "the other axes at their nominal"
+        if spec.design == "one_at_a_time"
+        else "pooled over the other axes' values"
+    )
+    return (
+        f"Where a controller fails (success rate below 1; {others}), "
+        "successes per controller: " + "; ".join(where) + "."
+    )
+
+
+def _mpc_rows(nom: pd.DataFrame, spec: SweepSpec) -> list[Row]:
+    """Paired ISE and SSE differences at the nominal, each MPC against each other controller."""
+    mpc, others = mpc_names(spec)
+    rows = []
+    for metric, (label, unit) in PAIRED_METRICS.items():
+        for a in mpc:
+            for b in others:
+                n, m, lo, hi = paired_difference(nom, a, b, metric)
+                rows.append(
+                    Row(
+                        "robustness",
+                        f"{label}, {a} minus {b}, nominal (paired)",
+                        "not studied",
+                        float(f"{m:.3g}"),
+                        unit,
+                        f"mean of {n} runs matched on scene, speed and seed; 95 % CI "
+                        f"[{lo:.3g}, {hi:.3g}]",
+                        judge(None, float(f"{m:.3g}")),
+                    )
+                )
+    return rows
+
+
+def _mpc_notes(nom: pd.DataFrame, spec: SweepSpec) -> list[str]:
+    """What the MPC is given, and its paired comparison at the nominal, from the table."""
+    from dataclasses import fields
+
+    from magcarrier.control.mpc import MPC
+
+    mpc, others = mpc_names(spec)
+    if not mpc:
+        return []
+    d = {f.name: f.default for f in fields(MPC)}
+    notes = [
+        f"The MPC ({', '.join(f'`{n}`' for n in mpc)}) runs with its defaults: horizon "
+        f"{d['horizon']} frames, weights λ_u = {d['input_weight']:g} and λ_Δ = "
+        f"{d['rate_weight']:g}, disturbance observer T_obs = {d['observer_time']:g} s, and "
+        "no solver time limit (offline: a time-limited solve would depend on the machine's "
+        f"load; the rig loop uses its default {d['time_limit'] * 1e3:g} ms limit with a "
+        "fallback). Its prediction model is given each cell's camera latency "
+        "(latency_frames), which the PID-family controllers do not use. It runs the same "
+        f"{spec.seeds} seeds per cell as the others."
+    ]
+    for metric, (label, unit) in PAIRED_METRICS.items():
+        parts = []
+        for a in mpc:
+            for b in others:
+                n, m, lo, hi = paired_difference(nom, a, b, metric)
+                if not np.isfinite(lo):
+                    verdict = "too few pairs for an interval"
+                elif hi < 0:
+                    verdict = f"{a} lower"
+                elif lo > 0:
+                    verdict = f"{b} lower"
+                else:
+                    verdict = "no difference resolved"
+                parts.append(
+                    f"{a} − {b}: {m:.3g} {unit}, 95 % CI [{lo:.3g}, {hi:.3g}] over {n} pairs "
+                    f"({verdict})"
+                )
+        notes.append(f"Nominal {label}, paired differences: " + "; ".join(parts) + ".")
+    return notes
+
+
+def figures(result: Result) -> dict[str, Figure]:
+    """Success rate and ISE against each varied axis, per controller (95 % CIs)."""
+    return _summary_figures(result.summary)
+
+
+def _summary_figures(summary: pd.DataFrame) -> dict[str, Figure]:
+    from magcarrier.plotting.robustness import plot_robustness_error, plot_robustness_success
+
+    return {
+        "robustness_success": plot_robustness_success(summary),
+        "robustness_error": plot_robustness_error(summary, "ise_mm2s"),
+    }
+
+
+def save_sweep_figures(table: pd.DataFrame, out_dir: str | Path) -> list[Path]:
+    """Draw and save the two figures of a run table into ``out_dir`` (the CLI's figures).
+
+    Parameters
+    ----------
+    table : DataFrame
+        A sweep's run table (one row per run).
+    out_dir : path
+        Folder the PNGs are written to.
+
+    Returns
+    -------
+    list of Path
+        ``robustness_success.png`` and ``robustness_error.png``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from magcarrier.artifacts import save_figure
+
+    paths = []
+    for stem, fig in _summary_figures(summarize(table)).items():
+        paths.append(save_figure(fig, out_dir, stem))
+        plt.close(fig)
+    return paths

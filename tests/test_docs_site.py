@@ -1,0 +1,403 @@
+"""The documentation site (``make docs``), built here and opened page by page in a browser.
+
+The build is ``sphinx-build -W --keep-going`` into a temporary folder: any warning fails it.
+After a clean ``make docs`` (``build/docs/complete``) it starts from a copy of that build's
+doctrees, so only what changed since is read again (every page is still written, its links
+resolved anew); otherwise it builds from nothing. Headless Chromium (the Debian
+``chromium``, driven by Playwright without a browser download, as in
+``tests/test_live_view.py``) then opens every page and fails on a console error, an image
+that does not load, or an internal link whose page or anchor does not exist; the landing
+page's claims table must hold the numbers of ``figures/claims.csv`` and of the report's
+claims table. The tests skip, saying why, where the docs extra, Playwright or Chromium is
+not installed, or where ``make figures`` has not written ``figures/claims.csv``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import shutil
+import subprocess
+import sys
+import time
+import zlib
+from html.parser import HTMLParser
+from pathlib import Path
+from urllib.parse import unquote, urlsplit
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+FIGURES = ROOT / "figures"
+BUILT = ROOT / "build" / "docs"
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+DOCS_EXTRA = ("sphinx", "myst_nb", "numpydoc", "furo", "sphinxarg", "latex2mathml")
+MISSING = [m for m in DOCS_EXTRA if importlib.util.find_spec(m) is None]
+CLAIM_COLUMNS = ("item", "statement", "paper", "ours", "unit", "status", "evidence", "basis")
+"""The ledger's columns in the order of the claims table (report and landing page)."""
+
+pytestmark = [
+    pytest.mark.e2e,
+    pytest.mark.skipif(
+        bool(MISSING),
+        reason=f"the docs extra is not installed ({', '.join(MISSING)}): make docs installs it",
+    ),
+]
+needs_browser = pytest.mark.skipif(
+    CHROMIUM is None or importlib.util.find_spec("playwright") is None,
+    reason="Debian chromium (make apt-deps) or playwright (the test extra) is not installed",
+)
+
+
+def _sphinx(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html"]
+    cmd += ["-d", str(out / "doctrees"), *extra, str(DOCS), str(out / "html")]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory) -> Path:
+    """The built site's folder (``…/html``)."""
+    if not (FIGURES / "claims.csv").is_file():
+        pytest.skip("figures/claims.csv is missing: run make figures first")
+    out = tmp_path_factory.mktemp("docs")
+    extra = []
+    if (BUILT / "complete").is_file():  # a clean make docs: start from what it read
+        shutil.copytree(BUILT / "doctrees", out / "doctrees")
+        # every page written again, so each link is resolved against the objects as they are
+        # now (a page left unchanged keeps links into pages that changed)
+        extra = ["-a"]
+    t0 = time.perf_counter()
+    res = _sphinx(out, *extra)
+    assert res.returncode == 0, f"sphinx-build failed:\n{res.stdout}\n{res.stderr}"
+    assert "WARNING" not in res.stderr, res.stderr
+    print(f"site built in {time.perf_counter() - t0:.1f} s")
+    return out / "html"
+
+
+# -- the checker ---------------------------------------------------------------------------
+
+
+class _Anchors(HTMLParser):
+    """Every ``id`` and ``<a name>`` of a page: the fragments a link may point to."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.ids: set[str] = set()
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        for k, v in attrs:
+            if v is not None and (k == "id" or (tag == "a" and k == "name")):
+                self.ids.add(v)
+
+
+def _anchors(page: Path, cache: dict[Path, set[str]]) -> set[str]:
+    if page not in cache:
+        parser = _Anchors()
+        parser.feed(page.read_text(encoding="utf-8", errors="replace"))
+        cache[page] = parser.ids
+    return cache[page]
+
+
+_IMAGES_JS = """async () => {
+    const imgs = Array.from(document.images);
+    await Promise.all(imgs.map(i => i.decode().catch(() => null)));
+    return imgs.filter(i => i.naturalWidth === 0).map(i => i.getAttribute('src'));
+}"""
+_LINKS_JS = "() => Array.from(document.querySelectorAll('a[href]'), a => a.href)"
+
+
+def check_pages(browser_page, root: Path, pages: list[Path]) -> list[str]:
+    """Open each page in the browser; return every problem found, one line each.
+
+    Parameters
+    ----------
+    browser_page : playwright.sync_api.Page
+        A browser tab.
+    root : Path
+        The site's folder: a ``file://`` link outside it is an error, one inside it must
+        name an existing file and, with a fragment, an anchor of that file.
+    pages : list of Path
+        The HTML files to open.
+
+    Returns
+    -------
+    list of str
+        ``"<page>: <what>"`` per console error, uncaught exception, failed request, image
+        with ``naturalWidth`` 0 and unresolved internal link.
+    """
+    root = root.resolve()
+    problems: list[str] = []
+    current = [""]
+
+    def on_console(msg) -> None:
+        if msg.type == "error":
+            problems.append(f"{current[0]}: console error: {msg.text}")
+
+    def on_error(err) -> None:
+        problems.append(f"{current[0]}: exception: {err}")
+
+    def on_failed(req) -> None:
+        problems.append(f"{current[0]}: request failed: {req.url} ({req.failure})")
+
+    handlers = {"console": on_console, "pageerror": on_error, "requestfailed": on_failed}
+    for event, handler in handlers.items():
+        browser_page.on(event, handler)
+    anchors: dict[Path, set[str]] = {}
+    try:
+        for page in pages:
+            current[0] = page.relative_to(root).as_posix()
+            browser_page.goto(page.resolve().as_uri(), wait_until="load")
+            for src in browser_page.evaluate(_IMAGES_JS):
+                problems.append(f"{current[0]}: image does not load: {src}")
+            for href in sorted(set(browser_page.evaluate(_LINKS_JS))):
+                problem = _link_problem(href, root, anchors)
+                if problem:
+                    problems.append(f"{current[0]}: {problem}")
+    finally:
+        for event, handler in handlers.items():
+            browser_page.remove_listener(event, handler)
+    return problems
+
+
+def _link_problem(href: str, root: Path, anchors: dict[Path, set[str]]) -> str | None:
+    """What is wrong with a link of the site, or None (a link to the web is not checked)."""
+    url = urlsplit(href)
+    if url.scheme != "file":
+        return None
+    target = Path(unquote(url.path))
+    if target.is_dir():
+        target = target / "index.html"
+    if not target.is_relative_to(root):
+        return f"link leaves the site: {href}"
+    if not target.is_file():
+        return f"broken link: {href}"
+    if url.fragment and target.suffix == ".html":
+        if unquote(url.fragment) not in _anchors(target, anchors):
+            return f"no anchor #{url.fragment} in {href}"
+    return None
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(
+            executable_path=CHROMIUM,
+            args=["--headless", "--no-sandbox", "--disable-gpu",
+                  "--disable-background-networking", "--disable-dev-shm-usage"],
+        )  # fmt: skip
+        yield b
+        b.close()
+
+
+@needs_browser
+def test_the_checker_finds_what_is_broken(tmp_path, browser):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "ok.png").write_bytes(_PNG_1PX)
+    (tmp_path / "good.html").write_text(
+        '<html><body><p id="here">x</p><img src="ok.png"><a href="#here">a</a>'
+        '<a href="sub/">b</a><a href="https://example.org/">web</a></body></html>'
+    )
+    (tmp_path / "sub" / "index.html").write_text('<a href="../good.html#here">back</a>')
+    (tmp_path / "bad.html").write_text(
+        '<html><body><img src="missing.png"><a href="nowhere.html">a</a>'
+        '<a href="good.html#gone">b</a><a href="../../outside.html">c</a>'
+        "<script>console.error('boom')</script></body></html>"
+    )
+    page = browser.new_page()
+    good = check_pages(page, tmp_path, [tmp_path / "good.html", tmp_path / "sub" / "index.html"])
+    assert good == []
+    found = check_pages(page, tmp_path, [tmp_path / "bad.html"])
+    page.close()
+    text = "\n".join(found)
+    assert "image does not load: missing.png" in text
+    assert "broken link" in text and "nowhere.html" in text
+    assert "no anchor #gone" in text
+    assert "link leaves the site" in text
+    assert "console error: boom" in text
+
+
+_PNG_1PX = bytes.fromhex(
+    "89504e470d0a1a0a0000000d4948445200000001000000010806000000"
+    "1f15c4890000000d49444154789c6360f8cfc0f01f0005000201e221bc330000000049454e44ae426082"
+)
+
+
+# -- the claims table ----------------------------------------------------------------------
+
+
+def _ext():
+    sys.path.insert(0, str(DOCS / "_ext"))
+    try:
+        import magcarrier_docs
+    finally:
+        sys.path.remove(str(DOCS / "_ext"))
+    return magcarrier_docs
+
+
+def ledger_table(csv_path: Path) -> list[list[str]]:
+    """The claims of ``claims.csv`` as the report prints them (values by ``format_value``)."""
+    from magcarrier.reporting.report import format_value
+
+    return [
+        [format_value(r[k]) if k in ("paper", "ours") else r[k] for k in CLAIM_COLUMNS]
+        for r in _ext().read_claims(csv_path)
+    ]
+
+
+def _plain(rows: list[list[str]]) -> list[list[str]]:
+    """Markdown cells as a browser shows them (code and bold marks gone)."""
+    return [[c.replace("`", "").replace("**", "") for c in row] for row in rows]
+
+
+def report_table(report: Path) -> list[list[str]] | None:
+    """The rows of the report's claims table (None when the report has no claims section)."""
+    lines = report.read_text(encoding="utf-8").splitlines()
+    if "## Claims" not in lines:
+        return None
+    body = lines[lines.index("## Claims") + 1 :]
+    end = next((k for k, ln in enumerate(body) if ln.startswith("## ")), len(body))
+    rows = [ln for ln in body[:end] if ln.startswith("| ")][1:]  # the first is the header
+    return [[c.strip() for c in r.strip().strip("|").split(" | ")] for r in rows]
+
+
+_PAGE_TABLE_JS = """() => {
+    const sec = document.getElementById('claims');
+    const t = sec && sec.querySelector('table');
+    if (!t) return null;
+    return Array.from(t.querySelectorAll('tbody tr'),
+        tr => Array.from(tr.querySelectorAll('td'), td => td.innerText.trim()));
+}"""
+
+
+def page_table(browser_page) -> list[list[str]] | None:
+    """The rows of the claims table of the open landing page (None when it shows none)."""
+    return browser_page.evaluate(_PAGE_TABLE_JS)
+
+
+def _synthetic_ledger(path: Path) -> None:
+    from magcarrier.reporting.claims import LEDGER_COLUMNS, judge, write_ledger
+
+    recs = []
+    for k, (paper, ours) in enumerate([(0.21, 0.2152), (0.34, 0.7089), (None, 3.2e-4)]):
+        c = judge(paper, ours, rtol=0.1)
+        recs.append(
+            {
+                "key": f"fig0{k}",
+                "section": f"S{k}",
+                "item": f"Fig {k}",
+                "statement": f"ISE {k}",
+                "paper": paper,
+                "ours": ours,
+                "unit": "mm²·s",
+                "ratio": None if paper is None else ours / paper,
+                "status": c.status,
+                "evidence": c.evidence,
+                "basis": c.basis,
+            }
+        )
+    assert set(recs[0]) == set(LEDGER_COLUMNS)
+    write_ledger(recs, path)
+
+
+@needs_browser
+def test_claims_fragment_renders_the_ledger(tmp_path, browser):
+    """The landing page's generator, its table as a browser shows it and the parsers used on
+    the real site, on a ledger that holds claims (the real one may hold none yet)."""
+    from markdown_it import MarkdownIt
+
+    ext = _ext()
+    _synthetic_ledger(tmp_path)
+    md = ext.claims_markdown(tmp_path / "claims.csv")
+    page = browser.new_page()
+    html = MarkdownIt("commonmark").enable("table").render(md)
+    page.set_content(f'<section id="claims">{html}</section>')
+    shown = page_table(page)
+    page.close()
+    assert shown == _plain(ledger_table(tmp_path / "claims.csv"))
+    assert shown[0][2:4] == ["0.21", "0.2152"] and shown[2][2] == "—"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "claims.csv").write_text(",".join(_ledger_columns()) + "\n")
+    assert "No claims recorded yet" in ext.claims_markdown(empty / "claims.csv")
+
+
+def _ledger_columns() -> list[str]:
+    from magcarrier.reporting.claims import LEDGER_COLUMNS
+
+    return list(LEDGER_COLUMNS)
+
+
+def test_missing_ledger_stops_the_build(tmp_path):
+    res = _sphinx(tmp_path, "-D", f"magcarrier_figures={tmp_path / 'nothing'}")
+    assert res.returncode != 0
+    assert "run make figures first" in res.stdout + res.stderr
+
+
+# -- the built site ------------------------------------------------------------------------
+
+
+@needs_browser
+def test_every_page_loads_with_its_images_and_links(site, browser):
+    # _static/ holds the theme's files (one is an HTML template fragment), not pages
+    pages = sorted(p for p in site.rglob("*.html") if "_static" not in p.relative_to(site).parts)
+    stems = sorted(p.stem for p in (ROOT / "notebooks").glob("*.ipynb") if p.name[0] != "_")
+    executed = [s for s in stems if (ROOT / "build" / "notebooks" / f"{s}.ipynb").is_file()]
+    assert {f"notebooks/{s}.html" for s in executed} <= {
+        p.relative_to(site).as_posix() for p in pages
+    }
+    for must in ("index.html", "cli.html", "rig/index.html", "rig/datasets.html",
+                 "api/index.html", "api/generated/magcarrier.physics.html"):  # fmt: skip
+        assert (site / must).is_file(), must
+    page = browser.new_page(viewport={"width": 1200, "height": 900})
+    t0 = time.perf_counter()
+    problems = check_pages(page, site, pages)
+    page.close()
+    print(f"{len(pages)} pages checked in {time.perf_counter() - t0:.1f} s")
+    assert problems == [], "\n".join(problems[:50])
+
+
+@needs_browser
+def test_landing_page_claims_equal_the_ledger_and_the_report(site, browser):
+    page = browser.new_page()
+    page.goto((site / "index.html").as_uri(), wait_until="load")
+    shown = page_table(page)
+    text = page.inner_text("#claims")
+    page.close()
+    ledger = ledger_table(FIGURES / "claims.csv")
+    report = report_table(FIGURES / "REPORT.md")
+    if not ledger:
+        assert shown is None and "No claims recorded yet" in text
+        assert report is None  # the report opens with no claims table either
+        return
+    assert shown == _plain(ledger)
+    assert report is not None and _plain(report) == _plain(ledger)
+
+
+def _python_objects(site: Path) -> dict[str, str]:
+    """``name → role`` of every Python object of the site's inventory (``objects.inv``)."""
+    header, _, body = (site / "objects.inv").read_bytes().partition(b"zlib.\n")
+    assert header.startswith(b"# Sphinx inventory version 2")
+    found = {}
+    for line in zlib.decompress(body).decode("utf-8").splitlines():
+        m = re.match(r"(\S+) py:(\w+) ", line)
+        if m:
+            found[m.group(1)] = m.group(2)
+    return found
+
+
+def test_api_reference_documents_every_public_name(site):
+    """Every public module has a page, and every name of every ``__all__`` is described
+    once, in the module that defines it (the one a package's table links to)."""
+    ext = _ext()
+    objects = _python_objects(site)
+    modules = ext.public_modules()
+    assert {"magcarrier.physics", "magcarrier.rig.run.dataset", "magcarrier.cli"} <= set(modules)
+    assert [m for m in modules if objects.get(m) != "module"] == []
+    assert [f"{mod}.{name}" for (mod, name), home in ext.homes().items()
+            if f"{home}.{name}" not in objects] == []  # fmt: skip
+    for m in modules:
+        assert (site / "api" / "generated" / f"{m}.html").is_file(), m
