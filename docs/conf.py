@@ -72,3 +72,6 @@ html_theme = "furo"
 html_title = f"magcarrier {release}"
 html_show_sourcelink = False
 html_copy_source = False
+
+# claims and docstrings are quoted exactly as the report prints them: no typographic quotes
+smartquotes = False

@@ -14,6 +14,7 @@ The hierarchy::
     ├── DatasetError (ValueError)           a rig dataset folder missing or inconsistent
     ├── CalibrationDataError (ValueError)   a dataset that cannot calibrate the plant
     ├── GainFileError (ValueError)          a gain file that does not match its schema
+    ├── RecordError (ValueError)            a study record of the wrong version or layout
     ├── ProtocolError (ValueError)          a frame that cannot be encoded or decoded
     ├── LinkError (RuntimeError)            the serial link failed
     │   └── NakError                        the board answered NAK
@@ -56,6 +57,7 @@ __all__ = [
     "ParameterError",
     "PlannerWarning",
     "ProtocolError",
+    "RecordError",
     "SimBoardError",
     "StudyRunError",
     "SweepError",
@@ -132,6 +134,11 @@ class GainFileError(MagcarrierError, ValueError):
         self.path = path
         self.field = field
         super().__init__(f"{path}: {message}")
+
+
+class RecordError(MagcarrierError, ValueError):
+    """A saved study record (:mod:`magcarrier.analysis.records`) that does not match what
+    reads it: wrong version, missing keys, arms or series; the message names the file."""
 
 
 class ProtocolError(MagcarrierError, ValueError):

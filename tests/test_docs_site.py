@@ -249,8 +249,8 @@ def ledger_table(csv_path: Path) -> list[list[str]]:
 
 
 def _plain(rows: list[list[str]]) -> list[list[str]]:
-    """Markdown cells as a browser shows them (code and bold marks gone)."""
-    return [[c.replace("`", "").replace("**", "") for c in row] for row in rows]
+    """Markdown cells as a browser shows them (code and bold marks gone, ``\\|`` a bar)."""
+    return [[c.replace("`", "").replace("**", "").replace("\\|", "|") for c in row] for row in rows]
 
 
 def report_table(report: Path) -> list[list[str]] | None:

@@ -154,6 +154,10 @@ def test_wheel_carries_the_data_and_runs_from_its_own_copy(installed, tmp_path):
         )
         assert info["kinds"][kind] == shipped
     assert "protocol.toml" in info["kinds"]["protocol"]
+    # the real microscope frames ship with their licence and provenance
+    frames = [n for n in info["kinds"]["brightfield"] if n.endswith(".png")]
+    assert len(frames) == 25
+    assert {"LICENSE-trackpy-examples.txt", "README.md"} <= set(info["kinds"]["brightfield"])
 
 
 @pytest.mark.slow

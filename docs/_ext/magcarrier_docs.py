@@ -28,6 +28,7 @@ import ast
 import csv
 import importlib
 import inspect
+import json
 import pkgutil
 import re
 from dataclasses import dataclass
@@ -107,9 +108,19 @@ def read_claims(path: Path) -> list[dict[str, Any]]:
                 f"{path}: columns {reader.fieldnames}, expected {list(LEDGER_COLUMNS)} "
                 "(run make figures again)"
             )
-        return [
+        rows = [
             {k: _cell(v) if k in NUMERIC_COLUMNS else v for k, v in row.items()} for row in reader
         ]
+    typed = path.with_suffix(".json")
+    if typed.is_file():
+        # the JSON twin keeps each value's type (a signed "+0.6" stays the string the report
+        # prints); the CSV's text decides what is shown, the JSON only its numbers' types
+        records = json.loads(typed.read_text(encoding="utf-8")).get("claims", [])
+        if len(records) == len(rows):
+            for row, rec in zip(rows, records, strict=True):
+                for k in NUMERIC_COLUMNS:
+                    row[k] = rec.get(k)
+    return rows
 
 
 def claims_markdown(path: Path) -> str:

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from magcarrier.artifacts import write_json_atomic
+from magcarrier.exceptions import RecordError
 from magcarrier.resources import source_root
 
 __all__ = [
@@ -92,6 +93,23 @@ class Series:
                 return f"{what}'s {where} values, expected {self.count_name} = {self.count}"
         return None
 
+    def lists(self, get: Callable[[str, str], ArrayLike]) -> dict[str, dict[str, list]]:
+        """``record[group]`` of these lists: ``{key: {arm: get(key, arm) as a list}}``
+        (keys, then arms, in their order: the record's layout on disk)."""
+        return {k: {a: np.asarray(get(k, a)).tolist() for a in self.arms} for k in self.keys}
+
+    def arrays(
+        self, record: Mapping[str, Any], dtypes: Mapping[str, type] | None = None
+    ) -> dict[tuple[str, str], NDArray]:
+        """``(key, arm) → array`` of ``record[group]``, as :meth:`lists` wrote it (dtype per
+        key from ``dtypes``, default float)."""
+        group, dt = record[self.group], dtypes or {}
+        return {
+            (k, a): np.asarray(group[k][a], dtype=dt.get(k, float))
+            for k in self.keys
+            for a in self.arms
+        }
+
 
 def write(path: str | Path, record: Mapping[str, Any]) -> Path:
     """Write ``record`` as UTF-8 JSON to ``path`` atomically
@@ -111,7 +129,7 @@ def write(path: str | Path, record: Mapping[str, Any]) -> Path:
         ``path``.
     """
     if "version" not in record:
-        raise ValueError(f"{path}: a record needs a 'version' (of its layout)")
+        raise RecordError(f"{path}: a record needs a 'version' (of its layout)")
     return write_json_atomic(path, record)
 
 
@@ -203,12 +221,12 @@ def check(record: Any, path: str | Path | None = None, **layout: Any) -> None:
 
     Raises
     ------
-    ValueError
+    RecordError
         One line: ``"<path>: <what> ..."``, naming the file and what is wrong.
     """
     found = problem(record, **layout)
     if found is not None:
-        raise ValueError(f"{path}: {found}" if path else found)
+        raise RecordError(f"{path}: {found}" if path else found)
 
 
 def checkout_path(relative: str | Path) -> Path | None:

@@ -30,7 +30,7 @@ from magcarrier import paper
 from magcarrier.analysis.gain_sets import gain_set
 from magcarrier.control.disturbances import Disturbances, Meniscus, Mismatch, Sampling
 from magcarrier.control.gain_batches import run_configs
-from magcarrier.control.metrics import M_TO_UM, M2_TO_MM2
+from magcarrier.control.metrics import M2_TO_MM2, M_TO_UM
 from magcarrier.control.simulator import SimResult, System
 from magcarrier.planning.shipped import planned
 from magcarrier.validation import require, require_int, require_positive
@@ -41,8 +41,6 @@ __all__ = [
     "RUNAWAY_UM",
     "Fig15Row",
     "Fig15Scenario",
-    "Gap",
-    "Sensitivity",
     "default_scenarios",
     "fig15",
     "find_row",
@@ -352,7 +350,6 @@ def gap_conditions(
         sse = _paper_wall_sse(configs, speeds, dist, seed, settle_time)
         out += [(float(strength), float(ki), sse[f"{ki:g}", "pid"], sse[f"{ki:g}", "anpid"]) for ki in kis]  # fmt: skip
     return out
-
 
 
 def find_row(

@@ -524,10 +524,8 @@ def to_record(result: Result, **extra: Any) -> dict[str, Any]:
         "saved_by": REGENERATE,
         "draws": [asdict(d) for d in result.draws],
     }
-    for t in p.tests:
-        out[f"test_{t}"] = {
-            k: {c: np.asarray(result.runs[t, c][k]).tolist() for c in p.cells} for k in _RUN_KEYS
-        }
+    for t, series in zip(p.tests, _layout(p)["series"], strict=True):
+        out[series.group] = series.lists(lambda k, c, t=t: result.runs[t, c][k])
     return {**out, **extra}
 
 
@@ -551,12 +549,10 @@ def from_record(params: Params, record: dict[str, Any], path: str | None = None)
     p = params
     adapt = {r: adaptation_gains(r) for r in RULES}
     draws = draw_plants(p.prior, p.n_draws, p.draw_seed)
-    runs = {
-        (t, c): {k: np.asarray(record[f"test_{t}"][k][c], dtype=_DTYPES.get(k, float))
-                 for k in _RUN_KEYS}
-        for t in p.tests
-        for c in p.cells
-    }  # fmt: skip
+    runs = {}
+    for t, series in zip(p.tests, _layout(p)["series"], strict=True):
+        lists = series.arrays(record, _DTYPES)
+        runs.update({(t, c): {k: lists[k, c] for k in _RUN_KEYS} for c in p.cells})
     per_test, tau, traces = _run_tests(p, adapt, draws[:1])
     checks = [rerun_difference({c: runs[t, c] for c in p.cells}, per_test[t][0], METRICS)
               for t in p.tests]  # fmt: skip

@@ -369,20 +369,16 @@ def to_record(result: Result, **extra: Any) -> dict[str, Any]:
     ``descriptions``, ``metrics`` (``"<test>: <metric>"`` → controller → n_draws values),
     ``start`` (``t_s`` and ``distance_m``: arm → n_draws lists), then ``extra``."""
     r = result
+    metrics, start = _layout(r.params, r.labels)["series"]
+    flat = {(f"{lb}: {k}", c): v for lb, per in r.metrics.items() for c, ks in per.items()
+            for k, v in ks.items()}  # fmt: skip
     return {
         "version": RECORD_VERSION,
         "params": params_record(r.params),
         "draws": [asdict(d) for d in r.draws],
         "descriptions": r.descriptions,
-        "metrics": {
-            f"{lb}: {k}": {c: r.metrics[lb][c][k].tolist() for c in CONTROLLERS}
-            for lb in r.labels
-            for k in _KEYS
-        },
-        "start": {
-            "t_s": r.start_t.tolist(),
-            "distance_m": {a: r.start[a].tolist() for a in START_ARMS},
-        },
+        "metrics": metrics.lists(lambda key, c: flat[key, c]),
+        "start": {"t_s": r.start_t.tolist(), **start.lists(lambda _, a: r.start[a])},
         **extra,
     }
 
@@ -397,18 +393,17 @@ def from_record(params: Params, record: Any, path: str | None = None) -> Result:
         metric or arm, or draws other than ``params`` draws.
     """
     labels = _labels(params)
-    records.check(record, path, **_layout(params, labels))
+    layout = _layout(params, labels)
+    records.check(record, path, **layout)
     draws = params.draws()
     if record.get("draws") != [asdict(d) for d in draws]:
         raise ValueError(f"{path}: MPC comparison record holds other plant draws than its params")
-    m = record["metrics"]
+    m = layout["series"][0].arrays(record, {f"{lb}: success": bool for lb in labels})
     metrics = {
-        lb: {c: {k: np.asarray(m[f"{lb}: {k}"][c], dtype=bool if k == "success" else float)
-                 for k in _KEYS} for c in CONTROLLERS}
-        for lb in labels
-    }  # fmt: skip
+        lb: {c: {k: m[f"{lb}: {k}", c] for k in _KEYS} for c in CONTROLLERS} for lb in labels
+    }
+    start = {a: v for (_, a), v in layout["series"][1].arrays(record).items()}
     st = record["start"]
-    start = {a: np.asarray(st["distance_m"][a], dtype=float) for a in START_ARMS}
     source = f"saved record {path or CACHE} ({record.get('saved_by', 'unknown')})"
     t = np.asarray(st["t_s"], dtype=float)
     res = Result(

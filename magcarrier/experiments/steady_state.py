@@ -4,20 +4,11 @@ Goal 0.6 mm from the +x wall (``data/scenes/wall_goal.toml``) where the meniscus
 the paper's experimental average speeds (:data:`magcarrier.paper.EXPERIMENT_SPEEDS`), for
 three gain sets (hand gains with the paper's MIT rule, the same hand gains with the
 normalised MIT rule, DE-tuned gains), meniscus on and off, 1 µm measurement noise, 30 fps,
-one frame latency, and plant/actuator variants (:func:`default_scenarios`: full four-coil
-model, 8-bit PWM currents, model mismatch, a rig-like combination). "PID" is the same
-controller with the adaptation and τ terms removed, i.e. the A-NPID's *initial*
-``k_p, k_i, k_d`` kept fixed ("only the PID gains left", §3.2).
-
-* :func:`fig15` — the SSE of every configuration (all speeds and seeds in one batch);
-* :func:`gap_conditions` — the SSE of PID and normalised A-NPID against the meniscus
-  strength and the initial ``k_i``: what the paper's gap would need;
-* :func:`normalized_sensitivity` — the normalised A-NPID's SSE against ``γ_i`` and ``α``;
-* :func:`magcarrier.control.meniscus_load.wall_meniscus` — the meniscus at the wall goal
-  in closed-form terms.
-
-Every configuration runs through :func:`magcarrier.control.gain_batches.run_configs`
-(configurations sharing batches where they can).
+one frame latency, and plant/actuator variants (:func:`default_scenarios`). The
+configurations, their runs (:func:`fig15`) and the side studies (:func:`gap_conditions`,
+:func:`normalized_sensitivity`) are :mod:`magcarrier.analysis.wall_sse`, re-exported here
+with its row helpers; the meniscus at the goal is
+:func:`magcarrier.control.meniscus_load.wall_meniscus`.
 
 :func:`run` (``Params`` → :class:`Result`) runs them; :func:`tables` and :func:`summary`
 give its numbers; the report rows, notes and figures (beside
@@ -62,7 +53,6 @@ __all__ = [
     "RUNAWAY_UM",
     "Fig15Row",
     "Fig15Scenario",
-    "Gap",
     "Params",
     "Result",
     "default_scenarios",
@@ -73,7 +63,6 @@ __all__ = [
     "normalized_beats_pid",
     "normalized_sensitivity",
     "run",
-    "Sensitivity",
     "summary",
     "tables",
 ]

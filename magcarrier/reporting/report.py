@@ -198,6 +198,11 @@ def format_value(v: float | str | None) -> str:
     return f"{v:.4g}"
 
 
+def _cell(v: object) -> str:
+    """A Markdown table cell: a ``|`` in the text (``|B|``) is escaped, not a column break."""
+    return str(v).replace("|", "\\|")
+
+
 def claims_summary(records: list[dict]) -> list[str]:
     """The report's opening: counts by status and evidence, then one line per claim.
 
@@ -229,9 +234,9 @@ def claims_summary(records: list[dict]) -> list[str]:
     ]
     for r in records:
         lines.append(
-            f"| {r['item']} | {r['statement']} | {format_value(r['paper'])} | "
-            f"{format_value(r['ours'])} | {r['unit']} | {r['status']} | {r['evidence']} | "
-            f"{r['basis']} |"
+            f"| {_cell(r['item'])} | {_cell(r['statement'])} | {_cell(format_value(r['paper']))} | "
+            f"{_cell(format_value(r['ours']))} | {_cell(r['unit'])} | {r['status']} | "
+            f"{r['evidence']} | {_cell(r['basis'])} |"
         )
     return [*lines, ""]
 
@@ -276,8 +281,9 @@ def build_report(
                 ratio = r.ratio
                 status = "—" if r.claim is None else f"{r.claim.status} ({r.claim.evidence})"
                 lines.append(
-                    f"| {r.item} | {r.quantity} | {format_value(r.paper)} | {format_value(r.ours)} | {r.unit} | "
-                    f"{'—' if ratio is None else f'{ratio:.3g}'} | {status} | {r.note} |"
+                    f"| {_cell(r.item)} | {_cell(r.quantity)} | {_cell(format_value(r.paper))} | "
+                    f"{_cell(format_value(r.ours))} | {_cell(r.unit)} | "
+                    f"{'—' if ratio is None else f'{ratio:.3g}'} | {status} | {_cell(r.note)} |"
                 )
             lines.append("")
         if sec.notes:
