@@ -18,8 +18,7 @@ currents are held over a frame, so the superposed field's bicubic coefficients
 cell, and each plant sub-step evaluates that one polynomial (6 channels) instead of
 one per coil; the allocation evaluates only the two coils the command's signs select.
 Where it rounds differently: coefficients are superposed before the polynomial is
-evaluated (numpy: after), polynomials are evaluated by Horner's rule, multiply-adds may
-be fused (``fastmath={"contract"}``, no other fast-math licence), divisions by constants
+evaluated (numpy: after), polynomials are evaluated by Horner's rule, divisions by constants
 are multiplications by their reciprocals, and the meniscus profile uses
 ``e^{-(w∓p)/ℓc} = e^{-w/ℓc}·e^{±p/ℓc}`` (one exponential per axis instead of two); so
 the engines agree to rounding, not bit for bit.
@@ -195,7 +194,11 @@ def _superpose(coeffs, cx, cy, c0, c1, c2, c3, comb):  # pragma: no cover - comp
                     comb[r, ch] += c3 * coeffs[cx, cy, a, b, 18 + ch]
 
 
-@numba.njit(cache=True, fastmath={"contract"})
+# No fast-math flag, not even fused multiply-adds ("contract"): with it, the machine code
+# numba compiles in a process and the code it loads from its cache in another rounded
+# differently (≈1e-14 relative), so a dask worker and the serial run did not agree bit
+# for bit on a fresh checkout.
+@numba.njit(cache=True)
 def _one_run(j, args):  # pragma: no cover - compiled
     """Simulate run ``j`` of the batch ``args`` (:class:`KernelArgs`) over its ``n`` ticks.
 
