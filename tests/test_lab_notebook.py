@@ -4,8 +4,9 @@ table (the paper's value beside ours), not a dict of file paths.
 JupyterLab is started as ``make lab`` starts it (the venv's ``jupyter lab`` with the
 project's kernel), on a copy of ``notebooks/04_planning.ipynb`` whose parameters point its
 output at a temporary folder and select quick mode; headless Chromium (Debian's, driven by
-Playwright without a browser download, as the live-view test) opens it, runs every cell
-from JupyterLab's Run menu and waits for an image and a table in the outputs.
+Playwright without a browser download, as the live-view test) opens it, waits until the
+notebook's kernel is idle, runs every cell with JupyterLab's own "Run All Cells" command
+(what the Run menu calls) and waits for an image and a table in the outputs.
 """
 
 from __future__ import annotations
@@ -29,11 +30,6 @@ TOKEN = "magcarrier-test"
 
 pytestmark = [
     pytest.mark.e2e,
-    # opt-in: it passed on the development machine but timed out once in a fresh-clone CI run
-    # (the Run menu's click), so it runs when MAGCARRIER_LAB_TEST=1 until that is understood
-    pytest.mark.skipif(
-        os.environ.get("MAGCARRIER_LAB_TEST") != "1", reason="opt-in: set MAGCARRIER_LAB_TEST=1"
-    ),
     pytest.mark.skipif(CHROMIUM is None, reason="Debian chromium is not installed (make apt-deps)"),
     pytest.mark.skipif(not JUPYTER.is_file(), reason="jupyter is not installed in this venv"),
 ]
@@ -70,6 +66,19 @@ def _wait_for_lab(url: str, proc: subprocess.Popen, timeout: float = 120.0) -> N
     raise TimeoutError("jupyter lab did not start")
 
 
+def _wait_for_idle_kernel(url: str, timeout: float = 180.0) -> dict:
+    """The notebook's session once its kernel has started and is idle (the REST API)."""
+    t0 = time.monotonic()
+    sessions: list = []
+    while time.monotonic() - t0 < timeout:
+        with urllib.request.urlopen(f"{url}/api/sessions?token={TOKEN}", timeout=5) as r:
+            sessions = json.loads(r.read())
+        if sessions and sessions[0]["kernel"]["execution_state"] == "idle":
+            return sessions[0]
+        time.sleep(0.5)
+    raise TimeoutError(f"the notebook's kernel did not become idle: {sessions}")
+
+
 def test_a_notebook_run_in_jupyterlab_shows_its_figure_and_table(tmp_path):
     pw = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
     work = tmp_path / "notebooks"
@@ -80,7 +89,8 @@ def test_a_notebook_run_in_jupyterlab_shows_its_figure_and_table(tmp_path):
     root_flag = ["--allow-root"] if os.geteuid() == 0 else []
     proc = subprocess.Popen(
         [str(JUPYTER), "lab", f"--notebook-dir={work}", "--no-browser", f"--port={port}",
-         "--ServerApp.ip=127.0.0.1", f"--IdentityProvider.token={TOKEN}", *root_flag],
+         "--ServerApp.ip=127.0.0.1", f"--IdentityProvider.token={TOKEN}",
+         "--LabApp.expose_app_in_browser=True", *root_flag],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=work,
     )  # fmt: skip
     url = f"http://127.0.0.1:{port}"
@@ -94,15 +104,22 @@ def test_a_notebook_run_in_jupyterlab_shows_its_figure_and_table(tmp_path):
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             page.goto(f"{url}/lab/tree/04_planning.ipynb?token={TOKEN}", timeout=120_000)
             page.wait_for_selector(".jp-Notebook .jp-Cell", timeout=120_000)
+            page.wait_for_function("() => window.jupyterapp !== undefined", timeout=120_000)
+            page.evaluate("async () => { await window.jupyterapp.restored; }")
             # the kernel named in the notebook ("magcarrier") must be the one that starts
-            page.wait_for_selector(
-                ".jp-Notebook-ExecutionIndicator, .jp-KernelStatus", timeout=120_000
-            )
-            page.click("text=Run", timeout=60_000)
-            page.click("text=Run All Cells", timeout=60_000)
+            session = _wait_for_idle_kernel(url)
+            assert session["kernel"]["name"] == "magcarrier"
+            page.evaluate("() => window.jupyterapp.commands.execute('notebook:run-all-cells')")
             out = ".jp-OutputArea-output"
-            page.wait_for_selector(f"{out} img", timeout=300_000)
-            page.wait_for_selector(f"{out} table", timeout=120_000)
+            try:
+                page.wait_for_selector(f"{out} img", timeout=300_000)
+                page.wait_for_selector(f"{out} table", timeout=120_000)
+            except pw.TimeoutError:
+                page.screenshot(path=str(tmp_path / "lab.png"))
+                raise AssertionError(
+                    f"no figure and table after Run All (screenshot {tmp_path / 'lab.png'}):\n"
+                    + page.inner_text(".jp-Notebook")[-2000:]
+                ) from None
             table = page.inner_text(f"{out} table")
             assert "paper" in table and "ours" in table and "Fig 6" in table
             img_ok = page.evaluate(
