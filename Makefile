@@ -60,7 +60,7 @@ $(DOCS_STAMP): $(STAMP) pyproject.toml
 docs: $(DOCS_STAMP)
 	test -f build/docs/complete || rm -rf build/docs/doctrees
 	rm -f build/docs/complete
-	$(VENV)/bin/sphinx-build -W --keep-going -q -b html -d build/docs/doctrees docs build/docs/html
+	$(VENV)/bin/sphinx-build -j 2 -W --keep-going -q -b html -d build/docs/doctrees docs build/docs/html
 	touch build/docs/complete
 	@echo "[magcarrier] site: build/docs/html/index.html"
 
@@ -80,7 +80,7 @@ pytest: $(DOCS_STAMP) firmware harness
 	$(PY) -m pytest -q --doctest-modules magcarrier
 
 notebooks-quick: $(STAMP)
-	$(PY) -m magcarrier.cli.figures --kernel $(KERNEL) --quick --out build/test-figures
+	$(PY) -m magcarrier.cli.figures --kernel $(KERNEL) --quick --jobs 2 --out build/test-figures
 
 test: lint pytest notebooks-quick
 

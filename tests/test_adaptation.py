@@ -411,4 +411,6 @@ def test_the_report_judges_the_paper_anpid(quick):
         assert "effectively fixed" in notes
     for name in pan.FORCED_NAMES.values():
         if name in pa.sets:
-            assert f"tuning objective, {name} − paper" in " ".join(r.quantity for r in rows)
+            forced = f"[{pa.meta[name]['file']}] − A-NPID (MIT) [{pan.PAPER_GAIN_FILE}]"
+            assert any(r.quantity.startswith("paired tuning objective difference, ")
+                       and forced in r.quantity for r in rows)  # fmt: skip

@@ -39,6 +39,8 @@ def test_negative_numbers_are_values_not_options():
         (["simulate", "--scene", "paper", "--speed", "1e-3", "--seed=-1"], "--seed must be an"),
         (["plan", "paper", "--seed", "-3"], "--seed must be an integer >= 0, got '-3'"),
         (["simulate", "--scene", "paper", "--speed", "1e-3", "--settle", "-1"], "--settle"),
+        (["figures", "--kernel", "k", "--jobs", "0"], "--jobs must be an integer >= 1, got '0'"),
+        (["figures", "--kernel", "k", "--jobs", "two"], "--jobs must be an integer >= 1"),
     ],
 )
 def test_bad_numbers_name_the_flag(capsys, argv, text):

@@ -14,6 +14,7 @@ not installed, or where ``make figures`` has not written ``figures/claims.csv``.
 
 from __future__ import annotations
 
+import html
 import importlib.util
 import re
 import shutil
@@ -21,7 +22,6 @@ import subprocess
 import sys
 import time
 import zlib
-from html.parser import HTMLParser
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
@@ -51,7 +51,8 @@ needs_browser = pytest.mark.skipif(
 
 
 def _sphinx(out: Path, *extra: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html"]
+    # two processes read and write the pages, as make docs builds them
+    cmd = [sys.executable, "-m", "sphinx", "-j", "2", "-W", "--keep-going", "-q", "-b", "html"]
     cmd += ["-d", str(out / "doctrees"), *extra, str(DOCS), str(out / "html")]
     return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
 
@@ -79,24 +80,14 @@ def site(tmp_path_factory) -> Path:
 # -- the checker ---------------------------------------------------------------------------
 
 
-class _Anchors(HTMLParser):
-    """Every ``id`` and ``<a name>`` of a page: the fragments a link may point to."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.ids: set[str] = set()
-
-    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
-        for k, v in attrs:
-            if v is not None and (k == "id" or (tag == "a" and k == "name")):
-                self.ids.add(v)
+_ID = re.compile(r"""<[^>]*?\sid=["']([^"']+)["']|<a\s[^>]*?\bname=["']([^"']+)["']""")
+"""An ``id`` of any element or the ``name`` of an ``<a>``: the fragments a link may point to."""
 
 
 def _anchors(page: Path, cache: dict[Path, set[str]]) -> set[str]:
     if page not in cache:
-        parser = _Anchors()
-        parser.feed(page.read_text(encoding="utf-8", errors="replace"))
-        cache[page] = parser.ids
+        text = page.read_text(encoding="utf-8", errors="replace")
+        cache[page] = {html.unescape(i or n) for i, n in _ID.findall(text)}
     return cache[page]
 
 
@@ -108,13 +99,14 @@ _IMAGES_JS = """async () => {
 _LINKS_JS = "() => Array.from(document.querySelectorAll('a[href]'), a => a.href)"
 
 
-def check_pages(browser_page, root: Path, pages: list[Path]) -> list[str]:
+def check_pages(tabs, root: Path, pages: list[Path]) -> list[str]:
     """Open each page in the browser; return every problem found, one line each.
 
     Parameters
     ----------
-    browser_page : playwright.sync_api.Page
-        A browser tab.
+    tabs : playwright.sync_api.Page or list of them
+        Browser tabs; with several, as many pages load at once (each tab's problems are
+        its own page's).
     root : Path
         The site's folder: a ``file://`` link outside it is an error, one inside it must
         name an existing file and, with a fragment, an anchor of that file.
@@ -125,40 +117,49 @@ def check_pages(browser_page, root: Path, pages: list[Path]) -> list[str]:
     -------
     list of str
         ``"<page>: <what>"`` per console error, uncaught exception, failed request, image
-        with ``naturalWidth`` 0 and unresolved internal link.
+        with ``naturalWidth`` 0 and unresolved internal link, in the order of ``pages``.
     """
     root = root.resolve()
-    problems: list[str] = []
-    current = [""]
+    tabs = tabs if isinstance(tabs, list) else [tabs]
+    found: dict[str, list[str]] = {}
+    current = ["" for _ in tabs]
 
-    def on_console(msg) -> None:
-        if msg.type == "error":
-            problems.append(f"{current[0]}: console error: {msg.text}")
+    def handlers(k: int) -> dict:
+        def note(what: str) -> None:
+            found.setdefault(current[k], []).append(f"{current[k]}: {what}")
 
-    def on_error(err) -> None:
-        problems.append(f"{current[0]}: exception: {err}")
+        return {
+            "console": lambda m: note(f"console error: {m.text}") if m.type == "error" else None,
+            "pageerror": lambda err: note(f"exception: {err}"),
+            "requestfailed": lambda req: note(f"request failed: {req.url} ({req.failure})"),
+        }
 
-    def on_failed(req) -> None:
-        problems.append(f"{current[0]}: request failed: {req.url} ({req.failure})")
-
-    handlers = {"console": on_console, "pageerror": on_error, "requestfailed": on_failed}
-    for event, handler in handlers.items():
-        browser_page.on(event, handler)
+    attached = [(tab, handlers(k)) for k, tab in enumerate(tabs)]
+    for tab, hs in attached:
+        for event, handler in hs.items():
+            tab.on(event, handler)
     anchors: dict[Path, set[str]] = {}
     try:
-        for page in pages:
-            current[0] = page.relative_to(root).as_posix()
-            browser_page.goto(page.resolve().as_uri(), wait_until="load")
-            for src in browser_page.evaluate(_IMAGES_JS):
-                problems.append(f"{current[0]}: image does not load: {src}")
-            for href in sorted(set(browser_page.evaluate(_LINKS_JS))):
-                problem = _link_problem(href, root, anchors)
-                if problem:
-                    problems.append(f"{current[0]}: {problem}")
+        for start in range(0, len(pages), len(tabs)):
+            batch = list(enumerate(zip(tabs, pages[start : start + len(tabs)], strict=False)))
+            for k, (tab, page) in batch:  # start every load, then wait for each
+                current[k] = page.relative_to(root).as_posix()
+                tab.goto(page.resolve().as_uri(), wait_until="commit")
+            for k, (tab, _page) in batch:
+                tab.wait_for_load_state("load")
+                mine = found.setdefault(current[k], [])
+                for src in tab.evaluate(_IMAGES_JS):
+                    mine.append(f"{current[k]}: image does not load: {src}")
+                for href in sorted(set(tab.evaluate(_LINKS_JS))):
+                    problem = _link_problem(href, root, anchors)
+                    if problem:
+                        mine.append(f"{current[k]}: {problem}")
     finally:
-        for event, handler in handlers.items():
-            browser_page.remove_listener(event, handler)
-    return problems
+        for tab, hs in attached:
+            for event, handler in hs.items():
+                tab.remove_listener(event, handler)
+    order = [p.relative_to(root).as_posix() for p in pages]
+    return [line for name in order for line in found.get(name, [])]
 
 
 def _link_problem(href: str, root: Path, anchors: dict[Path, set[str]]) -> str | None:
@@ -207,11 +208,15 @@ def test_the_checker_finds_what_is_broken(tmp_path, browser):
         '<a href="good.html#gone">b</a><a href="../../outside.html">c</a>'
         "<script>console.error('boom')</script></body></html>"
     )
-    page = browser.new_page()
+    page, other = browser.new_page(), browser.new_page()
     good = check_pages(page, tmp_path, [tmp_path / "good.html", tmp_path / "sub" / "index.html"])
     assert good == []
     found = check_pages(page, tmp_path, [tmp_path / "bad.html"])
+    # two tabs at once: each problem is its own page's, in the order of the pages
+    both = check_pages([page, other], tmp_path, [tmp_path / "bad.html", tmp_path / "good.html"])
     page.close()
+    other.close()
+    assert both == found
     text = "\n".join(found)
     assert "image does not load: missing.png" in text
     assert "broken link" in text and "nowhere.html" in text
@@ -352,10 +357,11 @@ def test_every_page_loads_with_its_images_and_links(site, browser):
     for must in ("index.html", "cli.html", "rig/index.html", "rig/datasets.html",
                  "api/index.html", "api/generated/magcarrier.physics.html"):  # fmt: skip
         assert (site / must).is_file(), must
-    page = browser.new_page(viewport={"width": 1200, "height": 900})
+    tabs = [browser.new_page(viewport={"width": 1200, "height": 900}) for _ in range(2)]
     t0 = time.perf_counter()
-    problems = check_pages(page, site, pages)
-    page.close()
+    problems = check_pages(tabs, site, pages)
+    for tab in tabs:
+        tab.close()
     print(f"{len(pages)} pages checked in {time.perf_counter() - t0:.1f} s")
     assert problems == [], "\n".join(problems[:50])
 

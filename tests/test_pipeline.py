@@ -44,6 +44,51 @@ def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
 
 @pytest.mark.e2e
 @pytest.mark.slow
+def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys):
+    """jobs=2: the notebooks run at the same time (each cell sleeps; both sleep at once) and
+    a failing one still exits 1 naming its cell, after the other has written its output."""
+    import json
+
+    books = tmp_path / "nb"
+    books.mkdir()
+    for k in (1, 2, 3):
+        _notebook(
+            books / f"0{k}_nap.ipynb",
+            "import time\nt0 = time.time()\ntime.sleep(3)\n"
+            "from magcarrier.reporting.report import write_section\n"
+            f"write_section(out_dir, 'k0{k}', 'nap', [], notes=str(t0))",
+        )
+    times = run_all(
+        tmp_path / "out", kernel="magcarrier", quick=True, notebooks_dir=books, timeout_s=120,
+        jobs=2,
+    )  # fmt: skip
+    assert sorted(times) == ["01_nap", "02_nap", "03_nap"]
+    starts = sorted(
+        float(json.loads((tmp_path / "out" / s / "report.json").read_text())["notes"])
+        for s in times
+    )
+    assert starts[1] - starts[0] < 3.0  # the second started while the first slept
+    assert (tmp_path / "out" / "REPORT.md").is_file()
+    _notebook(books / "04_bad.ipynb", "raise RuntimeError('boom at once')")
+    with pytest.raises(SystemExit) as exc:
+        run_all(
+            tmp_path / "out2", kernel="magcarrier", quick=True, notebooks_dir=books,
+            timeout_s=120, jobs=2, only=["03", "04"],
+        )  # fmt: skip
+    assert exc.value.code == 1
+    assert "04_bad.ipynb" in capsys.readouterr().err
+    assert (tmp_path / "out2" / "03_nap" / "report.json").exists()
+
+
+def test_jobs_must_be_a_positive_integer(tmp_path):
+    from magcarrier.validation import ParameterError
+
+    with pytest.raises(ParameterError, match="jobs"):
+        run_all(tmp_path, kernel="magcarrier", notebooks_dir=tmp_path, jobs=0)
+
+
+@pytest.mark.e2e
+@pytest.mark.slow
 def test_notebooks_run_in_their_own_folder_and_relative_outputs_land_in_the_repo(tmp_path):
     """As in JupyterLab, the kernel starts in the notebook's folder; ``publish`` anchors a
     relative ``out_dir`` at the repository root, so no ``notebooks/figures/`` appears."""
@@ -102,10 +147,12 @@ def test_figures_command_passes_its_options_to_run_all(tmp_path, monkeypatch):
     calls, readmes = [], []
     monkeypatch.setattr(figures, "run_all", lambda out, **kw: calls.append({"out": out, **kw}))
     monkeypatch.setattr(figures, "update_readme", lambda *a: readmes.append(a))
-    argv = ["--kernel", "k", "--out", str(tmp_path), "--quick", "--only", "01", "--timeout", "5"]
+    argv = ["--kernel", "k", "--out", str(tmp_path), "--quick", "--only", "01", "--timeout", "5",
+            "--jobs", "2"]  # fmt: skip
     assert figures.main(argv) == 0
     assert main(["figures", *argv]) == 0
-    want = {"out": tmp_path, "kernel": "k", "quick": True, "only": ["01"], "timeout_s": 5}
+    want = {"out": tmp_path, "kernel": "k", "quick": True, "only": ["01"], "timeout_s": 5,
+            "jobs": 2}  # fmt: skip
     assert calls == [want, want]
     assert figures.main(["--kernel", "k"]) == 0  # the defaults of the old entry point
     assert calls[-1] == {
@@ -114,6 +161,7 @@ def test_figures_command_passes_its_options_to_run_all(tmp_path, monkeypatch):
         "quick": False,
         "only": None,
         "timeout_s": DEFAULT_TIMEOUT_S,
+        "jobs": 1,
     }
     # only the full run into the checkout's figures/ rewrites the README's results table
     assert readmes == [(ROOT / "README.md", ROOT / "figures" / "claims.json")]

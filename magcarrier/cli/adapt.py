@@ -1,14 +1,18 @@
-"""``magcarrier adapt [--write FILE] [--write-gains DIR] [--quick]``: run the adaptation study.
+"""``magcarrier adapt [--write FILE] [--write-gains DIR] [--recompute] [--quick]``: the
+adaptation study.
 
-Runs :func:`magcarrier.experiments.adaptation.run` (the full study, or its quick
-configuration with ``--quick``) and prints each rule's chosen ``γ_1, γ_2, γ_3`` and failure
-onsets. ``--write FILE`` saves the sweep's per-run outcomes as the study's record
-(:func:`magcarrier.experiments.adaptation.to_record`; the shipped one is
-``data/studies/adaptation.json``, which the notebook reads instead of running the minute-long
-sweep: ``magcarrier adapt --write data/studies/adaptation.json``). ``--write-gains DIR``
-writes the chosen sets as ``DIR/anpid_adapted_<rule>.json`` (the hand gains with the chosen
-γ, the onsets as ``boundary``), which :mod:`magcarrier.experiments.ablation` reads. Also
-runs as ``python -m magcarrier.cli.adapt``. Exit code 0.
+Obtains :func:`magcarrier.experiments.adaptation.obtain`'s result (the full study, or its
+quick configuration with ``--quick``) and prints where it came from and each rule's chosen
+``γ_1, γ_2, γ_3`` and failure onsets. The shipped record ``data/studies/adaptation.json``
+is read back when it is of the parameters asked for and the code still reproduces it
+(seconds); otherwise, with ``--recompute`` and with ``--write``, the sweep is run here
+(about a minute). ``--write FILE`` saves the sweep's per-run outcomes as the study's record
+(:func:`magcarrier.experiments.adaptation.to_record`), which the notebook reads instead of
+running the sweep: ``magcarrier adapt --write data/studies/adaptation.json``.
+``--write-gains DIR`` writes the chosen sets as ``DIR/anpid_adapted_<rule>.json`` (the hand
+gains with the chosen γ, the onsets as ``boundary``), which
+:mod:`magcarrier.experiments.ablation` reads. Also runs as ``python -m
+magcarrier.cli.adapt``. Exit code 0.
 """
 
 from __future__ import annotations
@@ -36,6 +40,11 @@ def _arguments(ap: argparse.ArgumentParser) -> None:
         help="write the chosen sets as DIR/anpid_adapted_<rule>.json (default: print only)",
     )
     ap.add_argument(
+        "--recompute",
+        action="store_true",
+        help="run the sweep here even when the saved record applies (--write implies it)",
+    )
+    ap.add_argument(
         "--quick", action="store_true", help="the quick configuration (seconds; for a check)"
     )
 
@@ -53,7 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
-    """Run the study; print (and with ``--write`` / ``--write-gains`` write) its results; 0."""
+    """Obtain the study (run it with ``--recompute`` or ``--write``); print (and with
+    ``--write`` / ``--write-gains`` write) its results; 0."""
     import time
     from pathlib import Path
 
@@ -64,10 +74,12 @@ def handler(args: argparse.Namespace) -> int:
     from magcarrier.experiments import adaptation
     from magcarrier.reporting.sections.adaptation import gain_note
 
-    p = adaptation.Params.quick_params() if args.quick else adaptation.Params()
+    p = adaptation.Params.of(args.quick)
     t0 = time.perf_counter()
-    res = adaptation.run(p)
+    # a record saved with --write is of a sweep run here, with its run time
+    res = adaptation.obtain(p, recompute=args.recompute or args.write is not None)
     wall = time.perf_counter() - t0
+    print(f"{res.source} ({wall:.1f} s)")
     for rule in adaptation.RULES:
         onset = {g: res.boundary["onset"][rule, g] for g in res.chosen[rule]}
         print(rule, res.chosen[rule], onset)

@@ -39,6 +39,7 @@ __all__ = [
     "device_options",
     "hardware_meta",
     "imperfection_options",
+    "int_at_least",
     "load_calibration_file",
     "load_scene",
     "non_negative_int",
@@ -78,16 +79,43 @@ def non_negative_int(flag: str, maximum: int | None = None) -> Callable[[str], i
     >>> non_negative_int("--seed")("3")
     3
     """
+    return int_at_least(flag, 0, maximum)
+
+
+def int_at_least(flag: str, minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type`` for an integer >= ``minimum`` (and <= ``maximum``), naming ``flag``.
+
+    Parameters
+    ----------
+    flag : str
+        The option as the user types it (``"--jobs"``), quoted in the error message.
+    minimum : int
+        Smallest value accepted.
+    maximum : int, optional
+        Largest value accepted.
+
+    Returns
+    -------
+    callable
+        ``str -> int``, raising :class:`argparse.ArgumentTypeError` for anything else.
+
+    Examples
+    --------
+    >>> int_at_least("--jobs", 1)("2")
+    2
+    """
 
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f"{flag} must be an integer >= 0, got {text!r}"
+                f"{flag} must be an integer >= {minimum}, got {text!r}"
             ) from None
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"{flag} must be an integer >= 0, got {text!r}")
+        if v < minimum:
+            raise argparse.ArgumentTypeError(
+                f"{flag} must be an integer >= {minimum}, got {text!r}"
+            )
         if maximum is not None and v > maximum:
             raise argparse.ArgumentTypeError(
                 f"{flag} must be an integer <= {maximum}, got {text!r}"

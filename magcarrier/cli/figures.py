@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from magcarrier.cli.common import add_subcommand, run_alone
+from magcarrier.cli.common import add_subcommand, int_at_least, run_alone
 from magcarrier.reporting.pipeline import DEFAULT_TIMEOUT_S, ROOT, run_all
 from magcarrier.reporting.readme import update_readme
 
@@ -26,7 +26,8 @@ _DESCRIPTION = "Execute the notebooks with papermill and build the reproduction 
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
-    """Add the options (``--kernel``, ``--out``, ``--quick``, ``--only``, ``--timeout``).
+    """Add the options (``--kernel``, ``--out``, ``--quick``, ``--only``, ``--timeout``,
+    ``--jobs``).
 
     Parameters
     ----------
@@ -40,6 +41,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--quick", action="store_true", help="small parameters (for tests)")
     ap.add_argument("--only", nargs="*", help="notebook stems (or prefixes) to run")
     ap.add_argument("--timeout", type=int, default=DEFAULT_TIMEOUT_S, help="per-cell timeout in s")
+    ap.add_argument(
+        "--jobs", type=int_at_least("--jobs", 1), default=1,
+        help="notebooks executed at once (default 1; make test's quick run uses 2)",
+    )  # fmt: skip
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -60,9 +65,13 @@ def handler(args: argparse.Namespace) -> int:
     Parameters
     ----------
     args : argparse.Namespace
-        ``kernel``, ``out``, ``quick``, ``only`` and ``timeout`` (:func:`add_arguments`).
+        ``kernel``, ``out``, ``quick``, ``only``, ``timeout`` and ``jobs``
+        (:func:`add_arguments`).
     """
-    run_all(args.out, kernel=args.kernel, quick=args.quick, only=args.only, timeout_s=args.timeout)
+    run_all(
+        args.out, kernel=args.kernel, quick=args.quick, only=args.only, timeout_s=args.timeout,
+        jobs=args.jobs,
+    )  # fmt: skip
     canonical = Path(args.out).resolve() == (ROOT / "figures").resolve()
     if canonical and not args.quick and not args.only and (ROOT / "README.md").is_file():
         # the front page's results table comes from the ledger this run wrote

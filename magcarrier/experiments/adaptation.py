@@ -33,8 +33,10 @@ three-gain set the optimiser found as the paper did, computed live (seconds).
 The full sweep takes about a minute: ``magcarrier adapt --write
 data/studies/adaptation.json`` (:mod:`magcarrier.cli.adapt`) saves its per-run outcomes as
 a record (:func:`to_record`), and :func:`obtain` rebuilds the result from it when it is of
-the parameters asked for. ``magcarrier adapt --write-gains data/gains`` writes the chosen
-sets as ``anpid_adapted_<rule>.json`` (read by :mod:`magcarrier.experiments.ablation`).
+the parameters asked for (:func:`chosen_from_record`: the chosen γ and onsets from the
+record's sweep alone). ``magcarrier adapt --write-gains data/gains`` writes the chosen sets
+as ``anpid_adapted_<rule>.json`` (read by :mod:`magcarrier.experiments.ablation`), from the
+saved record when it applies.
 :mod:`magcarrier.reporting.sections.adaptation` presents the result.
 """
 
@@ -81,6 +83,7 @@ __all__ = [
     "Result",
     "base_gains",
     "boundaries",
+    "chosen_from_record",
     "fixed_spread",
     "from_record",
     "obtain",
@@ -448,6 +451,52 @@ def to_record(res: Result, **extra: Any) -> dict[str, Any]:
     }
 
 
+def _read_record(p: Params, record: Any, path: str | Path | None) -> tuple[dict, dict, tuple]:
+    """A saved record of ``p`` read back and analysed as :func:`run` does (nothing run):
+    the raw sweep, the chosen sets' raw outcomes and :func:`_analyse`'s tuple."""
+    records.check(record, path, **_layout(p))
+    want = {(r, t, pl) for r in RULES for t in TESTS for pl in p.plants}
+    raw, raw_chosen = adaptation_sweep.read_sweep(record, p.n_seeds, want, path)
+    analysed = _analyse(p, raw)
+    if analysed[4] != record.get("chosen"):
+        raise ValueError(f"{path}: the record's chosen γ are not its sweep's ({analysed[4]})")
+    return raw, raw_chosen, analysed
+
+
+def chosen_from_record(
+    params: Params, record: Any, path: str | Path | None = None
+) -> tuple[dict[str, dict[str, float]], dict[tuple[str, str], float]]:
+    """The chosen γ and the ``onset`` boundaries of a saved record of ``params``, from its
+    sweep alone (analysed as :func:`run` does; nothing is simulated, so it takes a second).
+
+    Parameters
+    ----------
+    params : Params
+        The parameters the record must have been made with.
+    record : object
+        The record as read back from JSON (:func:`to_record`).
+    path : path, optional
+        The file it was read from, named in errors.
+
+    Returns
+    -------
+    chosen : dict of str to dict of str to float
+        Per rule, the chosen ``gamma1..3`` (loop units).
+    onset : dict of (rule, gain) to float
+        The failure onset of each rule and gain (loop units; inf: none in the swept range).
+
+    Raises
+    ------
+    RecordError
+        When the record is of another layout or parameters.
+    ValueError
+        When it lacks a block, has a malformed row, or its chosen γ differ from the
+        analysis of its own sweep.
+    """
+    _, _, analysed = _read_record(params, record, path)
+    return analysed[4], dict(analysed[3]["onset"])
+
+
 def from_record(params: Params, record: Any, path: str | Path | None = None) -> Result:
     """The study's result from a saved record of ``params`` (read from ``path``, named in
     errors and in :attr:`Result.source`): the sweep read back, analysed as :func:`run` does,
@@ -461,12 +510,7 @@ def from_record(params: Params, record: Any, path: str | Path | None = None) -> 
         reproduce its stored numbers (the code changed since it was written).
     """
     p = params
-    records.check(record, path, **_layout(p))
-    want = {(r, t, pl) for r in RULES for t in TESTS for pl in p.plants}
-    raw, raw_chosen = adaptation_sweep.read_sweep(record, p.n_seeds, want, path)
-    analysed = _analyse(p, raw)
-    if analysed[4] != record.get("chosen"):
-        raise ValueError(f"{path}: the record's chosen γ are not its sweep's ({analysed[4]})")
+    raw, raw_chosen, analysed = _read_record(p, record, path)
     first, chosen_runs = _run_chosen(p, analysed[4], p.seeds[:1])
     adaptation_sweep.check_rerun(first, raw_chosen, p.seed, path, RECORD_COMMAND)
     root = source_root()

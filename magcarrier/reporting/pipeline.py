@@ -1,6 +1,7 @@
 """Execute the notebooks with papermill and build the reproduction report.
 
-:func:`run_all` runs every ``notebooks/*.ipynb`` in name order. Each notebook gets two
+:func:`run_all` runs every ``notebooks/*.ipynb`` in name order (``jobs`` at a time: the
+notebooks are independent, each writes only its own folder). Each notebook gets two
 parameters besides its own: ``out_dir`` (its folder under the output root, where it writes
 PNG, CSV and ``report.json``) and ``quick`` (small sizes, for ``make test``). Executed
 copies go to ``build/notebooks/``, never back into ``notebooks/``. A failing cell stops
@@ -15,6 +16,7 @@ import json
 import shutil
 import sys
 import time
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from pathlib import Path
 
 from magcarrier.reporting.report import build_report
@@ -97,6 +99,7 @@ def run_all(
     only: list[str] | None = None,
     notebooks_dir: Path = ROOT / "notebooks",
     timeout_s: int = DEFAULT_TIMEOUT_S,
+    jobs: int = 1,
 ) -> dict[str, float]:
     """Execute every notebook (or those whose stem is in ``only``); build the report.
 
@@ -115,6 +118,11 @@ def run_all(
         Folder of the stored notebooks (``_*.ipynb`` are skipped).
     timeout_s : int
         Per-cell timeout, s.
+    jobs : int
+        Notebooks executed at once, >= 1 (each in its own kernel; a thread per notebook
+        only waits on its kernel). More than one suits the quick run of ``make test``; the
+        full run keeps 1, since several studies time themselves or start a dask cluster
+        of one worker per core.
 
     Returns
     -------
@@ -124,37 +132,51 @@ def run_all(
     Raises
     ------
     SystemExit
-        With code 1 when a cell raises (the notebook and the cell are printed).
+        With code 1 when a cell raises (the notebook and the cell are printed; notebooks
+        not yet started are not run).
+    ParameterError
+        When ``jobs`` is not a positive integer.
     """
     import papermill as pm
 
+    from magcarrier.validation import require_int
+
+    require_int("jobs", jobs, minimum=1)
     books = sorted(p for p in notebooks_dir.glob("*.ipynb") if not p.name.startswith("_"))
     if only:
         books = [b for b in books if b.stem in only or any(b.stem.startswith(o) for o in only)]
     executed = ROOT / "build" / ("notebooks-quick" if quick else "notebooks")
     times: dict[str, float] = {}
-    for nb in books:
+
+    def one(nb: Path) -> float:
         print(
             f"[magcarrier] executing {nb.name} (kernel {kernel}{', quick' if quick else ''})",
             flush=True,
         )
-        try:
-            times[nb.stem] = run_notebook(
-                nb,
-                out / nb.stem,
-                kernel=kernel,
-                quick=quick,
-                executed_dir=executed,
-                timeout_s=timeout_s,
-            )
-        except pm.PapermillExecutionError as err:
+        t = run_notebook(
+            nb, out / nb.stem, kernel=kernel, quick=quick, executed_dir=executed,
+            timeout_s=timeout_s,
+        )  # fmt: skip
+        print(f"[magcarrier]   {nb.name} done in {t:.1f} s", flush=True)
+        return t
+
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(one, nb): nb for nb in books}
+        done, _ = wait(futures, return_when=FIRST_EXCEPTION)
+        failed = [f for f in futures if f in done and f.exception() is not None]
+        if failed:
+            for f in futures:
+                f.cancel()  # those not started; running ones finish
+            nb, err = futures[failed[0]], failed[0].exception()
+            if not isinstance(err, pm.PapermillExecutionError):
+                raise err
             print(
                 f"[magcarrier] FAILED {nb.name}: cell {err.exec_count} raised {err.ename}: {err.evalue}\n"
                 f"executed copy with the traceback: {executed / nb.name}",
                 file=sys.stderr,
             )
-            raise SystemExit(1) from None
-        print(f"[magcarrier]   done in {times[nb.stem]:.1f} s", flush=True)
+            raise SystemExit(1)
+    times = {nb.stem: f.result() for f, nb in futures.items()}
     report = build_report(out, preamble=_preamble(_merge_times(out, times, quick), quick))
     print(f"[magcarrier] report: {report}")
     return times

@@ -240,7 +240,7 @@ def run(quick: bool) -> dict:
         out["notebooks"] = nb
         summary.append(
             {
-                "metric": "this issue's 3 notebooks (make figures part)",
+                "metric": "field, fit and force-map notebooks (make figures part)",
                 "value": nb["total_s"],
                 "unit": "s",
                 "target": "< 60 s",
