@@ -200,9 +200,9 @@ def test_a_cell_13000_times_the_pid_has_failed():
     assert (c.diff.n, c.failed_a, c.failed_b) == (0, n, 0)
     assert c.diff.n == 0
     rows, notes = shown.section(res)
-    row = next(r for r in rows if r.quantity.startswith("A-NPID (MIT), test C"))
+    row = next(r for r in rows if r.item == "Fig 8C" and ", A-NPID (MIT) [" in r.quantity)
     assert row.ours == "failed on every draw" and f"failed on {n}/{n} draws" in row.note
-    row = next(r for r in rows if r.quantity.startswith("NPID, test C"))
+    row = next(r for r in rows if r.item == "Fig 8C" and ", NPID [" in r.quantity)
     assert f"mean over the {n - 2} non-failed draws" in row.note and f"2/{n}" in row.note
     assert "no draw on which neither failed (A-NPID (MIT) failed on 6/6, PID on 0/6)" in notes
 

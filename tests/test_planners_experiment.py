@@ -89,9 +89,9 @@ def test_mpc_section_reports_three_metrics_paired_and_the_wall_start():
     # their differences to the PID over every draw and over the 11 the PID did not fail
     arms = len(mpc_comparison.START_ARMS)
     assert len(rows) == 3 * 4 + 3 * 3 + arms + 2 * (arms - 1)
-    assert "ISE: lowest **mpc**" in notes and "max deviation: lowest **mpc**" in notes
-    assert "Failed: pid 1/12, anpid 0/12, mpc 0/12" in notes
-    assert "On the 11 draws on which no controller failed: ISE lowest **mpc**" in notes
+    assert "ISE: lowest **MPC**" in notes and "max deviation: lowest **MPC**" in notes
+    assert "Failed: PID 1/12, A-NPID 0/12, MPC 0/12" in notes
+    assert "On the 11 draws on which no controller failed: ISE lowest **MPC**" in notes
     assert "On the 11 draws on which the PID did not fail" in notes
     claims = [r for r in rows if r.claim is not None]
     assert {r.claim.status for r in claims} == {"beyond the paper"}

@@ -51,5 +51,26 @@ def test_readme_lists_the_commands_and_the_exit_codes():
 def test_report_prints_no_interval_of_zero_width():
     """An interval [a, a] measures nothing: the report never prints one as evidence."""
     report = (ROOT / "figures" / "REPORT.md").read_text(encoding="utf-8")
-    zero = re.findall(r"\[([-+]?[0-9.]+(?:e[-+]?\d+)?), \1\]", report)
+    zero = zero_width_intervals(report)
     assert not zero, f"zero-width intervals printed: {zero[:5]}"
+
+
+NUMBER = r"[-+]?[0-9][0-9.]*(?:e[-+]?\d+)?"
+ZERO_WIDTH = re.compile(
+    rf"\[({NUMBER}), \1\]"  # [a, a]
+    rf"|(?:interval|CI|over the \w+) ({NUMBER}) ?(?:–|to) ?\2(?![0-9.])"  # interval a–a, a to a
+)
+
+
+def zero_width_intervals(text: str) -> list[str]:
+    """Every interval of ``text`` whose bounds print the same."""
+    return [m.group(0) for m in ZERO_WIDTH.finditer(text)]
+
+
+def test_the_zero_width_finder_finds_each_form():
+    found = zero_width_intervals(
+        "0.521 [0.521, 0.521]; (95 % interval 1.9–1.9 s); 95 % CI 3 to 3; "
+        "95 % CI over the draws 0.434–0.434"
+    )
+    assert len(found) == 4
+    assert not zero_width_intervals("[0.52, 0.53]; interval 1.9–1.95 s; CI 3 to 30; 1.9–1.9 mm")

@@ -101,29 +101,33 @@ def test_pairs_skip_stopped_runs_and_unmatched_seeds():
 @pytest.mark.parametrize(
     ("ise", "verdicts"),
     [
-        ({"pid": 5.0, "anpid": 4.0, "mpc": 3.0}, ["mpc lower", "mpc lower"]),
-        ({"pid": 2.0, "anpid": 4.0, "mpc": 3.0}, ["pid lower", "mpc lower"]),
+        ({"pid": 5.0, "anpid": 4.0, "mpc": 3.0}, ["MPC lower", "MPC lower"]),
+        ({"pid": 2.0, "anpid": 4.0, "mpc": 3.0}, ["PID lower", "MPC lower"]),
         ({"pid": 3.0, "anpid": 3.0, "mpc": 3.0}, ["no difference resolved"] * 2),
     ],
 )
 def test_section_reports_the_mpc_comparison_from_the_table(ise, verdicts):
     spec = spec_from_mapping(SPEC)
     rows, notes = shown.section(_result(spec, _table(spec, ise, sd=0.05)))
-    pairs = [r for r in rows if "(paired)" in r.quantity]
+    pairs = [r for r in rows if r.quantity.startswith("paired ")]
+    setup = "paper model, sweep t, 20 seeds; nominal, straight path at 1000/2000 µm/s"
+    mpc, pid, anpid = "MPC [defaults]", "PID [pid_tuned.json]", "A-NPID [anpid_tuned.json]"
     assert [r.quantity for r in pairs] == [
-        "ISE x+y, mpc minus pid, nominal (paired)",
-        "ISE x+y, mpc minus anpid, nominal (paired)",
-        "SSE, mpc minus pid, nominal (paired)",
-        "SSE, mpc minus anpid, nominal (paired)",
+        f"paired ISE x+y difference, {mpc} − {pid}; {setup}",
+        f"paired ISE x+y difference, {mpc} − {anpid}; {setup}",
+        f"paired SSE difference, {mpc} − {pid}; {setup}",
+        f"paired SSE difference, {mpc} − {anpid}; {setup}",
     ]
     assert [r.ours for r in pairs[2:]] == [0.0, 0.0]  # the synthetic SSE is 1 µm for all
-    assert "Nominal SSE, paired differences: mpc − pid: 0 µm" in notes
+    assert "Nominal SSE, paired differences: MPC − PID: 0 µm" in notes
     pairs = pairs[:2]
     for r, other in zip(pairs, ["pid", "anpid"], strict=True):
         assert r.ours == pytest.approx(ise["mpc"] - ise[other], abs=0.1)
-    for v, other in zip(verdicts, ["pid", "anpid"], strict=True):
-        assert f"mpc − {other}: " in notes and f"({v})" in notes
-    assert {r.quantity for r in rows} >= {f"success rate, {c}, nominal" for c in ise}
+    for v, other in zip(verdicts, ["PID", "A-NPID"], strict=True):
+        assert f"MPC − {other}: " in notes and f"({v})" in notes
+    assert {r.quantity for r in rows} >= {
+        f"success rate, {arm}; {setup}" for arm in (mpc, pid, anpid)
+    }
     assert "horizon 15 frames" in notes and "20 seeds per cell as the others" in notes
     assert "do not rank the controllers" not in notes
 
@@ -134,7 +138,7 @@ def test_few_seeds_are_flagged_and_no_mpc_means_no_mpc_notes():
     assert "Only 3 seeds per cell (fewer than the 20" in notes
     plain = spec_from_mapping({**SPEC, "controllers": SPEC["controllers"][:2]})
     rows, notes = shown.section(_result(plain, _table(plain, {"pid": 1, "anpid": 2})))
-    assert not [r for r in rows if "(paired)" in r.quantity] and "MPC" not in notes
+    assert not [r for r in rows if r.quantity.startswith("paired ")] and "MPC" not in notes
 
 
 def test_failures_name_every_controller_where_one_fails():
@@ -147,7 +151,7 @@ def test_failures_name_every_controller_where_one_fails():
     bad = (t["latency_frames"] == 3) & (t["controller"] != "mpc") & (t["replicate"] < 15)
     t.loc[bad, "reached"] = False
     _, notes = shown.section(_result(spec, t))
-    assert "latency_frames = 3: pid 10/40, anpid 10/40, mpc 40/40" in notes
+    assert "latency_frames = 3: PID 10/40, A-NPID 10/40, MPC 40/40" in notes
     assert "noise_std = " not in notes.split("successes per controller")[1].split(".")[0]
 
 
@@ -159,7 +163,7 @@ def test_nominal_ise_counts_only_the_runs_not_stopped():
     t.loc[stop, "outcome"] = "escaped"
     t.loc[stop, "ise_x_mm2s"] = 1e6  # a stopped run's error must not enter the mean
     rows, _ = shown.section(_result(spec, t))
-    (row,) = [r for r in rows if r.quantity == "ISE x+y, pid, nominal"]
+    (row,) = [r for r in rows if r.quantity.startswith("mean ISE x+y, PID [pid_tuned.json]; ")]
     n = 2 * spec.seeds
     assert f"mean of the {n - 6} of {n} runs not stopped" in row.note
     kept = t[nominal_pid & (t["outcome"] == "ok")]
@@ -184,5 +188,5 @@ def test_failure_note_says_how_the_other_axes_enter(design, says):
     _, notes = shown.section(_result(spec, t))
     (para,) = [p for p in notes.split("\n\n") if p.startswith("Where a controller fails")]
     assert f"(success rate below 1; {says})" in para
-    assert "latency_frames = 3: pid 0/" in para
+    assert "latency_frames = 3: PID 0/" in para
     assert ("nominal" in para) == (design == "one_at_a_time")

@@ -18,7 +18,9 @@ import numpy as np
 
 from magcarrier.analysis.draws import Comparison
 from magcarrier.analysis.statistics import FAILURE_FACTOR, PairedDifference
+from magcarrier.control.gain_sweep import RULES
 from magcarrier.experiments.ablation import (
+    _TEST_SETUP,
     CELLS,
     EQUIVALENT_PID,
     MAIN_METRIC,
@@ -29,12 +31,26 @@ from magcarrier.experiments.ablation import (
     share_cell,
 )
 from magcarrier.reporting.claims import judge
+from magcarrier.reporting.labels import (
+    RATIO,
+    Arm,
+    draws_text,
+    gain_file,
+    prior_name,
+    prior_note,
+    setup_label,
+    where_text,
+)
+from magcarrier.reporting.numbers import distinct_digits
 from magcarrier.reporting.report import Row
 
 __all__ = [
+    "CELL_PARTS",
     "ISOLATES",
+    "OTHER_PRIOR",
     "PAPER_SSE_UM",
     "PAPER_TOLERANCE",
+    "cell_label",
     "figures",
     "interval_text",
     "percent_text",
@@ -67,13 +83,24 @@ ISOLATES = {
 }
 """What each compared pair of :data:`~magcarrier.experiments.ablation.PAIRS` isolates."""
 
+CELL_PARTS = {
+    "PID": (False, None),
+    "NPID": (True, None),
+    "A-PID (MIT)": (False, RULES[0]),
+    "A-NPID (MIT)": (True, RULES[0]),
+    "A-PID (normalised)": (False, RULES[1]),
+    "A-NPID (normalised)": (True, RULES[1]),
+}
+"""Cell of :data:`~magcarrier.experiments.ablation.CELLS` → (has the Eq 24 τ terms, its
+adaptation rule or None): what its gain set holds beside the initial gains."""
+
+OTHER_PRIOR = "ablation prior"
+"""The short name of the study's prior in the labels when it is not the default."""
+
 
 def _digits(values: list[float], start: int) -> int:
     """The fewest significant digits (>= ``start``) that print ``values`` all different."""
-    for d in range(start, 13):
-        if len({f"{v:.{d}g}" for v in values}) == len(set(values)):
-            return d
-    return 12
+    return distinct_digits(values, start)
 
 
 def interval_text(
@@ -202,36 +229,84 @@ def _cell_note(res: Result, test: str, cell: str, metric: str) -> str:
     return f"{over}, 95 % CI {interval_text(s.mean)}; {fail}"
 
 
+def _plant(res: Result) -> str:
+    """The labels' plant: the prior's short name and the number of draws."""
+    p = res.params
+    return draws_text(prior_name(p.prior, OTHER_PRIOR), p.n_draws, p.draw_seed)
+
+
+def _where(res: Result, test: str) -> str:
+    """The labels' place of ``test``: path, speed, meniscus."""
+    scene, speed, _, meniscus = _TEST_SETUP[test]
+    return where_text(scene, res.params.wall_speed if speed is None else speed, meniscus=meniscus)
+
+
+def _arm(res: Result, test: str, cell: str) -> Arm:
+    """``cell`` on ``test`` with its gain set: the initial gains' file, the τ share, the γ file."""
+    tau, rule = CELL_PARTS[cell]
+    parts = [gain_file(_TEST_SETUP[test][2], "pid")]
+    if tau:
+        parts.append(f"τ share {res.params.tau_share:g}")
+    if rule is not None:
+        parts.append(f"γ of {res.gamma[rule]['file']}")
+    return Arm(cell, ", ".join(parts))
+
+
+def cell_label(res: Result, test: str, cell: str, metric: str) -> str:
+    """The label of ``cell``'s mean ``metric`` on ``test`` (:func:`~magcarrier.reporting.labels.setup_label`).
+
+    Parameters
+    ----------
+    res : Result
+    test : str
+        One of the result's tests.
+    cell : str
+        One of :data:`~magcarrier.experiments.ablation.CELLS`.
+    metric : str
+        One of :data:`~magcarrier.experiments.ablation.METRICS`.
+
+    Returns
+    -------
+    str
+        E.g. ``"mean ISE, A-NPID (MIT) [linear part of anpid_hand.json, τ share 0.5, γ of
+        anpid_adapted_mit.json]; default prior, 30 draws; paper path at 1000 µm/s, no
+        meniscus"``.
+    """
+    what = f"mean {metric.split('_')[0].upper()}"
+    return setup_label(what, _arm(res, test, cell), _plant(res), _where(res, test))
+
+
 def _wall_claims(res: Result) -> list[Row]:
     """The paper's wall-test numbers against ours: the PID, the A-NPID, and their ratio."""
     rows = []
     for cell, paper in PAPER_SSE_UM.items():
         s = res.summaries["wall", cell, "sse_um"]
         ours: float | str = s.mean.mean if s.mean.n else "failed on every draw"
+        said = "as small as 4 µm" if cell != "PID" else "about 150 µm in the best case"
         rows.append(
             Row(
                 "§3.2",
-                f"{cell}, wall test: SSE, mean over plant draws (paper: "
-                + ("as small as 4 µm" if cell != "PID" else "about 150 µm in the best case")
-                + ")",
+                cell_label(res, "wall", cell, "sse_um"),
                 paper,
                 ours,
                 "µm",
-                _cell_note(res, "wall", cell, "sse_um"),
+                f"paper: {said}; {_cell_note(res, 'wall', cell, 'sse_um')}",
                 claim=judge(paper, ours, rtol=PAPER_TOLERANCE, evidence="model"),
             )
         )
     c = res.comparisons["wall", "A-NPID (MIT)", "PID"]
     ratio: float | str = 1.0 + c.diff.mean if c.diff.n else "no draw on which neither failed"
     paper = PAPER_SSE_UM["A-NPID (MIT)"] / PAPER_SSE_UM["PID"]
+    arms = (_arm(res, "wall", "A-NPID (MIT)"), _arm(res, "wall", "PID"))
     rows.append(
         Row(
             "§3.2",
-            "A-NPID (MIT) / PID, wall test: SSE ratio, mean over the plant draws (paper: 4 / 150)",
+            setup_label("mean SSE ratio", arms, _plant(res), _where(res, "wall"), op=RATIO),
             paper,
             ratio,
             "",
-            f"paired over the draws on which neither failed: A-NPID (MIT) vs PID {verdict(c)}",
+            "paper: 4 / 150; paired over the draws on which neither failed: A-NPID (MIT) vs "
+            f"PID {verdict(c)}",
             claim=judge(paper, ratio, rtol=PAPER_TOLERANCE, evidence="model"),
         )
     )
@@ -266,8 +341,7 @@ def section(res: Result) -> tuple[list[Row], str]:
             rows.append(
                 Row(
                     "§3.2" if test == "wall" else f"Fig 8{test}",
-                    f"{cell}, {'wall test' if test == 'wall' else 'test ' + test}: "
-                    f"{met.split('_')[0].upper()}, mean over plant draws",
+                    cell_label(res, test, cell, met),
                     "—",
                     s.mean.mean if s.mean.n else "failed on every draw",
                     METRICS[met],
@@ -302,13 +376,15 @@ def _setup_notes(res: Result) -> list[str]:
     g = res.gamma
     goal = ", ".join(_test_name(t) for t in p.goal_tests if t in res.tau) or "no test"
     return [
-        f"**Set-up.** Paper model ({res.b_label}), {p.n_draws} plant draws (seed {p.draw_seed}) from "
-        f"{p.prior.describe()}; draw j has noise seed j ({p.noise_std * 1e6:g} µm measurement noise and "
+        f"**Set-up.** Paper model ({res.b_label}), {p.n_draws} plant draws (seed {p.draw_seed}) from the "
+        f"{prior_note(prior_name(p.prior, OTHER_PRIOR), p.prior)}; draw j has noise seed j ({p.noise_std * 1e6:g} µm measurement noise and "
         f"Brownian motion). Every cell runs on the same draws; the controllers know only the nominal model. "
         f"Wall test at {p.wall_speed * 1e6:.0f} µm/s. Adaptation: paper's MIT rule γ = {g['mit']['gamma1']:.3g} / "
         f"{g['mit']['gamma2']:.3g} / {g['mit']['gamma3']:.3g}, normalised γ = {g['normalized']['gamma1']:.3g} / "
         f"{g['normalized']['gamma2']:.3g} / {g['normalized']['gamma3']:.3g} (k_p / k_i / k_d; from "
-        f"`{g['mit']['file']}`, `{g['normalized']['file']}`). Numbers: {res.source}.",
+        f"`{g['mit']['file']}`, `{g['normalized']['file']}`). A row's label names the cell's gain set in "
+        "brackets: the linear part of the initial gains' file, the τ share of its Eq 24 terms (below) and the "
+        f"file of its γ; then the plant and the path. Numbers: {res.source}.",
         "",
         "**Statistics.** A cell's value is its mean over the draws on which it did not fail, with a 95 % BCa "
         f"bootstrap interval ({p.n_resamples} resamples). A run fails when it is stopped (left the reservoir, ran "

@@ -41,6 +41,15 @@ from magcarrier.experiments.adaptation import (
     fixed_spread,
 )
 from magcarrier.reporting.claims import judge
+from magcarrier.reporting.labels import (
+    Arm,
+    draws_text,
+    prior_name,
+    prior_note,
+    setup_label,
+    where_text,
+)
+from magcarrier.reporting.numbers import span_text
 from magcarrier.reporting.report import Row
 from magcarrier.reporting.sections.ablation import interval_text
 from magcarrier.reporting.sections.steady_state import ANPID_ATOL_UM
@@ -48,12 +57,15 @@ from magcarrier.reporting.sections.tracking_sim import ISE_RTOL
 from magcarrier.resources import data_dir
 
 __all__ = [
+    "CELL_NAMES",
     "GAMMA_UNITS",
+    "OTHER_PRIOR",
     "PAPER_REGENERATE",
     "REGENERATE",
     "RULE_LABELS",
     "RULE_TITLES",
     "TEST_LABELS",
+    "TEST_PATHS",
     "figures",
     "gain_note",
     "section",
@@ -77,6 +89,16 @@ PAPER_REGENERATE = "`magcarrier tune --paper-anpid`"
 TEST_LABELS = {"fig8": "Fig 8 path", "wall": "wall test"}
 """Report wording of each test of :data:`~magcarrier.experiments.adaptation.TESTS`."""
 
+TEST_PATHS = {"wall": ("wall_goal", True), "fig8": ("paper", False)}
+"""Each test's scene and meniscus, as :mod:`magcarrier.experiments.adaptation` runs them
+(its speeds are :class:`~magcarrier.experiments.adaptation.Params`')."""
+
+CELL_NAMES = {"mit": "A-NPID (MIT)", "normalized": "A-NPID (normalised)"}
+"""The A-NPID of each rule in the labels (as the ablation names its cells)."""
+
+OTHER_PRIOR = "adaptation prior"
+"""The short name of the paired comparison's prior in the labels when it is not the default."""
+
 _GAIN_LABELS = {"kp": "k_p", "ki": "k_i", "kd": "k_d"}
 _GAMMA_GAIN = {"gamma1": "kp", "gamma2": "ki", "gamma3": "kd"}
 
@@ -84,6 +106,18 @@ _GAMMA_GAIN = {"gamma1": "kp", "gamma2": "ki", "gamma3": "kd"}
 def _level() -> str:
     """The confidence level as the report prints it, e.g. ``"95 %"``."""
     return f"{study.CONFIDENCE * 100:g} %"
+
+
+def _where(p: Params, test: str) -> str:
+    """The labels' place of ``test``: path, speed, meniscus."""
+    scene, meniscus = TEST_PATHS[test]
+    return where_text(scene, p.wall_speed if test == "wall" else p.fig8_speed, meniscus=meniscus)
+
+
+def _seeded(plant: str, n: int) -> str:
+    """The labels' plant: a plant variant of the sweep over ``n`` noise seeds."""
+    what = f"{plant} model" if plant in ("paper", "full") else f"{plant} plant"
+    return f"{what}, {n} noise seeds"
 
 
 def _pct(lo: float, hi: float) -> str:
@@ -296,11 +330,17 @@ def section(res: Result) -> tuple[list[Row], str]:
                 # an interval of zero width (at the printed digits) says nothing of a spread
                 ci = f"of zero width at 3 digits ({lo:.3g} {unit}: the seeds barely differ; no spread)"
             else:
-                ci = f"[{lo:.3g}, {hi:.3g}] {unit}"
+                ci = f"[{span_text(lo, hi, 3, sep=', ')}] {unit}"
+            arm = Arm(CELL_NAMES[rule], f"{GAIN_FILES[rule]}, this sweep's γ")
             rows.append(
                 Row(
                     "Eq 26",
-                    f"{metric.upper()}, {test} test, chosen γ, {RULE_LABELS[rule]} ({plant} plant)",
+                    setup_label(
+                        f"median {metric.upper()}",
+                        arm,
+                        _seeded(plant, cm["n_seeds"]),
+                        _where(p, test),
+                    ),
                     "—",
                     cm[col],
                     unit,
@@ -473,6 +513,13 @@ def _not_ok(pa: PaperANPID, *names: str) -> str:
     )
 
 
+def _paper_arm(pa: PaperANPID, name: str) -> Arm:
+    """Set ``name`` of :func:`~magcarrier.analysis.paper_anpid.evaluate` with its gain file
+    (``"fixed"``: the hand gains with every γ = 0, the search's reference)."""
+    gains = f"{GAIN_FILES['mit']}, every γ = 0" if name == "fixed" else pa.meta[name]["file"]
+    return Arm(CELL_NAMES["mit"], gains)
+
+
 def _paper_rows(pa: PaperANPID | None, p: Params) -> list[Row]:
     """The three-gain A-NPID's rows: its γ and w, how far each gain moves, Fig 8 and Fig 15,
     and the paired objective differences over the plant draws."""
@@ -515,11 +562,13 @@ def _paper_rows(pa: PaperANPID | None, p: Params) -> list[Row]:
         )
     )
     fig8 = pa.fig8_ise_axes
+    three = _paper_arm(pa, "paper")
+    seeded = _seeded("paper", pa.seeds.size)
     for j, axis in enumerate("xy"):
         ours = float(np.median(fig8["paper"][:, j]))
         pv = paper.FIG8_PAPER_ISE["C"][j]
-        rows.append(Row("Fig 8C", f"ISE {axis}, Fig 8 path at {p.fig8_speed * 1e3:g} mm/s, three-gain A-NPID "
-                        "(median over the seeds)", pv, ours, "mm²·s",
+        rows.append(Row("Fig 8C", setup_label(f"median ISE {axis}", three, seeded, _where(p, "fig8")),
+                        pv, ours, "mm²·s",
                         f"{_median_range(fig8['paper'][:, j])}; fixed gains median "
                         f"{np.median(fig8['fixed'][:, j]):.3g}; the paper's Fig 8C gains were optimised "
                         "whole, ours start from the hand gains",
@@ -527,15 +576,19 @@ def _paper_rows(pa: PaperANPID | None, p: Params) -> list[Row]:
     pv = paper.FIG15_PAPER_SSE_UM["anpid"]
     for v, sse in pa.fig15_sse["paper"].items():
         ours = float(np.median(sse))
-        rows.append(Row("Fig 15", f"SSE at {v * 1e6:.0f} µm/s, wall test, three-gain A-NPID "
-                        "(median over the seeds)", pv, ours, "µm",
+        where = where_text(TEST_PATHS["wall"][0], v, meniscus=True)
+        rows.append(Row("Fig 15", setup_label("median SSE", three, seeded, where), pv, ours, "µm",
                         f"{_median_range(sse)}; fixed gains median {np.median(pa.fig15_sse['fixed'][v]):.3g} µm; "
                         "meniscus on, paper model, 1 µm noise",
                         claim=judge(pv, ours, atol=ANPID_ATOL_UM, evidence="model")))  # fmt: skip
-    n = len(pa.draws)
+    plant = draws_text(prior_name(pa.prior, OTHER_PRIOR), len(pa.draws), p.seed)
+    both = (f"{where_text(TEST_PATHS['fig8'][0], p.fig8_speed)} and "
+            f"{where_text(TEST_PATHS['wall'][0], p.wall_speed)}")  # fmt: skip
     for (a, b), d in pa.compared.items():
-        rows.append(Row("§2.4", f"tuning objective, {a} − {b}, paired over {n} plant draws", "not given",
-                        d.mean, "", f"{_paired_text(d, pa.compared_rel[a, b])}; {_not_ok(pa, a, b)}"))  # fmt: skip
+        text = setup_label("paired tuning objective difference",
+                           (_paper_arm(pa, a), _paper_arm(pa, b)), plant, both)  # fmt: skip
+        rows.append(Row("§2.4", text, "not given", d.mean, "",
+                        f"{_paired_text(d, pa.compared_rel[a, b])}; {_not_ok(pa, a, b)}"))  # fmt: skip
     for name in pa.missing:
         rows.append(Row("§2.4", f"{name} set", "—", "missing", "",
                         f"its gain is still in the optimum; write it with {PAPER_REGENERATE}"))  # fmt: skip
@@ -574,7 +627,9 @@ def _paper_notes(pa: PaperANPID | None, p: Params) -> str:
         f"Log-uniform bounds: {bounds}. Found: γ1 = {g['gamma1']:.3g}, γ2 = {g['gamma2']:.3g}, "
         f"γ3 = {g['gamma3']:.3g} {GAMMA_UNITS['mit']}; w1 = {g['w1']:.3g}, w2 = {g['w2']:.3g}, "
         f"w3 = {g['w3']:.3g} /m. Range of each gain over the run, % of its start (median over "
-        f"{pa.seeds.size} seeds, nominal plant): {moves}."
+        f"{pa.seeds.size} seeds, nominal plant): {moves}. The paired comparisons below run on "
+        f"{len(pa.draws)} plant draws (draw seed {p.seed}) from the "
+        f"{prior_note(prior_name(pa.prior, OTHER_PRIOR), pa.prior)}; three noise seeds each."
     ]
     still = [gn for gn, v in pa.still.items() if v]
     if still:
@@ -607,9 +662,8 @@ def _paper_notes(pa: PaperANPID | None, p: Params) -> str:
         text.append(
             f"Forcing {_GAIN_LABELS[_GAMMA_GAIN[gn]]} to move (the same search with its range ≥ "
             f"{FORCED_PCT:g} % on every test and seed, `{pa.meta[name]['file']}`: "
-            f"γ{gn[-1]} = {pa.sets[name][gn]:.3g}, range {fm}): {nominal}over {n} plant draws "
-            f"({pa.prior}; three noise seeds each) the objective changes, paired: "
-            f"{_paired_text(d, rel)}; {_not_ok(pa, name, 'paper')}."
+            f"γ{gn[-1]} = {pa.sets[name][gn]:.3g}, range {fm}): {nominal}over the {n} plant draws "
+            f"the objective changes, paired: {_paired_text(d, rel)}; {_not_ok(pa, name, 'paper')}."
         )
     if pa.missing:
         text.append(

@@ -16,17 +16,84 @@ from typing import TYPE_CHECKING
 
 from magcarrier.experiments import mpc_comparison as mc
 from magcarrier.reporting.claims import evidence_of, judge
+from magcarrier.reporting.labels import (
+    Arm,
+    display_name,
+    draws_text,
+    gain_file,
+    merge_same,
+    prior_name,
+    prior_note,
+    setup_label,
+    where_text,
+)
+from magcarrier.reporting.numbers import span_text
 from magcarrier.reporting.report import Row
+from magcarrier.validation import require
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
     from magcarrier.analysis.statistics import PairedDifference
 
-__all__ = ["NAMES", "figures", "ranking_lines", "rig_lines", "section", "start_lines"]
+__all__ = [
+    "NAMES",
+    "OTHER_PRIOR",
+    "arm_name",
+    "figures",
+    "ranking_lines",
+    "rig_lines",
+    "section",
+    "start_lines",
+]
 
-NAMES = {"ise_m2s": "ISE", "sse_m": "steady-state error", "max_dev_m": "max deviation"}
-"""Metric → its name in the rows and on the figure's axes."""
+NAMES = {"ise_m2s": "ISE", "sse_m": "SSE", "max_dev_m": "max deviation"}
+"""Metric → its name in the rows and on the figure's axes (SSE: the steady-state error)."""
+
+OTHER_PRIOR = "MPC prior"
+"""The short name of the study's prior in the labels when it is not the default."""
+
+
+def arm_name(arm: str) -> str:
+    """A controller or wall-start arm as the report names it.
+
+    Parameters
+    ----------
+    arm : str
+        One of :data:`~magcarrier.experiments.mpc_comparison.CONTROLLERS` or
+        :data:`~magcarrier.experiments.mpc_comparison.START_ARMS`.
+
+    Returns
+    -------
+    str
+        E.g. ``"A-NPID"``, ``"MPC (start-up zero)"``.
+    """
+    kind, _, startup = arm.partition(" ")
+    return display_name(kind) + (f" (start-up {startup})" if startup else "")
+
+
+def _arm(arm: str, gains: str, meniscus: bool) -> Arm:
+    """An arm with its gain set, as the study builds it (``mpc_comparison._maker``): PID
+    the gain file's linear part, A-NPID the whole file, the MPC its defaults and the
+    start-up of its disturbance estimate (the wall tests' or ``"frames"``)."""
+    kind, _, startup = arm.partition(" ")
+    if kind == "mpc":
+        startup = startup or (mc.WALL_STARTUP if meniscus else "frames")
+        return Arm(display_name(kind), f"defaults, start-up {startup}")
+    return Arm(display_name(kind), gain_file(gains, "pid" if kind == "pid" else "anpid"))
+
+
+def _plant(result: mc.Result, used: int | None = None, which: str = "") -> str:
+    """The labels' plant: the prior's short name and the draws (``used`` of them)."""
+    p = result.params
+    name = prior_name(p.prior, OTHER_PRIOR)
+    n = len(result.draws)
+    return draws_text(name, n, p.draw_seed, used=None if used == n else used, which=which)
+
+
+def _setups(result: mc.Result) -> dict[str, tuple[str, float, str, bool]]:
+    """Test label → (scene, speed m/s, gain set, meniscus), as the study ran it."""
+    return {lb: (scene, v, g, men) for lb, scene, v, g, men in mc._tests(result.params)}
 
 
 def _diff(d: PairedDifference, metric: str) -> str:
@@ -34,14 +101,15 @@ def _diff(d: PairedDifference, metric: str) -> str:
     scale, unit = mc.SCALES[metric]
     if d.degenerate:
         return f"{d.mean * scale:+.3g} {unit} (the same on every draw: no interval)"
-    txt = f"{d.mean * scale:+.3g} {unit} [{d.lo * scale:.3g}, {d.hi * scale:.3g}]"
+    txt = f"{d.mean * scale:+.3g} {unit} [{span_text(d.lo * scale, d.hi * scale, 3, sep=', ')}]"
     return txt if d.resolved else f"{txt}, not resolved"
 
 
 def _diff_note(d: PairedDifference, a: str, b: str, scale: float) -> str:
     if d.degenerate:
         return "the same difference on every draw: no interval, no claim"
-    ci = f"95 % BCa CI {d.lo * scale:.3g}–{d.hi * scale:.3g}"
+    ci = f"95 % BCa CI {span_text(d.lo * scale, d.hi * scale, 3)}"
+    a, b = arm_name(a), arm_name(b)
     if not d.resolved:
         return f"{ci} (holds 0: {a} and {b} not resolved)"
     return f"{ci}: {a} {'lower' if d.sign < 0 else 'higher'}"
@@ -55,7 +123,7 @@ def _by_label(rankings: list[mc.Ranking]) -> dict[str, list[mc.Ranking]]:
 
 
 def _head(rk: mc.Ranking) -> str:
-    return f"lowest **{rk.best}**" if rk.best else "no controller lower than both others"
+    return f"lowest **{arm_name(rk.best)}**" if rk.best else "no controller lower than both others"
 
 
 def ranking_lines(result: mc.Result) -> list[str]:
@@ -68,16 +136,21 @@ def ranking_lines(result: mc.Result) -> list[str]:
     for label, rks in _by_label(mc.rankings(result)).items():
         parts = []
         for rk in rks:
-            pairs = "; ".join(f"{a} − {b} {_diff(d, rk.metric)}" for (a, b), d in rk.diffs.items())
+            pairs = "; ".join(
+                f"{arm_name(a)} − {arm_name(b)} {_diff(d, rk.metric)}"
+                for (a, b), d in rk.diffs.items()
+            )
             parts.append(f"{NAMES[rk.metric]}: {_head(rk)} ({pairs})")
         n = int(st[label]["pid"]["n"])
-        failed = ", ".join(f"{c} {int(st[label][c]['failed'])}/{n}" for c in mc.CONTROLLERS)
+        failed = ", ".join(
+            f"{arm_name(c)} {int(st[label][c]['failed'])}/{n}" for c in mc.CONTROLLERS
+        )
         line = f"**{label}** ({result.descriptions[label]}): " + ". ".join(parts)
         line += f". Failed: {failed}."
         if label in held:
             k = held[label][0].diffs["mpc", "pid"].n
             sub = "; ".join(
-                f"{NAMES[rk.metric]} {_head(rk)} (mpc − pid {_diff(rk.diffs['mpc', 'pid'], rk.metric)})"
+                f"{NAMES[rk.metric]} {_head(rk)} (MPC − PID {_diff(rk.diffs['mpc', 'pid'], rk.metric)})"
                 for rk in held[label]
             )
             line += f" On the {k} draws on which no controller failed: {sub}."
@@ -96,9 +169,9 @@ def start_lines(result: mc.Result) -> list[str]:
     arm = f"mpc {mc.WALL_STARTUP}"
 
     def paired(diffs: dict[str, PairedDifference]) -> str:
-        return "; ".join(f"{a} − pid {_diff(d, 'max_dev_m')}" for a, d in diffs.items())
+        return "; ".join(f"{arm_name(a)} − PID {_diff(d, 'max_dev_m')}" for a, d in diffs.items())
 
-    means = ", ".join(f"{a} {dev[a].mean() * 1e6:.1f} µm" for a in mc.START_ARMS)
+    means = ", ".join(f"{arm_name(a)} {dev[a].mean() * 1e6:.1f} µm" for a in mc.START_ARMS)
     text = (
         f"Wall start (wall_goal path at {p.wall_speeds[0] * 1e6:.0f} µm/s, largest distance "
         f"to the reference in the first {p.start_time:g} s, {len(result.draws)} plant draws): "
@@ -145,17 +218,23 @@ def rig_lines(result: mc.Result) -> list[str]:
 
 
 def _rows_of_test(result: mc.Result, label: str, st: dict, rks: list[mc.Ranking]) -> list[Row]:
+    setups = _setups(result)
+    require(label in setups, "label", label, f"a test the study runs, one of {tuple(setups)}")
+    scene, speed, gains, men = setups[label]
+    where = where_text(scene, speed, meniscus=men)
+    plant = _plant(result)
     rows: list[Row] = []
-    n = int(st["pid"]["n"])
     for c, s in st.items():
+        arm = _arm(c, gains, men)
         for k in mc.METRICS:
             _, unit = mc.SCALES[k]
             rows.append(
-                Row(label, f"{c}: {NAMES[k]} (mean of {n} plant draws)", "—", s[k], unit,
-                    f"95 % CI over the draws {s[k + '_lo']:.3g}–{s[k + '_hi']:.3g}")
+                Row(label, setup_label(f"mean {NAMES[k]}", arm, plant, where), "—", s[k], unit,
+                    f"95 % CI over the draws {span_text(s[k + '_lo'], s[k + '_hi'], 3)}")
             )  # fmt: skip
         rows.append(
-            Row(label, f"{c}: failed runs", "—", s["failed"], f"of {n}",
+            Row(label, setup_label("failed runs", arm, plant, where), "—", s["failed"],
+                f"of {int(s['n'])}",
                 f"95 % CI {s['failed_lo'] * 100:.0f}–{s['failed_hi'] * 100:.0f} %")
         )  # fmt: skip
     wall = label.startswith("Fig 15")
@@ -165,39 +244,50 @@ def _rows_of_test(result: mc.Result, label: str, st: dict, rks: list[mc.Ranking]
             claim = None
             if wall and (a, b) == ("mpc", "pid") and not d.degenerate:
                 claim = judge(None, d.mean * scale)
+            text = setup_label(
+                f"paired {NAMES[rk.metric]} difference",
+                (_arm(a, gains, men), _arm(b, gains, men)),
+                _plant(result, d.n),
+                where,
+            )
             rows.append(
-                Row(label, f"{a} − {b}: {NAMES[rk.metric]} (paired over {d.n} draws)", "—",
-                    d.mean * scale, unit, _diff_note(d, a, b, scale), claim=claim)
+                Row(label, text, "—", d.mean * scale, unit, _diff_note(d, a, b, scale), claim=claim)
             )  # fmt: skip
     return rows
 
 
 def _start_rows(result: mc.Result) -> list[Row]:
     dev = mc.start_deviation(result)
-    item = f"Fig 15 wall start, first {result.params.start_time:g} s"
+    p = result.params
+    item = f"Fig 15 wall start, first {p.start_time:g} s"
+    # the wall start runs the wall test's path at its first speed, tuned gains, meniscus on
+    where = where_text("wall_goal", p.wall_speeds[0], meniscus=True)
+    within = f"over the first {p.start_time:g} s"
+    arms = {a: _arm(a, "tuned", True) for a in mc.START_ARMS}
+    mean, paired = f"mean max deviation {within}", f"paired max deviation difference {within}"
     rows = [
-        Row(item, f"{a}: max deviation (mean of {dev[a].size} plant draws)", "—",
-            dev[a].mean() * 1e6, "µm")
+        Row(item, setup_label(mean, arms[a], _plant(result), where), "—", dev[a].mean() * 1e6, "µm")
         for a in mc.START_ARMS
-    ]  # fmt: skip
+    ]
     held = mc.pid_held(result)
-    subsets = [(None, "draws")]
+    subsets = [(None, "")]
     if held is not None and held.sum() >= 2:
-        subsets.append((held, "draws the PID did not fail"))
-    for where, what in subsets:
+        subsets.append((held, "the PID did not fail"))
+    for on, which in subsets:
         # the claim rests on the narrowest fair comparison: the draws the PID holds on
-        claimed = where is subsets[-1][0]
-        for a, d in mc.start_differences(result, where).items():
+        claimed = on is subsets[-1][0]
+        for a, d in mc.start_differences(result, on).items():
             claim = judge(None, d.mean * 1e6) if claimed and a == f"mpc {mc.WALL_STARTUP}" else None
+            text = setup_label(paired, (arms[a], arms["pid"]), _plant(result, d.n, which), where)
             rows.append(
-                Row(item, f"{a} − pid: max deviation (paired over {d.n} {what})", "—",
-                    d.mean * 1e6, "µm", _diff_note(d, a, "pid", 1e6), claim=claim)
-            )  # fmt: skip
+                Row(item, text, "—", d.mean * 1e6, "µm", _diff_note(d, a, "pid", 1e6), claim=claim)
+            )
     return rows
 
 
 def _rig_rows(result: mc.Result) -> list[Row]:
     from magcarrier.experiments import mpc_rig
+    from magcarrier.rig.run.session import RIG_GAINS_FILE
     from magcarrier.sweep.summary import mean_ci
 
     rig = result.rig
@@ -207,20 +297,27 @@ def _rig_rows(result: mc.Result) -> list[Row]:
     # one evidence per claim: a mix of hardware and simulated runs rests on the weaker
     ev = "simulated rig" if "simulated rig" in evidence else evidence.pop()
     item = f"simulated rig, {mpc_rig.SCENE} at {mpc_rig.SPEED * 1e6:.0f} µm/s"
+    # the rig's controllers: the A-NPID with the rig's gain file, the MPC with the rig's
+    # settings (magcarrier.rig.run.session.rig_controller)
+    arms = {"anpid": Arm(display_name("anpid"), RIG_GAINS_FILE.name),
+            "mpc": Arm(display_name("mpc"), "rig defaults")}  # fmt: skip
+    plant = f"simulated rig, {len(rig.seeds)} seeds"
+    where = where_text(mpc_rig.SCENE, mpc_rig.SPEED)
     rows = []
     for kind in mpc_rig.CONTROLLERS:
         for k in mpc_rig.METRICS:
             scale, unit = mc.SCALES[k]
             m, lo, hi = mean_ci(rig.metrics[kind][k] * scale)
             rows.append(
-                Row(item, f"{kind}: {NAMES[k]} (mean of {len(rig.seeds)} seeds)", "—", m, unit,
-                    f"95 % CI over the seeds {lo:.3g}–{hi:.3g}")
+                Row(item, setup_label(f"mean {NAMES[k]}", arms[kind], plant, where), "—", m, unit,
+                    f"95 % CI over the seeds {span_text(lo, hi, 3)}")
             )  # fmt: skip
     for k, d in mpc_rig.differences(rig).items():
         scale, unit = mc.SCALES[k]
+        text = setup_label(f"paired {NAMES[k]} difference", (arms["mpc"], arms["anpid"]), plant,
+                           where)  # fmt: skip
         rows.append(
-            Row(item, f"mpc − anpid: {NAMES[k]} (paired over {d.n} seeds)", "—", d.mean * scale,
-                unit, _diff_note(d, "mpc", "anpid", scale),
+            Row(item, text, "—", d.mean * scale, unit, _diff_note(d, "mpc", "anpid", scale),
                 claim=judge(None, d.mean * scale, evidence=ev))
         )  # fmt: skip
     return rows
@@ -234,19 +331,23 @@ def section(result: mc.Result) -> tuple[list[Row], str]:
     rows: list[Row] = []
     for label in result.labels:
         rows += _rows_of_test(result, label, st[label], by_label[label])
-    rows += _start_rows(result) + _rig_rows(result)
+    # the MPC takes no gain set: on tests that differ only in the gains its runs are the
+    # same, one row under both tests' items
+    rows = merge_same([*rows, *_start_rows(result), *_rig_rows(result)])
     p = result.params
     notes = [
-        f"{len(result.draws)} plant draws ({p.prior.describe()}; draw seed {p.draw_seed}), "
-        f"draw j with noise seed j for every controller, {p.noise_std * 1e6:g} µm measurement "
+        f"{len(result.draws)} plant draws from the {prior_note(prior_name(p.prior, OTHER_PRIOR), p.prior)} "
+        f"(draw seed {p.draw_seed}), draw j with noise seed j for every controller, {p.noise_std * 1e6:g} µm measurement "
         "noise; every controller is designed for the nominal model (PID and A-NPID from their "
         "gain sets, the MPC with its defaults and one frame of latency in its model), the "
         "draw is the truth. In the wall tests the MPC's disturbance estimate starts from its "
         f"model's meniscus at the nominal strength and is refitted from the first frames "
         f"(start-up {mc.WALL_STARTUP}); elsewhere from the frames alone. A run *failed* when it "
         "did not reach the goal, touched a wall or obstacle, was stopped, or its ISE or "
-        "steady-state error exceeded 10× the PID's on the same draw. A controller is *lowest* "
-        "only when its paired 95 % intervals against both others exclude 0. The paper's MPC "
+        "steady-state error (SSE) exceeded 10× the PID's on the same draw. A controller is *lowest* "
+        "only when its paired 95 % intervals against both others exclude 0. A row's label names "
+        "each controller's gain set in brackets (the MPC: its defaults and the start-up of its "
+        "disturbance estimate), then the plant and the path. The paper's MPC "
         f"is future work: these rows have no paper value. ({result.source})",
         *[f"- {line}" for line in ranking_lines(result)],
         *[f"- {line}" for line in start_lines(result)],

@@ -45,6 +45,7 @@ from magcarrier.experiments.rig_tracking import (
     run_metrics,
 )
 from magcarrier.reporting.claims import Claim, evidence_of, judge
+from magcarrier.reporting.numbers import span_text
 from magcarrier.reporting.report import Row
 from magcarrier.reporting.sections.planning import condition_claim
 from magcarrier.validation import require
@@ -174,7 +175,7 @@ def _run_rows(r: RunAnalysis, tag: str, band: float, ise_rtol: float) -> list[Ro
         Row(tag, f"ISE x + y after the start transient, {v}", None, float(np.sum(r.ise_after) * M2_TO_MM2), "mm²·s", state),
         Row(tag, f"RMS tracking error after the start transient, {v}", None, r.rms_after * M_TO_UM, "µm", state + "The paper gives no number."),
         Row(tag, f"first-order-lag τ, {v}", None, r.lag.tau, "s",
-            f"{state}τ·dp/dt = r − p fitted to the measured position after the start transient (95 % interval {r.lag.tau_ci[0]:.2g}–{r.lag.tau_ci[1]:.2g} s); "
+            f"{state}τ·dp/dt = r − p fitted to the measured position after the start transient (95 % interval {span_text(*r.lag.tau_ci)} s); "
             f"it explains {max(r.lag.explained, 0.0) * 100:.0f} % of the tracking error's energy (residual {r.lag.resid_rms * M_TO_UM:.2g} µm RMS){imp_txt}."),
         Row(tag, f"steady-state error, {v}", None, r.sse * M_TO_UM, "µm",
             state + "Mean distance to the goal over the last 1 s of the run. The paper gives none for its Fig 13 runs "
@@ -304,7 +305,7 @@ def _group_rows(res: Result, trend: PaperTrend) -> list[Row]:
             rows.append(Row(
                 "Fig 13D-F", f"closed-loop rate 1/τ, {g}", mid, rate, "1/s",
                 f"Ours: 1/median of the runs' fitted τ. Paper: geometric mean of the rates its ISEs imply on our "
-                f"references ({lo:.2g}–{hi:.2g} /s); tolerance ±{rtol * 100:.0f} %, their spread.", claim))  # fmt: skip
+                f"references ({span_text(lo, hi)} /s); tolerance ±{rtol * 100:.0f} %, their spread.", claim))  # fmt: skip
         n, n_fixed = _group_exponents(ok, t0)
         if n is not None and atol is not None:
             fixed_txt = (
@@ -313,7 +314,7 @@ def _group_rows(res: Result, trend: PaperTrend) -> list[Row]:
             rows.append(Row(
                 "Fig 13D-F", f"speed exponent n of ISE x + y ∝ v^n, {g}", trend.exponent, n, "",
                 f"Log-log least squares over the group's runs and over the paper's three (its "
-                f"{trend.confidence * 100:.0f} % interval {trend.lo:.2g} to {trend.hi:.2g}). Tolerance ±{atol:.2g}: half the gap "
+                f"{trend.confidence * 100:.0f} % interval {span_text(trend.lo, trend.hi, sep=' to ')}). Tolerance ±{atol:.2g}: half the gap "
                 f"between the square-law and the linear loop's predicted exponents.{fixed_txt}",
                 judge(trend.exponent, n, atol=atol, fitted=r0.fitted, evidence=ev)))  # fmt: skip
     return rows
@@ -436,7 +437,7 @@ def _paper_para(trend: PaperTrend) -> str:
     return (
         f"**The paper's runs.** Its ISE x + y at {' / '.join(sp)} µm/s is "
         f"{' / '.join(f'{x:.2g}' for x in trend.total * M2_TO_MM2)} mm²·s: a log-log fit gives ISE ∝ v^{trend.exponent:.2f}, "
-        f"{trend.confidence * 100:.0f} % interval {trend.lo:.2g} to {trend.hi:.2g} ({len(trend.speeds)} single runs, "
+        f"{trend.confidence * 100:.0f} % interval {span_text(trend.lo, trend.hi, sep=' to ')} ({len(trend.speeds)} single runs, "
         f"{len(trend.speeds) - 2} degree{'s' if len(trend.speeds) != 3 else ''} of freedom). Between neighbouring speeds it rises as "
         f"{pairs}; {per_axis[0]}, {per_axis[1]} mm²·s. Its per-axis ISEs scatter by ±{trend.scatter * 100:.0f} % "
         "(residual standard deviation) about their own power laws: the tolerance of the ISE rows."
@@ -452,7 +453,7 @@ def _rate_para(res: Result) -> str:
     mid, lo, hi, _ = rates
     txt = (
         f"On the same references a first-order lag gives the paper's ISEs with a closed-loop rate of "
-        f"{lo:.2g}–{hi:.2g} /s (τ = {1 / hi:.2g}–{1 / lo:.2g} s; geometric mean {mid:.2g} /s)."
+        f"{span_text(lo, hi)} /s (τ = {span_text(1 / hi, 1 / lo)} s; geometric mean {mid:.2g} /s)."
     )
     for g, ok in groups.items():
         rate, claim = _group_rate(ok, rates)
@@ -544,7 +545,7 @@ def _support_para(res: Result, trend: PaperTrend) -> str:
         txt += "On the simulated rig " + "; ".join(parts) + ". "
     inside = [name for v, name in marks if trend.lo <= v <= trend.hi]
     outside = [name for v, name in marks if not trend.lo <= v <= trend.hi]
-    ci = f"{trend.confidence * 100:.0f} % interval {trend.lo:.2g} to {trend.hi:.2g}"
+    ci = f"{trend.confidence * 100:.0f} % interval {span_text(trend.lo, trend.hi, sep=' to ')}"
     if not outside:
         txt += (
             f"The paper's exponent v^{trend.exponent:.2f} ({ci}) contains all {len(marks)} counterfactual exponents: "

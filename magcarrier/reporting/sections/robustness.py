@@ -25,30 +25,77 @@ from magcarrier.experiments.robustness import (
     run_table,
 )
 from magcarrier.reporting.claims import judge
+from magcarrier.reporting.labels import Arm, display_name, setup_label, where_text
+from magcarrier.reporting.numbers import span_text
 from magcarrier.reporting.report import Row
 from magcarrier.sweep import SweepSpec, summarize
+from magcarrier.validation import require
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["PAIRED_METRICS", "figures", "save_sweep_figures", "section"]
+__all__ = ["PAIRED_METRICS", "controller_name", "figures", "save_sweep_figures", "section"]
 
 PAIRED_METRICS = {"ise_mm2s": ("ISE x+y", "mm²·s"), "sse_um": ("SSE", "µm")}
 """Errors compared run by run between an MPC and the other controllers (label, unit)."""
+
+
+def controller_name(spec: SweepSpec, name: str) -> str:
+    """A sweep controller's name in the report: its kind's display name, with the spec's
+    name when that is not the kind (two controllers of one kind).
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    name : str
+        A controller's name in ``spec``.
+
+    Returns
+    -------
+    str
+        E.g. ``"A-NPID"``, ``"A-NPID (anpid_fast)"``.
+
+    Raises
+    ------
+    ParameterError
+        When ``spec`` has no controller ``name``.
+    """
+    kinds = {c.name: c.kind for c in spec.controllers}
+    require(name in kinds, "controller", name, f"one of {tuple(kinds)}")
+    shown = display_name(kinds[name])
+    return shown if name == kinds[name] else f"{shown} ({name})"
+
+
+def _arms(spec: SweepSpec) -> dict[str, Arm]:
+    """Controller name → its display name and gain file (the MPC: its defaults)."""
+    return {c.name: Arm(controller_name(spec, c.name), c.gains or "defaults")
+            for c in spec.controllers}  # fmt: skip
+
+
+def _plant(spec: SweepSpec) -> str:
+    """The labels' plant: the sweep's model, name and seeds per cell."""
+    return f"{spec.model} model, sweep {spec.name}, {spec.seeds} seeds"
+
+
+def _where(spec: SweepSpec, values: str) -> str:
+    """The labels' place: the disturbance values (``values``), the paths and speeds pooled."""
+    return f"{values}, {where_text('/'.join(spec.scene_keys), spec.speeds)}"
 
 
 def section(result: Result) -> tuple[list[Row], str]:
     """Report rows (success and ISE per controller at the nominal and at each axis's
     worst value) and notes; every number is read from the run table."""
     t = run_table(result)
-    nom = nominal(t, result.spec)
+    spec = result.spec
+    nom = nominal(t, spec)
+    arms, plant, at_nominal = _arms(spec), _plant(spec), _where(spec, "nominal")
     rows: list[Row] = []
     for ctrl, st in nominal_stats(nom).items():
         k, n = st["successes"], st["runs"]
         rows.append(
             Row(
                 "robustness",
-                f"success rate, {ctrl}, nominal",
+                setup_label("success rate", arms[ctrl], plant, at_nominal),
                 "not studied",
                 round(k / n, 3),
                 "fraction",
@@ -59,12 +106,12 @@ def section(result: Result) -> tuple[list[Row], str]:
         rows.append(
             Row(
                 "robustness",
-                f"ISE x+y, {ctrl}, nominal",
+                setup_label("mean ISE x+y", arms[ctrl], plant, at_nominal),
                 "not studied",
                 float(f"{st['ise']:.3g}"),
                 "mm²·s",
                 f"mean of the {st['ise_runs']} of {n} runs not stopped; 95 % CI "
-                f"[{st['ise_lo']:.3g}, {st['ise_hi']:.3g}]",
+                f"[{span_text(st['ise_lo'], st['ise_hi'], 3, sep=', ')}]",
                 judge(None, float(f"{st['ise']:.3g}")),
             )
         )
@@ -73,7 +120,7 @@ def section(result: Result) -> tuple[list[Row], str]:
         rows.append(
             Row(
                 "robustness",
-                f"lowest success over {axis}, {ctrl}",
+                setup_label("lowest success rate", arms[ctrl], plant, _where(spec, f"over {axis}")),
                 "not studied",
                 round(float(worst["success_rate"]), 3),
                 "fraction",
@@ -82,8 +129,7 @@ def section(result: Result) -> tuple[list[Row], str]:
                 judge(None, round(float(worst["success_rate"]), 3)),
             )
         )
-    rows += _mpc_rows(nom, result.spec)
-    spec = result.spec
+    rows += _mpc_rows(nom, spec)
     paragraphs = [
         f"Sweep `{spec.name}` ({spec.design} design, {spec.model} model): {len(t)} runs = "
         f"{len(spec.cells())} cells × {len(spec.scene_keys)} scene(s) × {len(spec.speeds)} "
@@ -124,7 +170,8 @@ def _failures(summary: pd.DataFrame, spec: SweepSpec) -> str:
     for (axis, value), g in s.groupby(["axis", "value"], sort=False):
         if (g["success_rate"] < 1).any():
             runs = ", ".join(
-                f"{r.controller} {round(r.success_rate * r.n)}/{r.n}" for r in g.itertuples()
+                f"{controller_name(spec, r.controller)} {round(r.success_rate * r.n)}/{r.n}"
+                for r in g.itertuples()
             )
             where.append(f"{axis} = {value}: {runs}")
     if not where:
@@ -143,20 +190,24 @@ def _failures(summary: pd.DataFrame, spec: SweepSpec) -> str:
 def _mpc_rows(nom: pd.DataFrame, spec: SweepSpec) -> list[Row]:
     """Paired ISE and SSE differences at the nominal, each MPC against each other controller."""
     mpc, others = mpc_names(spec)
+    arms, plant, at_nominal = _arms(spec), _plant(spec), _where(spec, "nominal")
     rows = []
     for metric, (label, unit) in PAIRED_METRICS.items():
         for a in mpc:
             for b in others:
                 n, m, lo, hi = paired_difference(nom, a, b, metric)
+                text = setup_label(
+                    f"paired {label} difference", (arms[a], arms[b]), plant, at_nominal
+                )
                 rows.append(
                     Row(
                         "robustness",
-                        f"{label}, {a} minus {b}, nominal (paired)",
+                        text,
                         "not studied",
                         float(f"{m:.3g}"),
                         unit,
                         f"mean of {n} runs matched on scene, speed and seed; 95 % CI "
-                        f"[{lo:.3g}, {hi:.3g}]",
+                        f"[{span_text(lo, hi, 3, sep=', ')}]",
                         judge(None, float(f"{m:.3g}")),
                     )
                 )
@@ -188,16 +239,17 @@ def _mpc_notes(nom: pd.DataFrame, spec: SweepSpec) -> list[str]:
         for a in mpc:
             for b in others:
                 n, m, lo, hi = paired_difference(nom, a, b, metric)
+                sa, sb = controller_name(spec, a), controller_name(spec, b)
                 if not np.isfinite(lo):
                     verdict = "too few pairs for an interval"
                 elif hi < 0:
-                    verdict = f"{a} lower"
+                    verdict = f"{sa} lower"
                 elif lo > 0:
-                    verdict = f"{b} lower"
+                    verdict = f"{sb} lower"
                 else:
                     verdict = "no difference resolved"
                 parts.append(
-                    f"{a} − {b}: {m:.3g} {unit}, 95 % CI [{lo:.3g}, {hi:.3g}] over {n} pairs "
+                    f"{sa} − {sb}: {m:.3g} {unit}, 95 % CI [{span_text(lo, hi, 3, sep=', ')}] over {n} pairs "
                     f"({verdict})"
                 )
         notes.append(f"Nominal {label}, paired differences: " + "; ".join(parts) + ".")
