@@ -132,7 +132,7 @@ def test_tau_scaling_gives_the_stated_shares(quick):
     for test, d in quick.tau.items():
         w = d["w_per_m"]
         assert w * d["e95_um"] * 1e-6 == pytest.approx(p.tau_arg)
-        lin = ab._initial(ab._TEST_SETUP[test][2])
+        lin = ab._initial(ab.TEST_SETUP[test][2])
         # τ1 at e95 over k_p is the share (Eq 24 closed form v·cosh(w e))
         v1 = d["v_loop"]["v1"]
         assert v1 * np.cosh(w * d["e95_um"] * 1e-6) / lin["kp"] == pytest.approx(p.tau_share)

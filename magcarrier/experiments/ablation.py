@@ -96,6 +96,7 @@ __all__ = [
     "PAIRS",
     "RECORD_VERSION",
     "TESTS",
+    "TEST_SETUP",
     "Params",
     "Result",
     "adaptation_gains",
@@ -137,12 +138,14 @@ TESTS = ("A", "B", "C", "wall")
 METRICS = {"ise_mm2s": "mm²·s", "sse_um": "µm", "max_dev_um": "µm"}
 """Metric → unit."""
 
-_TEST_SETUP = {  # scene, speed (None: Params.wall_speed), initial gains, meniscus
+TEST_SETUP = {
     "A": ("paper", 1e-3, "hand", False),
     "B": ("paper", 250e-6, "hand", False),
     "C": ("paper", 1e-3, "tuned", False),
     "wall": ("wall_goal", None, "hand", True),
 }
+"""Test → (scene, speed in m/s (None: :attr:`Params.wall_speed`), initial gain set,
+meniscus on)."""
 MAIN_METRIC = {"A": "ise_mm2s", "B": "ise_mm2s", "C": "ise_mm2s", "wall": "sse_um"}
 """Test → the metric its cells are compared on (ISE on the Fig 8 path, SSE at the wall)."""
 
@@ -309,7 +312,7 @@ def _trajectory(test: str, p: Params) -> tuple[Any, Any, bool, str]:
     from magcarrier.experiments._common import planned
     from magcarrier.planning.trajectory import Trajectory
 
-    scene_name, speed, gain_set, men = _TEST_SETUP[test]
+    scene_name, speed, gain_set, men = TEST_SETUP[test]
     scene, path = planned(scene_name)
     traj = Trajectory.from_path(path, speed=p.wall_speed if speed is None else speed)
     return scene, traj, men, gain_set
@@ -487,7 +490,7 @@ def params_record(params: Params) -> dict[str, Any]:
     study) makes the cache stale."""
     adapt = {r: adaptation_gains(r) for r in RULES}
     gains = {
-        "initial": {g: _initial(g) for g in sorted({s[2] for s in _TEST_SETUP.values()})},
+        "initial": {g: _initial(g) for g in sorted({s[2] for s in TEST_SETUP.values()})},
         "adaptation": {r: {**adapt[r][0], "file": adapt[r][1]} for r in RULES},
     }
     return records.plain({**asdict(params), "gains": gains})

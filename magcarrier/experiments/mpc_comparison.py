@@ -95,6 +95,7 @@ __all__ = [
     "start_run",
     "stats",
     "tables",
+    "setups",
     "to_record",
 ]
 
@@ -294,8 +295,8 @@ def _wall_start(params: Params, draws: tuple[PlantDraw, ...]) -> tuple[NDArray, 
     return t, {arm: np.asarray([e for _, e in r]) for arm, r in runs.items()}
 
 
-def _tests(params: Params) -> list[tuple[str, str, float, str, bool]]:
-    """The tests run: label, scene, speed (m/s), gain set, meniscus."""
+def setups(params: Params) -> list[tuple[str, str, float, str, bool]]:
+    """The tests run, in order: ``(label, scene, speed in m/s, gain set, meniscus on)``."""
     fig8 = [(f"Fig 8 {lb}", "paper", v, g, False) for lb, v, g in FIG8_TESTS
             if not params.quick or lb == "C"]  # fmt: skip
     wall = [
@@ -311,7 +312,7 @@ def run(params: Params) -> Result:
 
     draws = params.draws()
     desc, metrics = {}, {}
-    for key, scene_name, v, gains, men in _tests(params):
+    for key, scene_name, v, gains, men in setups(params):
         scene, path = planned(scene_name)
         traj = Trajectory.from_path(path, speed=v)
         metrics[key] = _test(scene, traj, gains, men, params, draws)
@@ -360,7 +361,7 @@ def _layout(params: Params, labels: list[str]) -> dict[str, Any]:
 
 
 def _labels(params: Params) -> list[str]:
-    return [t[0] for t in _tests(params)]
+    return [t[0] for t in setups(params)]
 
 
 def to_record(result: Result, **extra: Any) -> dict[str, Any]:

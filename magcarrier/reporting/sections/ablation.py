@@ -20,12 +20,12 @@ from magcarrier.analysis.draws import Comparison
 from magcarrier.analysis.statistics import FAILURE_FACTOR, PairedDifference
 from magcarrier.control.gain_sweep import RULES
 from magcarrier.experiments.ablation import (
-    _TEST_SETUP,
     CELLS,
     EQUIVALENT_PID,
     MAIN_METRIC,
     METRICS,
     PAIRS,
+    TEST_SETUP,
     Result,
     failures_by_latency,
     share_cell,
@@ -237,14 +237,14 @@ def _plant(res: Result) -> str:
 
 def _where(res: Result, test: str) -> str:
     """The labels' place of ``test``: path, speed, meniscus."""
-    scene, speed, _, meniscus = _TEST_SETUP[test]
+    scene, speed, _, meniscus = TEST_SETUP[test]
     return where_text(scene, res.params.wall_speed if speed is None else speed, meniscus=meniscus)
 
 
 def _arm(res: Result, test: str, cell: str) -> Arm:
     """``cell`` on ``test`` with its gain set: the initial gains' file, the τ share, the γ file."""
     tau, rule = CELL_PARTS[cell]
-    parts = [gain_file(_TEST_SETUP[test][2], "pid")]
+    parts = [gain_file(TEST_SETUP[test][2], "pid")]
     if tau:
         parts.append(f"τ share {res.params.tau_share:g}")
     if rule is not None:

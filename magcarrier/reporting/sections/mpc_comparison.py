@@ -93,7 +93,7 @@ def _plant(result: mc.Result, used: int | None = None, which: str = "") -> str:
 
 def _setups(result: mc.Result) -> dict[str, tuple[str, float, str, bool]]:
     """Test label → (scene, speed m/s, gain set, meniscus), as the study ran it."""
-    return {lb: (scene, v, g, men) for lb, scene, v, g, men in mc._tests(result.params)}
+    return {lb: (scene, v, g, men) for lb, scene, v, g, men in mc.setups(result.params)}
 
 
 def _diff(d: PairedDifference, metric: str) -> str:
