@@ -101,8 +101,11 @@ def test_pairs_skip_stopped_runs_and_unmatched_seeds():
 @pytest.mark.parametrize(
     ("ise", "verdicts"),
     [
-        ({"pid": 5.0, "anpid": 4.0, "mpc": 3.0}, ["MPC lower", "MPC lower"]),
-        ({"pid": 2.0, "anpid": 4.0, "mpc": 3.0}, ["PID lower", "MPC lower"]),
+        ({"pid": 5.0, "anpid": 4.0, "mpc": 3.0}, ["MPC lower on this plant"] * 2),
+        (
+            {"pid": 2.0, "anpid": 4.0, "mpc": 3.0},
+            ["PID lower on this plant", "MPC lower on this plant"],
+        ),
         ({"pid": 3.0, "anpid": 3.0, "mpc": 3.0}, ["no difference resolved"] * 2),
     ],
 )
@@ -125,6 +128,8 @@ def test_section_reports_the_mpc_comparison_from_the_table(ise, verdicts):
         assert r.ours == pytest.approx(ise["mpc"] - ise[other], abs=0.1)
     for v, other in zip(verdicts, ["PID", "A-NPID"], strict=True):
         assert f"MPC − {other}: " in notes and f"({v})" in notes
+    # noise seeds on one plant: the ranking is said to hold on that plant only
+    assert "not plant draws" in notes and "on this plant only" in notes
     assert {r.quantity for r in rows} >= {
         f"success rate, {arm}; {setup}" for arm in (mpc, pid, anpid)
     }

@@ -243,9 +243,9 @@ def _mpc_notes(nom: pd.DataFrame, spec: SweepSpec) -> list[str]:
                 if not np.isfinite(lo):
                     verdict = "too few pairs for an interval"
                 elif hi < 0:
-                    verdict = f"{sa} lower"
+                    verdict = f"{sa} lower on this plant"
                 elif lo > 0:
-                    verdict = f"{sb} lower"
+                    verdict = f"{sb} lower on this plant"
                 else:
                     verdict = "no difference resolved"
                 parts.append(
@@ -253,6 +253,11 @@ def _mpc_notes(nom: pd.DataFrame, spec: SweepSpec) -> list[str]:
                     f"({verdict})"
                 )
         notes.append(f"Nominal {label}, paired differences: " + "; ".join(parts) + ".")
+    notes.append(
+        f"These pairs share a noise seed on one plant (the {spec.model} model at the sweep's "
+        "nominal values), not plant draws: they rank the controllers on this plant only. "
+        "Across plants drawn from a prior the MPC section compares them, paired over the draws."
+    )
     return notes
 
 
