@@ -105,14 +105,19 @@ def _diff(d: PairedDifference, metric: str) -> str:
     return txt if d.resolved else f"{txt}, not resolved"
 
 
-def _diff_note(d: PairedDifference, a: str, b: str, scale: float) -> str:
+def _diff_note(
+    d: PairedDifference, a: str, b: str, scale: float, *, one_plant: bool = False
+) -> str:
+    """The interval and its verdict; ``one_plant``: the pairs are noise seeds on one plant,
+    so a verdict holds on that plant only."""
     if d.degenerate:
         return "the same difference on every draw: no interval, no claim"
     ci = f"95 % BCa CI {span_text(d.lo * scale, d.hi * scale, 3)}"
     a, b = arm_name(a), arm_name(b)
     if not d.resolved:
         return f"{ci} (holds 0: {a} and {b} not resolved)"
-    return f"{ci}: {a} {'lower' if d.sign < 0 else 'higher'}"
+    where = " on this plant (noise seeds, not plant draws)" if one_plant else ""
+    return f"{ci}: {a} {'lower' if d.sign < 0 else 'higher'}{where}"
 
 
 def _by_label(rankings: list[mc.Ranking]) -> dict[str, list[mc.Ranking]]:
@@ -213,7 +218,8 @@ def rig_lines(result: mc.Result) -> list[str]:
         f"Simulated rig ({', '.join(rig.boards)} board, {mpc_rig.SCENE} scene at "
         f"{mpc_rig.SPEED * 1e6:.0f} µm/s, lockstep, seeds {rig.seeds[0]}–{rig.seeds[-1]}, "
         f"datasets `data/rig/*-{mpc_rig.SCENE}-<controller>-seedNN`): MPC − A-NPID paired by "
-        f"seed: {paired}. Reached: {reached}."
+        f"seed (noise seeds on one simulated plant, not plant draws: a difference resolved here "
+        f"holds on that plant): {paired}. Reached: {reached}."
     ]
 
 
@@ -317,7 +323,8 @@ def _rig_rows(result: mc.Result) -> list[Row]:
         text = setup_label(f"paired {NAMES[k]} difference", (arms["mpc"], arms["anpid"]), plant,
                            where)  # fmt: skip
         rows.append(
-            Row(item, text, "—", d.mean * scale, unit, _diff_note(d, "mpc", "anpid", scale),
+            Row(item, text, "—", d.mean * scale, unit,
+                _diff_note(d, "mpc", "anpid", scale, one_plant=True),
                 claim=judge(None, d.mean * scale, evidence=ev))
         )  # fmt: skip
     return rows
