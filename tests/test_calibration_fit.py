@@ -403,7 +403,7 @@ def test_experiment_params_and_report_from_a_result():
     t = np.linspace(0, 1, 30)
     example = SimpleNamespace(t=t, measured=np.zeros((30, 2)), predicted=np.zeros((30, 2)))
     res = rc.Result(
-        params=rc.Params(n_trials=2, n_seeds=3),
+        params=rc.Params(n_trials=3, n_seeds=3),  # closed-loop draws <= trials
         true=true,
         fitted=fitted,
         se=se,

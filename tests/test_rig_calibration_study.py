@@ -1,10 +1,14 @@
-"""The calibration study: dask and serial runs agree, the saved record round-trips (and is
-refused, naming the file, when it is of another version, other parameters or lacks an arm),
-and the report's per-coil distribution and closed-loop verdicts come from the numbers."""
+"""The calibration study: dask and serial runs agree, closed-loop run s is on trial s's
+plant with trial s's own fit (paired over plant draws, no extra calibration), the saved
+record round-trips (and is refused, naming the file, when it is of another version, other
+parameters, lacks an arm or its runs are not on the trials' plants), and the report's
+per-coil distribution and closed-loop verdicts come from the numbers, with no interval of
+zero width printed."""
 
 from __future__ import annotations
 
 import json
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -15,8 +19,10 @@ from magcarrier.analysis.statistics import UNRESOLVED, change_verdict
 from magcarrier.experiments import rig_calibration as rc
 from magcarrier.experiments import rig_calibration_record as rcr
 from magcarrier.reporting.sections import rig_calibration as shown
+from magcarrier.validation import ParameterError
 
-TINY = rc.Params(n_trials=2, n_seeds=0, protocol=rc.QUICK_PROTOCOL, board="standin")
+TINY = rc.Params(n_trials=2, n_seeds=2, protocol=rc.QUICK_PROTOCOL, board="standin")
+"""Two trials, a closed loop on each of their two plants (3 arms): 8 tasks."""
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +33,8 @@ def serial():
 @pytest.mark.slow
 def test_dask_run_equals_the_serial_run(serial):
     """Two threaded workers of an in-process scheduler (its address is passed, as for a
-    remote one): each trial its own board and folder, so the results are bit-equal."""
+    remote one): each trial and closed-loop run its own board and folder, so the results
+    are bit-equal, the closed loop included."""
     from dask.distributed import LocalCluster
 
     with LocalCluster(
@@ -35,15 +42,49 @@ def test_dask_run_equals_the_serial_run(serial):
     ) as cluster:
         seen = []
         par = rc.run(TINY, scheduler=cluster.scheduler_address, on_task=lambda *a: seen.append(a))
-    assert sorted((kind, k) for kind, k, _ in seen) == [("trial", 0), ("trial", 1)]
-    for _, k, value in seen:  # what each task reported is its trial's result
-        np.testing.assert_array_equal(value["fitted"], serial.fitted[k])
+    expected = [("trial", 0), ("trial", 1)] + [(a, s) for a in rc.ARMS for s in (0, 1)]
+    assert sorted((kind, k) for kind, k, _ in seen) == sorted(expected)
+    for kind, k, value in seen:  # what each task reported is its own result
+        if kind == "trial":
+            np.testing.assert_array_equal(value["fitted"], serial.fitted[k])
+        else:
+            assert value == (serial.ise_mm2s[kind][k], serial.sse_um[kind][k],
+                             serial.outcomes[kind][k])  # fmt: skip
     for name in ("true", "fitted", "se", "true_latency", "fitted_latency", "rig_time_s"):
         np.testing.assert_array_equal(getattr(par, name), getattr(serial, name), err_msg=name)
     assert par.verdicts == serial.verdicts
     np.testing.assert_array_equal(par.example.measured, serial.example.measured)
+    for arm in rc.ARMS:
+        np.testing.assert_array_equal(par.ise_mm2s[arm], serial.ise_mm2s[arm], err_msg=arm)
+        np.testing.assert_array_equal(par.sse_um[arm], serial.sse_um[arm], err_msg=arm)
+        assert par.outcomes[arm] == serial.outcomes[arm]
+    assert par.closed_loop_truth == serial.closed_loop_truth
+    np.testing.assert_array_equal(par.closed_loop_trial, serial.closed_loop_trial)
     # the two trials are different plants (independent seeds), not one result twice
     assert not np.array_equal(serial.true[0], serial.true[1])
+
+
+@pytest.mark.slow
+def test_closed_loop_run_s_is_on_trial_s_plant_with_its_own_fit(serial, tmp_path):
+    """Run s's plant is trial s's drawn plant (the factors the trial reports as true), and
+    its calibrated arm reproduces a run made here, independently of the study's plumbing,
+    on draw_truth(s) with trial s's fitted calibration and noise seed s."""
+    assert serial.closed_loop_truth == [rc.draw_truth(TINY, s) for s in (0, 1)]
+    np.testing.assert_array_equal(serial.closed_loop_trial, [0, 1])
+    for s, truth in enumerate(serial.closed_loop_truth):
+        np.testing.assert_array_equal(truth.core_factors, serial.true[s])
+        assert truth.latency_frames == serial.true_latency[s]
+    assert serial.closed_loop_truth[0] != serial.closed_loop_truth[1]  # two plants
+    truth1, cal1 = rc.draw_truth(TINY, 1), rc.run_trial(TINY, 1)["fit"].calibration
+    here = rc.closed_loop_run(truth1, cal1, seed=1, speed=TINY.speed, board="standin",
+                              root=str(tmp_path))  # fmt: skip
+    assert here == (serial.ise_mm2s["calibrated"][1], serial.sse_um["calibrated"][1],
+                    serial.outcomes["calibrated"][1])  # fmt: skip
+    table = rc.tables(serial)["rig_calibration_closed_loop"]
+    np.testing.assert_array_equal(table["trial"], [0, 1])
+    np.testing.assert_array_equal(table["noise_seed"], [0, 1])
+    rec = rcr.to_record(serial)
+    assert rec["version"] == 3 and rec["closed_loop_plants"] == {"trial": [0, 1], "seed": [0, 1]}
 
 
 @pytest.mark.slow
@@ -53,6 +94,10 @@ def test_record_round_trips_and_rechecks_trial_0(serial, tmp_path):
     path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rec}}}))
     assert rcr.bench_record(path) == rec
     back = rc.obtain(TINY, record=path)  # reads the record, re-runs trial 0
+    assert back.closed_loop_truth == serial.closed_loop_truth  # the trials' plants again
+    np.testing.assert_array_equal(back.closed_loop_trial, [0, 1])
+    for arm in rc.ARMS:
+        np.testing.assert_array_equal(back.ise_mm2s[arm], serial.ise_mm2s[arm])
     np.testing.assert_array_equal(back.fitted, serial.fitted)
     np.testing.assert_array_equal(back.fitted_latency, serial.fitted_latency)
     np.testing.assert_array_equal(back.example.measured, serial.example.measured)
@@ -60,6 +105,7 @@ def test_record_round_trips_and_rechecks_trial_0(serial, tmp_path):
     assert "saved record (test)" in back.source
     _, notes = shown.section(back)
     assert "trial 0 re-run here reproduces it" in notes
+    assert "Closed loop, paired over 2 plant draws: run s is on trial s's unseen" in notes
     assert rcr.bench_record(tmp_path / "missing.json") is None
     (tmp_path / "bad.json").write_text("{not json")
     assert rcr.bench_record(tmp_path / "bad.json") is None
@@ -68,11 +114,20 @@ def test_record_round_trips_and_rechecks_trial_0(serial, tmp_path):
 @pytest.mark.slow
 def test_record_of_other_parameters_is_refused(serial):
     rec = rcr.to_record(serial)
-    other = rc.Params(n_trials=2, n_seeds=0, protocol=rc.QUICK_PROTOCOL, seed=7, board="standin")
+    other = rc.Params(n_trials=2, n_seeds=2, protocol=rc.QUICK_PROTOCOL, seed=7, board="standin")
     with pytest.raises(ValueError, match="other parameters: seed"):
         rcr.from_record(other, rec)
     with pytest.raises(ValueError, match="version"):
         rcr.from_record(TINY, {**rec, "version": 0})
+
+
+def test_more_closed_loop_draws_than_trials_is_refused():
+    """Run s needs trial s's plant and fit: n_seeds <= n_trials."""
+    with pytest.raises(ParameterError, match=r"n_seeds = 3 .* <= n_trials = 2"):
+        rc.Params(n_trials=2, n_seeds=3)
+    with pytest.raises(ParameterError, match="n_seeds"):
+        rc.Params.for_mode(False, n_trials=5, n_seeds=6)
+    assert rc.Params(n_trials=2, n_seeds=2).n_seeds == 2  # as many as trials: allowed
 
 
 @pytest.mark.slow
@@ -88,7 +143,7 @@ def test_obtain_runs_here_when_the_record_does_not_apply(serial, tmp_path, monke
     path = tmp_path / "results.json"
     path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rcr.to_record(serial)}}}))
     res = rc.obtain(one, record=path)
-    why = "calibration record was made with other parameters: n_trials"
+    why = "calibration record was made with other parameters: n_seeds, n_trials"
     assert res.source == f"run here (the saved record does not apply: {why})"
     assert rc.obtain(one, record=None).source == "run here (asked to run here)"
     assert rc.obtain(one, record=tmp_path / "none.json").source == "run here (no saved record)"
@@ -96,25 +151,27 @@ def test_obtain_runs_here_when_the_record_does_not_apply(serial, tmp_path, monke
 
 
 def _fabricated() -> rc.Result:
-    true = np.array([[5.0, 5.5, 4.5, 6.0], [4.8, 5.2, 5.9, 4.4]])
-    fitted = true * np.array([[1.001, 0.999, 1.0, 1.002], [1.0, 1.08, 1.0, 1.0]])
+    """Three trials (the third fitted exactly) and a closed loop on each of their plants."""
+    true = np.array([[5.0, 5.5, 4.5, 6.0], [4.8, 5.2, 5.9, 4.4], [5.1, 4.9, 5.3, 5.0]])
+    fitted = true * np.array([[1.001, 0.999, 1.0, 1.002], [1.0, 1.08, 1.0, 1.0], [1.0] * 4])
     t = np.linspace(0, 1, 30)
     return rc.Result(
-        params=rc.Params(n_trials=2, n_seeds=3),
+        params=rc.Params(n_trials=3, n_seeds=3),
         true=true,
         fitted=fitted,
         se=np.full_like(true, 0.01),
-        true_latency=np.array([1, 2]),
-        fitted_latency=np.array([1, 2]),
-        rig_time_s=np.array([71.0, 72.0]),
-        verdicts=["good", "fair"],
+        true_latency=np.array([1, 2, 0]),
+        fitted_latency=np.array([1, 2, 0]),
+        rig_time_s=np.array([71.0, 72.0, 71.5]),
+        verdicts=["good", "fair", "good"],
         example=SimpleNamespace(t=t, measured=np.zeros((30, 2)), predicted=np.zeros((30, 2))),
-        ise_mm2s={
+        ise_mm2s={  # per draw -50, -45.5, -50 %
             "uncalibrated": np.array([2.0, 2.2, 1.8]),
-            "calibrated": np.array([1.0, 1.1, 0.9]),
+            "calibrated": np.array([1.0, 1.2, 0.9]),
         },
         sse_um={"uncalibrated": np.array([3.0, 3.0, 3.0]), "calibrated": np.array([3.0, 2.7, 3.3])},
         outcomes={"uncalibrated": ["reached"] * 3, "calibrated": ["reached", "reached", "timeout"]},
+        closed_loop_trial=np.arange(3),
     )
 
 
@@ -123,37 +180,43 @@ def test_per_coil_distribution_and_verdicts_are_computed():
     s = rc.summary(res)
     pc = s["per_coil"]
     assert pc["-x"]["max_abs_error_pct"] == pytest.approx(8.0)
-    assert pc["-x"]["median_abs_error_pct"] == pytest.approx((0.1 + 8.0) / 2)
-    assert pc["-x"]["within_tolerance_fraction"] == 0.5
+    assert pc["-x"]["median_abs_error_pct"] == pytest.approx(0.1)  # of 0.1, 8 and 0 %
+    assert pc["-x"]["within_tolerance_fraction"] == pytest.approx(2 / 3)
     assert pc["+y"]["max_abs_error_pct"] == 0.0
     z = (res.fitted - res.true) / 0.01
     assert s["z_abs_max"] == pytest.approx(np.abs(z).max())
     assert s["z_std"] == pytest.approx(z.std(ddof=1))
     _, notes = shown.section(res)
-    assert "7 of 8 coil factors are within 5%" in notes
+    assert "11 of 12 coil factors are within 5%" in notes
     assert "σ are too small" in notes  # z spread ≫ 1 here
     assert "lowers ISE" in notes and "does not change significantly SSE" in notes
-    # why not, from the verdict's own statistic: per-seed relative changes 0, -10, +10 %
-    assert "Per seed, the SSE change ranges from -10 to +10 % (standard deviation 10 %" in notes
-    assert "seeds (here" not in notes  # a zero mean change: no seed count to resolve it
+    # why not, from the verdict's own statistic: per-draw relative changes 0, -10, +10 %
+    assert (
+        "Per plant draw, the SSE change ranges from -10 to +10 % (standard deviation 10 %" in notes
+    )
+    assert "draws (here" not in notes  # a zero mean change: no draw count to resolve it
+    assert (
+        "Closed loop, paired over 3 plant draws: run s is on trial s's unseen true plant" in notes
+    )
+    assert "seeds per arm" not in notes and "mismatched plant" not in notes
     assert "the ISE change ranges" not in notes  # ISE is resolved: no excuse for it
     assert "calibrated 2 reached, 1 timeout" in notes
     coils = rc.tables(res)["rig_calibration_coils"]
     assert list(coils["coil"]) == ["+x", "-x", "+y", "-y"]
-    np.testing.assert_allclose(coils["within_tolerance_fraction"], [1, 0.5, 1, 1])
-    assert list(rc.tables(res)["rig_calibration_trials"]["verdict"]) == ["good", "fair"]
+    np.testing.assert_allclose(coils["within_tolerance_fraction"], [1, 2 / 3, 1, 1])
+    assert list(rc.tables(res)["rig_calibration_trials"]["verdict"]) == ["good", "fair", "good"]
 
 
 def test_verdict_raises_when_the_interval_is_above_zero():
     res = _fabricated()
     res.ise_mm2s = {
         "uncalibrated": np.array([1.0, 1.1, 0.9]),
-        "calibrated": np.array([2, 2.2, 1.8]),
+        "calibrated": np.array([2, 2.0, 1.8]),  # +100, +82, +100 % per draw
     }
     assert "raises ISE" in shown.section(res)[1]
 
 
-def test_figure_shows_every_seed_and_every_coil():
+def test_figure_shows_every_draw_and_every_coil():
     import matplotlib.pyplot as plt
 
     res = _fabricated()
@@ -161,7 +224,9 @@ def test_figure_shows_every_seed_and_every_coil():
     ax_err, ax_z, _, ax_cl = fig.axes
     assert sum(len(line.get_xdata()) for line in ax_cl.lines if line.get_marker() == "o") == 6
     heights = [p.get_height() * p.get_width() for p in ax_z.patches]
-    assert sum(heights) == pytest.approx(1.0)  # a density over all 8 normalised errors
+    assert sum(heights) == pytest.approx(1.0)  # a density over all 12 normalised errors
+    assert ax_cl.get_ylabel() == "change vs uncalibrated, per plant draw (%)"
+    assert ax_cl.get_title() == "closed loop over 3 plant draws, the trials' plants (A-NPID)"
     assert len(ax_err.containers) == 4  # one errorbar set per coil
     plt.close(fig)
     res.ise_mm2s, res.sse_um = {}, {}
@@ -184,7 +249,7 @@ def test_expected_coverages_are_the_normal_ones():
 
 def test_tolerance_and_path_length_in_the_text_come_from_the_parameters():
     res = _fabricated()
-    res.params = rc.Params(n_trials=2, n_seeds=3, tolerance=0.02)
+    res.params = rc.Params(n_trials=3, n_seeds=3, tolerance=0.02)
     rows, notes = shown.section(res)
     assert rows[0].quantity == "trials with the coil's factor within 2 % and inside 2σ (worst coil)"
     assert rows[1].quantity == "trials with all four coils within 2 % and inside 2σ"
@@ -195,11 +260,11 @@ def test_tolerance_and_path_length_in_the_text_come_from_the_parameters():
 
 
 def test_too_small_sigma_note_quotes_the_measured_coverage():
-    res = _fabricated()  # 7 of the 8 normalised errors have |z| <= 2
+    res = _fabricated()  # 11 of the 12 normalised errors have |z| <= 2
     s = rc.summary(res)
-    assert s["within_2se_fraction"] == pytest.approx(7 / 8)
+    assert s["within_2se_fraction"] == pytest.approx(11 / 12)
     notes = shown.section(res)[1]
-    assert "its 2σ intervals hold 88% of the true factors (exact ones 95%)" in notes
+    assert "its 2σ intervals hold 92% of the true factors (exact ones 95%)" in notes
     assert "less than 95" not in notes
 
 
@@ -225,7 +290,7 @@ def test_obtain_names_the_record_file_it_read(tmp_path, monkeypatch):
     """The report names the given results.json, not the default one (trial 0's re-run is
     replaced by the record's own trial 0: no simulation here)."""
     res = _with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7])
-    params = rc.Params(n_trials=2, n_seeds=3, board="standin")
+    params = rc.Params(n_trials=3, n_seeds=3, board="standin")
     res.params = params
     rec = json.loads(json.dumps(rcr.to_record(res, saved_by="test")))
     path = tmp_path / "other.json"
@@ -244,9 +309,16 @@ def test_obtain_names_the_record_file_it_read(tmp_path, monkeypatch):
         np.testing.assert_array_equal(back.ise_mm2s[arm], res.ise_mm2s[arm])
         np.testing.assert_array_equal(back.sse_um[arm], res.sse_um[arm])
         assert back.outcomes[arm] == res.outcomes[arm]
-    # a record of the study before the oracle arm, or one that lost an arm, is refused
-    with pytest.raises(ValueError, match=f"^{path}: calibration record version 1, expected 2$"):
+    assert back.closed_loop_truth == [rc.draw_truth(params, s) for s in range(3)]
+    # a record of the study on one fixed plant (version 2), or one that lost an arm, is refused
+    with pytest.raises(ValueError, match=f"^{path}: calibration record version 2, expected 3$"):
         rcr.from_record(params, {**rec, "version": rcr.RECORD_VERSION - 1}, str(path))
+    plants = {"trial": [0, 2, 1], "seed": [0, 1, 2]}  # run 1 on trial 2's plant: refused
+    with pytest.raises(ValueError, match=r"closed-loop runs are not on the trials' plants"):
+        rcr.from_record(params, {**rec, "closed_loop_plants": plants}, str(path))
+    old = {k: v for k, v in rec.items() if k != "closed_loop_plants"}
+    with pytest.raises(ValueError, match="calibration record has no 'closed_loop_plants'"):
+        rcr.from_record(params, old)
     cl = {k: {a: v for a, v in d.items() if a != "oracle"} for k, d in rec["closed_loop"].items()}
     with pytest.raises(
         ValueError, match="arm 'oracle' has 0 ise_mm2s values, expected n_seeds = 3"
@@ -296,9 +368,9 @@ def test_worst_coil_pass_probability_against_a_direct_count():
         rc.worst_coil_pass_probability(20, coils=0)
 
 
-def test_why_unresolved_uses_the_verdicts_relative_change_and_counts_seeds():
-    """The explanation is on (b − a)/a per seed, as the verdict's interval; the seed count
-    is where 1.96·sd/√n falls below |mean|."""
+def test_why_unresolved_uses_the_verdicts_relative_change_and_counts_draws():
+    """The explanation is on (b − a)/a per plant draw, as the verdict's interval; the draw
+    count is where 1.96·sd/√n falls below |mean|."""
     from scipy import stats
 
     unc = np.array([2.0, 4.0, 1.0, 5.0])
@@ -308,7 +380,9 @@ def test_why_unresolved_uses_the_verdicts_relative_change_and_counts_seeds():
     sd = rel.std(ddof=1)
     need = int(np.ceil((stats.norm.ppf(0.975) * sd / rel.mean()) ** 2))
     assert "ranges from -10 to +10 %" in text and f"mean {rel.mean():+.3g} %" in text
-    assert f"about {need} seeds (here 4)" in text and f"{sd / rel.mean():.2g}× the mean" in text
+    assert (
+        f"about {need} plant draws (here 4)" in text and f"{sd / rel.mean():.2g}× the mean" in text
+    )
     assert shown.why_unresolved({"uncalibrated": unc[:1], "calibrated": cal[:1]}, "SSE") == ""
 
 
@@ -343,8 +417,8 @@ def _with_oracle(ise_oracle, sse_oracle) -> rc.Result:
 
 
 def test_oracle_arm_explains_an_unresolved_change_no_calibration_could_make():
-    """ISE: calibrated 2.0/2.2/1.8 → 1.0/1.1/0.9, oracle → 0.8/0.9/0.7: the calibration
-    makes (2 − 1)/(2 − 0.8) = 83 % of the oracle's change. SSE: the oracle's change
+    """ISE: calibrated 2.0/2.2/1.8 → 1.0/1.2/0.9, oracle → 0.8/0.9/0.7: the calibration
+    makes (2 − 31/30)/(2 − 0.8) = 81 % of the oracle's change. SSE: the oracle's change
     (0, +10, -10 %) is not resolved either, so the text says no calibration could."""
     res = _with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7])
     s = rc.summary(res)
@@ -352,7 +426,7 @@ def test_oracle_arm_explains_an_unresolved_change_no_calibration_could_make():
     assert s["ise_oracle_change_pct"] == pytest.approx(np.mean((ora - unc) / unc) * 100)
     assert s["ise_oracle_mean"] == pytest.approx(0.8)
     assert s["ise_calibrated_vs_oracle_pct"] == pytest.approx(np.mean((cal - ora) / ora) * 100)
-    assert s["ise_share_of_oracle"] == pytest.approx((2.0 - 1.0) / (2.0 - 0.8))
+    assert s["ise_share_of_oracle"] == pytest.approx((2.0 - 3.1 / 3) / (2.0 - 0.8))
     assert s["sse_share_of_oracle"] is None and s["sse_share_of_oracle_ci95"] == [None, None]
     rows, notes = shown.section(res)
     row = next(r for r in rows if r.quantity == "closed loop ISE, oracle (true plant) vs not")
@@ -361,15 +435,16 @@ def test_oracle_arm_explains_an_unresolved_change_no_calibration_could_make():
     )
     assert "knowing the plant lowers ISE and does not change significantly SSE" in notes
     assert (
-        "The calibration makes 83 % of the oracle's change of the mean ISE (95 % bootstrap" in notes
+        "The calibration makes 81 % of the oracle's change of the mean ISE (95 % bootstrap" in notes
     )
     lo, hi = s["sse_oracle_change_ci95_pct"]
     assert (
-        "does not resolve a change of SSE either at 3 seeds (for the true plant, mean per-seed "
-        f"changes beyond {lo:+.1f} to {hi:+.1f} % are excluded at 95 %" in notes
+        "does not resolve a change of SSE either over 3 plant draws (for the true plants, mean "
+        f"per-draw changes beyond {lo:+.1f} to {hi:+.1f} % are excluded at 95 %" in notes
     )
     assert "is not shown to miss a change of SSE" in notes
     assert "oracle 3 reached" in notes
+    assert "on the same draws and seeds" in notes
     table = rc.tables(res)["rig_calibration_closed_loop"]
     np.testing.assert_array_equal(table["sse_oracle_um"], [3.0, 3.3, 2.7])
 
@@ -384,7 +459,7 @@ def test_oracle_arm_names_what_the_calibration_leaves_wrong():
     assert "shows in SSE" in notes and "of SSE either" not in notes
 
 
-def test_oracle_arm_says_when_the_seeds_cannot_tell_the_calibration_from_its_target():
+def test_oracle_arm_says_when_the_draws_cannot_tell_the_calibration_from_its_target():
     """The oracle lowers SSE, but the calibrated arm's difference from it is not resolved:
     the text does not claim a shortfall."""
     res = _with_oracle([0.8, 0.88, 0.72], [1.5, 1.6, 1.4])
@@ -401,16 +476,17 @@ def test_oracle_arm_says_when_the_seeds_cannot_tell_the_calibration_from_its_tar
     )
 
 
-def test_one_closed_loop_seed_gives_no_interval_and_no_verdict():
+def test_one_closed_loop_draw_gives_no_interval_and_no_verdict():
     res = _with_oracle([0.8], [3.0])
     for d in (res.ise_mm2s, res.sse_um):
         for arm in ("uncalibrated", "calibrated"):
             d[arm] = d[arm][:1]
     res.outcomes = {a: ["reached"] for a in rc.ARMS}
     s = rc.summary(res)
-    assert s["closed_loop_seeds"] == 1 and s["ise_share_of_oracle"] is None
+    assert s["closed_loop_draws"] == 1 and s["ise_share_of_oracle"] is None
     notes = shown.section(res)[1]
-    assert "With 1 seed there is no interval: nothing is resolved." in notes
+    assert "With 1 plant draw there is no interval: nothing is resolved." in notes
+    assert "no interval (fewer than two plant draws)" in notes
     assert "Knowing the plant" not in notes and "interval holds 0" not in notes
 
 
@@ -440,14 +516,18 @@ def test_no_bootstrap_interval_is_said(monkeypatch):
     s = rc.summary(_with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7]))
     assert s["ise_share_of_oracle"] == 0.83 and s["ise_share_of_oracle_ci95"] == [None, None]
     notes = shown.section(_with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7]))[1]
-    assert "of the oracle's change of the mean ISE (no bootstrap interval could be formed)" in notes
+    assert (
+        "of the oracle's change of the mean ISE (no bootstrap interval of non-zero width could be formed)"
+        in notes
+    )
 
 
 def test_no_share_when_the_means_and_the_per_seed_changes_disagree():
     """Per seed the oracle lowers SSE by 10 % on nine seeds and raises it by 10 % on one
     large seed: the mean per-seed change is resolved (about -8 %), but the arms' mean rises
     (1.90 → 1.91 µm), so a share of the change of the means would have the wrong sign and
-    none is given; with the large seed removed it is."""
+    none is given; with the large seed removed (and the oracle's change varying from draw
+    to draw: a change the same on every draw is no evidence) it is."""
     res = _with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7])
     unc = np.r_[np.ones(9), 10.0]
     res.sse_um = {
@@ -463,47 +543,77 @@ def test_no_share_when_the_means_and_the_per_seed_changes_disagree():
     assert s["sse_share_of_oracle"] is None and s["ise_share_of_oracle"] is not None
     res.sse_um = {arm: v[:9] for arm, v in res.sse_um.items()}
     res.ise_mm2s = {arm: v[:9] for arm, v in res.ise_mm2s.items()}
-    assert rc.summary(res)["sse_share_of_oracle"] == pytest.approx(0.5)
+    assert rc.summary(res)["sse_share_of_oracle"] is None  # -10 % on every draw: degenerate
+    res.sse_um["oracle"] = np.r_[[0.89, 0.91] * 4, 0.9]  # mean 0.9 still
+    assert rc.summary(res)["sse_share_of_oracle"] == pytest.approx((1 - 0.95) / (1 - 0.9))
 
 
 @pytest.mark.parametrize("scheduler", ["serial", "dask"])
 def test_each_arm_gives_the_host_its_own_calibration(scheduler, monkeypatch):
-    """The uncalibrated arm runs with no calibration, the calibrated arm with the fitted
-    one, the oracle with the true plant; every arm over the same seeds. (Each fake run
-    returns which calibration and seed it was given as its ISE: a dask task's
-    side effects happen on a copy.)"""
+    """Run s is on trial s's plant in every arm, with noise seed s: the uncalibrated arm
+    with no calibration, the calibrated arm with trial s's own fit (not another trial's),
+    the oracle with trial s's true plant. Each trial is calibrated once, and nothing else
+    is (the closed loop reuses the trials' fits). (Each fake run returns, as its ISE, which
+    plant, calibration and seed it was given: a dask task's side effects happen on a copy.)"""
     from dask.distributed import LocalCluster
 
-    fitted = rc.PlantCalibration(core_factors=(1.0, 1.0, 1.0, 1.0), model_core_factor=1.0)
-    known = (None, fitted, rc.CLOSED_LOOP_TRUTH)
+    n = 3
+    truths = [_plant(1.0 + 0.1 * k) for k in range(n)]
+    fits = [_plant(2.0 + 0.1 * k) for k in range(n)]
+    calls = []  # seen in the serial run only (a dask task may run on a copy)
 
-    def fake_loop(params, calibration, seed):
-        which = next(k for k, c in enumerate(known) if c == calibration)
-        return (10.0 * which + seed, 0.5, "reached")
+    def fake_trial(params, k):
+        calls.append(k)
+        return _fake_trial(truths[k], fits[k])
+
+    def fake_loop(params, truth, calibration, seed):
+        plant = truths.index(truth)
+        arm = 0 if calibration is None else 1 if calibration in fits else 2
+        own = {0: True, 1: calibration == fits[plant], 2: calibration == truth}[arm]
+        return (100.0 * plant + 10.0 * arm + seed, float(own), "reached")
+
+    def no_calibration(*a, **k):
+        raise AssertionError("a closed-loop run calibrated again")
 
     monkeypatch.setattr(rc, "_closed_loop", fake_loop)
-    monkeypatch.setattr(rc, "_closed_loop_calibration", lambda params: fitted)
-    monkeypatch.setattr(rc, "run_trial", lambda params, k: _fake_trial())
-    params = rc.Params(n_trials=1, n_seeds=2, protocol=rc.QUICK_PROTOCOL, board="standin")
+    monkeypatch.setattr(rc, "run_trial", fake_trial)
+    monkeypatch.setattr(rc, "calibrate_sim", no_calibration)
+    params = rc.Params(n_trials=n, n_seeds=2, protocol=rc.QUICK_PROTOCOL, board="standin")
+    seen = []  # every task, as the client reports it
     if scheduler == "serial":
-        res = rc.run(params, scheduler="serial")
+        res = rc.run(params, scheduler="serial", on_task=lambda *a: seen.append(a[:2]))
+        assert calls == [0, 1, 2]
     else:
         with LocalCluster(
             n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
         ) as cluster:
-            res = rc.run(params, scheduler=cluster.scheduler_address)
+            res = rc.run(params, scheduler=cluster.scheduler_address,
+                         on_task=lambda *a: seen.append(a[:2]))  # fmt: skip
+    # one task per trial and per arm and draw: no calibration task for the closed loop
+    expected = [("trial", k) for k in range(n)] + [(a, s) for a in rc.ARMS for s in (0, 1)]
+    assert sorted(seen) == sorted(expected)
     assert list(res.ise_mm2s) == list(rc.ARMS)
     for k, arm in enumerate(rc.ARMS):
-        np.testing.assert_array_equal(res.ise_mm2s[arm], [10.0 * k, 10.0 * k + 1], err_msg=arm)
+        # draw s: trial s's plant (100 s), this arm's calibration (10 k), noise seed s
+        np.testing.assert_array_equal(res.ise_mm2s[arm], [10.0 * k, 100 + 10.0 * k + 1], arm)
+        np.testing.assert_array_equal(res.sse_um[arm], [1.0, 1.0], arm)  # trial s's own
         assert res.outcomes[arm] == ["reached", "reached"]
+    assert res.closed_loop_truth == truths[:2]
+    np.testing.assert_array_equal(res.closed_loop_trial, [0, 1])
 
 
-def _fake_trial() -> dict:
+def _plant(factor: float) -> rc.PlantCalibration:
+    return rc.PlantCalibration(core_factors=(factor,) * 4, model_core_factor=1.0)
+
+
+def _fake_trial(truth: rc.PlantCalibration, fitted: rc.PlantCalibration) -> dict:
     t = np.linspace(0, 1, 5)
     return {
-        "true": (5.0, 5.0, 5.0, 5.0), "fitted": (5.0, 5.0, 5.0, 5.0), "se": (0.1,) * 4,
+        "true": truth.core_factors, "fitted": fitted.core_factors, "se": (0.1,) * 4,
         "true_latency": 1, "fitted_latency": 1, "rig_time_s": 70.0, "verdict": "good",
-        "fit": SimpleNamespace(t=t, measured=np.zeros((5, 2)), predicted=np.zeros((5, 2))),
+        "fit": SimpleNamespace(t=t, measured=np.zeros((5, 2)), predicted=np.zeros((5, 2)),
+                               calibration=fitted),
+        "truth": truth,
     }  # fmt: skip
 
 
@@ -592,3 +702,88 @@ def test_a_calibration_record_without_a_trial_field_is_refused(serial, tmp_path)
     path = tmp_path / "results.json"
     records.write(path, {"version": 1, "benchmarks": {"calibration": {"record": rec}}})
     assert rcr.bench_record(path) == rec
+
+
+_INTERVAL = re.compile(r"([+-]?\d+(?:\.\d+)?) to ([+-]?\d+(?:\.\d+)?) %")
+
+
+def _printed_intervals(text: str) -> list[tuple[str, str]]:
+    return _INTERVAL.findall(text)
+
+
+def test_a_change_the_same_on_every_draw_is_no_evidence():
+    """Every draw halves ISE exactly (and the oracle takes 60 % off on every draw): the
+    t intervals have zero width, so no interval is printed and no change is claimed, and
+    no share of the oracle's change is taken."""
+    res = _with_oracle([0.8, 0.88, 0.72], [3.0, 3.3, 2.7])
+    res.ise_mm2s["calibrated"] = res.ise_mm2s["uncalibrated"] * 0.5
+    s = rc.summary(res)
+    assert s["ise_change_degenerate"] and s["ise_oracle_change_degenerate"]
+    assert not s["sse_change_degenerate"]
+    assert s["ise_change_pct"] == pytest.approx(-50.0)
+    assert s["ise_share_of_oracle"] is None
+    rows, notes = shown.section(res)
+    assert "the calibration does not change significantly ISE" in notes
+    assert "lowers ISE" not in notes
+    assert "The ISE change is the same on every draw (-50 %): an interval of zero width" in notes
+    assert "no interval: every plant draw gives the same change (zero width)" in notes
+    assert "Knowing the plant exactly gives the same change of ISE on every draw (-60 %)" in notes
+    row = next(r for r in rows if r.quantity == "closed loop ISE, calibrated vs not")
+    assert row.note.startswith("no interval: every plant draw gives the same change")
+    for a, b in _printed_intervals(notes + " ".join(r.note for r in rows)):
+        assert a != b
+
+
+def test_no_printed_interval_has_zero_width():
+    """An interval whose ends round alike at one decimal gets more decimals; one of zero
+    width (to 12 decimals) or not formed is said in words."""
+    assert shown.range_words(-3.21, -3.19) == "-3.21 to -3.19"
+    assert shown.range_words(-3.24, -3.16) == "-3.24 to -3.16"
+    assert shown.range_words(-3.3, -3.1) == "-3.3 to -3.1"
+    assert shown.range_words(80.2, 80.4, digits=0, signed=False) == "80.2 to 80.4"
+    assert shown.range_words(1.0, 1.0) is None
+    assert shown.range_words(float("nan"), 1.0) is None
+    assert shown.ci_words(-4.0, -2.0) == "95 % CI -4.0 to -2.0 %"
+    assert shown.ci_words(-4.0, -2.0, degenerate=True).startswith("no interval: every plant")
+    assert shown.ci_words(2.0, 2.0).startswith("no interval: every plant draw")
+    assert shown.ci_words(float("nan"), float("nan")) == "no interval (fewer than two plant draws)"
+    res = _with_oracle([0.8, 0.9, 0.7], [3.0, 3.3, 2.7])
+    rows, notes = shown.section(res)
+    found = _printed_intervals(notes + " ".join(r.note for r in rows))
+    assert len(found) >= 6  # the changes' intervals, the share's, the oracle's bound
+    assert all(a != b for a, b in found)
+
+
+def test_degenerate_change_is_judged_on_the_per_draw_changes():
+    """Zero spread of (b − a)/a, not equal arms: a constant factor is degenerate, equal
+    arms too (0 % on every draw); a varying change or a single draw is not."""
+    a = np.array([1.0, 2.0, 4.0])
+    assert rc.degenerate_change(a, 0.7 * a) and rc.degenerate_change(a, a)
+    assert not rc.degenerate_change(a, a + 0.1)
+    assert not rc.degenerate_change(a[:1], a[:1])  # no interval at all, not a degenerate one
+
+
+def test_an_aborted_closed_loop_run_is_run_again_once(monkeypatch):
+    """An abort (a link, camera or detector error, not the controller's outcome) is retried
+    with the same plant, calibration and seed; one still aborted is scored as it ended."""
+    from magcarrier.experiments import rig_calibration as rc
+
+    calls = []
+
+    def fake(truth, calibration, *, seed, speed, board, root):
+        calls.append((truth, calibration, seed))
+        return (1.0, 2.0, outcomes.pop(0))
+
+    monkeypatch.setattr(rc, "closed_loop_run", fake)
+    params = rc.Params.for_mode(True)
+    truth = rc.draw_truth(params, 0)
+    outcomes = ["aborted", "reached"]
+    assert rc._closed_loop(params, truth, None, 7) == (1.0, 2.0, "reached")
+    assert calls == [(truth, None, 7)] * 2
+    calls.clear()
+    outcomes = ["aborted"] * (rc.ABORT_RETRIES + 1)
+    assert rc._closed_loop(params, truth, None, 7)[2] == "aborted"
+    assert len(calls) == rc.ABORT_RETRIES + 1
+    outcomes = ["stopped"]  # any other outcome is the run's own: scored, never retried
+    calls.clear()
+    assert rc._closed_loop(params, truth, None, 7)[2] == "stopped" and len(calls) == 1

@@ -26,12 +26,14 @@ from typing import TYPE_CHECKING, Any
 
 from magcarrier.analysis import records
 from magcarrier.rig.boards.seeded_runs import PairedRuns as RigComparison
+from magcarrier.rig.run.session import RIG_GAINS_FILE
 from magcarrier.validation import require
 
 if TYPE_CHECKING:  # pragma: no cover
     from magcarrier.analysis.statistics import PairedDifference
 
 __all__ = [
+    "ANPID_GAINS",
     "CONTROLLERS",
     "METRICS",
     "SCENE",
@@ -62,6 +64,9 @@ METRICS = ("ise_m2s", "sse_m", "max_dev_m")
 
 COMMAND = "magcarrier mpc rig"
 """The command that records the shipped runs."""
+
+ANPID_GAINS = RIG_GAINS_FILE.name
+"""The gain file of the rig's A-NPID (the MPC runs with the rig's defaults)."""
 
 
 def run_name(kind: str, seed: int) -> str:

@@ -12,15 +12,23 @@ lockstep simulated rig (results do not depend on machine load) and
 within 5 % and inside its 2σ interval in ≥ 90 % of trials, the latency exact, the
 protocol ≤ 90 s of rig time.
 
-Then the closed-loop benefit: on one mismatched plant, ``n_seeds`` seeded runs of a
-straight reference with the rig's A-NPID, without and with the calibration
-(``rig run --calibration``), compared by the ISE and steady-state error of the *true*
-positions (mean and 95 % interval of the paired differences). A third arm, the *oracle*,
-gives the host the true plant itself as its calibration: the calibration's target (the
-true coil factors and latency), so a change the calibration misses can be told apart from
-one that knowing the plant exactly does not make either (:data:`ARMS`).
+Then the closed-loop benefit, paired over plant draws: closed-loop run ``s``
+(``s = 0 .. n_seeds − 1``, so ``n_seeds <= n_trials``) runs on trial ``s``'s own unseen
+plant (:func:`draw_truth` ``(params, s)``) with noise seed ``s``: a straight reference with
+the rig's A-NPID, in three arms on that same plant and seed (:data:`ARMS`): without a
+calibration, with trial ``s``'s own fitted calibration (``rig run --calibration``), and
+with trial ``s``'s true plant itself as the calibration (the *oracle*: the calibration's
+target, the true coil factors and latency, so a change the calibration misses can be told
+apart from one that knowing the plant exactly does not make either). The arms are
+compared by the ISE and steady-state error of the *true* positions: per draw, the relative
+change against the uncalibrated arm, and over the draws its mean with a 95 % Student-t
+interval (:func:`~magcarrier.analysis.statistics.paired_change`). The interval is over
+what a user varies, the plant (its coil factors, latency and drift) together with the
+noise, not over noise seeds on one plant; an interval of zero width (every draw the same
+change) is marked as such (:func:`summary`'s ``*_degenerate``), not taken as evidence.
+The closed-loop runs reuse the trials' fits: no calibration is run for them.
 
-The per-trial and per-seed results of a full study (longer than a notebook's budget) are
+The per-trial and per-draw results of a full study (longer than a notebook's budget) are
 saved by ``make bench`` as a record that the notebook reads back
 (:mod:`magcarrier.experiments.rig_calibration_record`; its ``obtain`` is also reached here,
 as ``rig_calibration.obtain``). The runs on the simulated rig are
@@ -39,13 +47,18 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
-from magcarrier.analysis.statistics import change_verdict, paired_change, share_of_oracle
+from magcarrier.analysis.statistics import (
+    UNRESOLVED,
+    change_verdict,
+    paired_change,
+    rel_change,
+    share_of_oracle,
+)
 from magcarrier.control.simulator import physical_core_factor
 from magcarrier.exceptions import StudyRunError
 from magcarrier.lazy import lazy_exports
 from magcarrier.rig.boards.calibration_trials import (
     CLOSED_LOOP_PATH,
-    CLOSED_LOOP_TRUTH,
     LOCKSTEP,
     calibrate_sim,
     closed_loop_path_length,
@@ -62,7 +75,6 @@ __all__ = [
     "ALL_FOUR_2SE_COVERAGE",
     "ARMS",
     "CLOSED_LOOP_PATH",
-    "CLOSED_LOOP_TRUTH",
     "COIL_TARGET_FRACTION",
     "LOCKSTEP",
     "QUICK_PROTOCOL",
@@ -74,6 +86,7 @@ __all__ = [
     "calibrate_sim",
     "closed_loop_path_length",
     "closed_loop_run",
+    "degenerate_change",
     "draw_truth",
     "has_arm",
     "run",
@@ -136,7 +149,8 @@ class Params:
     n_trials : int
         Unseen true plants calibrated, >= 1.
     n_seeds : int
-        Closed-loop seeds per arm of :data:`ARMS`, >= 0 (0: skip).
+        Closed-loop plant draws, 0 <= n_seeds <= n_trials (0: skip): run ``s`` is on
+        trial ``s``'s plant with noise seed ``s``, in every arm of :data:`ARMS`.
     seed : int
         Seed of the drawn plants (trial ``k`` uses ``seed + k``).
     factor_range : tuple of 2 floats
@@ -169,6 +183,9 @@ class Params:
     def __post_init__(self) -> None:
         require_int("n_trials", self.n_trials, minimum=1)
         require_int("n_seeds", self.n_seeds, minimum=0)
+        # closed-loop run s is on trial s's plant with trial s's fit: there must be a trial s
+        within = f"<= n_trials = {self.n_trials} (closed-loop run s is on trial s's plant)"
+        require(self.n_seeds <= self.n_trials, "n_seeds", self.n_seeds, within)
         require_int("seed", self.seed, minimum=0)
         lo, hi = self.factor_range
         require(0 < lo < hi, "factor_range", self.factor_range, "0 < low < high")
@@ -194,7 +211,11 @@ class Result:
     ``rig_time_s``: (n_trials,); ``verdicts``: list; ``example``: the first trial's fit;
     ``ise_mm2s`` and ``sse_um``: ``{arm: (n_seeds,)}`` per arm of :data:`ARMS` (a result
     without the oracle arm, e.g. built by hand, is reported without it), from the true
-    positions; ``closed_loop_truth``: the plant of the closed-loop runs;
+    positions, index ``s`` the run on plant draw ``s``; ``closed_loop_truth``: the true
+    plant of each closed-loop run, (n_seeds,) list, entry ``s`` trial ``s``'s
+    (:func:`draw_truth` ``(params, s)``); ``closed_loop_trial``: the trial whose plant and
+    fitted calibration each run used, (n_seeds,) (``s``: the runs are on the trials'
+    plants; the noise seed of run ``s`` is ``s`` too);
     ``source``: where the trials come from; ``record_check``: trial 0's re-run against a
     saved record (:func:`~magcarrier.experiments.rig_calibration_record.from_record`);
     ``record_path``: that record's file, as given.
@@ -211,7 +232,10 @@ class Result:
     example: PlantFit
     ise_mm2s: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     sse_um: dict[str, NDArray[np.float64]] = field(default_factory=dict)
-    closed_loop_truth: PlantCalibration | None = None
+    closed_loop_truth: list[PlantCalibration] = field(default_factory=list)
+    closed_loop_trial: NDArray[np.int64] = field(
+        default_factory=lambda: np.zeros(0, dtype=np.int64)
+    )
     outcomes: dict[str, list[str]] = field(default_factory=dict)
     source: str = "run here"
     record_check: dict[str, Any] | None = None
@@ -279,7 +303,8 @@ def run_trial(params: Params, k: int) -> dict[str, Any]:
     -------
     dict
         ``true``, ``fitted``, ``se`` (4 core factors each), ``true_latency``,
-        ``fitted_latency`` (frames), ``rig_time_s``, ``verdict`` and the ``fit``.
+        ``fitted_latency`` (frames), ``rig_time_s``, ``verdict``, the ``fit`` and the
+        ``truth`` (the drawn plant; the closed-loop run on this draw uses both).
     """
     truth = draw_truth(params, k)
     with tempfile.TemporaryDirectory() as root:
@@ -296,34 +321,54 @@ def run_trial(params: Params, k: int) -> dict[str, Any]:
         "rig_time_s": rig_time,
         "verdict": fit.verdict,
         "fit": fit,
+        "truth": truth,
     }
 
 
-def _closed_loop_calibration(params: Params) -> PlantCalibration:
-    """The calibration of :data:`CLOSED_LOOP_TRUTH` used by the calibrated arm."""
-    with tempfile.TemporaryDirectory() as root:
-        fit, _ = calibrate_sim(
-            CLOSED_LOOP_TRUTH, params.protocol, seed=10_000, board=params.board, root=root
-        )
-    return fit.calibration
+ABORT_RETRIES = 1
+"""How often a closed-loop run that ended ``"aborted"`` is run again (same plant, seed and
+calibration). On the lockstep simulated rig an abort is a link, camera or detector error,
+e.g. the simulated board answering too late on an overloaded machine, not an outcome of the
+controller; lockstep makes the run's result independent of the load, so the retry gives
+what an unloaded first attempt would. A run still aborted after the retries is scored as it
+ended (its outcome says ``"aborted"``)."""
 
 
 def _closed_loop(
-    params: Params, calibration: PlantCalibration | None, seed: int
+    params: Params, truth: PlantCalibration, calibration: PlantCalibration | None, seed: int
 ) -> tuple[float, float, str]:
-    """One closed-loop run of the comparison, in a temporary folder of its own."""
-    with tempfile.TemporaryDirectory() as root:
-        return closed_loop_run(
-            CLOSED_LOOP_TRUTH, calibration, seed=seed, speed=params.speed, board=params.board,
-            root=root,
-        )  # fmt: skip
+    """One closed-loop run on the plant ``truth``, in a temporary folder of its own (rerun
+    after an abort: :data:`ABORT_RETRIES`)."""
+    for _attempt in range(ABORT_RETRIES + 1):
+        with tempfile.TemporaryDirectory() as root:
+            out = closed_loop_run(
+                truth, calibration, seed=seed, speed=params.speed, board=params.board, root=root
+            )
+        if out[2] != "aborted":
+            break
+    return out
 
 
 ARMS = ("uncalibrated", "calibrated", "oracle")
-"""The closed-loop arms, the same seeds in each: the host with the model's constants, with
-the calibration of :data:`CLOSED_LOOP_TRUTH` (``rig run --calibration``), and with
-:data:`CLOSED_LOOP_TRUTH` itself as its calibration (the oracle: the true coil factors and
-latency; the host does not use the drift)."""
+"""The closed-loop arms, each on the same plant draws and noise seeds: the host with the
+model's constants, with the trial's own fitted calibration (``rig run --calibration``), and
+with the trial's true plant itself as its calibration (the oracle: the true coil factors
+and latency; the host does not use the drift)."""
+
+
+def _arm_calibration(trial: dict[str, Any], arm: str) -> PlantCalibration | None:
+    """What the host of ``arm`` is given as its calibration on ``trial``'s plant."""
+    return {"uncalibrated": None, "calibrated": trial["fit"].calibration,
+            "oracle": trial["truth"]}[arm]  # fmt: skip
+
+
+def _closed_loop_on_trial(
+    params: Params, trial: dict[str, Any], arm: str, seed: int
+) -> tuple[float, float, str]:
+    """Closed-loop run of ``arm`` on ``trial``'s plant (a :func:`run_trial` dict), noise
+    ``seed``. On dask ``trial`` is the trial's future: the run waits for that trial and
+    reuses its fit, so no calibration is run again."""
+    return _closed_loop(params, trial["truth"], _arm_calibration(trial, arm), seed)
 
 
 def run(
@@ -333,12 +378,14 @@ def run(
     n_workers: int | None = None,
     on_task: Callable[[str, int, Any], None] | None = None,
 ) -> Result:
-    """Calibrate ``n_trials`` unseen plants, then compare closed-loop runs (module docstring).
+    """Calibrate ``n_trials`` unseen plants, then compare closed-loop runs on the first
+    ``n_seeds`` of them (module docstring).
 
-    Every trial and closed-loop run is an independent task (its own seed, temporary
+    Every trial and closed-loop run is a task of its own (its own seed, temporary
     folder and simulated board process); they run on dask.distributed
     (:func:`magcarrier.sweep.cluster.dask_client`) and the result is the same as a
-    serial run's, whatever the workers or the order tasks finish in.
+    serial run's, whatever the workers or the order tasks finish in. A closed-loop run on
+    draw ``s`` depends on trial ``s``'s task (its plant and fitted calibration).
 
     Parameters
     ----------
@@ -350,31 +397,30 @@ def run(
     n_workers : int, optional
         Workers of the local cluster (default: the machine's cores).
     on_task : callable, optional
-        Called as each task finishes with ``("trial", k, dict)`` or ``(arm, seed,
+        Called as each task finishes with ``("trial", k, dict)`` or ``(arm, s,
         (ise, sse, outcome))`` (progress, partial results of a long study).
 
     Returns
     -------
     Result
-        With ``n_seeds``, every arm of :data:`ARMS` over seeds ``0..n_seeds-1``.
+        With ``n_seeds``, every arm of :data:`ARMS` over the plant draws ``s =
+        0..n_seeds-1`` (trial ``s``'s plant, noise seed ``s``).
     """
     from magcarrier.sweep.cluster import SERIAL, dask_client
 
-    n_tasks = params.n_trials + (1 + len(ARMS) * params.n_seeds if params.n_seeds else 0)
-    seeds = range(params.n_seeds)
+    n_tasks = params.n_trials + len(ARMS) * params.n_seeds
+    draws = range(params.n_seeds)
     note = on_task or (lambda kind, index, value: None)
+    loops: dict[str, list[tuple[float, float, str]]] = {a: [] for a in ARMS}
     if scheduler == SERIAL or n_tasks == 1:
         trials = []
         for k in range(params.n_trials):
             trials.append(run_trial(params, k))
             note("trial", k, trials[-1])
-        loops: dict[str, list[tuple[float, float, str]]] = {a: [] for a in ARMS}
-        if params.n_seeds:
-            cal = _closed_loop_calibration(params)
-            for arm, c in zip(ARMS, (None, cal, CLOSED_LOOP_TRUTH), strict=True):
-                for s in seeds:
-                    loops[arm].append(_closed_loop(params, c, s))
-                    note(arm, s, loops[arm][-1])
+        for s in draws:
+            for arm in ARMS:
+                loops[arm].append(_closed_loop_on_trial(params, trials[s], arm, s))
+                note(arm, s, loops[arm][-1])
     else:
         from dask.distributed import as_completed
 
@@ -385,13 +431,15 @@ def run(
                 client.submit(run_trial, p, k, pure=False, priority=10)
                 for k in range(params.n_trials)
             ]
-            futs: dict[str, list[Any]] = {a: [] for a in ARMS}
-            if params.n_seeds:
-                cal_f = client.submit(_closed_loop_calibration, p, pure=False, priority=5)
-                futs = {
-                    arm: [client.submit(_closed_loop, p, c, s, pure=False) for s in seeds]
-                    for arm, c in zip(ARMS, (None, cal_f, CLOSED_LOOP_TRUTH), strict=True)
-                }
+            # a closed-loop task takes its trial's future: dask runs it after that trial, on
+            # the trial's result (plant and fit), so no calibration is repeated
+            futs = {
+                arm: [
+                    client.submit(_closed_loop_on_trial, p, trial_f[s], arm, s, pure=False)
+                    for s in draws
+                ]
+                for arm in ARMS
+            }
             which = {f: ("trial", k) for k, f in enumerate(trial_f)}
             which.update({f: (arm, s) for arm, fs in futs.items() for s, f in enumerate(fs)})
             for fut in as_completed(list(which)):
@@ -410,7 +458,8 @@ def run(
         example=trials[0]["fit"],
         ise_mm2s={a: np.array([r[0] for r in loops[a]]) for a in loops},
         sse_um={a: np.array([r[1] for r in loops[a]]) for a in loops},
-        closed_loop_truth=CLOSED_LOOP_TRUTH if params.n_seeds else None,
+        closed_loop_truth=[trials[s]["truth"] for s in draws],
+        closed_loop_trial=np.arange(params.n_seeds, dtype=np.int64),
         outcomes={a: [r[2] for r in loops[a]] for a in loops},
     )
 
@@ -431,16 +480,20 @@ def summary(result: Result) -> dict[str, Any]:
         ``rig_time_max_s`` and ``protocol_duration_s`` (s), ``per_coil`` (per coil label:
         error percentiles in %, fractions), ``median_abs_error_pct``,
         ``p90_abs_error_pct``, the normalised errors' ``z_mean``, ``z_std``,
-        ``z_abs_max``, ``source``, ``record_check`` if any, and with closed-loop seeds
-        ``ise_change_pct`` / ``sse_change_pct`` (mean paired relative change, %) with
-        ``*_change_ci95_pct`` ([lo, hi], %), the arms' means (mm²·s, µm) and
-        ``closed_loop_seeds``; with the oracle arm also, per metric, the oracle's change
-        ``*_oracle_change_pct`` (with ``*_oracle_change_ci95_pct``), its mean
+        ``z_abs_max``, ``source``, ``record_check`` if any, and with closed-loop draws
+        ``ise_change_pct`` / ``sse_change_pct`` (mean over the plant draws of the per-draw
+        relative change, %) with ``*_change_ci95_pct`` ([lo, hi], %, Student-t over the
+        draws) and ``*_change_degenerate`` (:func:`degenerate_change`: the interval has zero
+        width and is no evidence), the arms' means (mm²·s, µm) and ``closed_loop_draws``;
+        with the oracle arm also, per metric, the oracle's change ``*_oracle_change_pct``
+        (with ``*_oracle_change_ci95_pct``, ``*_oracle_change_degenerate``), its mean
         ``*_oracle_mean``, the calibrated arm against the oracle
-        ``*_calibrated_vs_oracle_pct`` (with ``*_calibrated_vs_oracle_ci95_pct``) and
-        ``*_share_of_oracle`` (:func:`~magcarrier.analysis.statistics.share_of_oracle`, None
-        unless the oracle's change is resolved, its change of the means has the same sign,
-        and every run is finite) with ``*_share_of_oracle_ci95`` ([lo, hi]).
+        ``*_calibrated_vs_oracle_pct`` (with ``*_calibrated_vs_oracle_ci95_pct``,
+        ``*_calibrated_vs_oracle_degenerate``) and ``*_share_of_oracle``
+        (:func:`~magcarrier.analysis.statistics.share_of_oracle`, None unless the oracle's
+        change is resolved by an interval of non-zero width, its change of the means has
+        the same sign, and every run is finite) with ``*_share_of_oracle_ci95`` ([lo, hi],
+        each None when not formed; both None when the bootstrap interval has zero width).
     """
     r = result
     out: dict[str, Any] = {
@@ -475,46 +528,82 @@ def summary(result: Result) -> dict[str, Any]:
     if r.record_check is not None:
         out["record_check"] = dict(r.record_check)
     if has_arm(r, "calibrated") and has_arm(r, "uncalibrated"):
-        # every arm ran the same seeds: each change is paired, seed by seed (paired_change)
+        # every arm ran on the same plant draws with the same noise seeds: each change is
+        # paired, draw by draw (paired_change), its interval over the plants
         for name, d in (("ise", r.ise_mm2s), ("sse", r.sse_um)):
-            m, lo, hi = paired_change(d["uncalibrated"], d["calibrated"])
-            out[f"{name}_change_pct"] = m
-            out[f"{name}_change_ci95_pct"] = [lo, hi]
+            out |= _paired(f"{name}_change", d["uncalibrated"], d["calibrated"])
             out[f"{name}_uncalibrated_mean"] = float(d["uncalibrated"].mean())
             out[f"{name}_calibrated_mean"] = float(d["calibrated"].mean())
             if not has_arm(r, "oracle"):
                 continue
-            m, lo, hi = paired_change(d["uncalibrated"], d["oracle"])
-            out[f"{name}_oracle_change_pct"] = m
-            out[f"{name}_oracle_change_ci95_pct"] = [lo, hi]
+            out |= _paired(f"{name}_oracle_change", d["uncalibrated"], d["oracle"])
             out[f"{name}_oracle_mean"] = float(d["oracle"].mean())
             # the calibrated arm against its target, the oracle: 0 when the calibration does
-            # as well as knowing the plant (resolved only if the seeds can tell them apart)
-            m, lo, hi = paired_change(d["oracle"], d["calibrated"])
-            out[f"{name}_calibrated_vs_oracle_pct"] = m
-            out[f"{name}_calibrated_vs_oracle_ci95_pct"] = [lo, hi]
-            # a share only of a change the oracle resolves, and whose change of the means has
-            # the same sign as its mean per-seed change (the two statistics can disagree)
+            # as well as knowing the plant (resolved only if the draws can tell them apart)
+            out |= _paired(f"{name}_calibrated_vs_oracle", d["oracle"], d["calibrated"])
+            # a share only of a change the oracle resolves (an interval of non-zero width),
+            # and whose change of the means has the same sign as its mean per-draw change
+            # (the two statistics can disagree)
             verdict = change_verdict(*out[f"{name}_oracle_change_ci95_pct"])
+            if out[f"{name}_oracle_change_degenerate"]:
+                verdict = UNRESOLVED
             gap = float(d["uncalibrated"].mean() - d["oracle"].mean())
             agree = (verdict == "lowers" and gap > 0) or (verdict == "raises" and gap < 0)
             finite = all(np.isfinite(d[a]).all() for a in ARMS)
             share = share_of_oracle(d) if agree and finite else (None, None, None)
             share = [v if v is not None and np.isfinite(v) else None for v in share]
+            if share[1] is not None and share[1] == share[2]:  # a zero-width interval
+                share[1:] = [None, None]
             out[f"{name}_share_of_oracle"] = share[0]
             out[f"{name}_share_of_oracle_ci95"] = share[1:]
-        out["closed_loop_seeds"] = int(r.ise_mm2s["calibrated"].size)
+        out["closed_loop_draws"] = int(r.ise_mm2s["calibrated"].size)
     return out
 
 
+def degenerate_change(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+    """Whether every pair gives the same relative change (b − a)/a, to round-off.
+
+    Its Student-t interval then has zero width: it measures nothing about the spread over
+    the draws, and no change is claimed from it (the criterion of
+    :func:`~magcarrier.analysis.statistics.paired_difference`).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n,)
+        The two arms' values, paired by index.
+
+    Returns
+    -------
+    bool
+        False for fewer than two finite pairs (no interval at all, not a degenerate one).
+    """
+    rel = rel_change(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    rel = rel[np.isfinite(rel)]
+    if rel.size < 2:
+        return False
+    return bool(np.ptp(rel) <= 1e-12 * max(1.0, abs(float(rel.mean()))))
+
+
+def _paired(key: str, a: NDArray[np.float64], b: NDArray[np.float64]) -> dict[str, Any]:
+    """``{key}_pct``, ``{key}_ci95_pct`` and ``{key}_degenerate`` of the paired change
+    from ``a`` to ``b`` (:func:`~magcarrier.analysis.statistics.paired_change`, %)."""
+    m, lo, hi = paired_change(a, b)
+    return {
+        f"{key}_pct": m,
+        f"{key}_ci95_pct": [lo, hi],
+        f"{key}_degenerate": degenerate_change(a, b),
+    }
+
+
 def has_arm(result: Result, arm: str) -> bool:
-    """Whether ``result`` holds closed-loop seeds of ``arm``."""
+    """Whether ``result`` holds closed-loop draws of ``arm``."""
     d = result.ise_mm2s.get(arm)
     return d is not None and d.size > 0
 
 
 def tables(result: Result) -> dict[str, dict[str, Any]]:
-    """Per-trial, per-coil table."""
+    """Per-trial and per-coil tables; with closed-loop draws also the per-draw table
+    (``trial``: whose plant and fit the run used, ``noise_seed``, each arm's ISE and SSE)."""
     r = result
     n = r.true.shape[0]
     cols: dict[str, Any] = {"trial": np.arange(n)}
@@ -537,8 +626,12 @@ def tables(result: Result) -> dict[str, dict[str, Any]]:
         },
     }
     if has_arm(r, "calibrated") and has_arm(r, "uncalibrated"):
+        n_draws = r.ise_mm2s["calibrated"].size
+        trial = r.closed_loop_trial if r.closed_loop_trial.size else np.arange(n_draws)
         out["rig_calibration_closed_loop"] = {
-            "seed": np.arange(r.ise_mm2s["calibrated"].size),
+            # draw s: trial s's plant and fit, noise seed s
+            "trial": trial,
+            "noise_seed": np.arange(n_draws),
             "ise_uncalibrated_mm2s": r.ise_mm2s["uncalibrated"],
             "ise_calibrated_mm2s": r.ise_mm2s["calibrated"],
             "sse_uncalibrated_um": r.sse_um["uncalibrated"],

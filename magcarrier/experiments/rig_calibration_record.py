@@ -1,8 +1,8 @@
 """The calibration study's saved record: its results as JSON, and back.
 
 The full study (:mod:`magcarrier.experiments.rig_calibration`: 20 trials and 3 × 20
-closed-loop runs) takes longer than a notebook's budget, so ``make bench`` saves its
-per-trial and per-seed results as a record (:func:`to_record`, in
+closed-loop runs, run ``s`` on trial ``s``'s plant) takes longer than a notebook's budget,
+so ``make bench`` saves its per-trial and per-draw results as a record (:func:`to_record`, in
 :data:`BENCH_RESULTS`) and the notebook rebuilds the result from it (:func:`obtain`,
 :func:`from_record`). This module is the study's mapping (which fields, which arms) on
 :mod:`magcarrier.analysis.records` (versioned JSON, refused when of another version,
@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from magcarrier.analysis import records
+from magcarrier.exceptions import RecordError
 from magcarrier.experiments import rig_calibration as rc
 
 __all__ = [
@@ -36,9 +37,11 @@ __all__ = [
     "to_record",
 ]
 
-RECORD_VERSION = 2
-"""Version of :func:`to_record`'s layout (2: the closed loop has the oracle arm; a
-version-1 record, without it, is refused and the study is run again)."""
+RECORD_VERSION = 3
+"""Version of :func:`to_record`'s layout (2: the closed loop has the oracle arm; 3: the
+closed-loop runs are on the trials' plants, run ``s`` on trial ``s``'s plant with noise
+seed ``s``, said by ``closed_loop_plants``). A record of an older version (version 2: every
+run on one fixed plant) is refused and the study is run again."""
 
 BENCH_RESULTS = "figures/bench/results.json"
 """Where ``make bench`` saves its results (relative to the source checkout)."""
@@ -48,6 +51,7 @@ BENCH_RECORD_AT = ("benchmarks", "calibration", "record")
 
 _TRIAL_KEYS = ("true", "fitted", "se", "true_latency", "fitted_latency", "rig_time_s", "verdicts")
 _CLOSED_LOOP_KEYS = ("ise_mm2s", "sse_um", "outcomes")
+_PLANT_KEYS = ("trial", "seed")
 
 
 def params_record(params: rc.Params) -> dict[str, Any]:
@@ -96,7 +100,9 @@ def to_record(result: rc.Result, **extra: Any) -> dict[str, Any]:
         ``board``, ``trials`` (``true``, ``fitted``, ``se``: n_trials lists of 4;
         ``true_latency``, ``fitted_latency``: frames; ``rig_time_s``; ``verdicts``) and
         ``closed_loop`` (``ise_mm2s``, ``sse_um``, ``outcomes``: per arm of the result,
-        n_seeds values), then ``extra``.
+        n_seeds values), ``closed_loop_plants`` (``trial``: the trial whose plant and
+        fitted calibration each closed-loop run used, ``seed``: its noise seed; n_seeds
+        values each, ``s`` and ``s`` for run ``s``), then ``extra``.
     """
     r = result
     return {
@@ -117,15 +123,20 @@ def to_record(result: rc.Result, **extra: Any) -> dict[str, Any]:
             "sse_um": {k: v.tolist() for k, v in r.sse_um.items()},
             "outcomes": {k: list(v) for k, v in r.outcomes.items()},
         },
+        "closed_loop_plants": {
+            "trial": r.closed_loop_trial.tolist(),
+            "seed": list(range(r.closed_loop_trial.size)),
+        },
         **extra,
     }
 
 
 def _layout(params: rc.Params) -> dict[str, Any]:
     """The record layout of a study of ``params`` (:func:`records.problem`'s keywords):
-    its version and parameters, ``n_trials`` values of each trial field and ``n_seeds``
-    of each closed-loop metric and outcome in every arm of
-    :data:`~magcarrier.experiments.rig_calibration.ARMS`."""
+    its version and parameters, ``n_trials`` values of each trial field, ``n_seeds`` of
+    each closed-loop metric and outcome in every arm of
+    :data:`~magcarrier.experiments.rig_calibration.ARMS` and ``n_seeds`` of each
+    closed-loop plant field."""
     return {
         "what": "calibration record",
         "version": RECORD_VERSION,
@@ -133,13 +144,15 @@ def _layout(params: rc.Params) -> dict[str, Any]:
         "series": (
             records.Series("trials", _TRIAL_KEYS, params.n_trials, "n_trials"),
             records.Series("closed_loop", _CLOSED_LOOP_KEYS, params.n_seeds, "n_seeds", rc.ARMS),
+            records.Series("closed_loop_plants", _PLANT_KEYS, params.n_seeds, "n_seeds"),
         ),
     }
 
 
 def record_problem(params: rc.Params, record: Any) -> str | None:
     """Why ``record`` is not a record of this study with ``params`` (one clause:
-    version, parameters, or a missing trial field or closed-loop arm), or None.
+    version, parameters, a missing trial field, closed-loop arm or plant field, or
+    closed-loop runs that are not on the trials' plants), or None.
 
     Parameters
     ----------
@@ -153,7 +166,18 @@ def record_problem(params: rc.Params, record: Any) -> str | None:
     str or None
         E.g. ``"calibration record was made with other parameters: n_trials"``.
     """
-    return records.problem(record, **_layout(params))
+    found = records.problem(record, **_layout(params))
+    if found is not None:
+        return found
+    # the design: closed-loop run s on trial s's plant and fit, noise seed s
+    plants, draws = record["closed_loop_plants"], list(range(params.n_seeds))
+    trial, seed = plants.get("trial", []), plants.get("seed", [])  # absent: none, n_seeds = 0
+    if trial != draws or seed != draws:
+        return (
+            "calibration record's closed-loop runs are not on the trials' plants (run s: "
+            f"trial s, noise seed s): trial {trial}, seed {seed}"
+        )
+    return None
 
 
 def from_record(params: rc.Params, record: dict[str, Any], path: str | None = None) -> rc.Result:
@@ -178,8 +202,10 @@ def from_record(params: rc.Params, record: dict[str, Any], path: str | None = No
     Returns
     -------
     magcarrier.experiments.rig_calibration.Result
-        The record's trials and closed-loop seeds, ``example`` = trial 0's re-run fit,
-        ``record_check`` = ``{"max_rel_diff": float, "latency_equal": bool}``.
+        The record's trials and closed-loop draws (``closed_loop_truth``: each run's
+        plant, :func:`~magcarrier.experiments.rig_calibration.draw_truth` of its trial),
+        ``example`` = trial 0's re-run fit, ``record_check`` =
+        ``{"max_rel_diff": float, "latency_equal": bool}``.
 
     Raises
     ------
@@ -187,11 +213,15 @@ def from_record(params: rc.Params, record: dict[str, Any], path: str | None = No
         One line naming ``path`` and :func:`record_problem`'s clause, if the record's
         version or parameters differ from ``params`` (the record is then of another
         study: re-run the benchmark), or a trial field or a closed-loop arm of
-        :data:`~magcarrier.experiments.rig_calibration.ARMS` does not hold ``n_trials``
-        / ``n_seeds`` values.
+        :data:`~magcarrier.experiments.rig_calibration.ARMS` or a closed-loop plant field
+        does not hold ``n_trials`` / ``n_seeds`` values, or the closed-loop runs are not
+        on the trials' plants.
     """
-    records.check(record, path, **_layout(params))
+    found = record_problem(params, record)
+    if found is not None:
+        raise RecordError(f"{path}: {found}" if path else found)
     tr, cl = record["trials"], record["closed_loop"]
+    trial = record["closed_loop_plants"].get("trial", [])
     first = rc.run_trial(params, 0)
     fitted = np.array(tr["fitted"], dtype=float)
     check = {
@@ -210,7 +240,8 @@ def from_record(params: rc.Params, record: dict[str, Any], path: str | None = No
         example=first["fit"],
         ise_mm2s={k: np.array(v, dtype=float) for k, v in cl["ise_mm2s"].items()},
         sse_um={k: np.array(v, dtype=float) for k, v in cl["sse_um"].items()},
-        closed_loop_truth=rc.CLOSED_LOOP_TRUTH if params.n_seeds else None,
+        closed_loop_truth=[rc.draw_truth(params, k) for k in trial],
+        closed_loop_trial=np.array(trial, dtype=np.int64),
         outcomes={k: list(v) for k, v in cl["outcomes"].items()},
         source=f"saved record ({record.get('saved_by', 'benchmark')})",
         record_check=check,
@@ -241,8 +272,8 @@ def obtain(params: rc.Params, record: str | Path | None = "bench", **run_kw: Any
     """The study's result: from the benchmark's saved record when it is of ``params``,
     else run here (:func:`~magcarrier.experiments.rig_calibration.run` with ``run_kw``).
 
-    The full study (20 trials, 3 × 20 closed-loop runs) takes longer than a notebook's
-    budget, so the notebook reads the per-trial and per-seed results ``make bench``
+    The full study (20 trials, 3 × 20 closed-loop runs on the trials' plants) takes longer
+    than a notebook's budget, so the notebook reads the per-trial and per-draw results ``make bench``
     saved and re-runs trial 0 (:func:`from_record`). The result's ``source`` says which.
 
     Parameters

@@ -3,18 +3,22 @@
 :mod:`magcarrier.experiments.rig_calibration`: 20 trials (``quick``: 2), each an unseen
 true plant (coil factors 0.75-1.1 × the model's, latency 0-3 frames, a drift, meniscus
 and Brownian motion on) calibrated by the default protocol through the ordinary loop
-and fitted; then 20 seeds per arm (``quick``: 0) of a closed-loop A-NPID run on a
-mismatched plant without the calibration, with it, and with the true plant given to the
-host (the oracle: what knowing the plant would change). Lockstep runs: the numbers do not
-depend on machine load (only the wall time does). The trials and seeds are independent
-tasks on a dask ``LocalCluster`` of one worker per core; the per-trial and per-seed
+and fitted; then a closed-loop A-NPID run on each of the first 20 trials' plants
+(``quick``: none), paired over these plant draws: run ``s`` is on trial ``s``'s unseen
+plant with noise seed ``s``, in three arms on that plant and seed: without a calibration,
+with trial ``s``'s own fitted calibration, and with trial ``s``'s true plant given to the
+host (the oracle: what knowing the plant would change). No calibration is run for the
+closed loop: each closed-loop task depends on its trial's task and reuses its fit.
+Lockstep runs: the numbers do not depend on machine load (only the wall time does). The
+tasks run on a dask ``LocalCluster`` of one worker per core; the per-trial and per-draw
 results are saved as ``record`` (:func:`~magcarrier.experiments.rig_calibration_record.to_record`)
 in ``results.json``, which notebook 11 reads (the full study exceeds a notebook's budget).
 
 Targets: every coil within 5 % and inside its 2σ interval in ≥ 90 % of the trials, the
 latency exact in every trial, the calibration run ≤ 90 s of rig time; the closed-loop
-change of ISE and SSE with its 95 % interval over the paired seeds (improvement = < 0);
-the oracle's change is a reference beside it, not a target.
+mean per-draw change of ISE and SSE with its 95 % Student-t interval over the plant draws
+(improvement = interval below 0; an interval of zero width is said, not printed); the
+oracle's change is a reference beside it, not a target.
 
 The live view's benchmark (the loop with and without it) is in :mod:`tests.bench.bench_rig`.
 """
@@ -27,6 +31,7 @@ import time
 
 def run(quick: bool) -> dict:
     from magcarrier.experiments import rig_calibration as rc
+    from magcarrier.reporting.sections.rig_calibration import ci_words
 
     params = rc.Params(n_trials=2 if quick else 20, n_seeds=0 if quick else 20)
     workers = os.cpu_count() or 1
@@ -52,7 +57,7 @@ def run(quick: bool) -> dict:
             "unit": "%",
             "target": "",
             "ok": None,
-            "note": "about 83 % for exact 2σ intervals (0.954⁴)",
+            "note": f"about {rc.ALL_FOUR_2SE_COVERAGE:.0%} for exact 2σ intervals ((2Φ(2) − 1)⁴)",
         },
         {
             "metric": "largest coil factor error",
@@ -68,7 +73,7 @@ def run(quick: bool) -> dict:
             "unit": "%",
             "target": "",
             "ok": None,
-            "note": "about 95 % if the standard errors are right",
+            "note": f"about {rc.TWO_SE_COVERAGE:.0%} if the standard errors are right",
         },
         {
             "metric": "latency exact",
@@ -76,7 +81,7 @@ def run(quick: bool) -> dict:
             "unit": "%",
             "target": "100",
             "ok": s["latency_exact_fraction"] == 1.0,
-            "note": "true latency 0-3 frames",
+            "note": f"true latency 0-{params.max_latency} frames",
         },
         {
             "metric": "calibration run, rig time",
@@ -89,19 +94,23 @@ def run(quick: bool) -> dict:
     ]
     for name, label, unit in (("ise", "ISE", "mm²·s"), ("sse", "SSE", "µm")):
         for arm, what in (("", "the calibration"), ("oracle_", "the true plant (oracle)")):
-            if f"{name}_{arm}change_pct" not in s:
+            key = f"{name}_{arm}change"
+            if f"{key}_pct" not in s:
                 continue
-            lo, hi = s[f"{name}_{arm}change_ci95_pct"]
+            lo, hi = s[f"{key}_ci95_pct"]
+            degenerate = s[f"{key}_degenerate"]
             mean = s[f"{name}_{arm or 'calibrated_'}mean"]
             rows.append(
                 {
-                    "metric": f"closed-loop {label} change with {what}",
-                    "value": s[f"{name}_{arm}change_pct"],
+                    "metric": f"closed-loop {label} change with {what}, mean per plant draw",
+                    "value": s[f"{key}_pct"],
                     "unit": "%",
-                    "target": "" if arm else "< 0 (improves)",
-                    "ok": None if arm else hi < 0,
-                    "note": f"95 % CI [{lo:+.1f}, {hi:+.1f}] %, {s['closed_loop_seeds']} "
-                    f"seeds; {s[f'{name}_uncalibrated_mean']:.3g} → {mean:.3g} {unit}"
+                    "target": "" if arm else "interval < 0 (improves)",
+                    # no claim from an interval of zero width
+                    "ok": None if arm else bool(hi < 0 and not degenerate),
+                    "note": f"{ci_words(lo, hi, degenerate=degenerate)} over "
+                    f"{s['closed_loop_draws']} plant draws (trial s's plant, noise seed s); "
+                    f"means {s[f'{name}_uncalibrated_mean']:.3g} → {mean:.3g} {unit}"
                     + ("; a reference: what knowing the plant changes" if arm else ""),
                 }
             )
@@ -112,8 +121,8 @@ def run(quick: bool) -> dict:
             "unit": "s",
             "target": "",
             "ok": None,
-            "note": f"{s['trials']} trials + {len(rc.ARMS) * params.n_seeds} closed-loop runs"
-            f"{' + 1 calibration' if params.n_seeds else ''} on {workers} dask workers",
+            "note": f"{s['trials']} trials + {len(rc.ARMS) * params.n_seeds} closed-loop runs "
+            f"on the first {params.n_seeds} trials' plants, on {workers} dask workers",
         }
     )
     from magcarrier.experiments.rig_calibration_record import to_record

@@ -293,7 +293,6 @@ def _start_rows(result: mc.Result) -> list[Row]:
 
 def _rig_rows(result: mc.Result) -> list[Row]:
     from magcarrier.experiments import mpc_rig
-    from magcarrier.rig.run.session import RIG_GAINS_FILE
     from magcarrier.sweep.summary import mean_ci
 
     rig = result.rig
@@ -305,7 +304,7 @@ def _rig_rows(result: mc.Result) -> list[Row]:
     item = f"simulated rig, {mpc_rig.SCENE} at {mpc_rig.SPEED * 1e6:.0f} µm/s"
     # the rig's controllers: the A-NPID with the rig's gain file, the MPC with the rig's
     # settings (magcarrier.rig.run.session.rig_controller)
-    arms = {"anpid": Arm(display_name("anpid"), RIG_GAINS_FILE.name),
+    arms = {"anpid": Arm(display_name("anpid"), mpc_rig.ANPID_GAINS),
             "mpc": Arm(display_name("mpc"), "rig defaults")}  # fmt: skip
     plant = f"simulated rig, {len(rig.seeds)} seeds"
     where = where_text(mpc_rig.SCENE, mpc_rig.SPEED)

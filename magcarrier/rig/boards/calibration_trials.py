@@ -4,9 +4,9 @@ The drivers of the rig calibration study (:mod:`magcarrier.experiments.rig_calib
 
 * :func:`calibrate_sim` — the calibration protocol through the ordinary loop on a
   simulated rig whose truth is given, and the plant fitted to its dataset;
-* :func:`closed_loop_run` — one A-NPID run on :data:`CLOSED_LOOP_PATH`, with or without a
-  calibration, scored on the true positions;
-* :data:`CLOSED_LOOP_TRUTH` — the mismatched plant of the closed-loop comparison;
+* :func:`closed_loop_run` — one A-NPID run on :data:`CLOSED_LOOP_PATH` on a given true
+  plant (the study's: a trial's drawn plant), with or without a calibration, scored on the
+  true positions;
 * :data:`LOCKSTEP` — the simulated-rig options that make these runs independent of the
   machine's load.
 """
@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 
 from magcarrier.control.metrics import M2_TO_MM2, M_TO_UM, ise, steady_state_error
-from magcarrier.control.simulator import physical_core_factor
 from magcarrier.exceptions import StudyRunError
 from magcarrier.rig.boards.simulated_rig import SimRig
 from magcarrier.rig.calibration.calibration_protocol import (
@@ -34,7 +33,6 @@ from magcarrier.rig.run.dataset import Recorder, load
 
 __all__ = [
     "CLOSED_LOOP_PATH",
-    "CLOSED_LOOP_TRUTH",
     "LOCKSTEP",
     "calibrate_sim",
     "closed_loop_path_length",
@@ -141,14 +139,3 @@ def closed_loop_run(
 def closed_loop_path_length() -> float:
     """Length of :data:`CLOSED_LOOP_PATH`, m."""
     return float(np.linalg.norm(np.diff(np.array(CLOSED_LOOP_PATH), axis=0), axis=1).sum())
-
-
-CLOSED_LOOP_TRUTH = PlantCalibration(
-    core_factors=tuple(physical_core_factor() * np.array([0.78, 0.92, 0.8, 1.0])),
-    model_core_factor=physical_core_factor(),
-    latency_frames=2,
-    drift_velocity=(4e-6, -3e-6),
-    source={"role": "mismatched plant of the closed-loop comparison"},
-)
-"""The closed-loop comparison's plant: coils 8-22 % weaker than the model, two frames
-of latency (the host assumes one), a few µm/s of drift."""
