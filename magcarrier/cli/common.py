@@ -107,12 +107,10 @@ def int_at_least(flag: str, minimum: int, maximum: int | None = None) -> Callabl
 
     def parse(text: str) -> int:
         try:
-            v = int(text)
+            v: int | None = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{flag} must be an integer >= {minimum}, got {text!r}"
-            ) from None
-        if v < minimum:
+            v = None
+        if v is None or v < minimum:
             raise argparse.ArgumentTypeError(
                 f"{flag} must be an integer >= {minimum}, got {text!r}"
             )

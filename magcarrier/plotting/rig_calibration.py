@@ -155,7 +155,7 @@ def draw_normalised_errors(ax: Axes, true: ArrayLike, fitted: ArrayLike, se: Arr
 
 
 def draw_paired_change(ax: Axes, metrics: dict[str, tuple[ArrayLike, ArrayLike]]) -> None:
-    """Per-seed relative change (%) of each metric and arm against the uncalibrated arm.
+    """Per-draw relative change (%) of each metric and arm against the uncalibrated arm.
 
     Parameters
     ----------
@@ -172,7 +172,7 @@ def draw_paired_change(ax: Axes, metrics: dict[str, tuple[ArrayLike, ArrayLike]]
             ax.plot([k - 0.35, k + 0.35], [d.mean()] * 2, "k-", lw=2)
     ax.axhline(0, color="0.5", lw=0.8)
     ax.set_xticks(range(len(metrics)), list(metrics))
-    ax.set_ylabel("change vs uncalibrated, per seed (%)")
+    ax.set_ylabel("change vs uncalibrated, per plant draw (%)")
 
 
 def plot_rig_calibration(
@@ -185,7 +185,7 @@ def plot_rig_calibration(
 ) -> Figure:
     """Fitted against true factors over seeded trials, their normalised errors, one
     trial's residuals and (if given, ``{label: (uncalibrated, arm)}``,
-    :func:`draw_paired_change`) the closed-loop change per seed."""
+    :func:`draw_paired_change`) the closed-loop change per plant draw."""
     fig, axes = plt.subplots(2, 2, figsize=(13, 8.4), constrained_layout=True)
     ax = axes.ravel()
     draw_factor_errors(ax[0], true, fitted, se, tolerance)
@@ -199,7 +199,7 @@ def plot_rig_calibration(
     ax[2].set_title("velocity residuals of trial 0")
     if closed_loop:
         draw_paired_change(ax[3], closed_loop)
-        ax[3].set_title("closed loop on a mismatched plant (A-NPID)")
+        ax[3].set_title("closed loop on the trials' plants (A-NPID)")
     else:
         ax[3].axis("off")
         ax[3].text(0.5, 0.5, "closed-loop comparison not run (n_seeds = 0)", ha="center",
