@@ -90,12 +90,12 @@ __all__ = [
     "rankings",
     "run",
     "save",
+    "setups",
     "start_deviation",
     "start_differences",
     "start_run",
     "stats",
     "tables",
-    "setups",
     "to_record",
 ]
 
