@@ -13,3 +13,31 @@ settings.register_profile(
 )
 settings.register_profile("dev", deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
+
+LONGEST_FIRST = (
+    "test_docs_site.py",
+    "test_wheel.py",
+    "test_kernel_cache.py",
+    "test_sweep.py",
+    "test_lab_notebook.py",
+    "test_rig_faults.py",
+    "test_meniscus_load.py",
+    "test_rig_e2e.py",
+    "test_plant.py",
+    "test_adaptation.py",
+    "test_firmware_sim.py",
+    "test_calibration_fit.py",
+    "test_actuation.py",
+    "test_pipeline.py",
+    "test_live_view.py",
+    "test_rig_calibration_study.py",
+)
+"""Test files that take longest (seconds to minutes; measured with ``--durations``), longest
+first. pytest-xdist's ``--dist loadfile`` hands out files in collection order, so starting
+these first keeps one process from being left alone with a long file at the end."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """Collect :data:`LONGEST_FIRST`'s files first, in that order; the rest as they were."""
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # a stable sort

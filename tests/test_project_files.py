@@ -139,3 +139,11 @@ def test_contributing_names_the_commands():
     text = (ROOT / "CONTRIBUTING.md").read_text()
     for cmd in ("make check", "make test", "make figures"):
         assert cmd in text
+
+
+def test_the_longest_first_list_names_test_files_that_exist():
+    from tests.conftest import LONGEST_FIRST
+
+    here = Path(__file__).resolve().parent
+    assert len(set(LONGEST_FIRST)) == len(LONGEST_FIRST)
+    assert [n for n in LONGEST_FIRST if not (here / n).is_file()] == []
