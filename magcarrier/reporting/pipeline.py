@@ -146,7 +146,6 @@ def run_all(
     if only:
         books = [b for b in books if b.stem in only or any(b.stem.startswith(o) for o in only)]
     executed = ROOT / "build" / ("notebooks-quick" if quick else "notebooks")
-    times: dict[str, float] = {}
 
     def one(nb: Path) -> float:
         print(
@@ -176,7 +175,7 @@ def run_all(
                 file=sys.stderr,
             )
             raise SystemExit(1)
-    times = {nb.stem: f.result() for f, nb in futures.items()}
+    times: dict[str, float] = {nb.stem: f.result() for f, nb in futures.items()}
     report = build_report(out, preamble=_preamble(_merge_times(out, times, quick), quick))
     print(f"[magcarrier] report: {report}")
     return times
