@@ -357,11 +357,11 @@ def test_every_page_loads_with_its_images_and_links(site, browser):
     for must in ("index.html", "cli.html", "rig/index.html", "rig/datasets.html",
                  "api/index.html", "api/generated/magcarrier.physics.html"):  # fmt: skip
         assert (site / must).is_file(), must
-    tabs = [browser.new_page(viewport={"width": 1200, "height": 900}) for _ in range(2)]
+    # one tab: on 2 cores two tabs at once were no faster (39 s against 33-39 s, 185 pages)
+    page = browser.new_page(viewport={"width": 1200, "height": 900})
     t0 = time.perf_counter()
-    problems = check_pages(tabs, site, pages)
-    for tab in tabs:
-        tab.close()
+    problems = check_pages(page, site, pages)
+    page.close()
     print(f"{len(pages)} pages checked in {time.perf_counter() - t0:.1f} s")
     assert problems == [], "\n".join(problems[:50])
 
