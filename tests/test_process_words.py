@@ -1,5 +1,6 @@
-"""The product speaks of the science: no work-item tags ("issue 14", "(H14)", "this issue")
-in the package, its notebooks, documents, data, rig files, tests or built figures."""
+"""The product speaks of the science: no work-item tags (an issue number, a bracketed
+H-number, a reference to the issue at hand) in the package, its notebooks, documents,
+data, rig files, tests or built figures."""
 
 from __future__ import annotations
 
@@ -26,7 +27,11 @@ def product_files() -> list[Path]:
 
 
 def test_the_pattern_finds_work_item_tags():
-    for text in ("Issue 16: planners", "see issue 14", "issues #3", "(H14)", "this issue's"):
+    # the tags are put together here, so that this file holds none of them
+    word, num = "issue", "14"
+    tags = (f"{word.title()} {num}: planners", f"see {word} {num}", f"{word}s #{num}",
+            f"(H{num})", f"this {word}'s")  # fmt: skip
+    for text in tags:
         assert WORDS.search(text), text
     for text in ("a known issue of OpenCV", "the tissue", "H14 bond", "work done"):
         assert not WORDS.search(text), text

@@ -766,8 +766,6 @@ def test_degenerate_change_is_judged_on_the_per_draw_changes():
 def test_an_aborted_closed_loop_run_is_run_again_once(monkeypatch):
     """An abort (a link, camera or detector error, not the controller's outcome) is retried
     with the same plant, calibration and seed; one still aborted is scored as it ended."""
-    from magcarrier.experiments import rig_calibration as rc
-
     calls = []
 
     def fake(truth, calibration, *, seed, speed, board, root):

@@ -98,11 +98,6 @@ OTHER_PRIOR = "ablation prior"
 """The short name of the study's prior in the labels when it is not the default."""
 
 
-def _digits(values: list[float], start: int) -> int:
-    """The fewest significant digits (>= ``start``) that print ``values`` all different."""
-    return distinct_digits(values, start)
-
-
 def interval_text(
     d: PairedDifference,
     digits: int = 3,
@@ -143,7 +138,7 @@ def interval_text(
         return f"{m:{sg}.{digits}g}{u}, the same on every draw"
     if not (np.isfinite(lo) and np.isfinite(hi)):
         return f"{m:{sg}.{digits}g}{u} (one draw: no interval)"
-    k = _digits([lo, hi], digits)
+    k = distinct_digits([lo, hi], digits)
     return f"{m:{sg}.{k}g} [{lo:{sg}.{k}g}, {hi:{sg}.{k}g}]{u}"
 
 
