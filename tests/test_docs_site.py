@@ -117,7 +117,8 @@ def check_pages(tabs, root: Path, pages: list[Path]) -> list[str]:
     -------
     list of str
         ``"<page>: <what>"`` per console error, uncaught exception, failed request, image
-        with ``naturalWidth`` 0 and unresolved internal link, in the order of ``pages``.
+        with ``naturalWidth`` 0 and unresolved internal link, in the order of ``pages``
+        and sorted within a page (the browser reports its events in no fixed order).
     """
     root = root.resolve()
     tabs = tabs if isinstance(tabs, list) else [tabs]
@@ -159,7 +160,7 @@ def check_pages(tabs, root: Path, pages: list[Path]) -> list[str]:
             for event, handler in hs.items():
                 tab.remove_listener(event, handler)
     order = [p.relative_to(root).as_posix() for p in pages]
-    return [line for name in order for line in found.get(name, [])]
+    return [line for name in order for line in sorted(found.get(name, []))]
 
 
 def _link_problem(href: str, root: Path, anchors: dict[Path, set[str]]) -> str | None:
