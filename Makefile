@@ -12,6 +12,10 @@ SHELL  := /bin/bash
 .SHELLFLAGS := -o pipefail -ec
 # pip on this workplace prints a warning per package about absent local indexes; keep errors only
 PIPQUIET := 2>&1 | { grep -v -e 'is ignored: it is neither' -e '^  ' -e '^$$' || true; }
+# Python caches compiled modules (and pytest its rewritten test modules) in __pycache__: a
+# machine that turns this off (PYTHONDONTWRITEBYTECODE=1) recompiles every module in every
+# process, which costs make test about a minute on 2 cores; the caches are git-ignored
+unexport PYTHONDONTWRITEBYTECODE
 APT_PACKAGES := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config make gcc chromium
 
 .PHONY: all venv figures docs test check lint pytest notebooks-quick lab bench tune firmware harness apt-deps clean
@@ -74,10 +78,9 @@ check: lint
 	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow and not e2e"
 
 # tests/ (incl. the walls test, the wheel test and the browser tests of the live view, the site
-# and a notebook in JupyterLab) in two processes, then the docstrings' Examples
+# and a notebook in JupyterLab) and the docstrings' Examples, in two processes
 pytest: $(DOCS_STAMP) firmware harness
-	$(PY) -m pytest -q -n 2 --dist loadfile
-	$(PY) -m pytest -q --doctest-modules magcarrier
+	$(PY) -m pytest -q -n 2 --dist loadfile --doctest-modules tests magcarrier
 
 notebooks-quick: $(STAMP)
 	$(PY) -m magcarrier.cli.figures --kernel $(KERNEL) --quick --jobs 2 --out build/test-figures

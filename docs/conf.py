@@ -56,6 +56,10 @@ myst_heading_anchors = 3
 autosummary_generate = True
 autosummary_ignore_module_all = False
 autosummary_context = {"api_entries": api_entries}
+# the tables of contents hold pages and sections (a package's modules), not every function
+# and class: with one entry per object, the navigation of every page listed all 2,900 of
+# them, and resolving it was a third of the build
+toc_object_entries = False
 autodoc_member_order = "bysource"
 autodoc_typehints = "signature"
 autodoc_preserve_defaults = True

@@ -17,11 +17,9 @@ settings.load_profile("ci" if os.environ.get("CI") else "dev")
 LONGEST_FIRST = (
     "test_docs_site.py",
     "test_wheel.py",
-    "test_kernel_cache.py",
     "test_sweep.py",
     "test_lab_notebook.py",
     "test_rig_faults.py",
-    "test_meniscus_load.py",
     "test_rig_e2e.py",
     "test_plant.py",
     "test_adaptation.py",

@@ -358,7 +358,7 @@ def test_every_page_loads_with_its_images_and_links(site, browser):
     for must in ("index.html", "cli.html", "rig/index.html", "rig/datasets.html",
                  "api/index.html", "api/generated/magcarrier.physics.html"):  # fmt: skip
         assert (site / must).is_file(), must
-    # one tab: on 2 cores two tabs at once were no faster (39 s against 33-39 s, 185 pages)
+    # one tab: on 2 cores two tabs at once were no faster
     page = browser.new_page(viewport={"width": 1200, "height": 900})
     t0 = time.perf_counter()
     problems = check_pages(page, site, pages)
@@ -384,27 +384,36 @@ def test_landing_page_claims_equal_the_ledger_and_the_report(site, browser):
     assert report is not None and _plain(report) == _plain(ledger)
 
 
-def _python_objects(site: Path) -> dict[str, str]:
-    """``name → role`` of every Python object of the site's inventory (``objects.inv``)."""
+def _python_objects(site: Path) -> dict[str, tuple[str, str]]:
+    """``name → (role, page#anchor)`` of every Python object of the site's inventory
+    (``objects.inv``; a ``$`` at the end of its address stands for the name)."""
     header, _, body = (site / "objects.inv").read_bytes().partition(b"zlib.\n")
     assert header.startswith(b"# Sphinx inventory version 2")
     found = {}
     for line in zlib.decompress(body).decode("utf-8").splitlines():
-        m = re.match(r"(\S+) py:(\w+) ", line)
+        m = re.match(r"(\S+) py:(\w+) -?\d+ (\S+)", line)
         if m:
-            found[m.group(1)] = m.group(2)
+            uri = m.group(3)
+            found[m.group(1)] = (m.group(2), uri[:-1] + m.group(1) if uri.endswith("$") else uri)
     return found
 
 
 def test_api_reference_documents_every_public_name(site):
-    """Every public module has a page, and every name of every ``__all__`` is described
-    once, in the module that defines it (the one a package's table links to)."""
+    """Every public package has a page, every public module is described on its package's
+    page, and every name of every ``__all__`` is described once, in the module that
+    defines it (the one a package's table links to)."""
     ext = _ext()
     objects = _python_objects(site)
     modules = ext.public_modules()
     assert {"magcarrier.physics", "magcarrier.rig.run.dataset", "magcarrier.cli"} <= set(modules)
-    assert [m for m in modules if objects.get(m) != "module"] == []
+    assert [m for m in modules if objects.get(m, ("",))[0] != "module"] == []
     assert [f"{mod}.{name}" for (mod, name), home in ext.homes().items()
             if f"{home}.{name}" not in objects] == []  # fmt: skip
+    packages = ext.public_packages()
+    assert {"magcarrier", "magcarrier.rig.run", "magcarrier.control"} <= set(packages)
+    assert "magcarrier.control.kernel" not in packages
+    pages = sorted(p.stem for p in (site / "api" / "generated").glob("*.html"))
+    assert pages == sorted(packages)
     for m in modules:
-        assert (site / "api" / "generated" / f"{m}.html").is_file(), m
+        page = m if m in packages else m.rpartition(".")[0]  # a module: its package's page
+        assert objects[m][1] == f"api/generated/{page}.html#module-{m}", m

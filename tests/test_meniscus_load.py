@@ -46,8 +46,8 @@ def test_ramp_lag_matches_a_pi_loop_facing_a_ramping_load(wall):
     rho = v * w.force_gradient_along_path / w.drag
     pid = PID(kp=kp, ki=ki)
     s = pid.init_state(())
-    x, dt = 0.0, 1e-3
-    for k in range(200_000):
+    x, dt = 0.0, 1e-2  # 200 s: 21 time constants of the slow pole (s = -0.106 /s)
+    for k in range(20_000):
         s, u = pid.step(s, 0.0, x, dt)
         x += (float(u) - rho * k * dt) * dt
-    assert -x == pytest.approx(float(w.ramp_lag(v, ki)), rel=1e-2)
+    assert -x == pytest.approx(float(w.ramp_lag(v, ki)), rel=1e-6)

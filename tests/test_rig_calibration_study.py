@@ -7,6 +7,7 @@ zero width printed."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from types import SimpleNamespace
@@ -21,8 +22,11 @@ from magcarrier.experiments import rig_calibration_record as rcr
 from magcarrier.reporting.sections import rig_calibration as shown
 from magcarrier.validation import ParameterError
 
-TINY = rc.Params(n_trials=2, n_seeds=2, protocol=rc.QUICK_PROTOCOL, board="standin")
-"""Two trials, a closed loop on each of their two plants (3 arms): 8 tasks."""
+TINY = rc.Params(
+    n_trials=2, n_seeds=2, protocol=rc.QUICK_PROTOCOL, board="standin", speed=600e-6
+)
+"""Two trials, a closed loop on each of their two plants (3 arms): 8 tasks; the closed loop
+at 10x the study's speed, so each run is a tenth as long (all reach their goal)."""
 
 
 @pytest.fixture(scope="module")
@@ -139,7 +143,7 @@ def test_obtain_runs_here_when_the_record_does_not_apply(serial, tmp_path, monke
         return rc.Result(**{**serial.__dict__, "params": params})
 
     monkeypatch.setattr(rc, "run", fake_run)
-    one = rc.Params(n_trials=1, n_seeds=0, protocol=rc.QUICK_PROTOCOL, board="standin")
+    one = dataclasses.replace(TINY, n_trials=1, n_seeds=0)
     path = tmp_path / "results.json"
     path.write_text(json.dumps({"benchmarks": {"calibration": {"record": rcr.to_record(serial)}}}))
     res = rc.obtain(one, record=path)

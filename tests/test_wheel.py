@@ -10,6 +10,13 @@ falls back to the stand-in board (the simavr harness cannot be built without the
 tree) with a one-line notice and writes its dataset to the user data folder, saying where;
 ``sweep quick`` finds the shipped spec by name.
 
+The wheel's first simulation also checks numba's cache: the first process to run the kernel
+compiles it, saying so in one line, and writes its machine code beside the installed source;
+a second process loads that code, says nothing, and its runs (a small sweep on two
+controllers) agree with the first's bit for bit. Split runs (dask workers, a resumed sweep)
+rest on this, on a fresh install too, where one process compiles and the others load. The
+later commands of the module then load the compiled kernel instead of compiling it again.
+
 Where the dependencies come from: the fresh venv is made ``--without-pip`` and a
 ``.pth`` file puts the test environment's site-packages after its own. Installing the
 dependencies afresh (``pip install <wheel>``) would download about 400 MB (scipy,
@@ -33,6 +40,7 @@ import tomllib
 from importlib.metadata import packages_distributions
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,6 +133,40 @@ def installed(tmp_path_factory) -> Path:
     return venv / "bin"
 
 
+_SWEEP = """
+import sys, tempfile
+import numpy as np
+from magcarrier.control import kernel
+from magcarrier.sweep import run_sweep, spec_from_mapping
+spec = spec_from_mapping({
+    "sweep": {"name": "cache", "model": "paper", "design": "one_at_a_time", "seeds": 2,
+              "settle_time": 0.5, "chunk_size": 4},
+    "scenes": {"names": ["straight"]},
+    "speeds": {"values": [1e-3]},
+    "controllers": [
+        {"name": "pid", "kind": "pid", "gains": "pid_tuned.json"},
+        {"name": "anpid", "kind": "anpid", "gains": "anpid_tuned.json"},
+    ],
+    "disturbances": {"meniscus_strength": [1.0, 0.0], "noise_std": [1e-6, 4e-6]},
+})
+res = run_sweep(spec, tempfile.mkdtemp(), scheduler="serial", progress=False)
+np.save(sys.argv[1], res.table.select_dtypes("number").to_numpy(dtype=float))
+print(kernel.__file__, kernel.machine_code_cached())
+"""
+"""A sweep of 12 runs (2 controllers, each at the base and with the meniscus or the noise
+changed, one at a time, 2 seeds) saved as one float array; prints where the kernel module is and whether its code is cached."""
+
+
+@pytest.fixture(scope="module")
+def first_sweep(installed, tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
+    """The wheel's first simulation, which compiles the kernel: the process and its table.
+
+    Every test of the module that simulates asks for it, so it runs before them.
+    """
+    out = tmp_path_factory.mktemp("first") / "compiled.npy"
+    return _run(installed, out.parent, "python", "-c", _SWEEP, str(out)), out
+
+
 def _run(bin_dir: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [str(bin_dir / args[0]), *args[1:]],
@@ -179,7 +221,27 @@ def test_installed_command_plans_the_paper_scene(installed, tmp_path):
 
 
 @pytest.mark.slow
-def test_installed_command_simulates_the_paper_scene(installed, tmp_path):
+def test_compiled_and_cache_loaded_kernels_give_identical_runs(installed, first_sweep, tmp_path):
+    from magcarrier.control.kernel import COMPILE_NOTICE
+
+    first, compiled = first_sweep
+    second = _run(installed, tmp_path, "python", "-c", _SWEEP, str(tmp_path / "loaded.npy"))
+    for proc in (first, second):
+        assert proc.returncode == 0, proc.stderr
+    where, cached = first.stdout.split()
+    assert Path(where).is_relative_to(installed.parent)  # the wheel's kernel, not the checkout's
+    assert cached == "True" and second.stdout.split()[1] == "True"
+    # the first process compiled (and said so once); the second loaded what it wrote
+    assert first.stderr.count(COMPILE_NOTICE) == 1, first.stderr
+    assert COMPILE_NOTICE not in second.stderr, second.stderr
+    loaded = np.load(tmp_path / "loaded.npy")
+    table = np.load(compiled)
+    assert table.shape == loaded.shape and table.shape[0] == 12
+    np.testing.assert_array_equal(table, loaded)
+
+
+@pytest.mark.slow
+def test_installed_command_simulates_the_paper_scene(installed, first_sweep, tmp_path):
     out = _run(
         installed,
         tmp_path,

@@ -264,6 +264,11 @@ def public_modules() -> tuple[str, ...]:
     return tuple(found)
 
 
+def public_packages() -> tuple[str, ...]:
+    """The public modules that are packages: the API reference has a page for each."""
+    return tuple(m for m in public_modules() if hasattr(importlib.import_module(m), "__path__"))
+
+
 def _exports(modname: str) -> list[str]:
     return list(getattr(importlib.import_module(modname), "__all__", ()))
 
@@ -317,7 +322,8 @@ def _relative(target: str, modname: str) -> str:
 
 @dataclass(frozen=True)
 class ApiEntries:
-    """What the module page of a module shows (called by the autosummary module template).
+    """What the API reference shows of a module: its package's page, or its section on its
+    package's page (called by the autosummary module template).
 
     A class, not a function: Sphinx pickles the configuration that holds it and compares it
     with the last build's (two instances are equal, so the comparison does not see a change
@@ -338,8 +344,8 @@ class ApiEntries:
             ``listed``: every name of its ``__all__`` as the dotted path of the module that
             documents it (relative to ``modname`` where below it), for the summary table;
             ``data``, ``functions``, ``classes``, ``exceptions``: the names documented on
-            this page (``data`` as ``(name, show the value)``); ``submodules``: its public
-            submodules, relative to it.
+            this page (``data`` as ``(name, show the value)``); ``packages``, ``modules``: its public
+            subpackages and (plain) modules, relative to it.
         """
         m = importlib.import_module(modname)
         where = homes()
@@ -349,7 +355,8 @@ class ApiEntries:
             "functions": [],
             "classes": [],
             "exceptions": [],
-            "submodules": [],
+            "packages": [],
+            "modules": [],
         }
         for name in _exports(modname):
             home = where[modname, name]
@@ -363,11 +370,9 @@ class ApiEntries:
             else:
                 out["classes" if kind == "class" else kind + "s"].append(name)
         if hasattr(m, "__path__"):
-            out["submodules"] = [
-                info.name
-                for info in sorted(pkgutil.iter_modules(m.__path__), key=lambda i: i.name)
-                if not info.name.startswith("_")
-            ]
+            for info in sorted(pkgutil.iter_modules(m.__path__), key=lambda i: i.name):
+                if not info.name.startswith("_"):
+                    out["packages" if info.ispkg else "modules"].append(info.name)
         return out
 
 
@@ -420,9 +425,10 @@ def _generate(app: Sphinx) -> None:
         _write_if_changed(GENERATED / name, text)
     for stale in set(GENERATED.iterdir()) - {GENERATED / n for n in fragments}:
         stale.unlink()
-    # autosummary writes a stub per module but never removes one: a module renamed or
-    # removed since the last build would leave a page that fails to import
-    current = set(public_modules())
+    # autosummary writes a stub per package but never removes one: a package renamed or
+    # removed since the last build (or a module, which has no page of its own) would leave
+    # a stub that fails to import or is in no table of contents
+    current = set(public_packages())
     for stub in (DOCS / "api" / "generated").glob("*.rst"):
         if stub.stem not in current:
             stub.unlink()
