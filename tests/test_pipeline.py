@@ -2,13 +2,14 @@
 
 import sys
 
-import nbformat
 import pytest
 
 from magcarrier.reporting.pipeline import run_all
 
 
 def _notebook(path, body):
+    import nbformat  # here, not at collection: its import takes about 3 s (jsonschema's)
+
     nb = nbformat.v4.new_notebook()
     params = nbformat.v4.new_code_cell("out_dir = '.'\nquick = False")
     params.metadata["tags"] = ["parameters"]

@@ -22,9 +22,7 @@ from magcarrier.experiments import rig_calibration_record as rcr
 from magcarrier.reporting.sections import rig_calibration as shown
 from magcarrier.validation import ParameterError
 
-TINY = rc.Params(
-    n_trials=2, n_seeds=2, protocol=rc.QUICK_PROTOCOL, board="standin", speed=600e-6
-)
+TINY = rc.Params(n_trials=2, n_seeds=2, protocol=rc.QUICK_PROTOCOL, board="standin", speed=600e-6)
 """Two trials, a closed loop on each of their two plants (3 arms): 8 tasks; the closed loop
 at 10x the study's speed, so each run is a tenth as long (all reach their goal)."""
 
