@@ -87,6 +87,7 @@ def test_a_record_missing_a_block_is_refused(record):
         ad.chosen_from_record(ad.Params(), short, "x.json")
 
 
+@pytest.mark.slow
 def test_the_adapt_command_writes_the_shipped_files_from_the_saved_sweep(tmp_path, capsys):
     from magcarrier.cli import adapt
 
@@ -100,6 +101,7 @@ def test_the_adapt_command_writes_the_shipped_files_from_the_saved_sweep(tmp_pat
         assert written == (data_dir("gains") / name).read_text(encoding="utf-8"), name
 
 
+@pytest.mark.slow
 def test_the_adapt_command_runs_the_study_when_asked_to_recompute(tmp_path, capsys):
     from magcarrier.cli import adapt
 

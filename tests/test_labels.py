@@ -88,6 +88,7 @@ def _metric_rows(sections):
     ]
 
 
+@pytest.mark.slow  # the sections of the saved studies: about 6 s
 def test_no_two_rows_share_a_label(sections):
     where = {}
     for name, (rows, _) in sections.items():
@@ -99,6 +100,7 @@ def test_no_two_rows_share_a_label(sections):
     assert [q for q, n in within.items() if n > 1] == []
 
 
+@pytest.mark.slow  # the sections of the saved studies: about 6 s
 def test_every_controller_metric_names_its_gain_set_plant_and_path(sections):
     found = _metric_rows(sections)
     # each section has such rows (a section that lost them would pass vacuously)
@@ -124,6 +126,7 @@ def test_every_controller_metric_names_its_gain_set_plant_and_path(sections):
         assert not re.search(r"\b(pid|anpid|mpc)\b", r.quantity.split("[")[0]), r.quantity
 
 
+@pytest.mark.slow  # the sections of the saved studies: about 6 s
 def test_each_prior_named_in_a_label_is_defined_in_its_notes(sections):
     for name, (rows, notes) in sections.items():
         named = {
@@ -138,6 +141,7 @@ def test_each_prior_named_in_a_label_is_defined_in_its_notes(sections):
     assert prior_note(DEFAULT_PRIOR, PlantPrior()) in notes
 
 
+@pytest.mark.slow  # the sections of the saved studies: about 6 s
 def test_the_same_metric_elsewhere_says_what_differs(sections):
     """The A-NPID's wall-test SSE at 44 µm/s of the three sections that report it: each
     label names a gain set or plant the others do not."""
@@ -155,6 +159,7 @@ def test_the_same_metric_elsewhere_says_what_differs(sections):
     assert len(set(setups)) == len(setups)
 
 
+@pytest.mark.slow  # the sections of the saved studies: about 6 s
 def test_one_set_up_run_under_two_tests_is_one_row(sections):
     """The MPC takes no gain set: on Fig 8's tests A and C (the same path and speed, other
     gains for the PID and A-NPID) its runs are the same, printed once under both items."""

@@ -137,11 +137,11 @@ def run_all(
     ParameterError
         When ``jobs`` is not a positive integer.
     """
-    import papermill as pm
-
     from magcarrier.validation import require_int
 
-    require_int("jobs", jobs, minimum=1)
+    require_int("jobs", jobs, minimum=1)  # before papermill's import (about 3 s)
+    import papermill as pm
+
     books = sorted(p for p in notebooks_dir.glob("*.ipynb") if not p.name.startswith("_"))
     if only:
         books = [b for b in books if b.stem in only or any(b.stem.startswith(o) for o in only)]
