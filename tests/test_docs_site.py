@@ -23,6 +23,7 @@ import sys
 import time
 import zlib
 from pathlib import Path
+from types import SimpleNamespace
 from urllib.parse import unquote, urlsplit
 
 import pytest
@@ -335,6 +336,32 @@ def _ledger_columns() -> list[str]:
     from magcarrier.reporting.claims import LEDGER_COLUMNS
 
     return list(LEDGER_COLUMNS)
+
+
+def test_only_numpydocs_signature_handler_is_disconnected():
+    """The extension removes numpydoc's ``autodoc-process-signature`` listener (a second
+    parse of every docstring) and leaves every other listener in place."""
+    from numpydoc.numpydoc import mangle_docstrings, mangle_signature
+    from sphinx.events import EventListener
+
+    def other(*args):
+        return None
+
+    class App:
+        def __init__(self):
+            self.events = SimpleNamespace(listeners={
+                "autodoc-process-signature": [EventListener(1, mangle_signature, 500),
+                                              EventListener(2, other, 500)],
+                "autodoc-process-docstring": [EventListener(3, mangle_docstrings, 500)],
+            })  # fmt: skip
+            self.gone = []
+
+        def disconnect(self, listener_id):
+            self.gone.append(listener_id)
+
+    app = App()
+    _ext()._without_numpydoc_signatures(app)
+    assert app.gone == [1]
 
 
 def test_missing_ledger_stops_the_build(tmp_path):

@@ -154,7 +154,8 @@ np.save(sys.argv[1], res.table.select_dtypes("number").to_numpy(dtype=float))
 print(kernel.__file__, kernel.machine_code_cached())
 """
 """A sweep of 12 runs (2 controllers, each at the base and with the meniscus or the noise
-changed, one at a time, 2 seeds) saved as one float array; prints where the kernel module is and whether its code is cached."""
+changed, one at a time, 2 seeds) saved as one float array; prints where the kernel module is
+and whether its code is cached."""
 
 
 @pytest.fixture(scope="module")

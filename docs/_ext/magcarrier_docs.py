@@ -344,8 +344,8 @@ class ApiEntries:
             ``listed``: every name of its ``__all__`` as the dotted path of the module that
             documents it (relative to ``modname`` where below it), for the summary table;
             ``data``, ``functions``, ``classes``, ``exceptions``: the names documented on
-            this page (``data`` as ``(name, show the value)``); ``packages``, ``modules``: its public
-            subpackages and (plain) modules, relative to it.
+            this page (``data`` as ``(name, show the value)``); ``packages``, ``modules``:
+            its public subpackages and (plain) modules, relative to it.
         """
         m = importlib.import_module(modname)
         where = homes()
