@@ -3,6 +3,8 @@ oracle's change (paired bootstrap)."""
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from magcarrier.analysis.statistics import (
     UNRESOLVED,
@@ -75,3 +77,16 @@ def test_share_of_oracle_against_a_direct_bootstrap():
         share_of_oracle({**d, "oracle": np.r_[np.nan, d["oracle"][1:]]})
     with pytest.raises(ValueError, match="oracle mean different"):
         share_of_oracle({**d, "oracle": unc.copy()})  # the same mean: no change
+
+
+@given(
+    st.floats(min_value=-1e6, max_value=1e6, allow_nan=False),
+    st.integers(min_value=2, max_value=30),
+)
+def test_zero_spread_is_true_for_equal_values_and_false_once_one_differs(x, n):
+    from magcarrier.analysis.statistics import zero_spread
+
+    assert zero_spread([x] * n)
+    assert zero_spread([x] * n + [np.nan, np.inf])  # non-finite values are ignored
+    assert not zero_spread([x] * (n - 1) + [x + 1e-3 * max(1.0, abs(x))])
+    assert not zero_spread([x]) and not zero_spread([x, np.nan])  # no interval at all

@@ -50,6 +50,7 @@ __all__ = [
     "paired_difference",
     "rel_change",
     "share_of_oracle",
+    "zero_spread",
 ]
 
 CONFIDENCE = 0.95
@@ -193,6 +194,34 @@ class PairedDifference:
         return 1 if self.lo > 0 else -1
 
 
+def zero_spread(values: ArrayLike) -> bool:
+    """Whether every finite value is the same, to round-off (1e-12 of the mean's size).
+
+    An interval over such per-draw statistics has zero width: it measures nothing about the
+    spread over the draws, so no difference is claimed from it.
+
+    Parameters
+    ----------
+    values : array_like, shape (n,)
+        Per-draw statistics (non-finite ones are ignored).
+
+    Returns
+    -------
+    bool
+        False for fewer than two finite values (no interval at all, not a degenerate one).
+
+    Examples
+    --------
+    >>> zero_spread([0.3, 0.3, 0.3]), zero_spread([0.3, 0.31]), zero_spread([0.3])
+    (True, False, False)
+    """
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    if v.size < 2:
+        return False
+    return bool(np.ptp(v) <= 1e-12 * max(1.0, abs(float(v.mean()))))
+
+
 def paired_difference(
     a: ArrayLike,
     b: ArrayLike,
@@ -241,7 +270,7 @@ def paired_difference(
     mean = float(d.mean())
     if n < 2:
         return PairedDifference(mean, np.nan, np.nan, n, confidence, False)
-    if np.ptp(d) <= 1e-12 * max(1.0, abs(mean)):
+    if zero_spread(d):
         # every draw gives the same difference (to round-off): the bootstrap would return
         # [m, m], an interval that measures nothing about the spread over draws
         return PairedDifference(mean, mean, mean, n, confidence, True)

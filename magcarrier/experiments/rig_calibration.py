@@ -53,6 +53,7 @@ from magcarrier.analysis.statistics import (
     paired_change,
     rel_change,
     share_of_oracle,
+    zero_spread,
 )
 from magcarrier.control.simulator import physical_core_factor
 from magcarrier.exceptions import StudyRunError
@@ -564,8 +565,8 @@ def degenerate_change(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
     """Whether every pair gives the same relative change (b − a)/a, to round-off.
 
     Its Student-t interval then has zero width: it measures nothing about the spread over
-    the draws, and no change is claimed from it (the criterion of
-    :func:`~magcarrier.analysis.statistics.paired_difference`).
+    the draws, and no change is claimed from it
+    (:func:`~magcarrier.analysis.statistics.zero_spread` of the per-pair changes).
 
     Parameters
     ----------
@@ -577,11 +578,7 @@ def degenerate_change(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
     bool
         False for fewer than two finite pairs (no interval at all, not a degenerate one).
     """
-    rel = rel_change(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
-    rel = rel[np.isfinite(rel)]
-    if rel.size < 2:
-        return False
-    return bool(np.ptp(rel) <= 1e-12 * max(1.0, abs(float(rel.mean()))))
+    return zero_spread(rel_change(np.asarray(a, dtype=float), np.asarray(b, dtype=float)))
 
 
 def _paired(key: str, a: NDArray[np.float64], b: NDArray[np.float64]) -> dict[str, Any]:
