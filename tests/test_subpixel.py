@@ -33,6 +33,44 @@ def test_solve3_reports_a_singular_matrix() -> None:
     assert not ok and np.all(x == 0)
 
 
+@given(st.integers(0, 2**31 - 1), st.integers(1, 6))
+@settings(max_examples=30)
+def test_cholesky_solve_matches_numpy(seed: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    m = rng.normal(size=(n, n))
+    a = m @ m.T + 0.1 * np.eye(n)
+    b = rng.normal(size=n)
+    ok, x = fits.cholesky_solve(a, b)
+    assert ok
+    np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize(
+    "a",
+    [
+        np.ones((3, 3)),  # singular
+        np.diag([1.0, -1.0, 1.0]),  # indefinite
+        np.array([[1.0, 0.0], [0.0, np.nan]]),
+        np.array([[1.0, 0.0], [0.0, np.inf]]),
+    ],
+    ids=["singular", "indefinite", "nan", "inf"],
+)
+def test_cholesky_solve_reports_a_matrix_that_is_not_positive_definite(a: np.ndarray) -> None:
+    ok, x = fits.cholesky_solve(a, np.ones(a.shape[0]))
+    assert not ok and np.all(x == 0)
+
+
+def test_fit_rim_reports_a_profile_it_cannot_fit() -> None:
+    """A NaN in the profile makes the normal equations non-finite: not ok, start returned."""
+    r = np.linspace(0.2, 15.0, 60)
+    prof = np.zeros(r.size)
+    prof[10] = np.nan
+    q0 = np.array([-60.0, 30.0, 8.0, 2.0, 0.5])
+    ok, got = fits.fit_rim(r, prof, np.full(r.size, 2.0), q0, 6)
+    assert not ok
+    np.testing.assert_array_equal(got, q0)
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_annulus_plane_is_the_least_squares_plane_without_outliers(seed: int) -> None:
     patch, u0, v0 = _patch(seed)

@@ -2,9 +2,14 @@
 
 The small solvers that the sub-pixel stage (:mod:`magcarrier.vision._subpixel`: a plane,
 a circle) and the edge reading (:mod:`magcarrier.vision._edges`: a lobe's vertex, a
-blurred rim) both use: a 3×3 solve by Cramer's rule (:func:`solve3`), the weighted
-parabola (:func:`quadratic_fit`) and the blurred disk-with-rim fit (:func:`fit_rim`).
-They depend on nothing else of the detector.
+blurred rim) both use: a 3×3 solve by Cramer's rule (:func:`solve3`), a symmetric
+positive-definite solve by Cholesky factorisation (:func:`cholesky_solve`, for the damped
+normal equations), the weighted parabola (:func:`quadratic_fit`) and the blurred
+disk-with-rim fit (:func:`fit_rim`). They depend on nothing else of the detector.
+
+The solves are written out rather than taken from ``numpy.linalg``: numba's LAPACK
+bindings (``np.linalg.solve``, ``np.linalg.det``) add about 8 s to the first compile of
+every process with a cold cache, for systems of 3 and 5 unknowns.
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["fit_rim", "quadratic_fit", "solve3"]
+__all__ = ["cholesky_solve", "fit_rim", "quadratic_fit", "solve3"]
 
 
 @numba.njit(cache=True)
@@ -53,6 +58,69 @@ def solve3(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[bool, NDArra
     x[0] = (c00 * b[0] + c10 * b[1] + c20 * b[2]) / det
     x[1] = (c01 * b[0] + c11 * b[1] + c21 * b[2]) / det
     x[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+    return True, x
+
+
+@numba.njit(cache=True)
+def cholesky_solve(
+    a: NDArray[np.float64], b: NDArray[np.float64]
+) -> tuple[bool, NDArray[np.float64]]:
+    """Solve ``a x = b`` for a symmetric positive-definite ``a`` by Cholesky factorisation.
+
+    ``a = L Lᵀ`` (only the lower triangle of ``a`` is read), then two triangular solves.
+
+    Parameters
+    ----------
+    a : ndarray, shape (N, N)
+        Symmetric positive-definite matrix (damped normal equations here).
+    b : ndarray, shape (N,)
+        Right-hand side.
+
+    Returns
+    -------
+    ok : bool
+        ``False`` when ``a`` is not positive definite to working precision (a pivot at or
+        below 1e-14 of its diagonal entry) or holds a NaN or an infinity.
+    x : ndarray, shape (N,)
+        The solution (zeros when not ``ok``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> ok, x = cholesky_solve(np.array([[4.0, 2.0], [2.0, 3.0]]), np.array([2.0, 1.0]))
+    >>> bool(ok), np.round(x, 12).tolist()
+    (True, [0.5, 0.0])
+    """
+    n = b.size
+    low = np.zeros((n, n))
+    x = np.zeros(n)
+    for j in range(n):
+        d = a[j, j]
+        for k in range(j):
+            d -= low[j, k] * low[j, k]
+        # `not d > …` is also true for a NaN pivot; an infinite entry gives an infinite or
+        # NaN pivot, caught here or at the end
+        if not d > 1e-14 * abs(a[j, j]) or not math.isfinite(d):
+            return False, np.zeros(n)
+        low[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= low[i, k] * low[j, k]
+            low[i, j] = s / low[j, j]
+    for i in range(n):  # L y = b
+        s = b[i]
+        for k in range(i):
+            s -= low[i, k] * x[k]
+        x[i] = s / low[i, i]
+    for i in range(n - 1, -1, -1):  # Lᵀ x = y
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= low[k, i] * x[k]
+        x[i] = s / low[i, i]
+    for i in range(n):
+        if not math.isfinite(x[i]):
+            return False, np.zeros(n)
     return True, x
 
 
@@ -153,7 +221,8 @@ def fit_rim(
     Returns
     -------
     ok : bool
-        ``False`` when the normal equations became singular.
+        ``False`` when the damped normal equations stopped being positive definite (a NaN,
+        an infinity or a singular Jacobian).
     q : ndarray, shape (5,)
         The fitted parameters.
     """
@@ -167,9 +236,9 @@ def fit_rim(
         damped = a.copy()
         for i in range(5):
             damped[i, i] += lam * (a[i, i] + 1e-12)
-        if not np.all(np.isfinite(damped)) or abs(np.linalg.det(damped)) < 1e-300:
+        solved, step = cholesky_solve(damped, -g)
+        if not solved:
             return False, q
-        step = np.linalg.solve(damped, -g)
         res2, jac2 = _rim_model(r, prof, wt, q + step)
         sse2 = res2 @ res2
         if sse2 < sse:
