@@ -31,6 +31,7 @@ extensions = [
     "sphinxarg.ext",
     "mathml_math",
     "magcarrier_docs",
+    "build_speed",  # after numpydoc, whose listeners it changes
 ]
 
 root_doc = "index"

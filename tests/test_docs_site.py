@@ -27,6 +27,8 @@ from types import SimpleNamespace
 from urllib.parse import unquote, urlsplit
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -236,13 +238,13 @@ _PNG_1PX = bytes.fromhex(
 # -- the claims table ----------------------------------------------------------------------
 
 
-def _ext():
+def _ext(name: str = "magcarrier_docs"):
+    """One of the site's extensions (``docs/_ext/<name>.py``), imported."""
     sys.path.insert(0, str(DOCS / "_ext"))
     try:
-        import magcarrier_docs
+        return importlib.import_module(name)
     finally:
         sys.path.remove(str(DOCS / "_ext"))
-    return magcarrier_docs
 
 
 def ledger_table(csv_path: Path) -> list[list[str]]:
@@ -360,8 +362,81 @@ def test_only_numpydocs_signature_handler_is_disconnected():
             self.gone.append(listener_id)
 
     app = App()
-    _ext()._without_numpydoc_signatures(app)
+    _ext("build_speed").without_numpydoc_signatures(app)
     assert app.gone == [1]
+
+
+def test_numpydoc_template_is_compiled_once_and_renders_as_numpydoc_does(monkeypatch):
+    """After the extension's change numpydoc renders each docstring as before, and compiles
+    its template at the first docstring only (it compiled it for every one)."""
+    from numpydoc import docscrape_sphinx as ds
+    from numpydoc import numpydoc as nd
+
+    from magcarrier.control.controllers import PID
+    from magcarrier.physics.coil import Coil
+    from magcarrier.planning import apf
+
+    objects = [(PID, "class"), (Coil, "class"), (apf.plan, "function"), (apf, "module")]
+    expected = [str(ds.get_doc_object(o, what, config={})) for o, what in objects]
+    compiles = []
+
+    class Counting(ds.SandboxedEnvironment):
+        def get_template(self, *args, **kwargs):
+            compiles.append(args)
+            return super().get_template(*args, **kwargs)
+
+    monkeypatch.setattr(ds, "SandboxedEnvironment", Counting)
+    monkeypatch.setattr(nd, "get_doc_object", ds.get_doc_object)  # numpydoc's, unchanged
+    speed = _ext("build_speed")
+    speed.numpydoc_template_once()
+    assert nd.get_doc_object is not ds.get_doc_object
+    got = [str(nd.get_doc_object(o, what, config={})) for o, what in objects * 2]
+    assert got == expected * 2
+    assert len(compiles) == 1
+    before = nd.get_doc_object
+    speed.numpydoc_template_once()  # a second set-up in the same process changes nothing
+    assert nd.get_doc_object is before
+
+
+_PARTS = ("a", "b", "mod", "Scene", "plan", "float", "x")
+_dotted = st.lists(st.sampled_from(_PARTS), min_size=1, max_size=3).map(".".join)
+
+
+@given(
+    names=st.lists(
+        st.tuples(_dotted, st.sampled_from(["class", "function", "data", "attribute", "method"])),
+        max_size=12,
+    ),
+    later=st.lists(st.tuples(_dotted, st.just("class")), max_size=3),
+    queries=st.lists(
+        st.tuples(
+            st.one_of(st.none(), _dotted),
+            st.one_of(st.none(), st.sampled_from(_PARTS)),
+            st.one_of(_dotted, _dotted.map(lambda n: n + "()"), st.sampled_from(["", "()", "a."])),
+            st.sampled_from([None, "class", "func", "data", "attr", "meth", "obj", "mod"]),
+            st.sampled_from([0, 1]),
+        ),
+        min_size=1,
+        max_size=8,
+    ),
+)
+@settings(max_examples=150, deadline=None)
+def test_indexed_python_domain_finds_what_sphinx_finds(names, later, queries):
+    """Against Sphinx's own find_obj on the same objects, in both search modes, before and
+    after objects are added."""
+    from sphinx.domains.python import ObjectEntry, PythonDomain
+
+    indexed = _ext("build_speed").IndexedPythonDomain
+    objects = {n: ObjectEntry("page", n, kind, False) for n, kind in names}
+    plain = PythonDomain(SimpleNamespace(domaindata={}))
+    fast = indexed(SimpleNamespace(domaindata={}))
+    plain.data["objects"] = objects
+    fast.data["objects"] = objects  # the same dict: additions reach both
+    for _ in ("before", "after"):
+        for q in queries:
+            assert fast.find_obj(None, *q) == plain.find_obj(None, *q), q
+        for n, kind in later:
+            objects[n] = ObjectEntry("page", n, kind, False)
 
 
 def test_missing_ledger_stops_the_build(tmp_path):

@@ -555,6 +555,26 @@ def test_notebook_has_parameters_and_no_logic(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_papermill_reads_every_parameter(path):
+    """papermill's own reading of the ``parameters`` cell (what ``papermill --help-notebook``
+    lists and what it checks passed parameters against) finds every name the cell assigns:
+    it skips a line with a second ``=``, even in a comment."""
+    from papermill.translators import PythonTranslator
+
+    cell = next(
+        c
+        for c in json.loads(path.read_text())["cells"]
+        if "parameters" in c.get("metadata", {}).get("tags", [])
+    )
+    cell = {**cell, "source": "".join(cell["source"])}
+    tree = ast.parse(cell["source"])
+    assigned = [t.id for n in tree.body if isinstance(n, ast.Assign) for t in n.targets]
+    assigned += [n.target.id for n in tree.body if isinstance(n, ast.AnnAssign)]
+    read = [p.name for p in PythonTranslator.inspect(cell)]
+    assert read == assigned, f"{path.relative_to(ROOT)}: papermill reads {read}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_stored_without_outputs(path):
     cells = json.loads(path.read_text())["cells"]
     with_output = [i for i, c in enumerate(cells) if c["cell_type"] == "code" and c.get("outputs")]

@@ -151,11 +151,11 @@ spec = spec_from_mapping({
 })
 res = run_sweep(spec, tempfile.mkdtemp(), scheduler="serial", progress=False)
 np.save(sys.argv[1], res.table.select_dtypes("number").to_numpy(dtype=float))
-print(kernel.__file__, kernel.machine_code_cached())
+print(kernel.__file__, kernel.machine_code_cached(), sum(kernel._one_run.stats.cache_misses.values()))
 """
 """A sweep of 12 runs (2 controllers, each at the base and with the meniscus or the noise
-changed, one at a time, 2 seeds) saved as one float array; prints where the kernel module is
-and whether its code is cached."""
+changed, one at a time, 2 seeds) saved as one float array; prints where the kernel module is,
+whether its code is cached and how many times the per-run function was compiled."""
 
 
 @pytest.fixture(scope="module")
@@ -229,10 +229,12 @@ def test_compiled_and_cache_loaded_kernels_give_identical_runs(installed, first_
     second = _run(installed, tmp_path, "python", "-c", _SWEEP, str(tmp_path / "loaded.npy"))
     for proc in (first, second):
         assert proc.returncode == 0, proc.stderr
-    where, cached = first.stdout.split()
+    where, cached, compiles = first.stdout.split()
     assert Path(where).is_relative_to(installed.parent)  # the wheel's kernel, not the checkout's
-    assert cached == "True" and second.stdout.split()[1] == "True"
-    # the first process compiled (and said so once); the second loaded what it wrote
+    assert cached == "True" and second.stdout.split()[1:] == ["True", "0"]
+    # the first process compiled (and said so once), the per-run function once (not also
+    # for the unsigned index numba gives a parallel loop); the second loaded what it wrote
+    assert compiles == "1", first.stdout
     assert first.stderr.count(COMPILE_NOTICE) == 1, first.stderr
     assert COMPILE_NOTICE not in second.stderr, second.stderr
     loaded = np.load(tmp_path / "loaded.npy")

@@ -464,22 +464,7 @@ def _type_aliases(app: Sphinx, config: Any) -> None:
     config.autodoc_type_aliases = {**annotation_only_imports(), **config.autodoc_type_aliases}
 
 
-def _without_numpydoc_signatures(app: Sphinx) -> None:
-    """Disconnect numpydoc's ``autodoc-process-signature`` handler.
-
-    It parses each of the ~2,900 docstrings a second time to look for a ``Signature``
-    section (a convention for compiled functions) that no docstring of the package has;
-    autodoc's signatures, from the objects themselves, stand. About a tenth of the build.
-    """
-    from numpydoc.numpydoc import mangle_signature
-
-    for listener in list(app.events.listeners["autodoc-process-signature"]):
-        if listener.handler is mangle_signature:
-            app.disconnect(listener.id)
-
-
 def setup(app: Sphinx) -> dict[str, Any]:
-    _without_numpydoc_signatures(app)  # numpydoc is listed, so set up, before this extension
     app.connect("config-inited", _type_aliases)
     app.connect("autodoc-process-docstring", join_wrapped_roles, priority=400)
     app.add_config_value("magcarrier_figures", str(ROOT / "figures"), "env", str)

@@ -197,8 +197,10 @@ def _superpose(coeffs, cx, cy, c0, c1, c2, c3, comb):  # pragma: no cover - comp
 # No fast-math flag, not even fused multiply-adds ("contract"): with it, the machine code
 # numba compiles in a process and the code it loads from its cache in another rounded
 # differently (≈1e-14 relative), so a dask worker and the serial run did not agree bit
-# for bit on a fresh checkout.
-@numba.njit(cache=True)
+# for bit on a fresh checkout. numpy's error model, as in the numpy engine: a division by
+# zero gives ±inf or NaN instead of raising (a constant of an unused stage may be zero,
+# e.g. the meniscus length of a run without a meniscus).
+@numba.njit(cache=True, error_model="numpy")
 def _one_run(j, args):  # pragma: no cover - compiled
     """Simulate run ``j`` of the batch ``args`` (:class:`KernelArgs`) over its ``n`` ticks.
 
@@ -550,7 +552,9 @@ def _run_all(args, out_stop):  # pragma: no cover - compiled
     a run's result does not depend on the thread or the batch it is computed in.
     """
     for j in numba.prange(args.start.shape[0]):
-        st, code, div = _one_run(j, args)
+        # the index as int64: numba types it so when it types this function and as uint64
+        # inside the parallel loop it outlines, and would compile _one_run for both
+        st, code, div = _one_run(np.int64(j), args)
         out_stop[j, 0] = st
         out_stop[j, 1] = code
         out_stop[j, 2] = div
@@ -566,7 +570,7 @@ def run_batch(args: KernelArgs) -> NDArray[np.int64]:
     global _compile_s
     out = np.full((args.start.shape[0], 3), -1, dtype=np.int64)
     if not _run_all.signatures and not machine_code_cached():
-        # numba compiles for 30-50 s on a first run; say so instead of sitting silent
+        # numba compiles for 10-20 s on a first run (2 cores); say so instead of sitting silent
         print(COMPILE_NOTICE, file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     _run_all(args, out)
@@ -576,7 +580,7 @@ def run_batch(args: KernelArgs) -> NDArray[np.int64]:
 
 
 COMPILE_NOTICE = (
-    "magcarrier: compiling the simulation kernel (first run only, about 30-50 s; "
+    "magcarrier: compiling the simulation kernel (first run only, about 10-20 s; "
     "later runs load it from the cache)"
 )
 """The one line :func:`run_batch` prints on stderr before it compiles the kernel."""
