@@ -48,8 +48,13 @@ firmware: apt-deps
 harness: apt-deps
 	$(MAKE) -C rig/simavr
 
+# two notebooks at once (2 cores: about 2 min instead of 3). The times a notebook reports
+# (planning, detection) are then taken beside another notebook; `make figures FIGURE_JOBS=1`
+# runs one at a time, and `make bench` is the record of speed.
+FIGURE_JOBS ?= 2
+
 figures: $(STAMP)
-	$(PY) -m magcarrier.cli.figures --kernel $(KERNEL) --out $(FIGURES)
+	$(PY) -m magcarrier.cli.figures --kernel $(KERNEL) --jobs $(FIGURE_JOBS) --out $(FIGURES)
 
 # the documentation site, from what `make figures` produced (build/notebooks, figures/claims.csv;
 # the build says "run make figures first" without them); warnings are errors. The docs extra

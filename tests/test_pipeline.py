@@ -174,3 +174,5 @@ def test_report_preamble_names_the_command():
     from magcarrier.reporting.pipeline import _preamble
 
     assert "`python -m magcarrier.cli.figures`" in _preamble({}, False)
+    assert "at a time" not in _preamble({}, False)
+    assert "2 notebooks ran at a time" in _preamble({}, False, jobs=2)

@@ -43,7 +43,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--timeout", type=int, default=DEFAULT_TIMEOUT_S, help="per-cell timeout in s")
     ap.add_argument(
         "--jobs", type=int_at_least("--jobs", 1), default=1,
-        help="notebooks executed at once (default 1; make test's quick run uses 2)",
+        help="notebooks executed at once (default 1; make figures and make test use 2)",
     )  # fmt: skip
 
 

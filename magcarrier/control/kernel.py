@@ -26,8 +26,8 @@ the engines agree to rounding, not bit for bit.
 Everything the loop reads and writes is one :class:`KernelArgs` (a named tuple of
 arrays and scalars, which numba passes as one argument without copying its arrays).
 Random numbers are drawn by the caller (numpy, per-run streams) and passed in, so
-both engines consume identical noise. The first call compiles the kernel (tens of
-seconds) and caches the machine code on disk (``cache=True``: ``__pycache__`` beside
+both engines consume identical noise. The first call compiles the kernel (10–20 s on
+2 cores) and caches the machine code on disk (``cache=True``: ``__pycache__`` beside
 this module, or ``NUMBA_CACHE_DIR``); :func:`compile_seconds` reports the time the
 first call of this process spent compiling or loading it, and
 :func:`magcarrier.control.simulator.warm_up` compiles it ahead of a timed run.
