@@ -33,8 +33,10 @@ LONGEST_FIRST = (
     "test_actuation.py",
 )
 """Test files that take longest (seconds to minutes; measured with ``--durations``), longest
-first. pytest-xdist's ``--dist loadfile`` hands out files in collection order, so starting
-these first keeps one process from being left alone with a long file at the end."""
+first. pytest-xdist's ``--dist loadfile`` hands out files in collection order when told not
+to reorder them (``--no-loadscope-reorder``, in ``pyproject.toml``'s ``addopts``; by default
+it starts with the files that hold the most tests), so starting these first keeps one
+process from being left alone with a long file at the end."""
 
 
 def pytest_collection_modifyitems(config, items):
