@@ -8,7 +8,7 @@ from magcarrier.reporting.pipeline import run_all
 
 
 def _notebook(path, body):
-    import nbformat  # here, not at collection: its import takes about 3 s (jsonschema's)
+    import nbformat  # here, not at collection: it imports jsonschema (see test_project_files)
 
     nb = nbformat.v4.new_notebook()
     params = nbformat.v4.new_code_cell("out_dir = '.'\nquick = False")
@@ -46,29 +46,33 @@ def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
 @pytest.mark.e2e
 @pytest.mark.slow
 def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys):
-    """jobs=2: the notebooks run at the same time (each cell sleeps; both sleep at once) and
-    a failing one still exits 1 naming its cell, after the other has written its output."""
+    """jobs=2: the notebooks run at the same time (each cell sleeps; both sleep at once), each
+    kernel starts in the notebook's folder and the caller's working directory is left as it
+    was (papermill changes its process's: threads would share it); a failing notebook still
+    exits 1 naming its cell, after the other has written its output."""
     import json
+    import os
 
     books = tmp_path / "nb"
     books.mkdir()
     for k in (1, 2, 3):
         _notebook(
             books / f"0{k}_nap.ipynb",
-            "import time\nt0 = time.time()\ntime.sleep(3)\n"
+            "import os, time\nt0 = time.time()\ncwd = os.getcwd()\ntime.sleep(3)\n"
             "from magcarrier.reporting.report import write_section\n"
-            f"write_section(out_dir, 'k0{k}', 'nap', [], notes=str(t0))",
+            f"write_section(out_dir, 'k0{k}', 'nap', [], notes=f'{{t0}} {{cwd}}')",
         )
+    here = os.getcwd()
     times = run_all(
         tmp_path / "out", kernel="magcarrier", quick=True, notebooks_dir=books, timeout_s=120,
         jobs=2,
     )  # fmt: skip
     assert sorted(times) == ["01_nap", "02_nap", "03_nap"]
-    starts = sorted(
-        float(json.loads((tmp_path / "out" / s / "report.json").read_text())["notes"])
-        for s in times
-    )
+    notes = [json.loads((tmp_path / "out" / s / "report.json").read_text())["notes"] for s in times]
+    starts = sorted(float(n.split(" ", 1)[0]) for n in notes)
     assert starts[1] - starts[0] < 3.0  # the second started while the first slept
+    assert [n.split(" ", 1)[1] for n in notes] == [str(books)] * 3
+    assert os.getcwd() == here
     assert (tmp_path / "out" / "REPORT.md").is_file()
     _notebook(books / "04_bad.ipynb", "raise RuntimeError('boom at once')")
     with pytest.raises(SystemExit) as exc:
@@ -78,6 +82,7 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
         )  # fmt: skip
     assert exc.value.code == 1
     assert "04_bad.ipynb" in capsys.readouterr().err
+    assert os.getcwd() == here
     assert (tmp_path / "out2" / "03_nap" / "report.json").exists()
 
 

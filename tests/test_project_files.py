@@ -147,3 +147,17 @@ def test_the_longest_first_list_names_test_files_that_exist():
     here = Path(__file__).resolve().parent
     assert len(set(LONGEST_FIRST)) == len(LONGEST_FIRST)
     assert [n for n in LONGEST_FIRST if not (here / n).is_file()] == []
+
+
+def test_nbformat_is_imported_without_the_parser_building_iri_checker():
+    """With ``rfc3987`` installed (the test extra), jsonschema checks IRIs with it and never
+    imports ``rfc3987_syntax``, whose import builds 38 parsers (about 3 s in each process
+    that imports nbformat: papermill, Jupyter, the site build, check-jsonschema)."""
+    code = "import sys, nbformat, jsonschema; print('rfc3987_syntax' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", "jsonschema imported rfc3987_syntax: is rfc3987 missing?"
+    import jsonschema
+
+    checker = jsonschema.FormatChecker()  # and IRIs are still checked, by rfc3987
+    assert checker.conforms("https://example.org/a%20b", "iri")
+    assert not checker.conforms("not an iri", "iri")

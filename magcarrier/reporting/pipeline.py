@@ -13,10 +13,11 @@ the run with exit code 1 and names the notebook and the cell. The command line i
 from __future__ import annotations
 
 import json
+import multiprocessing
 import shutil
 import sys
 import time
-from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
+from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from magcarrier.reporting.report import build_report
@@ -119,10 +120,10 @@ def run_all(
     timeout_s : int
         Per-cell timeout, s.
     jobs : int
-        Notebooks executed at once, >= 1 (each in its own kernel; a thread per notebook
-        only waits on its kernel). More than one suits the quick run of ``make test``; the
-        full run keeps 1, since several studies time themselves or start a dask cluster
-        of one worker per core.
+        Notebooks executed at once, >= 1. With more than one, each runs from its own process
+        (papermill changes its process's working directory) in its own kernel; ``make
+        figures`` and ``make test`` run 2. The times a notebook reports (planning,
+        detection) are then taken beside another notebook.
 
     Returns
     -------
@@ -147,38 +148,61 @@ def run_all(
         books = [b for b in books if b.stem in only or any(b.stem.startswith(o) for o in only)]
     executed = ROOT / "build" / ("notebooks-quick" if quick else "notebooks")
 
-    def one(nb: Path) -> float:
+    def failed(nb: Path, err: BaseException) -> SystemExit:
+        if not isinstance(err, pm.PapermillExecutionError):
+            raise err
         print(
-            f"[magcarrier] executing {nb.name} (kernel {kernel}{', quick' if quick else ''})",
-            flush=True,
+            f"[magcarrier] FAILED {nb.name}: cell {err.exec_count} raised {err.ename}: {err.evalue}\n"
+            f"executed copy with the traceback: {executed / nb.name}",
+            file=sys.stderr,
         )
-        t = run_notebook(
-            nb, out / nb.stem, kernel=kernel, quick=quick, executed_dir=executed,
-            timeout_s=timeout_s,
-        )  # fmt: skip
-        print(f"[magcarrier]   {nb.name} done in {t:.1f} s", flush=True)
-        return t
+        return SystemExit(1)
 
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(one, nb): nb for nb in books}
-        done, _ = wait(futures, return_when=FIRST_EXCEPTION)
-        failed = [f for f in futures if f in done and f.exception() is not None]
-        if failed:
-            for f in futures:
-                f.cancel()  # those not started; running ones finish
-            nb, err = futures[failed[0]], failed[0].exception()
-            if not isinstance(err, pm.PapermillExecutionError):
-                raise err
-            print(
-                f"[magcarrier] FAILED {nb.name}: cell {err.exec_count} raised {err.ename}: {err.evalue}\n"
-                f"executed copy with the traceback: {executed / nb.name}",
-                file=sys.stderr,
-            )
-            raise SystemExit(1)
-    times: dict[str, float] = {nb.stem: f.result() for f, nb in futures.items()}
+    args = {
+        "out": out,
+        "kernel": kernel,
+        "quick": quick,
+        "executed": executed,
+        "timeout_s": timeout_s,
+    }
+    times: dict[str, float] = {}
+    if jobs == 1:
+        for nb in books:
+            try:
+                times[nb.stem] = _execute(nb, **args)
+            except Exception as err:
+                raise failed(nb, err) from None
+    else:
+        # one process per notebook at a time: papermill changes the working directory of its
+        # process (os.chdir around each read, write and kernel start), which threads share
+        spawn = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn) as pool:
+            futures = {pool.submit(_execute, nb, **args): nb for nb in books}
+            done, _ = wait(futures, return_when=FIRST_EXCEPTION)
+            errors = [f for f in futures if f in done and f.exception() is not None]
+            if errors:
+                for f in futures:
+                    f.cancel()  # those not started; running ones finish
+                raise failed(futures[errors[0]], errors[0].exception()) from None
+        times = {nb.stem: f.result() for f, nb in futures.items()}
     report = build_report(out, preamble=_preamble(_merge_times(out, times, quick), quick, jobs))
     print(f"[magcarrier] report: {report}")
     return times
+
+
+def _execute(
+    nb: Path, *, out: Path, kernel: str, quick: bool, executed: Path, timeout_s: int
+) -> float:
+    """:func:`run_notebook` on ``nb`` into ``out/<stem>``, saying when it starts and ends."""
+    print(
+        f"[magcarrier] executing {nb.name} (kernel {kernel}{', quick' if quick else ''})",
+        flush=True,
+    )
+    t = run_notebook(
+        nb, out / nb.stem, kernel=kernel, quick=quick, executed_dir=executed, timeout_s=timeout_s
+    )
+    print(f"[magcarrier]   {nb.name} done in {t:.1f} s", flush=True)
+    return t
 
 
 def _merge_times(out: Path, times: dict[str, float], quick: bool) -> dict[str, float]:
