@@ -1,6 +1,7 @@
 """The notebook pipeline executes with an explicit kernel and fails loudly."""
 
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -45,7 +46,7 @@ def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
 
 @pytest.mark.e2e
 @pytest.mark.slow
-def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys):
+def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys, monkeypatch):
     """jobs=2: the notebooks run at the same time (each cell sleeps; both sleep at once), each
     kernel starts in the notebook's folder and the caller's working directory is left as it
     was (papermill changes its process's: threads would share it); a failing notebook still
@@ -62,9 +63,11 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
             "from magcarrier.reporting.report import write_section\n"
             f"write_section(out_dir, 'k0{k}', 'nap', [], notes=f'{{t0}} {{cwd}}')",
         )
+    monkeypatch.chdir(tmp_path)
     here = os.getcwd()
+    # a relative out: taken against the caller's working directory
     times = run_all(
-        tmp_path / "out", kernel="magcarrier", quick=True, notebooks_dir=books, timeout_s=120,
+        Path("out"), kernel="magcarrier", quick=True, notebooks_dir=books, timeout_s=120,
         jobs=2,
     )  # fmt: skip
     assert sorted(times) == ["01_nap", "02_nap", "03_nap"]
@@ -160,6 +163,9 @@ def test_figures_command_passes_its_options_to_run_all(tmp_path, monkeypatch):
     want = {"out": tmp_path, "kernel": "k", "quick": True, "only": ["01"], "timeout_s": 5,
             "jobs": 2}  # fmt: skip
     assert calls == [want, want]
+    monkeypatch.chdir(tmp_path)
+    assert figures.main(["--kernel", "k", "--out", "rel"]) == 0
+    assert calls[-1]["out"] == tmp_path / "rel"  # resolved where the command started
     assert figures.main(["--kernel", "k"]) == 0  # the defaults of the old entry point
     assert calls[-1] == {
         "out": ROOT / "figures",

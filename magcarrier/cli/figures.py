@@ -68,14 +68,15 @@ def handler(args: argparse.Namespace) -> int:
         ``kernel``, ``out``, ``quick``, ``only``, ``timeout`` and ``jobs``
         (:func:`add_arguments`).
     """
+    out = Path(args.out).resolve()  # against the working directory the command started in
     run_all(
-        args.out, kernel=args.kernel, quick=args.quick, only=args.only, timeout_s=args.timeout,
+        out, kernel=args.kernel, quick=args.quick, only=args.only, timeout_s=args.timeout,
         jobs=args.jobs,
     )  # fmt: skip
-    canonical = Path(args.out).resolve() == (ROOT / "figures").resolve()
+    canonical = out == (ROOT / "figures").resolve()
     if canonical and not args.quick and not args.only and (ROOT / "README.md").is_file():
         # the front page's results table comes from the ledger this run wrote
-        update_readme(ROOT / "README.md", Path(args.out) / "claims.json")
+        update_readme(ROOT / "README.md", out / "claims.json")
     return 0
 
 

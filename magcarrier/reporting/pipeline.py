@@ -108,7 +108,8 @@ def run_all(
     ----------
     out : Path
         Output root: notebook ``<stem>`` writes into ``out/<stem>``; the report goes to
-        ``out/REPORT.md``.
+        ``out/REPORT.md``. A relative path is taken against the working directory of the
+        call.
     kernel : str
         Jupyter kernel name.
     quick : bool
@@ -140,8 +141,10 @@ def run_all(
     """
     from magcarrier.validation import require_int
 
-    require_int("jobs", jobs, minimum=1)  # before papermill's import (about 3 s)
+    require_int("jobs", jobs, minimum=1)  # before papermill's import
     import papermill as pm
+
+    out = Path(out).resolve()
 
     books = sorted(p for p in notebooks_dir.glob("*.ipynb") if not p.name.startswith("_"))
     if only:
