@@ -14,8 +14,10 @@ not installed, or where ``make figures`` has not written ``figures/claims.csv``.
 
 from __future__ import annotations
 
+import functools
 import html
 import importlib.util
+import inspect
 import re
 import shutil
 import subprocess
@@ -396,6 +398,86 @@ def test_numpydoc_template_is_compiled_once_and_renders_as_numpydoc_does(monkeyp
     before = nd.get_doc_object
     speed.numpydoc_template_once()  # a second set-up in the same process changes nothing
     assert nd.get_doc_object is before
+
+
+def _decorated(f):
+    @functools.wraps(f)
+    def wrapper(*args, **kwargs):  # one code object for every function decorated
+        return f(*args, **kwargs)
+
+    return wrapper
+
+
+@_decorated
+def _first_decorated(a=1):
+    return a
+
+
+@_decorated
+def _second_decorated(b=2.5e-6):
+    return b
+
+
+class _Holder:
+    def method(self, x: float = 1e-3) -> float:
+        return x
+
+    @property
+    def prop(self) -> int:
+        return 1
+
+
+def _closure(k: int):
+    def inner() -> int:  # one code object, one source, for every closure made here
+        return k
+
+    return inner
+
+
+class _Unhashable:
+    __eq__ = object.__eq__
+    __hash__ = None  # type: ignore[assignment]
+
+
+class _UnhashableMeta(type):
+    __eq__ = type.__eq__
+    __hash__ = None  # type: ignore[assignment]
+
+
+class _UnhashableClass(metaclass=_UnhashableMeta):  # a class with a source and no hash
+    pass
+
+
+def _outcome(getsource, obj):
+    try:
+        return getsource(obj)
+    except Exception as err:  # the kind of failure, compared below
+        return type(err)
+
+
+def test_getsource_once_answers_what_inspect_answers(monkeypatch):
+    """Each object's source (or the kind of failure) twice, in turns, as inspect gives it:
+    two functions behind one decorator's wrapper, a method bound and unbound, a class, a
+    module, lambdas and closures of one factory, a class without a hash, and objects inspect
+    refuses (a built-in, a property, an unhashable instance, a cycle of ``__wrapped__``)."""
+    speed = _ext("build_speed")
+    monkeypatch.setattr(inspect, "getsource", inspect.getsource)  # undone after the test
+    original = inspect.getsource
+    cycle = functools.partial(len)
+    cycle.__wrapped__ = cycle  # type: ignore[attr-defined]
+    closures = [_closure(k) for k in range(2)]
+    objects = [_first_decorated, _second_decorated, _Holder.method, _Holder().method, _Holder,
+               speed, closures[0], closures[1], lambda y=3: y, len, int, _Holder.prop,
+               _Unhashable(), _UnhashableClass, cycle]  # fmt: skip
+    expected = [_outcome(original, o) for o in objects]
+    assert expected[0] != expected[1] and isinstance(expected[0], str)
+    speed.getsource_once()
+    assert inspect.getsource is not original
+    got = [_outcome(inspect.getsource, o) for o in objects + objects[::-1]]
+    assert got == expected + expected[::-1]
+    remembered = inspect.getsource
+    speed.getsource_once()  # a second set-up in the same process changes nothing
+    assert inspect.getsource is remembered
 
 
 _PARTS = ("a", "b", "mod", "Scene", "plan", "float", "x")

@@ -1,7 +1,7 @@
 """Sphinx hooks that make the site's build faster without changing a byte of what it writes.
 
 Measured on the full site (about 2,900 documented objects, a serial build under cProfile),
-three places repeated work that gives the same result each time:
+four places repeated work that gives the same result each time:
 
 * numpydoc's ``autodoc-process-signature`` listener parses every docstring a second time,
   looking for a ``Signature`` section (a convention for compiled functions) that no
@@ -13,13 +13,17 @@ three places repeated work that gives the same result each time:
   costs a scan of all its objects, up to three times (class, then data, then attribute):
   about 24,000 scans of 3,000 names. :class:`IndexedPythonDomain` answers "no object ends
   in this name" from a set of the objects' last name components and otherwise leaves the
-  search to Sphinx.
+  search to Sphinx;
+* autodoc reads each function's source three times (twice to keep its defaults as written,
+  ``autodoc_preserve_defaults``; once for type comments), and :func:`inspect.getsource`
+  tokenizes the function's lines again each time: remembered (:func:`getsource_once`).
 
-:func:`setup` applies all three; ``docs/conf.py`` lists this extension after numpydoc.
+:func:`setup` applies all four; ``docs/conf.py`` lists this extension after numpydoc.
 """
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 from sphinx.application import Sphinx
@@ -27,6 +31,7 @@ from sphinx.domains.python import PythonDomain
 
 __all__ = [
     "IndexedPythonDomain",
+    "getsource_once",
     "numpydoc_template_once",
     "setup",
     "without_numpydoc_signatures",
@@ -86,6 +91,44 @@ def numpydoc_template_once() -> None:
     nd.get_doc_object = get_doc_object
 
 
+def _source_key(obj: Any) -> Any:
+    """What :func:`inspect.getsource`'s answer for ``obj`` depends on: the code object of the
+    function it reads (decorators' wrappers unwrapped, as it does: their own code object is
+    shared by every function they wrap), else the object itself (a class, a module)."""
+    obj = inspect.unwrap(obj)
+    obj = getattr(obj, "__func__", obj)  # a method: its function
+    code = getattr(obj, "__code__", None)
+    return obj if code is None else code
+
+
+def getsource_once() -> None:
+    """Let :func:`inspect.getsource` read each function's or class's source once per process.
+
+    The replacement remembers each answer by :func:`_source_key` and asks the original for
+    what it has not seen, for what it cannot key (an unhashable object) and for each failure,
+    which it does not remember (the original's exception reaches the caller). The sources
+    do not change during a build. A second call changes nothing.
+    """
+    if getattr(inspect.getsource, "remembers", False):
+        return
+    first = inspect.getsource
+    seen: dict[Any, str] = {}
+
+    def getsource(obj: Any) -> str:
+        try:
+            key = _source_key(obj)
+            return seen[key]
+        except KeyError:
+            seen[key] = text = first(obj)
+            return text
+        except (TypeError, ValueError):  # unhashable, or a cycle of __wrapped__
+            return first(obj)
+
+    getsource.__doc__ = first.__doc__
+    getsource.remembers = True  # type: ignore[attr-defined]
+    inspect.getsource = getsource
+
+
 class IndexedPythonDomain(PythonDomain):
     """Sphinx's Python domain, told in one set lookup when a fuzzy search cannot match.
 
@@ -122,8 +165,9 @@ class IndexedPythonDomain(PythonDomain):
 
 
 def setup(app: Sphinx) -> dict[str, Any]:
-    """Apply the three changes (numpydoc must be set up before this extension)."""
+    """Apply the four changes (numpydoc must be set up before this extension)."""
     without_numpydoc_signatures(app)
     numpydoc_template_once()
+    getsource_once()
     app.add_domain(IndexedPythonDomain, override=True)
     return {"parallel_read_safe": True, "parallel_write_safe": True}
