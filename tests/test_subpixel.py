@@ -251,3 +251,53 @@ def test_the_detector_s_widened_median_equals_the_median(h: int, w: int, seed: i
     k = 5 if min(h, w) >= 5 else 3
     wide = cv2.copyMakeBorder(img, 0, 0, 0, max(_MEDIAN_MIN_WIDTH - w, 0), cv2.BORDER_REPLICATE)
     np.testing.assert_array_equal(cv2.medianBlur(wide, k)[:, :w], cv2.medianBlur(img, k))
+
+
+_DETECTIONS = """
+import json
+import numpy as np
+from magcarrier.vision.detect import DetectorParams, detect, detect_all
+from magcarrier.vision.real_frames import default_frames_dir, load_frames
+from magcarrier.vision.render import render_frame
+
+def row(d):
+    return None if d is None else [float(d.xy[0]), float(d.xy[1]), float(d.radius), d.appearance]
+
+names, frames = load_frames(default_frames_dir())
+rows = [row(detect(f)) for f in frames]
+frame, truth = render_frame([0.0, 0.0])
+rows.append(row(detect(frame, prediction=truth.center_px + 1.0)))
+rows.append(row(detect(frame[..., 1].astype(np.uint16) * 200)))
+for app in ("ring", "halo", "rim", "dark", "bright"):
+    rows += [row(d) for d in detect_all(frame, DetectorParams(appearance=app))]
+print(json.dumps([len(frames), rows]))
+"""
+
+
+def test_the_detector_compiled_and_run_as_python_gives_the_same_detections() -> None:
+    """numba's compiled loops and the same functions run by Python (``NUMBA_DISABLE_JIT``,
+    as the installed-wheel test runs the rig) give the same detections: the 25 real
+    frames, a rendered frame (with a prediction, as uint16, in every appearance)."""
+    import contextlib
+    import io
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", _DETECTIONS], capture_output=True, text=True, env=env, timeout=600
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    n_python, as_python = json.loads(out.stdout)
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):  # here: compiled (or loaded from the cache)
+        exec(_DETECTIONS, {})
+    n, rows = json.loads(printed.getvalue())
+    assert n == n_python == 25 and len(rows) == len(as_python) > 25
+    for got, want in zip(as_python, rows, strict=True):
+        assert (got is None) == (want is None)
+        if want is not None:
+            assert got[3] == want[3]
+            np.testing.assert_allclose(got[:3], want[:3], rtol=1e-9, atol=1e-9)

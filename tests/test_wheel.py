@@ -270,6 +270,11 @@ def test_installed_rig_run_uses_the_stand_in_and_the_user_data_folder(installed,
     env = _clean_env()
     env.pop("CI", None)  # CI refuses the stand-in on purpose; here it is what a user gets
     env["XDG_DATA_HOME"] = str(tmp_path / "xdg")
+    # the vision loops run as Python here: compiling them for the wheel's copy (15-20 s on
+    # 2 cores) is not what this test is about; numba's compile and cache from an installed
+    # package is checked by test_compiled_and_cache_loaded_kernels_give_identical_runs, and
+    # the compiled detector against the Python one in tests/test_subpixel.py
+    env["NUMBA_DISABLE_JIT"] = "1"
     cwd = tmp_path / "work"
     cwd.mkdir()
     out = subprocess.run(
