@@ -59,7 +59,7 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
     for k in (1, 2, 3):
         _notebook(
             books / f"0{k}_nap.ipynb",
-            "import os, time\nt0 = time.time()\ncwd = os.getcwd()\ntime.sleep(3)\n"
+            "import os, time\nt0 = time.time()\ncwd = os.getcwd()\ntime.sleep(2)\n"
             "from magcarrier.reporting.report import write_section\n"
             f"write_section(out_dir, 'k0{k}', 'nap', [], notes=f'{{t0}} {{cwd}}')",
         )
@@ -73,7 +73,7 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
     assert sorted(times) == ["01_nap", "02_nap", "03_nap"]
     notes = [json.loads((tmp_path / "out" / s / "report.json").read_text())["notes"] for s in times]
     starts = sorted(float(n.split(" ", 1)[0]) for n in notes)
-    assert starts[1] - starts[0] < 3.0  # the second started while the first slept
+    assert starts[1] - starts[0] < 2.0  # the second started while the first slept
     assert [n.split(" ", 1)[1] for n in notes] == [str(books)] * 3
     assert os.getcwd() == here
     assert (tmp_path / "out" / "REPORT.md").is_file()

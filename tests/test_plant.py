@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from scipy.integrate import solve_ivp
+from scipy.linalg import expm
 
 from magcarrier.control.plant import ExactStep, FullPlant, PaperPlant, exact_step
 from magcarrier.control.simulator import default_actuation
@@ -42,25 +42,21 @@ def test_step_response_matches_first_order_closed_form():
     assert vel[0, 1] == 0.0
 
 
-@pytest.mark.slow
 @given(
     force=st.floats(-1e-8, 1e-8),
     v0=st.floats(-1e-2, 1e-2),
     dt=st.floats(1e-5, 0.1),
 )
-def test_exact_step_agrees_with_solve_ivp(force, v0, dt):
+def test_exact_step_agrees_with_the_matrix_exponential(force, v0, dt):
+    """m·dv/dt = F − c·v is linear: its state (x, v, 1) after dt is expm(A·dt) applied to
+    (0, v0, 1), with A's third column carrying the constant force (scipy's expm, not the
+    formula under test). Up to ≈ 134 time constants m/c in one step."""
     m, c = 7e-10, 9.4e-7
-    sol = solve_ivp(
-        lambda t, s: [s[1], (force - c * s[1]) / m],
-        (0, dt),
-        [0.0, v0],
-        method="Radau",
-        rtol=1e-10,
-        atol=[1e-16, 1e-14],
-    )
+    a = np.array([[0.0, 1.0, 0.0], [0.0, -c / m, force / m], [0.0, 0.0, 0.0]])
+    want = expm(a * dt) @ np.array([0.0, v0, 1.0])
     x, v = exact_step(np.zeros(2), np.array([v0, 0.0]), np.array([force, 0.0]), dt, m, c)
-    assert x[0] == pytest.approx(sol.y[0, -1], rel=1e-6, abs=1e-14)
-    assert v[0] == pytest.approx(sol.y[1, -1], rel=1e-6, abs=1e-12)
+    assert x[0] == pytest.approx(want[0], rel=1e-9, abs=1e-16)
+    assert v[0] == pytest.approx(want[1], rel=1e-9, abs=1e-14)
 
 
 def test_massless_limit_is_overdamped():
