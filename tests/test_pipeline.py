@@ -36,12 +36,20 @@ def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
     _notebook(books / "02_bad.ipynb", "raise RuntimeError('boom in cell')")
     with pytest.raises(SystemExit) as exc:
         run_all(
-            tmp_path / "out", kernel="magcarrier", quick=True, notebooks_dir=books, timeout_s=120
+            tmp_path / "out",
+            kernel="magcarrier",
+            quick=True,
+            notebooks_dir=books,
+            executed_dir=tmp_path / "executed",
+            timeout_s=120,
         )
     assert exc.value.code == 1
     err = capsys.readouterr().err
     assert "02_bad.ipynb" in err and "RuntimeError" in err and "boom in cell" in err
     assert (tmp_path / "out" / "01_ok" / "report.json").exists()
+    # the executed copy, with the traceback, where it was asked for (not the checkout's build/)
+    assert f"executed copy with the traceback: {tmp_path / 'executed' / '02_bad.ipynb'}" in err
+    assert "boom in cell" in (tmp_path / "executed" / "02_bad.ipynb").read_text()
 
 
 @pytest.mark.e2e
@@ -67,8 +75,8 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
     here = os.getcwd()
     # a relative out: taken against the caller's working directory
     times = run_all(
-        Path("out"), kernel="magcarrier", quick=True, notebooks_dir=books, timeout_s=120,
-        jobs=2,
+        Path("out"), kernel="magcarrier", quick=True, notebooks_dir=books,
+        executed_dir=tmp_path / "executed", timeout_s=120, jobs=2,
     )  # fmt: skip
     assert sorted(times) == ["01_nap", "02_nap", "03_nap"]
     notes = [json.loads((tmp_path / "out" / s / "report.json").read_text())["notes"] for s in times]
@@ -81,7 +89,7 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
     with pytest.raises(SystemExit) as exc:
         run_all(
             tmp_path / "out2", kernel="magcarrier", quick=True, notebooks_dir=books,
-            timeout_s=120, jobs=2, only=["03", "04"],
+            executed_dir=tmp_path / "executed", timeout_s=120, jobs=2, only=["03", "04"],
         )  # fmt: skip
     assert exc.value.code == 1
     assert "04_bad.ipynb" in capsys.readouterr().err
@@ -112,7 +120,14 @@ def test_notebooks_run_in_their_own_folder_and_relative_outputs_land_in_the_repo
         "from magcarrier.resources import data_dir\n"
         "assert (data_dir('scenes') / 'paper.toml').is_file()",
     )
-    run_all(tmp_path / "out", kernel="magcarrier", quick=True, notebooks_dir=books, timeout_s=120)
+    run_all(
+        tmp_path / "out",
+        kernel="magcarrier",
+        quick=True,
+        notebooks_dir=books,
+        executed_dir=tmp_path / "executed",
+        timeout_s=120,
+    )
     assert (tmp_path / "out" / "01_cwd" / "cwd.txt").read_text() == str(books)
     root = source_root()
     assert root is not None and not (root / "notebooks" / "figures").exists()

@@ -99,6 +99,7 @@ def run_all(
     quick: bool = False,
     only: list[str] | None = None,
     notebooks_dir: Path = ROOT / "notebooks",
+    executed_dir: Path | None = None,
     timeout_s: int = DEFAULT_TIMEOUT_S,
     jobs: int = 1,
 ) -> dict[str, float]:
@@ -113,11 +114,14 @@ def run_all(
     kernel : str
         Jupyter kernel name.
     quick : bool
-        Small parameters (executed copies go to ``build/notebooks-quick``).
+        Small parameters.
     only : list of str, optional
         Notebook stems or stem prefixes to run (default: all).
     notebooks_dir : Path
         Folder of the stored notebooks (``_*.ipynb`` are skipped).
+    executed_dir : Path, optional
+        Folder of the executed copies (default ``build/notebooks``, for a quick run
+        ``build/notebooks-quick``, under the checkout: the site renders ``build/notebooks``).
     timeout_s : int
         Per-cell timeout, s.
     jobs : int
@@ -149,7 +153,7 @@ def run_all(
     books = sorted(p for p in notebooks_dir.glob("*.ipynb") if not p.name.startswith("_"))
     if only:
         books = [b for b in books if b.stem in only or any(b.stem.startswith(o) for o in only)]
-    executed = ROOT / "build" / ("notebooks-quick" if quick else "notebooks")
+    executed = executed_dir or ROOT / "build" / ("notebooks-quick" if quick else "notebooks")
 
     def failed(nb: Path, err: BaseException) -> SystemExit:
         if not isinstance(err, pm.PapermillExecutionError):
