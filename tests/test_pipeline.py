@@ -202,3 +202,20 @@ def test_report_preamble_names_the_command():
     assert "`python -m magcarrier.cli.figures`" in _preamble({}, False)
     assert "at a time" not in _preamble({}, False)
     assert "2 notebooks ran at a time" in _preamble({}, False, jobs=2)
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_an_error_outside_a_cell_reaches_the_caller(tmp_path, jobs):
+    """Not a failing cell (no exit code 1, no "FAILED"): a kernel that does not exist is
+    jupyter_client's error, in one process or from the pool."""
+    from jupyter_client.kernelspec import NoSuchKernel
+
+    books = tmp_path / "nb"
+    books.mkdir()
+    _notebook(books / "01_ok.ipynb", "pass")
+    with pytest.raises(NoSuchKernel):
+        run_all(
+            tmp_path / "out", kernel="no-such-kernel", quick=True, notebooks_dir=books,
+            executed_dir=tmp_path / "executed", timeout_s=60, jobs=jobs,
+        )  # fmt: skip

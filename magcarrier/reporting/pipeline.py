@@ -153,9 +153,11 @@ def run_all(
     books = sorted(p for p in notebooks_dir.glob("*.ipynb") if not p.name.startswith("_"))
     if only:
         books = [b for b in books if b.stem in only or any(b.stem.startswith(o) for o in only)]
-    executed = executed_dir or ROOT / "build" / ("notebooks-quick" if quick else "notebooks")
+    default = ROOT / "build" / ("notebooks-quick" if quick else "notebooks")
+    executed = Path(executed_dir).resolve() if executed_dir is not None else default
 
-    def failed(nb: Path, err: BaseException) -> SystemExit:
+    def stop(nb: Path, err: BaseException) -> SystemExit:
+        """Exit code 1 for a failing cell, after saying where; any other error goes on."""
         if not isinstance(err, pm.PapermillExecutionError):
             raise err
         print(
@@ -178,7 +180,7 @@ def run_all(
             try:
                 times[nb.stem] = _execute(nb, **args)
             except Exception as err:
-                raise failed(nb, err) from None
+                raise stop(nb, err) from None
     else:
         # one process per notebook at a time: papermill changes the working directory of its
         # process (os.chdir around each read, write and kernel start), which threads share
@@ -190,7 +192,7 @@ def run_all(
             if errors:
                 for f in futures:
                     f.cancel()  # those not started; running ones finish
-                raise failed(futures[errors[0]], errors[0].exception()) from None
+                raise stop(futures[errors[0]], errors[0].exception()) from None
         times = {nb.stem: f.result() for f, nb in futures.items()}
     report = build_report(out, preamble=_preamble(_merge_times(out, times, quick), quick, jobs))
     print(f"[magcarrier] report: {report}")
