@@ -23,6 +23,16 @@ def _notebook(path, body):
     nbformat.write(nb, path)
 
 
+def _run_quick(out, books, *, kernel="magcarrier", **kw):
+    """run_all in quick mode on the notebooks of ``books``, their executed copies beside
+    them (``books/../executed``), a 120 s cell timeout unless given."""
+    kw.setdefault("timeout_s", 120)
+    return run_all(
+        out, kernel=kernel, quick=True, notebooks_dir=books,
+        executed_dir=books.parent / "executed", **kw,
+    )  # fmt: skip
+
+
 @pytest.mark.e2e
 @pytest.mark.slow
 def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
@@ -35,14 +45,7 @@ def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
     )
     _notebook(books / "02_bad.ipynb", "raise RuntimeError('boom in cell')")
     with pytest.raises(SystemExit) as exc:
-        run_all(
-            tmp_path / "out",
-            kernel="magcarrier",
-            quick=True,
-            notebooks_dir=books,
-            executed_dir=tmp_path / "executed",
-            timeout_s=120,
-        )
+        _run_quick(tmp_path / "out", books)
     assert exc.value.code == 1
     err = capsys.readouterr().err
     assert "02_bad.ipynb" in err and "RuntimeError" in err and "boom in cell" in err
@@ -74,10 +77,7 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
     monkeypatch.chdir(tmp_path)
     here = os.getcwd()
     # a relative out: taken against the caller's working directory
-    times = run_all(
-        Path("out"), kernel="magcarrier", quick=True, notebooks_dir=books,
-        executed_dir=tmp_path / "executed", timeout_s=120, jobs=2,
-    )  # fmt: skip
+    times = _run_quick(Path("out"), books, jobs=2)
     assert sorted(times) == ["01_nap", "02_nap", "03_nap"]
     notes = [json.loads((tmp_path / "out" / s / "report.json").read_text())["notes"] for s in times]
     starts = sorted(float(n.split(" ", 1)[0]) for n in notes)
@@ -87,10 +87,7 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
     assert (tmp_path / "out" / "REPORT.md").is_file()
     _notebook(books / "04_bad.ipynb", "raise RuntimeError('boom at once')")
     with pytest.raises(SystemExit) as exc:
-        run_all(
-            tmp_path / "out2", kernel="magcarrier", quick=True, notebooks_dir=books,
-            executed_dir=tmp_path / "executed", timeout_s=120, jobs=2, only=["03", "04"],
-        )  # fmt: skip
+        _run_quick(tmp_path / "out2", books, jobs=2, only=["03", "04"])
     assert exc.value.code == 1
     assert "04_bad.ipynb" in capsys.readouterr().err
     assert os.getcwd() == here
@@ -120,14 +117,7 @@ def test_notebooks_run_in_their_own_folder_and_relative_outputs_land_in_the_repo
         "from magcarrier.resources import data_dir\n"
         "assert (data_dir('scenes') / 'paper.toml').is_file()",
     )
-    run_all(
-        tmp_path / "out",
-        kernel="magcarrier",
-        quick=True,
-        notebooks_dir=books,
-        executed_dir=tmp_path / "executed",
-        timeout_s=120,
-    )
+    _run_quick(tmp_path / "out", books)
     assert (tmp_path / "out" / "01_cwd" / "cwd.txt").read_text() == str(books)
     root = source_root()
     assert root is not None and not (root / "notebooks" / "figures").exists()
@@ -215,7 +205,4 @@ def test_an_error_outside_a_cell_reaches_the_caller(tmp_path, jobs):
     books.mkdir()
     _notebook(books / "01_ok.ipynb", "pass")
     with pytest.raises(NoSuchKernel):
-        run_all(
-            tmp_path / "out", kernel="no-such-kernel", quick=True, notebooks_dir=books,
-            executed_dir=tmp_path / "executed", timeout_s=60, jobs=jobs,
-        )  # fmt: skip
+        _run_quick(tmp_path / "out", books, kernel="no-such-kernel", timeout_s=60, jobs=jobs)
