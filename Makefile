@@ -22,10 +22,13 @@ APT_PACKAGES := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libsimavr
 
 all: figures
 
-$(STAMP): pyproject.toml
+# packages go in with uv, given pip's configuration (tools/venv_install.py): about 17 s on
+# 2 cores where pip took about 70 s; pip installs them when uv cannot
+INSTALL := $(PY) tools/venv_install.py $(PY)
+
+$(STAMP): pyproject.toml tools/venv_install.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip $(PIPQUIET)
-	$(PY) -m pip install --quiet -e '.[test,bench]' $(PIPQUIET)
+	$(INSTALL) -e '.[test,bench]' $(PIPQUIET)
 	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (magcarrier)" >/dev/null
 	touch $@
 
@@ -60,7 +63,7 @@ figures: $(STAMP)
 # the build says "run make figures first" without them); warnings are errors. The docs extra
 # is installed here and for `make test` (its browser test builds the site), not for `make figures`.
 $(DOCS_STAMP): $(STAMP) pyproject.toml
-	$(PY) -m pip install --quiet -e '.[docs]' $(PIPQUIET)
+	$(INSTALL) -e '.[docs]' $(PIPQUIET)
 	touch $@
 
 # build/docs/complete marks a build without a warning. An incremental build re-reads only
@@ -74,8 +77,8 @@ docs: $(DOCS_STAMP)
 	@echo "[magcarrier] site: build/docs/html/index.html"
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check magcarrier tests
-	$(VENV)/bin/ruff format --check magcarrier tests
+	$(VENV)/bin/ruff check magcarrier tests tools
+	$(VENV)/bin/ruff format --check magcarrier tests tools
 
 # the quick tier (about a minute on 2 cores): ruff, then every test not marked slow or e2e,
 # in two processes (pytest-xdist; a test file stays on one, so module fixtures run once)

@@ -115,7 +115,9 @@ def test_binder_environment_matches_the_makefile():
     ]
     assert sorted(apt) == sorted(_make_var("APT_PACKAGES").split())
     post = (ROOT / "binder" / "postBuild").read_text()
-    extras = re.search(r"pip install .*-e '\.\[([^\]]*)\]'", MAKEFILE).group(1)
+    # the extras the venv's recipe installs (its first install line)
+    recipe = re.search(r"^\$\(STAMP\):.*\n((?:\t.*\n)+)", MAKEFILE, re.M).group(1)
+    extras = re.search(r"install.* -e '\.\[([^\]]*)\]'", recipe, re.I).group(1)
     assert f"-e '.[{extras}]'" in post
     assert f"--name {_make_var('KERNEL')}" in post
     assert "make -C rig/firmware" in post and "make -C rig/simavr" in post
