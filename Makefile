@@ -85,15 +85,18 @@ lint: $(STAMP)
 check: lint
 	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow and not e2e"
 
-# tests/ (incl. the walls test, the wheel test and the browser tests of the live view, the site
-# and a notebook in JupyterLab) and the docstrings' Examples, in two processes
+# tests/ (incl. the walls test, the wheel test, the browser tests of the live view, the site
+# and a notebook in JupyterLab, and every notebook run in quick mode: tests/test_notebooks.py)
+# and the docstrings' Examples, in two processes
 pytest: $(DOCS_STAMP) firmware harness
 	$(PY) -m pytest -q -n 2 --dist loadfile --doctest-modules tests magcarrier
 
+# every notebook with small parameters, two at once, into build/test-figures (make test runs
+# them inside pytest, beside the other tests, and checks what each executed copy shows)
 notebooks-quick: $(STAMP)
 	$(PY) -m magcarrier.cli.figures --kernel $(KERNEL) --quick --jobs 2 --out build/test-figures
 
-test: lint pytest notebooks-quick
+test: lint pytest
 
 # Jupyter refuses to start as root unless told; pass --allow-root only when the user is root.
 LAB_ROOT_FLAG := $(if $(filter 0,$(shell id -u)),--allow-root,)

@@ -15,6 +15,7 @@ settings.register_profile("dev", deadline=None, suppress_health_check=[HealthChe
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 LONGEST_FIRST = (
+    "test_notebooks.py",
     "test_docs_site.py",
     "test_wheel.py",
     "test_sweep.py",
