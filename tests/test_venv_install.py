@@ -207,6 +207,7 @@ def _wheel(folder: Path, name: str, version: str) -> Path:
     return out
 
 
+@pytest.mark.slow  # a venv and three pip processes: a few seconds
 @pytest.mark.skipif(importlib.util.find_spec("uv") is None, reason="uv is not installed")
 def test_uv_installs_from_where_pip_is_told_to_look(tmp_path):
     wheels = tmp_path / "wheels"
