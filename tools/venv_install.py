@@ -4,8 +4,8 @@
 uv, a resolver and installer from PyPI, unpacks the wheels in parallel and compiles no
 bytecode at install time (Python writes a module's cache when it first imports it, and the
 Makefile's commands keep those caches): on 2 cores it installs the test environment in about
-17 s where pip took about 70 s, most of it compiling every module of every package on one
-core.
+17 s where pip took about 70 s on one core, compiling all 12,000 modules as it went (uv's
+``--compile-bytecode`` adds about 25 s on 2 cores for that; the tests import a third of them).
 
 uv does not read pip's configuration. A machine may point pip at local indexes, a folder of
 wheels and a constraints file (``pip config list`` shows them), so this script hands the same
@@ -62,8 +62,8 @@ IGNORED_KEYS = frozenset(
 """pip settings that change how pip talks, not what it installs, and ``config-file`` (the
 file named by ``PIP_CONFIG_FILE``, whose settings are listed with the others): not handed on."""
 SECTIONS = (":env:", "install", "global")
-"""Sections of ``pip config list``, the one pip obeys first first (environment variables,
-then the install command's section, then the global one)."""
+"""Sections of ``pip config list`` in the order pip obeys them: environment variables, then
+the install command's section, then the global one."""
 
 
 class PipConfigError(ValueError):
