@@ -13,7 +13,7 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
-__all__ = ["DATA_KINDS", "PACKAGE_DIR", "data_dir", "source_root"]
+__all__ = ["DATA_KINDS", "PACKAGE_DIR", "RIG_GAINS_FILE", "data_dir", "source_root"]
 
 #: The package's own folder.
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -78,3 +78,9 @@ def data_dir(kind: str) -> Path:
     if root is not None:
         return root / DATA_KINDS[kind]
     return Path(str(files("magcarrier") / "_data" / kind))
+
+
+RIG_GAINS_FILE = data_dir("gains") / "rig.json"
+"""The rig's default gains (``data/gains/rig.json``; how they were chosen: ``data/gains/README.md``),
+read by :mod:`magcarrier.rig.run.session`; named here so that what only names the file (the
+MPC rig study, the ``magcarrier mpc`` command) does not import the rig's control loop."""

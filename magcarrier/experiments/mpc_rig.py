@@ -25,8 +25,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from magcarrier.analysis import records
+from magcarrier.resources import RIG_GAINS_FILE
 from magcarrier.rig.boards.seeded_runs import PairedRuns as RigComparison
-from magcarrier.rig.run.session import RIG_GAINS_FILE
 from magcarrier.validation import require
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from magcarrier.resources import data_dir
+from magcarrier.resources import RIG_GAINS_FILE
 from magcarrier.rig.link.coil_calibration import CoilCalibration
 from magcarrier.rig.run.cameras import Camera
 from magcarrier.rig.run.dataset import Recorder
@@ -51,7 +51,6 @@ __all__ = [
     "CONTROLLERS",
     "DETECTOR_RMS_PX",
     "RIG_GAINS",
-    "RIG_GAINS_FILE",
     "RIG_GAINS_NOTE",
     "ForceModel",
     "TrackerAdapter",
@@ -67,9 +66,6 @@ __all__ = [
 ]
 
 CONTROLLERS = ("pid", "npid", "anpid")
-
-RIG_GAINS_FILE = data_dir("gains") / "rig.json"
-"""The rig's default gains (``data/gains/rig.json``; how they were chosen: ``data/gains/README.md``)."""
 
 
 def _load_rig_gains(path: Path = RIG_GAINS_FILE) -> tuple[dict[str, dict[str, float]], str]:
@@ -159,7 +155,7 @@ def read_rig_gains(path: str | Path, kind: str) -> dict[str, Any]:
 
 #: ``RIG_GAINS``: the rig's default gains per controller kind (output = signed axis
 #: current, A; error in m); ``RIG_GAINS_NOTE``: one-line account of how they were chosen,
-#: for the dataset metadata. Both read from :data:`RIG_GAINS_FILE`.
+#: for the dataset metadata. Both read from :data:`~magcarrier.resources.RIG_GAINS_FILE`.
 RIG_GAINS, RIG_GAINS_NOTE = _load_rig_gains()
 
 #: Detector's RMS centre error on the simulated rig's frames, px: measured
