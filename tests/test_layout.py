@@ -637,28 +637,29 @@ def test_detect_function_and_module_do_not_shadow_each_other():
     assert importlib.import_module("magcarrier.control").simulate is simulator.simulate
 
 
+def _imported_by(code: str, modules: list[str]) -> list[str]:
+    """Which of ``modules`` a new interpreter has imported once it has run ``code``."""
+    probe = (
+        f"{code}\nimport json, sys\nprint(json.dumps([m for m in {modules!r} if m in sys.modules]))"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout)
+
+
 def test_the_command_parser_builds_without_the_heavy_dependencies():
     """``magcarrier --help`` and every command's option parsing import none of OpenCV,
     pyserial, filterpy, scipy, numba, matplotlib, the vision package or the rig's control
     loop: each command imports what it runs only when it runs (a parser that named a study's
     constants through its module once made the command start 2.6 s instead of 0.4 s)."""
-    code = (
-        "import json, sys\n"
-        "from magcarrier.cli import build_parser\n"
-        "build_parser()\n"
-        "heavy = ['cv2', 'serial', 'filterpy', 'scipy', 'numba', 'matplotlib',\n"
-        "         'magcarrier.vision', 'magcarrier.rig.run.loop']\n"
-        "print(json.dumps([m for m in heavy if m in sys.modules]))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert json.loads(out.stdout) == []
+    heavy = ["cv2", "serial", "filterpy", "scipy", "numba", "matplotlib",
+             "magcarrier.vision", "magcarrier.rig.run.loop"]  # fmt: skip
+    assert _imported_by("from magcarrier.cli import build_parser\nbuild_parser()", heavy) == []
 
 
 def test_rig_load_is_the_dataset_reader_and_rig_stays_light():
-    code = (
-        "import json, sys, magcarrier.rig, magcarrier.rig.run.dataset as d\n"
-        "heavy = ['cv2', 'serial', 'magcarrier.control', 'magcarrier.vision']\n"
-        "print(json.dumps([magcarrier.rig.load is d.load, [m for m in heavy if m in sys.modules]]))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert json.loads(out.stdout) == [True, []]
+    import magcarrier.rig
+    import magcarrier.rig.run.dataset as d
+
+    assert magcarrier.rig.load is d.load
+    heavy = ["cv2", "serial", "magcarrier.control", "magcarrier.vision"]
+    assert _imported_by("import magcarrier.rig, magcarrier.rig.run.dataset", heavy) == []
