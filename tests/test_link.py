@@ -303,3 +303,102 @@ def test_real_pty_uses_select_and_reads_whole_replies():
         link.ping()
     port.close()
     os.close(slave)
+
+
+def _pty_port(write_timeout: float) -> tuple[int, int, serial.Serial]:
+    master, slave = os.openpty()
+    port = serial.Serial(os.ttyname(slave), SPEC.protocol["baud"], write_timeout=write_timeout)
+    return master, slave, port
+
+
+def _read_all(fd: int, n: int, timeout: float = 5.0) -> bytes:
+    got, deadline = bytearray(), time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < deadline:
+        if select.select([fd], [], [], 0.05)[0]:
+            got += os.read(fd, 1 << 16)
+    return bytes(got)
+
+
+def test_a_write_that_went_out_is_not_a_timeout_after_the_host_stalled(monkeypatch):
+    """The host is suspended (SIGSTOP, a busy machine) during a write that went out whole:
+    pyserial's own write calls that a 'Write timeout'; the link sends it and goes on."""
+    master, slave, port = _pty_port(write_timeout=0.05)
+    real_write = os.write
+
+    def stalled_write(fd: int, data) -> int:  # the bytes go out, then the host is away 0.2 s
+        n = real_write(fd, data)
+        time.sleep(0.2)
+        return n
+
+    try:
+        frame = encode("PING", 7)
+        monkeypatch.setattr(os, "write", stalled_write)
+        with pytest.raises(serial.SerialTimeoutException):
+            port.write(frame)  # the reference: every byte went out, and still a timeout
+        link = FirmwareLink(port, timeout=0.05, retries=0)
+        link._write(frame)
+        monkeypatch.setattr(os, "write", real_write)
+        assert _read_all(master, 2 * len(frame)) == frame + frame  # both copies arrived whole
+    finally:
+        port.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_port_that_takes_no_byte_times_out_naming_what_was_not_sent():
+    master, slave, port = _pty_port(write_timeout=0.1)
+    try:
+        link = FirmwareLink(port, timeout=0.05, retries=0)
+        data = bytes(1 << 21)  # far more than a pty holds; nobody reads the other end
+        t0 = time.monotonic()
+        with pytest.raises(LinkError, match=r"took no byte for 0\.1 s \(\d+ of 2097152 byte"):
+            link._write(data)
+        assert time.monotonic() - t0 >= 0.1
+    finally:
+        port.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_slow_reader_gets_every_byte_although_the_whole_write_outlasts_the_timeout():
+    """The timeout bounds the time the port takes no byte, not the whole write."""
+    master, slave, port = _pty_port(write_timeout=0.2)
+    data = np.random.default_rng(3).integers(0, 256, 1 << 18, dtype=np.uint8).tobytes()
+    got = bytearray()
+
+    def slow_reader() -> None:
+        while len(got) < len(data):
+            time.sleep(0.01)  # the pty hands over about 4 KiB per read
+            if select.select([master], [], [], 1.0)[0]:
+                got.extend(os.read(master, 1 << 15))
+
+    thread = threading.Thread(target=slow_reader, daemon=True)
+    thread.start()
+    try:
+        t0 = time.monotonic()
+        FirmwareLink(port, timeout=0.05, retries=0)._write(data)
+        thread.join(timeout=30)
+        assert time.monotonic() - t0 > 0.2  # longer than the timeout, and no error
+        assert bytes(got) == data
+    finally:
+        port.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_port_that_fails_while_the_write_waits_is_a_link_error(monkeypatch):
+    master, slave, port = _pty_port(write_timeout=5.0)
+
+    def closed(*args):
+        raise OSError(9, "Bad file descriptor")
+
+    try:
+        link = FirmwareLink(port, timeout=0.05, retries=0)
+        monkeypatch.setattr(select, "select", closed)
+        with pytest.raises(LinkError, match=r"write failed: .*Bad file descriptor"):
+            link._write(bytes(1 << 21))  # the pty fills up; the wait for room fails
+    finally:
+        monkeypatch.undo()
+        port.close()
+        os.close(master)
+        os.close(slave)

@@ -110,3 +110,35 @@ def test_a_link_without_status_is_not_polled(tmp_path):
     res = _build(tmp_path, config=CFG)[0].run()
     assert res.outcome == "reached" and res.summary["status_polls"] == 0
     assert load(res.path).events == []
+
+
+class StallingLink(StatusLink):
+    """The host is away 0.3 s (longer than the 0.2 s watchdog) after SET ``stall_at`` went
+    out; the next SET then fails, as a write can after a long stall."""
+
+    def __init__(self, stall_at: int) -> None:
+        super().__init__()
+        self.stall_at = stall_at
+
+    def set_duties(self, duties):
+        if self.sets == self.stall_at:
+            raise OSError("write failed: Write timeout")
+        super().set_duties(duties)
+        if self.sets == self.stall_at:
+            time.sleep(0.3)
+
+
+def test_a_stall_that_ends_the_run_is_on_record(tmp_path):
+    res = _build(tmp_path, link=StallingLink(stall_at=6), config=CFG)[0].run()
+    assert res.outcome == "aborted" and "Write timeout" in res.error
+    ds = load(res.path)
+    (stall,) = [e for e in ds.events if e["kind"] == "host_stall"]
+    gap = float(stall["detail"].split()[0])
+    assert 0.3 <= gap < 5.0 and "longer than its watchdog's 0.200 s" in stall["detail"]
+    # stamped with the frame whose SET failed: the one after the last recorded row
+    assert stall["frame_index"] == ds["frame_index"][-1] + 1
+
+
+def test_frames_closer_than_the_watchdog_are_no_stall(tmp_path):
+    res = _build(tmp_path, link=StatusLink(), config=CFG)[0].run()
+    assert res.outcome == "reached" and "host_stall" not in load(res.path).event_counts()

@@ -13,6 +13,7 @@ Duties on this API are fractions of full PWM in [0, 1]; time is in seconds.
 
 from __future__ import annotations
 
+import os
 import select
 import threading
 import time
@@ -200,7 +201,7 @@ class FirmwareLink:
         boot_timeout : float
             Longest wait for the board after opening, s.
         write_timeout : float
-            Timeout of one write, s.
+            Longest a write waits while the port takes no byte (its buffer is full), s.
 
         Raises
         ------
@@ -250,10 +251,45 @@ class FirmwareLink:
         return self._seq
 
     def _write(self, data: bytes) -> None:
-        try:
-            self.port.write(data)
-        except (serial.SerialException, OSError) as exc:
-            raise LinkError(f"write failed: {exc}") from exc
+        """Send ``data`` whole, or raise :class:`LinkError`.
+
+        On a port with a file descriptor the bytes go out with ``os.write``, and the
+        port's ``write_timeout`` (s) bounds only the time the port refuses bytes (its
+        buffer is full). pyserial's own ``write`` also raises "Write timeout" when its
+        clock has passed the timeout after every byte went out, which a host that was
+        suspended (or descheduled) during the call turns into a lost link.
+        """
+        if self._fd is None:
+            try:
+                self.port.write(data)
+            except (serial.SerialException, OSError) as exc:
+                raise LinkError(f"write failed: {exc}") from exc
+            return
+        timeout = getattr(self.port, "write_timeout", None)
+        view = memoryview(data)
+        refused_since: float | None = None
+        while view:
+            try:
+                sent = os.write(self._fd, view)
+            except (BlockingIOError, InterruptedError):
+                sent = 0
+            except OSError as exc:
+                raise LinkError(f"write failed: {exc}") from exc
+            if sent:
+                view, refused_since = view[sent:], None
+                continue
+            now = time.monotonic()
+            refused_since = now if refused_since is None else refused_since
+            wait = None if timeout is None else refused_since + float(timeout) - now
+            if wait is not None and wait <= 0:
+                raise LinkError(
+                    f"write failed: the port took no byte for {timeout} s "
+                    f"({len(view)} of {len(data)} byte(s) not sent)"
+                )
+            try:
+                select.select([], [self._fd], [], wait)
+            except (OSError, ValueError) as exc:
+                raise LinkError(f"write failed: {exc}") from exc
 
     def _read_some(self, timeout: float) -> bytes:
         """Bytes that arrive within ``timeout`` s (all that are waiting once one is there).

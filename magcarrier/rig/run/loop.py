@@ -30,9 +30,10 @@ switches the coils off, and the metadata says so (``coils_off``).
 
 *Every event on record.* After each frame the loop takes the link's own events
 (retries, timeouts, NAKs, stale or bad replies, BOOT frames of a reset board:
-:meth:`magcarrier.rig.link.link.FirmwareLink.drain_events`), notes a host stall (frames
-further apart than the firmware's watchdog timeout: two SETs more than that apart),
-and every
+:meth:`magcarrier.rig.link.link.FirmwareLink.drain_events`). Before each frame's SET
+it notes a host stall (two commands that started further apart than the firmware's
+watchdog timeout; judged before the SET, so that a run the stall aborts keeps it on
+record), and every
 ``LoopConfig.status_period_s`` polls the firmware's STATUS: a rise of its
 watchdog-trip or bad-frame counters, or a drop of its uptime (a reset), is an event.
 The poll runs in a thread of its own (:class:`StatusPoller`), asked for at the end of
@@ -196,7 +197,6 @@ class _RunState:
     arrival_prev: float | None = None
     last_period: float = math.nan
     last_command: float | None = None
-    command_gap: float = math.nan
     frame_index: int | None = None
     estimate: Estimate | None = None
     last_seen: float = 0.0
@@ -527,6 +527,7 @@ class ControlLoop:
         """One frame: clock → sense → track → control → guard → actuate → row."""
         cpu0 = time.thread_time()
         t, dt = self._clock(frame, run)
+        run.t, run.frame_index = t, frame.index  # the frame its events are stamped with
         row: dict[str, Any] = {"t_s": t, "frame_index": frame.index}
         xy = self._sense(frame, run, t, row)
         est = self.tracker(t, xy)
@@ -535,10 +536,10 @@ class ControlLoop:
         duties = self.coils.duties(currents)
         ready = time.perf_counter()
         cpu = time.thread_time() - cpu0
-        currents, duties = self._actuate(self._guard(t, ref, pos, run), currents, duties)
+        safe = self._guard(t, ref, pos, run)
+        self._judge_silence(run, time.perf_counter())
+        currents, duties = self._actuate(safe, currents, duties)
         done = time.perf_counter()
-        run.command_gap = done - run.last_command if run.last_command is not None else math.nan
-        run.last_command = done
         notify = getattr(self.tracker, "commanded", None)
         if notify is not None:  # after the SET: the force-driven tracker's next prediction
             notify(self.coils.currents(duties), pos)
@@ -547,8 +548,6 @@ class ControlLoop:
         if frame.truth is not None:
             truth = np.asarray(frame.truth, dtype=float)
             row.update(truth_x_m=truth[0], truth_y_m=truth[1])
-        run.t = t
-        run.frame_index = frame.index
         return row
 
     def _clock(self, frame: Frame, run: _RunState) -> tuple[float, float]:
@@ -684,18 +683,31 @@ class ControlLoop:
             t = None if run.t0 is None else run.t
             self.recorder.write_event(kind, detail, t_s=t, frame_index=run.frame_index, count=count)
 
-    def _watch(self, run: _RunState) -> None:
-        """After a frame: record the link's faults, a host stall, and the answer of a STATUS
-        poll that finished since the last frame."""
-        self._drain(run)
+    def _judge_silence(self, run: _RunState, now: float) -> None:
+        """Just before a frame's command (``now``, ``time.perf_counter`` s): a host stall if
+        the previous command started longer ago than the board's watchdog timeout.
+
+        Consecutive starts bound every moment of the run, so a stall anywhere (waiting for
+        the previous reply, for the frame, or in the frame's work) is in one interval; it is
+        judged before the command, so that a run the command then aborts keeps it on record.
+        """
+        previous, run.last_command = run.last_command, now
         wd = None if run.status is None else run.status.watchdog_timeout_s
-        if wd is not None and math.isfinite(run.command_gap) and run.command_gap > wd:
+        if wd is None or previous is None:
+            return
+        gap = now - previous
+        if gap > wd:
             self._event(
                 run,
                 "host_stall",
-                f"{run.command_gap:.3f} s between two commands to the board, longer than its "
-                f"watchdog's {wd:.3f} s (the watchdog_trip events say whether it tripped)",
+                f"{gap:.3f} s between the starts of two commands to the board, longer than "
+                f"its watchdog's {wd:.3f} s (the watchdog_trip events say whether it tripped)",
             )
+
+    def _watch(self, run: _RunState) -> None:
+        """After a frame: record the link's faults and the answer of a STATUS poll that
+        finished since the last frame."""
+        self._drain(run)
         poller = self._poller
         if poller is None:
             return
