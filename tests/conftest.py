@@ -40,6 +40,17 @@ it starts with the files that hold the most tests), so starting these first keep
 process from being left alone with a long file at the end."""
 
 
+def pytest_configure(config):
+    """In the pytest-xdist controller, before its workers start: each worker (and every
+    process it starts) gets its share of the cores for its thread pools
+    (:func:`magcarrier.cores.share_cores`; one thread each with ``-n 2`` on two cores)."""
+    workers = getattr(config.option, "numprocesses", None)
+    if isinstance(workers, int) and workers > 0 and not hasattr(config, "workerinput"):
+        from magcarrier.cores import share_cores
+
+        share_cores(workers)
+
+
 def pytest_collection_modifyitems(config, items):
     """Collect :data:`LONGEST_FIRST`'s files first, in that order; the rest as they were."""
     rank = {name: k for k, name in enumerate(LONGEST_FIRST)}

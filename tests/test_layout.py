@@ -5,8 +5,8 @@ module top, lazy imports inside functions and ``if TYPE_CHECKING:`` blocks alike
 and ``magcarrier.*`` targets are resolved to their layer (the first folder under
 ``magcarrier/``). The walls are those of the project brief:
 
-* the shared base modules (``validation``, ``paper``, ``artifacts``, ``resources``) import
-  no layer;
+* the shared base modules (``validation``, ``paper``, ``artifacts``, ``resources``,
+  ``cores``) import no layer;
 * ``physics`` imports nothing of planning, control, vision or rig;
 * ``planning`` imports physics at most;
 * ``control`` never imports vision or rig;
@@ -44,7 +44,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "magcarrier"
 
 #: Top-level modules shared by every layer; they import no layer themselves.
-BASE = frozenset({"validation", "paper", "artifacts", "resources", "exceptions", "lazy"})
+BASE = frozenset({"validation", "paper", "artifacts", "resources", "exceptions", "lazy", "cores"})
 #: The layer folders.
 LAYERS = frozenset(
     {
@@ -198,7 +198,7 @@ def layer_of_target(target: str, lazy: dict[str, str]) -> str:
         return head
     if head in lazy:  # ``from magcarrier import Scene``: the layer Scene lives in
         return layer_of_target(lazy[head], lazy)
-    return "base"  # validation, paper, artifacts, resources, __version__
+    return "base"  # validation, paper, artifacts, resources, cores, __version__
 
 
 def layer_of_file(path: Path) -> str:

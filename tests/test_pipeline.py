@@ -59,11 +59,14 @@ def test_failing_cell_exits_nonzero_and_names_cell(tmp_path, capsys):
 @pytest.mark.slow
 def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys, monkeypatch):
     """jobs=2: the notebooks run at the same time (each cell sleeps; both sleep at once), each
-    kernel starts in the notebook's folder and the caller's working directory is left as it
-    was (papermill changes its process's: threads would share it); a failing notebook still
-    exits 1 naming its cell, after the other has written its output."""
+    kernel starts in the notebook's folder with its thread pools sized to half the cores and
+    the caller's working directory is left as it was (papermill changes its process's:
+    threads would share it); a failing notebook still exits 1 naming its cell, after the
+    other has written its output."""
     import json
     import os
+
+    from magcarrier.cores import THREAD_POOL_VARIABLES, threads_each
 
     books = tmp_path / "nb"
     books.mkdir()
@@ -71,8 +74,9 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
         _notebook(
             books / f"0{k}_nap.ipynb",
             "import os, time\nt0 = time.time()\ncwd = os.getcwd()\ntime.sleep(2)\n"
+            f"pools = ','.join(os.environ.get(v, '-') for v in {THREAD_POOL_VARIABLES!r})\n"
             "from magcarrier.reporting.report import write_section\n"
-            f"write_section(out_dir, 'k0{k}', 'nap', [], notes=f'{{t0}} {{cwd}}')",
+            f"write_section(out_dir, 'k0{k}', 'nap', [], notes=f'{{t0}} {{pools}} {{cwd}}')",
         )
     monkeypatch.chdir(tmp_path)
     here = os.getcwd()
@@ -82,7 +86,10 @@ def test_two_at_once_runs_every_notebook_and_stops_on_a_failure(tmp_path, capsys
     notes = [json.loads((tmp_path / "out" / s / "report.json").read_text())["notes"] for s in times]
     starts = sorted(float(n.split(" ", 1)[0]) for n in notes)
     assert starts[1] - starts[0] < 2.0  # the second started while the first slept
-    assert [n.split(" ", 1)[1] for n in notes] == [str(books)] * 3
+    assert [n.split(" ", 2)[2] for n in notes] == [str(books)] * 3
+    # what the caller set is kept (pytest-xdist sets them), else each kernel gets its share
+    pools = ",".join(os.environ.get(v, str(threads_each(2))) for v in THREAD_POOL_VARIABLES)
+    assert [n.split(" ", 2)[1] for n in notes] == [pools] * 3
     assert os.getcwd() == here
     assert (tmp_path / "out" / "REPORT.md").is_file()
     _notebook(books / "04_bad.ipynb", "raise RuntimeError('boom at once')")

@@ -20,6 +20,7 @@ import time
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from pathlib import Path
 
+from magcarrier.cores import share_cores
 from magcarrier.reporting.report import build_report
 from magcarrier.resources import source_root
 
@@ -126,9 +127,10 @@ def run_all(
         Per-cell timeout, s.
     jobs : int
         Notebooks executed at once, >= 1. With more than one, each runs from its own process
-        (papermill changes its process's working directory) in its own kernel; ``make
-        figures`` and ``make test`` run 2. The times a notebook reports (planning,
-        detection) are then taken beside another notebook.
+        (papermill changes its process's working directory) in its own kernel, whose thread
+        pools get a ``1/jobs`` share of the cores (:func:`magcarrier.cores.share_cores`);
+        ``make figures`` runs 2. The times a notebook reports (planning, detection) are
+        then taken beside another notebook.
 
     Returns
     -------
@@ -183,9 +185,12 @@ def run_all(
                 raise stop(nb, err) from None
     else:
         # one process per notebook at a time: papermill changes the working directory of its
-        # process (os.chdir around each read, write and kernel start), which threads share
+        # process (os.chdir around each read, write and kernel start), which threads share;
+        # the kernels each process starts get their share of the cores for their thread pools
         spawn = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn) as pool:
+        with ProcessPoolExecutor(
+            max_workers=jobs, mp_context=spawn, initializer=share_cores, initargs=(jobs,)
+        ) as pool:
             futures = {pool.submit(_execute, nb, **args): nb for nb in books}
             done, _ = wait(futures, return_when=FIRST_EXCEPTION)
             errors = [f for f in futures if f in done and f.exception() is not None]
