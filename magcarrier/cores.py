@@ -7,6 +7,8 @@ test processes, 310 tests of the simulation, calibration and vision suites took 
 with the default pools and 96 CPU-s with one thread each. :func:`share_cores` gives each
 of ``processes`` processes its share of the cores, through the variables the libraries read
 when they load (so it is set before a process starts, in the environment it inherits).
+dask.distributed does the same for the worker processes of a sweep (its configuration's
+``distributed.nanny.pre-spawn-environ`` sets ``OPENBLAS_NUM_THREADS=1``).
 """
 
 from __future__ import annotations
