@@ -3,8 +3,8 @@
 numpy's OpenBLAS and numba's parallel kernels each start one thread per core. Several
 processes at once (notebooks run two at a time, pytest-xdist workers) then run more busy
 threads than there are cores, and the pools' waiting threads spin: on two cores with two
-test processes, 310 tests of the simulation, calibration and vision suites took 113 CPU-s
-with the default pools and 96 CPU-s with one thread each. :func:`share_cores` gives each
+test processes, 310 tests of the simulation, calibration and vision suites took 113-118
+CPU-s with the default pools and 95-98 CPU-s with one thread each. :func:`share_cores` gives each
 of ``processes`` processes its share of the cores, through the variables the libraries read
 when they load (so it is set before a process starts, in the environment it inherits).
 dask.distributed does the same for the worker processes of a sweep (its configuration's
