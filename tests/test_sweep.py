@@ -142,12 +142,71 @@ def test_serial_run_resume_after_a_crash_and_refusal_of_a_changed_spec(tmp_path)
     assert table.groupby("replicate")["seed"].nunique().max() == 1
 
 
+@pytest.fixture(scope="module")
+def serial_table(tmp_path_factory) -> pd.DataFrame:
+    """The serial run of :data:`SPEC`: what every dask run of it must equal bit for bit."""
+    out = tmp_path_factory.mktemp("serial")
+    return run_sweep(spec_from_mapping(SPEC), out, scheduler="serial", progress=False).table
+
+
+@pytest.fixture(scope="module")
+def process_cluster():
+    """A local cluster of two worker processes of one thread each, as ``dask_client`` starts
+    for ``magcarrier sweep`` (its arguments are checked by
+    :func:`test_the_local_cluster_is_of_processes_of_one_thread_and_is_closed`),
+    shared by the tests that run on one: each start costs about 5 CPU-s."""
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        yield cluster
+
+
 @pytest.mark.slow
-def test_dask_local_cluster_equals_the_serial_run_bit_for_bit(tmp_path):
+def test_dask_local_cluster_equals_the_serial_run_bit_for_bit(
+    tmp_path, serial_table, process_cluster
+):
     spec = spec_from_mapping(SPEC)
-    serial = run_sweep(spec, tmp_path / "serial", scheduler="serial", progress=False)
-    dask = run_sweep(spec, tmp_path / "dask", n_workers=2, progress=False)
-    pd.testing.assert_frame_equal(dask.table, serial.table, check_exact=True)
+    dask = run_sweep(
+        spec, tmp_path / "dask", scheduler=process_cluster.scheduler_address, progress=False
+    )
+    pd.testing.assert_frame_equal(dask.table, serial_table, check_exact=True)
+
+
+def test_the_local_cluster_is_of_processes_of_one_thread_and_is_closed(monkeypatch):
+    """``dask_client(None, n)`` starts a local cluster of ``n`` single-threaded worker
+    processes (the module's contract; the tests above run on such a cluster) and closes the
+    client and the cluster on the way out, after an error too; with an address it connects
+    and starts no cluster."""
+    import dask.distributed
+
+    from magcarrier.sweep.cluster import dask_client
+
+    made = []
+
+    class Recorder:
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs, self.closed = args, kwargs, False
+            made.append(self)
+
+        def close(self):
+            self.closed = True
+
+    monkeypatch.setattr(dask.distributed, "LocalCluster", Recorder)
+    monkeypatch.setattr(dask.distributed, "Client", Recorder)
+    with pytest.raises(RuntimeError, match="inside"):
+        with dask_client(None, 2) as client:
+            raise RuntimeError("inside")
+    cluster, client = made
+    assert cluster.kwargs == {
+        "n_workers": 2, "threads_per_worker": 1, "processes": True, "dashboard_address": None
+    }  # fmt: skip
+    assert client.args == (cluster,) and client.closed and cluster.closed
+    made.clear()
+    with dask_client("tcp://127.0.0.1:8786") as client:
+        pass
+    assert [m.args for m in made] == [("tcp://127.0.0.1:8786",)] and client.closed
 
 
 def _cli(args, **kw):
@@ -223,29 +282,29 @@ def test_cli_runs_the_quick_spec_and_writes_table_dictionary_summary_figures(tmp
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path):
+def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path, serial_table, process_cluster):
     """SIGKILL of a dask worker process after the first chunk: its tasks are rerun
-    elsewhere and the table equals the serial run."""
-    from dask.distributed import Client, LocalCluster
+    elsewhere and the table equals the serial run. (The cluster's nanny then starts a new
+    worker in its place.)"""
+    from dask.distributed import Client
 
     spec = spec_from_mapping(SPEC)
-    serial = run_sweep(spec, tmp_path / "serial", scheduler="serial", progress=False)
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
-        with Client(cluster) as client:
-            pids = list(client.run(os.getpid).values())
-        killed = []
+    with Client(process_cluster) as client:
+        client.wait_for_workers(2, timeout=120)
+        pids = list(client.run(os.getpid).values())
+    killed = []
 
-        def kill_one(_index):
-            if not killed:
-                os.kill(pids[0], signal.SIGKILL)
-                killed.append(pids[0])
+    def kill_one(_index):
+        if not killed:
+            os.kill(pids[0], signal.SIGKILL)
+            killed.append(pids[0])
 
-        res = run_sweep(
-            spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False,
-            on_chunk=kill_one,
-        )  # fmt: skip
+    res = run_sweep(
+        spec, tmp_path / "dask", scheduler=process_cluster.scheduler_address, progress=False,
+        on_chunk=kill_one,
+    )  # fmt: skip
     assert killed and res.computed_chunks == len(chunks(spec))
-    pd.testing.assert_frame_equal(res.table, serial.table, check_exact=True)
+    pd.testing.assert_frame_equal(res.table, serial_table, check_exact=True)
 
 
 def test_mpc_runs_in_a_sweep_without_a_gain_file(tmp_path):
