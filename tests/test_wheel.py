@@ -1,8 +1,10 @@
 """The package works installed from a wheel, outside the source tree.
 
-A wheel is built from the repository (``pip wheel --no-deps``, with build isolation:
-the build backend comes from PyPI, as for a user), installed into a fresh venv in a
-temporary folder, and the ``magcarrier`` command of that venv plans and simulates the
+A wheel is built from the repository (``pip wheel --no-deps``) by the build backend that
+``pyproject.toml``'s ``build-system.requires`` names, as for a user; the test extra holds the
+same requirements, so the build runs in the test environment instead of a fresh isolated one
+(which would install setuptools from the index on every run). It is installed into a fresh
+venv in a temporary folder, and the ``magcarrier`` command of that venv plans and simulates the
 paper scene from a directory that is not the checkout. Scenes and gains then come from
 the wheel's package data (``magcarrier/_data``), never from ``data/``. What differs for a
 user outside a checkout is run too: ``rig run --sim`` with the default ``--board auto``
@@ -83,6 +85,15 @@ def test_every_third_party_import_is_declared():
     assert not missing, f"imports not declared in pyproject.toml (module: places): {missing}"
 
 
+def test_the_test_extra_holds_what_the_wheel_is_built_with():
+    """The wheel below is built without an isolated build environment, so the test
+    environment must hold ``build-system.requires``, with the same bounds."""
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    test_extra = {_requirement_name(r): r for r in meta["project"]["optional-dependencies"]["test"]}
+    for req in meta["build-system"]["requires"]:
+        assert test_extra.get(_requirement_name(req)) == req, req
+
+
 def _clean_env() -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "MAGCARRIER_"))}
     env.pop("VIRTUAL_ENV", None)
@@ -95,7 +106,18 @@ def installed(tmp_path_factory) -> Path:
     tmp = tmp_path_factory.mktemp("wheel")
     wheels = tmp / "dist"
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(ROOT)],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(wheels),
+            str(ROOT),
+        ],
         check=True,
         capture_output=True,
         env=_clean_env(),
