@@ -392,8 +392,10 @@ def annotation_only_imports() -> dict[str, str]:
     """
     found: dict[str, set[str]] = {}
     for path in sorted((ROOT / PACKAGE).rglob("*.py")):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
+        text = path.read_text(encoding="utf-8")
+        if "TYPE_CHECKING" not in text:  # no such block: not worth parsing (most modules)
+            continue
+        for node in ast.walk(ast.parse(text)):
             if not (isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)):
                 continue
             for stmt in node.body:
