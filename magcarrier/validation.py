@@ -35,7 +35,10 @@ def require(condition: bool, name: str, value: Any, valid: str) -> None:
 
 
 def require_finite(name: str, value: float) -> float:
-    """Return ``float(value)``; raise unless it is a finite real number."""
+    """Return ``float(value)``; raise unless it is a finite real number (not a bool: a
+    ``true`` in a TOML or JSON file is a mistake, not 1)."""
+    if isinstance(value, bool | np.bool_):
+        raise ParameterError(name, value, "a finite real number (not a bool)")
     try:
         x = float(value)
     except (TypeError, ValueError):

@@ -164,3 +164,99 @@ def test_real_frames_radius_near_nominal_and_steady(real):
     assert abs(np.median(rad) / REAL_NOMINAL_RADIUS_PX - 1) <= 0.10
     assert np.all(np.abs(np.nanmedian(real.radii, axis=1) / REAL_NOMINAL_RADIUS_PX - 1) <= 0.15)
     assert np.all(real.radius_spread() <= 0.03)
+
+
+# -- frames of another camera or folder: what the study must do with them --------------------
+
+
+def _disc_frame(shape=(240, 320), centre=(150.3, 110.7), radius=8.0, contrast=60.0, seed=0):
+    """A flat-background frame with one blurred bright disc; float grey levels."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[: shape[0], : shape[1]]
+    d = np.hypot(xx - centre[0], yy - centre[1])
+    disc = contrast / (1.0 + np.exp((d - radius) / 0.8))
+    return 100.0 + disc + rng.normal(0.0, 2.0, shape)
+
+
+def test_a_deep_frame_keeps_its_contrast_despite_hot_pixels_and_an_offset():
+    """A uint16 frame is mapped to 8 bits between robust ends: a hot pixel at full scale and
+    a camera's black-level offset find the disc where the same frame in 8 bits does, to
+    within the 8-bit rounding of the segmentation."""
+    f8 = _disc_frame()
+    ref = detect(np.clip(f8, 0, 255).astype(np.uint8))
+    assert ref is not None
+    deep = (f8 * 16 + 30000).astype(np.uint16)
+    deep[5, 5] = 65535  # one hot pixel
+    deep[7, 9] = 0  # one dead pixel
+    got = detect(deep)
+    assert got is not None
+    assert np.hypot(got.x - ref.x, got.y - ref.y) < 0.1
+    assert abs(got.radius - ref.radius) < 0.1
+    assert np.hypot(got.x - 150.3, got.y - 110.7) < 0.2
+
+
+@needs_real
+def test_settings_for_the_nominal_radius_find_every_real_bead():
+    """The segmented blob of a defocused bead holds its fringe (about 1.6 radii): a range
+    of ±30 % about the nominal radius still finds every bead, as the defaults do."""
+    _, frames = load_frames(FRAMES, limit=3)
+    p = DetectorParams.for_particle(REAL_NOMINAL_RADIUS_PX)
+    for f in frames:
+        wide, narrow = detect_all(f), detect_all(f, p)
+        assert len(narrow) == len(wide) == 5
+        for d in narrow:
+            assert p.min_radius_px <= d.radius <= p.max_radius_px
+
+
+def test_a_folder_without_particles_is_a_study_that_found_nothing(tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    for k in (1, 2, 10):
+        cv2.imwrite(str(tmp_path / f"frame{k}.png"), np.full((96, 128), 128, np.uint8))
+    res = real_frames_study(tmp_path, reference=True)
+    assert res.ran and res.names == ["frame1.png", "frame2.png", "frame10.png"]  # by number
+    assert res.tracks.shape == (0, 3, 2) and res.trackpy.shape == (0, 3, 2)
+    assert not res.found_all  # nothing tracked is not "every particle found"
+    from magcarrier.reporting.sections.vision import _real_notes, _real_rows
+
+    (row,) = _real_rows(res, None)  # the report says so, instead of failing on no radii
+    assert row.ours == "0 × 3" and "no particle found in the first frame" in row.note
+    assert "found no particle" in _real_notes(res, None)
+
+
+def test_load_frames_refuses_an_unreadable_or_odd_sized_frame(tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    cv2.imwrite(str(tmp_path / "a1.png"), np.zeros((20, 30), np.uint8))
+    (tmp_path / "a2.png").write_bytes(b"not an image")
+    with pytest.raises(ParameterError, match=r"a2\.png is not one") as err:
+        load_frames(tmp_path)
+    assert err.value.name == "folder"
+    (tmp_path / "a2.png").unlink()
+    cv2.imwrite(str(tmp_path / "a3.jpeg"), np.zeros((21, 30), np.uint8))
+    with pytest.raises(ParameterError, match=r"a3.jpeg is 30x21 px, a1.png 30x20 px"):
+        load_frames(tmp_path)
+    with pytest.raises(ParameterError, match="limit"):
+        load_frames(tmp_path, limit=-1)
+
+
+def test_trackpy_options_are_checked_and_passed_on(tmp_path):
+    with pytest.raises(ParameterError, match="trackpy_options") as err:
+        real_frames_study(tmp_path, trackpy_options={"diam": 9})
+    assert err.value.value == ["diam"]
+
+
+@needs_real
+def test_a_study_of_frames_elsewhere_names_their_folder_and_reads_its_own_options(tmp_path):
+    """The report names the folder the frames came from, not the shipped sequence; the
+    reference runs with the options given (a larger minmass keeps fewer features)."""
+    import shutil
+
+    from magcarrier.reporting.sections.vision import _real_notes, _source
+
+    for name in sorted(p.name for p in FRAMES.glob("*.png"))[:3]:
+        shutil.copy(FRAMES / name, tmp_path / name)
+    res = real_frames_study(tmp_path, trackpy_options={"minmass": 1e9})
+    assert res.found_all and res.trackpy.shape == (0, 3, 2)
+    assert (res.pairs == -1).all()
+    assert _source(res) == f"{tmp_path.name}/" and "trackpy-examples" not in _real_notes(res, None)
+    shipped = real_frames_study(FRAMES, limit=2, reference=False)
+    assert _source(shipped) == "trackpy-examples"

@@ -170,3 +170,57 @@ def test_cli_plan_planner_flag(name, capsys):
     assert out["status"] == "reached"
     assert out["length_m"] == pytest.approx(2.4e-3, rel=2e-3)
     assert main(["plan", "blocked", "--planner", name]) == 1
+
+
+def _scene(start, goal, clots):
+    return Scene(name="probe", start=np.array(start), goal=np.array(goal),
+                 obstacles=tuple(Obstacle(np.array(c), r) for c, r in clots),
+                 particle_radius=R_P)  # fmt: skip
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_the_way_round_the_outermost_clot_is_on_the_grid(name):
+    """One clot on the start-goal line, nothing else: the grid spans the particle and its
+    margin beyond the clot (a bounding box plus pad alone does not), so every planner goes
+    round it, no shorter than the tangent-arc closed form."""
+    scene = _scene((-1.0e-3, 0.0), (1.0e-3, 0.0), [((0.0, 0.0), 0.3e-3)])
+    res = plan(scene, name)
+    assert res.reached, res.message
+    assert not scene.collides(res.path)
+    assert res.length >= around_circle(1.0e-3, 0.3e-3 + R_P) - 1e-9
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_no_planner_reaches_the_goal_by_leaving_the_reservoir(name):
+    """A clot reaching through the +x wall: the short way round it is outside the reservoir.
+    The grid planners take the long way inside; the potential field, which has no term for
+    the walls, says it left the reservoir instead of reached."""
+    scene = _scene((4.9e-3, -1.5e-3), (4.9e-3, 1.5e-3), [((4.6e-3, 0.0), 0.6e-3)])
+    res = plan(scene, name)
+    inside = scene.inside_reservoir(res.path)
+    if name == "apf":
+        assert res.status == "left_reservoir" and not inside.all()
+        assert "leaves the reservoir" in res.message
+    else:
+        assert res.reached and inside.all() and not scene.collides(res.path)
+        assert res.path[:, 0].min() < 4.6e-3 - 0.6e-3 - R_P  # round the inner side
+
+
+def test_fmm_descent_leaves_a_ridge_of_the_arrival_time():
+    """Start, clot and goal on one diagonal from corner to corner: the start is on the ridge
+    of T behind the clot, where central differences lead into the clot; the descent steps
+    off it and arrives, as the grid search does, within 5 % of the grid path's length."""
+    lim = 5e-3 - R_P
+    scene = _scene((-lim, -lim), (lim, lim), [((0.0, 0.0), 0.5e-3)])
+    f, g = fmm.plan(scene), grid_search.plan(scene)
+    assert f.reached and g.reached, (f.message, g.message)
+    assert not scene.collides(f.path) and scene.inside_reservoir(f.path).all()
+    assert abs(f.length - g.length) < 0.05 * g.length
+
+
+def test_inside_reservoir_is_the_particles_centre_square():
+    scene = _scene((0.0, 0.0), (1e-3, 0.0), [])
+    lim = 5e-3 - R_P
+    pts = np.array([[lim, -lim], [lim + 1e-9, 0.0], [0.0, -lim - 1e-9], [0.0, 0.0]])
+    np.testing.assert_array_equal(scene.inside_reservoir(pts), [True, False, False, True])
+    assert scene.inside_reservoir(pts.reshape(2, 2, 2)).shape == (2, 2)

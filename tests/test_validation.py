@@ -23,7 +23,7 @@ def test_parameter_error_is_value_error_and_names_everything():
     assert (err.name, err.value, err.valid) == ("radius", -1.0, "> 0")
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, "x", None])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, "x", None, True, np.bool_(False)])
 def test_require_finite_rejects(bad):
     with pytest.raises(ParameterError, match="finite"):
         require_finite("p", bad)
@@ -82,3 +82,19 @@ def test_require_positive_array():
         require_positive_array("g", [-1e-9], allow_zero=True)
     with pytest.raises(ParameterError, match="finite"):
         require_positive_array("g", [1.0, np.inf])
+
+
+def test_a_bool_in_a_scene_file_names_its_own_field(tmp_path):
+    """``radius = true`` is not 1 m: the error names the radius, not the start it would
+    then enclose."""
+    from magcarrier.planning.scene import Scene
+
+    f = tmp_path / "s.toml"
+    f.write_text(
+        'name = "s"\nstart = [-1e-3, 0.0]\ngoal = [1e-3, 0.0]\n[[obstacle]]\ncenter = [0.0, 0.0]\nradius = true\n'
+    )
+    with pytest.raises(
+        ValueError,
+        match=r"radius = True is out of range: must be a finite real number \(not a bool\)",
+    ):
+        Scene.load(f)

@@ -43,6 +43,9 @@ Choices the paper leaves open (documented here, parameters in :class:`APFParams`
   ``max_wall_time_s``; when either runs out the status is ``max_iterations``
   (the message says which). A path that did not reach the goal is never
   reported as reached.
+* The reservoir's walls are not in the potential (Eq 21 has clots and vessel edges
+  only): a path that reaches the goal past a clot reaching through a wall, outside the
+  reservoir, is ``left_reservoir``, not reached (:meth:`Scene.inside_reservoir`).
 * Scale: from :data:`TREE_MIN_OBSTACLES` clots on, each step evaluates only the
   clots that can be within Q* (or the nearest one), found with a
   :class:`scipy.spatial.cKDTree` of the centres built once per plan; the final
@@ -91,7 +94,7 @@ __all__ = [
     "total_potential",
 ]
 
-STATUSES = ("reached", "local_minimum", "oscillation", "max_iterations")
+STATUSES = ("reached", "local_minimum", "oscillation", "max_iterations", "left_reservoir")
 ESCAPES = ("none", "wall_follow", "random_walk")
 
 
@@ -822,6 +825,13 @@ def plan(scene: Scene, params: APFParams | None = None) -> PlanResult:
         _, d_last = run.items.gradient(path[-1])
         if d_last >= math.dist(path[-1], scene.goal) or not run.items.collides(closed[-2:]):
             path = closed
+    outside = ~scene.inside_reservoir(path)
+    if status == "reached" and outside.any():
+        # the potential has no term for the reservoir's walls: a path round a clot that
+        # reaches through a wall would pass outside the reservoir, which the particle cannot
+        x, y = path[np.argmax(outside)]
+        status = "left_reservoir"
+        message = f"the path leaves the reservoir at ({x:.6g}, {y:.6g}) m"
     clearance = run.items.path_clearance(path)
     if status == "reached" and (clearance < scene.particle_radius or scene.leaves_channel(path)):
         # impossible by construction (steps <= D/2); never report such a path as reached

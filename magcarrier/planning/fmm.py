@@ -20,7 +20,11 @@ middle of the free space.
 * Descent: from the start, steps of ``step`` cells along ``-∇T`` (central differences,
   bilinearly interpolated; blocked cells hold a large ``T`` so that the gradient points
   away from them), until the goal is within two cells and the straight segment to it is
-  clear; then the goal is appended. Every ``keep_every``-th point is kept.
+  clear; then the goal is appended. Every ``keep_every``-th point is kept. Where the
+  nearest cell's ``T`` has not fallen for four cells' worth of steps (a ridge of ``T``,
+  behind a clot in line with the start and the goal, along which the central differences
+  lead into the clot), one step goes to the lowest of the eight neighbouring cells, which
+  is lower (``T`` has no minimum but the goal's).
 * The path is then checked exactly (segment clearances against the particle radius,
   open channel ends): status ``"reached"`` only for a collision-free path; ``"no_path"``
   when ``T`` is not finite at the start (no connection), the descent did not arrive
@@ -143,11 +147,33 @@ def _descend(
     step = params.step * h
     near = 2.0 * h
     need = scene.particle_radius
+    tl = tf.tolist()
+    best, since = math.inf, 0
+    patience = max(8, math.ceil(4.0 / params.step))  # steps of four cells without progress
     for k in range(params.max_steps):
         if math.hypot(px - gxg, py - gyg) <= near:
             seg = segment_clearances(scene, np.array([[px, py]]), goal[None])[0]
             if seg >= need:
                 return pts, True, k
+        ci = min(max(round((py - y0) / h), 0), ny - 1)
+        cj = min(max(round((px - x0) / h), 0), nx - 1)
+        if tl[ci][cj] < best:
+            best, since = tl[ci][cj], 0
+        else:
+            since += 1
+        if since >= patience:
+            # on a ridge of T (a start in line with a clot and the goal: the central
+            # differences across the ridge cancel, the descent runs along it into the
+            # clot): one step to the lowest of the eight neighbouring cells, where T falls
+            nbrs = [(ci + di, cj + dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)
+                    if (di or dj) and 0 <= ci + di < ny and 0 <= cj + dj < nx]  # fmt: skip
+            ni, nj = min(nbrs, key=lambda c: tl[c[0]][c[1]])
+            if tl[ni][nj] >= tl[ci][cj]:
+                return pts, False, k
+            px, py = x0 + nj * h, y0 + ni * h
+            pts.append((px, py))
+            best, since = tl[ni][nj], 0
+            continue
         fx = min(max((px - x0) / h, 0.0), nx - 1.000001)
         fy = min(max((py - y0) / h, 0.0), ny - 1.000001)
         j, i = int(fx), int(fy)

@@ -46,7 +46,7 @@ from magcarrier.planning.geometry import (
     segment_segment_distance,
     segments_cross,
 )
-from magcarrier.planning.scene import Scene
+from magcarrier.planning.scene import RESERVOIR_HALF_WIDTH, Scene
 from magcarrier.planning.trajectory import arc_length
 from magcarrier.validation import require_int, require_positive
 
@@ -151,7 +151,8 @@ def occupancy_grid(scene: Scene, cell: float, margin: float, pad: float, max_cel
     margin : float
         Clearance beyond the particle radius a free cell keeps, m.
     pad : float
-        Margin around the bounding box, m.
+        Margin around the bounding box, m, beyond the particle radius, ``margin`` and two
+        cells (room to pass the outermost item); the grid ends at the reservoir's walls.
     max_cells : int
         Largest number of cells.
 
@@ -164,7 +165,13 @@ def occupancy_grid(scene: Scene, cell: float, margin: float, pad: float, max_cel
         r = scene.radii[:, None]
         pts += [scene.centers - r, scene.centers + r]
     allp = np.concatenate(pts)
-    lo, hi = allp.min(axis=0) - pad, allp.max(axis=0) + pad
+    # room for a path around the outermost item: the particle, the margin and two cells
+    # beyond the bounding box and the pad, but not beyond the reservoir (where clipped, the
+    # first cells lie on the limit of the particle's centre)
+    grow = pad + scene.particle_radius + margin + 2.0 * cell
+    limit = RESERVOIR_HALF_WIDTH - scene.particle_radius
+    lo = np.maximum(allp.min(axis=0) - grow, -limit)
+    hi = np.minimum(allp.max(axis=0) + grow, limit)
     span = hi - lo
     cell = max(cell, math.sqrt(span[0] * span[1] / max_cells))
     nx, ny = (math.ceil(s / cell) + 1 for s in span)
@@ -173,8 +180,16 @@ def occupancy_grid(scene: Scene, cell: float, margin: float, pad: float, max_cel
     xx, yy = np.meshgrid(x, y)
     clear = clearance_field(scene, xx, yy)
     free = clear >= scene.particle_radius + margin
-    free &= scene.inside_channel(np.stack([xx, yy], axis=-1))
-    return Grid(x, y, clear, free, cell)
+    pts_xy = np.stack([xx, yy], axis=-1)
+    in_reservoir = scene.inside_reservoir(pts_xy)
+    grid = Grid(x, y, clear, free, cell)
+    # a path starts and ends at the start and goal themselves (inside the reservoir: the
+    # scene checks it), not at their cells' centres, which may lie a fraction of a cell
+    # beyond the limit when the points are at it
+    for p in (scene.start, scene.goal):
+        in_reservoir[grid.index(p)] = True
+    free &= scene.inside_channel(pts_xy) & in_reservoir
+    return grid
 
 
 def clearance_field(scene: Scene, xx: Array, yy: Array) -> Array:

@@ -379,6 +379,18 @@ class Scene:
         inside = MplPath(poly, closed=False).contains_points(p.reshape(-1, 2))
         return inside.reshape(p.shape[:-1])
 
+    def inside_reservoir(self, points: ArrayLike) -> NDArray[np.bool_]:
+        """Whether the particle centred at each point (..., 2), m, is inside the reservoir.
+
+        The reservoir is the square of side :data:`RESERVOIR_HALF_WIDTH` × 2 about the origin;
+        the particle is inside when ``|x|, |y| <= RESERVOIR_HALF_WIDTH - particle_radius``
+        (its wall is a physical boundary that no planner may cross, although an obstacle
+        may reach through it), to within 1 pm (the rounding of grid coordinates: a start
+        allowed at the limit stays inside).
+        """
+        p = np.asarray(points, dtype=np.float64)
+        return np.all(np.abs(p) <= RESERVOIR_HALF_WIDTH - self.particle_radius + 1e-12, axis=-1)
+
     @property
     def ends(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The channel's open ends (closing segments of :meth:`channel_polygon`): (e, 2) each, m.

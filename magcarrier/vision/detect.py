@@ -4,7 +4,8 @@ Stages (all on an optional region of interest, or on a window around a
 prediction; stages 2–5 at half resolution, which halves the noise and quarters
 the work):
 
-1. **greyscale** (``cv2.cvtColor``; uint16 frames are scaled to the 8-bit range);
+1. **greyscale** (``cv2.cvtColor``; uint16 frames are mapped to the 8-bit range between
+   their ends without the few most extreme pixels);
 2. **background normalisation**: the background is the median of a coarse
    (``background_scale``×) downsampled image, upsampled again; the residual is
    ``grey - background`` (it removes uneven illumination and most of the
@@ -15,8 +16,9 @@ the work):
    background itself); dark, bright, or both polarities (then a 3×3 closing joins
    a rim to the body);
 4. **cleaning**: external contours (``cv2.findContours``, holes filled); objects
-   smaller than ``min_radius_px`` (debris), larger than ``max_radius_px``, not
-   round enough (``min_fill``), or touching the image border (the remains of the
+   smaller than ``min_radius_px`` (debris), larger than ``max_radius_px`` (with
+   sub-pixel refinement 2.5× that, as the blob holds a defocused bead's fringe: the
+   refined radius must then be in range), not round enough (``min_fill``), or touching the image border (the remains of the
    meniscus shadows) are removed;
 5. **circle**: the equivalent-area circle at the contour's centroid
    (``cv2.moments``); with several candidates the one nearest the prediction,
@@ -94,6 +96,10 @@ band's outer edge. ``"auto"``: decided per candidate.
 
 _BIN = 0.25  # radial-profile bin, px
 _MAX_TRIES = 3  # candidates refined before giving up
+_REFINED_MIN_FRACTION = 0.4
+"""Smallest refined radius, as a fraction of the candidate's segmented one (:func:`_refine`):
+the segmented blob holds all that differs from the background, a defocused bead's fringe
+included, so it may be up to ``1 / 0.4`` times the particle's radius."""
 _MEDIAN_MIN_WIDTH = 72  # cv2.medianBlur (5x5, uint8) is vectorised only from ~68 columns
 
 
@@ -280,16 +286,31 @@ def validate_frame(frame: object) -> NDArray:
     return frame
 
 
+_HOT_PIXELS = 8
+"""Pixels at either end of a deeper-than-8-bit frame's range that do not set its 8-bit
+scale: hot or dead pixels (a particle covers more)."""
+
+
 def _to_grey(frame: NDArray) -> tuple[NDArray, NDArray[np.uint8], float]:
-    """Grey image in the input depth, its 8-bit version and the scale between them."""
+    """Grey image in the input depth, its 8-bit version and the scale between them.
+
+    A uint16 frame is mapped to 8 bits between its ``(_HOT_PIXELS + 1)``-th smallest and
+    largest values (beyond them: 0 and 255): neither a few hot pixels nor a bright offset
+    (a camera's black level) squeezes the particle's contrast into a few grey levels. The
+    scale multiplies the input's grey levels into 8-bit ones; the sub-pixel stage subtracts
+    a fitted local background, so the offset does not enter it.
+    """
     grey = frame[..., 0] if frame.ndim == 3 and frame.shape[2] == 1 else frame
     if grey.ndim == 3:
         grey = cv2.cvtColor(grey, cv2.COLOR_BGR2GRAY)
     if grey.dtype == np.uint8:
         return grey, grey, 1.0
-    peak = max(float(cv2.minMaxLoc(grey)[1]), 1.0)
-    scale = 255.0 / peak
-    return grey, cv2.convertScaleAbs(grey, alpha=scale), scale
+    flat = grey.ravel()
+    k = min(_HOT_PIXELS, (flat.size - 1) // 2)
+    lo, hi = np.partition(flat, (k, flat.size - 1 - k))[[k, flat.size - 1 - k]]
+    scale = 255.0 / max(float(hi) - float(lo), 1.0)
+    grey8 = cv2.convertScaleAbs(cv2.subtract(grey, float(lo)), alpha=scale)
+    return grey, grey8, scale
 
 
 @dataclass(frozen=True)
@@ -371,7 +392,10 @@ def _candidates(
     fh, fw = frame_shape
     h, w = seg.binary.shape
     ox, oy = offset
-    r_min, r_max = p.min_radius_px / 2.0, p.max_radius_px / 2.0
+    # with sub-pixel refinement the accepted radius range applies to the refined radius,
+    # and a blob may be as large as the largest one that refines into the range
+    grow = 1.0 / _REFINED_MIN_FRACTION if p.subpixel else 1.0
+    r_min, r_max = p.min_radius_px / 2.0, grow * p.max_radius_px / 2.0
     # a blob's pixel count is at most its bounding box's area, so a box smaller than the
     # smallest accepted disk cannot hold a particle (most debris ends here, before moments)
     min_box = np.pi * r_min**2
@@ -524,7 +548,7 @@ def _refine(
         # feature about its own centre)
         cx, cy = _band_centre(res, u0, v0, cx, cy, out[3], out[4])
     radius, body, kind = out[:3]
-    if not 0.4 * r0 <= radius <= 1.5 * r0 + 1:
+    if not _REFINED_MIN_FRACTION * r0 <= radius <= 1.5 * r0 + 1:
         return None
     return cx, cy, float(radius), body, kind
 
@@ -545,7 +569,7 @@ class _Grey:
     A BGR uint8 frame searched in a window around a prediction (the tracking loop's case) is
     converted in that window plus the margin the sub-pixel patch needs, not as a whole: the
     same pixel values (the conversion is per pixel), a fraction of the work. Other frames
-    (grey: nothing to convert; uint16: the 8-bit scale comes from the whole frame's peak) and
+    (grey: nothing to convert; uint16: the 8-bit scale comes from the whole frame's range) and
     whole-frame searches use the whole frame.
     """
 

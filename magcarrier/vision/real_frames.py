@@ -17,20 +17,24 @@ trackpy is an optional dependency of the benchmarks and tests.
 
 from __future__ import annotations
 
+import re
 import time
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from magcarrier.exceptions import ParameterError
 from magcarrier.resources import data_dir
-from magcarrier.validation import require_int, require_positive
+from magcarrier.validation import require, require_int, require_positive
 from magcarrier.vision.detect import Detection, DetectorParams, detect_all
 from magcarrier.vision.tracker import Tracker, TrackerParams
 
 __all__ = [
+    "FRAME_SUFFIXES",
     "REAL_DIAMETER",
     "REAL_FPS",
     "REAL_NOMINAL_RADIUS_PX",
@@ -76,8 +80,23 @@ def default_frames_dir() -> Path:
     return data_dir("brightfield")
 
 
+FRAME_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
+"""Image files :func:`load_frames` reads (any case)."""
+
+
+def _frame_order(path: Path) -> list[tuple[int, int | str]]:
+    """Sort key of a frame file: its name's runs of digits by value, the rest as text, so
+    ``frame2`` comes before ``frame10`` (the order of time, for numbered frames)."""
+    return [
+        (0, int(part)) if part.isdigit() else (1, part) for part in re.split(r"(\d+)", path.name)
+    ]
+
+
 def load_frames(folder: str | Path | None, limit: int = 0) -> tuple[list[str], list[NDArray]]:
-    """Grey frames (``*.png``, ``*.tif``, ``*.jpg``, sorted by name) of a folder.
+    """Grey frames of a folder (:data:`FRAME_SUFFIXES`), in the order of their numbers.
+
+    Names are sorted with their runs of digits compared as numbers (``f2`` before ``f10``),
+    so a numbered sequence comes in the order it was taken.
 
     Parameters
     ----------
@@ -89,19 +108,42 @@ def load_frames(folder: str | Path | None, limit: int = 0) -> tuple[list[str], l
     Returns
     -------
     names : list of str
+        File names, one per frame.
     frames : list of ndarray of uint8 or uint16, shape (H, W)
+        One per name, all of one shape.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``folder`` and the file, when a frame file cannot be read as an image or
+        its shape differs from the first frame's (a sequence is of one camera).
     """
     import cv2
 
+    require_int("limit", limit, minimum=0)
     if folder is None or not Path(folder).is_dir():
         return [], []
     files = sorted(
-        f for f in Path(folder).iterdir() if f.suffix.lower() in (".png", ".tif", ".tiff", ".jpg")
+        (f for f in Path(folder).iterdir() if f.suffix.lower() in FRAME_SUFFIXES and f.is_file()),
+        key=_frame_order,
     )
     if limit:
         files = files[:limit]
-    frames = [cv2.imread(str(f), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH) for f in files]
-    return [f.name for f in files], [im for im in frames if im is not None]
+    frames = []
+    for f in files:
+        im = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+        if im is None:
+            raise ParameterError(
+                "folder", str(folder), f"a folder of readable images: {f.name} is not one"
+            )
+        if frames and im.shape != frames[0].shape:
+            raise ParameterError(
+                "folder", str(folder),
+                f"frames of one shape: {f.name} is {im.shape[1]}x{im.shape[0]} px, "
+                f"{files[0].name} {frames[0].shape[1]}x{frames[0].shape[0]} px",
+            )  # fmt: skip
+        frames.append(im)
+    return [f.name for f in files], frames
 
 
 def trackpy_tracks(
@@ -150,6 +192,8 @@ def trackpy_tracks(
             feats = trackpy.locate(f, diameter, minmass=minmass)
         times[k] = (time.perf_counter() - t0) * 1e3
         found.append(feats.assign(frame=k))
+    if all(len(f) == 0 for f in found):  # nothing to link (trackpy's link fails on it)
+        return np.zeros((0, len(frames), 2)), times
     log = logging.getLogger("trackpy")
     level = log.level
     log.setLevel(logging.WARNING)  # link reports every frame at INFO
@@ -258,8 +302,8 @@ class RealFrames:
 
     @property
     def found_all(self) -> bool:
-        """Whether every track has a detection in every frame."""
-        return bool(self.ran and np.all(np.isfinite(self.tracks)))
+        """Whether there is a track and every track has a detection in every frame."""
+        return bool(self.ran and self.tracks.shape[0] > 0 and np.all(np.isfinite(self.tracks)))
 
     def offsets(self) -> NDArray[np.float64]:
         """Our centre minus trackpy's on each paired track, px, shape (n_pairs, n_frames, 2).
@@ -290,6 +334,7 @@ def real_frames_study(
     params: DetectorParams | None = None,
     fps: float = REAL_FPS,
     pixel_size: float = REAL_PIXEL_SIZE,
+    trackpy_options: Mapping[str, float] | None = None,
 ) -> RealFrames:
     """Detect and track every particle of a folder of real frames; trackpy's tracks beside.
 
@@ -308,14 +353,33 @@ def real_frames_study(
         Frame rate for the trackers' time stamps, 1/s.
     pixel_size : float
         m/px, to run the trackers in metres.
+    trackpy_options : mapping, optional
+        Keyword arguments of :func:`trackpy_tracks` (``diameter``, ``minmass``,
+        ``search_range``, ``memory``); the defaults are for the shipped frames, whose beads
+        are bright-cored and about 7 px in radius: other frames need their own. Tracks are
+        paired within half the ``diameter`` (default: :data:`REAL_NOMINAL_RADIUS_PX`).
 
     Returns
     -------
     RealFrames
+
+    Raises
+    ------
+    ParameterError
+        For a bad ``limit``, ``fps``, ``pixel_size`` or ``trackpy_options`` key, or a
+        frame file that cannot be read (:func:`load_frames`).
     """
     require_int("limit", limit, minimum=0)
     require_positive("fps", fps)
     require_positive("pixel_size", pixel_size)
+    options = dict(trackpy_options or {})
+    unknown = sorted(set(options) - {"diameter", "minmass", "search_range", "memory"})
+    require(
+        not unknown,
+        "trackpy_options",
+        unknown,
+        "keys among diameter, minmass, search_range, memory",
+    )
     names, frames = load_frames(folder, limit)
     if not frames:
         return _absent(folder, f"no frames found in {folder} (folder absent or empty)")
@@ -352,8 +416,9 @@ def real_frames_study(
                 radii[i, k] = ds[jj].radius
     ref, pairs, ref_ms = None, np.full(n_t, -1, dtype=np.int64), np.zeros(0)
     if reference:
-        ref, ref_ms = trackpy_tracks(frames)
-        pairs = match_tracks(tracks, ref, REAL_NOMINAL_RADIUS_PX)
+        ref, ref_ms = trackpy_tracks(frames, **options)  # type: ignore[arg-type]
+        near = options["diameter"] / 2.0 if "diameter" in options else REAL_NOMINAL_RADIUS_PX
+        pairs = match_tracks(tracks, ref, near)
     return RealFrames(
         str(folder), names, [np.array([[d.x, d.y, d.radius, d.quality] for d in ds]).reshape(-1, 4) for ds in dets],
         tracks, radii, [d.appearance for d in first], sum(t.losses for t in trackers),

@@ -33,6 +33,7 @@ from magcarrier.vision.real_frames import (
     REAL_NOMINAL_RADIUS_PX,
     REAL_PIXEL_SIZE,
     RealFrames,
+    default_frames_dir,
 )
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -115,9 +116,15 @@ not rendered — but not on our rig (trackpy-examples); the paper reports no acc
 they are beyond it."""
 
 
-def _real_claim(value: object) -> Claim:
+def _source(r: RealFrames) -> str:
+    """Where the real frames came from, as the report names it."""
+    shipped = Path(r.folder).resolve() == default_frames_dir().resolve()
+    return "trackpy-examples" if shipped else f"{Path(r.folder).name}/"
+
+
+def _real_claim(value: object, r: RealFrames) -> Claim:
     c = judge(None, value, evidence=_REAL)
-    return dataclasses.replace(c, basis=f"{c.basis}; real frames (trackpy-examples), not our rig")
+    return dataclasses.replace(c, basis=f"{c.basis}; real frames ({_source(r)}), not our rig")
 
 
 def _real_rows(r: RealFrames, st: RealStaticErrors | None) -> list[Row]:
@@ -125,7 +132,7 @@ def _real_rows(r: RealFrames, st: RealStaticErrors | None) -> list[Row]:
         return [
             Row(
                 "real frames",
-                "brightfield frames (trackpy-examples)",
+                "brightfield frames",
                 "—",
                 "not run",
                 "",
@@ -133,6 +140,14 @@ def _real_rows(r: RealFrames, st: RealStaticErrors | None) -> list[Row]:
             )
         ]
     n_t, n_f = r.tracks.shape[:2]
+    if n_t == 0:  # nothing to track: the first frame held no particle the detector accepts
+        found = sum(len(d) for d in r.detections)
+        return [
+            Row("real frames", "particles tracked × frames", "—", f"0 × {n_f}", "",
+                f"no particle found in the first frame ({found} detections in all {n_f} frames); "
+                "tracks start from the first frame's particles",
+                _real_claim("none found", r)),
+        ]  # fmt: skip
     held = int(np.isfinite(r.tracks[..., 0]).sum())
     rad = r.radii[np.isfinite(r.radii)]
     rel = np.median(rad) / REAL_NOMINAL_RADIUS_PX - 1
@@ -149,7 +164,7 @@ def _real_rows(r: RealFrames, st: RealStaticErrors | None) -> list[Row]:
             float(np.median(rad)), "px",
             f"{rel * 100:+.1f} % vs nominal; range {rad.min():.2f}–{rad.max():.2f} px; "
             f"frame-to-frame spread ≤ {np.nanmax(r.radius_spread()) * 100:.1f} % per particle",
-            _real_claim(float(np.median(rad)))),
+            _real_claim(float(np.median(rad)), r)),
         Row("real frames", "detect_all per frame (median)", "—", float(np.median(r.detect_ms)), "ms",
             f"{r.first_frame.shape[1]}×{r.first_frame.shape[0]} frames, shared CPU{tp_ms}"),
     ]  # fmt: skip
@@ -167,7 +182,7 @@ def _interval(v: tuple[float, float, float], f: str = "+.4f") -> str:
     return f"{v[0]:{f}} [{v[1]:{f}}, {v[2]:{f}}]"
 
 
-def _sigma_rows(who: str, e: StaticError) -> list[Row]:
+def _sigma_rows(who: str, e: StaticError, r: RealFrames) -> list[Row]:
     """σ per axis (px, nm) and D (µm²/s) of one detector's tracks."""
     est, lo, hi = e.sigma()
     lags = f"MSD intercept, lags 1–{e.max_lag}"
@@ -180,12 +195,12 @@ def _sigma_rows(who: str, e: StaticError) -> list[Row]:
         why = f"the interval of σ² holds 0, so only a bound; {basis}"
     d = tuple(x * _UM2 for x in e.diffusion_interval())
     return [
-        Row("real frames", q, "not reported", v, "px", why, _real_claim(v)),
+        Row("real frames", q, "not reported", v, "px", why, _real_claim(v, r)),
         Row("real frames", q.replace("static error σ", "static error σ in nm"), "not reported", v * _NM,
-            "nm", f"{REAL_PIXEL_SIZE * 1e6:.5f} µm/px", _real_claim(v * _NM)),
+            "nm", f"{REAL_PIXEL_SIZE * 1e6:.5f} µm/px", _real_claim(v * _NM, r)),
         Row("real frames", f"diffusion coefficient D, {who} ({lags})", "—", d[0], "µm²/s",
             f"95 % interval [{d[1]:.4f}, {d[2]:.4f}] µm²/s over {e.n_tracks} tracks; "
-            f"frame rate ≈ {REAL_FPS:g} /s (D scales with it, σ does not)", _real_claim(d[0])),
+            f"frame rate ≈ {REAL_FPS:g} /s (D scales with it, σ does not)", _real_claim(d[0], r)),
     ]  # fmt: skip
 
 
@@ -198,11 +213,11 @@ def _static_rows(r: RealFrames, st: RealStaticErrors | None) -> list[Row]:
         lags = REAL_MSD_LAGS if st is None else st.ours.max_lag
         return [Row("real frames", "static error σ (MSD intercept)", "not reported", "not run", "",
                     f"needs ≥ 2 tracks with a pair at every lag 1–{lags}; {r.tracks.shape[1]} frames",
-                    _real_claim("not run"))]  # fmt: skip
-    rows = _sigma_rows("ours", st.ours)
+                    _real_claim("not run", r))]  # fmt: skip
+    rows = _sigma_rows("ours", st.ours, r)
     if st.trackpy is None or st.sigma2_diff is None or st.sigma2_diff.n < 2:
         return rows
-    rows += _sigma_rows("trackpy locate", st.trackpy)
+    rows += _sigma_rows("trackpy locate", st.trackpy, r)
     ds, dd = st.sigma2_diff, st.diffusion_diff
     dd_um = tuple(x * _UM2 for x in (dd.mean, dd.lo, dd.hi))
     dist = np.linalg.norm(r.offsets(), axis=-1)
@@ -210,13 +225,13 @@ def _static_rows(r: RealFrames, st: RealStaticErrors | None) -> list[Row]:
     rows += [
         Row("real frames", "σ² per axis, ours − trackpy locate (paired per particle)", "not reported",
             ds.mean, "px²", f"95 % interval [{ds.lo:+.4f}, {ds.hi:+.4f}] px² over {ds.n} particles: "
-            + _verdict(ds, "ours lower", "ours higher", "not resolved (holds 0)"), _real_claim(ds.mean)),
+            + _verdict(ds, "ours lower", "ours higher", "not resolved (holds 0)"), _real_claim(ds.mean, r)),
         Row("real frames", "D, ours − trackpy locate (paired per particle)", "—", dd_um[0], "µm²/s",
             f"95 % interval [{dd_um[1]:+.4f}, {dd_um[2]:+.4f}] µm²/s: "
-            + _verdict(dd, "ours lower", "ours higher", "agree (holds 0)"), _real_claim(dd_um[0])),
+            + _verdict(dd, "ours lower", "ours higher", "agree (holds 0)"), _real_claim(dd_um[0], r)),
         Row("real frames", "centre distance to trackpy locate (median, paired tracks)", "—",
             float(np.median(dist)), "px", f"95th percentile {np.percentile(dist, 95):.2f} px over "
-            f"{dist.size} track-frames; mostly a constant offset, which the MSD does not see", _real_claim(float(np.median(dist)))),
+            f"{dist.size} track-frames; mostly a constant offset, which the MSD does not see", _real_claim(float(np.median(dist)), r)),
     ]  # fmt: skip
     return rows
 
@@ -278,9 +293,12 @@ def _static_notes(r: RealFrames, st: RealStaticErrors | None) -> str:
 def _real_notes(r: RealFrames, st: RealStaticErrors | None) -> str:
     if not r.ran:
         return f"Real brightfield frames: not analysed — {r.message}."
+    if r.tracks.shape[0] == 0:
+        return (f"Real frames ({len(r.names)} frames from {Path(r.folder).name}/): the detector "
+                "found no particle in the first frame, so nothing was tracked.")  # fmt: skip
     rad = r.radii[np.isfinite(r.radii)]
     return (
-        f"Real brightfield frames ({len(r.names)} frames from {Path(r.folder).name}/, trackpy-examples): "
+        f"Real brightfield frames ({len(r.names)} frames from {Path(r.folder).name}/, {_source(r)}): "
         f"the detector measures a defocused transparent bead's radius midway between the bright core's "
         f"zero crossing and the dark fringe's minimum (appearance 'halo'); its median radius is "
         f"{np.median(rad):.2f} px against the nominal {REAL_NOMINAL_RADIUS_PX:.2f} px "
