@@ -72,8 +72,8 @@ class MagcarrierError(Exception):
 def _short(value: Any) -> str:
     """A value as an error message shows it: small arrays in full, large ones by shape."""
     if isinstance(value, np.ndarray):
-        if value.size <= 6:
-            return np.array2string(value, separator=", ")
+        if value.size <= 6:  # every digit a bound may turn on (5e-3 vs 4.9500001e-3)
+            return np.array2string(value, separator=", ", precision=17, floatmode="unique")
         return f"array of shape {value.shape}"
     return repr(value)
 

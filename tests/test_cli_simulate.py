@@ -93,3 +93,12 @@ def test_missing_scene_and_scene_without_path(capsys, tmp_path):
     walled.write_text(f'name = "walled"\nstart = [-2e-3, 0.0]\ngoal = [1e-3, 0.0]\n{obstacles}')
     code, _, err = _run(capsys, "--scene", str(walled), "--speed", "1e-3")
     assert code == 1 and "has no path" in err
+
+
+def test_a_scene_whose_start_is_its_goal_has_nothing_to_track(capsys, tmp_path):
+    """Planned as reached at once (one point); the simulation says why it cannot run,
+    naming the scene, instead of the trajectory's internal bound."""
+    same = tmp_path / "same.toml"
+    same.write_text('name = "same"\nstart = [1e-3, 0.0]\ngoal = [1e-3, 0.0]\n')
+    code, _, err = _run(capsys, "--scene", str(same), "--speed", "1e-3")
+    assert code == 2 and "'same': its start and goal coincide" in err

@@ -199,6 +199,9 @@ def test_bad_roi_and_prediction():
         detect(img, roi=(50, 0, 30, 30))
     with pytest.raises(ValueError, match="roi"):
         detect(img, roi=(0, 0, 30))
+    for fractional in ((1.5, 0, 30, 30), (0, 0, 30.0, 30)):  # not cut to whole pixels silently
+        with pytest.raises(ValueError, match=r"roi = .* an integer"):
+            detect(img, roi=fractional)
     with pytest.raises(ValueError, match="prediction"):
         detect(img, prediction=[np.nan, 1.0])
     with pytest.raises(ValueError, match="polarity"):

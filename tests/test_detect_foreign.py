@@ -5,6 +5,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from magcarrier.validation import ParameterError
 from magcarrier.vision.detect import APPEARANCES, DetectorParams, detect, detect_all
@@ -260,3 +262,33 @@ def test_a_study_of_frames_elsewhere_names_their_folder_and_reads_its_own_option
     assert _source(res) == f"{tmp_path.name}/" and "trackpy-examples" not in _real_notes(res, None)
     shipped = real_frames_study(FRAMES, limit=2, reference=False)
     assert _source(shipped) == "trackpy-examples"
+
+
+@needs_real
+@pytest.mark.parametrize("sigma", [15.0, 20.0])
+def test_white_sensor_noise_that_averages_out_over_a_bead_does_not_hide_it(sigma):
+    """White noise of σ grey levels per pixel on a real frame: a bead's mean contrast (about
+    100 levels over some 150 pixels) is judged against the noise at its own scale, so the
+    beads stay found (trackpy finds them too), near where the clean frame has them."""
+    _, frames = load_frames(FRAMES, limit=1)
+    clean = detect_all(frames[0])
+    rng = np.random.default_rng(int(sigma))
+    noisy = np.clip(frames[0] + rng.normal(0.0, sigma, frames[0].shape), 0, 255).astype(np.uint8)
+    got = detect_all(noisy)
+    assert len(got) >= len(clean) - 1 and len(got) <= len(clean)
+    for d in got:
+        assert min(np.hypot(d.x - c.x, d.y - c.y) for c in clean) < 1.0
+
+
+@settings(max_examples=12, deadline=None)
+@given(sigma=st.floats(1.0, 40.0), blur=st.sampled_from([0.0, 1.5, 4.0]), seed=st.integers(0, 9))
+def test_noise_and_texture_alone_hold_no_particle(sigma, blur, seed):
+    """Frames of white or smoothed Gaussian noise: no particle, at any level."""
+    cv2 = pytest.importorskip("cv2")
+    noise = np.random.default_rng(seed).normal(0.0, 1.0, (160, 200))
+    if blur:
+        noise = cv2.GaussianBlur(noise, (0, 0), blur)
+        noise /= noise.std()
+    frame = np.clip(128.0 + sigma * noise, 0, 255).astype(np.uint8)
+    assert detect_all(frame) == []
+    assert detect(frame) is None

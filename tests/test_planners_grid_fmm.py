@@ -224,3 +224,29 @@ def test_inside_reservoir_is_the_particles_centre_square():
     pts = np.array([[lim, -lim], [lim + 1e-9, 0.0], [0.0, -lim - 1e-9], [0.0, 0.0]])
     np.testing.assert_array_equal(scene.inside_reservoir(pts), [True, False, False, True])
     assert scene.inside_reservoir(pts.reshape(2, 2, 2)).shape == (2, 2)
+
+
+@pytest.mark.parametrize("name", ["fmm", "grid"])
+def test_a_start_and_goal_nearer_a_wall_than_the_margin_leave_it_along_a_clear_segment(name):
+    """The straight channel with start and goal 55 µm from its walls (the particle's radius
+    is 50 µm, the planners' margin 10 µm more): their own cells are not free, so the path
+    enters and leaves the grid by the nearest free cell a clear segment reaches."""
+    base = Scene.load(scene_path("straight"))
+    scene = Scene(name="near", start=np.array([-1.2e-3, -0.345e-3]), goal=np.array([1.2e-3, 0.345e-3]),
+                  edges=base.edges, particle_radius=R_P)  # fmt: skip
+    res = plan(scene, name)
+    assert res.reached, res.message
+    np.testing.assert_array_equal(res.path[0], scene.start)
+    np.testing.assert_array_equal(res.path[-1], scene.goal)
+    assert not scene.collides(res.path)
+    assert res.min_clearance == pytest.approx(0.055e-3, abs=1e-9)  # at the start and goal
+    assert res.length < 1.05 * np.hypot(2.4e-3, 0.69e-3)
+
+
+def test_entry_cell_is_none_when_no_clear_segment_reaches_a_usable_cell():
+    scene = _scene((-1.0e-3, 0.0), (1.0e-3, 0.0), [((0.0, 0.0), 0.3e-3)])
+    grid = grid_search.occupancy_grid(scene, 10e-6, 10e-6, 50e-6, 400_000)
+    own = grid_search.entry_cell(grid, scene, scene.start, grid.free, 10e-6)
+    assert own == grid.index(scene.start)
+    none = np.zeros_like(grid.free)
+    assert grid_search.entry_cell(grid, scene, scene.start, none, 10e-6) is None

@@ -205,7 +205,7 @@ def _write(tmp_path: Path, text: str) -> Path:
         (
             lambda t: t.replace("particle_radius = 50e-6", "particle_radius = 0.0"),
             "particle_radius",
-            "> 0",
+            "in (0, 0.005)",
         ),
     ],
 )

@@ -17,6 +17,7 @@ from magcarrier.planning.apf import (
     plan,
 )
 from magcarrier.planning.scene import Obstacle, Scene, find_scene, scene_path
+from magcarrier.validation import ParameterError
 
 STRAIGHT = scene_path("straight").read_text(encoding="utf-8")
 
@@ -138,3 +139,19 @@ def test_many_clots_give_a_capped_number_of_warnings(capsys, tmp_path):
     main(["plan", str(f)])
     err = capsys.readouterr().err
     assert err.count("warning:") == MAX_PASSAGE_WARNINGS + 1
+
+
+def test_a_particle_larger_than_the_reservoir_is_named_itself():
+    """The radius is refused for what it is, not through the start it pushes out of
+    range; a bound's violation by a digit shows the digit."""
+    from magcarrier.planning.scene import RESERVOIR_HALF_WIDTH
+
+    with pytest.raises(ParameterError, match=r"particle_radius = 0\.006") as err:
+        Scene(
+            name="big", start=np.array([0.0, 0.0]), goal=np.array([1e-3, 0.0]), particle_radius=6e-3
+        )
+    assert err.value.name == "particle_radius"
+    with pytest.raises(ParameterError, match=r"-0\.0049500001") as err:
+        Scene(name="edge", start=np.array([-RESERVOIR_HALF_WIDTH + 50e-6 - 1e-10, 0.0]),
+              goal=np.array([1e-3, 0.0]), particle_radius=50e-6)  # fmt: skip
+    assert err.value.name == "start"

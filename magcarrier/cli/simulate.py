@@ -196,6 +196,10 @@ def handler(args: argparse.Namespace) -> int:
         raise CommandError(
             f"scene {scene.name!r} has no path: the planner stopped with {planned.status!r}", 1
         )
+    if planned.path.shape[0] < 2:  # start = goal: reached before a step, no path to follow
+        raise CommandError(
+            f"scene {scene.name!r}: its start and goal coincide, so there is no path to track", 2
+        )
     traj = Trajectory.from_path(planned.path, speed=args.speed)
     system = System.build(args.model)
     if args.controller == "mpc":

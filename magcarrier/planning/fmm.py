@@ -41,7 +41,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from magcarrier.planning.apf import PlanResult
-from magcarrier.planning.grid_search import Grid, no_path, occupancy_grid, segment_clearances
+from magcarrier.planning.grid_search import (
+    Grid,
+    entry_cell,
+    no_path,
+    occupancy_grid,
+    segment_clearances,
+)
 from magcarrier.planning.scene import Scene
 from magcarrier.planning.trajectory import arc_length
 from magcarrier.validation import require_in_range, require_int, require_positive
@@ -210,11 +216,16 @@ def plan(scene: Scene, params: FMMParams | None = None) -> PlanResult:
     params = FMMParams() if params is None else params
     t0 = time.perf_counter()
     grid, t = arrival_time(scene, params)
-    s = grid.index(scene.start)
-    if not np.isfinite(t[s]):
+    s = entry_cell(grid, scene, scene.start, np.isfinite(t), params.margin)
+    if s is None:
         msg = "the front from the goal does not reach the start (no free connection)"
         return no_path(scene, t0, 0, msg)
-    pts, arrived, steps = _descend(grid, t, scene.start, scene.goal, scene, params)
+    entry = grid.point(*s)
+    if s == grid.index(scene.start):
+        pts, arrived, steps = _descend(grid, t, scene.start, scene.goal, scene, params)
+    else:  # a start nearer a wall than the margin: along a clear segment to the front
+        pts, arrived, steps = _descend(grid, t, entry, scene.goal, scene, params)
+        pts = [tuple(scene.start), *pts]
     path = np.asarray(pts)
     keep = np.arange(0, path.shape[0], params.keep_every)
     path = path[keep] if keep[-1] == path.shape[0] - 1 else np.vstack([path[keep], path[-1:]])

@@ -54,6 +54,7 @@ __all__ = [
     "Grid",
     "GridParams",
     "clearance_field",
+    "entry_cell",
     "no_path",
     "occupancy_grid",
     "plan",
@@ -192,6 +193,53 @@ def occupancy_grid(scene: Scene, cell: float, margin: float, pad: float, max_cel
     return grid
 
 
+def entry_cell(
+    grid: Grid, scene: Scene, p: Array, usable: NDArray[np.bool_], margin: float
+) -> tuple[int, int] | None:
+    """The cell a path from (or to) point ``p`` enters the grid by, or None.
+
+    ``p``'s own cell when it is ``usable``; else the nearest usable cell within
+    ``2·margin`` and two cells of it that a straight segment from ``p`` reaches with the
+    particle's clearance (a start the scene allows may lie closer than the planner's
+    margin to a wall: it leaves it along that segment).
+
+    Parameters
+    ----------
+    grid : Grid
+    scene : Scene
+    p : ndarray, shape (2,)
+        Start or goal, m.
+    usable : ndarray of bool, shape (ny, nx)
+        Cells a path may use (free cells; for fast marching, those the front reached).
+    margin : float
+        The planner's clearance beyond the particle radius, m.
+
+    Returns
+    -------
+    tuple of int or None
+        ``(row, col)``.
+    """
+    i0, j0 = grid.index(p)
+    if usable[i0, j0]:
+        return i0, j0
+    w = min(math.ceil(2.0 * margin / grid.cell) + 2, 32)
+    ii, jj = np.mgrid[max(i0 - w, 0) : i0 + w + 1, max(j0 - w, 0) : j0 + w + 1]
+    ii, jj = ii.ravel(), jj.ravel()
+    keep = (ii < grid.y.size) & (jj < grid.x.size)
+    ii, jj = ii[keep], jj[keep]
+    keep = usable[ii, jj]
+    ii, jj = ii[keep], jj[keep]
+    if not ii.size:
+        return None
+    cells = grid.point(ii, jj)
+    order = np.argsort(np.hypot(*(cells - p).T), kind="stable")
+    clear = segment_clearances(scene, np.broadcast_to(p, cells.shape), cells)
+    for k in order:
+        if clear[k] >= scene.particle_radius and not scene.leaves_channel(np.stack([p, cells[k]])):
+            return int(ii[k]), int(jj[k])
+    return None
+
+
 def clearance_field(scene: Scene, xx: Array, yy: Array) -> Array:
     """:meth:`Scene.clearance` on a grid, one item at a time (no (points, items) temporaries).
 
@@ -319,12 +367,14 @@ def plan(scene: Scene, params: GridParams | None = None) -> PlanResult:
     params = GridParams() if params is None else params
     t0 = time.perf_counter()
     grid = occupancy_grid(scene, params.cell, params.margin, params.pad, params.max_cells)
-    s, g = grid.index(scene.start), grid.index(scene.goal)
+    s = entry_cell(grid, scene, scene.start, grid.free, params.margin)
+    g = entry_cell(grid, scene, scene.goal, grid.free, params.margin)
     nx = grid.x.size
     n_free = int(grid.free.sum())
     need = scene.particle_radius + params.margin
-    if not (grid.free[s] and grid.free[g]):
-        return no_path(scene, t0, n_free, "start or goal cell is not free at the margin")
+    if s is None or g is None:
+        which = "start" if s is None else "goal"
+        return no_path(scene, t0, n_free, f"the {which} reaches no cell free at the margin")
     graph = _graph(grid, scene, params)
     si, gi = s[0] * nx + s[1], g[0] * nx + g[1]
     dist, pred = dijkstra(graph, indices=si, return_predecessors=True)

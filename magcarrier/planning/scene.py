@@ -58,7 +58,13 @@ from magcarrier.planning.geometry import (
     segments_cross,
 )
 from magcarrier.resources import data_dir
-from magcarrier.validation import ParameterError, require, require_points, require_positive
+from magcarrier.validation import (
+    ParameterError,
+    require,
+    require_in_range,
+    require_points,
+    require_positive,
+)
 
 __all__ = [
     "SCENES_DIR",
@@ -260,7 +266,10 @@ class Scene:
             require(v.shape == (2,), key, v, "an array of shape (2,)")
             v.setflags(write=False)
             set_(self, key, v)
-        set_(self, "particle_radius", require_positive("particle_radius", self.particle_radius))
+        # a particle that fits the reservoir (under half its side)
+        set_(self, "particle_radius", require_in_range(
+            "particle_radius", self.particle_radius, 0.0, RESERVOIR_HALF_WIDTH, lo_open=True, hi_open=True
+        ))  # fmt: skip
         edges = []
         for i, e in enumerate(self.edges):
             p = _polyline(f"edge[{i}]", e)

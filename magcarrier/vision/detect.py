@@ -129,8 +129,11 @@ class DetectorParams:
     subpixel : bool
         Refine centre and radius to sub-pixel (else the equivalent-area circle).
     min_snr : float
-        Smallest contrast (body, or rim for a rim-only particle) in residual noise σ
-        (rejects faint shadow-edge and illumination artefacts), >= 0.
+        Smallest contrast (body, or rim for a rim-only particle) in units of the
+        residual's noise at the particle's scale (twice the σ of its 4×4-pixel means:
+        about twice the per-pixel σ on a textured background, half of it under white
+        sensor noise, which a particle's mean contrast averages out); it rejects faint
+        shadow-edge and illumination artefacts, >= 0.
     appearance : {"auto", "dark", "bright", "ring", "halo", "rim"}
         How the particle looks, which decides the edge that is measured (see
         :data:`APPEARANCES`); ``"auto"`` decides per candidate from its radial profile.
@@ -320,6 +323,7 @@ class _Segmentation:
     contours: tuple
     median: float
     sigma: float
+    contrast_sigma: float
 
 
 def _segment(grey8: NDArray[np.uint8], p: DetectorParams) -> _Segmentation:
@@ -377,7 +381,29 @@ def _segment(grey8: NDArray[np.uint8], p: DetectorParams) -> _Segmentation:
         binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     # noise of a full-resolution pixel is twice that of a 2x2 mean
-    return _Segmentation(res, binary, tuple(contours), med, 2.0 * sigma)
+    return _Segmentation(
+        res, binary, tuple(contours), med, 2.0 * sigma, _contrast_sigma(res, sigma)
+    )
+
+
+def _contrast_sigma(res: NDArray[np.uint8], sigma_half: float) -> float:
+    """The noise a particle's contrast is judged against (``min_snr``), grey levels.
+
+    Twice the robust σ of the residual's 4×4-pixel means (2×2 means of the half-resolution
+    residual ``res``, whose own σ is ``sigma_half``). A background whose fluctuations are
+    coarser than that (uneven illumination, texture, out-of-focus debris) passes whole into
+    a particle's mean contrast, and this is then about twice the per-pixel σ, as the 2×2
+    means alone give; white sensor noise averages out over the particle, and this is half
+    the per-pixel σ instead of all of it. A residual too small to bin again keeps twice
+    ``sigma_half``.
+    """
+    h, w = res.shape
+    if h < 16 or w < 16:
+        return 2.0 * sigma_half
+    quarter = cv2.resize(
+        res[: h - h % 2, : w - w % 2], (w // 2, h // 2), interpolation=cv2.INTER_AREA
+    )
+    return 2.0 * _subpixel.robust_stats(quarter, 1 if h < 128 else 2)[1]
 
 
 def _candidates(
@@ -606,7 +632,7 @@ def _windows(
     fh, fw = shape
     if roi is not None:
         require(len(roi) == 4, "roi", roi, "(x, y, w, h)")
-        x0, y0, rw, rh = (int(v) for v in roi)
+        x0, y0, rw, rh = (require_int("roi", v, minimum=0) for v in roi)
         require(
             rw >= 8 and rh >= 8 and x0 >= 0 and y0 >= 0 and x0 + rw <= fw and y0 + rh <= fh,
             "roi",
@@ -662,7 +688,7 @@ def _detection(sr: _Search, cand: tuple, p: DetectorParams) -> Detection | None:
         if (
             ref is None
             or not p.min_radius_px <= ref[2] <= p.max_radius_px
-            or abs(ref[3]) < p.min_snr * seg.sigma
+            or abs(ref[3]) < p.min_snr * seg.contrast_sigma
         ):
             return None
         cx, cy, r, body, kind = ref[0] + ox, ref[1] + oy, ref[2], ref[3], ref[4]
@@ -777,7 +803,8 @@ def detect_all(
         Detector settings; at most ``params.max_candidates`` candidates are refined.
     prediction : array_like of shape (2,), optional
         Search only the window of ``params.search_radius_px`` around this
-        ``(column, row)``, px (the tracking loop's case; no fall-back to the frame).
+        ``(column, row)``, px (the tracking loop's case; no fall-back to the frame, unless
+        that window holds less than 16 × 16 px of it: then the whole frame or ROI).
     roi : tuple of int, optional
         Region of interest ``(x, y, width, height)``, px.
     polarity : {"auto", "dark", "bright"}, optional
@@ -822,14 +849,14 @@ def detect_stages(
 
     Parameters
     ----------
-    frame : ndarray, shape (h, w) or (h, w, 3)
-        Grey or BGR image, uint8 or float.
+    frame : ndarray of uint8 or uint16, shape (H, W), (H, W, 1) or (H, W, 3)
+        Grey or BGR image.
     params : DetectorParams, optional
         Detector parameters (default ``DetectorParams()``).
     prediction : array_like, shape (2,), optional
         Predicted centre, px; restricts the search to a window around it.
     roi : tuple of 4 int, optional
-        ``(x0, y0, x1, y1)`` region of interest, px.
+        Region of interest ``(x, y, width, height)``, px.
     polarity : str, optional
         Overrides ``params.polarity``.
 
