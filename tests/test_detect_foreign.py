@@ -292,3 +292,27 @@ def test_noise_and_texture_alone_hold_no_particle(sigma, blur, seed):
     frame = np.clip(128.0 + sigma * noise, 0, 255).astype(np.uint8)
     assert detect_all(frame) == []
     assert detect(frame) is None
+
+
+@pytest.mark.parametrize("amp", [-80.0, 80.0])
+def test_a_small_disc_on_a_textured_background_is_judged_against_the_texture(amp):
+    """A disc of radius 6 px and contrast 80 on smooth texture of σ 8 (correlated over
+    4 px) plus sensor noise of σ 3: ten σ of the background at the disc's scale, found in
+    every frame, within 1 px; the texture alone holds no particle."""
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(42)
+    h, w, ss = 200, 240, 8
+    tex = cv2.GaussianBlur(rng.normal(0.0, 1.0, (h, w)), (0, 0), 4)
+    tex /= tex.std()
+    yy, xx = np.mgrid[: h * ss, : w * ss]
+    for _ in range(6):
+        cx, cy = rng.uniform(60, w - 60), rng.uniform(60, h - 60)
+        inside = ((xx + 0.5) / ss - 0.5 - cx) ** 2 + ((yy + 0.5) / ss - 0.5 - cy) ** 2 <= 36.0
+        disc = cv2.GaussianBlur(inside.reshape(h, ss, w, ss).mean((1, 3)), (0, 0), 1.0)
+        noise = rng.normal(0.0, 3.0, (h, w))
+        frame = np.clip(128 + 8 * tex + amp * disc + noise, 0, 255).astype(np.uint8)
+        got = detect_all(frame)
+        assert len(got) == 1
+        assert np.hypot(got[0].x - cx, got[0].y - cy) < 1.0
+        background = np.clip(128 + 8 * tex + noise, 0, 255).astype(np.uint8)
+        assert detect_all(background) == []

@@ -130,10 +130,10 @@ class DetectorParams:
         Refine centre and radius to sub-pixel (else the equivalent-area circle).
     min_snr : float
         Smallest contrast (body, or rim for a rim-only particle) in units of the
-        residual's noise at the particle's scale (twice the σ of its 4×4-pixel means:
-        about twice the per-pixel σ on a textured background, half of it under white
-        sensor noise, which a particle's mean contrast averages out); it rejects faint
-        shadow-edge and illumination artefacts, >= 0.
+        residual's noise at a particle's scale (the σ of its 4×4-pixel means: about the
+        per-pixel σ of a textured background, a quarter of it for white sensor noise,
+        which a particle's mean contrast averages out; never below 2.97 grey levels); it
+        rejects faint shadow-edge and illumination artefacts, >= 0.
     appearance : {"auto", "dark", "bright", "ring", "halo", "rim"}
         How the particle looks, which decides the edge that is measured (see
         :data:`APPEARANCES`); ``"auto"`` decides per candidate from its radial profile.
@@ -386,16 +386,23 @@ def _segment(grey8: NDArray[np.uint8], p: DetectorParams) -> _Segmentation:
     )
 
 
+_CONTRAST_SIGMA_MIN = 2.0 * 1.4826
+"""Least noise a contrast is judged against, grey levels (see :func:`_contrast_sigma`)."""
+
+
 def _contrast_sigma(res: NDArray[np.uint8], sigma_half: float) -> float:
     """The noise a particle's contrast is judged against (``min_snr``), grey levels.
 
-    Twice the robust σ of the residual's 4×4-pixel means (2×2 means of the half-resolution
-    residual ``res``, whose own σ is ``sigma_half``). A background whose fluctuations are
-    coarser than that (uneven illumination, texture, out-of-focus debris) passes whole into
-    a particle's mean contrast, and this is then about twice the per-pixel σ, as the 2×2
-    means alone give; white sensor noise averages out over the particle, and this is half
-    the per-pixel σ instead of all of it. A residual too small to bin again keeps twice
-    ``sigma_half``.
+    The robust σ of the residual's 4×4-pixel means (2×2 means of the half-resolution
+    residual ``res``, whose own σ is ``sigma_half``): the fluctuation of a mean over a
+    small particle's area. A background whose fluctuations are coarser than that (uneven
+    illumination, texture, out-of-focus debris) passes whole into a particle's mean
+    contrast, and this is about its per-pixel σ; white sensor noise averages out over the
+    particle, and this is a quarter of its per-pixel σ. It is never below
+    :data:`_CONTRAST_SIGMA_MIN`, the per-pixel σ of a residual whose MAD is one grey level
+    at half resolution: the 8-bit residual resolves nothing finer, and the faint edges of
+    meniscus shadows, a dozen grey levels deep, stay rejected. A residual too small to bin
+    again keeps twice ``sigma_half`` (the per-pixel σ).
     """
     h, w = res.shape
     if h < 16 or w < 16:
@@ -403,7 +410,7 @@ def _contrast_sigma(res: NDArray[np.uint8], sigma_half: float) -> float:
     quarter = cv2.resize(
         res[: h - h % 2, : w - w % 2], (w // 2, h // 2), interpolation=cv2.INTER_AREA
     )
-    return 2.0 * _subpixel.robust_stats(quarter, 1 if h < 128 else 2)[1]
+    return max(_subpixel.robust_stats(quarter, 1 if h < 128 else 2)[1], _CONTRAST_SIGMA_MIN)
 
 
 def _candidates(
