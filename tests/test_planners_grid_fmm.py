@@ -1,6 +1,7 @@
 """Fast-marching and grid-search planners: closed forms, exact checks, failures, validation."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -250,3 +251,23 @@ def test_entry_cell_is_none_when_no_clear_segment_reaches_a_usable_cell():
     assert own == grid.index(scene.start)
     none = np.zeros_like(grid.free)
     assert grid_search.entry_cell(grid, scene, scene.start, none, 10e-6) is None
+
+
+def test_a_scene_of_more_than_two_edges_warns_that_it_has_no_channel():
+    """Two walls and a third edge across the channel: with three edges there is no channel
+    polygon to stay in, and every planner is told so (the path may go round outside)."""
+    from magcarrier.planning.apf import PlannerWarning
+
+    base = Scene.load(scene_path("straight"))
+    across = np.array([[0.0, -0.3e-3], [0.0, 0.3e-3]])
+    scene = Scene(name="three", start=base.start, goal=base.goal, edges=(*base.edges, across))
+    assert scene.channel_polygon() is None and scene.inside_channel(scene.goal)
+    for name in PLANNERS:
+        with pytest.warns(PlannerWarning) as seen:  # the APF also warns of the narrow gaps
+            plan(scene, name)
+        said = [str(w.message) for w in seen]
+        assert any("'three' has 3 edges: only two edges make a channel" in m for m in said)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plan(base, "grid")  # two edges: a channel, no warning
+        plan(scene, "grid", quiet=True)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
-from magcarrier.planning.apf import PlanResult
+from magcarrier.planning.apf import PlannerWarning, PlanResult
 from magcarrier.planning.scene import Scene
 from magcarrier.validation import ParameterError
 
@@ -36,7 +36,15 @@ def plan(
     params : APFParams, FMMParams or GridParams, optional
         The planner's parameters (default: its defaults).
     quiet : bool
-        Silence the APF's narrow-passage warnings (they stay in ``PlanResult.warnings``).
+        Silence the warnings (the APF's narrow-passage ones stay in ``PlanResult.warnings``).
+
+    Warns
+    -----
+    PlannerWarning
+        When the scene has more than two edges: only two edges make a channel (the polygon
+        closed across their ends, which a path may not leave through); with more, every
+        edge is a wall to keep clear of, but a path may pass round them outside the vessel
+        they draw (a vessel blocked by a third edge is not reported as blocked).
 
     Raises
     ------
@@ -51,6 +59,14 @@ def plan(
         from magcarrier.planning.grid_search import plan as run
     else:
         raise ParameterError("planner", planner, f"one of {list(PLANNERS)}")
+    if len(scene.edges) > 2 and not quiet:
+        warnings.warn(
+            f"scene {scene.name!r} has {len(scene.edges)} edges: only two edges make a channel, "
+            "so the path is kept clear of every edge but may pass round them, outside the "
+            "vessel they draw",
+            PlannerWarning,
+            stacklevel=2,
+        )
     if quiet:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
