@@ -26,7 +26,8 @@ middle of the free space.
   lead into the clot), one step goes to the lowest of the eight neighbouring cells, which
   is lower (``T`` has no minimum but the goal's).
 * The path is then checked exactly (segment clearances against the particle radius,
-  open channel ends): status ``"reached"`` only for a collision-free path; ``"no_path"``
+  open channel ends, the reservoir's walls): status ``"reached"`` only for a
+  collision-free path inside the reservoir; ``"no_path"``
   when ``T`` is not finite at the start (no connection), the descent did not arrive
   within ``max_steps``, or the check failed.
 """
@@ -220,11 +221,10 @@ def plan(scene: Scene, params: FMMParams | None = None) -> PlanResult:
     if s is None:
         msg = "the front from the goal does not reach the start (no free connection)"
         return no_path(scene, t0, 0, msg)
-    entry = grid.point(*s)
     if s == grid.index(scene.start):
         pts, arrived, steps = _descend(grid, t, scene.start, scene.goal, scene, params)
     else:  # a start nearer a wall than the margin: along a clear segment to the front
-        pts, arrived, steps = _descend(grid, t, entry, scene.goal, scene, params)
+        pts, arrived, steps = _descend(grid, t, grid.point(*s), scene.goal, scene, params)
         pts = [tuple(scene.start), *pts]
     path = np.asarray(pts)
     keep = np.arange(0, path.shape[0], params.keep_every)
@@ -232,9 +232,12 @@ def plan(scene: Scene, params: FMMParams | None = None) -> PlanResult:
     if arrived:
         path = np.vstack([path, scene.goal])
     clear = scene.path_clearance(path)
-    ok = arrived and clear >= scene.particle_radius and not scene.leaves_channel(path)
+    inside = bool(scene.inside_reservoir(path).all())
+    ok = arrived and clear >= scene.particle_radius and not scene.leaves_channel(path) and inside
     if ok:
         message = "goal reached"
+    elif arrived and not inside:
+        message = "descent path leaves the reservoir"
     elif arrived:
         message = f"descent path collides (clearance {clear:g} m)"
     else:

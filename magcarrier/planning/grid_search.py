@@ -5,9 +5,13 @@ Beside the potential field (:mod:`magcarrier.planning.apf`) and fast marching
 :class:`~magcarrier.planning.apf.PlanResult`.
 
 * **Grid** (:func:`occupancy_grid`, shared with fast marching): cell centres every
-  ``cell`` m over the scene's bounding box (edges, obstacles, start and goal) plus a
-  margin; a cell is free when its exact clearance (:meth:`Scene.clearance`) is at least
-  the particle radius plus ``margin`` and it lies inside the channel.
+  ``cell`` m over the scene's bounding box (edges, obstacles, start and goal) plus
+  ``pad``, the particle radius, ``margin`` and two cells (room to pass round the
+  outermost item), cut at the reservoir's walls; a cell is free when its exact clearance
+  (:meth:`Scene.clearance`) is at least the particle radius plus ``margin`` and it lies
+  inside the channel and the reservoir (:meth:`Scene.inside_reservoir`). A start or goal
+  whose own cell is not free (nearer a wall than the margin) enters the grid by the
+  nearest free cell a clear straight segment reaches (:func:`entry_cell`).
 * **Search**: :func:`scipy.sparse.csgraph.dijkstra` from the start cell over the free
   cells (8 neighbours; an edge's cost is its length times
   ``1 + clearance_weight·max(0, 1 - c/clearance_scale)`` at its far cell, ``c`` the
@@ -25,9 +29,9 @@ Beside the potential field (:mod:`magcarrier.planning.apf`) and fast marching
   over grid vertices, not an any-angle search: around a 0.3 mm clot it is 2.6 % longer
   than the tangent–arc–tangent closed form; ``tests/test_planners_grid_fmm.py``).
 
-Status: ``"reached"`` with a collision-free path (checked exactly), or ``"no_path"``
-when start and goal are not connected in the free grid (or the start or goal cell is
-not free).
+Status: ``"reached"`` with a collision-free path inside the reservoir (checked
+exactly), or ``"no_path"`` when start and goal are not connected in the free grid (or
+the start or goal reaches no free cell).
 """
 
 from __future__ import annotations
@@ -430,7 +434,12 @@ def no_path(scene: Scene, t0: float, n: int, message: str) -> PlanResult:
 
 def _result(scene: Scene, path: Array, t0: float, n: int, message: str) -> PlanResult:
     clear = scene.path_clearance(path)
-    ok = clear >= scene.particle_radius and not scene.leaves_channel(path)
+    inside = bool(scene.inside_reservoir(path).all())
+    ok = clear >= scene.particle_radius and not scene.leaves_channel(path) and inside
+    if not ok:
+        message = (
+            f"path collides (clearance {clear:g} m)" if inside else "path leaves the reservoir"
+        )
     return PlanResult(
         status="reached" if ok else "no_path",
         path=path,
@@ -438,5 +447,5 @@ def _result(scene: Scene, path: Array, t0: float, n: int, message: str) -> PlanR
         wall_time_s=time.perf_counter() - t0,
         length=float(arc_length(path)[-1]),
         min_clearance=clear,
-        message=message if ok else f"path collides (clearance {clear:g} m)",
+        message=message,
     )

@@ -18,8 +18,8 @@ the work):
 4. **cleaning**: external contours (``cv2.findContours``, holes filled); objects
    smaller than ``min_radius_px`` (debris), larger than ``max_radius_px`` (with
    sub-pixel refinement 2.5× that, as the blob holds a defocused bead's fringe: the
-   refined radius must then be in range), not round enough (``min_fill``), or touching the image border (the remains of the
-   meniscus shadows) are removed;
+   refined radius must then be in range), not round enough (``min_fill``), or
+   touching the image border (the remains of the meniscus shadows) are removed;
 5. **circle**: the equivalent-area circle at the contour's centroid
    (``cv2.moments``); with several candidates the one nearest the prediction,
    else the largest;
