@@ -369,3 +369,50 @@ def test_the_command_writes_the_record(tmp_path, capsys):
     assert "A: A-NPID (MIT) vs PID:" in out and "ablation.json" in out
     rec = records.read(tmp_path / "ablation.json")
     assert ab.record_problem(ab.Params.quick_params(), rec) is None
+
+
+# --- priors of another kind ------------------------------------------------------------------
+
+TEST_A = ab.Params(quick=True, n_draws=3, tests=("A",), settle_time=1.0, tau_shares=(0.5,),
+                   n_resamples=200)  # fmt: skip
+"""Fig 8 test A alone (1 mm/s on the paper scene), which every cell reaches."""
+
+
+def test_a_prior_of_the_full_model_builds_the_controllers_on_the_full_model():
+    """The controllers' output scale is the nominal model's of the prior's level: on the
+    full coil model (whose output is a force) every cell runs and the PID reaches as on
+    the paper's plant, instead of every run leaving the reservoir on a current read as a
+    force."""
+    from magcarrier.control.plant_draws import PlantPrior
+
+    p = ab.Params(**{**TEST_A.__dict__, "n_draws": 2, "prior": PlantPrior(model="full")})
+    res = ab.run(p)
+    assert res.scale == System.build("full").output_scale != System.build("paper").output_scale
+    for cell in ("PID", "A-NPID (MIT)"):
+        assert list(res.runs["A", cell]["status"]) == ["ok", "ok"], cell
+        assert not res.failed["A", cell].any()
+    assert shown.verdict(res.comparisons["A", "A-NPID (MIT)", "PID"]).startswith("lower")
+
+
+def test_a_prior_without_spread_is_called_noise_seeds_on_one_plant():
+    """Every draw of a prior with no width is one plant: a resolved difference over them is
+    over noise seeds, and the verdict says so instead of 'over N draws'."""
+    from magcarrier.control.plant_draws import PlantPrior
+
+    flat = PlantPrior(force_error=(0.0, 0.0), drag_error=(0.0, 0.0), meniscus=(1.0, 1.0),
+                      latency_frames=(1,))  # fmt: skip
+    assert not flat.varies and PlantPrior().varies
+    assert PlantPrior(force_error=(0.0, 0.0), drag_error=(0.0, 0.0), meniscus=(1.0, 1.0),
+                      latency_frames=(1, 2)).varies  # fmt: skip
+    res = ab.run(ab.Params(**{**TEST_A.__dict__, "prior": flat}))
+    c = res.comparisons["A", "A-NPID (MIT)", "PID"]
+    assert c.diff.resolved  # three noise seeds on one plant resolve it, narrowly
+    said = shown.verdict(c, one_plant=True)
+    assert (
+        said.startswith("lower")
+        and "over 3 noise seeds on one plant (the prior has no spread)" in said
+    )
+    assert "over 3 draws" in shown.verdict(c)
+    _, notes = shown.section(res)
+    assert "noise seeds on one plant (the prior has no spread)" in notes
+    assert " over 3 draws" not in notes

@@ -137,6 +137,19 @@ def test_section_reports_the_mpc_comparison_from_the_table(ise, verdicts):
     assert "do not rank the controllers" not in notes
 
 
+def test_pairs_alike_in_every_seed_claim_no_difference():
+    """Without noise of their own (every pair differs by the same amount, as in a sweep
+    without noise) the interval has zero width: it measures nothing, and no controller is
+    called lower."""
+    spec = spec_from_mapping(SPEC)
+    _, notes = shown.section(
+        _result(spec, _table(spec, {"pid": 5.0, "anpid": 4.0, "mpc": 3.0}, sd=0.0))
+    )
+    said = "(the same on every pair: an interval of zero width, no difference claimed)"
+    assert notes.count(said) == 4  # ISE and SSE, against the PID and the A-NPID
+    assert "lower on this plant" not in notes
+
+
 def test_few_seeds_are_flagged_and_no_mpc_means_no_mpc_notes():
     few = spec_from_mapping({**SPEC, "sweep": {**SPEC["sweep"], "seeds": 3}})
     _, notes = shown.section(_result(few, _table(few, {"pid": 1, "anpid": 1, "mpc": 1})))

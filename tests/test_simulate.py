@@ -406,3 +406,25 @@ def test_random_streams_are_the_spawned_children_of_each_seed():
         kick = step * np.random.default_rng(child_kick).standard_normal((n, sampling.substeps, 2))
         np.testing.assert_array_equal(kicks[:, :, j], kick)
     np.testing.assert_array_equal(noise[:, 0], noise[:, 2])  # same seed, same stream
+
+
+def test_collisions_are_judged_with_the_simulated_particles_own_radius():
+    """A 300 µm particle on the paper scene's path passes 56 µm from a clot: clear for the
+    scene's 50 µm particle, a collision for its own 150 µm radius, which the run's metrics
+    use (and a 100 µm particle's metrics are the scene's)."""
+    from magcarrier.control.gains import GAINS_DIR, controller_from_gains, load_gains
+    from magcarrier.control.metrics import collisions
+    from magcarrier.experiments._common import planned
+
+    scene, path = planned("paper")
+    _, g = load_gains(GAINS_DIR / "pid_tuned.json")
+    traj = Trajectory.from_path(path, speed=1e-3)
+    for diameter, hits in ((300e-6, True), (100e-6, False)):
+        system = System.build("paper", particle=Particle(diameter=diameter))
+        res = simulate(traj, controller_from_gains("pid", g, system), system,
+                       disturbances=Disturbances(noise_std=1e-6), settle_time=1.0)  # fmt: skip
+        assert res.info["particle_radius"] == pytest.approx(diameter / 2)
+        clearance = scene.clearance(res.pos).min()
+        assert (clearance < diameter / 2) == hits
+        assert bool(res.metrics(scene).collided[0]) == hits
+        assert not collisions(scene, res.pos)[0]  # at the scene's own 50 µm it is clear

@@ -68,7 +68,7 @@ def handler(args: argparse.Namespace) -> int:
     res = ablation.run(ablation.Params.of(args.quick))
     for (test, a, b), c in res.comparisons.items():
         if b == "PID":
-            print(f"{test}: {a} vs PID: {verdict(c)}")
+            print(f"{test}: {a} vs PID: {verdict(c, one_plant=not res.params.prior.varies)}")
     if args.write is not None:
         print(f"-> {ablation.write_cache(res, args.write)}")
     return 0

@@ -92,7 +92,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--seed",
         type=non_negative_int("--seed", MAX_SEED),
         default=0,
-        help="seed of the measurement noise and Brownian motion (integer >= 0)",
+        help="seed of the measurement noise (integer >= 0; this command runs without Brownian motion)",
     )
     ap.add_argument(
         "--max-duration",

@@ -24,10 +24,11 @@ interface, held by surface tension, like a body on a frictionless incline: its
 apparent weight ``W = (ρp - ρf)·V·g`` has the tangential component
 ``F = -W·∇h/sqrt(1 + |∇h|²)`` (down-slope, i.e. *away from the wall* for a particle
 denser than water). For the default 100 µm particle ``W ≈ 2 nN`` (depends on P's
-density), so ``|F| ≈ 1 nN`` at the wall and ≈ 0.5 nN 2 mm from it: comparable with
-the paper's actuation (``a·b ≈ 1.7 nN/A``) but ~1000× below our physical coil model
-with μr = 100. ``strength`` scales the force (negative: up-slope, e.g. to model a
-light particle or the Cheerios-type capillary attraction instead).
+density), so ``|F| ≈ 1 nN`` at the wall and ≈ 0.5 nN 2 mm from it: what the paper's
+actuation (``a·b ≈ 1.7 µN/A``: the model drag over
+:attr:`magcarrier.control.simulator.System.output_scale`) gives for about 0.6 mA, a
+small fraction of its currents. ``strength`` scales the force (negative: up-slope,
+e.g. to model a light particle or the Cheerios-type capillary attraction instead).
 """
 
 from __future__ import annotations

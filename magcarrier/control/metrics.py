@@ -221,6 +221,7 @@ def evaluate(
     scene: Scene | None = None,
     window: float = 1.0,
     reach_tol: float = 50e-6,
+    radius: float | None = None,
 ) -> Metrics:
     """All metrics of a batch of runs (arrays as in the functions above).
 
@@ -237,6 +238,8 @@ def evaluate(
         Steady-state window, s.
     reach_tol : float
         Goal tolerance, m (default 50 µm, half the particle's diameter).
+    radius : float, optional
+        Particle radius for the collision test, m (default ``scene.particle_radius``).
     """
     te = np.asarray(t_end, dtype=float)
     reached, ttg = time_to_reach(t, pos, goal, te, reach_tol)
@@ -246,7 +249,7 @@ def evaluate(
         max_dev=max_deviation(t, ref, pos, te),
         reached=reached,
         time_to_goal=ttg,
-        collided=collisions(scene, pos),
+        collided=collisions(scene, pos, radius),
         saturation=saturation_fraction(currents, i_max),
         duration=te,
     )

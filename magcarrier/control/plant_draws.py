@@ -98,6 +98,16 @@ class PlantPrior:
         require(self.model in ("paper", "full"), "model", self.model, "'paper' or 'full'")
         require(math.isfinite(self.fps) and 1 <= self.fps <= 1000, "fps", self.fps, "in [1, 1000]")
 
+    @property
+    def varies(self) -> bool:
+        """Whether the draws differ as plants (some range has width, or several latencies).
+
+        Without spread every draw is one plant and differs from the others in its noise
+        seed only: a paired comparison over them is over noise seeds, not plants.
+        """
+        ranges = (self.force_error, self.drag_error, self.meniscus)
+        return any(lo != hi for lo, hi in ranges) or len(set(self.latency_frames)) > 1
+
     def describe(self) -> str:
         """The priors in one line, for a report's set-up.
 

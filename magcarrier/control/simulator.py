@@ -281,8 +281,9 @@ class SimResult:
     i_max : float
         Current limit, A.
     info : dict
-        Sampling settings and ``diverged`` (B,) bool: the controller output became
-        non-finite at some tick (it was replaced by 0 there).
+        Sampling settings, ``particle_radius`` (the simulated particle's, m) and
+        ``diverged`` (B,) bool: the controller output became non-finite at some tick (it
+        was replaced by 0 there).
     """
 
     t: Array
@@ -307,7 +308,9 @@ class SimResult:
     def metrics(
         self, scene: Scene | None = None, *, window: float = 1.0, reach_tol: float = 50e-6
     ) -> Metrics:
-        """:func:`magcarrier.control.metrics.evaluate` on this run (see there)."""
+        """:func:`magcarrier.control.metrics.evaluate` on this run (see there); collisions
+        with the simulated particle's own radius (``info["particle_radius"]``: a true
+        particle larger than the scene's touches a clot sooner)."""
         return evaluate(
             self.t,
             self.ref,
@@ -319,6 +322,7 @@ class SimResult:
             scene=scene,
             window=window,
             reach_tol=reach_tol,
+            radius=self.info.get("particle_radius"),
         )
 
     def take(self, runs: slice) -> SimResult:
@@ -916,6 +920,7 @@ def simulate(
             "latency_frames": sampling.latency_frames,
             "diverged": diverged,
             "engine": "numba" if use_kernel else "numpy",
+            "particle_radius": float(system.particle.radius),
             **monitor.info(),
         },
     )

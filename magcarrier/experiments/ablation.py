@@ -318,10 +318,16 @@ def _trajectory(test: str, p: Params) -> tuple[Any, Any, bool, str]:
     return scene, traj, men, gain_set
 
 
+def _nominal(p: Params) -> System:
+    """The nominal system of the prior's model level: what the controllers are built on
+    (the paper's linear plant, or the full coil model, whose output is a force)."""
+    return System.build(p.prior.model)
+
+
 def _simulate(configs: list[dict[str, Any]], traj: Any, system: System, p: Params,
               seeds: list[int], **setup: Any) -> Any:  # fmt: skip
     # built on the nominal model's output scale: the controller does not know the draw
-    return simulate_configs(configs, traj, system, seeds, model=System.build("paper"),
+    return simulate_configs(configs, traj, system, seeds, model=_nominal(p),
                             settle_time=p.settle_time, **setup)  # fmt: skip
 
 
@@ -356,7 +362,7 @@ def _setup(test: str, p: Params, adapt: Mapping[str, tuple[dict[str, Any], str]]
     fixed = {**base, **mit, **{f"gamma{i}": 0.0 for i in (1, 2, 3)}}
     pid = {**fixed, "v1": 0.0, "v2": 0.0, "v3": 0.0}
     dist = Disturbances(meniscus=Meniscus() if men else None, noise_std=p.noise_std, brownian=True)
-    nominal = _simulate([pid], traj, System.build("paper"), p, list(range(p.n_draws)),
+    nominal = _simulate([pid], traj, _nominal(p), p, list(range(p.n_draws)),
                         disturbances=dist)  # fmt: skip
     e = (nominal.ref - nominal.pos)[nominal.t <= nominal.t_end.min()]  # every run's window
     scaling = TauScaling.of_errors(e, base, p.tau_arg)
@@ -435,7 +441,7 @@ def _assemble(
         for a, b in (*PAIRS, *((share_cell(s), "PID") for s in p.tau_shares)):
             comparisons[test, a, b] = compare(a, b, on, fails, MAIN_METRIC[test], relative=True,
                                               n_resamples=p.n_resamples)  # fmt: skip
-    scale = System.build("paper").output_scale
+    scale = _nominal(p).output_scale
     return Result(p, draws, runs, failed, summaries, comparisons, tau, gamma, traces, scale,
                   b_label(), source)  # fmt: skip
 

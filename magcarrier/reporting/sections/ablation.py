@@ -159,12 +159,15 @@ def percent_text(d: PairedDifference, digits: int = 3) -> str:
     return interval_text(d, digits, 100.0, "%", signed=True)
 
 
-def verdict(c: Comparison) -> str:
+def verdict(c: Comparison, *, one_plant: bool = False) -> str:
     """What a paired comparison supports, in words: lower / higher only when resolved.
 
     Parameters
     ----------
     c : Comparison
+    one_plant : bool
+        The draws are one plant (a prior without spread, :attr:`PlantPrior.varies`): the
+        draws are then called noise seeds on that plant, not plant draws.
 
     Returns
     -------
@@ -174,6 +177,7 @@ def verdict(c: Comparison) -> str:
         no claim made"``, or, when no draw had both running, who failed where.
     """
     d, n = c.diff, c.n_draws
+    over = "noise seeds on one plant (the prior has no spread)" if one_plant else "draws"
     fails = (
         f"; failed: {c.a} on {c.failed_a}/{n} draws, {c.b} on {c.failed_b}/{n}"
         if c.failed_a or c.failed_b
@@ -187,8 +191,8 @@ def verdict(c: Comparison) -> str:
         return f"{d.mean * 100:+.3g} % on the one draw on which neither failed: no interval{fails}"
     rng = percent_text(d)
     if d.resolved:
-        return f"{'lower' if d.sign < 0 else 'higher'}: {rng} over {d.n} draws{fails}"
-    return f"not resolved at {d.n} draws: {rng}{fails}"
+        return f"{'lower' if d.sign < 0 else 'higher'}: {rng} over {d.n} {over}{fails}"
+    return f"not resolved at {d.n} {over}: {rng}{fails}"
 
 
 def _test_name(test: str) -> str:
@@ -301,7 +305,7 @@ def _wall_claims(res: Result) -> list[Row]:
             ratio,
             "",
             "paper: 4 / 150; paired over the draws on which neither failed: A-NPID (MIT) vs "
-            f"PID {verdict(c)}",
+            f"PID {verdict(c, one_plant=not res.params.prior.varies)}",
             claim=judge(paper, ratio, rtol=PAPER_TOLERANCE, evidence="model"),
         )
     )
@@ -406,11 +410,14 @@ def _test_lines(res: Result, test: str) -> list[str]:
     """The comparisons, share sweep, failures and (tracking tests) reaching of one test."""
     p = res.params
     met = MAIN_METRIC[test]
+    one = not p.prior.varies
     lines = [
-        f"- {ISOLATES[a, b]}: {a} vs {b}: {verdict(res.comparisons[test, a, b])}" for a, b in PAIRS
+        f"- {ISOLATES[a, b]}: {a} vs {b}: {verdict(res.comparisons[test, a, b], one_plant=one)}"
+        for a, b in PAIRS
     ]
     sweep = "; ".join(
-        f"share {s:g}: {verdict(res.comparisons[test, share_cell(s), 'PID'])}" for s in p.tau_shares
+        f"share {s:g}: {verdict(res.comparisons[test, share_cell(s), 'PID'], one_plant=one)}"
+        for s in p.tau_shares
     )
     lines.append(f"- NPID at other τ shares, against the PID: {sweep}")
     cells = [*CELLS, EQUIVALENT_PID]

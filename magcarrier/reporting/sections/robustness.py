@@ -242,6 +242,10 @@ def _mpc_notes(nom: pd.DataFrame, spec: SweepSpec) -> list[str]:
                 sa, sb = controller_name(spec, a), controller_name(spec, b)
                 if not np.isfinite(lo):
                     verdict = "too few pairs for an interval"
+                elif hi - lo <= 1e-12 * abs(m):  # every pair alike (no noise): it measures nothing
+                    verdict = (
+                        "the same on every pair: an interval of zero width, no difference claimed"
+                    )
                 elif hi < 0:
                     verdict = f"{sa} lower on this plant"
                 elif lo > 0:
