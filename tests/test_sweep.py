@@ -325,6 +325,22 @@ def test_mpc_runs_in_a_sweep_without_a_gain_file(tmp_path):
         spec_from_mapping({**SPEC, "controllers": [{"name": "x", "kind": "lqr"}]})
 
 
+def test_a_viscosity_axis_changes_the_drag_alone(tmp_path):
+    """``viscosity_mismatch`` = 1: the fluid twice as viscous as the model's, so the PID's
+    currents move the particle at half the speed it expects and it tracks worse; the
+    column holds the axis' value of each run."""
+    spec = spec_from_mapping({**SPEC, "speeds": {"values": [1e-3]},
+                              "controllers": SPEC["controllers"][:1],
+                              "disturbances": {"viscosity_mismatch": [0.0, 1.0], "noise_std": [1e-6]}})  # fmt: skip
+    table = run_sweep(spec, tmp_path / "eta", scheduler="serial", progress=False).table
+    assert sorted(set(table["viscosity_mismatch"])) == [0.0, 1.0]
+    by = table.groupby("viscosity_mismatch")["ise_x_mm2s"].mean()
+    assert by[1.0] > 1.5 * by[0.0]
+    assert "viscosity_mismatch" in data_dictionary(spec)
+    with pytest.raises(ParameterError, match=r"disturbances\.viscosity_mismatch"):
+        spec_from_mapping({**SPEC, "disturbances": {"viscosity_mismatch": [-1.0]}})
+
+
 # -- bounds, types and inputs, checked before any chunk ----------------------------------
 
 

@@ -28,6 +28,7 @@ AXIS_LABELS = {
     "core_factor_mismatch": "core-factor mismatch",
     "susceptibility_mismatch": "χ mismatch",
     "diameter_mismatch": "diameter mismatch",
+    "viscosity_mismatch": "viscosity mismatch",
     "current_levels": "current levels",
     "brownian": "Brownian (0/1)",
     "all": "all runs",

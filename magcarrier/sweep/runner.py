@@ -199,6 +199,7 @@ def _system(spec_model: str, cell: Cell) -> Any:
         core_factor=float(cell.value("core_factor_mismatch")),
         susceptibility=float(cell.value("susceptibility_mismatch")),
         diameter=float(cell.value("diameter_mismatch")),
+        viscosity=float(cell.value("viscosity_mismatch")),
     )
     return System.build(spec_model, mismatch=mm)
 
@@ -289,6 +290,7 @@ def data_dictionary(spec: SweepSpec) -> dict[str, str]:
         "core_factor_mismatch": "true core factor = model × (1 + this); force × (1 + this)²",
         "susceptibility_mismatch": "true χ = model × (1 + this)",
         "diameter_mismatch": "true diameter = model × (1 + this)",
+        "viscosity_mismatch": "true fluid viscosity = model × (1 + this): the drag alone",
         "current_levels": "coil current quantisation levels (0: continuous)",
         "brownian": "Brownian motion on (1) or off (0)",
     }

@@ -29,9 +29,9 @@ A spec file looks like ``data/sweeps/example.toml``::
 
 Disturbance axes (SI): ``meniscus_strength`` (0 = no meniscus), ``noise_std`` (m),
 ``latency_frames``, ``fps`` (frames/s), ``core_factor_mismatch`` (fraction: the true
-coil force is ``(1 + x)²`` the modelled one), ``susceptibility_mismatch`` and
-``diameter_mismatch`` (fractions), ``current_levels`` (0 = continuous) and ``brownian``
-(0/1). With ``design = "one_at_a_time"`` each axis is varied alone while the others
+coil force is ``(1 + x)²`` the modelled one), ``susceptibility_mismatch``,
+``diameter_mismatch`` and ``viscosity_mismatch`` (fractions; the fluid's viscosity, hence
+the drag alone), ``current_levels`` (0 = continuous) and ``brownian`` (0/1). With ``design = "one_at_a_time"`` each axis is varied alone while the others
 stay at their first value (the nominal); ``"grid"`` takes every combination.
 
 ``[sweep] metrics`` (optional) selects the metric columns (default: all of
@@ -88,6 +88,7 @@ AXES: dict[str, tuple[type, float | int]] = {
     "core_factor_mismatch": (float, 0.0),
     "susceptibility_mismatch": (float, 0.0),
     "diameter_mismatch": (float, 0.0),
+    "viscosity_mismatch": (float, 0.0),
     "current_levels": (int, 0),
     "brownian": (int, 0),
 }
@@ -338,6 +339,7 @@ def _check_axis_value(axis: str, value: float | int) -> None:
         "core_factor_mismatch": lambda v: Mismatch(core_factor=v),
         "susceptibility_mismatch": lambda v: Mismatch(susceptibility=v),
         "diameter_mismatch": lambda v: Mismatch(diameter=v),
+        "viscosity_mismatch": lambda v: Mismatch(viscosity=v),
         "current_levels": lambda v: Disturbances(current_levels=v),
         "brownian": lambda v: require(v in (0, 1), "brownian", v, "0 or 1"),
     }[axis]
