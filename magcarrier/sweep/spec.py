@@ -31,8 +31,9 @@ Disturbance axes (SI): ``meniscus_strength`` (0 = no meniscus), ``noise_std`` (m
 ``latency_frames``, ``fps`` (frames/s), ``core_factor_mismatch`` (fraction: the true
 coil force is ``(1 + x)²`` the modelled one), ``susceptibility_mismatch``,
 ``diameter_mismatch`` and ``viscosity_mismatch`` (fractions; the fluid's viscosity, hence
-the drag alone), ``current_levels`` (0 = continuous) and ``brownian`` (0/1). With ``design = "one_at_a_time"`` each axis is varied alone while the others
-stay at their first value (the nominal); ``"grid"`` takes every combination.
+the drag alone), ``current_levels`` (0 = continuous) and ``brownian`` (0/1). With
+``design = "one_at_a_time"`` each axis is varied alone while the others stay at their
+first value (the nominal); ``"grid"`` takes every combination.
 
 ``[sweep] metrics`` (optional) selects the metric columns (default: all of
 :data:`METRICS`). The spec's *fingerprint* (SHA-256 of its canonical JSON) identifies
