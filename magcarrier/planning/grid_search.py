@@ -185,16 +185,11 @@ def occupancy_grid(scene: Scene, cell: float, margin: float, pad: float, max_cel
     xx, yy = np.meshgrid(x, y)
     clear = clearance_field(scene, xx, yy)
     free = clear >= scene.particle_radius + margin
+    # a start or goal whose own cell lies beyond the reservoir's limit enters the grid by
+    # a neighbour (entry_cell)
     pts_xy = np.stack([xx, yy], axis=-1)
-    in_reservoir = scene.inside_reservoir(pts_xy)
-    grid = Grid(x, y, clear, free, cell)
-    # a path starts and ends at the start and goal themselves (inside the reservoir: the
-    # scene checks it), not at their cells' centres, which may lie a fraction of a cell
-    # beyond the limit when the points are at it
-    for p in (scene.start, scene.goal):
-        in_reservoir[grid.index(p)] = True
-    free &= scene.inside_channel(pts_xy) & in_reservoir
-    return grid
+    free &= scene.inside_channel(pts_xy) & scene.inside_reservoir(pts_xy)
+    return Grid(x, y, clear, free, cell)
 
 
 def entry_cell(

@@ -57,6 +57,7 @@ is given.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -323,7 +324,12 @@ class _Segmentation:
     contours: tuple
     median: float
     sigma: float
-    contrast_sigma: float
+
+    @cached_property
+    def contrast_sigma(self) -> float:
+        """The noise a refined candidate's contrast is judged against (:func:`_contrast_sigma`);
+        computed only when a candidate is refined."""
+        return _contrast_sigma(self.residual, self.sigma)
 
 
 def _segment(grey8: NDArray[np.uint8], p: DetectorParams) -> _Segmentation:
@@ -381,20 +387,18 @@ def _segment(grey8: NDArray[np.uint8], p: DetectorParams) -> _Segmentation:
         binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     # noise of a full-resolution pixel is twice that of a 2x2 mean
-    return _Segmentation(
-        res, binary, tuple(contours), med, 2.0 * sigma, _contrast_sigma(res, sigma)
-    )
+    return _Segmentation(res, binary, tuple(contours), med, 2.0 * sigma)
 
 
 _CONTRAST_SIGMA_MIN = 2.0 * 1.4826
 """Least noise a contrast is judged against, grey levels (see :func:`_contrast_sigma`)."""
 
 
-def _contrast_sigma(res: NDArray[np.uint8], sigma_half: float) -> float:
+def _contrast_sigma(res: NDArray[np.uint8], sigma: float) -> float:
     """The noise a particle's contrast is judged against (``min_snr``), grey levels.
 
     The robust σ of the residual's 4×4-pixel means (2×2 means of the half-resolution
-    residual ``res``, whose own σ is ``sigma_half``): the fluctuation of a mean over a
+    residual ``res``; ``sigma`` is the per-pixel σ): the fluctuation of a mean over a
     small particle's area. A background whose fluctuations are coarser than that (uneven
     illumination, texture, out-of-focus debris) passes whole into a particle's mean
     contrast, and this is about its per-pixel σ; white sensor noise averages out over the
@@ -402,11 +406,11 @@ def _contrast_sigma(res: NDArray[np.uint8], sigma_half: float) -> float:
     :data:`_CONTRAST_SIGMA_MIN`, the per-pixel σ of a residual whose MAD is one grey level
     at half resolution: the 8-bit residual resolves nothing finer, and the faint edges of
     meniscus shadows, a dozen grey levels deep, stay rejected. A residual too small to bin
-    again keeps twice ``sigma_half`` (the per-pixel σ).
+    again keeps the per-pixel ``sigma``.
     """
     h, w = res.shape
     if h < 16 or w < 16:
-        return 2.0 * sigma_half
+        return sigma
     quarter = cv2.resize(
         res[: h - h % 2, : w - w % 2], (w // 2, h // 2), interpolation=cv2.INTER_AREA
     )

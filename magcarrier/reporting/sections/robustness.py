@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from magcarrier.analysis.statistics import zero_spread
 from magcarrier.experiments.robustness import (
     MIN_SEEDS,
     Result,
@@ -242,7 +243,7 @@ def _mpc_notes(nom: pd.DataFrame, spec: SweepSpec) -> list[str]:
                 sa, sb = controller_name(spec, a), controller_name(spec, b)
                 if not np.isfinite(lo):
                     verdict = "too few pairs for an interval"
-                elif hi - lo <= 1e-12 * abs(m):  # every pair alike (no noise): it measures nothing
+                elif zero_spread((lo, hi)):  # every pair alike (no noise): it measures nothing
                     verdict = (
                         "the same on every pair: an interval of zero width, no difference claimed"
                     )
