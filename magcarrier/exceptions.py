@@ -25,6 +25,7 @@ The hierarchy::
     ├── SweepError                          a sweep that cannot proceed
     └── CommandError                        a command-line failure with an exit code
     PlannerWarning (UserWarning)            a planner setting likely to trap the path
+    StokesWarning (UserWarning)             a simulated particle too fast for Stokes drag
     Terminated (BaseException)              SIGTERM during a rig run (control flow, not
                                             an error: it passes ``except Exception``)
 
@@ -59,6 +60,7 @@ __all__ = [
     "ProtocolError",
     "RecordError",
     "SimBoardError",
+    "StokesWarning",
     "StudyRunError",
     "SweepError",
     "Terminated",
@@ -232,6 +234,12 @@ class CommandError(MagcarrierError):
 
 class PlannerWarning(UserWarning):
     """A planning parameter is likely to cause a local minimum (e.g. Q* too wide)."""
+
+
+class StokesWarning(UserWarning):
+    """A simulated particle moved faster than Stokes drag (Eq 12) allows: its Reynolds
+    number (Eq 11) passed :data:`magcarrier.physics.particle.STOKES_RE_MAX`, so the drag,
+    and every result of that run, rests on a model outside its range."""
 
 
 class Terminated(BaseException):

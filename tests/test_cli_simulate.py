@@ -18,6 +18,7 @@ KEYS = {
     "reached",
     "collided",
     "duration_s",
+    "reynolds_max",
     "outcome",
     "message",
 }

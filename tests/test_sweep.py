@@ -336,6 +336,9 @@ def test_a_viscosity_axis_changes_the_drag_alone(tmp_path):
     assert sorted(set(table["viscosity_mismatch"])) == [0.0, 1.0]
     by = table.groupby("viscosity_mismatch")["ise_x_mm2s"].mean()
     assert by[1.0] > 1.5 * by[0.0]
+    # Re = 2ρvr/η: tracking the same reference at about the same speed, half the Re
+    re = table.groupby("viscosity_mismatch")["reynolds_max"].mean()
+    assert 0.3 * re[0.0] < re[1.0] < 0.75 * re[0.0] and re[0.0] < 1.0
     assert "viscosity_mismatch" in data_dictionary(spec)
     with pytest.raises(ParameterError, match=r"disturbances\.viscosity_mismatch"):
         spec_from_mapping({**SPEC, "disturbances": {"viscosity_mismatch": [-1.0]}})

@@ -14,7 +14,10 @@ gain file is checked against the gain-file schema
 (:func:`magcarrier.control.gains.load_gains`) before the run: an unknown or missing gain,
 or a bad value, is a one-line error naming the file, the field and the value. With
 ``--json`` one JSON object is printed with ``ise_x_mm2s, ise_y_mm2s, sse_um, max_dev_um,
-reached, collided, duration_s, outcome, message`` (non-finite numbers as ``null``) and ``gains``: for each axis (``x``, ``y``) and
+reached, collided, duration_s, reynolds_max, outcome, message`` (non-finite numbers as
+``null``; ``reynolds_max`` is the particle's peak Reynolds number, Eq 11, and above
+:data:`magcarrier.physics.particle.STOKES_RE_MAX` a note on stderr says that Stokes drag
+does not hold there) and ``gains``: for each axis (``x``, ``y``) and
 gain (``kp, ki, kd``: linear/adapted; ``kp_eff, ki_eff, kd_eff``: with the Eq 24 τ terms)
 its ``initial, final, min, max`` in loop units (as in the gain files). ``--trace FILE.csv``
 writes the run per frame: time, true/measured position and reference (m), the four coil
@@ -43,6 +46,7 @@ from magcarrier.cli import CommandError
 from magcarrier.cli.common import load_scene, non_negative_int, one_line
 from magcarrier.cli.paths import CSV, check_output_file, prepare_parent, report_written
 from magcarrier.control.run_limits import MAX_SEED
+from magcarrier.exceptions import StokesWarning
 
 __all__ = ["handler", "register"]
 
@@ -174,6 +178,7 @@ def handler(args: argparse.Namespace) -> int:
     from magcarrier.control.gains import controller_from_gains
     from magcarrier.control.run_limits import RunLimits
     from magcarrier.control.simulator import System, simulate
+    from magcarrier.physics.particle import STOKES_RE_MAX
     from magcarrier.planning.planners import plan
     from magcarrier.planning.trajectory import Trajectory
 
@@ -215,16 +220,25 @@ def handler(args: argparse.Namespace) -> int:
         **({} if args.max_duration is None else {"max_duration_s": args.max_duration}),
         **({} if args.max_memory_mb is None else {"max_memory_bytes": args.max_memory_mb * 2**20}),
     )
-    res = simulate(
-        traj,
-        ctrl,
-        system,
-        disturbances=dist,
-        seed=args.seed,
-        settle_time=args.settle,
-        limits=limits,
-    )
+    with warnings.catch_warnings():  # said below, once, with the run's number
+        warnings.simplefilter("ignore", StokesWarning)
+        res = simulate(
+            traj,
+            ctrl,
+            system,
+            disturbances=dist,
+            seed=args.seed,
+            settle_time=args.settle,
+            limits=limits,
+        )
     summary = res.metrics(scene).summary(0)
+    if summary["reynolds_max"] > STOKES_RE_MAX:
+        print(
+            f"magcarrier simulate: note: the particle's Reynolds number (Eq 11) reached "
+            f"{summary['reynolds_max']:.3g}, beyond Stokes drag's range (≤ {STOKES_RE_MAX:g}): "
+            "this run rests on a drag model outside its range",
+            file=sys.stderr,
+        )
     outcome, message, code = _outcome(res.info, summary)
     summary = {**summary, "outcome": outcome, "message": message}
     if trace_path is not None:

@@ -18,11 +18,16 @@ refused DIR.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from magcarrier.cli import CommandError
 from magcarrier.cli.common import one_line
 from magcarrier.cli.paths import check_output_folder
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
 
 __all__ = ["handler", "register"]
 
@@ -104,4 +109,26 @@ def handler(args: argparse.Namespace) -> int:
         f"sweep {spec.name}: {len(res.table)} runs in {res.wall_s:.1f} s "
         f"({res.computed_chunks} chunks computed, {res.reused_chunks} reused) -> {args.out}"
     )
+    outside = _outside_stokes(res.table)
+    if outside:
+        print(f"magcarrier sweep: note: {outside}", file=sys.stderr)
     return 0
+
+
+def _outside_stokes(table: pd.DataFrame) -> str:
+    """What the run table says of runs beyond Stokes drag's range ("" when none, or when
+    the table has no ``reynolds_max`` column)."""
+    from magcarrier.physics.particle import STOKES_RE_MAX
+
+    if "reynolds_max" not in table.columns:
+        return ""
+    re_max = table["reynolds_max"].to_numpy(dtype=float)
+    over = re_max > STOKES_RE_MAX
+    if not over.any():
+        return ""
+    return (
+        f"{int(over.sum())} of {over.size} runs reach a particle Reynolds number above "
+        f"{STOKES_RE_MAX:g} (up to {float(re_max[over].max()):.3g}), where Stokes drag, the "
+        "plant's, does not hold: their rows rest on a drag model outside its range "
+        "(column reynolds_max)"
+    )

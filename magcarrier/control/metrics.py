@@ -13,6 +13,10 @@ Definitions (per run of a batch; samples at the controller ticks, true positions
 * **Collision**: the particle's centre comes closer than its radius to an obstacle or
   edge of the scene (:meth:`magcarrier.planning.scene.Scene.clearance`) at any tick.
 * **Saturation**: fraction of ticks with at least one current at the limit.
+* **Peak Reynolds number**: the particle's largest Reynolds number (Eq 11) over
+  ``[0, t_end]``, from its true speed; above
+  :data:`magcarrier.physics.particle.STOKES_RE_MAX` the Stokes drag the plant rests on
+  no longer holds.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ __all__ = [
     "evaluate",
     "ise",
     "max_deviation",
+    "peak_reynolds",
     "saturation_fraction",
     "steady_state_error",
     "time_to_reach",
@@ -165,6 +170,34 @@ def saturation_fraction(currents: ArrayLike, i_max: float) -> Array:
     return np.mean(np.any(i >= i_max - 1e-12, axis=-1), axis=0)
 
 
+def peak_reynolds(
+    t: ArrayLike, vel: ArrayLike, t_end: ArrayLike, reynolds_per_speed: float
+) -> Array:
+    """Largest particle Reynolds number (Eq 11) of each run over ``[0, t_end]``, shape (B,).
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Tick times, s.
+    vel : array_like, shape (n, B, 2)
+        True velocity, m/s; ticks where it is not finite are left out.
+    t_end : array_like, shape (B,)
+        End of each run's evaluation window, s.
+    reynolds_per_speed : float
+        ``Re / |v|`` of the particle, s/m (``Particle.reynolds(1.0)``: ``2 ρ r_p / η``), > 0.
+
+    Returns
+    -------
+    ndarray, shape (B,)
+        Dimensionless; 0 for a run that never moved.
+    """
+    coef = require_positive("reynolds_per_speed", reynolds_per_speed)
+    t = np.asarray(t, dtype=float)
+    speed = np.hypot(*np.moveaxis(np.asarray(vel, dtype=float), -1, 0))  # (n, B)
+    speed = np.where(_mask(t, t_end) & np.isfinite(speed), speed, 0.0)
+    return coef * np.max(speed, axis=0, initial=0.0)
+
+
 @dataclass(frozen=True)
 class Metrics:
     """Metrics of a batch of runs, SI (see the module docstring); arrays of length B.
@@ -185,6 +218,9 @@ class Metrics:
         Fraction of saturated ticks.
     duration : ndarray, shape (B,)
         Evaluated run length ``t_end``, s.
+    reynolds : ndarray, shape (B,) or None
+        Peak particle Reynolds number (:func:`peak_reynolds`); None where the velocity
+        and the particle were not given.
     """
 
     ise: Array
@@ -195,10 +231,12 @@ class Metrics:
     collided: NDArray[np.bool_]
     saturation: Array
     duration: Array
+    reynolds: Array | None = None
 
     def summary(self, j: int = 0) -> dict[str, float | bool]:
-        """Run ``j`` in edge units: the CLI's JSON keys (mm²·s, µm, s)."""
-        return {
+        """Run ``j`` in edge units: the CLI's JSON keys (mm²·s, µm, s; ``reynolds_max``
+        dimensionless, where known)."""
+        out: dict[str, float | bool] = {
             "ise_x_mm2s": float(self.ise[j, 0] * M2_TO_MM2),
             "ise_y_mm2s": float(self.ise[j, 1] * M2_TO_MM2),
             "sse_um": float(self.sse[j] * M_TO_UM),
@@ -207,6 +245,9 @@ class Metrics:
             "collided": bool(self.collided[j]),
             "duration_s": float(self.duration[j]),
         }
+        if self.reynolds is not None:
+            out["reynolds_max"] = float(self.reynolds[j])
+        return out
 
 
 def evaluate(
@@ -222,6 +263,8 @@ def evaluate(
     window: float = 1.0,
     reach_tol: float = 50e-6,
     radius: float | None = None,
+    vel: ArrayLike | None = None,
+    reynolds_per_speed: float | None = None,
 ) -> Metrics:
     """All metrics of a batch of runs (arrays as in the functions above).
 
@@ -240,8 +283,16 @@ def evaluate(
         Goal tolerance, m (default 50 µm, half the particle's diameter).
     radius : float, optional
         Particle radius for the collision test, m (default ``scene.particle_radius``).
+    vel : array_like, shape (n, B, 2), optional
+        True velocity, m/s; with ``reynolds_per_speed`` (s/m) it gives
+        :attr:`Metrics.reynolds` (:func:`peak_reynolds`), else that is None.
+    reynolds_per_speed : float, optional
+        ``Re / |v|`` of the simulated particle, s/m.
     """
     te = np.asarray(t_end, dtype=float)
+    reynolds = None
+    if vel is not None and reynolds_per_speed is not None:
+        reynolds = peak_reynolds(t, vel, te, reynolds_per_speed)
     reached, ttg = time_to_reach(t, pos, goal, te, reach_tol)
     return Metrics(
         ise=ise(t, ref, pos, te),
@@ -252,4 +303,5 @@ def evaluate(
         collided=collisions(scene, pos, radius),
         saturation=saturation_fraction(currents, i_max),
         duration=te,
+        reynolds=reynolds,
     )

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import functools
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any, Literal
@@ -46,9 +47,10 @@ from numpy.typing import ArrayLike, NDArray
 from magcarrier.control.allocation import I_MAX, allocate
 from magcarrier.control.controllers import ANPID, Controller
 from magcarrier.control.disturbances import Disturbances, Mismatch, Sampling, apparent_weight
-from magcarrier.control.metrics import Metrics, evaluate
+from magcarrier.control.metrics import Metrics, evaluate, peak_reynolds
 from magcarrier.control.plant import ExactStep, FullPlant, PaperPlant, Plant
 from magcarrier.control.run_limits import RunLimits, RunMonitor, check_budget
+from magcarrier.exceptions import StokesWarning
 from magcarrier.validation import ParameterError, require, require_positive
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -281,9 +283,9 @@ class SimResult:
     i_max : float
         Current limit, A.
     info : dict
-        Sampling settings, ``particle_radius`` (the simulated particle's, m) and
-        ``diverged`` (B,) bool: the controller output became non-finite at some tick (it
-        was replaced by 0 there).
+        Sampling settings, ``particle_radius`` (the simulated particle's, m),
+        ``reynolds_per_speed`` (its ``Re / |v|``, Eq 11, s/m) and ``diverged`` (B,) bool:
+        the controller output became non-finite at some tick (it was replaced by 0 there).
     """
 
     t: Array
@@ -310,7 +312,8 @@ class SimResult:
     ) -> Metrics:
         """:func:`magcarrier.control.metrics.evaluate` on this run (see there); collisions
         with the simulated particle's own radius (``info["particle_radius"]``: a true
-        particle larger than the scene's touches a clot sooner)."""
+        particle larger than the scene's touches a clot sooner), and its peak Reynolds
+        number from its true speed (``info["reynolds_per_speed"]``)."""
         return evaluate(
             self.t,
             self.ref,
@@ -323,6 +326,8 @@ class SimResult:
             window=window,
             reach_tol=reach_tol,
             radius=self.info.get("particle_radius"),
+            vel=self.vel,
+            reynolds_per_speed=self.info.get("reynolds_per_speed"),
         )
 
     def take(self, runs: slice) -> SimResult:
@@ -858,6 +863,13 @@ def simulate(
     SimResult
         The logged batch (``info["engine"]`` says which engine ran).
 
+    Warns
+    -----
+    StokesWarning
+        When the particle's Reynolds number (Eq 11, from its true speed) passes
+        :data:`magcarrier.physics.particle.STOKES_RE_MAX` in some run: the Stokes drag the
+        plant rests on does not hold there.
+
     Raises
     ------
     ParameterError
@@ -901,6 +913,8 @@ def simulate(
     diverged = run_loop(loop, logs, monitor)
     # the ticks after every run stopped were not simulated: they repeat the last one
     monitor.fill(logs.arrays())
+    re_per_speed = float(system.particle.reynolds(1.0))
+    _warn_outside_stokes(batch, logs.vel, re_per_speed)
     return SimResult(
         batch.t,
         logs.pos,
@@ -921,9 +935,32 @@ def simulate(
             "diverged": diverged,
             "engine": "numba" if use_kernel else "numpy",
             "particle_radius": float(system.particle.radius),
+            "reynolds_per_speed": re_per_speed,
             **monitor.info(),
         },
     )
+
+
+def _warn_outside_stokes(batch: _Batch, vel: Array, re_per_speed: float) -> None:
+    """Warn (:class:`StokesWarning`) when some run's peak Reynolds number passes
+    :data:`magcarrier.physics.particle.STOKES_RE_MAX`.
+
+    The text is the same for every batch, so Python's default filter says it once per
+    calling line however many batches pass the bound; the numbers are each run's
+    ``Metrics.reynolds``.
+    """
+    from magcarrier.physics.particle import STOKES_RE_MAX
+
+    if np.any(peak_reynolds(batch.t, vel, batch.t_end, re_per_speed) > STOKES_RE_MAX):
+        warnings.warn(
+            StokesWarning(
+                "a run left the range of Stokes drag: the particle's Reynolds number (Eq 11) "
+                f"passed {STOKES_RE_MAX:g}, where Oseen's inertial correction (3 Re/16) is "
+                "already 19 %; that run rests on a drag model outside its range (its peak is "
+                "Metrics.reynolds, reynolds_max in summaries and run tables)"
+            ),
+            stacklevel=3,
+        )
 
 
 def warm_up() -> float:

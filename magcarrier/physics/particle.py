@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from magcarrier.physics.loops import MU0
 from magcarrier.validation import require, require_finite_array, require_positive
 
-__all__ = ["FORCE_FACTORS", "PLA_M_DENSITY", "Particle"]
+__all__ = ["FORCE_FACTORS", "PLA_M_DENSITY", "STOKES_RE_MAX", "Particle"]
 
 FORCE_FACTORS = {"paper": 1.0, "induced": 0.5}
 """Factor on Eq 4's force per ``force_model``: the paper's ``∇(m·B)`` (1) or the
@@ -36,6 +36,10 @@ induced-moment ``∇(½ m·B)`` (½); see the module docstring."""
 
 PLA_M_DENSITY = 1.4e3
 """Chosen density of a PLA/iron-oxide particle (kg/m³); see the module docstring."""
+
+STOKES_RE_MAX = 1.0
+"""Largest particle Reynolds number (Eq 11) at which Stokes drag (Eq 12) is taken to hold:
+the first inertial (Oseen) correction multiplies the drag by ``1 + 3 Re/16``, 19 % at 1."""
 
 
 @dataclass(frozen=True)
@@ -167,12 +171,12 @@ class Particle:
         v = np.abs(require_finite_array("speed", speed))
         return 2.0 * self.fluid_density * v * self.radius / self.viscosity
 
-    def stokes_holds(self, speed: ArrayLike, re_max: float = 1.0) -> NDArray[np.bool_]:
+    def stokes_holds(self, speed: ArrayLike, re_max: float = STOKES_RE_MAX) -> NDArray[np.bool_]:
         """Whether Stokes drag (Eq 12) is valid at ``speed`` (m/s): ``Re <= re_max``.
 
         The first inertial correction (Oseen) multiplies the drag by ``1 + 3 Re/16``,
-        so at the default ``re_max = 1`` Eq 12 is within ~19 %; at the paper's 1 mm/s
-        (Re ≈ 0.1) within 2 %.
+        so at the default ``re_max`` (:data:`STOKES_RE_MAX` = 1) Eq 12 is within ~19 %; at
+        the paper's 1 mm/s (Re ≈ 0.1) within 2 %.
 
         Parameters
         ----------

@@ -53,7 +53,7 @@ import numpy as np
 import pandas as pd
 
 from magcarrier.artifacts import write_json_atomic
-from magcarrier.exceptions import SweepError
+from magcarrier.exceptions import StokesWarning, SweepError
 from magcarrier.sweep.spec import AXES, METRICS, Cell, SweepSpec
 
 __all__ = [
@@ -237,10 +237,12 @@ def run_chunk(spec: SweepSpec, chunk: Chunk) -> pd.DataFrame:
     }
     trajs = [trajs_by_speed[v] for v, _, _ in chunk.items]
     seeds = [s for _, _, s in chunk.items]
-    res = simulate(
-        trajs, ctrl, system, sampling=sampling, disturbances=dist, seed=seeds,
-        settle_time=spec.settle_time,
-    )  # fmt: skip
+    with warnings.catch_warnings():  # the run table's reynolds_max column records it
+        warnings.simplefilter("ignore", StokesWarning)
+        res = simulate(
+            trajs, ctrl, system, sampling=sampling, disturbances=dist, seed=seeds,
+            settle_time=spec.settle_time,
+        )  # fmt: skip
     m = res.metrics(scene)
     cols: dict[str, Any] = {
         "run": np.arange(chunk.first_run, chunk.first_run + len(chunk.items), dtype=np.int64),
@@ -265,6 +267,7 @@ def run_chunk(spec: SweepSpec, chunk: Chunk) -> pd.DataFrame:
         "time_to_goal_s": m.time_to_goal,
         "saturation_s": m.saturation * (res.t.size / sampling.fps),
         "duration_s": m.duration,
+        "reynolds_max": m.reynolds,
         "outcome": [str(o) for o in res.info.get("outcome", ["ok"] * len(chunk.items))],
     }
     for name in spec.metrics:

@@ -105,6 +105,8 @@ METRICS: dict[str, str] = {
     "time_to_goal_s": "time to reach the goal, s (NaN where not reached)",
     "saturation_s": "time with a coil current at its limit (saturated ticks / fps), s",
     "duration_s": "evaluated run length (reference + settle), s",
+    "reynolds_max": "peak particle Reynolds number (Eq 11) from the true speed; above 1 "
+    "Stokes drag, the plant's, does not hold",
     "outcome": "'ok' or the run monitor's stop (non_finite, left_reservoir, runaway)",
 }
 """Metric columns of the run table and their meaning."""

@@ -155,7 +155,33 @@ figure). The largest deviation from the reference orders {order} (the paper: A l
 is {ratio[0]:.2f} (x) and {ratio[1]:.2f} (y); a fixed-gain linear loop lags a reference moving at v by ∝ v for a time ∝ 1/v,
 so its ISE ∝ v, i.e. {1 / speed_ratio:.2f} here; the paper's B/A is {p_ratio[0]:.2f} / {p_ratio[1]:.2f}, which a loop whose error shrinks
 with the speed does not give. Over test A the A-NPID's gains (paper's MIT rule, `fig08_gains_A.png`) move by
-{_gain_motion(a)} of their start; over C by {_gain_motion(c)} (`fig08_gains_C.png`)."""
+{_gain_motion(a)} of their start; over C by {_gain_motion(c)} (`fig08_gains_C.png`). {_reynolds(res)}"""
+
+
+def _reynolds(res: Result) -> str:
+    """Whether the tests stay where the plant's Stokes drag holds, from their peak Reynolds
+    numbers (Eq 11, true speed), beside the paper's bound."""
+    from magcarrier.physics.particle import STOKES_RE_MAX
+
+    peaks = {
+        t.label: float(t.metrics.reynolds[0]) for t in res.tests if t.metrics.reynolds is not None
+    }
+    if not peaks:
+        return ""
+    lo, hi = min(peaks.values()), max(peaks.values())
+    span = f"{lo:.2g}" if f"{lo:.2g}" == f"{hi:.2g}" else f"{lo:.2g}-{hi:.2g}"
+    where = (
+        f"within Stokes drag's range (≤ {STOKES_RE_MAX:g})"
+        if hi <= STOKES_RE_MAX
+        else f"beyond Stokes drag's range (≤ {STOKES_RE_MAX:g}) in "
+        + ", ".join(k for k, v in peaks.items() if v > STOKES_RE_MAX)
+        + ", whose numbers rest on a drag model outside its range"
+    )
+    paper_side = "under" if hi < paper.REYNOLDS_BOUND else "not under"
+    return (
+        f"The particle's peak Reynolds number (Eq 11, from its true speed) is {span} over the "
+        f"three tests: {where}, and {paper_side} the paper's Re < {paper.REYNOLDS_BOUND:g}."
+    )
 
 
 def _gain_motion(t: Fig8Test) -> str:
