@@ -38,6 +38,14 @@ def test_negative_numbers_are_values_not_options():
         (["rig", "run", "--sim", "--scene", "paper", "--speed", "-250e-6"], "--speed must be > 0"),
         (["simulate", "--scene", "paper", "--speed", "1e-3", "--seed=-1"], "--seed must be an"),
         (["plan", "paper", "--seed", "-3"], "--seed must be an integer >= 0, got '-3'"),
+        *[
+            (["simulate", "--scene", "paper", "--speed", "1e-3", "--latency-frames", v], t)
+            for v, t in [
+                ("-1", "--latency-frames must be an integer >= 0, got '-1'"),
+                ("11", "--latency-frames must be an integer <= 10, got '11'"),
+                ("1.5", "--latency-frames must be an integer >= 0, got '1.5'"),
+            ]
+        ],
         (["simulate", "--scene", "paper", "--speed", "1e-3", "--settle", "-1"], "--settle"),
         (["figures", "--kernel", "k", "--jobs", "0"], "--jobs must be an integer >= 1, got '0'"),
         (["figures", "--kernel", "k", "--jobs", "two"], "--jobs must be an integer >= 1"),

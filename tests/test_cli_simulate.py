@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from magcarrier.cli import main
@@ -71,6 +72,15 @@ def test_gains_from_another_kind_are_accepted(capsys, tmp_path):
         (["--speed", "0"], "--speed"),
         (["--speed", "1e-3", "--noise-um", "-2"], "--noise-um"),
         (["--speed", "1e-3", "--gains", "missing.json"], "gain file not found"),
+        *[
+            (["--speed", "1e-3", flag, value], flag)
+            for flag, values in {
+                "--diameter-um": ["0", "-5", "nan", "inf", "2001"],
+                "--fps": ["0.5", "1001", "nan"],
+                "--i-max": ["0", "-1", "inf", "10.5"],
+            }.items()
+            for value in values
+        ],
     ],
 )
 def test_invalid_arguments_give_one_line_errors(capsys, argv, message):
@@ -103,3 +113,47 @@ def test_a_scene_whose_start_is_its_goal_has_nothing_to_track(capsys, tmp_path):
     same.write_text('name = "same"\nstart = [1e-3, 0.0]\ngoal = [1e-3, 0.0]\n')
     code, _, err = _run(capsys, "--scene", str(same), "--speed", "1e-3")
     assert code == 2 and "'same': its start and goal coincide" in err
+
+
+def _json(capsys, *argv):
+    code, out, err = _run(
+        capsys, "--scene", str(scene_path("straight")), "--controller", "pid", "--settle", "1",
+        "--json", *argv,
+    )  # fmt: skip
+    return code, json.loads(out), err
+
+
+def test_the_plant_options_default_to_the_runs_without_them(capsys):
+    base = _json(capsys, "--speed", "1e-3")
+    explicit = _json(capsys, "--speed", "1e-3", "--diameter-um", "100", "--fps", "30",
+                     "--latency-frames", "1", "--i-max", "1")  # fmt: skip
+    assert base == explicit and base[0] == 0
+
+
+def test_the_plant_options_reach_the_run(capsys, tmp_path):
+    """Each option changes what it should: more latency tracks worse; the frame rate sets
+    the trace's time step; a current limit below what the reference needs caps the speed
+    (the Reynolds number stays under that of the limit's speed on both axes); a bigger
+    particle moves faster per ampere, and the gains, in loop units, follow it."""
+    from magcarrier import System
+    from magcarrier.physics.particle import Particle
+
+    _, lag1, _ = _json(capsys, "--speed", "1e-3")
+    _, lag4, _ = _json(capsys, "--speed", "1e-3", "--latency-frames", "4")
+    assert lag4["ise_x_mm2s"] > 1.5 * lag1["ise_x_mm2s"]
+    trace = tmp_path / "t.csv"
+    _json(capsys, "--speed", "1e-3", "--fps", "15", "--trace", str(trace))
+    t = np.loadtxt(trace, delimiter=",", skiprows=1, usecols=0)
+    np.testing.assert_allclose(np.diff(t), 1 / 15, rtol=0, atol=1e-8)  # written to 1 ns
+    i_max = 2e-4  # A: the paper plant moves the bead about 1.8 m/s per ampere
+    # (no meniscus: its pull would add to the speed the currents give)
+    code, capped, _ = _json(capsys, "--speed", "1e-3", "--i-max", str(i_max), "--no-meniscus")
+    per_ampere = 1.0 / System.build("paper").output_scale  # m/s per A
+    assert i_max * per_ampere < 1e-3  # the limit cannot keep up with the reference
+    assert capped["ise_x_mm2s"] > 10 * lag1["ise_x_mm2s"]
+    v_cap = np.sqrt(2) * i_max * per_ampere
+    assert capped["reynolds_max"] <= float(Particle().reynolds(v_cap)) * (1 + 1e-9)
+    code, big, _ = _json(capsys, "--speed", "1e-3", "--diameter-um", "200")
+    assert code == 0 and big["reached"]
+    # Re = 2ρvr/η: the same reference at twice the radius, about twice the peak
+    assert 1.5 < big["reynolds_max"] / lag1["reynolds_max"] < 2.5

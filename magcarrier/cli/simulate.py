@@ -2,11 +2,14 @@
 
 ``magcarrier simulate --scene SCENE.toml --controller {pid,npid,anpid,mpc} --speed M_PER_S
 [--planner {apf,fmm,grid}] [--gains FILE] [--model {paper,full}] [--meniscus/--no-meniscus]
-[--seed N] [--json]``
+[--diameter-um UM] [--fps FPS] [--latency-frames N] [--i-max A] [--seed N] [--json]``
 
 The path is planned with ``--planner`` (APF by default,
 :func:`magcarrier.planning.planners.plan`), timed at the average speed (m/s), and tracked
-by the chosen controller at 30 frames/s with one frame of camera latency. Gains come from
+by the chosen controller at ``--fps`` (30 frames/s) with ``--latency-frames`` (1) of camera
+latency, on a particle of ``--diameter-um`` (100 µm) under a current limit of ``--i-max``
+(1 A): the plant and the controller's model share them, and loop-unit gains are scaled to
+that particle and limit. Gains come from
 a gain file (loop units, see :mod:`magcarrier.control.gains`); by default
 ``data/gains/<controller>_tuned.json`` (NPID: the A-NPID file's non-adaptive part). A file
 for another controller kind contributes the parameters the chosen controller has. Every
@@ -47,6 +50,11 @@ from magcarrier.cli.common import load_scene, non_negative_int, one_line
 from magcarrier.cli.paths import CSV, check_output_file, prepare_parent, report_written
 from magcarrier.control.run_limits import MAX_SEED
 from magcarrier.exceptions import StokesWarning
+
+MAX_DIAMETER_UM = 2000.0
+"""Largest ``--diameter-um``: a 2 mm sphere, a fifth of the reservoir's side."""
+MAX_I_MAX = 10.0
+"""Largest ``--i-max``, A: ten times the paper's 1 A."""
 
 __all__ = ["handler", "register"]
 
@@ -91,6 +99,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="wall meniscus force",
     )
     ap.add_argument("--noise-um", type=float, default=1.0, help="measurement noise σ, µm")
+    ap.add_argument(
+        "--diameter-um",
+        type=float,
+        default=100.0,
+        metavar="UM",
+        help="particle diameter, µm (the plant's and the controller model's; the path keeps "
+        "the scene's clearance, collisions are judged with this particle's radius)",
+    )
+    ap.add_argument(
+        "--fps", type=float, default=30.0, help="camera and controller rate, frames/s (1-1000)"
+    )
+    ap.add_argument(
+        "--latency-frames",
+        type=non_negative_int("--latency-frames", 10),
+        default=1,
+        metavar="N",
+        help="camera latency, frames (0-10)",
+    )
+    ap.add_argument(
+        "--i-max", type=float, default=1.0, metavar="A", help="coil current limit, A (> 0)"
+    )
     ap.add_argument("--settle", type=float, default=3.0, help="time held at the goal, s")
     ap.add_argument(
         "--seed",
@@ -167,6 +196,16 @@ def _check_sizes(args: argparse.Namespace) -> None:
         raise CommandError(one_line(err), 2) from None
     if not (math.isfinite(args.noise_um) and args.noise_um >= 0):
         raise CommandError(f"--noise-um = {args.noise_um!r}: must be finite and >= 0", 2)
+    if not (math.isfinite(args.diameter_um) and 0 < args.diameter_um <= MAX_DIAMETER_UM):
+        raise CommandError(
+            f"--diameter-um = {args.diameter_um!r}: must be in (0, {MAX_DIAMETER_UM:g}] µm "
+            "(a sphere in the 10 mm reservoir)",
+            2,
+        )
+    if not (math.isfinite(args.fps) and 1 <= args.fps <= 1000):
+        raise CommandError(f"--fps = {args.fps!r}: must be in [1, 1000] frames/s", 2)
+    if not (math.isfinite(args.i_max) and 0 < args.i_max <= MAX_I_MAX):
+        raise CommandError(f"--i-max = {args.i_max!r}: must be in (0, {MAX_I_MAX:g}] A", 2)
     v = args.max_memory_mb
     if v is not None and not (v > 0 and math.isfinite(v)):
         raise CommandError(f"--max-memory-mb = {v!r}: must be finite and > 0", 2)
@@ -174,11 +213,11 @@ def _check_sizes(args: argparse.Namespace) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     """Run the ``simulate`` sub-command; return the exit code."""
-    from magcarrier.control.disturbances import Disturbances, Meniscus
+    from magcarrier.control.disturbances import Disturbances, Meniscus, Sampling
     from magcarrier.control.gains import controller_from_gains
     from magcarrier.control.run_limits import RunLimits
     from magcarrier.control.simulator import System, simulate
-    from magcarrier.physics.particle import STOKES_RE_MAX
+    from magcarrier.physics.particle import STOKES_RE_MAX, Particle
     from magcarrier.planning.planners import plan
     from magcarrier.planning.trajectory import Trajectory
 
@@ -206,11 +245,14 @@ def handler(args: argparse.Namespace) -> int:
             f"scene {scene.name!r}: its start and goal coincide, so there is no path to track", 2
         )
     traj = Trajectory.from_path(planned.path, speed=args.speed)
-    system = System.build(args.model)
+    particle = Particle(diameter=args.diameter_um * 1e-6)
+    system = System.build(args.model, particle=particle, i_max=args.i_max)
+    sampling = Sampling(fps=args.fps, latency_frames=args.latency_frames)
     if args.controller == "mpc":
         from magcarrier.control.mpc import MPC
 
-        ctrl = MPC.for_system(system, time_limit=math.inf)  # offline: no wall-clock limit
+        # offline: no wall-clock limit
+        ctrl = MPC.for_system(system, sampling, time_limit=math.inf)
     else:
         ctrl = controller_from_gains(args.controller, gains, system)
     dist = Disturbances(
@@ -226,6 +268,7 @@ def handler(args: argparse.Namespace) -> int:
             traj,
             ctrl,
             system,
+            sampling=sampling,
             disturbances=dist,
             seed=args.seed,
             settle_time=args.settle,
