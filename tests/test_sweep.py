@@ -321,6 +321,9 @@ def test_mpc_runs_in_a_sweep_without_a_gain_file(tmp_path):
     res = run_sweep(spec, tmp_path / "mpc", scheduler="serial", progress=False)
     assert set(res.table["controller"]) == {"mpc"}
     assert len(res.table) == spec.n_runs and res.table["reached"].all()
+    # the run table's dictionary says what the MPC knows that the PID family does not
+    assert "given each run's latency_frames" in data_dictionary(spec)["controller"]
+    assert "latency" not in data_dictionary(spec_from_mapping(SPEC))["controller"]
     with pytest.raises(ParameterError, match="kind"):
         spec_from_mapping({**SPEC, "controllers": [{"name": "x", "kind": "lqr"}]})
 

@@ -297,6 +297,11 @@ def data_dictionary(spec: SweepSpec) -> dict[str, str]:
         "current_levels": "coil current quantisation levels (0: continuous)",
         "brownian": "Brownian motion on (1) or off (0)",
     }
+    if any(c.kind == "mpc" for c in spec.controllers):
+        d["controller"] += (
+            "; an mpc controller's prediction model is given each run's latency_frames "
+            "(the true latency, a knowledge the PID-family controllers do not use)"
+        )
     for m in spec.metrics:
         d[m] = METRICS[m]
     return d
