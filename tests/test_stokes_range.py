@@ -127,12 +127,29 @@ def test_the_simulate_command_reports_the_peak_and_notes_a_run_beyond_the_bound(
     assert "Traceback" not in out.err and "StokesWarning" not in out.err
 
 
-def test_the_sweep_note_counts_the_rows_beyond_the_bound():
-    table = pd.DataFrame({"reynolds_max": [0.05, 3.0, 0.2, 40.0]})
+def test_the_sweep_counts_the_rows_beyond_the_bound_and_says_so():
+    from magcarrier.reporting.sections.robustness import _stokes_note
+    from magcarrier.sweep.summary import stokes_range
+
+    table = pd.DataFrame(
+        {"reynolds_max": [0.05, 3.0, 0.2, 40.0, 1.0],
+         "outcome": ["ok", "left_reservoir", "ok", "ok", "ok"]}
+    )  # fmt: skip
+    st = stokes_range(table)
+    assert (st.runs, st.over, st.over_stopped, st.peak) == (5, 2, 1, 40.0)  # 1.0 is in range
     note = _outside_stokes(table)
-    assert note.startswith("2 of 4 runs") and "up to 40" in note
-    assert _outside_stokes(table.iloc[[0, 2]]) == ""
-    assert _outside_stokes(pd.DataFrame({"sse_um": [1.0]})) == ""  # a table from before
+    assert note.startswith("2 of 5 runs") and "up to 40" in note and "1 of them stopped" in note
+    (para,) = _stokes_note(table)
+    assert para.startswith("2 of 5 runs passed") and "the run monitor stopped 1 of them" in para
+    inside = table.iloc[[0, 2, 4]]
+    assert _outside_stokes(inside) == ""
+    assert _stokes_note(inside) == [
+        "Every run stayed within Stokes drag's range: the particle's peak Reynolds number "
+        "(Eq 11) is at most 1 (the bound: 1)."
+    ]
+    before = pd.DataFrame({"sse_um": [1.0]})  # a table written before the column
+    assert stokes_range(before) is None and stokes_range(table.iloc[:0]) is None
+    assert _outside_stokes(before) == "" and _stokes_note(before) == []
 
 
 def test_the_fig8_notes_say_whether_the_tests_stay_in_range():

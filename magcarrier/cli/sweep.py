@@ -119,16 +119,14 @@ def _outside_stokes(table: pd.DataFrame) -> str:
     """What the run table says of runs beyond Stokes drag's range ("" when none, or when
     the table has no ``reynolds_max`` column)."""
     from magcarrier.physics.particle import STOKES_RE_MAX
+    from magcarrier.sweep.summary import stokes_range
 
-    if "reynolds_max" not in table.columns:
-        return ""
-    re_max = table["reynolds_max"].to_numpy(dtype=float)
-    over = re_max > STOKES_RE_MAX
-    if not over.any():
+    st = stokes_range(table)
+    if st is None or st.over == 0:
         return ""
     return (
-        f"{int(over.sum())} of {over.size} runs reach a particle Reynolds number above "
-        f"{STOKES_RE_MAX:g} (up to {float(re_max[over].max()):.3g}), where Stokes drag, the "
-        "plant's, does not hold: their rows rest on a drag model outside its range "
-        "(column reynolds_max)"
+        f"{st.over} of {st.runs} runs reach a particle Reynolds number above "
+        f"{STOKES_RE_MAX:g} (up to {st.peak:.3g}; {st.over_stopped} of them stopped by the "
+        "run monitor), where Stokes drag, the plant's, does not hold: their rows rest on a "
+        "drag model outside its range (column reynolds_max)"
     )

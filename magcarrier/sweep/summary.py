@@ -11,16 +11,80 @@ stopped (``outcome == "ok"``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 from scipy import stats
 
 from magcarrier.sweep.spec import AXES, SweepSpec
 
-__all__ = ["ERROR_METRICS", "mean_ci", "success", "summarize", "varied_axes", "wilson"]
+__all__ = [
+    "ERROR_METRICS",
+    "StokesRange",
+    "mean_ci",
+    "stokes_range",
+    "success",
+    "summarize",
+    "varied_axes",
+    "wilson",
+]
 
 ERROR_METRICS = ("ise_mm2s", "max_dev_um", "sse_um")
 """Error columns summarised (``ise_mm2s`` = ISE x + ISE y)."""
+
+
+@dataclass(frozen=True)
+class StokesRange:
+    """Where a run table's runs stand against Stokes drag's range (column ``reynolds_max``).
+
+    Attributes
+    ----------
+    runs : int
+        Rows of the table.
+    over : int
+        Rows whose peak Reynolds number (Eq 11) passed
+        :data:`magcarrier.physics.particle.STOKES_RE_MAX`.
+    over_stopped : int
+        Of those, the rows the run monitor stopped (``outcome != "ok"``).
+    peak : float
+        Largest ``reynolds_max`` of the table (dimensionless).
+    """
+
+    runs: int
+    over: int
+    over_stopped: int
+    peak: float
+
+
+def stokes_range(table: pd.DataFrame) -> StokesRange | None:
+    """How many runs of ``table`` left Stokes drag's range; None when the table has no
+    ``reynolds_max`` column (a table written before it was recorded) or no rows.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        A run table with ``reynolds_max`` and, optionally, ``outcome``.
+
+    Returns
+    -------
+    StokesRange or None
+    """
+    from magcarrier.physics.particle import STOKES_RE_MAX
+
+    if "reynolds_max" not in table.columns or len(table) == 0:
+        return None
+    re_max = table["reynolds_max"].to_numpy(dtype=float)
+    over = re_max > STOKES_RE_MAX
+    stopped = (
+        table["outcome"].to_numpy() != "ok" if "outcome" in table.columns else np.zeros_like(over)
+    )
+    return StokesRange(
+        runs=len(table),
+        over=int(over.sum()),
+        over_stopped=int((over & stopped).sum()),
+        peak=float(np.nanmax(re_max)),
+    )
 
 
 def wilson(k: np.ndarray | int, n: np.ndarray | int, z: float = 1.959963984540054):

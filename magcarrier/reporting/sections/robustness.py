@@ -30,6 +30,7 @@ from magcarrier.reporting.labels import Arm, display_name, setup_label, where_te
 from magcarrier.reporting.numbers import span_text
 from magcarrier.reporting.report import Row
 from magcarrier.sweep import SweepSpec, summarize
+from magcarrier.sweep.summary import stokes_range
 from magcarrier.validation import require
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -152,6 +153,7 @@ def section(result: Result) -> tuple[list[Row], str]:
         "that were not stopped. Values on one axis pool the runs at that value over the "
         "other axes (in a one-at-a-time design the other axes stay at their nominal).",
         _failures(result.summary, spec),
+        *_stokes_note(t),
         *_mpc_notes(nom, spec),
     ]
     if spec.seeds < MIN_SEEDS:
@@ -161,6 +163,26 @@ def section(result: Result) -> tuple[list[Row], str]:
             "rank the controllers."
         )
     return rows, "\n\n".join(paragraphs)
+
+
+def _stokes_note(t: pd.DataFrame) -> list[str]:
+    """Whether the sweep's runs stayed where the plant's Stokes drag holds (from the run
+    table's peak Reynolds numbers); nothing for a table that does not record them."""
+    from magcarrier.physics.particle import STOKES_RE_MAX
+
+    st = stokes_range(t)
+    if st is None:
+        return []
+    if st.over == 0:
+        return [
+            f"Every run stayed within Stokes drag's range: the particle's peak Reynolds "
+            f"number (Eq 11) is at most {st.peak:.2g} (the bound: {STOKES_RE_MAX:g})."
+        ]
+    return [
+        f"{st.over} of {st.runs} runs passed Stokes drag's range (peak Reynolds number, Eq 11, "
+        f"above {STOKES_RE_MAX:g}, up to {st.peak:.3g}; the run monitor stopped "
+        f"{st.over_stopped} of them): those rows rest on a drag model outside its range."
+    ]
 
 
 def _failures(summary: pd.DataFrame, spec: SweepSpec) -> str:
