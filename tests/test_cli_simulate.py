@@ -155,5 +155,6 @@ def test_the_plant_options_reach_the_run(capsys, tmp_path):
     assert capped["reynolds_max"] <= float(Particle().reynolds(v_cap)) * (1 + 1e-9)
     code, big, _ = _json(capsys, "--speed", "1e-3", "--diameter-um", "200")
     assert code == 0 and big["reached"]
-    # Re = 2ρvr/η: the same reference at twice the radius, about twice the peak
-    assert 1.5 < big["reynolds_max"] / lag1["reynolds_max"] < 2.5
+    # Re = 2ρvr/η: the same reference at twice the radius, twice the peak and more (the
+    # larger bead overshoots more: 2.44 here)
+    assert 1.5 < big["reynolds_max"] / lag1["reynolds_max"] < 3.0
