@@ -72,13 +72,13 @@ def test_gains_from_another_kind_are_accepted(capsys, tmp_path):
         (["--speed", "0"], "--speed"),
         (["--speed", "1e-3", "--noise-um", "-2"], "--noise-um"),
         (["--speed", "1e-3", "--gains", "missing.json"], "gain file not found"),
-        *[
-            (["--speed", "1e-3", flag, value], flag)
-            for flag, values in {
-                "--diameter-um": ["0", "-5", "nan", "inf", "2001"],
-                "--fps": ["0.5", "1001", "nan"],
-                "--i-max": ["0", "-1", "inf", "10.5"],
-            }.items()
+        *[  # the flag, the value and the valid range, in one line
+            (["--speed", "1e-3", flag, value], f"{flag} = {float(value)!r}: must be in {valid}")
+            for flag, valid, values in [
+                ("--diameter-um", "(0, 2000] µm", ["0", "-5", "nan", "inf", "2001"]),
+                ("--fps", "[1, 1000] frames/s", ["0.5", "1001", "nan"]),
+                ("--i-max", "(0, 10] A", ["0", "-1", "inf", "10.5"]),
+            ]
             for value in values
         ],
     ],
@@ -123,11 +123,28 @@ def _json(capsys, *argv):
     return code, json.loads(out), err
 
 
-def test_the_plant_options_default_to_the_runs_without_them(capsys):
+def test_the_plant_options_default_to_the_librarys_run(capsys):
+    """Without the plant options the command runs what the library runs by default: the
+    default particle, 30 frames/s, 1 frame of latency and the drivers' limit I_MAX."""
+    from magcarrier import System, Trajectory, simulate
+    from magcarrier.control.allocation import I_MAX
+    from magcarrier.control.disturbances import Disturbances, Meniscus
+    from magcarrier.control.gains import GAINS_DIR, controller_from_gains, load_gains
+    from magcarrier.planning.planners import plan
+    from magcarrier.planning.scene import Scene
+
     base = _json(capsys, "--speed", "1e-3")
     explicit = _json(capsys, "--speed", "1e-3", "--diameter-um", "100", "--fps", "30",
-                     "--latency-frames", "1", "--i-max", "1")  # fmt: skip
+                     "--latency-frames", "1", "--i-max", str(I_MAX))  # fmt: skip
     assert base == explicit and base[0] == 0
+    scene = Scene.load(scene_path("straight"))
+    system = System.build("paper")
+    ctrl = controller_from_gains("pid", load_gains(GAINS_DIR / "pid_tuned.json")[1], system)
+    traj = Trajectory.from_path(plan(scene, "apf").path, speed=1e-3)
+    res = simulate(traj, ctrl, system, disturbances=Disturbances(meniscus=Meniscus(),
+                   noise_std=1e-6), seed=0, settle_time=1.0)  # fmt: skip
+    lib = res.metrics(scene).summary(0)
+    assert {k: base[1][k] for k in lib} == lib
 
 
 def test_the_plant_options_reach_the_run(capsys, tmp_path):
@@ -148,6 +165,7 @@ def test_the_plant_options_reach_the_run(capsys, tmp_path):
     i_max = 2e-4  # A: the paper plant moves the bead about 1.8 m/s per ampere
     # (no meniscus: its pull would add to the speed the currents give)
     code, capped, _ = _json(capsys, "--speed", "1e-3", "--i-max", str(i_max), "--no-meniscus")
+    assert code == 1  # not reached
     per_ampere = 1.0 / System.build("paper").output_scale  # m/s per A
     assert i_max * per_ampere < 1e-3  # the limit cannot keep up with the reference
     assert capped["ise_x_mm2s"] > 10 * lag1["ise_x_mm2s"]

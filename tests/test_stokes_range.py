@@ -97,7 +97,7 @@ def test_an_overdriven_bead_passes_the_bound_and_is_warned_about_once_per_line()
         for _ in range(3):
             res = simulate(REF, ctrl, truth, settle_time=0.5, engine="numpy")
     stokes = [w for w in caught if issubclass(w.category, StokesWarning)]
-    assert len(stokes) == 1
+    assert len(stokes) == 1 and stokes[0].filename == __file__  # points at the caller
     assert "Stokes drag" in str(stokes[0].message) and "Metrics.reynolds" in str(stokes[0].message)
     peak = res.metrics().reynolds[0]
     assert peak > 10 * STOKES_RE_MAX
@@ -123,7 +123,14 @@ def test_the_simulate_command_reports_the_peak_and_notes_a_run_beyond_the_bound(
     assert code == 3  # stopped: it left the reservoir
     peak = json.loads(out.out)["reynolds_max"]
     assert peak > STOKES_RE_MAX
-    assert f"Reynolds number (Eq 11) reached {peak:.3g}" in out.err
+    assert f"Reynolds number (Eq 11) reached at least {peak:.3g}" in out.err  # stopped
+    # a 400 µm bead tracked to the end (not stopped) passes the bound: its own peak
+    code = main(["simulate", "--scene", "straight", "--controller", "pid", "--speed", "1e-3",
+                 "--settle", "1", "--json", "--diameter-um", "400"])  # fmt: skip
+    out = capsys.readouterr()
+    peak = json.loads(out.out)["reynolds_max"]
+    assert code in (0, 1) and peak > STOKES_RE_MAX
+    assert f"Reynolds number (Eq 11) reached {peak:.3g}, beyond" in out.err
     assert "Traceback" not in out.err and "StokesWarning" not in out.err
 
 

@@ -347,6 +347,33 @@ def test_a_viscosity_axis_changes_the_drag_alone(tmp_path):
         spec_from_mapping({**SPEC, "disturbances": {"viscosity_mismatch": [-1.0]}})
 
 
+def test_the_recorded_reynolds_column_leaves_older_sweeps_resumable(tmp_path):
+    """``reynolds_max`` is in every run table but not in the spec: a sweep whose chunks
+    were written before it (here: a chunk with the column dropped, its fingerprint kept)
+    resumes from them, and only the rows that record it are counted."""
+    import pyarrow.parquet as pq
+
+    from magcarrier.sweep.runner import _chunk_path
+    from magcarrier.sweep.spec import METRICS, RECORDED
+    from magcarrier.sweep.summary import stokes_range
+
+    spec = spec_from_mapping({**SPEC, "speeds": {"values": [1e-3]},
+                              "controllers": SPEC["controllers"][:1],
+                              "disturbances": {"noise_std": [1e-6]}})  # fmt: skip
+    assert "reynolds_max" in RECORDED and "reynolds_max" not in METRICS
+    assert "reynolds_max" not in spec.to_dict()["metrics"]
+    first = run_sweep(spec, tmp_path / "s", scheduler="serial", progress=False)
+    assert first.table["reynolds_max"].between(0, 1).all()
+    path = _chunk_path(tmp_path / "s", 0)
+    old = pq.read_table(path)
+    pq.write_table(old.drop(["reynolds_max"]).replace_schema_metadata(old.schema.metadata), path)
+    again = run_sweep(spec, tmp_path / "s", scheduler="serial", progress=False)
+    assert again.computed_chunks == 0 and again.reused_chunks == len(chunks(spec))
+    n0 = old.num_rows
+    assert again.table["reynolds_max"].isna().sum() == n0
+    assert stokes_range(again.table).runs == len(again.table) - n0
+
+
 # -- bounds, types and inputs, checked before any chunk ----------------------------------
 
 

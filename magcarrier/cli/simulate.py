@@ -2,14 +2,18 @@
 
 ``magcarrier simulate --scene SCENE.toml --controller {pid,npid,anpid,mpc} --speed M_PER_S
 [--planner {apf,fmm,grid}] [--gains FILE] [--model {paper,full}] [--meniscus/--no-meniscus]
-[--diameter-um UM] [--fps FPS] [--latency-frames N] [--i-max A] [--seed N] [--json]``
+[--noise-um UM] [--settle S] [--diameter-um UM] [--fps FPS] [--latency-frames N]
+[--i-max A] [--seed N] [--max-duration S] [--max-memory-mb MIB] [--json]
+[--trace FILE.csv]``
 
 The path is planned with ``--planner`` (APF by default,
 :func:`magcarrier.planning.planners.plan`), timed at the average speed (m/s), and tracked
 by the chosen controller at ``--fps`` (30 frames/s) with ``--latency-frames`` (1) of camera
 latency, on a particle of ``--diameter-um`` (100 µm) under a current limit of ``--i-max``
-(1 A): the plant and the controller's model share them, and loop-unit gains are scaled to
-that particle and limit. Gains come from
+(:data:`magcarrier.control.allocation.I_MAX`, 2 A): the plant and the controller's model
+share them; loop-unit gains are scaled to that particle (its output scale) and the
+controller's output is bounded by that limit. The goal tolerance stays 50 µm whatever the
+diameter. Gains come from
 a gain file (loop units, see :mod:`magcarrier.control.gains`); by default
 ``data/gains/<controller>_tuned.json`` (NPID: the A-NPID file's non-adaptive part). A file
 for another controller kind contributes the parameters the chosen controller has. Every
@@ -18,7 +22,8 @@ gain file is checked against the gain-file schema
 or a bad value, is a one-line error naming the file, the field and the value. With
 ``--json`` one JSON object is printed with ``ise_x_mm2s, ise_y_mm2s, sse_um, max_dev_um,
 reached, collided, duration_s, reynolds_max, outcome, message`` (non-finite numbers as
-``null``; ``reynolds_max`` is the particle's peak Reynolds number, Eq 11, and above
+``null``; ``reynolds_max`` is the particle's peak Reynolds number, Eq 11, over the
+logged frames, so a lower bound for a stopped run, and above
 :data:`magcarrier.physics.particle.STOKES_RE_MAX` a note on stderr says that Stokes drag
 does not hold there) and ``gains``: for each axis (``x``, ``y``) and
 gain (``kp, ki, kd``: linear/adapted; ``kp_eff, ki_eff, kd_eff``: with the Eq 24 τ terms)
@@ -48,13 +53,14 @@ from pathlib import Path
 from magcarrier.cli import CommandError
 from magcarrier.cli.common import load_scene, non_negative_int, one_line
 from magcarrier.cli.paths import CSV, check_output_file, prepare_parent, report_written
+from magcarrier.control.allocation import I_MAX
 from magcarrier.control.run_limits import MAX_SEED
 from magcarrier.exceptions import StokesWarning
 
 MAX_DIAMETER_UM = 2000.0
 """Largest ``--diameter-um``: a 2 mm sphere, a fifth of the reservoir's side."""
 MAX_I_MAX = 10.0
-"""Largest ``--i-max``, A: ten times the paper's 1 A."""
+"""Largest ``--i-max``, A: five times the drivers' limit (:data:`~magcarrier.control.allocation.I_MAX`)."""
 
 __all__ = ["handler", "register"]
 
@@ -118,7 +124,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="camera latency, frames (0-10)",
     )
     ap.add_argument(
-        "--i-max", type=float, default=1.0, metavar="A", help="coil current limit, A (> 0)"
+        "--i-max",
+        type=float,
+        default=I_MAX,
+        metavar="A",
+        help=f"coil current limit, A (default {I_MAX:g}, the drivers'; at most {MAX_I_MAX:g})",
     )
     ap.add_argument("--settle", type=float, default=3.0, help="time held at the goal, s")
     ap.add_argument(
@@ -245,7 +255,7 @@ def handler(args: argparse.Namespace) -> int:
             f"scene {scene.name!r}: its start and goal coincide, so there is no path to track", 2
         )
     traj = Trajectory.from_path(planned.path, speed=args.speed)
-    particle = Particle(diameter=args.diameter_um * 1e-6)
+    particle = Particle(diameter=args.diameter_um / 1e6)  # µm → m, 100 µm exactly 1e-4 m
     system = System.build(args.model, particle=particle, i_max=args.i_max)
     sampling = Sampling(fps=args.fps, latency_frames=args.latency_frames)
     if args.controller == "mpc":
@@ -275,14 +285,16 @@ def handler(args: argparse.Namespace) -> int:
             limits=limits,
         )
     summary = res.metrics(scene).summary(0)
+    outcome, message, code = _outcome(res.info, summary)
     if summary["reynolds_max"] > STOKES_RE_MAX:
+        # a stopped run's last step is not logged: its peak is a lower bound
+        least = "at least " if code == 3 else ""
         print(
             f"magcarrier simulate: note: the particle's Reynolds number (Eq 11) reached "
-            f"{summary['reynolds_max']:.3g}, beyond Stokes drag's range (≤ {STOKES_RE_MAX:g}): "
-            "this run rests on a drag model outside its range",
+            f"{least}{summary['reynolds_max']:.3g}, beyond Stokes drag's range "
+            f"(≤ {STOKES_RE_MAX:g}): this run rests on a drag model outside its range",
             file=sys.stderr,
         )
-    outcome, message, code = _outcome(res.info, summary)
     summary = {**summary, "outcome": outcome, "message": message}
     if trace_path is not None:
         created = prepare_parent(trace_path)

@@ -221,8 +221,8 @@ class Metrics:
     reynolds : ndarray, shape (B,) or None
         Peak particle Reynolds number (:func:`peak_reynolds`); None where the velocity
         and the particle were not given. A run the run monitor stopped is frozen at its
-        last valid tick with zero velocity, so its peak is that of the ticks before the
-        stop (the step that left the reservoir is not among them).
+        last valid tick, so its peak is that of the ticks before the stop, a lower bound
+        (the step that left the reservoir is not among them).
     """
 
     ise: Array

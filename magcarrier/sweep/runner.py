@@ -54,7 +54,7 @@ import pandas as pd
 
 from magcarrier.artifacts import write_json_atomic
 from magcarrier.exceptions import StokesWarning, SweepError
-from magcarrier.sweep.spec import AXES, METRICS, Cell, SweepSpec
+from magcarrier.sweep.spec import AXES, METRICS, RECORDED, Cell, SweepSpec
 
 __all__ = [
     "Chunk",
@@ -267,11 +267,11 @@ def run_chunk(spec: SweepSpec, chunk: Chunk) -> pd.DataFrame:
         "time_to_goal_s": m.time_to_goal,
         "saturation_s": m.saturation * (res.t.size / sampling.fps),
         "duration_s": m.duration,
-        "reynolds_max": m.reynolds,
         "outcome": [str(o) for o in res.info.get("outcome", ["ok"] * len(chunk.items))],
     }
     for name in spec.metrics:
         cols[name] = metrics[name]
+    cols["reynolds_max"] = m.reynolds  # RECORDED: in every table
     return pd.DataFrame(cols)
 
 
@@ -304,7 +304,7 @@ def data_dictionary(spec: SweepSpec) -> dict[str, str]:
         )
     for m in spec.metrics:
         d[m] = METRICS[m]
-    return d
+    return {**d, **RECORDED}
 
 
 # -- storage ---------------------------------------------------------------------------

@@ -74,6 +74,7 @@ from magcarrier.validation import ParameterError, require
 __all__ = [
     "AXES",
     "METRICS",
+    "RECORDED",
     "Cell",
     "ControllerSpec",
     "SweepSpec",
@@ -105,11 +106,19 @@ METRICS: dict[str, str] = {
     "time_to_goal_s": "time to reach the goal, s (NaN where not reached)",
     "saturation_s": "time with a coil current at its limit (saturated ticks / fps), s",
     "duration_s": "evaluated run length (reference + settle), s",
-    "reynolds_max": "peak particle Reynolds number (Eq 11) from the true speed; above 1 "
-    "Stokes drag, the plant's, does not hold",
     "outcome": "'ok' or the run monitor's stop (non_finite, left_reservoir, runaway)",
 }
 """Metric columns of the run table and their meaning."""
+
+RECORDED: dict[str, str] = {
+    "reynolds_max": "peak particle Reynolds number (Eq 11) from the true speed (of a stopped "
+    "run: before the stop, so at least this); above magcarrier.physics.particle.STOKES_RE_MAX "
+    "(1) Stokes drag, the plant's, does not hold",
+}
+"""Columns every run table holds whatever ``metrics`` selects, and their meaning: what a
+row's numbers rest on. They are not part of the spec, so adding one leaves the
+fingerprints, and the resumption, of sweeps already on disk as they were (their rows from
+before hold NaN there)."""
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ class StokesRange:
     Attributes
     ----------
     runs : int
-        Rows of the table.
+        Rows of the table that record the number.
     over : int
         Rows whose peak Reynolds number (Eq 11) passed
         :data:`magcarrier.physics.particle.STOKES_RE_MAX`.
@@ -59,7 +59,8 @@ class StokesRange:
 
 def stokes_range(table: pd.DataFrame) -> StokesRange | None:
     """How many runs of ``table`` left Stokes drag's range; None when the table has no
-    ``reynolds_max`` column (a table written before it was recorded) or no rows.
+    ``reynolds_max`` column, or no row with a finite one (a table, or the rows of chunks,
+    written before it was recorded: those rows are not counted).
 
     Parameters
     ----------
@@ -72,18 +73,21 @@ def stokes_range(table: pd.DataFrame) -> StokesRange | None:
     """
     from magcarrier.physics.particle import STOKES_RE_MAX
 
-    if "reynolds_max" not in table.columns or len(table) == 0:
+    if "reynolds_max" not in table.columns:
         return None
     re_max = table["reynolds_max"].to_numpy(dtype=float)
-    over = re_max > STOKES_RE_MAX
+    known = np.isfinite(re_max)  # rows of chunks written before the column: NaN
+    if not known.any():
+        return None
+    over = known & (re_max > STOKES_RE_MAX)
     stopped = (
         table["outcome"].to_numpy() != "ok" if "outcome" in table.columns else np.zeros_like(over)
     )
     return StokesRange(
-        runs=len(table),
+        runs=int(known.sum()),
         over=int(over.sum()),
         over_stopped=int((over & stopped).sum()),
-        peak=float(np.nanmax(re_max)),
+        peak=float(re_max[known].max()),
     )
 
 

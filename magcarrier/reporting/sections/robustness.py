@@ -181,7 +181,8 @@ def _stokes_note(t: pd.DataFrame) -> list[str]:
     return [
         f"{st.over} of {st.runs} runs passed Stokes drag's range (peak Reynolds number, Eq 11, "
         f"above {STOKES_RE_MAX:g}, up to {st.peak:.3g}; the run monitor stopped "
-        f"{st.over_stopped} of them): those rows rest on a drag model outside its range."
+        f"{st.over_stopped} of them, whose peaks, before the stop, are lower bounds): those "
+        "rows rest on a drag model outside its range."
     ]
 
 
