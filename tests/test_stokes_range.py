@@ -152,7 +152,8 @@ def test_the_sweep_counts_the_rows_beyond_the_bound_and_says_so():
     assert _outside_stokes(inside) == ""
     assert _stokes_note(inside) == [
         "Every run stayed within Stokes drag's range: the particle's peak Reynolds number "
-        "(Eq 11) is at most 1 (the bound: 1)."
+        "(Eq 11) is at most 1 over the logged frames (the bound: 1; a run the monitor "
+        "stopped is counted up to its stop)."
     ]
     before = pd.DataFrame({"sse_um": [1.0]})  # a table written before the column
     assert stokes_range(before) is None and stokes_range(table.iloc[:0]) is None

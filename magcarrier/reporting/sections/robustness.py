@@ -176,7 +176,8 @@ def _stokes_note(t: pd.DataFrame) -> list[str]:
     if st.over == 0:
         return [
             f"Every run stayed within Stokes drag's range: the particle's peak Reynolds "
-            f"number (Eq 11) is at most {st.peak:.2g} (the bound: {STOKES_RE_MAX:g})."
+            f"number (Eq 11) is at most {st.peak:.2g} over the logged frames (the bound: "
+            f"{STOKES_RE_MAX:g}; a run the monitor stopped is counted up to its stop)."
         ]
     return [
         f"{st.over} of {st.runs} runs passed Stokes drag's range (peak Reynolds number, Eq 11, "
