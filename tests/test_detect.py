@@ -120,6 +120,19 @@ def test_prediction_far_away_reacquires_on_the_whole_frame():
     assert np.linalg.norm(d.xy - truth.center_px) < 0.2
 
 
+def test_a_faint_blob_in_the_prediction_window_does_not_stop_reacquisition():
+    """A shallow disc near the prediction (15 grey levels: above the threshold, below the
+    contrast a particle must have) is a candidate that refines into nothing: the whole
+    frame is then searched and the particle found, as if the window had been empty."""
+    img, truth = Renderer(RenderConfig(), 1).render([4e-4, 4e-4], 0)
+    disc = np.zeros(img.shape, np.int16)
+    cv2.circle(disc, (60, 400), 8, (15, 15, 15), thickness=-1)
+    faint = np.clip(img + disc, 0, 255).astype(np.uint8)
+    assert detect(faint, roi=(20, 360, 80, 80)) is None  # the disc alone is no particle
+    d = detect(faint, prediction=[60.0, 400.0])
+    assert d is not None and np.linalg.norm(d.xy - truth.center_px) < 0.2
+
+
 def test_prediction_window_gives_the_full_frame_answer():
     img, truth = Renderer(RenderConfig(), 1).render([1e-4, -2e-4], 3)
     full = detect(img)

@@ -280,6 +280,30 @@ def test_white_sensor_noise_that_averages_out_over_a_bead_does_not_hide_it(sigma
         assert min(np.hypot(d.x - c.x, d.y - c.y) for c in clean) < 1.0
 
 
+@needs_real
+@pytest.mark.parametrize("sigma", [25.0, 35.0])
+def test_heavy_white_noise_does_not_break_a_bead_into_specks(sigma):
+    """White noise of σ 25 and 35 grey levels per pixel on five real frames (the beads'
+    cores are about 100 levels above the background): the residual alone breaks a bead
+    into specks smaller than a particle (40 of 50 beads found at σ 25, none at σ 35); the
+    residual smoothed at a particle's scale keeps it whole. At least 45 of the 50 beads,
+    each within 2.5 px (a third of a radius) of where the clean frame has it, and nothing
+    else. The noise hides the fringe, so a bead reads as a bright disk, whose centre is its
+    core's: in these beads up to 2 px from the fringe's, which the clean frame gives."""
+    _, frames = load_frames(FRAMES, limit=10)
+    rng = np.random.default_rng(int(sigma))
+    found = total = 0
+    for f in frames[::2] + frames[1::2]:
+        clean = np.array([[d.x, d.y] for d in detect_all(f)])
+        noisy = np.clip(f + rng.normal(0.0, sigma, f.shape), 0, 255).astype(np.uint8)
+        got = np.array([[d.x, d.y] for d in detect_all(noisy)]).reshape(-1, 2)
+        total += len(clean)
+        for q in got:  # each is one of the beads
+            assert np.hypot(*(clean - q).T).min() < 2.5
+        found += len(got)
+    assert total == 50 and found >= 45
+
+
 @settings(max_examples=12, deadline=None)
 @given(sigma=st.floats(1.0, 40.0), blur=st.sampled_from([0.0, 1.5, 4.0]), seed=st.integers(0, 9))
 def test_noise_and_texture_alone_hold_no_particle(sigma, blur, seed):

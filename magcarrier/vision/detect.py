@@ -14,12 +14,18 @@ the work):
    ``σ = 1.4826·MAD`` from the residual's histogram (robust: one small particle
    on a large background does not move it, where Otsu would split the
    background itself); dark, bright, or both polarities (then a 3×3 closing joins
-   a rim to the body);
+   a rim to the body). Where the noise is high enough to break a particle of the least
+   accepted contrast into specks, the residual smoothed at a particle's scale (Gaussian,
+   σ = 2 px: a matched filter) is thresholded too, and its blobs that no blob of the
+   residual accounts for become candidates after the residual's (on the shipped real
+   frames with white noise of σ 35 grey levels per pixel: 49 of 50 beads found, where
+   the residual alone found none);
 4. **cleaning**: external contours (``cv2.findContours``, holes filled); objects
    smaller than ``min_radius_px`` (debris), larger than ``max_radius_px`` (with
    sub-pixel refinement 2.5× that, as the blob holds a defocused bead's fringe: the
-   refined radius must then be in range), not round enough (``min_fill``), or
-   touching the image border (the remains of the meniscus shadows) are removed;
+   refined radius must then be in range), or not round enough (``min_fill``) are
+   removed; a blob touching the image border (a meniscus shadow's remains, a cut
+   particle, or a bead whose fringe reaches the border) is refined after the others;
 5. **circle**: the equivalent-area circle at the contour's centroid
    (``cv2.moments``); with several candidates the one nearest the prediction,
    else the largest;
@@ -33,7 +39,10 @@ the work):
    Gauss–Newton steps of a blurred disk-with-rim model started there), or a
    defocused bead's halo (midway between the core's zero crossing and the
    fringe's minimum). A candidate whose refined radius or contrast (``min_snr``)
-   is out of range is skipped for the next one.
+   is out of range, or whose refined circle does not lie in the frame with a whole
+   pixel to spare (a cut particle), is skipped for the next one. A bead is therefore
+   found from about 1.3 radii from the border (trackpy's ``locate``: 1 radius), where a
+   rule on the blob lost a fringed bead until 2–2.5 radii.
 
 :func:`detect` returns one particle (nearest the prediction, else the largest round
 candidate); :func:`detect_all` returns every particle-like candidate with a quality score.
@@ -58,6 +67,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -96,7 +106,11 @@ band's outer edge. ``"auto"``: decided per candidate.
 """
 
 _BIN = 0.25  # radial-profile bin, px
-_MAX_TRIES = 3  # candidates refined before giving up
+_SMOOTH_PX = 1.0
+"""Gaussian σ of the smoothed residual's second threshold, half-resolution px (2 px)."""
+_BORDER_PX = 1.0
+"""Fewest whole pixels between a detected particle's edge and the image border, px."""
+_MAX_TRIES = 3  # candidates refined before giving up (re-acquiring: max_candidates)
 _REFINED_MIN_FRACTION = 0.4
 """Smallest refined radius, as a fraction of the candidate's segmented one (:func:`_refine`):
 the segmented blob holds all that differs from the background, a defocused bead's fringe
@@ -324,6 +338,7 @@ class _Segmentation:
     contours: tuple
     median: float
     sigma: float
+    smooth_contours: tuple = ()  # of the smoothed residual (threshold "auto" only)
 
     @cached_property
     def contrast_sigma(self) -> float:
@@ -375,19 +390,37 @@ def _segment(grey8: NDArray[np.uint8], p: DetectorParams) -> _Segmentation:
     # median and 1.4826·MAD of the residual, from its histogram: robust, one small
     # particle on a large background does not move it (where Otsu would split the
     # background itself)
-    med, sigma = _subpixel.robust_stats(res, 2 if h2 >= 64 else 1)
+    step = 2 if h2 >= 64 else 1
+    med, sigma = _subpixel.robust_stats(res, step)
     thr = p.k_mad * sigma if p.threshold == "auto" else float(p.threshold)
-    lo, hi = max(med - thr, 0.0), min(med + thr, 255.0)
-    if p.polarity == "dark":
-        _, binary = cv2.threshold(res, lo, 255, cv2.THRESH_BINARY_INV)
-    elif p.polarity == "bright":
-        _, binary = cv2.threshold(res, hi, 255, cv2.THRESH_BINARY)
-    else:
-        binary = cv2.bitwise_not(cv2.inRange(res, int(np.ceil(lo)), int(np.floor(hi))))
-        binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    binary = _threshold(res, med, thr, p.polarity)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    smooth_contours: tuple = ()
+    if p.threshold == "auto" and (p.k_mad + 2.0) * sigma > p.min_snr * _CONTRAST_SIGMA_MIN:
+        # white noise of a few tens of grey levels breaks a bead's blob into specks smaller
+        # than the smallest particle; the residual smoothed at a particle's scale (a
+        # matched filter) keeps it whole: its blobs are candidates too, where no blob of
+        # the residual is one (:func:`_candidates`). Only where a particle of the least
+        # contrast accepted (``min_snr`` times the least noise) lies within 2σ of the
+        # threshold, so that noise can break its blob: not in a clean frame
+        smooth = cv2.GaussianBlur(res, (0, 0), _SMOOTH_PX)
+        med_s, sigma_s = _subpixel.robust_stats(smooth, step)
+        more = _threshold(smooth, med_s, p.k_mad * sigma_s, p.polarity)
+        smooth_contours = cv2.findContours(more, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)[0]
     # noise of a full-resolution pixel is twice that of a 2x2 mean
-    return _Segmentation(res, binary, tuple(contours), med, 2.0 * sigma)
+    return _Segmentation(res, binary, tuple(contours), med, 2.0 * sigma, tuple(smooth_contours))
+
+
+def _threshold(res: NDArray[np.uint8], med: float, thr: float, polarity: str) -> NDArray[np.uint8]:
+    """Pixels of ``res`` beyond ``med ± thr`` on the side(s) of ``polarity``: 255, else 0
+    (both sides: then a 3×3 closing joins a rim to its body)."""
+    lo, hi = max(med - thr, 0.0), min(med + thr, 255.0)
+    if polarity == "dark":
+        return cv2.threshold(res, lo, 255, cv2.THRESH_BINARY_INV)[1]
+    if polarity == "bright":
+        return cv2.threshold(res, hi, 255, cv2.THRESH_BINARY)[1]
+    binary = cv2.bitwise_not(cv2.inRange(res, int(np.ceil(lo)), int(np.floor(hi))))
+    return cv2.morphologyEx(binary, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
 
 
 _CONTRAST_SIGMA_MIN = 2.0 * 1.4826
@@ -417,51 +450,90 @@ def _contrast_sigma(res: NDArray[np.uint8], sigma: float) -> float:
     return max(_subpixel.robust_stats(quarter, 1 if h < 128 else 2)[1], _CONTRAST_SIGMA_MIN)
 
 
+def _min_box(p: DetectorParams) -> float:
+    """Smallest bounding box of a particle's blob at half resolution, px².
+
+    A blob's pixel count is at most its bounding box's area, so a box smaller than the
+    smallest accepted disk cannot hold a particle (most debris ends here, before moments).
+    """
+    return float(np.pi * (p.min_radius_px / 2.0) ** 2)
+
+
+class _Candidate(NamedTuple):
+    """A kept contour: centre and equivalent radius in frame px, and where it lies."""
+
+    x: float
+    y: float
+    r: float
+    fill: float
+    contour: object
+    window_edge: bool  # touches the searched window's edge (it may be cut by the window)
+    frame_edge: bool  # touches the image border (a shadow, a cut particle, or a fringe)
+    smoothed: bool = False  # a blob of the smoothed residual only
+
+
 def _candidates(
     seg: _Segmentation, p: DetectorParams, offset: tuple[int, int], frame_shape: tuple[int, int]
-) -> list[tuple[float, float, float, float, object, bool]]:
-    """Kept contours as (x, y, r, fill, contour, touches_window), centre and r in frame px.
+) -> list[_Candidate]:
+    """Kept contours, centre and r in frame px.
 
     The segmentation is at half resolution: half-resolution pixel ``i`` covers
     frame pixels ``2i`` and ``2i + 1``; ``r`` adds the half pixel that a contour
-    through pixel centres misses, so it approximates the outer edge.
+    through pixel centres misses, so it approximates the outer edge. A contour that
+    touches the image border is kept, flagged: the blob holds a bead's fringe, which
+    reaches the border well before the bead does; whether the bead itself lies in the
+    frame is decided on its refined circle (:func:`_detection`). The smoothed residual's
+    blobs follow the residual's, each unless a candidate of the residual lies within
+    the larger of their radii (the same particle).
     """
-    fh, fw = frame_shape
     h, w = seg.binary.shape
-    ox, oy = offset
+    ctx = (p, offset, frame_shape, (h, w))
+    out = [k for k in (_candidate(c, *ctx) for c in seg.contours) if k is not None]
+    raw = list(out)
+    for c in seg.smooth_contours:
+        k = _candidate(c, *ctx)
+        if k is not None and all(np.hypot(k.x - o.x, k.y - o.y) >= max(k.r, o.r) for o in raw):
+            out.append(k._replace(smoothed=True))
+    return out
+
+
+def _candidate(
+    c: NDArray,
+    p: DetectorParams,
+    offset: tuple[int, int],
+    frame_shape: tuple[int, int],
+    shape: tuple[int, int],
+) -> _Candidate | None:
+    """One contour of a ``shape`` (rows, columns) half-resolution window at ``offset`` as a
+    candidate, or None when it cannot be a particle (too small, too large, not round)."""
+    if len(c) < 3:
+        return None
+    x, y, bw, bh = cv2.boundingRect(c)
+    if bw * bh < _min_box(p):
+        return None
     # with sub-pixel refinement the accepted radius range applies to the refined radius,
     # and a blob may be as large as the largest one that refines into the range
     grow = 1.0 / _REFINED_MIN_FRACTION if p.subpixel else 1.0
     r_min, r_max = p.min_radius_px / 2.0, grow * p.max_radius_px / 2.0
-    # a blob's pixel count is at most its bounding box's area, so a box smaller than the
-    # smallest accepted disk cannot hold a particle (most debris ends here, before moments)
-    min_box = np.pi * r_min**2
-    out = []
-    for c in seg.contours:
-        if len(c) < 3:
-            continue
-        x, y, bw, bh = cv2.boundingRect(c)
-        if bw * bh < min_box:
-            continue
-        gx0, gy0 = 2 * x + ox, 2 * y + oy
-        gx1, gy1 = 2 * (x + bw) + ox, 2 * (y + bh) + oy
-        if gx0 <= 0 or gy0 <= 0 or gx1 >= fw - 1 or gy1 >= fh - 1:
-            continue  # touches the image border: shadows, cut particles
-        m = cv2.moments(c)
-        if m["m00"] <= 0:
-            continue
-        cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
-        _, r_enc = cv2.minEnclosingCircle(c)
-        area = m["m00"] + 0.5 * cv2.arcLength(c, True) + np.pi / 4  # ≈ pixel count
-        r = float(np.sqrt(area / np.pi))  # equivalent radius, ≈ outer edge
-        if not r_min <= r <= r_max:
-            continue
-        fill = area / (np.pi * (r_enc + 0.5) ** 2)
-        if fill < p.min_fill:
-            continue
-        window_edge = x <= 0 or y <= 0 or x + bw >= w or y + bh >= h
-        out.append((2 * cx + 0.5 + ox, 2 * cy + 0.5 + oy, 2 * r, min(fill, 1.0), c, window_edge))
-    return out
+    (fh, fw), (h, w), (ox, oy) = frame_shape, shape, offset
+    gx0, gy0 = 2 * x + ox, 2 * y + oy
+    gx1, gy1 = 2 * (x + bw) + ox, 2 * (y + bh) + oy
+    frame_edge = gx0 <= 0 or gy0 <= 0 or gx1 >= fw - 1 or gy1 >= fh - 1
+    m = cv2.moments(c)
+    if m["m00"] <= 0:
+        return None
+    cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
+    _, r_enc = cv2.minEnclosingCircle(c)
+    area = m["m00"] + 0.5 * cv2.arcLength(c, True) + np.pi / 4  # ≈ pixel count
+    r = float(np.sqrt(area / np.pi))  # equivalent radius, ≈ outer edge
+    if not r_min <= r <= r_max:
+        return None
+    fill = area / (np.pi * (r_enc + 0.5) ** 2)
+    if fill < p.min_fill:
+        return None
+    window_edge = x <= 0 or y <= 0 or x + bw >= w or y + bh >= h
+    x_f, y_f = 2 * cx + 0.5 + ox, 2 * cy + 0.5 + oy
+    return _Candidate(x_f, y_f, 2 * r, min(fill, 1.0), c, window_edge, frame_edge)
 
 
 def _profile(
@@ -500,7 +572,7 @@ def _band_centre(
     sign: float,
     band: tuple[float, float],
     sectors: int = 24,
-) -> tuple[float, float]:
+) -> tuple[float, float, int]:
     """Centre of a fringe: a circle fitted to its extreme in each angular sector.
 
     In each of ``sectors`` sectors the band's ``sign``-side extreme (0.5 px radial bins
@@ -508,10 +580,12 @@ def _band_centre(
     an algebraic (Kåsa) least-squares circle through them gives the centre (two passes,
     the second about the first's centre; at least 8 sectors, a move under half the band's
     inner radius). Geometric, so a fringe darker on one side does not pull it (a weighted
-    centroid would).
+    centroid would). Returns the centre (px) and the passes made (0: the centre is
+    ``(cx, cy)`` unchanged).
     """
     lo, hi = band
     nb = max(int(np.ceil((hi - lo) / 0.5)), 3)
+    passes = 0
     for _ in range(2):
         px, py, ok = _subpixel.sector_extremes(res, u0, v0, cx, cy, sign, lo, nb, sectors)
         if np.count_nonzero(ok) < 8:
@@ -522,7 +596,8 @@ def _band_centre(
         if np.hypot(nx - cx, ny - cy) > 0.5 * lo:
             break
         cx, cy = float(nx), float(ny)
-    return cx, cy
+        passes += 1
+    return cx, cy, passes
 
 
 def _edge_radius(
@@ -582,8 +657,14 @@ def _refine(
         # the outline of a defocused bead is its fringe, whose centre can differ from the
         # core's (the bright focal spot need not be concentric with it): the centre is the
         # fringe's; the radius stays the one measured about the core (each profile
-        # feature about its own centre)
-        cx, cy = _band_centre(res, u0, v0, cx, cy, out[3], out[4])
+        # feature about its own centre). A fringe the image border cuts may leave too few
+        # sectors to fit: the core's centre would then stand for the fringe's, which can
+        # be a pixel or two away, so such a bead is not reported
+        cx, cy, passes = _band_centre(res, u0, v0, cx, cy, out[3], out[4])
+        h, w = res.shape
+        patch = (u0 - 0.5, v0 - 0.5, u0 + w - 0.5, v0 + h - 0.5)
+        if passes == 0 and not _circle_within(cx, cy, out[4][1], patch):
+            return None
     radius, body, kind = out[:3]
     if not _REFINED_MIN_FRACTION * r0 <= radius <= 1.5 * r0 + 1:
         return None
@@ -668,12 +749,13 @@ class _Search:
     """One window's segmentation, its candidates and the grey region they are refined in."""
 
     seg: _Segmentation
-    cands: list
+    cands: list[_Candidate]
     window: tuple[int, int, int, int]
     grey: NDArray
     grey8: NDArray[np.uint8]
     scale: float
     offset: tuple[int, int]
+    frame_shape: tuple[int, int]
 
 
 def _search(grey_of: _Grey, window: tuple[int, int, int, int], p: DetectorParams) -> _Search:
@@ -681,14 +763,40 @@ def _search(grey_of: _Grey, window: tuple[int, int, int, int], p: DetectorParams
     grey, grey8, scale, (ox, oy) = grey_of.region(window)
     seg = _segment(grey8[y0 - oy : y1 - oy, x0 - ox : x1 - ox], p)
     cands = _candidates(seg, p, (x0, y0), grey_of.shape)
-    return _Search(seg, cands, window, grey, grey8, scale, (ox, oy))
+    return _Search(seg, cands, window, grey, grey8, scale, (ox, oy), grey_of.shape)
 
 
-def _detection(sr: _Search, cand: tuple, p: DetectorParams) -> Detection | None:
-    """Refine one candidate; ``None`` if its radius or contrast is out of range."""
-    cx, cy, r, fill, _, _ = cand
+def _circle_within(cx: float, cy: float, r: float, box: tuple[float, ...]) -> bool:
+    """Whether the circle of centre ``(cx, cy)`` and radius ``r`` lies in
+    ``box = (x_lo, y_lo, x_hi, y_hi)``, all px."""
+    return bool(box[0] <= cx - r and cx + r <= box[2] and box[1] <= cy - r and cy + r <= box[3])
+
+
+def _inside(cx: float, cy: float, r: float, frame_shape: tuple[int, int]) -> bool:
+    """Whether the circle lies in the frame with at least one whole pixel outside it.
+
+    Pixel centres are at 0 … W − 1, so the image spans −0.5 … W − 0.5: a particle whose
+    edge is nearer the border than :data:`_BORDER_PX` is cut, or too near to measure.
+    """
+    fh, fw = frame_shape
+    return _circle_within(cx, cy, r + _BORDER_PX, (-0.5, -0.5, fw - 0.5, fh - 0.5))
+
+
+def _largest_first(c: _Candidate) -> tuple[bool, bool, float]:
+    """Sort key: candidates inside the frame first, the residual's before the smoothed
+    residual's (which a small piece of debris spreads over a particle's size), then the
+    largest and roundest."""
+    return (c.frame_edge, c.smoothed, -c.r * c.fill)
+
+
+def _detection(sr: _Search, cand: _Candidate, p: DetectorParams) -> Detection | None:
+    """Refine one candidate; ``None`` if its radius or contrast is out of range, or its
+    refined circle is not inside the frame (:func:`_inside`)."""
+    cx, cy, r, fill = cand.x, cand.y, cand.r, cand.fill
     seg, (ox, oy) = sr.seg, sr.offset
     if not p.subpixel:
+        if cand.frame_edge:
+            return None  # the equivalent circle of a cut blob says nothing of the particle
         x0, y0 = sr.window[:2]
         iy = min(max(int(cy - y0) // 2, 0), seg.residual.shape[0] - 1)
         ix = min(max(int(cx - x0) // 2, 0), seg.residual.shape[1] - 1)
@@ -700,6 +808,7 @@ def _detection(sr: _Search, cand: tuple, p: DetectorParams) -> Detection | None:
             ref is None
             or not p.min_radius_px <= ref[2] <= p.max_radius_px
             or abs(ref[3]) < p.min_snr * seg.contrast_sigma
+            or not _inside(ref[0] + ox, ref[1] + oy, ref[2], sr.frame_shape)
         ):
             return None
         cx, cy, r, body, kind = ref[0] + ox, ref[1] + oy, ref[2], ref[3], ref[4]
@@ -723,21 +832,20 @@ def _run(
         sr = _search(grey_of, window, p)
         cands = sr.cands
         last = i == len(windows) - 1
-        if not cands:
-            if last:
-                return _Outcome(None, sr.seg, window, sr.grey8, None, sr.offset)
-            continue
         if pred is not None:
-            cands.sort(key=lambda c: (c[0] - pred[0]) ** 2 + (c[1] - pred[1]) ** 2)
+            cands.sort(key=lambda c: (c.smoothed, (c.x - pred[0]) ** 2 + (c.y - pred[1]) ** 2))
         else:
-            cands.sort(key=lambda c: -c[2] * c[3])
-        if cands[0][5] and not last:
-            continue  # cut by the search window: look at the whole region instead
-        break
-    for cand in cands[:_MAX_TRIES]:
-        det = _detection(sr, cand, p)
-        if det is not None:
-            return _Outcome(det, sr.seg, sr.window, sr.grey8, cand[4], sr.offset)
+            cands.sort(key=_largest_first)
+        if not last and (not cands or cands[0].window_edge):
+            continue  # nothing there, or cut by the search window: look at the whole region
+        # re-acquiring (the prediction's window held nothing): nearest first still, but as
+        # many as detect_all refines, so that debris nearer the prediction does not hide it
+        tries = p.max_candidates if i > 0 else _MAX_TRIES
+        for cand in cands[:tries]:
+            det = _detection(sr, cand, p)
+            if det is not None:
+                return _Outcome(det, sr.seg, sr.window, sr.grey8, cand.contour, sr.offset)
+        # nothing refined into a particle (debris, a shadow's edge): the next window
     return _Outcome(None, sr.seg, sr.window, sr.grey8, None, sr.offset)
 
 
@@ -838,7 +946,7 @@ def detect_all(
         pred = require_point("prediction", prediction, "px (column, row)")
     window = _windows(f.shape[:2], p, pred, roi)[0]
     sr = _search(_Grey(f, margin=int(np.ceil(p.max_radius_px)) + 10), window, p)
-    cands = sorted(sr.cands, key=lambda c: -c[2] * c[3])[: p.max_candidates]
+    cands = sorted(sr.cands, key=_largest_first)[: p.max_candidates]
     dets = [d for d in (_detection(sr, c, p) for c in cands) if d is not None]
     dets.sort(key=lambda d: -d.quality)
     kept: list[Detection] = []
