@@ -304,6 +304,60 @@ def test_heavy_white_noise_does_not_break_a_bead_into_specks(sigma):
     assert total == 50 and found >= 45
 
 
+def _salt_and_pepper(frame, share, rng, top=255):
+    """``frame`` with a ``share`` of its pixels set to 0 or ``top`` at random."""
+    out = frame.copy()
+    u = rng.random(frame.shape)
+    out[u < share / 2] = 0
+    out[u > 1 - share / 2] = top
+    return out
+
+
+@needs_real
+@pytest.mark.parametrize("share", [0.01, 0.02, 0.05])
+def test_salt_and_pepper_noise_neither_hides_a_bead_nor_makes_one(share):
+    """1–5 % of the pixels of three real frames at 0 or their depth's top: every bead found,
+    and nothing else (before, at 2 %: 10 of 30 beads and 23 false ones; trackpy's locate
+    finds all 30), for the 8-bit and the 16-bit version. The impulses are removed by a 3×3
+    median before anything else. A bead's halo centre is fitted to its fringe's extremes,
+    which the median moves: on the clean frames, filtered, by 0.19 px in the median and
+    0.43 px at most (trackpy's centres of the bright cores: 0.02 px), and with impulses
+    by 0.2–0.25 px in the median and 1.05 px at most over ten frames."""
+    _, frames = load_frames(FRAMES, limit=3)
+    rng = np.random.default_rng(int(share * 1000))
+    shifts = []
+    for f in frames:
+        clean = detect_all(f)
+        for noisy in (_salt_and_pepper(f, share, rng),
+                      _salt_and_pepper(f.astype(np.uint16) * 257, share, rng, 65535)):  # fmt: skip
+            got = detect_all(noisy)
+            assert len(got) == len(clean) == 5
+            shifts += [min(np.hypot(d.x - c.x, d.y - c.y) for c in clean) for d in got]
+    assert np.median(shifts) < 0.3 and max(shifts) < 1.2
+
+
+def test_impulses_on_noise_alone_hold_no_particle():
+    """Smooth noise with 2 % salt-and-pepper pixels: nothing is a particle."""
+    rng = np.random.default_rng(3)
+    frame = np.clip(128 + 10 * rng.normal(0, 1, (200, 240)), 0, 255).astype(np.uint8)
+    assert detect_all(_salt_and_pepper(frame, 0.02, rng)) == []
+
+
+@needs_real
+def test_a_saturated_area_is_not_taken_for_impulse_noise():
+    """A real frame whose bright bead cores clip at 255 (0.03 % of its pixels) and a bright
+    saturated band: neither is isolated, so the frame is not median-filtered, and its
+    detections are those of the frame without the band."""
+    _, frames = load_frames(FRAMES, limit=1)
+    f = frames[0].copy()
+    clean = detect_all(f)
+    f[:, 460:] = 255  # 8 % of the frame, away from the beads
+    got = detect_all(f)
+    assert len(got) == len(clean)
+    for d, c in zip(sorted(got, key=lambda d: d.x), sorted(clean, key=lambda d: d.x), strict=True):
+        assert np.hypot(d.x - c.x, d.y - c.y) < 1e-9 and abs(d.radius - c.radius) < 1e-9
+
+
 @settings(max_examples=12, deadline=None)
 @given(sigma=st.floats(1.0, 40.0), blur=st.sampled_from([0.0, 1.5, 4.0]), seed=st.integers(0, 9))
 def test_noise_and_texture_alone_hold_no_particle(sigma, blur, seed):

@@ -5,7 +5,10 @@ prediction; stages 2–5 at half resolution, which halves the noise and quarters
 the work):
 
 1. **greyscale** (``cv2.cvtColor``; uint16 frames are mapped to the 8-bit range between
-   their ends without the few most extreme pixels);
+   their ends without the few most extreme pixels; a frame with impulse noise, isolated
+   pixels at 0 or the depth's top, is replaced by its 3×3 median first: with 2 % of the
+   pixels of the shipped real frames set so, every bead is found and nothing else, where
+   without it 10 of 30 were found and 23 false ones);
 2. **background normalisation**: the background is the median of a coarse
    (``background_scale``×) downsampled image, upsampled again; the residual is
    ``grey - background`` (it removes uneven illumination and most of the
@@ -106,6 +109,8 @@ band's outer edge. ``"auto"``: decided per candidate.
 """
 
 _BIN = 0.25  # radial-profile bin, px
+_IMPULSE_FRACTION = 5e-4
+"""Share of isolated pixels at the depth's ends above which a frame is median-filtered."""
 _SMOOTH_PX = 1.0
 """Gaussian σ of the smoothed residual's second threshold, half-resolution px (2 px)."""
 _BORDER_PX = 1.0
@@ -317,10 +322,17 @@ def _to_grey(frame: NDArray) -> tuple[NDArray, NDArray[np.uint8], float]:
     (a camera's black level) squeezes the particle's contrast into a few grey levels. The
     scale multiplies the input's grey levels into 8-bit ones; the sub-pixel stage subtracts
     a fitted local background, so the offset does not enter it.
+
+    A frame with impulse (salt-and-pepper) noise — more than :data:`_IMPULSE_FRACTION` of
+    its pixels at the depth's ends (0 or its largest value) and off the median of their
+    3×3 neighbourhood by a quarter of the range — is replaced by its 3×3 median first: the
+    half-resolution binning would spread each impulse into a speck that breaks a particle's
+    blob or looks like a rim. Saturated areas are not isolated, and do not count.
     """
     grey = frame[..., 0] if frame.ndim == 3 and frame.shape[2] == 1 else frame
     if grey.ndim == 3:
         grey = cv2.cvtColor(grey, cv2.COLOR_BGR2GRAY)
+    grey = _without_impulses(grey)
     if grey.dtype == np.uint8:
         return grey, grey, 1.0
     flat = grey.ravel()
@@ -329,6 +341,22 @@ def _to_grey(frame: NDArray) -> tuple[NDArray, NDArray[np.uint8], float]:
     scale = 255.0 / max(float(hi) - float(lo), 1.0)
     grey8 = cv2.convertScaleAbs(cv2.subtract(grey, float(lo)), alpha=scale)
     return grey, grey8, scale
+
+
+def _without_impulses(grey: NDArray) -> NDArray:
+    """``grey`` (uint8 or uint16, shape (H, W)), or its 3×3 median where it holds impulse
+    noise (see :func:`_to_grey`)."""
+    top = 255 if grey.dtype == np.uint8 else 65535
+    lo, hi = cv2.minMaxLoc(grey)[:2]
+    if lo > 0 and hi < top:
+        return grey  # the usual case, checked in a few µs
+    limit = _IMPULSE_FRACTION * grey.size
+    if grey.size - cv2.countNonZero(cv2.inRange(grey, 1, top - 1)) <= limit:
+        return grey
+    med = cv2.medianBlur(np.ascontiguousarray(grey), 3)
+    ends = cv2.bitwise_not(cv2.inRange(grey, 1, top - 1))
+    off = cv2.compare(cv2.absdiff(grey, med), top // 4, cv2.CMP_GE)
+    return med if cv2.countNonZero(cv2.bitwise_and(ends, off)) > limit else grey
 
 
 @dataclass(frozen=True)
