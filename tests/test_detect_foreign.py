@@ -304,6 +304,35 @@ def test_heavy_white_noise_does_not_break_a_bead_into_specks(sigma):
     assert total == 50 and found >= 45
 
 
+@needs_real
+def test_centres_follow_a_sub_pixel_shift_of_a_real_frame_as_trackpy_s_ring_fit_does():
+    """Two real frames shifted by known sub-pixel amounts (cubic spline, scipy): each
+    bead's centre moves by the shift, to 0.05 px (median) and 0.15 px at most. trackpy's
+    ``locate_brightfield_ring`` on the same frames is the reference (0.016 px, 0.12 px at
+    most on six frames); a fringe centre from 24 angular sectors of 0.5 px bins followed
+    the shift to 0.13 px (0.37 px at most)."""
+    ndimage = pytest.importorskip("scipy.ndimage")
+    trackpy = pytest.importorskip("trackpy")
+    _, frames = load_frames(FRAMES, limit=2)
+    ours, ring = [], []
+    for f in frames:
+        c0 = np.array([[d.x, d.y] for d in detect_all(f)])
+        guess = trackpy.locate(f, 15, minmass=1000)
+        r0 = trackpy.locate_brightfield_ring(f, 15, previous_coords=guess)[["x", "y"]].to_numpy()
+        for shift in ((0.25, 0.0), (0.0, 0.5), (0.33, -0.41), (0.75, 0.2)):
+            moved = ndimage.shift(f.astype(float), shift[::-1], order=3, mode="nearest")
+            g = np.clip(moved, 0, 255).round().astype(np.uint8)
+            c1 = np.array([[d.x, d.y] for d in detect_all(g)])
+            g_tp = trackpy.locate(g, 15, minmass=1000)
+            r1 = trackpy.locate_brightfield_ring(g, 15, previous_coords=g_tp)[["x", "y"]]
+            for a, b, out in ((c0, c1, ours), (r0, r1.to_numpy(), ring)):
+                for q in a:
+                    j = np.argmin(np.hypot(*(b - q).T))
+                    out.append(np.hypot(*(b[j] - q - shift)))
+    assert len(ours) == 40 and np.median(ours) <= 0.05 and max(ours) <= 0.15
+    assert np.median(ours) <= 3 * np.median(ring) + 0.01  # beside the reference, same frames
+
+
 def _salt_and_pepper(frame, share, rng, top=255):
     """``frame`` with a ``share`` of its pixels set to 0 or ``top`` at random."""
     out = frame.copy()
@@ -320,9 +349,9 @@ def test_salt_and_pepper_noise_neither_hides_a_bead_nor_makes_one(share):
     and nothing else (before, at 2 %: 10 of 30 beads and 23 false ones; trackpy's locate
     finds all 30), for the 8-bit and the 16-bit version. The impulses are removed by a 3×3
     median before anything else. A bead's halo centre is fitted to its fringe's extremes,
-    which the median moves: on the clean frames, filtered, by 0.19 px in the median and
-    0.43 px at most (trackpy's centres of the bright cores: 0.02 px), and with impulses
-    by 0.2–0.25 px in the median and 1.05 px at most over ten frames."""
+    which the median moves a little: on ten clean frames, filtered, by 0.06 px in the
+    median and 0.17 px at most, and with impulses by 0.07 px in the median and 0.26 px at
+    most."""
     _, frames = load_frames(FRAMES, limit=3)
     rng = np.random.default_rng(int(share * 1000))
     shifts = []
@@ -333,7 +362,7 @@ def test_salt_and_pepper_noise_neither_hides_a_bead_nor_makes_one(share):
             got = detect_all(noisy)
             assert len(got) == len(clean) == 5
             shifts += [min(np.hypot(d.x - c.x, d.y - c.y) for c in clean) for d in got]
-    assert np.median(shifts) < 0.3 and max(shifts) < 1.2
+    assert np.median(shifts) < 0.12 and max(shifts) < 0.4
 
 
 def test_impulses_on_noise_alone_hold_no_particle():

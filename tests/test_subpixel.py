@@ -147,14 +147,43 @@ def test_quadratic_fit_matches_numpy_polyfit(seed: int) -> None:
     np.testing.assert_allclose([c2, c1, c0], np.polyfit(x, y, 2, w=w), rtol=1e-7, atol=1e-9)
 
 
-def test_sector_extremes_find_a_ring() -> None:
-    """A dark Gaussian ring of radius 15 px: the valid sectors' vertices lie on it."""
+def test_ray_extremes_find_a_ring() -> None:
+    """A dark Gaussian ring of radius 15 px: every ray's vertex lies on it."""
     uu, vv = np.meshgrid(np.arange(61.0), np.arange(61.0))
     d = np.hypot(uu - 30.3, vv - 29.8)
     res = -np.exp(-((d - 15.0) ** 2) / 2.0)
-    px, py, ok = sp.sector_extremes(res, 0, 0, 30.3, 29.8, -1.0, 12.0, 12, 24)
-    assert ok.sum() >= 20
-    np.testing.assert_allclose(np.hypot(px - 30.3, py - 29.8)[ok], 15.0, atol=0.2)
+    px, py, ok = sp.ray_extremes(res, 0, 0, 30.3, 29.8, -1.0, 12.0, 18.0, 64)
+    assert ok.all()
+    np.testing.assert_allclose(np.hypot(px - 30.3, py - 29.8), 15.0, atol=0.04)
+
+
+def test_a_ray_cut_by_the_patch_edge_is_not_used() -> None:
+    """The same ring with the patch cut 2 px right of the centre's column + 15: the rays
+    that leave the patch are invalid, the others still lie on the ring."""
+    uu, vv = np.meshgrid(np.arange(48.0), np.arange(61.0))
+    res = -np.exp(-((np.hypot(uu - 30.3, vv - 29.8) - 15.0) ** 2) / 2.0)
+    px, py, ok = sp.ray_extremes(res, 0, 0, 30.3, 29.8, -1.0, 12.0, 18.0, 64)
+    th = 2 * np.pi * np.arange(64) / 64
+    reach = 30.3 + 18.0 * np.cos(th)
+    assert not ok[reach > 48 - 3].any() and ok[reach < 48 - 3].all()
+    np.testing.assert_allclose(np.hypot(px - 30.3, py - 29.8)[ok], 15.0, atol=0.04)
+
+
+@given(st.integers(0, 2**31 - 1))
+@settings(max_examples=10)
+def test_bicubic_is_opencv_cubic_interpolation(seed: int) -> None:
+    """Against ``cv2.remap`` with ``INTER_CUBIC`` (the same Keys kernel, a = −0.75) at
+    random points at least 1 px (2 px on the far sides) inside a random image."""
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(seed)
+    img = rng.normal(0.0, 50.0, (23, 31))
+    x = rng.uniform(1.0, 31 - 3.0, 40)
+    y = rng.uniform(1.0, 23 - 3.0, 40)
+    ref = cv2.remap(img.astype(np.float32), x.astype(np.float32)[None], y.astype(np.float32)[None],
+                    cv2.INTER_CUBIC)[0]  # fmt: skip
+    ours = np.array([sp.bicubic(img, float(a), float(b)) for a, b in zip(x, y, strict=True)])
+    # OpenCV holds the weights and the map in single precision (its map to 1/32 px)
+    np.testing.assert_allclose(ours, ref, atol=0.05 * 50.0)
 
 
 @given(
@@ -223,7 +252,8 @@ from magcarrier.vision import _subpixel as sp, _edges as ed
 from magcarrier.vision.detect import detect, detect_all
 from magcarrier.vision.render import render_frame
 sp.warm_up()
-fns = [sp.profile_core, sp.sector_extremes, sp.kasa_circle, sp.robust_stats, ed.edge_radius]
+fns = [sp.profile_core, sp.ray_extremes, sp.kasa_circle, sp.robust_stats,
+       ed.edge_radius]
 before = [len(f.signatures) for f in fns]
 assert all(before), before
 frame, truth = render_frame([0.0, 0.0])

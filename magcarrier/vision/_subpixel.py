@@ -2,7 +2,7 @@
 
 The sub-pixel stage works on a patch of about 30×30 pixels around one candidate: a plane
 fitted to an annulus, an iterated weighted centroid, a radial profile in 0.25 px bins and,
-for a defocused bead, a fringe's extreme per angular sector. In numpy each step is a
+for a defocused bead, a fringe's extreme along each of many rays. In numpy each step is a
 dozen calls on a thousand pixels, so the cost is the calls' overhead (≈ 1 ms per
 candidate); here each is one pass over the patch's pixels (tens of µs). The arithmetic is
 that of the numpy formulation it replaces (same selections, same normal equations); only
@@ -25,12 +25,13 @@ from magcarrier.vision._fits import solve3
 
 __all__ = [
     "annulus_plane",
+    "bicubic",
     "centroid",
     "kasa_circle",
     "profile_core",
     "radial_bins",
+    "ray_extremes",
     "robust_stats",
-    "sector_extremes",
     "warm_up",
 ]
 
@@ -211,8 +212,34 @@ def radial_bins(
     return cnt, sr, sv
 
 
+@numba.njit(cache=True, inline="always")
+def _cubic(t: float) -> tuple[float, float, float, float]:
+    """Keys' cubic convolution weights (a = −0.75, OpenCV's ``INTER_CUBIC``) of the four
+    samples at offsets −1, 0, 1, 2 for a point ``t`` in [0, 1) past the second."""
+    a = -0.75
+    t1, t2 = 1.0 + t, 1.0 - t
+    w0 = ((a * t1 - 5.0 * a) * t1 + 8.0 * a) * t1 - 4.0 * a
+    w1 = ((a + 2.0) * t - (a + 3.0)) * t * t + 1.0
+    w2 = ((a + 2.0) * t2 - (a + 3.0)) * t2 * t2 + 1.0
+    return w0, w1, w2, 1.0 - w0 - w1 - w2
+
+
 @numba.njit(cache=True)
-def sector_extremes(
+def bicubic(img: NDArray[np.float64], x: float, y: float) -> float:
+    """``img`` interpolated at column ``x``, row ``y`` (px from its first pixel; at least
+    1 px inside its edge on every side, 2 px on the far sides), by cubic convolution."""
+    ix, iy = math.floor(x), math.floor(y)
+    ax0, ax1, ax2, ax3 = _cubic(x - ix)
+    ay0, ay1, ay2, ay3 = _cubic(y - iy)
+    out = 0.0
+    for r, a in ((iy - 1, ay0), (iy, ay1), (iy + 1, ay2), (iy + 2, ay3)):
+        out += a * (ax0 * img[r, ix - 1] + ax1 * img[r, ix] + ax2 * img[r, ix + 1]
+                    + ax3 * img[r, ix + 2])  # fmt: skip
+    return out
+
+
+@numba.njit(cache=True)
+def ray_extremes(
     res: NDArray[np.float64],
     u0: int,
     v0: int,
@@ -220,14 +247,18 @@ def sector_extremes(
     cy: float,
     sign: float,
     lo: float,
-    nb: int,
-    sectors: int,
+    hi: float,
+    rays: int,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """Where a fringe peaks in each angular sector: points ``(x, y)`` and which are valid.
+    """Where a fringe peaks along each of ``rays`` rays from ``(cx, cy)``: points and which
+    are valid.
 
-    Pixels at ``lo <= d < lo + nb/2`` from ``(cx, cy)`` are binned by sector (``sectors``
-    equal angles from -π) and by 0.5 px of radius; in each sector the bin of largest mean
-    ``sign·res`` (not the first or last) and its neighbours give a parabolic vertex.
+    Each ray (angles ``2πk / rays``) is sampled every 0.25 px from ``lo`` to ``hi`` by
+    cubic convolution (:func:`bicubic`); its largest ``sign·res`` sample (not the first or
+    last) and the two beside it give a parabolic vertex. Sampling the image along rays,
+    where binning pixels by sector gave bins of one or two pixels, makes the points
+    follow a sub-pixel shift of the image smoothly (trackpy's ``locate_brightfield_ring``
+    samples rays too).
 
     Parameters
     ----------
@@ -239,58 +270,47 @@ def sector_extremes(
         Centre, px.
     sign : float
         +1 for a bright fringe, -1 for a dark one.
-    lo : float
-        Inner radius of the band, px.
-    nb : int
-        Radial bins of 0.5 px (>= 3).
-    sectors : int
-        Angular sectors.
+    lo, hi : float
+        Radial span of the band, px (``hi - lo >= 0.75``).
+    rays : int
+        Number of rays.
 
     Returns
     -------
-    px, py : ndarray, shape (sectors,)
-        The fringe's point in each sector, px.
-    ok : ndarray of bool, shape (sectors,)
-        Sectors with three filled bins around a strict maximum.
+    px, py : ndarray, shape (rays,)
+        The fringe's point on each ray, px.
+    ok : ndarray of bool, shape (rays,)
+        Rays whose samples all lie in the patch (not cut by the image border) with a
+        strict maximum inside the band.
     """
     h, w = res.shape
-    cnt = np.zeros((sectors, nb))
-    val = np.zeros((sectors, nb))
-    hi = lo + nb * 0.5
-    for i in range(h):
-        ey = v0 + i - cy
-        for j in range(w):
-            ex = u0 + j - cx
-            d = math.sqrt(ex * ex + ey * ey)
-            if d < lo or d >= hi:
-                continue
-            s = min(int((math.atan2(ey, ex) + math.pi) * (sectors / (2 * math.pi))), sectors - 1)
-            rb = min(int((d - lo) * 2.0), nb - 1)
-            cnt[s, rb] += 1.0
-            val[s, rb] += sign * res[i, j]
-    px = np.zeros(sectors)
-    py = np.zeros(sectors)
-    ok = np.zeros(sectors, np.bool_)
-    for s in range(sectors):
-        best, k = -np.inf, 1
-        for b in range(1, nb - 1):
-            m = val[s, b] / cnt[s, b] if cnt[s, b] > 0 else -np.inf
-            if m > best:
-                best, k = m, b
-        if cnt[s, k - 1] == 0 or cnt[s, k] == 0 or cnt[s, k + 1] == 0:
+    m = int((hi - lo) / 0.25) + 1
+    px = np.zeros(rays)
+    py = np.zeros(rays)
+    ok = np.zeros(rays, np.bool_)
+    prof = np.empty(m)
+    for k in range(rays):
+        th = 2.0 * math.pi * k / rays
+        c, s = math.cos(th), math.sin(th)
+        xa, ya = cx - u0 + lo * c, cy - v0 + lo * s
+        xb, yb = cx - u0 + (lo + 0.25 * (m - 1)) * c, cy - v0 + (lo + 0.25 * (m - 1)) * s
+        if min(xa, xb) < 1.0 or max(xa, xb) > w - 3.0 or min(ya, yb) < 1.0 or max(ya, yb) > h - 3.0:
             continue
-        y0 = val[s, k - 1] / cnt[s, k - 1]
-        y1 = val[s, k] / cnt[s, k]
-        y2 = val[s, k + 1] / cnt[s, k + 1]
-        den = y0 - 2 * y1 + y2
+        for j in range(m):
+            r = lo + 0.25 * j
+            prof[j] = sign * bicubic(res, cx - u0 + r * c, cy - v0 + r * s)
+        best, b = -np.inf, 1
+        for j in range(1, m - 1):
+            if prof[j] > best:
+                best, b = prof[j], j
+        den = prof[b - 1] - 2.0 * prof[b] + prof[b + 1]
         if not den < 0:
             continue
-        off = min(max(0.5 * (y0 - y2) / den, -1.0), 1.0)
-        r = lo + 0.5 * (k + 0.5 + off)
-        th = (s + 0.5) * (2 * math.pi / sectors) - math.pi
-        px[s] = cx + r * math.cos(th)
-        py[s] = cy + r * math.sin(th)
-        ok[s] = True
+        off = min(max(0.5 * (prof[b - 1] - prof[b + 1]) / den, -1.0), 1.0)
+        r = lo + 0.25 * (b + off)
+        px[k] = cx + r * c
+        py[k] = cy + r * s
+        ok[k] = True
     return px, py, ok
 
 
@@ -497,7 +517,7 @@ def warm_up() -> None:
     # the detector passes views (slices) of uint8 and uint16 frames: their own signatures
     profile_core(patch[1:, 1:], 1.0, 1, 1, 11.5, 11.5, 5.0, 2.0, 0.25)
     profile_core(patch.astype(np.uint16)[1:, 1:], 0.5, 1, 1, 11.5, 11.5, 5.0, 2.0, 0.25)
-    px, py, good = sector_extremes(res, 0, 0, cx, cy, -1.0, 3.0, 6, 24)
+    px, py, good = ray_extremes(res, 0, 0, cx, cy, -1.0, 3.0, 6.0, 64)
     kasa_circle(px, py, good, cx, cy)
     robust_stats(np.zeros((8, 8), np.uint8), 1)
     for code in (_edges.AUTO, _edges.RING, _edges.HALO, _edges.RIM):

@@ -109,6 +109,7 @@ band's outer edge. ``"auto"``: decided per candidate.
 """
 
 _BIN = 0.25  # radial-profile bin, px
+_RAYS = 64  # rays along which a halo's fringe is sampled (:func:`_band_centre`)
 _IMPULSE_FRACTION = 5e-4
 """Share of isolated pixels at the depth's ends above which a frame is median-filtered."""
 _SMOOTH_PX = 1.0
@@ -599,23 +600,30 @@ def _band_centre(
     cy: float,
     sign: float,
     band: tuple[float, float],
-    sectors: int = 24,
+    rays: int = _RAYS,
 ) -> tuple[float, float, int]:
-    """Centre of a fringe: a circle fitted to its extreme in each angular sector.
+    """Centre of a fringe: a circle fitted to its extreme along each of ``rays`` rays.
 
-    In each of ``sectors`` sectors the band's ``sign``-side extreme (0.5 px radial bins
-    between ``band[0]`` and ``band[1]``, parabolic vertex) gives one point of the fringe;
-    an algebraic (Kåsa) least-squares circle through them gives the centre (two passes,
-    the second about the first's centre; at least 8 sectors, a move under half the band's
-    inner radius). Geometric, so a fringe darker on one side does not pull it (a weighted
+    On each ray the band's ``sign``-side extreme (samples every 0.25 px between
+    ``band[0]`` and ``band[1]``, cubic interpolation, parabolic vertex:
+    :func:`~magcarrier.vision._subpixel.ray_extremes`) gives one point of the fringe; an
+    algebraic (Kåsa) least-squares circle through them gives the centre (two passes, the
+    second about the first's centre; at least 8 rays, a move under half the band's inner
+    radius). Geometric, so a fringe darker on one side does not pull it (a weighted
     centroid would). Returns the centre (px) and the passes made (0: the centre is
     ``(cx, cy)`` unchanged).
+
+    On the shipped real frames shifted by known sub-pixel amounts (cubic spline), the
+    centres follow the shift to 0.027 px (median; 0.094 px at most), where 24 angular
+    sectors of 0.5 px radial bins followed it to 0.13 px (0.37 px at most): a bin then
+    held one or two pixels. trackpy's ``locate_brightfield_ring``, which samples rays
+    too: 0.016 px (0.12 px at most).
     """
     lo, hi = band
-    nb = max(int(np.ceil((hi - lo) / 0.5)), 3)
+    hi = max(hi, lo + 0.75)
     passes = 0
     for _ in range(2):
-        px, py, ok = _subpixel.sector_extremes(res, u0, v0, cx, cy, sign, lo, nb, sectors)
+        px, py, ok = _subpixel.ray_extremes(res, u0, v0, cx, cy, sign, lo, hi, rays)
         if np.count_nonzero(ok) < 8:
             break
         good, nx, ny = _subpixel.kasa_circle(px, py, ok, cx, cy)
