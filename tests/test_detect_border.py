@@ -24,6 +24,8 @@ from magcarrier.vision.real_frames import (
 
 trackpy = pytest.importorskip("trackpy")
 trackpy_artificial = pytest.importorskip("trackpy.artificial")
+# trackpy's own (a crop with no feature left; pandas deprecations inside trackpy)
+pytestmark = pytest.mark.filterwarnings("ignore:::trackpy")
 
 FRAMES = default_frames_dir()
 needs_real = pytest.mark.skipif(not FRAMES.is_dir(), reason=f"{FRAMES} absent")

@@ -305,6 +305,7 @@ def test_heavy_white_noise_does_not_break_a_bead_into_specks(sigma):
 
 
 @needs_real
+@pytest.mark.filterwarnings("ignore:::trackpy")  # pandas deprecations inside trackpy
 def test_centres_follow_a_sub_pixel_shift_of_a_real_frame_as_trackpy_s_ring_fit_does():
     """Two real frames shifted by known sub-pixel amounts (cubic spline, scipy): each
     bead's centre moves by the shift, to 0.05 px (median) and 0.15 px at most. trackpy's
