@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magcarrier.validation import ParameterError
-from magcarrier.vision import Detection, DetectorParams, detect, detect_stages
+from magcarrier.vision import Detection, DetectorParams, detect, detect_all, detect_stages
 from magcarrier.vision.render import RenderConfig, Renderer
 
 ROI = 1.5e-3  # half-width of the paper's 3 mm x 3 mm region of interest, m
@@ -120,17 +120,82 @@ def test_prediction_far_away_reacquires_on_the_whole_frame():
     assert np.linalg.norm(d.xy - truth.center_px) < 0.2
 
 
-def test_a_faint_blob_in_the_prediction_window_does_not_stop_reacquisition():
-    """A shallow disc near the prediction (15 grey levels: above the threshold, below the
-    contrast a particle must have) is a candidate that refines into nothing: the whole
-    frame is then searched and the particle found, as if the window had been empty."""
-    img, truth = Renderer(RenderConfig(), 1).render([4e-4, 4e-4], 0)
+def _with_faint_discs(img, centres):
+    """``img`` with shallow discs (radius 8 px, +15 grey levels: above the threshold, below
+    the contrast a particle must have) at ``centres`` (column, row)."""
     disc = np.zeros(img.shape, np.int16)
-    cv2.circle(disc, (60, 400), 8, (15, 15, 15), thickness=-1)
-    faint = np.clip(img + disc, 0, 255).astype(np.uint8)
+    for c in centres:
+        cv2.circle(disc, c, 8, (15, 15, 15), thickness=-1)
+    return np.clip(img + disc, 0, 255).astype(np.uint8)
+
+
+def test_a_faint_blob_in_the_prediction_window_does_not_stop_reacquisition():
+    """A shallow disc near the prediction is a candidate that refines into nothing: the
+    whole frame is then searched and the particle found, as if the window had been empty
+    (past the three pieces of debris nearer the prediction than the particle)."""
+    img, truth = Renderer(RenderConfig(), 1).render([4e-4, 4e-4], 0)
+    faint = _with_faint_discs(img, [(60, 400)])
     assert detect(faint, roi=(20, 360, 80, 80)) is None  # the disc alone is no particle
     d = detect(faint, prediction=[60.0, 400.0])
     assert d is not None and np.linalg.norm(d.xy - truth.center_px) < 0.2
+
+
+@pytest.mark.parametrize("max_candidates", [1, 2])
+def test_reacquisition_tries_three_candidates_at_least(max_candidates):
+    """With ``max_candidates`` below 3, the whole-frame search after an empty window still
+    tries three, as it did before ``max_candidates`` applied there: one shallow disc
+    between the prediction and the particle does not hide it."""
+    img, truth = Renderer(RenderConfig(), 1).render([4e-4, 4e-4], 0)
+    faint = _with_faint_discs(img, [(200, 100)])
+    d = detect(faint, DetectorParams(max_candidates=max_candidates), prediction=[60.0, 60.0])
+    assert d is not None and np.linalg.norm(d.xy - truth.center_px) < 0.2
+
+
+@pytest.mark.parametrize("prediction", [(20.0, 20.0), (-30.0, -30.0), (-100.0, -100.0)])
+def test_a_prediction_off_the_frame_reacquires_past_the_debris_nearest_it(prediction):
+    """Four shallow discs in the corner nearest the prediction, which lies inside the frame
+    or off it (then there is no window around it: the whole frame is searched at once):
+    the particle is found past them."""
+    img, truth = Renderer(RenderConfig(), 1).render([4e-4, 4e-4], 0)
+    faint = _with_faint_discs(img, [(30, 30), (70, 30), (30, 70), (110, 30)])
+    d = detect(faint, prediction=prediction)
+    assert d is not None and np.linalg.norm(d.xy - truth.center_px) < 0.2
+
+
+def test_with_a_prediction_the_nearest_particle_wins_even_when_only_smoothing_finds_it():
+    """In white noise of σ 30, a disc of contrast 60 that only the smoothed residual finds,
+    at the prediction, and a brighter one 35 px away that the residual finds: the one at
+    the prediction is returned whenever ``detect_all`` finds it at all."""
+
+    def disc(shape, c, r, amp):
+        yy, xx = np.mgrid[: shape[0], : shape[1]]
+        return amp / (1 + np.exp((np.hypot(xx - c[0], yy - c[1]) - r) / 0.8))
+
+    shape, a, b = (240, 320), (150.3, 120.6), (185.7, 118.2)
+    checked = 0
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        img = 100 + disc(shape, a, 8, 60.0) + disc(shape, b, 8, 150.0)
+        frame = np.clip(img + rng.normal(0, 30.0, shape), 0, 255).astype(np.uint8)
+        if not any(np.hypot(q.x - a[0], q.y - a[1]) < 3 for q in detect_all(frame)):
+            continue
+        checked += 1
+        d = detect(frame, prediction=a)
+        assert d is not None and np.hypot(d.x - a[0], d.y - a[1]) < 3
+    assert checked >= 3
+
+
+def test_a_bead_near_the_border_is_tracked_in_its_window():
+    """A bead 1.3 radii from the left border, tracked: its blob touches the border, which
+    is also the window's edge there, so the window is not taken to cut it and the whole
+    frame is not searched (the stages show the window)."""
+    trackpy_artificial = pytest.importorskip("trackpy.artificial")
+    xy = np.array([0.3 * 10.6 + 10.6 - 0.5, 240.0])
+    img = trackpy_artificial.draw_features_brightfield((480, 640), [(xy[1], xy[0])], (10.6, 10.6),
+                                                       noise_level=10)  # fmt: skip
+    d, stages = detect_stages(img, prediction=xy + 1.0)
+    assert d is not None and np.hypot(d.x - xy[0], d.y - xy[1]) < 0.2
+    assert stages.colour.shape[0] < 480 and stages.colour.shape[1] < 640
 
 
 def test_prediction_window_gives_the_full_frame_answer():

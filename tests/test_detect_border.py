@@ -24,8 +24,6 @@ from magcarrier.vision.real_frames import (
 
 trackpy = pytest.importorskip("trackpy")
 trackpy_artificial = pytest.importorskip("trackpy.artificial")
-# trackpy's own (a crop with no feature left; pandas deprecations inside trackpy)
-pytestmark = pytest.mark.filterwarnings("ignore:::trackpy")
 
 FRAMES = default_frames_dir()
 needs_real = pytest.mark.skipif(not FRAMES.is_dir(), reason=f"{FRAMES} absent")
@@ -123,7 +121,9 @@ def test_real_beads_near_a_crop_border_are_found_where_trackpy_finds_them():
                     continue
                 total += 1
                 got = _near(detect_all(crop), (bead.x - off[0], bead.y - off[1]), 4.0)
-                loc = trackpy.locate(crop, TRACKPY_DIAMETER, minmass=TRACKPY_MINMASS)
+                with warnings.catch_warnings():  # trackpy's own: a crop with no feature left
+                    warnings.simplefilter("ignore")
+                    loc = trackpy.locate(crop, TRACKPY_DIAMETER, minmass=TRACKPY_MINMASS)
                 tp_xy = loc[["x", "y"]].to_numpy() + off
                 tp_found = len(tp_xy) > 0 and np.hypot(*(tp_xy - [bead.x, bead.y]).T).min() < 4
                 theirs += tp_found

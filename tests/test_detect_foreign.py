@@ -9,7 +9,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magcarrier.validation import ParameterError
-from magcarrier.vision.detect import APPEARANCES, DetectorParams, detect, detect_all
+from magcarrier.vision.detect import (
+    APPEARANCES,
+    DetectorParams,
+    _without_impulses,  # the impulse check, to rule it out
+    detect,
+    detect_all,
+)
 from magcarrier.vision.real_frames import (
     REAL_NOMINAL_RADIUS_PX,
     default_frames_dir,
@@ -281,21 +287,24 @@ def test_white_sensor_noise_that_averages_out_over_a_bead_does_not_hide_it(sigma
 
 
 @needs_real
-@pytest.mark.parametrize("sigma", [25.0, 35.0])
+@pytest.mark.parametrize("sigma", [25.0, 30.0])
 def test_heavy_white_noise_does_not_break_a_bead_into_specks(sigma):
-    """White noise of σ 25 and 35 grey levels per pixel on five real frames (the beads'
+    """White noise of σ 25 and 30 grey levels per pixel on ten real frames (the beads'
     cores are about 100 levels above the background): the residual alone breaks a bead
-    into specks smaller than a particle (40 of 50 beads found at σ 25, none at σ 35); the
-    residual smoothed at a particle's scale keeps it whole. At least 45 of the 50 beads,
-    each within 2.5 px (a third of a radius) of where the clean frame has it, and nothing
+    into specks smaller than a particle (41 and 19 of 50 beads found); the residual
+    smoothed at a particle's scale keeps it whole. At least 45 of the 50 beads, each
+    within 2.5 px (a third of a radius) of where the clean frame has it, and nothing
     else. The noise hides the fringe, so a bead reads as a bright disk, whose centre is its
-    core's: in these beads up to 2 px from the fringe's, which the clean frame gives."""
+    core's: in these beads up to 2 px from the fringe's, which the clean frame gives. (From
+    σ ≈ 35 the clipped noise counts as impulses and the frame is median-filtered first,
+    which the frames here are not: checked.)"""
     _, frames = load_frames(FRAMES, limit=10)
     rng = np.random.default_rng(int(sigma))
     found = total = 0
     for f in frames[::2] + frames[1::2]:
         clean = np.array([[d.x, d.y] for d in detect_all(f)])
         noisy = np.clip(f + rng.normal(0.0, sigma, f.shape), 0, 255).astype(np.uint8)
+        assert _without_impulses(noisy) is noisy
         got = np.array([[d.x, d.y] for d in detect_all(noisy)]).reshape(-1, 2)
         total += len(clean)
         for q in got:  # each is one of the beads
@@ -305,7 +314,6 @@ def test_heavy_white_noise_does_not_break_a_bead_into_specks(sigma):
 
 
 @needs_real
-@pytest.mark.filterwarnings("ignore:::trackpy")  # pandas deprecations inside trackpy
 def test_centres_follow_a_sub_pixel_shift_of_a_real_frame_as_trackpy_s_ring_fit_does():
     """Two real frames shifted by known sub-pixel amounts (cubic spline, scipy): each
     bead's centre moves by the shift, to 0.05 px (median) and 0.15 px at most. trackpy's
@@ -316,6 +324,17 @@ def test_centres_follow_a_sub_pixel_shift_of_a_real_frame_as_trackpy_s_ring_fit_
     trackpy = pytest.importorskip("trackpy")
     _, frames = load_frames(FRAMES, limit=2)
     ours, ring = [], []
+    with warnings.catch_warnings():  # pandas deprecations inside trackpy
+        warnings.simplefilter("ignore")
+        _shifted_centres(frames, ndimage, trackpy, ours, ring)
+    assert len(ours) == 40
+    assert np.median(ours) <= 0.05 and max(ours) <= 0.15
+    assert np.median(ours) <= 3 * np.median(ring) + 0.01  # beside the reference, same frames
+
+
+def _shifted_centres(frames, ndimage, trackpy, ours, ring):
+    """Append to ``ours`` and ``ring`` how far each bead's centre (ours; trackpy's ring fit)
+    moved from the shift the frame was given, px."""
     for f in frames:
         c0 = np.array([[d.x, d.y] for d in detect_all(f)])
         guess = trackpy.locate(f, 15, minmass=1000)
@@ -330,8 +349,6 @@ def test_centres_follow_a_sub_pixel_shift_of_a_real_frame_as_trackpy_s_ring_fit_
                 for q in a:
                     j = np.argmin(np.hypot(*(b - q).T))
                     out.append(np.hypot(*(b[j] - q - shift)))
-    assert len(ours) == 40 and np.median(ours) <= 0.05 and max(ours) <= 0.15
-    assert np.median(ours) <= 3 * np.median(ring) + 0.01  # beside the reference, same frames
 
 
 def _salt_and_pepper(frame, share, rng, top=255):

@@ -182,8 +182,8 @@ def test_bicubic_is_opencv_cubic_interpolation(seed: int) -> None:
     ref = cv2.remap(img.astype(np.float32), x.astype(np.float32)[None], y.astype(np.float32)[None],
                     cv2.INTER_CUBIC)[0]  # fmt: skip
     ours = np.array([sp.bicubic(img, float(a), float(b)) for a, b in zip(x, y, strict=True)])
-    # OpenCV holds the weights and the map in single precision (its map to 1/32 px)
-    np.testing.assert_allclose(ours, ref, atol=0.05 * 50.0)
+    # OpenCV interpolates in single precision: agreement to a few 1e-4 on values of ±50
+    np.testing.assert_allclose(ours, ref, atol=1e-2)
 
 
 @given(

@@ -280,8 +280,9 @@ def ray_extremes(
     px, py : ndarray, shape (rays,)
         The fringe's point on each ray, px.
     ok : ndarray of bool, shape (rays,)
-        Rays whose samples all lie in the patch (not cut by the image border) with a
-        strict maximum inside the band.
+        Rays whose samples all lie at least 1 px inside the patch (2 px on its far sides,
+        which the cubic kernel's reach needs; a patch is cut only by the image border)
+        with a strict maximum inside the band.
     """
     h, w = res.shape
     m = int((hi - lo) / 0.25) + 1

@@ -20,15 +20,16 @@ the work):
    a rim to the body). Where the noise is high enough to break a particle of the least
    accepted contrast into specks, the residual smoothed at a particle's scale (Gaussian,
    σ = 2 px: a matched filter) is thresholded too, and its blobs that no blob of the
-   residual accounts for become candidates after the residual's (on the shipped real
-   frames with white noise of σ 35 grey levels per pixel: 49 of 50 beads found, where
-   the residual alone found none);
+   residual accounts for become candidates after the residual's (on ten shipped real
+   frames with white noise of σ 30 grey levels per pixel: 50 of 50 beads found, where
+   the residual alone found 19);
 4. **cleaning**: external contours (``cv2.findContours``, holes filled); objects
    smaller than ``min_radius_px`` (debris), larger than ``max_radius_px`` (with
    sub-pixel refinement 2.5× that, as the blob holds a defocused bead's fringe: the
    refined radius must then be in range), or not round enough (``min_fill``) are
    removed; a blob touching the image border (a meniscus shadow's remains, a cut
-   particle, or a bead whose fringe reaches the border) is refined after the others;
+   particle, or a bead whose fringe reaches the border) is kept, and without a
+   prediction refined after the others;
 5. **circle**: the equivalent-area circle at the contour's centroid
    (``cv2.moments``); with several candidates the one nearest the prediction,
    else the largest;
@@ -57,7 +58,7 @@ each removed: (1) the background's coarse image of a 500-px frame is 62 px wide,
 was ≈ 15× slower per pixel (1 ms for a 62×62 image), so the coarse image is widened by
 edge replication first; (2) a non-integer ``INTER_AREA`` factor (250 → 62 px) is ≈ 5×
 slower than an integer one, so every resampling is by integer factors; (3) a halo's or
-ring's refinement (fringe centre per sector, disk-with-rim fit, profile fits) was a few
+ring's refinement (fringe centre, disk-with-rim fit, profile fits) was a few
 hundred numpy calls on arrays of tens of elements; the sub-pixel stage's loops and the
 edge reading are compiled (:mod:`magcarrier.vision._subpixel`,
 :mod:`magcarrier.vision._edges`; numba, cached on disk, loaded by
@@ -160,7 +161,8 @@ class DetectorParams:
         :data:`APPEARANCES`); ``"auto"`` decides per candidate from its radial profile.
     max_candidates : int
         Most candidates refined per frame by :func:`detect_all` (the roundest, largest
-        first), >= 1.
+        first), and by :func:`detect` when it re-acquires a particle its prediction's
+        window did not hold (nearest the prediction first; at least 3), >= 1.
     """
 
     polarity: str = "auto"
@@ -325,10 +327,13 @@ def _to_grey(frame: NDArray) -> tuple[NDArray, NDArray[np.uint8], float]:
     a fitted local background, so the offset does not enter it.
 
     A frame with impulse (salt-and-pepper) noise — more than :data:`_IMPULSE_FRACTION` of
-    its pixels at the depth's ends (0 or its largest value) and off the median of their
-    3×3 neighbourhood by a quarter of the range — is replaced by its 3×3 median first: the
+    its pixels at its darkest or brightest value and off the median of their 3×3
+    neighbourhood by a quarter of its range — is replaced by its 3×3 median first: the
     half-resolution binning would spread each impulse into a speck that breaks a particle's
-    blob or looks like a rim. Saturated areas are not isolated, and do not count.
+    blob or looks like a rim. Saturated areas are not isolated, and do not count; white
+    noise strong enough to clip (σ above about a seventh of the range) counts, and is then
+    filtered too. The check is made on the grey image of what is converted (a window and
+    its margin in the tracking loop), after the conversion from colour.
     """
     grey = frame[..., 0] if frame.ndim == 3 and frame.shape[2] == 1 else frame
     if grey.ndim == 3:
@@ -346,18 +351,27 @@ def _to_grey(frame: NDArray) -> tuple[NDArray, NDArray[np.uint8], float]:
 
 def _without_impulses(grey: NDArray) -> NDArray:
     """``grey`` (uint8 or uint16, shape (H, W)), or its 3×3 median where it holds impulse
-    noise (see :func:`_to_grey`)."""
-    top = 255 if grey.dtype == np.uint8 else 65535
+    noise (see :func:`_to_grey`). The ends are the frame's own darkest and brightest
+    values, so 12-bit data in a uint16 frame is judged on its own range."""
     lo, hi = cv2.minMaxLoc(grey)[:2]
-    if lo > 0 and hi < top:
-        return grey  # the usual case, checked in a few µs
+    if hi - lo < 4:
+        return grey
+    # the usual case, few pixels at either end, seen on every fourth row first (impulses are
+    # spread over the frame: the rows hold their share of them)
+    rows = grey[::4]
+    if (
+        rows.size - cv2.countNonZero(cv2.inRange(rows, lo + 1, hi - 1))
+        <= _IMPULSE_FRACTION * rows.size
+    ):
+        return grey
     limit = _IMPULSE_FRACTION * grey.size
-    if grey.size - cv2.countNonZero(cv2.inRange(grey, 1, top - 1)) <= limit:
+    inner = cv2.inRange(grey, lo + 1, hi - 1)
+    if grey.size - cv2.countNonZero(inner) <= limit:
         return grey
     med = cv2.medianBlur(np.ascontiguousarray(grey), 3)
-    ends = cv2.bitwise_not(cv2.inRange(grey, 1, top - 1))
-    off = cv2.compare(cv2.absdiff(grey, med), top // 4, cv2.CMP_GE)
-    return med if cv2.countNonZero(cv2.bitwise_and(ends, off)) > limit else grey
+    off = cv2.compare(cv2.absdiff(grey, med), (hi - lo) / 4.0, cv2.CMP_GE)
+    isolated = cv2.countNonZero(cv2.bitwise_and(cv2.bitwise_not(inner), off))
+    return med if isolated > limit else grey
 
 
 @dataclass(frozen=True)
@@ -502,7 +516,11 @@ class _Candidate(NamedTuple):
 
 
 def _candidates(
-    seg: _Segmentation, p: DetectorParams, offset: tuple[int, int], frame_shape: tuple[int, int]
+    seg: _Segmentation,
+    p: DetectorParams,
+    offset: tuple[int, int],
+    frame_shape: tuple[int, int],
+    inner: tuple[bool, bool, bool, bool] = (True, True, True, True),
 ) -> list[_Candidate]:
     """Kept contours, centre and r in frame px.
 
@@ -516,7 +534,7 @@ def _candidates(
     the larger of their radii (the same particle).
     """
     h, w = seg.binary.shape
-    ctx = (p, offset, frame_shape, (h, w))
+    ctx = (p, offset, frame_shape, (h, w), inner)
     out = [k for k in (_candidate(c, *ctx) for c in seg.contours) if k is not None]
     raw = list(out)
     for c in seg.smooth_contours:
@@ -532,9 +550,12 @@ def _candidate(
     offset: tuple[int, int],
     frame_shape: tuple[int, int],
     shape: tuple[int, int],
+    inner: tuple[bool, bool, bool, bool],
 ) -> _Candidate | None:
     """One contour of a ``shape`` (rows, columns) half-resolution window at ``offset`` as a
-    candidate, or None when it cannot be a particle (too small, too large, not round)."""
+    candidate, or None when it cannot be a particle (too small, too large, not round).
+    ``inner`` says which window sides (left, top, right, bottom) lie inside the searched
+    region: only a blob touching one of those is ``window_edge`` (cut by the window)."""
     if len(c) < 3:
         return None
     x, y, bw, bh = cv2.boundingRect(c)
@@ -560,7 +581,12 @@ def _candidate(
     fill = area / (np.pi * (r_enc + 0.5) ** 2)
     if fill < p.min_fill:
         return None
-    window_edge = x <= 0 or y <= 0 or x + bw >= w or y + bh >= h
+    window_edge = (
+        (inner[0] and x <= 0)
+        or (inner[1] and y <= 0)
+        or (inner[2] and x + bw >= w)
+        or (inner[3] and y + bh >= h)
+    )
     x_f, y_f = 2 * cx + 0.5 + ox, 2 * cy + 0.5 + oy
     return _Candidate(x_f, y_f, 2 * r, min(fill, 1.0), c, window_edge, frame_edge)
 
@@ -694,7 +720,7 @@ def _refine(
         # core's (the bright focal spot need not be concentric with it): the centre is the
         # fringe's; the radius stays the one measured about the core (each profile
         # feature about its own centre). A fringe the image border cuts may leave too few
-        # sectors to fit: the core's centre would then stand for the fringe's, which can
+        # rays to fit: the core's centre would then stand for the fringe's, which can
         # be a pixel or two away, so such a bead is not reported
         cx, cy, passes = _band_centre(res, u0, v0, cx, cy, out[3], out[4])
         h, w = res.shape
@@ -794,11 +820,20 @@ class _Search:
     frame_shape: tuple[int, int]
 
 
-def _search(grey_of: _Grey, window: tuple[int, int, int, int], p: DetectorParams) -> _Search:
+def _search(
+    grey_of: _Grey,
+    window: tuple[int, int, int, int],
+    p: DetectorParams,
+    region: tuple[int, int, int, int],
+) -> _Search:
+    """Segment ``window`` (``(x0, y0, x1, y1)``, px) of the searched ``region`` (the ROI or
+    the whole frame) and list its candidates."""
     x0, y0, x1, y1 = window
     grey, grey8, scale, (ox, oy) = grey_of.region(window)
     seg = _segment(grey8[y0 - oy : y1 - oy, x0 - ox : x1 - ox], p)
-    cands = _candidates(seg, p, (x0, y0), grey_of.shape)
+    # sides of the window inside the region: a blob there may be cut by the window alone
+    inner = (x0 > region[0], y0 > region[1], x1 < region[2], y1 < region[3])
+    cands = _candidates(seg, p, (x0, y0), grey_of.shape, inner)
     return _Search(seg, cands, window, grey, grey8, scale, (ox, oy), grey_of.shape)
 
 
@@ -865,18 +900,20 @@ def _run(
         pred = require_point("prediction", prediction, "px (column, row)")
     windows = _windows(frame.shape[:2], p, pred, roi)
     for i, window in enumerate(windows):
-        sr = _search(grey_of, window, p)
+        sr = _search(grey_of, window, p, windows[-1])
         cands = sr.cands
         last = i == len(windows) - 1
         if pred is not None:
-            cands.sort(key=lambda c: (c.smoothed, (c.x - pred[0]) ** 2 + (c.y - pred[1]) ** 2))
+            cands.sort(key=lambda c: (c.x - pred[0]) ** 2 + (c.y - pred[1]) ** 2)
         else:
             cands.sort(key=_largest_first)
         if not last and (not cands or cands[0].window_edge):
             continue  # nothing there, or cut by the search window: look at the whole region
-        # re-acquiring (the prediction's window held nothing): nearest first still, but as
-        # many as detect_all refines, so that debris nearer the prediction does not hide it
-        tries = p.max_candidates if i > 0 else _MAX_TRIES
+        # re-acquiring (the prediction's window held nothing, or lies off the frame): nearest
+        # first still, but as many as detect_all refines (at least _MAX_TRIES), so that
+        # debris nearer the prediction does not hide the particle
+        reacquiring = pred is not None and (i > 0 or len(windows) == 1)
+        tries = max(p.max_candidates, _MAX_TRIES) if reacquiring else _MAX_TRIES
         for cand in cands[:tries]:
             det = _detection(sr, cand, p)
             if det is not None:
@@ -945,10 +982,11 @@ def detect_all(
 ) -> list[Detection]:
     """Every particle-like object in one frame, best quality first.
 
-    Each candidate blob (round, of an accepted size, not on the image border) is
-    refined as :func:`detect` refines its choice; candidates whose refined radius or
-    contrast is out of range are dropped, and of two detections closer than the
-    larger radius only the better one is kept (a rim split from its body).
+    Each candidate blob (round, of an accepted size; those touching the image border
+    last) is refined as :func:`detect` refines its choice; candidates whose refined
+    radius or contrast is out of range, or whose refined circle is not inside the frame,
+    are dropped, and of two detections closer than the larger radius only the better one
+    is kept (a rim split from its body).
 
     Parameters
     ----------
@@ -980,8 +1018,8 @@ def detect_all(
     pred = None
     if prediction is not None:
         pred = require_point("prediction", prediction, "px (column, row)")
-    window = _windows(f.shape[:2], p, pred, roi)[0]
-    sr = _search(_Grey(f, margin=int(np.ceil(p.max_radius_px)) + 10), window, p)
+    windows = _windows(f.shape[:2], p, pred, roi)
+    sr = _search(_Grey(f, margin=int(np.ceil(p.max_radius_px)) + 10), windows[0], p, windows[-1])
     cands = sorted(sr.cands, key=_largest_first)[: p.max_candidates]
     dets = [d for d in (_detection(sr, c, p) for c in cands) if d is not None]
     dets.sort(key=lambda d: -d.quality)
