@@ -15,6 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from magcarrier.vision.detect import DetectorParams, detect, detect_all
+from magcarrier.vision.perturb import cut_near
 from magcarrier.vision.real_frames import (
     TRACKPY_DIAMETER,
     TRACKPY_MINMASS,
@@ -115,10 +116,11 @@ def test_real_beads_near_a_crop_border_are_found_where_trackpy_finds_them():
     for k in (0, 6, 12, 18, 24):
         frame = _real()[k]
         for bead in _full(k):
-            for side in range(4):
-                crop, off = _crop_near(frame, bead.x, bead.y, side, 10.0)
-                if crop is None:
+            for side in ("left", "top", "right", "bottom"):
+                cut = cut_near(frame, (bead.x, bead.y), side, 10.0)
+                if cut is None:
                     continue
+                crop, off = cut
                 total += 1
                 got = _near(detect_all(crop), (bead.x - off[0], bead.y - off[1]), 4.0)
                 with warnings.catch_warnings():  # trackpy's own: a crop with no feature left
@@ -133,19 +135,6 @@ def test_real_beads_near_a_crop_border_are_found_where_trackpy_finds_them():
                     shifts.append(np.hypot(got[0].x + off[0] - bead.x, got[0].y + off[1] - bead.y))
     assert total >= 80 and ours >= theirs and ours == total
     assert max(shifts) <= 1.0 and np.median(shifts) <= 0.25
-
-
-def _crop_near(frame, x, y, side, gap):
-    """The frame cut on one side so that ``(x, y)`` is ``gap`` px from that edge, and the
-    crop's first pixel ``(column, row)``; ``(None, None)`` when the frame is too small."""
-    h, w = frame.shape
-    centre = (x, y, x, y)[side]
-    a = round(centre - gap + 0.5) if side < 2 else round(centre + gap + 0.5)
-    if not 0 <= a <= (w, h)[side % 2]:
-        return None, None
-    cuts = [np.s_[:, a:], np.s_[a:], np.s_[:, :a], np.s_[:a]]
-    off = [(a, 0), (0, a), (0, 0), (0, 0)][side]
-    return np.ascontiguousarray(frame[cuts[side]]), off
 
 
 _CACHE: dict = {}

@@ -16,6 +16,7 @@ from magcarrier.vision.detect import (
     detect,
     detect_all,
 )
+from magcarrier.vision.perturb import shifted, with_impulses, with_white_noise
 from magcarrier.vision.real_frames import (
     REAL_NOMINAL_RADIUS_PX,
     default_frames_dir,
@@ -279,7 +280,7 @@ def test_white_sensor_noise_that_averages_out_over_a_bead_does_not_hide_it(sigma
     _, frames = load_frames(FRAMES, limit=1)
     clean = detect_all(frames[0])
     rng = np.random.default_rng(int(sigma))
-    noisy = np.clip(frames[0] + rng.normal(0.0, sigma, frames[0].shape), 0, 255).astype(np.uint8)
+    noisy = with_white_noise(frames[0], sigma, rng)
     got = detect_all(noisy)
     assert len(got) >= len(clean) - 1 and len(got) <= len(clean)
     for d in got:
@@ -303,7 +304,7 @@ def test_heavy_white_noise_does_not_break_a_bead_into_specks(sigma):
     found = total = 0
     for f in frames[::2] + frames[1::2]:
         clean = np.array([[d.x, d.y] for d in detect_all(f)])
-        noisy = np.clip(f + rng.normal(0.0, sigma, f.shape), 0, 255).astype(np.uint8)
+        noisy = with_white_noise(f, sigma, rng)
         assert _without_impulses(noisy) is noisy
         got = np.array([[d.x, d.y] for d in detect_all(noisy)]).reshape(-1, 2)
         total += len(clean)
@@ -320,19 +321,18 @@ def test_centres_follow_a_sub_pixel_shift_of_a_real_frame_as_trackpy_s_ring_fit_
     ``locate_brightfield_ring`` on the same frames is the reference (0.016 px, 0.12 px at
     most on six frames); a fringe centre from 24 angular sectors of 0.5 px bins followed
     the shift to 0.13 px (0.37 px at most)."""
-    ndimage = pytest.importorskip("scipy.ndimage")
     trackpy = pytest.importorskip("trackpy")
     _, frames = load_frames(FRAMES, limit=2)
     ours, ring = [], []
     with warnings.catch_warnings():  # pandas deprecations inside trackpy
         warnings.simplefilter("ignore")
-        _shifted_centres(frames, ndimage, trackpy, ours, ring)
+        _shifted_centres(frames, trackpy, ours, ring)
     assert len(ours) == 40
     assert np.median(ours) <= 0.05 and max(ours) <= 0.15
     assert np.median(ours) <= 3 * np.median(ring) + 0.01  # beside the reference, same frames
 
 
-def _shifted_centres(frames, ndimage, trackpy, ours, ring):
+def _shifted_centres(frames, trackpy, ours, ring):
     """Append to ``ours`` and ``ring`` how far each bead's centre (ours; trackpy's ring fit)
     moved from the shift the frame was given, px."""
     for f in frames:
@@ -340,8 +340,7 @@ def _shifted_centres(frames, ndimage, trackpy, ours, ring):
         guess = trackpy.locate(f, 15, minmass=1000)
         r0 = trackpy.locate_brightfield_ring(f, 15, previous_coords=guess)[["x", "y"]].to_numpy()
         for shift in ((0.25, 0.0), (0.0, 0.5), (0.33, -0.41), (0.75, 0.2)):
-            moved = ndimage.shift(f.astype(float), shift[::-1], order=3, mode="nearest")
-            g = np.clip(moved, 0, 255).round().astype(np.uint8)
+            g = shifted(f, shift)
             c1 = np.array([[d.x, d.y] for d in detect_all(g)])
             g_tp = trackpy.locate(g, 15, minmass=1000)
             r1 = trackpy.locate_brightfield_ring(g, 15, previous_coords=g_tp)[["x", "y"]]
@@ -349,15 +348,6 @@ def _shifted_centres(frames, ndimage, trackpy, ours, ring):
                 for q in a:
                     j = np.argmin(np.hypot(*(b - q).T))
                     out.append(np.hypot(*(b[j] - q - shift)))
-
-
-def _salt_and_pepper(frame, share, rng, top=255):
-    """``frame`` with a ``share`` of its pixels set to 0 or ``top`` at random."""
-    out = frame.copy()
-    u = rng.random(frame.shape)
-    out[u < share / 2] = 0
-    out[u > 1 - share / 2] = top
-    return out
 
 
 @needs_real
@@ -375,8 +365,10 @@ def test_salt_and_pepper_noise_neither_hides_a_bead_nor_makes_one(share):
     shifts = []
     for f in frames:
         clean = detect_all(f)
-        for noisy in (_salt_and_pepper(f, share, rng),
-                      _salt_and_pepper(f.astype(np.uint16) * 257, share, rng, 65535)):  # fmt: skip
+        for noisy in (
+            with_impulses(f, share, rng),
+            with_impulses(f.astype(np.uint16) * 257, share, rng),
+        ):
             got = detect_all(noisy)
             assert len(got) == len(clean) == 5
             shifts += [min(np.hypot(d.x - c.x, d.y - c.y) for c in clean) for d in got]
@@ -387,7 +379,7 @@ def test_impulses_on_noise_alone_hold_no_particle():
     """Smooth noise with 2 % salt-and-pepper pixels: nothing is a particle."""
     rng = np.random.default_rng(3)
     frame = np.clip(128 + 10 * rng.normal(0, 1, (200, 240)), 0, 255).astype(np.uint8)
-    assert detect_all(_salt_and_pepper(frame, 0.02, rng)) == []
+    assert detect_all(with_impulses(frame, 0.02, rng)) == []
 
 
 @needs_real

@@ -20,7 +20,10 @@ Frames we did not draw, side by side with trackpy in the same run:
   (started 1 px from the truth) on the same frames;
 * the real brightfield frames shipped in ``data/brightfield`` (skipped when absent):
   time, every particle found, centres against trackpy's ring fit, radius against the
-  nominal 6.98 px and its frame-to-frame spread.
+  nominal 6.98 px and its frame-to-frame spread;
+* the same frames changed in known ways (:mod:`magcarrier.vision.perturb`): shifted by
+  sub-pixel amounts (centre move error, ours and trackpy's ring fit), with white noise or
+  salt-and-pepper pixels (beads found, ours and trackpy's ``locate``), cut near a bead.
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ from magcarrier.vision.render import RenderConfig, Renderer
 from magcarrier.vision.tracker import Tracker
 
 ROI = 1.5e-3
+NOISE_SIGMA = 25.0  # white noise added to the real frames, grey levels per pixel
+IMPULSE_SHARE = 0.02  # share of their pixels set to 0 or 255
 
 
 def _median_ms(fn, items) -> tuple[float, list]:
@@ -158,6 +163,115 @@ def _foreign(quick: bool) -> list[dict]:
         {"metric": "real brightfield: radius frame-to-frame spread (worst particle)", "value": spread * 100,
          "unit": "%", "target": "<= 3", "ok": spread <= 0.03, "note": "std / mean over the frames"},
     ]  # fmt: skip
+    return rows
+
+
+def _changed_real_frames(quick: bool) -> list[dict]:
+    """Rows for the real frames changed in known ways (:mod:`magcarrier.vision.perturb`),
+    ours and trackpy's on the same changed frames.
+
+    * shifted by known sub-pixel amounts: how far each centre's move is from the shift
+      (ours; trackpy's ``locate_brightfield_ring``, seeded by its ``locate``);
+    * with white noise of σ 25 grey levels, or 2 % of the pixels at 0 or 255: the beads
+      found within 3 px of where the unchanged frame has them, and the other detections
+      (ours; trackpy's ``locate`` with the frames' diameter and minmass);
+    * cut so that a bead's centre is 10 px (1.4 radii) from one edge, each side: found.
+    """
+
+    from magcarrier.vision.detect import detect_all
+    from magcarrier.vision.perturb import cut_near, shifted, with_impulses, with_white_noise
+    from magcarrier.vision.real_frames import (
+        TRACKPY_DIAMETER,
+        TRACKPY_MINMASS,
+        default_frames_dir,
+        load_frames,
+    )
+
+    _, frames = load_frames(default_frames_dir(), 3 if quick else 8)
+    if not frames:
+        return []
+
+    def ours(f):
+        return np.array([[d.x, d.y] for d in detect_all(f)]).reshape(-1, 2)
+
+    def theirs(f):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return trackpy.locate(f, TRACKPY_DIAMETER, minmass=TRACKPY_MINMASS)[
+                ["x", "y"]
+            ].to_numpy()
+
+    def ring(f):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            guess = trackpy.locate(f, TRACKPY_DIAMETER, minmass=TRACKPY_MINMASS)
+            out = trackpy.locate_brightfield_ring(f, TRACKPY_DIAMETER, previous_coords=guess)
+        return out[["x", "y"]].to_numpy()
+
+    def moved(a, b, shift):  # each of a's points: distance of its move in b from the shift
+        return [float(np.min(np.hypot(*(b - q - shift).T))) for q in a] if len(b) else []
+
+    def found(ref, got):  # of ref's points, found within 3 px in got; got's others
+        if not len(got):
+            return 0, 0
+        d = np.hypot(*(got[:, None] - ref[None]).transpose(2, 0, 1))
+        return int(np.sum(d.min(axis=0) < 3)), int(np.sum(d.min(axis=1) >= 3))
+
+    shifts = ((0.25, 0.0), (0.0, 0.5), (0.33, -0.41), (0.75, 0.2))
+    e_ours, e_ring = [], []
+    rng = np.random.default_rng(21)
+    counts = {k: [0, 0, 0, 0, 0] for k in ("noise", "impulses")}  # total, ours, +ours, tp, +tp
+    cut = [0, 0, 0]  # total, ours, trackpy
+    for f in frames:
+        c0, r0 = ours(f), ring(f)
+        for sh in shifts:
+            g = shifted(f, sh)
+            e_ours += moved(c0, ours(g), sh)
+            e_ring += moved(r0, ring(g), sh)
+        for key, g in (
+            ("noise", with_white_noise(f, NOISE_SIGMA, rng)),
+            ("impulses", with_impulses(f, IMPULSE_SHARE, rng)),
+        ):
+            c = counts[key]
+            a, b = found(c0, ours(g)), found(c0, theirs(g))
+            c[0] += len(c0)
+            c[1] += a[0]
+            c[2] += a[1]
+            c[3] += b[0]
+            c[4] += b[1]
+        for q in c0:
+            for side in ("left", "top", "right", "bottom"):
+                piece = cut_near(f, q, side, 10.0)
+                if piece is None:
+                    continue
+                crop, off = piece
+                cut[0] += 1
+                cut[1] += found(q[None] - off, ours(crop))[0]
+                cut[2] += found(q[None] - off, theirs(crop))[0]
+    e_ours, e_ring = np.array(e_ours), np.array(e_ring)
+    med = float(np.median(e_ours))
+    rows = [
+        {"metric": "real brightfield shifted by known sub-pixel amounts: centre move error (median)",
+         "value": med, "unit": "px", "target": "<= 0.05", "ok": med <= 0.05,
+         "note": f"{e_ours.size} bead-shifts over {len(frames)} frames, at most {e_ours.max():.3f} px; "
+                 f"trackpy ring fit {np.median(e_ring):.3f} px (at most {e_ring.max():.3f}), "
+                 f"ratio {med / max(float(np.median(e_ring)), 1e-9):.1f}x"},
+    ]  # fmt: skip
+    for key, what in (
+        ("noise", f"white noise σ {NOISE_SIGMA:g} grey levels"),
+        ("impulses", f"{IMPULSE_SHARE * 100:g} % salt-and-pepper pixels"),
+    ):
+        n, a, fa, b, fb = counts[key]
+        rows.append(
+            {"metric": f"real brightfield + {what}: beads found (ours)", "value": a / n * 100, "unit": "%",
+             "target": ">= 90", "ok": a / n >= 0.9 and fa == 0,
+             "note": f"{a}/{n}, {fa} other detections; trackpy locate {b}/{n}, {fb} other"}
+        )  # fmt: skip
+    rows.append(
+        {"metric": "real brightfield cut 10 px (1.4 radii) from a bead: found (ours)",
+         "value": cut[1] / max(cut[0], 1) * 100, "unit": "%", "target": "100",
+         "ok": cut[1] == cut[0], "note": f"{cut[1]}/{cut[0]} bead-sides; trackpy locate {cut[2]}/{cut[0]}"}
+    )  # fmt: skip
     return rows
 
 
@@ -303,6 +417,7 @@ def run(quick: bool = False) -> dict:
         },
     ]
     summary += _foreign(quick)
+    summary += _changed_real_frames(quick)
     return {
         "summary": summary,
         "frames": n,
