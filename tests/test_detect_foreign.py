@@ -355,8 +355,9 @@ def _shifted_centres(frames, trackpy, ours, ring):
 def test_salt_and_pepper_noise_neither_hides_a_bead_nor_makes_one(share):
     """1–5 % of the pixels of three real frames at 0 or their depth's top: every bead found,
     and nothing else (before, at 2 %: 10 of 30 beads and 23 false ones; trackpy's locate
-    finds all 30), for the 8-bit and the 16-bit version. The impulses are removed by a 3×3
-    median before anything else. A bead's halo centre is fitted to its fringe's extremes,
+    finds all 30), for the 8-bit and the 16-bit version, and for a colour version whose
+    three channels have impulses of their own (before: 2 of 30 beads at 2 %, 3 false
+    ones). The impulses are removed by a 3×3 median before anything else. A bead's halo centre is fitted to its fringe's extremes,
     which the median moves a little: on ten clean frames, filtered, by 0.06 px in the
     median and 0.17 px at most, and with impulses by 0.07 px in the median and 0.26 px at
     most."""
@@ -365,9 +366,11 @@ def test_salt_and_pepper_noise_neither_hides_a_bead_nor_makes_one(share):
     shifts = []
     for f in frames:
         clean = detect_all(f)
+        colour = np.dstack([with_impulses(f, share, rng) for _ in range(3)])  # per channel
         for noisy in (
             with_impulses(f, share, rng),
             with_impulses(f.astype(np.uint16) * 257, share, rng),
+            colour,
         ):
             got = detect_all(noisy)
             assert len(got) == len(clean) == 5

@@ -332,13 +332,13 @@ def _to_grey(frame: NDArray) -> tuple[NDArray, NDArray[np.uint8], float]:
     half-resolution binning would spread each impulse into a speck that breaks a particle's
     blob or looks like a rim. Saturated areas are not isolated, and do not count; white
     noise strong enough to clip (σ above about a seventh of the range) counts, and is then
-    filtered too. The check is made on the grey image of what is converted (a window and
-    its margin in the tracking loop), after the conversion from colour.
+    filtered too. The check is made on what is converted (a window and its margin in the
+    tracking loop), on every colour channel, before the conversion to grey.
     """
-    grey = frame[..., 0] if frame.ndim == 3 and frame.shape[2] == 1 else frame
+    grey = _without_impulses(frame)
+    grey = grey[..., 0] if grey.ndim == 3 and grey.shape[2] == 1 else grey
     if grey.ndim == 3:
         grey = cv2.cvtColor(grey, cv2.COLOR_BGR2GRAY)
-    grey = _without_impulses(grey)
     if grey.dtype == np.uint8:
         return grey, grey, 1.0
     flat = grey.ravel()
@@ -349,29 +349,33 @@ def _to_grey(frame: NDArray) -> tuple[NDArray, NDArray[np.uint8], float]:
     return grey, grey8, scale
 
 
-def _without_impulses(grey: NDArray) -> NDArray:
-    """``grey`` (uint8 or uint16, shape (H, W)), or its 3×3 median where it holds impulse
-    noise (see :func:`_to_grey`). The ends are the frame's own darkest and brightest
-    values, so 12-bit data in a uint16 frame is judged on its own range."""
-    lo, hi = cv2.minMaxLoc(grey)[:2]
+def _without_impulses(frame: NDArray) -> NDArray:
+    """``frame`` (uint8 or uint16, shape (H, W) or (H, W, C)), or its 3×3 median (per
+    channel) where it holds impulse noise (see :func:`_to_grey`). The ends are the frame's
+    own darkest and brightest values over every channel, so 12-bit data in a uint16 frame
+    is judged on its own range, and an impulse in one colour channel counts."""
+    flat = frame.reshape(frame.shape[0], -1)  # rows of every channel's values (a view)
+    if flat.strides[1] != flat.itemsize:  # a channel of a colour frame: copied once
+        flat = np.ascontiguousarray(flat)
+    lo, hi = cv2.minMaxLoc(flat)[:2]
     if hi - lo < 4:
-        return grey
-    # the usual case, few pixels at either end, seen on every fourth row first (impulses are
-    # spread over the frame: the rows hold their share of them)
-    rows = grey[::4]
+        return frame
+    # the usual case, few values at either end, seen on every fourth row first (impulses
+    # are spread over the frame: the rows hold their share of them)
+    rows = flat[::4]
     if (
         rows.size - cv2.countNonZero(cv2.inRange(rows, lo + 1, hi - 1))
         <= _IMPULSE_FRACTION * rows.size
     ):
-        return grey
-    limit = _IMPULSE_FRACTION * grey.size
-    inner = cv2.inRange(grey, lo + 1, hi - 1)
-    if grey.size - cv2.countNonZero(inner) <= limit:
-        return grey
-    med = cv2.medianBlur(np.ascontiguousarray(grey), 3)
-    off = cv2.compare(cv2.absdiff(grey, med), (hi - lo) / 4.0, cv2.CMP_GE)
+        return frame
+    limit = _IMPULSE_FRACTION * flat.size
+    inner = cv2.inRange(flat, lo + 1, hi - 1)
+    if flat.size - cv2.countNonZero(inner) <= limit:
+        return frame
+    med = cv2.medianBlur(np.ascontiguousarray(frame), 3)
+    off = cv2.compare(cv2.absdiff(flat, med.reshape(flat.shape)), (hi - lo) / 4.0, cv2.CMP_GE)
     isolated = cv2.countNonZero(cv2.bitwise_and(cv2.bitwise_not(inner), off))
-    return med if isolated > limit else grey
+    return med.reshape(frame.shape) if isolated > limit else frame
 
 
 @dataclass(frozen=True)
