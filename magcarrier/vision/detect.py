@@ -6,9 +6,9 @@ the work):
 
 1. **greyscale** (``cv2.cvtColor``; uint16 frames are mapped to the 8-bit range between
    their ends without the few most extreme pixels; a frame with impulse noise, isolated
-   pixels at 0 or the depth's top, is replaced by its 3×3 median first: with 2 % of the
-   pixels of the shipped real frames set so, every bead is found and nothing else, where
-   without it 10 of 30 were found and 23 false ones);
+   pixels at its darkest or brightest value in any channel, is replaced by its 3×3 median
+   first: with 2 % of the pixels of the shipped real frames set so, every bead is found
+   and nothing else, where without it 10 of 30 were found and 23 false ones);
 2. **background normalisation**: the background is the median of a coarse
    (``background_scale``×) downsampled image, upsampled again; the residual is
    ``grey - background`` (it removes uneven illumination and most of the
@@ -112,7 +112,7 @@ band's outer edge. ``"auto"``: decided per candidate.
 _BIN = 0.25  # radial-profile bin, px
 _RAYS = 64  # rays along which a halo's fringe is sampled (:func:`_band_centre`)
 _IMPULSE_FRACTION = 5e-4
-"""Share of isolated pixels at the depth's ends above which a frame is median-filtered."""
+"""Share of isolated values at a frame's darkest or brightest above which it is median-filtered."""
 _SMOOTH_PX = 1.0
 """Gaussian σ of the smoothed residual's second threshold, half-resolution px (2 px)."""
 _BORDER_PX = 1.0
