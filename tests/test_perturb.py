@@ -74,6 +74,11 @@ def test_a_cut_beyond_the_frame_is_none():
     img = np.zeros((100, 120), np.uint8)
     assert cut_near(img, (5.0, 50.0), "left", 10.0) is None
     assert cut_near(img, (115.0, 50.0), "right", 10.0) is None
+    # a cut that would leave no pixel: none either
+    assert cut_near(img, (130.0, 50.0), "left", 10.0) is None
+    assert cut_near(img, (-10.0, 50.0), "right", 10.0) is None
+    whole, offset = cut_near(img, (9.5, 50.0), "left", 10.0)  # the edge already there
+    assert whole.shape == img.shape and offset == (0, 0)
 
 
 @pytest.mark.parametrize(

@@ -142,7 +142,7 @@ def cut_near(
     k = sides.index(side)
     centre, size = p[k % 2], f.shape[1 - k % 2]
     a = round(centre - gap + 0.5) if k < 2 else round(centre + gap + 0.5)
-    if not 0 <= a <= size:
+    if not (0 <= a < size if k < 2 else 0 < a <= size):  # the crop holds a pixel at least
         return None
     cut = [np.s_[:, a:], np.s_[a:], np.s_[:, :a], np.s_[:a]][k]
     offset = [(a, 0), (0, a), (0, 0), (0, 0)][k]
