@@ -227,7 +227,12 @@ def _cubic(t: float) -> tuple[float, float, float, float]:
 @numba.njit(cache=True)
 def bicubic(img: NDArray[np.float64], x: float, y: float) -> float:
     """``img`` interpolated at column ``x``, row ``y`` (px from its first pixel; at least
-    1 px inside its edge on every side, 2 px on the far sides), by cubic convolution."""
+    1 px inside its edge on every side, 2 px on the far sides), by cubic convolution.
+
+    OpenCV's ``cv2.remap`` (``INTER_CUBIC``, the same kernel; the reference in the tests)
+    cannot be called from inside this module's compiled loops, and calling it per ray
+    pass from Python made a halo's refinement 2.4× slower.
+    """
     ix, iy = math.floor(x), math.floor(y)
     ax0, ax1, ax2, ax3 = _cubic(x - ix)
     ay0, ay1, ay2, ay3 = _cubic(y - iy)
